@@ -1,0 +1,341 @@
+//! The command line: flags are parsed once into typed settings, each command calls the
+//! pipeline stages, and every error becomes diagnostics and an exit code.
+//!
+//! Exit codes: 0 success; 1 invalid input (diagnostics were printed); 2 usage error;
+//! 3 a resource limit was reached; 4 an internal or I/O error.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use clap::{Args, Parser, Subcommand};
+
+use crate::diag::{self, Diagnostic};
+use crate::kb::{KbSources, KnowledgeBase, QueryFormat, Summary};
+use crate::mission;
+
+/// asmkb: a knowledge base and reasoning engine that plans robotic assembly and
+/// repairs the plan when execution goes wrong.
+#[derive(Debug, Parser)]
+#[command(name = "asmkb", version, about, long_about = None)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// Where the knowledge comes from; shared by every command that loads a KB.
+#[derive(Debug, Args, Clone)]
+pub struct KbArgs {
+    /// Folder holding the shipped ontology/, kb/ and rules/ (default: $ASMKB_HOME, else
+    /// the folder asmkb was built from).
+    #[arg(long, value_name = "DIR", global = true)]
+    pub home: Option<PathBuf>,
+    /// Add your own Turtle file or folder of files (repeatable); no code change needed
+    /// to add part types, features, skills or repairs.
+    #[arg(long = "kb", value_name = "PATH")]
+    pub kb: Vec<PathBuf>,
+    /// Do not load the shipped ontology/ and kb/ (only the --kb files).
+    #[arg(long)]
+    pub no_kb: bool,
+    /// Refuse input files larger than this many bytes.
+    #[arg(long, value_name = "BYTES", default_value_t = crate::kb::DEFAULT_MAX_FILE_SIZE)]
+    pub max_file_size: u64,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Load the KB (and a mission), report every problem, or print a short summary.
+    Check {
+        #[command(flatten)]
+        kb: KbArgs,
+        /// A mission file (YAML, the paper's Listing 1 format).
+        mission: Option<PathBuf>,
+        /// Print a JSON object {ok, summary, diagnostics} instead of text.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Run a SPARQL 1.1 SELECT, ASK, CONSTRUCT or DESCRIBE query over the KB.
+    ///
+    /// The prefixes asm:, kb:, rdf:, rdfs:, owl:, xsd: are predeclared, and m: names the
+    /// loaded mission's parts and attachments (m:pA, m:a1).
+    Query {
+        #[command(flatten)]
+        kb: KbArgs,
+        /// A mission to load with the KB.
+        #[arg(long, value_name = "FILE")]
+        mission: Option<PathBuf>,
+        /// The query text (or use --file).
+        #[arg(required_unless_present = "file", conflicts_with = "file")]
+        query: Option<String>,
+        /// Read the query from a file.
+        #[arg(long, short = 'f', value_name = "FILE")]
+        file: Option<PathBuf>,
+        /// Output format.
+        #[arg(long, value_enum, default_value_t = QueryFormat::Table)]
+        format: QueryFormat,
+    },
+    /// Run the main job on the bundled examples: load, check, summarize and query them.
+    Demo {
+        #[command(flatten)]
+        kb: KbArgs,
+    },
+}
+
+/// Parses the command line and runs it; the binary's `main` is just this.
+pub fn run() -> ExitCode {
+    let cli = match Cli::try_parse() {
+        Ok(c) => c,
+        Err(e) => {
+            let code = if e.use_stderr() { 2 } else { 0 };
+            let _ = e.print();
+            return ExitCode::from(code);
+        }
+    };
+    match execute(cli.command) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(Failure::Invalid(mut diags)) => {
+            diag::sort(&mut diags);
+            report(&diags);
+            ExitCode::from(1)
+        }
+        Err(Failure::Reported(code)) => ExitCode::from(code),
+        Err(Failure::Internal(msg)) => {
+            eprintln!("error: {msg}");
+            ExitCode::from(4)
+        }
+    }
+}
+
+/// How a command failed.
+#[derive(Debug)]
+pub enum Failure {
+    /// The input is invalid: print these, exit 1.
+    Invalid(Vec<Diagnostic>),
+    /// Already reported (e.g. as JSON); exit with this code.
+    Reported(u8),
+    /// Not the user's fault: exit 4.
+    Internal(String),
+}
+
+impl From<Vec<Diagnostic>> for Failure {
+    fn from(d: Vec<Diagnostic>) -> Self {
+        Failure::Invalid(d)
+    }
+}
+
+impl From<Diagnostic> for Failure {
+    fn from(d: Diagnostic) -> Self {
+        Failure::Invalid(vec![d])
+    }
+}
+
+fn report(diags: &[Diagnostic]) {
+    let mut err = std::io::stderr().lock();
+    let errors = diags.iter().filter(|d| d.is_error()).count();
+    for d in diags {
+        let _ = writeln!(err, "{d}");
+    }
+    if errors > 0 {
+        let _ = writeln!(
+            err,
+            "{errors} error{} found",
+            if errors == 1 { "" } else { "s" }
+        );
+    }
+}
+
+/// The folder holding ontology/, kb/ and rules/.
+pub fn resolve_home(flag: Option<&Path>) -> PathBuf {
+    if let Some(h) = flag {
+        return h.to_path_buf();
+    }
+    if let Some(h) = std::env::var_os("ASMKB_HOME") {
+        return PathBuf::from(h);
+    }
+    let built = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    if built.join("ontology").is_dir() {
+        return built;
+    }
+    PathBuf::from(".")
+}
+
+impl KbArgs {
+    fn sources(&self) -> KbSources {
+        let mut s = KbSources::new(resolve_home(self.home.as_deref()));
+        s.shipped = !self.no_kb;
+        s.extra = self.kb.clone();
+        s.max_file_size = self.max_file_size;
+        s
+    }
+}
+
+/// Reads a mission file (bounded, UTF-8 checked) and parses it.
+pub fn read_mission(path: &Path, max_bytes: u64) -> Result<mission::Mission, Vec<Diagnostic>> {
+    let display = path.display().to_string();
+    let bytes = crate::kb::load::read_bounded(path, &display, max_bytes).map_err(|d| vec![d])?;
+    let text = match String::from_utf8(bytes) {
+        Ok(t) => t,
+        Err(e) => {
+            let valid = &e.as_bytes()[..e.utf8_error().valid_up_to()];
+            let line = valid.iter().filter(|b| **b == b'\n').count() + 1;
+            let col = String::from_utf8_lossy(valid)
+                .rsplit('\n')
+                .next()
+                .map(|l| l.chars().count() + 1)
+                .unwrap_or(1);
+            return Err(vec![
+                Diagnostic::error("invalid-utf8", "the mission file is not valid UTF-8")
+                    .at(crate::diag::Location::new(display, line, col))
+                    .hint("save the file as UTF-8"),
+            ]);
+        }
+    };
+    mission::parse_mission(&display, &text)
+        .map_err(|errs| errs.iter().map(Diagnostic::from).collect())
+}
+
+/// Loads the KB and, if given, a mission; collects the diagnostics of both.
+pub fn load_all(kb: &KbArgs, mission: Option<&Path>) -> Result<KnowledgeBase, Failure> {
+    let sources = kb.sources();
+    let loaded = KnowledgeBase::load(&sources);
+    let parsed = mission.map(|m| read_mission(m, kb.max_file_size));
+    match (loaded, parsed) {
+        (Ok((mut kbase, warnings)), parsed) => {
+            if !warnings.is_empty() {
+                report(&warnings);
+            }
+            match parsed {
+                None => Ok(kbase),
+                Some(Ok(m)) => {
+                    kbase.add_mission(&m)?;
+                    Ok(kbase)
+                }
+                Some(Err(d)) => Err(Failure::Invalid(d)),
+            }
+        }
+        (Err(mut d), parsed) => {
+            if let Some(Err(more)) = parsed {
+                d.extend(more);
+            }
+            Err(Failure::Invalid(d))
+        }
+    }
+}
+
+fn execute(cmd: Command) -> Result<(), Failure> {
+    match cmd {
+        Command::Check { kb, mission, json } => cmd_check(&kb, mission.as_deref(), json),
+        Command::Query {
+            kb,
+            mission,
+            query,
+            file,
+            format,
+        } => {
+            let text = match (query, file) {
+                (Some(q), _) => q,
+                (None, Some(f)) => std::fs::read_to_string(&f).map_err(|e| {
+                    Diagnostic::error("io", format!("cannot read {}: {e}", f.display()))
+                        .hint("pass the query text directly or a readable file with --file")
+                })?,
+                (None, None) => unreachable_usage()?,
+            };
+            let kbase = load_all(&kb, mission.as_deref())?;
+            let answer = kbase
+                .query(&text)
+                .map_err(|e| Failure::Invalid(vec![Diagnostic::from(&e)]))?;
+            let out = kbase
+                .format_answer(&answer, format)
+                .map_err(|e| Failure::Internal(e.to_string()))?;
+            print!("{out}");
+            Ok(())
+        }
+        Command::Demo { kb } => crate::demo::run(&kb),
+    }
+}
+
+fn unreachable_usage() -> Result<String, Failure> {
+    Err(Failure::Invalid(vec![
+        Diagnostic::error("usage", "no query given").hint("pass QUERY or --file FILE"),
+    ]))
+}
+
+fn cmd_check(kb: &KbArgs, mission: Option<&Path>, json: bool) -> Result<(), Failure> {
+    let result = load_all(kb, mission).and_then(|k| {
+        k.summary()
+            .map(|s| (k, s))
+            .map_err(|e| Failure::Internal(e.to_string()))
+    });
+    if json {
+        let (ok, summary, diags) = match &result {
+            Ok((_, s)) => (true, Some(summary_json(s)), Vec::new()),
+            Err(Failure::Invalid(d)) => {
+                let mut d = d.clone();
+                diag::sort(&mut d);
+                (false, None, d)
+            }
+            Err(Failure::Internal(m)) => {
+                (false, None, vec![Diagnostic::error("internal", m.clone())])
+            }
+            Err(Failure::Reported(_)) => (false, None, Vec::new()),
+        };
+        let v = serde_json::json!({
+            "ok": ok,
+            "summary": summary,
+            "diagnostics": diags.iter().map(diag_json).collect::<Vec<_>>(),
+        });
+        println!("{}", serde_json::to_string_pretty(&v).unwrap_or_default());
+        return match result {
+            Ok(_) => Ok(()),
+            Err(Failure::Internal(_)) => Err(Failure::Reported(4)),
+            Err(_) => Err(Failure::Reported(1)),
+        };
+    }
+    let (_, s) = result?;
+    print!("{}", summary_text(&s));
+    Ok(())
+}
+
+pub fn summary_text(s: &Summary) -> String {
+    let mut out = format!(
+        "ok: {} triples from {} files; {} part types, {} features, {} skills and primitives, {} repairs\n",
+        s.triples, s.files, s.part_types, s.features, s.skills, s.repairs
+    );
+    if let Some(m) = &s.mission {
+        out.push_str(&format!(
+            "mission {}: {} parts, {} attachments, {} blocked-by relations, {} stability groups\n",
+            m.name, m.parts, m.attachments, m.blocked_by, m.stability_groups
+        ));
+    }
+    out
+}
+
+fn summary_json(s: &Summary) -> serde_json::Value {
+    serde_json::json!({
+        "files": s.files,
+        "triples": s.triples,
+        "part_types": s.part_types,
+        "features": s.features,
+        "skills": s.skills,
+        "repairs": s.repairs,
+        "mission": s.mission.as_ref().map(|m| serde_json::json!({
+            "name": m.name,
+            "parts": m.parts,
+            "attachments": m.attachments,
+            "blocked_by": m.blocked_by,
+            "stability_groups": m.stability_groups,
+        })),
+    })
+}
+
+pub fn diag_json(d: &Diagnostic) -> serde_json::Value {
+    serde_json::json!({
+        "severity": d.severity.to_string(),
+        "code": d.code,
+        "message": d.message,
+        "file": d.location.as_ref().map(|l| l.file.clone()),
+        "line": d.location.as_ref().and_then(|l| (l.line > 0).then_some(l.line)),
+        "column": d.location.as_ref().and_then(|l| (l.column > 0).then_some(l.column)),
+        "hint": d.hint,
+    })
+}

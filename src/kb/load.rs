@@ -1,0 +1,223 @@
+//! Reading RDF files into quads, with every syntax error located and every file its
+//! own named graph (so a fact's graph says which file it came from).
+
+use std::path::{Path, PathBuf};
+
+use oxigraph::io::{RdfFormat, RdfParser};
+use oxigraph::model::{GraphName, NamedNode, Quad};
+
+use crate::diag::{Diagnostic, Location};
+
+/// The role a file plays; the term check treats all alike, the summary counts them.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Role {
+    Ontology,
+    Kb,
+    User,
+}
+
+/// One RDF file, parsed.
+#[derive(Debug, Clone)]
+pub struct ParsedFile {
+    /// The path as the user gave it (or relative to the home), for messages.
+    pub display: String,
+    pub path: PathBuf,
+    pub graph: NamedNode,
+    pub role: Role,
+    pub quads: Vec<Quad>,
+    /// Prefixes the file declares (for locating a term in its text).
+    pub prefixes: Vec<(String, String)>,
+    pub text: String,
+}
+
+/// Files of one folder (or the file itself) with an RDF extension, sorted by name.
+pub fn rdf_files(path: &Path) -> Result<Vec<PathBuf>, Diagnostic> {
+    let meta = std::fs::metadata(path).map_err(|e| {
+        Diagnostic::error("io", format!("cannot read {}: {e}", path.display()))
+            .hint("check the path given with --kb or --home")
+    })?;
+    if meta.is_file() {
+        return Ok(vec![path.to_path_buf()]);
+    }
+    let mut out = Vec::new();
+    let entries = std::fs::read_dir(path)
+        .map_err(|e| Diagnostic::error("io", format!("cannot list {}: {e}", path.display())))?;
+    for entry in entries.flatten() {
+        let p = entry.path();
+        if p.is_file() && rdf_format(&p).is_some() {
+            out.push(p);
+        }
+    }
+    out.sort();
+    Ok(out)
+}
+
+pub fn rdf_format(path: &Path) -> Option<RdfFormat> {
+    let ext = path.extension()?.to_str()?;
+    match ext {
+        "ttl" => Some(RdfFormat::Turtle),
+        "nt" => Some(RdfFormat::NTriples),
+        "nq" => Some(RdfFormat::NQuads),
+        "trig" => Some(RdfFormat::TriG),
+        "rdf" | "owl" => Some(RdfFormat::RdfXml),
+        _ => None,
+    }
+}
+
+/// Reads a file whole, refusing files above `max_bytes` before reading them.
+pub fn read_bounded(path: &Path, display: &str, max_bytes: u64) -> Result<Vec<u8>, Diagnostic> {
+    let meta = std::fs::metadata(path)
+        .map_err(|e| Diagnostic::error("io", format!("cannot read {display}: {e}")))?;
+    if meta.len() > max_bytes {
+        return Err(Diagnostic::error(
+            "file-too-large",
+            format!(
+                "{display} is {} bytes, more than the limit of {max_bytes}",
+                meta.len()
+            ),
+        )
+        .at(Location::file_only(display))
+        .hint("raise the limit with --max-file-size BYTES, or split the file"));
+    }
+    std::fs::read(path).map_err(|e| Diagnostic::error("io", format!("cannot read {display}: {e}")))
+}
+
+/// The IRI of the named graph that holds one file's triples.
+pub fn file_graph(path: &Path) -> NamedNode {
+    let abs = std::fs::canonicalize(path).unwrap_or_else(|_| path.to_path_buf());
+    let mut iri = String::from("file://");
+    for c in abs.to_string_lossy().chars() {
+        match c {
+            ' ' => iri.push_str("%20"),
+            '<' | '>' | '"' | '{' | '}' | '|' | '\\' | '^' | '`' => {
+                iri.push_str(&format!("%{:02X}", c as u32))
+            }
+            c => iri.push(c),
+        }
+    }
+    NamedNode::new(iri).unwrap_or_else(|_| NamedNode::new_unchecked("file:///unnamed"))
+}
+
+/// Parses one RDF file. All syntax errors the parser reports are returned (the Turtle
+/// parser resynchronises after an error, so several can be found in one file).
+pub fn parse_file(
+    path: &Path,
+    display: &str,
+    role: Role,
+    max_bytes: u64,
+) -> Result<ParsedFile, Vec<Diagnostic>> {
+    let bytes = read_bounded(path, display, max_bytes).map_err(|d| vec![d])?;
+    let format = rdf_format(path).unwrap_or(RdfFormat::Turtle);
+    let graph = file_graph(path);
+    let base = graph.as_str().to_string();
+    let parser =
+        RdfParser::from_format(format).with_default_graph(GraphName::NamedNode(graph.clone()));
+    let parser = match parser.clone().with_base_iri(base) {
+        Ok(p) => p,
+        Err(_) => parser,
+    };
+    let mut errors = Vec::new();
+    let mut quads = Vec::new();
+    let mut it = parser.for_slice(&bytes);
+    for q in it.by_ref() {
+        match q {
+            Ok(q) => quads.push(q),
+            Err(e) => {
+                let loc = match e.location() {
+                    Some(r) => Location::new(
+                        display,
+                        r.start.line as usize + 1,
+                        r.start.column as usize + 1,
+                    ),
+                    None => Location::file_only(display),
+                };
+                let msg = e.to_string();
+                // oxttl prefixes messages with the position; keep only the message.
+                let msg = strip_position_prefix(&msg);
+                errors.push(
+                    Diagnostic::error("rdf-syntax", format!("RDF syntax: {msg}"))
+                        .at(loc)
+                        .hint("fix the Turtle at this position (a missing `.`, `;` or `>`, an undeclared prefix)"),
+                );
+                if errors.len() >= 50 {
+                    break;
+                }
+            }
+        }
+    }
+    let prefixes = it
+        .prefixes()
+        .map(|(p, iri)| (p.to_string(), iri.to_string()))
+        .collect();
+    if !errors.is_empty() {
+        return Err(errors);
+    }
+    let text = String::from_utf8_lossy(&bytes).into_owned();
+    Ok(ParsedFile {
+        display: display.to_string(),
+        path: path.to_path_buf(),
+        graph,
+        role,
+        quads,
+        prefixes,
+        text,
+    })
+}
+
+fn strip_position_prefix(msg: &str) -> String {
+    // Messages look like "Parser error at line 3 column 5: ..." or "error at 3:5: ...".
+    if let Some(idx) = msg.find(": ") {
+        let head = &msg[..idx];
+        if head.contains("line") || head.chars().any(|c| c.is_ascii_digit()) && head.len() < 40 {
+            return msg[idx + 2..].to_string();
+        }
+    }
+    msg.to_string()
+}
+
+/// Finds where `iri` is first written in a Turtle text: as `<iri>` or as `prefix:local`.
+pub fn locate_term(text: &str, prefixes: &[(String, String)], iri: &str) -> Option<(usize, usize)> {
+    let mut needles = vec![format!("<{iri}>")];
+    for (p, ns) in prefixes {
+        if let Some(local) = iri.strip_prefix(ns.as_str()) {
+            needles.push(format!("{p}:{local}"));
+        }
+    }
+    for (lineno, line) in text.lines().enumerate() {
+        for n in &needles {
+            let mut from = 0;
+            while let Some(i) = line[from..].find(n.as_str()) {
+                let start = from + i;
+                let end = start + n.len();
+                let before_ok = start == 0
+                    || !line[..start]
+                        .chars()
+                        .next_back()
+                        .is_some_and(|c| c.is_alphanumeric() || c == '_' || c == ':');
+                let after_ok = !line[end..]
+                    .chars()
+                    .next()
+                    .is_some_and(|c| c.is_alphanumeric() || c == '_' || c == '-');
+                if before_ok && after_ok {
+                    return Some((lineno + 1, line[..start].chars().count() + 1));
+                }
+                from = end;
+            }
+        }
+    }
+    None
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn locate_prefixed_and_full_terms() {
+        let text = "@prefix asm: <http://x#> .\nkb:a a asm:Screww ;\n  asm:Screw <http://x#Y> .\n";
+        let pre = vec![("asm".to_string(), "http://x#".to_string())];
+        assert_eq!(locate_term(text, &pre, "http://x#Screww"), Some((2, 8)));
+        assert_eq!(locate_term(text, &pre, "http://x#Screw"), Some((3, 3)));
+        assert_eq!(locate_term(text, &pre, "http://x#Y"), Some((3, 13)));
+    }
+}

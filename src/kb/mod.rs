@@ -1,0 +1,523 @@
+//! The knowledge-base layer: the only module that touches oxigraph.
+//!
+//! It loads the ontology, the shipped KB, the user's own Turtle (`--kb`) and a mission
+//! into one in-memory [`oxigraph::store::Store`], one named graph per source, checks
+//! that every `asm:`/`kb:` term used is declared somewhere, answers SPARQL, and hands
+//! typed facts to the stages above it (they never see oxigraph types).
+
+pub mod load;
+mod mission;
+pub mod query;
+
+use std::collections::{HashMap, HashSet};
+use std::path::{Path, PathBuf};
+
+use oxigraph::model::{GraphNameRef, NamedNode, NamedOrBlankNode, Quad, Term, Triple};
+use oxigraph::store::Store;
+use thiserror::Error;
+
+use crate::diag::{Diagnostic, Location};
+use crate::mission::{Mission, closest};
+use crate::vocab;
+pub use load::Role;
+pub use mission::MissionInfo;
+pub use query::{QueryAnswer, QueryFormat};
+
+/// Where the shipped ontology, KB and rules live, and what else to load.
+#[derive(Debug, Clone)]
+pub struct KbSources {
+    /// The folder holding `ontology/`, `kb/` and `rules/`.
+    pub home: PathBuf,
+    /// Load `home/ontology` and `home/kb` (false with `--no-kb`).
+    pub shipped: bool,
+    /// The user's own files or folders (`--kb PATH`, repeatable).
+    pub extra: Vec<PathBuf>,
+    /// Files larger than this are refused before being read.
+    pub max_file_size: u64,
+}
+
+impl KbSources {
+    pub fn new(home: PathBuf) -> Self {
+        KbSources {
+            home,
+            shipped: true,
+            extra: Vec::new(),
+            max_file_size: DEFAULT_MAX_FILE_SIZE,
+        }
+    }
+}
+
+/// 256 MiB.
+pub const DEFAULT_MAX_FILE_SIZE: u64 = 256 * 1024 * 1024;
+
+/// Errors of the KB layer that are not diagnostics of the user's input.
+#[derive(Debug, Error)]
+pub enum KbError {
+    #[error("the in-memory store failed: {0}")]
+    Store(String),
+    #[error("SPARQL syntax error at {loc}: {message}")]
+    QuerySyntax { loc: Location, message: String },
+    #[error("the query failed: {0}")]
+    QueryEvaluation(String),
+    #[error("cannot write the results: {0}")]
+    Output(String),
+}
+
+impl From<&KbError> for Diagnostic {
+    fn from(e: &KbError) -> Diagnostic {
+        match e {
+            KbError::QuerySyntax { loc, message } => {
+                Diagnostic::error("sparql-syntax", format!("SPARQL syntax: {message}"))
+                    .at(loc.clone())
+                    .hint("the prefixes asm:, kb:, rdf:, rdfs:, owl:, xsd: (and m: with --mission) are predeclared")
+            }
+            other => Diagnostic::error("kb", other.to_string()),
+        }
+    }
+}
+
+fn store_err(e: impl std::fmt::Display) -> KbError {
+    KbError::Store(e.to_string())
+}
+
+/// A part type of the catalog (or of a user file): a class below `asm:Part` outside
+/// the ontology's own namespace.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct PartType {
+    pub iri: String,
+    /// The name missions use: the IRI's local name.
+    pub name: String,
+    pub label: Option<String>,
+}
+
+/// What `asmkb check` prints.
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
+pub struct Summary {
+    pub files: usize,
+    pub triples: usize,
+    pub part_types: usize,
+    pub features: usize,
+    pub skills: usize,
+    pub repairs: usize,
+    pub mission: Option<MissionSummary>,
+}
+
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
+pub struct MissionSummary {
+    pub name: String,
+    pub parts: usize,
+    pub attachments: usize,
+    pub blocked_by: usize,
+    pub stability_groups: usize,
+}
+
+/// A loaded source: which file, which graph, how many triples.
+#[derive(Debug, Clone)]
+pub struct SourceInfo {
+    pub display: String,
+    pub graph: String,
+    pub role: Role,
+    pub triples: usize,
+}
+
+/// The knowledge base: one in-memory store plus what we know about where each fact came from.
+pub struct KnowledgeBase {
+    store: Store,
+    sources: Vec<SourceInfo>,
+    mission: Option<MissionInfo>,
+    /// Source locations of the triples we generated ourselves (missions).
+    provenance: HashMap<Triple, Location>,
+}
+
+impl std::fmt::Debug for KnowledgeBase {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("KnowledgeBase")
+            .field("sources", &self.sources)
+            .field("mission", &self.mission)
+            .finish()
+    }
+}
+
+impl KnowledgeBase {
+    /// Loads every source. Returns the KB and its warnings, or every error found.
+    pub fn load(sources: &KbSources) -> Result<(KnowledgeBase, Vec<Diagnostic>), Vec<Diagnostic>> {
+        let mut inputs: Vec<(PathBuf, String, Role)> = Vec::new();
+        let mut errors = Vec::new();
+        if sources.shipped {
+            for (dir, role) in [("ontology", Role::Ontology), ("kb", Role::Kb)] {
+                let path = sources.home.join(dir);
+                match load::rdf_files(&path) {
+                    Ok(files) => inputs.extend(files.into_iter().map(|f| {
+                        let shown = display_path(&f, &sources.home);
+                        (f, shown, role)
+                    })),
+                    Err(d) => errors.push(d.hint(
+                        "set --home (or ASMKB_HOME) to the folder that holds ontology/ and kb/",
+                    )),
+                }
+            }
+        }
+        for extra in &sources.extra {
+            match load::rdf_files(extra) {
+                Ok(files) if files.is_empty() => errors.push(
+                    Diagnostic::error(
+                        "no-rdf-files",
+                        format!(
+                            "{} holds no .ttl, .nt, .nq, .trig or .rdf file",
+                            extra.display()
+                        ),
+                    )
+                    .hint("pass a Turtle file or a folder of them with --kb"),
+                ),
+                Ok(files) => inputs.extend(files.into_iter().map(|f| {
+                    let shown = f.display().to_string();
+                    (f, shown, Role::User)
+                })),
+                Err(d) => errors.push(d),
+            }
+        }
+        let mut parsed = Vec::new();
+        for (path, display, role) in &inputs {
+            match load::parse_file(path, display, *role, sources.max_file_size) {
+                Ok(p) => parsed.push(p),
+                Err(ds) => errors.extend(ds),
+            }
+        }
+        let warnings = Vec::new();
+        errors.extend(check_terms(&parsed));
+        if !errors.is_empty() {
+            return Err(errors);
+        }
+        let store = Store::new().map_err(|e| vec![Diagnostic::error("kb", e.to_string())])?;
+        let mut infos = Vec::new();
+        let mut all = Vec::with_capacity(parsed.iter().map(|p| p.quads.len()).sum());
+        for p in parsed {
+            infos.push(SourceInfo {
+                display: p.display,
+                graph: p.graph.as_str().to_string(),
+                role: p.role,
+                triples: p.quads.len(),
+            });
+            all.extend(p.quads);
+        }
+        bulk_insert(&store, all).map_err(|e| vec![Diagnostic::from(&e)])?;
+        Ok((
+            KnowledgeBase {
+                store,
+                sources: infos,
+                mission: None,
+                provenance: HashMap::new(),
+            },
+            warnings,
+        ))
+    }
+
+    pub fn sources(&self) -> &[SourceInfo] {
+        &self.sources
+    }
+
+    pub fn mission(&self) -> Option<&MissionInfo> {
+        self.mission.as_ref()
+    }
+
+    /// Number of quads in the store (all graphs).
+    pub fn len(&self) -> usize {
+        self.store.len().unwrap_or(0)
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// The part types known to the KB (classes below `asm:Part` outside `asm:`).
+    pub fn part_types(&self) -> Result<Vec<PartType>, KbError> {
+        let q = format!(
+            "SELECT DISTINCT ?t ?label WHERE {{ ?t <{sub}>+ <{part}> . OPTIONAL {{ ?t <{label}> ?label }} FILTER(isIRI(?t) && !STRSTARTS(STR(?t), \"{asm}\")) }} ORDER BY ?t",
+            sub = vocab::RDFS_SUBCLASS_OF,
+            part = vocab::asm("Part"),
+            label = vocab::RDFS_LABEL,
+            asm = vocab::ASM
+        );
+        let rows = self.select(&q)?;
+        let mut out: Vec<PartType> = Vec::new();
+        for row in rows {
+            let Some(Term::NamedNode(t)) = &row[0] else {
+                continue;
+            };
+            if out.last().is_some_and(|p| p.iri == t.as_str()) {
+                continue;
+            }
+            let label = match &row[1] {
+                Some(Term::Literal(l)) => Some(l.value().to_string()),
+                _ => None,
+            };
+            out.push(PartType {
+                iri: t.as_str().to_string(),
+                name: local_name(t.as_str()).to_string(),
+                label,
+            });
+        }
+        Ok(out)
+    }
+
+    /// Attachment types: (IRI, names a mission may write for it).
+    pub fn attachment_types(&self) -> Result<Vec<(String, Vec<String>)>, KbError> {
+        let q = format!(
+            "SELECT ?t ?label WHERE {{ ?t a <{at}> . OPTIONAL {{ ?t <{label}> ?label }} }} ORDER BY ?t",
+            at = vocab::asm("AttachmentType"),
+            label = vocab::RDFS_LABEL
+        );
+        let mut out: Vec<(String, Vec<String>)> = Vec::new();
+        for row in self.select(&q)? {
+            let Some(Term::NamedNode(t)) = &row[0] else {
+                continue;
+            };
+            if out.last().is_none_or(|(iri, _)| iri != t.as_str()) {
+                out.push((
+                    t.as_str().to_string(),
+                    vec![local_name(t.as_str()).to_string()],
+                ));
+            }
+            if let Some(Term::Literal(l)) = &row[1] {
+                out.last_mut().unwrap().1.push(l.value().to_string());
+            }
+        }
+        Ok(out)
+    }
+
+    /// Adds a mission's triples in its own named graph. Resolves part and attachment
+    /// types against the KB; reports every name it cannot resolve.
+    pub fn add_mission(&mut self, m: &Mission) -> Result<&MissionInfo, Vec<Diagnostic>> {
+        let part_types = self.part_types().map_err(|e| vec![Diagnostic::from(&e)])?;
+        let att_types = self
+            .attachment_types()
+            .map_err(|e| vec![Diagnostic::from(&e)])?;
+        let (info, triples) = mission::to_triples(m, &part_types, &att_types)?;
+        let graph = NamedNode::new_unchecked(info.graph.clone());
+        let quads: Vec<Quad> = triples
+            .iter()
+            .map(|(t, _)| t.clone().in_graph(graph.clone()))
+            .collect();
+        bulk_insert(&self.store, quads).map_err(|e| vec![Diagnostic::from(&e)])?;
+        self.provenance.extend(triples);
+        self.sources.push(SourceInfo {
+            display: m.file.clone(),
+            graph: info.graph.clone(),
+            role: Role::User,
+            triples: info.triples,
+        });
+        self.mission = Some(info);
+        Ok(self.mission.as_ref().unwrap())
+    }
+
+    /// Where a triple was written, when we know it (mission triples have a line and
+    /// column; Turtle triples name their file through their graph).
+    pub fn provenance_of(&self, t: &Triple) -> Option<Location> {
+        if let Some(l) = self.provenance.get(t) {
+            return Some(l.clone());
+        }
+        for q in self
+            .store
+            .quads_for_pattern(
+                Some(t.subject.as_ref()),
+                Some(t.predicate.as_ref()),
+                Some(t.object.as_ref()),
+                None,
+            )
+            .flatten()
+        {
+            if let oxigraph::model::GraphName::NamedNode(g) = &q.graph_name {
+                if let Some(s) = self.sources.iter().find(|s| s.graph == g.as_str()) {
+                    return Some(Location::file_only(&s.display));
+                }
+                if g.as_str() == vocab::INFERRED_GRAPH {
+                    return Some(Location::file_only("<inferred>"));
+                }
+            }
+        }
+        None
+    }
+
+    /// Runs a SELECT and returns rows of optional terms (internal helper).
+    fn select(&self, q: &str) -> Result<Vec<Vec<Option<Term>>>, KbError> {
+        match query::run(&self.store, q, None)? {
+            QueryAnswer::Solutions { rows, .. } => Ok(rows),
+            _ => Ok(Vec::new()),
+        }
+    }
+
+    /// Runs a SPARQL 1.1 query (SELECT, ASK, CONSTRUCT, DESCRIBE) over the union of all graphs.
+    pub fn query(&self, q: &str) -> Result<QueryAnswer, KbError> {
+        let ns = self.mission.as_ref().map(|m| m.namespace.as_str());
+        query::run(&self.store, q, ns)
+    }
+
+    /// Formats an answer for output.
+    pub fn format_answer(
+        &self,
+        answer: &QueryAnswer,
+        format: QueryFormat,
+    ) -> Result<String, KbError> {
+        let ns = self.mission.as_ref().map(|m| m.namespace.as_str());
+        query::format(answer, format, ns)
+    }
+
+    pub fn summary(&self) -> Result<Summary, KbError> {
+        let count = |q: &str| -> Result<usize, KbError> {
+            let rows = self.select(q)?;
+            Ok(match rows.first().and_then(|r| r[0].as_ref()) {
+                Some(Term::Literal(l)) => l.value().parse().unwrap_or(0),
+                _ => 0,
+            })
+        };
+        let features = count(&format!(
+            "SELECT (COUNT(DISTINCT ?f) AS ?n) WHERE {{ ?f a ?c . ?c <{sub}>* <{feat}> }}",
+            sub = vocab::RDFS_SUBCLASS_OF,
+            feat = vocab::asm("Feature")
+        ))?;
+        let skills = count(&format!(
+            "SELECT (COUNT(DISTINCT ?s) AS ?n) WHERE {{ {{ ?s a <{sk}> }} UNION {{ ?s a <{pr}> }} }}",
+            sk = vocab::asm("Skill"),
+            pr = vocab::asm("SkillPrimitive")
+        ))?;
+        let repairs = count(&format!(
+            "SELECT (COUNT(DISTINCT ?s) AS ?n) WHERE {{ ?s a <{r}> }}",
+            r = vocab::asm("RepairStrategy")
+        ))?;
+        Ok(Summary {
+            files: self.sources.len(),
+            triples: self.len(),
+            part_types: self.part_types()?.len(),
+            features,
+            skills,
+            repairs,
+            mission: self.mission.as_ref().map(|m| MissionSummary {
+                name: m.name.clone(),
+                parts: m.parts.len(),
+                attachments: m.attachments.len(),
+                blocked_by: m.blocked_by,
+                stability_groups: m.stability_groups,
+            }),
+        })
+    }
+
+    /// Every triple of every graph, with the display name of the source it came from.
+    /// (The rule engine's input; the graph is dropped, the source kept for proofs.)
+    pub fn triples(&self) -> impl Iterator<Item = (Triple, Option<&str>)> + '_ {
+        let by_graph: HashMap<&str, &str> = self
+            .sources
+            .iter()
+            .map(|s| (s.graph.as_str(), s.display.as_str()))
+            .collect();
+        self.store.iter().flatten().map(move |q| {
+            let src = match &q.graph_name {
+                oxigraph::model::GraphName::NamedNode(g) => by_graph.get(g.as_str()).copied(),
+                _ => None,
+            };
+            (Triple::new(q.subject, q.predicate, q.object), src)
+        })
+    }
+
+    /// Mission-triple source locations (for proofs that cite a mission line).
+    pub fn mission_provenance(&self) -> &HashMap<Triple, Location> {
+        &self.provenance
+    }
+
+    /// Replaces the inferred graph's content with `triples`.
+    pub fn set_inferred(&mut self, triples: Vec<Triple>) -> Result<usize, KbError> {
+        let g = NamedNode::new_unchecked(vocab::INFERRED_GRAPH);
+        self.store
+            .clear_graph(GraphNameRef::NamedNode(g.as_ref()))
+            .map_err(store_err)?;
+        let n = triples.len();
+        bulk_insert(
+            &self.store,
+            triples.into_iter().map(|t| t.in_graph(g.clone())),
+        )?;
+        Ok(n)
+    }
+}
+
+/// Inserts many quads at once (the bulk loader, committed).
+fn bulk_insert(store: &Store, quads: impl IntoIterator<Item = Quad>) -> Result<(), KbError> {
+    let mut loader = store.bulk_loader();
+    loader.load_quads(quads).map_err(store_err)?;
+    loader.commit().map_err(store_err)
+}
+
+/// The local name of an IRI: after the last `#`, or else the last `/`.
+pub fn local_name(iri: &str) -> &str {
+    iri.rsplit_once('#')
+        .or_else(|| iri.rsplit_once('/'))
+        .map(|(_, l)| l)
+        .unwrap_or(iri)
+}
+
+fn display_path(f: &Path, home: &Path) -> String {
+    match f.strip_prefix(home) {
+        Ok(rel) => rel.display().to_string(),
+        Err(_) => f.display().to_string(),
+    }
+}
+
+/// Every `asm:` or `kb:` IRI used in any file must be declared (be the subject of a
+/// triple) in some file: this catches typos such as `asm:ThroughHoel`.
+fn check_terms(files: &[load::ParsedFile]) -> Vec<Diagnostic> {
+    let mut declared: HashSet<&str> = HashSet::new();
+    for f in files {
+        for q in &f.quads {
+            if let NamedOrBlankNode::NamedNode(s) = &q.subject {
+                declared.insert(s.as_str());
+            }
+        }
+    }
+    let watched = |iri: &str| iri.starts_with(vocab::ASM) || iri.starts_with(vocab::KB);
+    let mut out = Vec::new();
+    let mut reported: HashSet<(String, String)> = HashSet::new();
+    let mut known: Option<Vec<String>> = None;
+    for f in files {
+        for q in &f.quads {
+            let mut used: Vec<&str> = vec![q.predicate.as_str()];
+            if let Term::NamedNode(o) = &q.object {
+                used.push(o.as_str());
+            }
+            if let Term::Literal(l) = &q.object {
+                used.push(l.datatype().as_str());
+            }
+            for iri in used {
+                if !watched(iri) || declared.contains(iri) {
+                    continue;
+                }
+                if !reported.insert((f.display.clone(), iri.to_string())) {
+                    continue;
+                }
+                let known = known.get_or_insert_with(|| {
+                    let mut v: Vec<String> = declared
+                        .iter()
+                        .filter(|d| watched(d))
+                        .map(|d| vocab::compact(d, None))
+                        .collect();
+                    v.sort();
+                    v
+                });
+                let short = vocab::compact(iri, None);
+                let loc = match load::locate_term(&f.text, &f.prefixes, iri) {
+                    Some((l, c)) => Location::new(&f.display, l, c),
+                    None => Location::file_only(&f.display),
+                };
+                out.push(
+                    Diagnostic::error(
+                        "unknown-term",
+                        format!("`{short}` is not declared in the ontology or the KB"),
+                    )
+                    .at(loc)
+                    .hint(match closest(&short, known).first() {
+                        Some(k) => format!("did you mean `{k}`? Otherwise declare the term in ontology/ with rdfs:label and rdfs:comment"),
+                        None => "fix the spelling, or declare the term in ontology/ with rdfs:label and rdfs:comment".into(),
+                    }),
+                );
+            }
+        }
+    }
+    out
+}

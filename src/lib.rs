@@ -1,0 +1,14 @@
+//! asmkb: a knowledge base and reasoning engine that plans robotic assembly and repairs
+//! the plan when execution goes wrong (Parashar et al., "Meta-Modeling of Assembly
+//! Contingencies and Planning for Repair").
+//!
+//! The pipeline stages are modules that take and return typed values; see
+//! ARCHITECTURE.md for the map and the invariants.
+
+pub mod cli;
+pub mod demo;
+pub mod diag;
+pub mod kb;
+pub mod mission;
+pub mod rules;
+pub mod vocab;

@@ -1,0 +1,1423 @@
+//! Planning and semi-naive evaluation on datafrog.
+//!
+//! # Representation
+//!
+//! Terms are interned to `u32`; a tuple is a [`Row`] (inline up to four ids, so arity-2
+//! relations never allocate per tuple). Every join input is a datafrog relation of
+//! `(key, value)` row pairs, sorted by key: a *index* of a predicate (a selection by the
+//! atom's constants and repeated variables, projected onto the join key and the newly
+//! bound variables).
+//!
+//! # Plan of a rule
+//!
+//! The positive atoms are ordered greedily: first the atom with the most constants
+//! (smaller known relation first), then repeatedly the atom with the most bound
+//! positions (connected atoms before cross products; smaller relation first). A rule's
+//! *binding* is the row of its variable values in the order they get bound (atom
+//! variables, then assignments). Comparisons, assignments and negations run as soon
+//! as their variables are bound, inside the join that binds them.
+//!
+//! # Evaluation
+//!
+//! Strata are evaluated bottom-up, each with its own datafrog [`Iteration`]. A predicate
+//! of the current stratum is a `Variable<Row>` (the facts) plus one `Variable<(Row, Row)>`
+//! per index the stratum's rules need; predicates of lower strata are complete, and
+//! their indexes are `Relation<(Row, Row)>`s (or, for the first atom of a rule, a
+//! variable loaded once). Each join step is a semi-naive merge join over datafrog's
+//! `recent`/`stable` batches (`recent ⋈ stable`, `stable ⋈ recent`, `recent ⋈ recent`,
+//! exactly the batches `Variable::from_join` uses), flat-mapping each match through the
+//! filters of that step, so that a rule costs no extra round per filter. Negation is a
+//! lookup in the sorted projection of the complete lower-stratum relation (the
+//! membership test of `from_antijoin`). Intermediate bindings of rules with three or
+//! more atoms are datafrog variables (deduplicated, so recursion terminates).
+//!
+//! New facts of a predicate are exactly its variable's `recent` batch after
+//! `Iteration::changed()`; they are projected straight into the `recent` batch of the
+//! predicate's indexes (the projection is injective, so no second deduplication), and
+//! logged with the round number, which is global across strata. The round of a fact is
+//! its *height*: every fact has a derivation from facts of smaller height, which is what
+//! [`Model::explain`] looks for.
+
+use super::check::{Arg, Expr, Lit, Rule};
+use super::error::EvalError;
+use super::term::{BinOp, CmpOp, Interner, Num, Pred, Prefixes, Row, Term};
+use super::{Limits, Origin, Program};
+use datafrog::{Iteration, JoinInput, Relation, Variable};
+use std::collections::HashMap;
+use std::sync::{Arc, RwLock};
+use std::time::{Duration, Instant};
+
+/// Refers to one [`Origin`] of a [`Database`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub struct OriginId(pub(crate) u32);
+
+pub(crate) const NO_ORIGIN: u32 = u32::MAX;
+
+pub(crate) struct BaseRel {
+    pub arity: usize,
+    pub rows: HashMap<Row, u32>,
+}
+
+/// The base facts given to [`evaluate`]: triples of the store and facts of internal
+/// relations, each with its origin.
+#[derive(Default)]
+pub struct Database {
+    pub(crate) interner: Interner,
+    pub(crate) origins: Vec<Origin>,
+    pub(crate) preds: HashMap<Pred, BaseRel>,
+    pub(crate) mismatch: Option<EvalError>,
+    len: usize,
+}
+
+impl Database {
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Registers where facts come from; pass the id to [`Database::add`].
+    pub fn add_origin(&mut self, o: Origin) -> OriginId {
+        self.origins.push(o);
+        OriginId((self.origins.len() - 1) as u32)
+    }
+
+    /// Adds a base fact (duplicates keep their first origin). A predicate used with two
+    /// arities is reported by [`evaluate`].
+    pub fn add(&mut self, pred: &Pred, args: &[Term], origin: OriginId) {
+        let row = Row::build(args.len(), |i| self.interner.intern(&args[i]));
+        let rel = self.preds.entry(pred.clone()).or_insert_with(|| BaseRel {
+            arity: args.len(),
+            rows: HashMap::new(),
+        });
+        if rel.arity != args.len() {
+            if self.mismatch.is_none() {
+                self.mismatch = Some(EvalError::ArityMismatch {
+                    pred: pred.display(&Prefixes::new()).to_string(),
+                    arity: args.len(),
+                    expected: rel.arity,
+                });
+            }
+            return;
+        }
+        if let std::collections::hash_map::Entry::Vacant(e) = rel.rows.entry(row) {
+            e.insert(origin.0);
+            self.len += 1;
+        }
+    }
+
+    /// Adds the triple `s p o` (`p` a full IRI).
+    pub fn add_triple(&mut self, s: Term, p: &str, o: Term, origin: OriginId) {
+        self.add(&Pred::iri(p), &[s, o], origin);
+    }
+
+    /// Number of distinct facts.
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+}
+
+// ---------------------------------------------------------------------------------------
+// Compiled rules (interned constants, predicate ids); shared by evaluation and proofs.
+
+#[derive(Debug, Clone, Copy)]
+pub(crate) enum XArg {
+    Var(usize),
+    Const(u32),
+}
+
+#[derive(Debug, Clone)]
+pub(crate) struct XAtom {
+    pub pred: usize,
+    pub args: Vec<XArg>,
+}
+
+#[derive(Debug, Clone)]
+pub(crate) enum XExpr {
+    Var(usize),
+    Const(u32),
+    Neg(Box<XExpr>),
+    Abs(Box<XExpr>),
+    Bin(BinOp, Box<XExpr>, Box<XExpr>),
+}
+
+impl XExpr {
+    pub fn vars(&self, out: &mut Vec<usize>) {
+        match self {
+            XExpr::Var(v) => out.push(*v),
+            XExpr::Const(_) => {}
+            XExpr::Neg(e) | XExpr::Abs(e) => e.vars(out),
+            XExpr::Bin(_, a, b) => {
+                a.vars(out);
+                b.vars(out);
+            }
+        }
+    }
+}
+
+#[derive(Debug, Clone)]
+pub(crate) enum XLit {
+    Pos(XAtom),
+    Neg(XAtom),
+    Cmp { lhs: XExpr, op: CmpOp, rhs: XExpr },
+    Assign { var: usize, expr: XExpr },
+}
+
+#[derive(Debug, Clone)]
+pub(crate) struct XRule {
+    pub name: String,
+    pub file: String,
+    pub line: usize,
+    pub head: XAtom,
+    pub body: Vec<XLit>,
+    pub var_names: Vec<String>,
+}
+
+impl XRule {
+    pub fn is_anon(&self, v: usize) -> bool {
+        self.var_names[v] == "_"
+    }
+}
+
+/// A value during expression evaluation: a number, or any other term by id.
+#[derive(Debug, Clone, Copy)]
+pub(crate) enum Val {
+    Num(Num),
+    Id(u32),
+}
+
+fn id_val(id: u32, interner: &Interner) -> Val {
+    match interner.term(id).as_num() {
+        Some(n) => Val::Num(n),
+        None => Val::Id(id),
+    }
+}
+
+pub(crate) fn eval_expr(e: &XExpr, env: &dyn Fn(usize) -> u32, interner: &Interner) -> Option<Val> {
+    Some(match e {
+        XExpr::Var(v) => id_val(env(*v), interner),
+        XExpr::Const(c) => id_val(*c, interner),
+        XExpr::Neg(e) => match eval_expr(e, env, interner)? {
+            Val::Num(Num::Int(i)) => Val::Num(Num::Int(i.checked_neg()?)),
+            Val::Num(Num::Dec(d)) => Val::Num(Num::Dec(-d)),
+            Val::Id(_) => return None,
+        },
+        XExpr::Abs(e) => match eval_expr(e, env, interner)? {
+            Val::Num(Num::Int(i)) => Val::Num(Num::Int(i.checked_abs()?)),
+            Val::Num(Num::Dec(d)) => Val::Num(Num::Dec(d.abs())),
+            Val::Id(_) => return None,
+        },
+        XExpr::Bin(op, a, b) => {
+            let (Val::Num(x), Val::Num(y)) = (eval_expr(a, env, interner)?, eval_expr(b, env, interner)?)
+            else {
+                return None;
+            };
+            Val::Num(op.apply(x, y)?)
+        }
+    })
+}
+
+/// Numbers compare numerically; other terms are equal when identical, and strings are
+/// ordered lexicographically; ordering other kinds of terms is false.
+pub(crate) fn compare(a: Val, op: CmpOp, b: Val, interner: &Interner) -> bool {
+    match (a, b) {
+        (Val::Num(x), Val::Num(y)) => op.holds(x.cmp_num(y)),
+        (Val::Id(x), Val::Id(y)) => match op {
+            CmpOp::Eq => x == y,
+            CmpOp::Ne => x != y,
+            _ => match (interner.term(x), interner.term(y)) {
+                (Term::Str(s), Term::Str(t)) => op.holds(s.cmp(t)),
+                _ => false,
+            },
+        },
+        _ => op == CmpOp::Ne,
+    }
+}
+
+pub(crate) fn val_id(v: Val, interner: &mut Interner) -> u32 {
+    match v {
+        Val::Num(n) => interner.intern(&n.to_term()),
+        Val::Id(i) => i,
+    }
+}
+
+pub(crate) fn val_lookup(v: Val, interner: &Interner) -> Option<u32> {
+    match v {
+        Val::Num(n) => interner.get(&n.to_term()),
+        Val::Id(i) => Some(i),
+    }
+}
+
+// ---------------------------------------------------------------------------------------
+// Plans
+
+/// A selection of a predicate projected to `(key, value)` rows.
+#[derive(Debug, Clone, PartialEq, Eq, Hash)]
+struct IndexSpec {
+    pred: usize,
+    select: Vec<(usize, u32)>,
+    eq: Vec<(usize, usize)>,
+    key: Vec<usize>,
+    val: Vec<usize>,
+}
+
+impl IndexSpec {
+    #[inline]
+    fn project(&self, row: &Row) -> Option<(Row, Row)> {
+        let r = row.as_slice();
+        if self.select.iter().any(|&(p, c)| r[p] != c) || self.eq.iter().any(|&(a, b)| r[a] != r[b]) {
+            return None;
+        }
+        Some((
+            Row::build(self.key.len(), |i| r[self.key[i]]),
+            Row::build(self.val.len(), |i| r[self.val[i]]),
+        ))
+    }
+    fn project_all<'a>(&self, rows: impl Iterator<Item = &'a Row>) -> Relation<(Row, Row)> {
+        Relation::from_vec(rows.filter_map(|r| self.project(r)).collect())
+    }
+}
+
+#[derive(Debug, Clone, Copy)]
+enum Slot {
+    Pos(usize),
+    Const(u32),
+}
+
+#[derive(Debug)]
+enum Filter {
+    Cmp(XExpr, CmpOp, XExpr),
+    Assign(XExpr),
+    /// Equality with an already bound variable (an assignment whose variable was bound
+    /// earlier by the join order).
+    AssignEq(usize, XExpr),
+    Neg { rel: usize, key: Vec<Slot> },
+}
+
+#[derive(Debug)]
+enum Out {
+    Next { var: usize, key: Vec<usize> },
+    Head { pred: usize, slots: Vec<Slot> },
+}
+
+#[derive(Debug)]
+struct Stage {
+    filters: Vec<Filter>,
+    out: Out,
+}
+
+#[derive(Debug, Clone, Copy)]
+enum Source {
+    Dyn(usize),
+    Static(usize),
+    Unit,
+}
+
+#[derive(Debug, Clone, Copy)]
+enum Left {
+    Source,
+    Inter(usize),
+}
+
+#[derive(Debug, Clone, Copy)]
+enum Right {
+    Dyn(usize),
+    Static(usize),
+}
+
+#[derive(Debug)]
+struct Join {
+    left: Left,
+    right: Right,
+    stage: Stage,
+}
+
+#[derive(Debug)]
+struct RulePlan {
+    source: Source,
+    /// Filters right after the first atom (when there are any, or no join at all).
+    pre: Option<Stage>,
+    joins: Vec<Join>,
+    /// Binding position of each rule variable.
+    pos_of: Vec<usize>,
+}
+
+/// Everything the plans of one stratum refer to.
+#[derive(Default)]
+struct Registry {
+    dyn_specs: Vec<IndexSpec>,
+    static_var_specs: Vec<IndexSpec>,
+    static_rel_specs: Vec<IndexSpec>,
+    neg_specs: Vec<(usize, Vec<usize>)>,
+    inter: usize,
+}
+
+fn intern_spec(list: &mut Vec<IndexSpec>, spec: IndexSpec) -> usize {
+    if let Some(i) = list.iter().position(|s| *s == spec) {
+        return i;
+    }
+    list.push(spec);
+    list.len() - 1
+}
+
+struct Planner<'a> {
+    rule: &'a XRule,
+    bound: Vec<bool>,
+    pos_of: Vec<usize>,
+    len: usize,
+    applied: Vec<bool>,
+}
+
+impl Planner<'_> {
+    fn bind(&mut self, v: usize) {
+        self.bound[v] = true;
+        self.pos_of[v] = self.len;
+        self.len += 1;
+    }
+
+    /// The filters that became applicable, in dependency order.
+    fn filters(&mut self, reg: &mut Registry) -> Vec<Filter> {
+        let mut out = Vec::new();
+        loop {
+            let mut progress = false;
+            for (i, lit) in self.rule.body.iter().enumerate() {
+                if self.applied[i] {
+                    continue;
+                }
+                let mut vs = Vec::new();
+                let ok = match lit {
+                    XLit::Pos(_) => false,
+                    XLit::Cmp { lhs, rhs, .. } => {
+                        lhs.vars(&mut vs);
+                        rhs.vars(&mut vs);
+                        vs.iter().all(|&v| self.bound[v])
+                    }
+                    XLit::Assign { expr, .. } => {
+                        expr.vars(&mut vs);
+                        vs.iter().all(|&v| self.bound[v])
+                    }
+                    XLit::Neg(a) => a.args.iter().all(|a| match a {
+                        XArg::Var(v) => self.rule.is_anon(*v) || self.bound[*v],
+                        XArg::Const(_) => true,
+                    }),
+                };
+                if !ok {
+                    continue;
+                }
+                self.applied[i] = true;
+                progress = true;
+                out.push(match lit {
+                    XLit::Cmp { lhs, op, rhs } => Filter::Cmp(lhs.clone(), *op, rhs.clone()),
+                    XLit::Assign { var, expr } => {
+                        if self.bound[*var] {
+                            Filter::AssignEq(*var, expr.clone())
+                        } else {
+                            self.bind(*var);
+                            Filter::Assign(expr.clone())
+                        }
+                    }
+                    XLit::Neg(a) => {
+                        let mut positions = Vec::new();
+                        let mut key = Vec::new();
+                        for (p, arg) in a.args.iter().enumerate() {
+                            match *arg {
+                                XArg::Var(v) if self.rule.is_anon(v) => {}
+                                XArg::Var(v) => {
+                                    positions.push(p);
+                                    key.push(Slot::Pos(self.pos_of[v]));
+                                }
+                                XArg::Const(c) => {
+                                    positions.push(p);
+                                    key.push(Slot::Const(c));
+                                }
+                            }
+                        }
+                        let spec = (a.pred, positions);
+                        let rel = match reg.neg_specs.iter().position(|s| *s == spec) {
+                            Some(i) => i,
+                            None => {
+                                reg.neg_specs.push(spec);
+                                reg.neg_specs.len() - 1
+                            }
+                        };
+                        Filter::Neg { rel, key }
+                    }
+                    XLit::Pos(_) => unreachable!(),
+                });
+            }
+            if !progress {
+                return out;
+            }
+        }
+    }
+
+    /// The join key of `atom` given the bound variables: `(position in atom, var)`.
+    fn key_of(&self, atom: &XAtom) -> Vec<(usize, usize)> {
+        atom.args
+            .iter()
+            .enumerate()
+            .filter_map(|(p, a)| match *a {
+                XArg::Var(v) if !self.rule.is_anon(v) && self.bound[v] => Some((p, v)),
+                _ => None,
+            })
+            .collect()
+    }
+
+    /// Selection, equalities and new variables (first occurrences) of `atom`.
+    fn shape(&self, atom: &XAtom) -> (Vec<(usize, u32)>, Vec<(usize, usize)>, Vec<(usize, usize)>) {
+        let mut select = Vec::new();
+        let mut eq = Vec::new();
+        let mut new: Vec<(usize, usize)> = Vec::new();
+        for (p, a) in atom.args.iter().enumerate() {
+            match *a {
+                XArg::Const(c) => select.push((p, c)),
+                XArg::Var(v) if self.rule.is_anon(v) || self.bound[v] => {}
+                XArg::Var(v) => match new.iter().find(|(_, w)| *w == v) {
+                    Some(&(first, _)) => eq.push((first, p)),
+                    None => new.push((p, v)),
+                },
+            }
+        }
+        (select, eq, new)
+    }
+
+    fn head_slots(&self) -> Vec<Slot> {
+        self.rule
+            .head
+            .args
+            .iter()
+            .map(|a| match *a {
+                XArg::Var(v) => Slot::Pos(self.pos_of[v]),
+                XArg::Const(c) => Slot::Const(c),
+            })
+            .collect()
+    }
+}
+
+fn plan_rule(rule: &XRule, in_stratum: &[bool], sizes: &[usize], reg: &mut Registry) -> RulePlan {
+    let n = rule.var_names.len();
+    let mut pl = Planner {
+        rule,
+        bound: vec![false; n],
+        pos_of: vec![usize::MAX; n],
+        len: 0,
+        applied: rule.body.iter().map(|l| matches!(l, XLit::Pos(_))).collect(),
+    };
+    let atoms: Vec<&XAtom> = rule
+        .body
+        .iter()
+        .filter_map(|l| match l {
+            XLit::Pos(a) => Some(a),
+            _ => None,
+        })
+        .collect();
+    let size = |a: &XAtom| if in_stratum[a.pred] { usize::MAX } else { sizes[a.pred] };
+    let head_pred = rule.head.pred;
+    if atoms.is_empty() {
+        let filters = pl.filters(reg);
+        return RulePlan {
+            source: Source::Unit,
+            pre: Some(Stage {
+                filters,
+                out: Out::Head {
+                    pred: head_pred,
+                    slots: pl.head_slots(),
+                },
+            }),
+            joins: Vec::new(),
+            pos_of: pl.pos_of,
+        };
+    }
+    // Join order.
+    let mut remaining: Vec<usize> = (0..atoms.len()).collect();
+    let consts = |a: &XAtom| a.args.iter().filter(|x| matches!(x, XArg::Const(_))).count();
+    let first = *remaining
+        .iter()
+        .max_by_key(|&&i| (consts(atoms[i]), std::cmp::Reverse(size(atoms[i])), std::cmp::Reverse(i)))
+        .unwrap();
+    remaining.retain(|&i| i != first);
+    let a1 = atoms[first];
+    let (select1, eq1, new1) = pl.shape(a1);
+    for &(_, v) in &new1 {
+        pl.bind(v);
+    }
+    let val1: Vec<usize> = new1.iter().map(|&(p, _)| p).collect();
+    let filters1 = pl.filters(reg);
+
+    // Picks the next atom given the current bindings.
+    let pick = |pl: &Planner, remaining: &[usize]| -> usize {
+        *remaining
+            .iter()
+            .max_by_key(|&&i| {
+                let bound = pl.key_of(atoms[i]).len() + consts(atoms[i]);
+                (bound > 0, bound, std::cmp::Reverse(size(atoms[i])), std::cmp::Reverse(i))
+            })
+            .unwrap()
+    };
+
+    let make_source = |spec: IndexSpec, reg: &mut Registry| {
+        if in_stratum[spec.pred] {
+            Source::Dyn(intern_spec(&mut reg.dyn_specs, spec))
+        } else {
+            Source::Static(intern_spec(&mut reg.static_var_specs, spec))
+        }
+    };
+
+    if remaining.is_empty() {
+        let spec = IndexSpec {
+            pred: a1.pred,
+            select: select1,
+            eq: eq1,
+            key: Vec::new(),
+            val: val1,
+        };
+        let source = make_source(spec, reg);
+        return RulePlan {
+            source,
+            pre: Some(Stage {
+                filters: filters1,
+                out: Out::Head {
+                    pred: head_pred,
+                    slots: pl.head_slots(),
+                },
+            }),
+            joins: Vec::new(),
+            pos_of: pl.pos_of,
+        };
+    }
+
+    let mut next = pick(&pl, &remaining);
+    let mut key = pl.key_of(atoms[next]);
+    let (source, pre, mut left) = if filters1.is_empty() {
+        // The first atom's index is keyed directly for the first join.
+        let key_pos: Vec<usize> = key
+            .iter()
+            .map(|&(_, v)| new1.iter().find(|(_, w)| *w == v).unwrap().0)
+            .collect();
+        let spec = IndexSpec {
+            pred: a1.pred,
+            select: select1,
+            eq: eq1,
+            key: key_pos,
+            val: val1,
+        };
+        (make_source(spec, reg), None, Left::Source)
+    } else {
+        let spec = IndexSpec {
+            pred: a1.pred,
+            select: select1,
+            eq: eq1,
+            key: Vec::new(),
+            val: val1,
+        };
+        let var = reg.inter;
+        reg.inter += 1;
+        let stage = Stage {
+            filters: filters1,
+            out: Out::Next {
+                var,
+                key: key.iter().map(|&(_, v)| pl.pos_of[v]).collect(),
+            },
+        };
+        (make_source(spec, reg), Some(stage), Left::Inter(var))
+    };
+    let mut joins = Vec::new();
+    loop {
+        remaining.retain(|&i| i != next);
+        let atom = atoms[next];
+        let (select, eq, new) = pl.shape(atom);
+        let spec = IndexSpec {
+            pred: atom.pred,
+            select,
+            eq,
+            key: key.iter().map(|&(p, _)| p).collect(),
+            val: new.iter().map(|&(p, _)| p).collect(),
+        };
+        let right = if in_stratum[atom.pred] {
+            Right::Dyn(intern_spec(&mut reg.dyn_specs, spec))
+        } else {
+            Right::Static(intern_spec(&mut reg.static_rel_specs, spec))
+        };
+        for &(_, v) in &new {
+            pl.bind(v);
+        }
+        let filters = pl.filters(reg);
+        if remaining.is_empty() {
+            joins.push(Join {
+                left,
+                right,
+                stage: Stage {
+                    filters,
+                    out: Out::Head {
+                        pred: head_pred,
+                        slots: pl.head_slots(),
+                    },
+                },
+            });
+            break;
+        }
+        next = pick(&pl, &remaining);
+        key = pl.key_of(atoms[next]);
+        let var = reg.inter;
+        reg.inter += 1;
+        joins.push(Join {
+            left,
+            right,
+            stage: Stage {
+                filters,
+                out: Out::Next {
+                    var,
+                    key: key.iter().map(|&(_, v)| pl.pos_of[v]).collect(),
+                },
+            },
+        });
+        left = Left::Inter(var);
+    }
+    debug_assert!(pl.applied.iter().all(|&a| a), "a filter was never applicable");
+    RulePlan {
+        source,
+        pre,
+        joins,
+        pos_of: pl.pos_of,
+    }
+}
+
+// ---------------------------------------------------------------------------------------
+// Joins
+
+/// Galloping search: skips the prefix of `slice` for which `cmp` holds (datafrog's).
+fn gallop<T>(mut slice: &[T], mut cmp: impl FnMut(&T) -> bool) -> &[T] {
+    if !slice.is_empty() && cmp(&slice[0]) {
+        let mut step = 1;
+        while step < slice.len() && cmp(&slice[step]) {
+            slice = &slice[step..];
+            step <<= 1;
+        }
+        step >>= 1;
+        while step > 0 {
+            if step < slice.len() && cmp(&slice[step]) {
+                slice = &slice[step..];
+            }
+            step >>= 1;
+        }
+        slice = &slice[1..];
+    }
+    slice
+}
+
+/// Merge join of two key-sorted batches; `f` returns false to stop.
+fn merge_join(
+    mut a: &[(Row, Row)],
+    mut b: &[(Row, Row)],
+    f: &mut impl FnMut(&Row, &Row, &Row) -> bool,
+) -> bool {
+    while !a.is_empty() && !b.is_empty() {
+        match a[0].0.cmp(&b[0].0) {
+            std::cmp::Ordering::Less => a = gallop(a, |x| x.0 < b[0].0),
+            std::cmp::Ordering::Greater => b = gallop(b, |x| x.0 < a[0].0),
+            std::cmp::Ordering::Equal => {
+                let ca = a.iter().take_while(|x| x.0 == a[0].0).count();
+                let cb = b.iter().take_while(|x| x.0 == b[0].0).count();
+                for x in &a[..ca] {
+                    for y in &b[..cb] {
+                        if !f(&x.0, &x.1, &y.1) {
+                            return false;
+                        }
+                    }
+                }
+                a = &a[ca..];
+                b = &b[cb..];
+            }
+        }
+    }
+    true
+}
+
+/// Semi-naive join of a variable with a variable or relation, over the same batches as
+/// datafrog's `Variable::from_join`, calling `f(key, left value, right value)`.
+fn join_flat<'me, R: JoinInput<'me, (Row, Row)>>(
+    left: &'me Variable<(Row, Row)>,
+    right: R,
+    f: &mut impl FnMut(&Row, &Row, &Row) -> bool,
+) -> bool {
+    let recent1 = left.recent.borrow();
+    let recent2 = right.recent();
+    for batch2 in right.stable().iter() {
+        if !merge_join(&recent1, batch2, f) {
+            return false;
+        }
+    }
+    for batch1 in left.stable.borrow().iter() {
+        if !merge_join(batch1, &recent2, f) {
+            return false;
+        }
+    }
+    merge_join(&recent1, &recent2, f)
+}
+
+// ---------------------------------------------------------------------------------------
+// Evaluation
+
+/// A complete relation: sorted rows with their heights and origins.
+pub(crate) struct Table {
+    pub arity: usize,
+    pub rows: Vec<Row>,
+    pub heights: Vec<u32>,
+    pub origins: Vec<u32>,
+}
+
+impl Table {
+    pub fn find(&self, row: &Row) -> Option<usize> {
+        self.rows.binary_search(row).ok()
+    }
+}
+
+/// Counters of one evaluation.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct EvalStats {
+    pub base_facts: usize,
+    pub derived_facts: usize,
+    /// Semi-naive rounds over all strata.
+    pub rounds: usize,
+    /// Strata that had rules.
+    pub strata: usize,
+    pub rules: usize,
+    pub elapsed: Duration,
+}
+
+/// The result of [`evaluate`]: base and derived facts, with what is needed to explain
+/// them.
+pub struct Model {
+    pub(crate) pred_ids: HashMap<Pred, usize>,
+    pub(crate) preds: Vec<Pred>,
+    pub(crate) tables: Vec<Table>,
+    pub(crate) interner: Interner,
+    pub(crate) origins: Vec<Origin>,
+    pub(crate) prefixes: Prefixes,
+    pub(crate) rules: Vec<XRule>,
+    pub(crate) rules_by_head: Vec<Vec<usize>>,
+    pub(crate) stats: EvalStats,
+    pub(crate) indexes: RwLock<HashMap<(usize, u64), Arc<HashMap<Row, Vec<u32>>>>>,
+}
+
+struct Ctx<'a> {
+    interner: &'a mut Interner,
+    negs: &'a [Vec<Row>],
+    bufs: &'a mut [Vec<(Row, Row)>],
+    sinks: &'a mut [Vec<Row>],
+    scratch: Vec<u32>,
+    emitted: usize,
+    calls: usize,
+    start: Instant,
+    limits: &'a Limits,
+    /// Set when a limit stopped the join: `Some(true)` for the timeout.
+    abort: Option<bool>,
+}
+
+impl Ctx<'_> {
+    /// Runs `stage` on the binding in `scratch`; false stops the join (limit reached).
+    fn run(&mut self, stage: &Stage, pos_of: &[usize]) -> bool {
+        self.calls += 1;
+        if self.calls & 0xfff == 0 && self.start.elapsed() > self.limits.timeout {
+            self.abort = Some(true);
+            return false;
+        }
+        for f in &stage.filters {
+            match f {
+                Filter::Cmp(l, op, r) => {
+                    let s = &self.scratch;
+                    let env = |v: usize| s[pos_of[v]];
+                    let (Some(a), Some(b)) = (eval_expr(l, &env, self.interner), eval_expr(r, &env, self.interner))
+                    else {
+                        return true;
+                    };
+                    if !compare(a, *op, b, self.interner) {
+                        return true;
+                    }
+                }
+                Filter::Assign(e) => {
+                    let s = &self.scratch;
+                    let env = |v: usize| s[pos_of[v]];
+                    let Some(v) = eval_expr(e, &env, self.interner) else {
+                        return true;
+                    };
+                    let id = val_id(v, self.interner);
+                    self.scratch.push(id);
+                }
+                Filter::AssignEq(var, e) => {
+                    let s = &self.scratch;
+                    let env = |v: usize| s[pos_of[v]];
+                    let Some(v) = eval_expr(e, &env, self.interner) else {
+                        return true;
+                    };
+                    if !compare(id_val(s[pos_of[*var]], self.interner), CmpOp::Eq, v, self.interner) {
+                        return true;
+                    }
+                }
+                Filter::Neg { rel, key } => {
+                    let s = &self.scratch;
+                    let row = Row::build(key.len(), |i| match key[i] {
+                        Slot::Pos(p) => s[p],
+                        Slot::Const(c) => c,
+                    });
+                    if self.negs[*rel].binary_search(&row).is_ok() {
+                        return true;
+                    }
+                }
+            }
+        }
+        let s = &self.scratch;
+        match &stage.out {
+            Out::Next { var, key } => {
+                self.bufs[*var].push((Row::build(key.len(), |i| s[key[i]]), Row::from_slice(s)));
+            }
+            Out::Head { pred, slots } => {
+                self.sinks[*pred].push(Row::build(slots.len(), |i| match slots[i] {
+                    Slot::Pos(p) => s[p],
+                    Slot::Const(c) => c,
+                }));
+            }
+        }
+        self.emitted += 1;
+        if self.emitted > self.limits.max_facts {
+            self.abort = Some(false);
+            return false;
+        }
+        true
+    }
+}
+
+fn compile_rule(r: &Rule, pred_id: &HashMap<Pred, usize>, interner: &mut Interner) -> XRule {
+    let atom = |a: &super::check::Atom, interner: &mut Interner| XAtom {
+        pred: pred_id[&a.pred],
+        args: a
+            .args
+            .iter()
+            .map(|x| match x {
+                Arg::Var(v) => XArg::Var(*v),
+                Arg::Const(c) => XArg::Const(interner.intern(c)),
+            })
+            .collect(),
+    };
+    fn expr(e: &Expr, interner: &mut Interner) -> XExpr {
+        match e {
+            Expr::Var(v) => XExpr::Var(*v),
+            Expr::Const(c) => XExpr::Const(interner.intern(c)),
+            Expr::Neg(e) => XExpr::Neg(Box::new(expr(e, interner))),
+            Expr::Abs(e) => XExpr::Abs(Box::new(expr(e, interner))),
+            Expr::Bin(op, a, b) => XExpr::Bin(*op, Box::new(expr(a, interner)), Box::new(expr(b, interner))),
+        }
+    }
+    XRule {
+        name: r.name.clone(),
+        file: r.file.clone(),
+        line: r.line,
+        head: atom(&r.head, interner),
+        body: r
+            .body
+            .iter()
+            .map(|l| match l {
+                Lit::Pos(a) => XLit::Pos(atom(a, interner)),
+                Lit::Neg(a) => XLit::Neg(atom(a, interner)),
+                Lit::Cmp { lhs, op, rhs } => XLit::Cmp {
+                    lhs: expr(lhs, interner),
+                    op: *op,
+                    rhs: expr(rhs, interner),
+                },
+                Lit::Assign { var, expr: e } => XLit::Assign {
+                    var: *var,
+                    expr: expr(e, interner),
+                },
+            })
+            .collect(),
+        var_names: r.var_names.clone(),
+    }
+}
+
+fn base_table(arity: usize, base: Option<&BaseRel>) -> Table {
+    let mut rows: Vec<(Row, u32)> = base
+        .map(|b| b.rows.iter().map(|(r, o)| (r.clone(), *o)).collect())
+        .unwrap_or_default();
+    rows.sort_unstable_by(|a, b| a.0.cmp(&b.0));
+    Table {
+        arity,
+        heights: vec![0; rows.len()],
+        origins: rows.iter().map(|r| r.1).collect(),
+        rows: rows.into_iter().map(|r| r.0).collect(),
+    }
+}
+
+/// Evaluates `program` over the base facts of `db` to its least (stratified) model.
+pub fn evaluate(program: &Program, mut db: Database, limits: &Limits) -> Result<Model, EvalError> {
+    let start = Instant::now();
+    let checked = &program.checked;
+    if let Some(e) = db.mismatch.take() {
+        return Err(e);
+    }
+    // Facts of the rule files are base facts.
+    for f in &checked.facts {
+        let o = db.add_origin(Origin {
+            file: f.file.clone(),
+            line: Some(f.line),
+        });
+        db.add(&f.pred, &f.args, o);
+    }
+    if let Some(e) = db.mismatch.take() {
+        return Err(e);
+    }
+    let prefixes = program.prefixes.clone();
+    // Predicates.
+    let mut preds: Vec<Pred> = checked.arities.keys().cloned().collect();
+    for p in db.preds.keys() {
+        if !checked.arities.contains_key(p) {
+            preds.push(p.clone());
+        }
+    }
+    preds.sort();
+    let pred_ids: HashMap<Pred, usize> = preds.iter().cloned().enumerate().map(|(i, p)| (p, i)).collect();
+    let arity: Vec<usize> = preds
+        .iter()
+        .map(|p| checked.arities.get(p).copied().unwrap_or_else(|| db.preds[p].arity))
+        .collect();
+    for (p, rel) in &db.preds {
+        if let Some(&a) = checked.arities.get(p)
+            && a != rel.arity
+        {
+            return Err(EvalError::ArityMismatch {
+                pred: p.display(&prefixes).to_string(),
+                arity: rel.arity,
+                expected: a,
+            });
+        }
+    }
+    let mut interner = std::mem::take(&mut db.interner);
+    let rules: Vec<XRule> = checked
+        .rules
+        .iter()
+        .map(|r| compile_rule(r, &pred_ids, &mut interner))
+        .collect();
+    let mut rules_by_head = vec![Vec::new(); preds.len()];
+    for (i, r) in rules.iter().enumerate() {
+        rules_by_head[r.head.pred].push(i);
+    }
+    let stratum_of: Vec<Option<usize>> = preds.iter().map(|p| checked.strata.get(p).copied()).collect();
+
+    // Tables of predicates without rules are complete from the start.
+    let mut tables: Vec<Option<Table>> = (0..preds.len())
+        .map(|i| {
+            stratum_of[i]
+                .is_none()
+                .then(|| base_table(arity[i], db.preds.get(&preds[i])))
+        })
+        .collect();
+    let base_facts = db.len();
+    let mut total = base_facts;
+    let mut round: u32 = 0;
+    let mut strata_run = 0;
+    let name = |p: usize| preds[p].display(&prefixes).to_string();
+
+    for s in 0..checked.n_strata {
+        let stratum_rules: Vec<usize> = (0..rules.len()).filter(|&i| checked.rules[i].stratum == s).collect();
+        if stratum_rules.is_empty() {
+            continue;
+        }
+        strata_run += 1;
+        let in_stratum: Vec<bool> = stratum_of.iter().map(|&x| x == Some(s)).collect();
+        let sizes: Vec<usize> = tables.iter().map(|t| t.as_ref().map_or(0, |t| t.rows.len())).collect();
+        let mut reg = Registry::default();
+        let plans: Vec<RulePlan> = stratum_rules
+            .iter()
+            .map(|&i| plan_rule(&rules[i], &in_stratum, &sizes, &mut reg))
+            .collect();
+
+        let mut it = Iteration::new();
+        let stratum_preds: Vec<usize> = (0..preds.len()).filter(|&p| in_stratum[p]).collect();
+        let mut main: HashMap<usize, Variable<Row>> = HashMap::new();
+        for &p in &stratum_preds {
+            let v = it.variable::<Row>(&name(p));
+            if let Some(b) = db.preds.get(&preds[p]) {
+                v.insert(Relation::from_vec(b.rows.keys().cloned().collect()));
+            }
+            main.insert(p, v);
+        }
+        let dyn_vars: Vec<Variable<(Row, Row)>> = reg.dyn_specs.iter().map(|_| it.variable("index")).collect();
+        let mut dyn_by_pred: HashMap<usize, Vec<usize>> = HashMap::new();
+        for (i, spec) in reg.dyn_specs.iter().enumerate() {
+            dyn_by_pred.entry(spec.pred).or_default().push(i);
+        }
+        let table = |p: usize| tables[p].as_ref().expect("lower strata are complete");
+        let static_vars: Vec<Variable<(Row, Row)>> = reg
+            .static_var_specs
+            .iter()
+            .map(|spec| {
+                let v = it.variable("static");
+                v.insert(spec.project_all(table(spec.pred).rows.iter()));
+                v
+            })
+            .collect();
+        let static_rels: Vec<Relation<(Row, Row)>> = reg
+            .static_rel_specs
+            .iter()
+            .map(|spec| spec.project_all(table(spec.pred).rows.iter()))
+            .collect();
+        let negs: Vec<Vec<Row>> = reg
+            .neg_specs
+            .iter()
+            .map(|(p, pos)| {
+                let mut v: Vec<Row> = table(*p)
+                    .rows
+                    .iter()
+                    .map(|r| Row::build(pos.len(), |i| r.get(pos[i])))
+                    .collect();
+                v.sort_unstable();
+                v.dedup();
+                v
+            })
+            .collect();
+        let inter_vars: Vec<Variable<(Row, Row)>> = (0..reg.inter).map(|_| it.variable("binding")).collect();
+        let unit = it.variable::<(Row, Row)>("unit");
+        unit.insert(Relation::from_vec(vec![(Row::EMPTY, Row::EMPTY)]));
+
+        let mut bufs: Vec<Vec<(Row, Row)>> = vec![Vec::new(); reg.inter];
+        let mut sinks: Vec<Vec<Row>> = vec![Vec::new(); preds.len()];
+        let mut log: HashMap<usize, Vec<(u32, Vec<Row>)>> = HashMap::new();
+        let first_round = round + 1;
+        let stratum_base: usize = stratum_preds
+            .iter()
+            .filter_map(|p| db.preds.get(&preds[*p]))
+            .map(|b| b.rows.len())
+            .sum();
+
+        while it.changed() {
+            round += 1;
+            // New facts: log them and feed the indexes.
+            let mut growing = (0usize, usize::MAX);
+            for &p in &stratum_preds {
+                let recent = main[&p].recent.borrow();
+                if recent.is_empty() {
+                    continue;
+                }
+                total += recent.len();
+                if recent.len() >= growing.0 {
+                    growing = (recent.len(), p);
+                }
+                for &ix in dyn_by_pred.get(&p).into_iter().flatten() {
+                    *dyn_vars[ix].recent.borrow_mut() = reg.dyn_specs[ix].project_all(recent.iter());
+                }
+                log.entry(p).or_default().push((round, recent.elements.clone()));
+            }
+            // Base facts were counted already.
+            if round == first_round {
+                total -= stratum_base;
+            }
+            if total > limits.max_facts {
+                return Err(EvalError::TooManyFacts {
+                    pred: name(growing.1),
+                    count: total,
+                    limit: limits.max_facts,
+                });
+            }
+            if start.elapsed() > limits.timeout {
+                return Err(EvalError::Timeout {
+                    pred: if growing.1 == usize::MAX {
+                        "?".into()
+                    } else {
+                        name(growing.1)
+                    },
+                    count: total,
+                    elapsed: start.elapsed(),
+                    limit: limits.timeout,
+                });
+            }
+            // Rules.
+            let mut ctx = Ctx {
+                interner: &mut interner,
+                negs: &negs,
+                bufs: &mut bufs,
+                sinks: &mut sinks,
+                scratch: Vec::new(),
+                emitted: 0,
+                calls: 0,
+                start,
+                limits,
+                abort: None,
+            };
+            for (plan, &ri) in plans.iter().zip(&stratum_rules) {
+                let source = match plan.source {
+                    Source::Dyn(i) => &dyn_vars[i],
+                    Source::Static(i) => &static_vars[i],
+                    Source::Unit => &unit,
+                };
+                let mut ok = true;
+                if let Some(stage) = &plan.pre {
+                    for (_, b) in source.recent.borrow().iter() {
+                        ctx.scratch.clear();
+                        ctx.scratch.extend_from_slice(b.as_slice());
+                        if !ctx.run(stage, &plan.pos_of) {
+                            ok = false;
+                            break;
+                        }
+                    }
+                }
+                for j in &plan.joins {
+                    if !ok {
+                        break;
+                    }
+                    let left = match j.left {
+                        Left::Source => source,
+                        Left::Inter(v) => &inter_vars[v],
+                    };
+                    let mut f = |_: &Row, b: &Row, v: &Row| {
+                        ctx.scratch.clear();
+                        ctx.scratch.extend_from_slice(b.as_slice());
+                        ctx.scratch.extend_from_slice(v.as_slice());
+                        ctx.run(&j.stage, &plan.pos_of)
+                    };
+                    ok = match j.right {
+                        Right::Dyn(i) => join_flat(left, &dyn_vars[i], &mut f),
+                        Right::Static(i) => join_flat(left, &static_rels[i], &mut f),
+                    };
+                }
+                if let Some(timeout) = ctx.abort {
+                    let head = rules[ri].head.pred;
+                    return Err(if timeout {
+                        EvalError::Timeout {
+                            pred: name(head),
+                            count: total,
+                            elapsed: start.elapsed(),
+                            limit: limits.timeout,
+                        }
+                    } else {
+                        EvalError::TooManyFacts {
+                            pred: name(head),
+                            count: total + ctx.emitted,
+                            limit: limits.max_facts,
+                        }
+                    });
+                }
+            }
+            for (i, buf) in bufs.iter_mut().enumerate() {
+                if !buf.is_empty() {
+                    inter_vars[i].insert(Relation::from_vec(std::mem::take(buf)));
+                }
+            }
+            for &p in &stratum_preds {
+                if !sinks[p].is_empty() {
+                    main[&p].insert(Relation::from_vec(std::mem::take(&mut sinks[p])));
+                }
+            }
+        }
+        // Complete tables of this stratum.
+        for &p in &stratum_preds {
+            let base = db.preds.get(&preds[p]);
+            let mut entries: Vec<(Row, u32)> = Vec::new();
+            if let Some(b) = base {
+                entries.extend(b.rows.keys().map(|r| (r.clone(), 0)));
+            }
+            for (r, rows) in log.remove(&p).unwrap_or_default() {
+                entries.extend(rows.into_iter().map(|row| (row, r)));
+            }
+            entries.sort_by(|a, b| a.0.cmp(&b.0).then(a.1.cmp(&b.1)));
+            entries.dedup_by(|a, b| a.0 == b.0);
+            let origins = entries
+                .iter()
+                .map(|(r, _)| base.and_then(|b| b.rows.get(r).copied()).unwrap_or(NO_ORIGIN))
+                .collect();
+            tables[p] = Some(Table {
+                arity: arity[p],
+                heights: entries.iter().map(|e| e.1).collect(),
+                rows: entries.into_iter().map(|e| e.0).collect(),
+                origins,
+            });
+        }
+    }
+    let tables: Vec<Table> = tables
+        .into_iter()
+        .enumerate()
+        .map(|(i, t)| t.unwrap_or_else(|| base_table(arity[i], db.preds.get(&preds[i]))))
+        .collect();
+    let all: usize = tables.iter().map(|t| t.rows.len()).sum();
+    let stats = EvalStats {
+        base_facts,
+        derived_facts: all - base_facts,
+        rounds: round as usize,
+        strata: strata_run,
+        rules: rules.len(),
+        elapsed: start.elapsed(),
+    };
+    Ok(Model {
+        pred_ids,
+        preds,
+        tables,
+        interner,
+        origins: db.origins,
+        prefixes,
+        rules,
+        rules_by_head,
+        stats,
+        indexes: RwLock::new(HashMap::new()),
+    })
+}
+
+// ---------------------------------------------------------------------------------------
+// Model queries
+
+/// Candidate rows of a lookup.
+pub(crate) enum Cands {
+    Range(std::ops::Range<usize>),
+    List(Arc<HashMap<Row, Vec<u32>>>, Row),
+}
+
+impl Cands {
+    pub fn len(&self) -> usize {
+        match self {
+            Cands::Range(r) => r.len(),
+            Cands::List(m, k) => m.get(k).map_or(0, |v| v.len()),
+        }
+    }
+    pub fn for_each(&self, mut f: impl FnMut(usize) -> bool) {
+        match self {
+            Cands::Range(r) => {
+                for i in r.clone() {
+                    if !f(i) {
+                        return;
+                    }
+                }
+            }
+            Cands::List(m, k) => {
+                for &i in m.get(k).map(|v| v.as_slice()).unwrap_or(&[]) {
+                    if !f(i as usize) {
+                        return;
+                    }
+                }
+            }
+        }
+    }
+}
+
+impl Model {
+    pub(crate) fn pred_id(&self, pred: &Pred) -> Option<usize> {
+        self.pred_ids.get(pred).copied()
+    }
+
+    pub(crate) fn row_of(&self, args: &[Term]) -> Option<Row> {
+        let ids: Option<Vec<u32>> = args.iter().map(|t| self.interner.get(t)).collect();
+        ids.map(|ids| Row::from_slice(&ids))
+    }
+
+    pub(crate) fn terms(&self, row: &Row) -> Vec<Term> {
+        row.as_slice().iter().map(|&i| self.interner.term(i).clone()).collect()
+    }
+
+    /// Rows of `pred` whose positions in `mask` equal `key` (in position order).
+    pub(crate) fn candidates(&self, pred: usize, mask: u64, key: &[u32]) -> Cands {
+        let t = &self.tables[pred];
+        if mask == 0 || t.arity >= 64 {
+            return Cands::Range(0..t.rows.len());
+        }
+        let k = key.len();
+        if mask == (1u64 << k) - 1 {
+            let lo = t.rows.partition_point(|r| &r.as_slice()[..k] < key);
+            let hi = lo + t.rows[lo..].partition_point(|r| &r.as_slice()[..k] == key);
+            return Cands::Range(lo..hi);
+        }
+        let existing = self.indexes.read().unwrap().get(&(pred, mask)).cloned();
+        let index = match existing {
+            Some(i) => i,
+            None => {
+                let positions: Vec<usize> = (0..t.arity).filter(|p| mask & (1 << p) != 0).collect();
+                let mut m: HashMap<Row, Vec<u32>> = HashMap::new();
+                for (i, r) in t.rows.iter().enumerate() {
+                    m.entry(Row::build(positions.len(), |j| r.get(positions[j])))
+                        .or_default()
+                        .push(i as u32);
+                }
+                let m = Arc::new(m);
+                self.indexes.write().unwrap().insert((pred, mask), m.clone());
+                m
+            }
+        };
+        Cands::List(index, Row::from_slice(key))
+    }
+
+    /// All facts of `pred` (base and derived), in a stable order.
+    pub fn facts(&self, pred: &Pred) -> Vec<Vec<Term>> {
+        match self.pred_id(pred) {
+            Some(p) => self.tables[p].rows.iter().map(|r| self.terms(r)).collect(),
+            None => Vec::new(),
+        }
+    }
+
+    pub fn count(&self, pred: &Pred) -> usize {
+        self.pred_id(pred).map_or(0, |p| self.tables[p].rows.len())
+    }
+
+    pub fn contains(&self, pred: &Pred, args: &[Term]) -> bool {
+        self.height(pred, args).is_some()
+    }
+
+    /// The round in which the fact was first derived (0 for base facts), or `None` if it
+    /// is not in the model. Premises of a proof have strictly smaller heights.
+    pub fn height(&self, pred: &Pred, args: &[Term]) -> Option<usize> {
+        let p = self.pred_id(pred)?;
+        let row = self.row_of(args)?;
+        let t = &self.tables[p];
+        if row.len() != t.arity {
+            return None;
+        }
+        t.find(&row).map(|i| t.heights[i] as usize)
+    }
+
+    /// The origin of a base fact.
+    pub fn origin(&self, pred: &Pred, args: &[Term]) -> Option<&Origin> {
+        let p = self.pred_id(pred)?;
+        let t = &self.tables[p];
+        let i = t.find(&self.row_of(args)?)?;
+        self.origins.get(t.origins[i] as usize)
+    }
+
+    /// Derived facts of IRI predicates that were not base facts, as triples.
+    pub fn derived_triples(&self) -> impl Iterator<Item = (Term, Arc<str>, Term)> + '_ {
+        self.preds.iter().enumerate().flat_map(move |(p, pred)| {
+            let iri = match pred {
+                Pred::Iri(i) if self.tables[p].arity == 2 => Some(i.clone()),
+                _ => None,
+            };
+            let t = &self.tables[p];
+            iri.into_iter().flat_map(move |iri| {
+                t.rows
+                    .iter()
+                    .zip(&t.origins)
+                    .filter(|(_, o)| **o == NO_ORIGIN)
+                    .map(move |(r, _)| {
+                        (
+                            self.interner.term(r.get(0)).clone(),
+                            iri.clone(),
+                            self.interner.term(r.get(1)).clone(),
+                        )
+                    })
+            })
+        })
+    }
+
+    /// Predicates of the model (those of the rules and of the data).
+    pub fn predicates(&self) -> impl Iterator<Item = &Pred> {
+        self.preds.iter()
+    }
+
+    pub fn stats(&self) -> EvalStats {
+        self.stats.clone()
+    }
+
+    /// The prefixes used to print facts (the program's).
+    pub fn prefixes(&self) -> &Prefixes {
+        &self.prefixes
+    }
+
+    /// Lets the caller add prefixes (e.g. the mission's `m:`) for printing proofs.
+    pub fn prefixes_mut(&mut self) -> &mut Prefixes {
+        &mut self.prefixes
+    }
+}
