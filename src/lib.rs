@@ -5,10 +5,14 @@
 //! The pipeline stages are modules that take and return typed values; see
 //! ARCHITECTURE.md for the map and the invariants.
 
+pub mod bt;
 pub mod cli;
 pub mod demo;
 pub mod diag;
+pub mod htn;
 pub mod kb;
+pub mod logic;
 pub mod mission;
 pub mod rules;
 pub mod vocab;
+pub mod mission_planner;

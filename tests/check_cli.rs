@@ -49,7 +49,8 @@ fn shipped_kb_and_examples_check_clean() {
 
 #[test]
 fn paper_example_query_returns_four_parts_with_types() {
-    let q = "SELECT ?id ?type WHERE { ?p asm:partId ?id ; a ?type . ?type rdfs:subClassOf+ asm:Part } ORDER BY ?id";
+    // Direct types only: with the RDFS rules a part is also an asm:Tile, asm:Part, ...
+    let q = "SELECT ?id ?type WHERE { ?p asm:partId ?id ; a ?type . ?type rdfs:subClassOf+ asm:Part FILTER(STRSTARTS(STR(?type), STR(kb:))) } ORDER BY ?id";
     let o = asmkb(&[
         "query",
         "--mission",

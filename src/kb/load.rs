@@ -1,10 +1,11 @@
 //! Reading RDF files into quads, with every syntax error located and every file its
 //! own named graph (so a fact's graph says which file it came from).
 
+use std::collections::HashSet;
 use std::path::{Path, PathBuf};
 
 use oxigraph::io::{RdfFormat, RdfParser};
-use oxigraph::model::{GraphName, NamedNode, Quad};
+use oxigraph::model::{GraphName, NamedNode, NamedOrBlankNode, Quad, Term};
 
 use crate::diag::{Diagnostic, Location};
 
@@ -16,7 +17,7 @@ pub enum Role {
     User,
 }
 
-/// One RDF file, parsed.
+/// What we keep of one parsed RDF file (its quads go straight to the store).
 #[derive(Debug, Clone)]
 pub struct ParsedFile {
     /// The path as the user gave it (or relative to the home), for messages.
@@ -24,10 +25,14 @@ pub struct ParsedFile {
     pub path: PathBuf,
     pub graph: NamedNode,
     pub role: Role,
-    pub quads: Vec<Quad>,
+    pub triples: usize,
     /// Prefixes the file declares (for locating a term in its text).
     pub prefixes: Vec<(String, String)>,
     pub text: String,
+    /// Watched IRIs (`asm:`, `kb:`) this file uses as predicate, object or datatype.
+    pub used: HashSet<String>,
+    /// Watched IRIs this file declares (uses as a subject).
+    pub declared: HashSet<String>,
 }
 
 /// Files of one folder (or the file itself) with an RDF extension, sorted by name.
@@ -98,30 +103,55 @@ pub fn file_graph(path: &Path) -> NamedNode {
     NamedNode::new(iri).unwrap_or_else(|_| NamedNode::new_unchecked("file:///unnamed"))
 }
 
-/// Parses one RDF file. All syntax errors the parser reports are returned (the Turtle
-/// parser resynchronises after an error, so several can be found in one file).
+/// Parses one RDF file, handing each quad to `sink`. All syntax errors the parser
+/// reports are returned (the Turtle parser resynchronises after an error, so several
+/// can be found in one file). `watched` says which IRIs the term check follows.
 pub fn parse_file(
     path: &Path,
     display: &str,
     role: Role,
     max_bytes: u64,
+    watched: &dyn Fn(&str) -> bool,
+    sink: &mut dyn FnMut(Quad),
 ) -> Result<ParsedFile, Vec<Diagnostic>> {
     let bytes = read_bounded(path, display, max_bytes).map_err(|d| vec![d])?;
     let format = rdf_format(path).unwrap_or(RdfFormat::Turtle);
     let graph = file_graph(path);
     let base = graph.as_str().to_string();
-    let parser =
-        RdfParser::from_format(format).with_default_graph(GraphName::NamedNode(graph.clone()));
+    let parser = RdfParser::from_format(format)
+        .rename_blank_nodes()
+        .with_default_graph(GraphName::NamedNode(graph.clone()));
     let parser = match parser.clone().with_base_iri(base) {
         Ok(p) => p,
         Err(_) => parser,
     };
     let mut errors = Vec::new();
-    let mut quads = Vec::new();
+    let mut used = HashSet::new();
+    let mut declared = HashSet::new();
+    let mut triples = 0usize;
     let mut it = parser.for_slice(&bytes);
     for q in it.by_ref() {
         match q {
-            Ok(q) => quads.push(q),
+            Ok(q) => {
+                if let NamedOrBlankNode::NamedNode(s) = &q.subject
+                    && watched(s.as_str())
+                    && !declared.contains(s.as_str())
+                {
+                    declared.insert(s.as_str().to_string());
+                }
+                let object = match &q.object {
+                    Term::NamedNode(o) => Some(o.as_str()),
+                    Term::Literal(l) => Some(l.datatype().as_str()),
+                    _ => None,
+                };
+                for iri in [Some(q.predicate.as_str()), object].into_iter().flatten() {
+                    if watched(iri) && !used.contains(iri) {
+                        used.insert(iri.to_string());
+                    }
+                }
+                triples += 1;
+                sink(q);
+            }
             Err(e) => {
                 let loc = match e.location() {
                     Some(r) => Location::new(
@@ -158,9 +188,11 @@ pub fn parse_file(
         path: path.to_path_buf(),
         graph,
         role,
-        quads,
+        triples,
         prefixes,
         text,
+        used,
+        declared,
     })
 }
 

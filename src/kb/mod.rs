@@ -8,11 +8,12 @@
 pub mod load;
 mod mission;
 pub mod query;
+pub mod reason;
 
 use std::collections::{HashMap, HashSet};
 use std::path::{Path, PathBuf};
 
-use oxigraph::model::{GraphNameRef, NamedNode, NamedOrBlankNode, Quad, Term, Triple};
+use oxigraph::model::{GraphNameRef, NamedNode, Quad, Term, Triple};
 use oxigraph::store::Store;
 use thiserror::Error;
 
@@ -99,6 +100,9 @@ pub struct Summary {
     pub features: usize,
     pub skills: usize,
     pub repairs: usize,
+    /// Rules evaluated and facts they derived (filled in by the caller that ran them).
+    pub rules: usize,
+    pub derived: usize,
     pub mission: Option<MissionSummary>,
 }
 
@@ -127,6 +131,8 @@ pub struct KnowledgeBase {
     mission: Option<MissionInfo>,
     /// Source locations of the triples we generated ourselves (missions).
     provenance: HashMap<Triple, Location>,
+    /// Prefixes the loaded files declare (first declaration of a name wins).
+    prefixes: Vec<(String, String)>,
 }
 
 impl std::fmt::Debug for KnowledgeBase {
@@ -176,40 +182,88 @@ impl KnowledgeBase {
                 Err(d) => errors.push(d),
             }
         }
+        // Parse on this thread while a second one inserts into the store: the
+        // in-memory store's inserts cost as much as parsing, so the two overlap.
+        let store = Store::new().map_err(|e| vec![Diagnostic::error("kb", e.to_string())])?;
+        let (tx, rx) = std::sync::mpsc::sync_channel::<Vec<Quad>>(16);
+        let inserter = {
+            let store = store.clone();
+            std::thread::spawn(move || -> Result<(), KbError> {
+                let mut loader = store.bulk_loader();
+                for batch in rx {
+                    loader.load_quads(batch).map_err(store_err)?;
+                }
+                loader.commit().map_err(store_err)
+            })
+        };
+        const BATCH: usize = 16 * 1024;
+        let mut batch = Vec::with_capacity(BATCH);
         let mut parsed = Vec::new();
+        let watched = |iri: &str| iri.starts_with(vocab::ASM) || iri.starts_with(vocab::KB);
         for (path, display, role) in &inputs {
-            match load::parse_file(path, display, *role, sources.max_file_size) {
+            let mut sink = |q: Quad| {
+                batch.push(q);
+                if batch.len() >= BATCH {
+                    let full = std::mem::replace(&mut batch, Vec::with_capacity(BATCH));
+                    // A send fails only if the inserter stopped; its error is reported below.
+                    let _ = tx.send(full);
+                }
+            };
+            match load::parse_file(
+                path,
+                display,
+                *role,
+                sources.max_file_size,
+                &watched,
+                &mut sink,
+            ) {
                 Ok(p) => parsed.push(p),
                 Err(ds) => errors.extend(ds),
             }
         }
+        if !batch.is_empty() {
+            let _ = tx.send(batch);
+        }
+        drop(tx);
+        let inserted = inserter
+            .join()
+            .unwrap_or_else(|_| Err(KbError::Store("the inserting thread panicked".into())));
         let warnings = Vec::new();
         errors.extend(check_terms(&parsed));
         if !errors.is_empty() {
             return Err(errors);
         }
-        let store = Store::new().map_err(|e| vec![Diagnostic::error("kb", e.to_string())])?;
+        inserted.map_err(|e| vec![Diagnostic::from(&e)])?;
         let mut infos = Vec::new();
-        let mut all = Vec::with_capacity(parsed.iter().map(|p| p.quads.len()).sum());
+        let mut prefixes: Vec<(String, String)> = Vec::new();
         for p in parsed {
+            for (name, ns) in &p.prefixes {
+                if !prefixes.iter().any(|(n, _)| n == name) {
+                    prefixes.push((name.clone(), ns.clone()));
+                }
+            }
             infos.push(SourceInfo {
                 display: p.display,
                 graph: p.graph.as_str().to_string(),
                 role: p.role,
-                triples: p.quads.len(),
+                triples: p.triples,
             });
-            all.extend(p.quads);
         }
-        bulk_insert(&store, all).map_err(|e| vec![Diagnostic::from(&e)])?;
         Ok((
             KnowledgeBase {
                 store,
                 sources: infos,
                 mission: None,
                 provenance: HashMap::new(),
+                prefixes,
             },
             warnings,
         ))
+    }
+
+    /// The prefixes declared by the loaded files, for printing.
+    pub fn prefixes(&self) -> &[(String, String)] {
+        &self.prefixes
     }
 
     pub fn sources(&self) -> &[SourceInfo] {
@@ -391,6 +445,8 @@ impl KnowledgeBase {
             features,
             skills,
             repairs,
+            rules: 0,
+            derived: 0,
             mission: self.mission.as_ref().map(|m| MissionSummary {
                 name: m.name.clone(),
                 parts: m.parts.len(),
@@ -398,23 +454,6 @@ impl KnowledgeBase {
                 blocked_by: m.blocked_by,
                 stability_groups: m.stability_groups,
             }),
-        })
-    }
-
-    /// Every triple of every graph, with the display name of the source it came from.
-    /// (The rule engine's input; the graph is dropped, the source kept for proofs.)
-    pub fn triples(&self) -> impl Iterator<Item = (Triple, Option<&str>)> + '_ {
-        let by_graph: HashMap<&str, &str> = self
-            .sources
-            .iter()
-            .map(|s| (s.graph.as_str(), s.display.as_str()))
-            .collect();
-        self.store.iter().flatten().map(move |q| {
-            let src = match &q.graph_name {
-                oxigraph::model::GraphName::NamedNode(g) => by_graph.get(g.as_str()).copied(),
-                _ => None,
-            };
-            (Triple::new(q.subject, q.predicate, q.object), src)
         })
     }
 
@@ -463,60 +502,41 @@ fn display_path(f: &Path, home: &Path) -> String {
 /// Every `asm:` or `kb:` IRI used in any file must be declared (be the subject of a
 /// triple) in some file: this catches typos such as `asm:ThroughHoel`.
 fn check_terms(files: &[load::ParsedFile]) -> Vec<Diagnostic> {
-    let mut declared: HashSet<&str> = HashSet::new();
-    for f in files {
-        for q in &f.quads {
-            if let NamedOrBlankNode::NamedNode(s) = &q.subject {
-                declared.insert(s.as_str());
-            }
-        }
-    }
-    let watched = |iri: &str| iri.starts_with(vocab::ASM) || iri.starts_with(vocab::KB);
+    let declared: HashSet<&str> = files
+        .iter()
+        .flat_map(|f| f.declared.iter().map(String::as_str))
+        .collect();
     let mut out = Vec::new();
-    let mut reported: HashSet<(String, String)> = HashSet::new();
     let mut known: Option<Vec<String>> = None;
     for f in files {
-        for q in &f.quads {
-            let mut used: Vec<&str> = vec![q.predicate.as_str()];
-            if let Term::NamedNode(o) = &q.object {
-                used.push(o.as_str());
-            }
-            if let Term::Literal(l) = &q.object {
-                used.push(l.datatype().as_str());
-            }
-            for iri in used {
-                if !watched(iri) || declared.contains(iri) {
-                    continue;
-                }
-                if !reported.insert((f.display.clone(), iri.to_string())) {
-                    continue;
-                }
-                let known = known.get_or_insert_with(|| {
-                    let mut v: Vec<String> = declared
-                        .iter()
-                        .filter(|d| watched(d))
-                        .map(|d| vocab::compact(d, None))
-                        .collect();
-                    v.sort();
-                    v
-                });
-                let short = vocab::compact(iri, None);
-                let loc = match load::locate_term(&f.text, &f.prefixes, iri) {
-                    Some((l, c)) => Location::new(&f.display, l, c),
-                    None => Location::file_only(&f.display),
-                };
-                out.push(
-                    Diagnostic::error(
-                        "unknown-term",
-                        format!("`{short}` is not declared in the ontology or the KB"),
-                    )
-                    .at(loc)
-                    .hint(match closest(&short, known).first() {
-                        Some(k) => format!("did you mean `{k}`? Otherwise declare the term in ontology/ with rdfs:label and rdfs:comment"),
-                        None => "fix the spelling, or declare the term in ontology/ with rdfs:label and rdfs:comment".into(),
-                    }),
-                );
-            }
+        let mut missing: Vec<&String> = f
+            .used
+            .iter()
+            .filter(|iri| !declared.contains(iri.as_str()))
+            .collect();
+        missing.sort();
+        for iri in missing {
+            let known = known.get_or_insert_with(|| {
+                let mut v: Vec<String> = declared.iter().map(|d| vocab::compact(d, None)).collect();
+                v.sort();
+                v
+            });
+            let short = vocab::compact(iri, None);
+            let loc = match load::locate_term(&f.text, &f.prefixes, iri) {
+                Some((l, c)) => Location::new(&f.display, l, c),
+                None => Location::file_only(&f.display),
+            };
+            out.push(
+                Diagnostic::error(
+                    "unknown-term",
+                    format!("`{short}` is not declared in the ontology or the KB"),
+                )
+                .at(loc)
+                .hint(match closest(&short, known).first() {
+                    Some(k) => format!("did you mean `{k}`? Otherwise declare the term in ontology/ with rdfs:label and rdfs:comment"),
+                    None => "fix the spelling, or declare the term in ontology/ with rdfs:label and rdfs:comment".into(),
+                }),
+            );
         }
     }
     out

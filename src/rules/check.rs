@@ -37,20 +37,6 @@ pub(crate) enum Expr {
     Bin(BinOp, Box<Expr>, Box<Expr>),
 }
 
-impl Expr {
-    fn vars(&self, out: &mut Vec<usize>) {
-        match self {
-            Expr::Var(v) => out.push(*v),
-            Expr::Const(_) => {}
-            Expr::Neg(e) | Expr::Abs(e) => e.vars(out),
-            Expr::Bin(_, a, b) => {
-                a.vars(out);
-                b.vars(out);
-            }
-        }
-    }
-}
-
 #[derive(Debug, Clone)]
 pub(crate) enum Lit {
     Pos(Atom),
@@ -71,12 +57,6 @@ pub(crate) struct Rule {
     /// Variable names without `?` (`_` for anonymous ones).
     pub var_names: Vec<String>,
     pub stratum: usize,
-}
-
-impl Rule {
-    pub fn nvars(&self) -> usize {
-        self.var_names.len()
-    }
 }
 
 /// A fact stated in a rule file.
@@ -224,7 +204,7 @@ pub(crate) fn check(
                     let mut args = Vec::new();
                     for a in &h.args {
                         match a {
-                            AstTerm::Const(t, _) => args.push(t.clone()),
+                            AstTerm::Const(t) => args.push(t.clone()),
                             AstTerm::Var(v, loc) => errors.push(unsafe_var(loc, v, "in a fact")),
                             AstTerm::Anon(loc) => errors.push(unsafe_var(loc, "_", "in a fact")),
                         }
@@ -278,7 +258,7 @@ fn convert_rule(
     loop {
         let mut changed = false;
         for (i, l) in body.iter().enumerate() {
-            let AstLit::Cmp(lhs, CmpOp::Eq, rhs, _) = l else {
+            let AstLit::Cmp(lhs, CmpOp::Eq, rhs) = l else {
                 continue;
             };
             if assign.contains_key(&i) {
@@ -311,9 +291,9 @@ fn convert_rule(
         }
     }
     // 3. Safety.
-    let mut reported: HashSet<&str> = HashSet::new();
+    let mut reported: HashSet<String> = HashSet::new();
     let mut check_bound = |v: &str, loc: &Location, ctx: &'static str, errors: &mut Vec<RuleError>| {
-        if !bound.contains(v) && reported.insert(v) {
+        if !bound.contains(v) && reported.insert(v.to_string()) {
             errors.push(unsafe_var(loc, v, ctx));
         }
     };
@@ -322,7 +302,7 @@ fn convert_rule(
             match t {
                 AstTerm::Var(v, loc) => check_bound(v, loc, "in the head", errors),
                 AstTerm::Anon(loc) => errors.push(unsafe_var(loc, "_", "in the head")),
-                AstTerm::Const(..) => {}
+                AstTerm::Const(_) => {}
             }
         }
     }
@@ -335,7 +315,7 @@ fn convert_rule(
                     }
                 }
             }
-            AstLit::Cmp(lhs, _, rhs, _) if !assign.contains_key(&i) => {
+            AstLit::Cmp(lhs, _, rhs) if !assign.contains_key(&i) => {
                 let mut vs = Vec::new();
                 let mut anon = None;
                 expr_vars(lhs, &mut vs, &mut anon);
@@ -366,7 +346,7 @@ fn convert_rule(
             .map(|t| match t {
                 AstTerm::Var(v, _) => Arg::Var(vars.id(v)),
                 AstTerm::Anon(_) => Arg::Var(vars.fresh("_")),
-                AstTerm::Const(c, _) => Arg::Const(c.clone()),
+                AstTerm::Const(c) => Arg::Const(c.clone()),
             })
             .collect(),
     };
@@ -374,7 +354,7 @@ fn convert_rule(
         match e {
             AstExpr::Term(AstTerm::Var(v, _)) => Expr::Var(vars.id(v)),
             AstExpr::Term(AstTerm::Anon(_)) => Expr::Var(vars.fresh("_")),
-            AstExpr::Term(AstTerm::Const(c, _)) => Expr::Const(c.clone()),
+            AstExpr::Term(AstTerm::Const(c)) => Expr::Const(c.clone()),
             AstExpr::Neg(e) => Expr::Neg(Box::new(conv_expr(e, vars))),
             AstExpr::Abs(e) => Expr::Abs(Box::new(conv_expr(e, vars))),
             AstExpr::Bin(op, a, b) => {
@@ -387,7 +367,7 @@ fn convert_rule(
         lits.push(match l {
             AstLit::Pos(a) => Lit::Pos(conv_atom(a, &mut vars)),
             AstLit::Neg(a) => Lit::Neg(conv_atom(a, &mut vars)),
-            AstLit::Cmp(lhs, op, rhs, _) => match assign.get(&i) {
+            AstLit::Cmp(lhs, op, rhs) => match assign.get(&i) {
                 Some((true,)) => Lit::Assign {
                     var: vars.id(lone_var(lhs).unwrap()),
                     expr: conv_expr(rhs, &mut vars),

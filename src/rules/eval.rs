@@ -40,7 +40,7 @@
 
 use super::check::{Arg, Expr, Lit, Rule};
 use super::error::EvalError;
-use super::term::{BinOp, CmpOp, Interner, Num, Pred, Prefixes, Row, Term};
+use super::term::{BinOp, CmpOp, FxMap, Interner, Num, Pred, Prefixes, Row, Term};
 use super::{Limits, Origin, Program};
 use datafrog::{Iteration, JoinInput, Relation, Variable};
 use std::collections::HashMap;
@@ -760,6 +760,70 @@ fn join_flat<'me, R: JoinInput<'me, (Row, Row)>>(
 // ---------------------------------------------------------------------------------------
 // Evaluation
 
+/// The facts of a predicate being derived, with their heights. Rows of arity up to 2
+/// are keyed by one packed `u64` (half the memory of a `Row` key, faster hashing and
+/// sorting), wider ones by the row.
+enum Seen {
+    Narrow(usize, FxMap<u64, u32>),
+    Wide(FxMap<Row, u32>),
+}
+
+impl Seen {
+    fn new(arity: usize) -> Self {
+        if arity <= 2 {
+            Seen::Narrow(arity, FxMap::default())
+        } else {
+            Seen::Wide(FxMap::default())
+        }
+    }
+
+    #[inline]
+    fn pack(r: &Row) -> u64 {
+        let s = r.as_slice();
+        (u64::from(s.first().copied().unwrap_or(0)) << 32) | u64::from(s.get(1).copied().unwrap_or(0))
+    }
+
+    /// Records the row with its height; false if it was known.
+    #[inline]
+    fn insert(&mut self, r: &Row, height: u32) -> bool {
+        use std::collections::hash_map::Entry;
+        match self {
+            Seen::Narrow(_, m) => match m.entry(Self::pack(r)) {
+                Entry::Vacant(e) => {
+                    e.insert(height);
+                    true
+                }
+                Entry::Occupied(_) => false,
+            },
+            Seen::Wide(m) => match m.entry(r.clone()) {
+                Entry::Vacant(e) => {
+                    e.insert(height);
+                    true
+                }
+                Entry::Occupied(_) => false,
+            },
+        }
+    }
+
+    /// All rows with their heights, sorted by row.
+    fn into_sorted(self) -> Vec<(Row, u32)> {
+        match self {
+            Seen::Narrow(arity, m) => {
+                let mut v: Vec<(u64, u32)> = m.into_iter().collect();
+                v.sort_unstable_by_key(|e| e.0);
+                v.into_iter()
+                    .map(|(k, h)| (Row::build(arity, |i| if i == 0 { (k >> 32) as u32 } else { k as u32 }), h))
+                    .collect()
+            }
+            Seen::Wide(m) => {
+                let mut v: Vec<(Row, u32)> = m.into_iter().collect();
+                v.sort_unstable_by(|a, b| a.0.cmp(&b.0));
+                v
+            }
+        }
+    }
+}
+
 /// A complete relation: sorted rows with their heights and origins.
 pub(crate) struct Table {
     pub arity: usize,
@@ -1034,13 +1098,20 @@ pub fn evaluate(program: &Program, mut db: Database, limits: &Limits) -> Result<
 
         let mut it = Iteration::new();
         let stratum_preds: Vec<usize> = (0..preds.len()).filter(|&p| in_stratum[p]).collect();
-        let mut main: HashMap<usize, Variable<Row>> = HashMap::new();
+        // The facts of each predicate of the stratum with their heights. A predicate's
+        // facts are never a join input (its indexes are), so they need no datafrog
+        // variable: new facts are found with this map instead of by merging batches.
+        let mut seen: HashMap<usize, Seen> = HashMap::new();
+        let mut fresh: Vec<Vec<Row>> = vec![Vec::new(); preds.len()];
         for &p in &stratum_preds {
-            let v = it.variable::<Row>(&name(p));
+            let mut m = Seen::new(arity[p]);
             if let Some(b) = db.preds.get(&preds[p]) {
-                v.insert(Relation::from_vec(b.rows.keys().cloned().collect()));
+                for r in b.rows.keys() {
+                    m.insert(r, 0);
+                    fresh[p].push(r.clone());
+                }
             }
-            main.insert(p, v);
+            seen.insert(p, m);
         }
         let dyn_vars: Vec<Variable<(Row, Row)>> = reg.dyn_specs.iter().map(|_| it.variable("index")).collect();
         let mut dyn_by_pred: HashMap<usize, Vec<usize>> = HashMap::new();
@@ -1082,35 +1153,37 @@ pub fn evaluate(program: &Program, mut db: Database, limits: &Limits) -> Result<
 
         let mut bufs: Vec<Vec<(Row, Row)>> = vec![Vec::new(); reg.inter];
         let mut sinks: Vec<Vec<Row>> = vec![Vec::new(); preds.len()];
-        let mut log: HashMap<usize, Vec<(u32, Vec<Row>)>> = HashMap::new();
-        let first_round = round + 1;
-        let stratum_base: usize = stratum_preds
-            .iter()
-            .filter_map(|p| db.preds.get(&preds[*p]))
-            .map(|b| b.rows.len())
-            .sum();
-
-        while it.changed() {
+        loop {
+            let vars_changed = it.changed();
             round += 1;
-            // New facts: log them and feed the indexes.
+            // New facts: record their height and feed them to the indexes.
             let mut growing = (0usize, usize::MAX);
+            let mut any_new = false;
             for &p in &stratum_preds {
-                let recent = main[&p].recent.borrow();
-                if recent.is_empty() {
+                let base_rows = std::mem::take(&mut fresh[p]);
+                let known = seen.get_mut(&p).expect("a map per predicate");
+                let mut new = Vec::new();
+                for r in sinks[p].drain(..) {
+                    if known.insert(&r, round) {
+                        new.push(r);
+                    }
+                }
+                if new.len() >= growing.0 && !new.is_empty() {
+                    growing = (new.len(), p);
+                }
+                total += new.len();
+                new.extend(base_rows);
+                if new.is_empty() {
                     continue;
                 }
-                total += recent.len();
-                if recent.len() >= growing.0 {
-                    growing = (recent.len(), p);
-                }
+                any_new = true;
                 for &ix in dyn_by_pred.get(&p).into_iter().flatten() {
-                    *dyn_vars[ix].recent.borrow_mut() = reg.dyn_specs[ix].project_all(recent.iter());
+                    *dyn_vars[ix].recent.borrow_mut() = reg.dyn_specs[ix].project_all(new.iter());
                 }
-                log.entry(p).or_default().push((round, recent.elements.clone()));
             }
-            // Base facts were counted already.
-            if round == first_round {
-                total -= stratum_base;
+            if !vars_changed && !any_new {
+                round -= 1;
+                break;
             }
             if total > limits.max_facts {
                 return Err(EvalError::TooManyFacts {
@@ -1203,24 +1276,11 @@ pub fn evaluate(program: &Program, mut db: Database, limits: &Limits) -> Result<
                     inter_vars[i].insert(Relation::from_vec(std::mem::take(buf)));
                 }
             }
-            for &p in &stratum_preds {
-                if !sinks[p].is_empty() {
-                    main[&p].insert(Relation::from_vec(std::mem::take(&mut sinks[p])));
-                }
-            }
         }
         // Complete tables of this stratum.
         for &p in &stratum_preds {
             let base = db.preds.get(&preds[p]);
-            let mut entries: Vec<(Row, u32)> = Vec::new();
-            if let Some(b) = base {
-                entries.extend(b.rows.keys().map(|r| (r.clone(), 0)));
-            }
-            for (r, rows) in log.remove(&p).unwrap_or_default() {
-                entries.extend(rows.into_iter().map(|row| (row, r)));
-            }
-            entries.sort_by(|a, b| a.0.cmp(&b.0).then(a.1.cmp(&b.1)));
-            entries.dedup_by(|a, b| a.0 == b.0);
+            let entries = seen.remove(&p).expect("a map per predicate").into_sorted();
             let origins = entries
                 .iter()
                 .map(|(r, _)| base.and_then(|b| b.rows.get(r).copied()).unwrap_or(NO_ORIGIN))

@@ -11,7 +11,7 @@
 use super::eval::{Cands, Model, NO_ORIGIN, Val, XArg, XAtom, XExpr, XLit, XRule, compare, eval_expr, val_lookup};
 use super::term::{BinOp, CmpOp, Interner, Pred, Row, Term, format_fact};
 use super::{Origin, RuleRef};
-use serde_json::{Value, json};
+use serde_json::{Map, Value, json};
 use std::collections::{HashMap, VecDeque};
 use std::fmt;
 
@@ -43,14 +43,29 @@ impl Proof {
     /// `{"fact", "rule": {"name","file","line"}|null, "origin": {"file","line"}|null,
     ///   "premises": [...], "absent": [...], "checks": [...]}`.
     pub fn to_json(&self) -> Value {
-        json!({
-            "fact": self.fact,
-            "rule": self.rule.as_ref().map(|r| json!({"name": r.name, "file": r.file, "line": r.line})),
-            "origin": self.origin.as_ref().map(|o| json!({"file": o.file, "line": o.line})),
-            "premises": self.premises.iter().map(Proof::to_json).collect::<Vec<_>>(),
-            "absent": self.absent,
-            "checks": self.checks,
-        })
+        let strings = |v: &[String]| Value::Array(v.iter().map(|s| Value::String(s.clone())).collect());
+        let mut m = Map::new();
+        m.insert("fact".into(), Value::String(self.fact.clone()));
+        m.insert(
+            "rule".into(),
+            self.rule
+                .as_ref()
+                .map_or(Value::Null, |r| json!({"name": r.name, "file": r.file, "line": r.line})),
+        );
+        m.insert(
+            "origin".into(),
+            self.origin
+                .as_ref()
+                .map_or(Value::Null, |o| json!({"file": o.file, "line": o.line})),
+        );
+        // Built by hand: `json!` would deep-copy the nested premises at every level.
+        m.insert(
+            "premises".into(),
+            Value::Array(self.premises.iter().map(Proof::to_json).collect()),
+        );
+        m.insert("absent".into(), strings(&self.absent));
+        m.insert("checks".into(), strings(&self.checks));
+        Value::Object(m)
     }
 
     /// Number of nodes.

@@ -105,13 +105,14 @@ pub(crate) fn lex(file: &str, text: &str, errors: &mut Vec<RuleError>) -> Vec<To
     // Advances over chars[i..j] (no newlines inside tokens except where handled).
     macro_rules! push {
         ($tok:expr, $len:expr) => {{
+            let len = $len;
             toks.push(Token {
                 tok: $tok,
                 line,
                 col,
             });
-            i += $len;
-            col += $len;
+            i += len;
+            col += len;
         }};
     }
     while i < chars.len() {
@@ -457,7 +458,7 @@ pub(crate) fn lex(file: &str, text: &str, errors: &mut Vec<RuleError>) -> Vec<To
 pub(crate) enum AstTerm {
     Var(String, Location),
     Anon(Location),
-    Const(Term, Location),
+    Const(Term),
 }
 
 #[derive(Debug, Clone)]
@@ -479,7 +480,7 @@ pub(crate) enum AstExpr {
 pub(crate) enum AstLit {
     Pos(AstAtom),
     Neg(AstAtom),
-    Cmp(AstExpr, CmpOp, AstExpr, Location),
+    Cmp(AstExpr, CmpOp, AstExpr),
 }
 
 #[derive(Debug, Clone)]
@@ -548,7 +549,7 @@ pub(crate) fn parse_ground_atom(
             p.pos += 1;
         }
         if p.peek() != &Tok::Eof {
-            let _ = p.unexpected("the end of the fact");
+            let _ = p.unexpected::<()>("the end of the fact");
         }
     }
     if let Some(e) = errors.into_iter().next() {
@@ -558,7 +559,7 @@ pub(crate) fn parse_ground_atom(
     let mut args = Vec::new();
     for a in atom.args {
         match a {
-            AstTerm::Const(t, _) => args.push(t),
+            AstTerm::Const(t) => args.push(t),
             AstTerm::Var(_, loc) | AstTerm::Anon(loc) => {
                 return Err(RuleError::Syntax {
                     loc,
@@ -668,11 +669,12 @@ impl Parser<'_> {
                 self.bump();
                 body.push(self.literal()?);
             }
+            self.expect(Tok::Dot, "`,` or `.`")?;
             Some(body)
         } else {
+            self.expect(Tok::Dot, "`,`, `:-` or `.`")?;
             None
         };
-        self.expect(Tok::Dot, "`,`, `:-` or `.`")?;
         Ok(Some(AstRule {
             name,
             loc,
@@ -757,18 +759,18 @@ impl Parser<'_> {
                 match self.peek().clone() {
                     Tok::Int(i) => {
                         self.bump();
-                        Ok(AstTerm::Const(Term::Int(-i), loc))
+                        Ok(AstTerm::Const(Term::Int(-i)))
                     }
                     Tok::Dec(d) => {
                         self.bump();
-                        Ok(AstTerm::Const(Term::dec(-d), loc))
+                        Ok(AstTerm::Const(Term::dec(-d)))
                     }
                     _ => self.unexpected("a number after `-`"),
                 }
             }
             _ => {
                 let t = self.constant()?;
-                Ok(AstTerm::Const(t, loc))
+                Ok(AstTerm::Const(t))
             }
         }
     }
@@ -836,15 +838,13 @@ impl Parser<'_> {
         if self.is_atom_start() {
             return Ok(AstLit::Pos(self.atom()?));
         }
-        let start = self.pos;
         let (lhs, _) = self.expr(0)?;
         let Tok::Cmp(op) = self.peek().clone() else {
             return self.unexpected("a comparison operator (`<`, `<=`, `=`, `!=`, `>=`, `>`)");
         };
         self.bump();
         let (rhs, _) = self.expr(0)?;
-        let loc = Location::new(self.file, self.toks[start].line, self.toks[start].col);
-        Ok(AstLit::Cmp(lhs, op, rhs, loc))
+        Ok(AstLit::Cmp(lhs, op, rhs))
     }
 
     fn too_deep<T>(&mut self) -> PResult<T> {
@@ -896,18 +896,17 @@ impl Parser<'_> {
         if depth >= MAX_EXPR_DEPTH {
             return self.too_deep();
         }
-        let loc = self.loc();
         match self.peek().clone() {
             Tok::Minus => {
                 self.bump();
                 match self.peek().clone() {
                     Tok::Int(i) => {
                         self.bump();
-                        Ok((AstExpr::Term(AstTerm::Const(Term::Int(-i), loc)), 1))
+                        Ok((AstExpr::Term(AstTerm::Const(Term::Int(-i))), 1))
                     }
                     Tok::Dec(v) => {
                         self.bump();
-                        Ok((AstExpr::Term(AstTerm::Const(Term::dec(-v), loc)), 1))
+                        Ok((AstExpr::Term(AstTerm::Const(Term::dec(-v))), 1))
                     }
                     _ => {
                         let (e, d) = self.unary(depth + 1)?;
@@ -1024,7 +1023,7 @@ mod tests {
         let body = r.body.as_ref().unwrap();
         assert_eq!(body.len(), 4);
         assert!(matches!(body[1], AstLit::Neg(_)));
-        assert!(matches!(body[2], AstLit::Cmp(_, CmpOp::Eq, _, _)));
+        assert!(matches!(body[2], AstLit::Cmp(_, CmpOp::Eq, _)));
         assert!(f.rules[1].body.is_none());
     }
 

@@ -493,11 +493,12 @@ const INLINE: usize = 4;
 
 /// A tuple of interned ids.
 ///
-/// Tuples of up to four ids are stored inline (no allocation, 24 bytes, cheap to clone
-/// and compare), longer ones in a shared slice. Rows of one relation all have the same
-/// length, so the derived order is lexicographic within a relation (what the prefix
-/// lookups of the model rely on).
-#[derive(Clone, PartialEq, Eq, PartialOrd, Ord, Hash)]
+/// Tuples of up to four ids are stored inline (no allocation, 24 bytes, cheap to clone),
+/// zero-padded, longer ones in a shared slice. The order is the lexicographic order of
+/// the id slices (what the prefix lookups of the model rely on); two inline rows
+/// compare as one `u128` each (zero padding keeps that lexicographic, the length breaks
+/// ties), which is what makes datafrog's sorting, merging and galloping fast.
+#[derive(Clone, PartialEq, Eq)]
 pub(crate) enum Row {
     Inline { len: u8, ids: [u32; INLINE] },
     Heap(Arc<[u32]>),
@@ -551,6 +552,96 @@ impl Row {
 
     pub(crate) fn len(&self) -> usize {
         self.as_slice().len()
+    }
+}
+
+#[inline]
+fn wide(ids: &[u32; INLINE]) -> u128 {
+    (u128::from(ids[0]) << 96) | (u128::from(ids[1]) << 64) | (u128::from(ids[2]) << 32) | u128::from(ids[3])
+}
+
+impl Ord for Row {
+    #[inline]
+    fn cmp(&self, other: &Self) -> std::cmp::Ordering {
+        match (self, other) {
+            (Row::Inline { len: a, ids: x }, Row::Inline { len: b, ids: y }) => {
+                wide(x).cmp(&wide(y)).then(a.cmp(b))
+            }
+            _ => self.as_slice().cmp(other.as_slice()),
+        }
+    }
+}
+
+impl Hash for Row {
+    #[inline]
+    fn hash<H: Hasher>(&self, state: &mut H) {
+        match self {
+            Row::Inline { len, ids } => {
+                state.write_u64(u64::from(ids[0]) | (u64::from(ids[1]) << 32));
+                state.write_u64(u64::from(ids[2]) | (u64::from(ids[3]) << 32));
+                state.write_u8(*len);
+            }
+            Row::Heap(h) => {
+                for &x in h.iter() {
+                    state.write_u32(x);
+                }
+                state.write_u8(0xff);
+            }
+        }
+    }
+}
+
+/// The Fx hash (rustc's): fast for the small integer keys the engine hashes.
+#[derive(Default, Clone, Copy)]
+pub(crate) struct FxHasher {
+    hash: u64,
+}
+
+impl FxHasher {
+    #[inline]
+    fn add(&mut self, word: u64) {
+        self.hash = (self.hash.rotate_left(5) ^ word).wrapping_mul(0x51_7c_c1_b7_27_22_0a_95);
+    }
+}
+
+impl Hasher for FxHasher {
+    fn write(&mut self, bytes: &[u8]) {
+        for chunk in bytes.chunks(8) {
+            let mut buf = [0u8; 8];
+            buf[..chunk.len()].copy_from_slice(chunk);
+            self.add(u64::from_le_bytes(buf));
+        }
+    }
+    #[inline]
+    fn write_u8(&mut self, i: u8) {
+        self.add(u64::from(i));
+    }
+    #[inline]
+    fn write_u32(&mut self, i: u32) {
+        self.add(u64::from(i));
+    }
+    #[inline]
+    fn write_u64(&mut self, i: u64) {
+        self.add(i);
+    }
+    #[inline]
+    fn write_usize(&mut self, i: usize) {
+        self.add(i as u64);
+    }
+    #[inline]
+    fn finish(&self) -> u64 {
+        // The multiply leaves the low bits (the bucket index) depending on the low input
+        // bits only; rotating brings the well-mixed high bits down (as rustc-hash 2).
+        self.hash.rotate_left(26)
+    }
+}
+
+pub(crate) type FxMap<K, V> = HashMap<K, V, std::hash::BuildHasherDefault<FxHasher>>;
+
+impl PartialOrd for Row {
+    #[inline]
+    fn partial_cmp(&self, other: &Self) -> Option<std::cmp::Ordering> {
+        Some(self.cmp(other))
     }
 }
 
@@ -645,5 +736,28 @@ mod tests {
         assert_eq!(big.len(), 5);
         assert!(Row::from_slice(&[1, 2]) < Row::from_slice(&[1, 3]));
         assert!(Row::from_slice(&[1, 9]) < Row::from_slice(&[2, 0]));
+        // The order is the slice order, across lengths and representations.
+        let rows: Vec<Vec<u32>> = vec![
+            vec![],
+            vec![0],
+            vec![0, 0],
+            vec![1],
+            vec![1, 0],
+            vec![1, 0, 3],
+            vec![1, 2, 3, 4],
+            vec![1, 2, 3, 4, 0],
+            vec![1, 2, 3, 5],
+            vec![5],
+            vec![u32::MAX, 0, 0, 0, 1],
+        ];
+        for a in &rows {
+            for b in &rows {
+                assert_eq!(
+                    Row::from_slice(a).cmp(&Row::from_slice(b)),
+                    a.cmp(b),
+                    "{a:?} {b:?}"
+                );
+            }
+        }
     }
 }

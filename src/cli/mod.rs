@@ -14,6 +14,9 @@ use crate::diag::{self, Diagnostic};
 use crate::kb::{KbSources, KnowledgeBase, QueryFormat, Summary};
 use crate::mission;
 
+mod reason;
+pub use reason::{Reasoned, reason};
+
 /// asmkb: a knowledge base and reasoning engine that plans robotic assembly and
 /// repairs the plan when execution goes wrong.
 #[derive(Debug, Parser)]
@@ -42,12 +45,29 @@ pub struct KbArgs {
     pub max_file_size: u64,
 }
 
+/// Which rules to run and how far.
+#[derive(Debug, Args, Clone)]
+pub struct RuleArgs {
+    /// Add your own rule file (repeatable), run together with the shipped rules/*.dl.
+    #[arg(long = "rules", value_name = "FILE")]
+    pub rules: Vec<PathBuf>,
+    /// Stop evaluation when this many facts exist (a runaway program is an error, not
+    /// an exhausted machine).
+    #[arg(long, value_name = "N", default_value_t = 50_000_000)]
+    pub max_facts: usize,
+    /// Stop evaluation after this many seconds.
+    #[arg(long, value_name = "SECONDS", default_value_t = 60.0)]
+    pub timeout: f64,
+}
+
 #[derive(Debug, Subcommand)]
 pub enum Command {
     /// Load the KB (and a mission), report every problem, or print a short summary.
     Check {
         #[command(flatten)]
         kb: KbArgs,
+        #[command(flatten)]
+        rules: RuleArgs,
         /// A mission file (YAML, the paper's Listing 1 format).
         mission: Option<PathBuf>,
         /// Print a JSON object {ok, summary, diagnostics} instead of text.
@@ -61,6 +81,8 @@ pub enum Command {
     Query {
         #[command(flatten)]
         kb: KbArgs,
+        #[command(flatten)]
+        rules: RuleArgs,
         /// A mission to load with the KB.
         #[arg(long, value_name = "FILE")]
         mission: Option<PathBuf>,
@@ -73,6 +95,69 @@ pub enum Command {
         /// Output format.
         #[arg(long, value_enum, default_value_t = QueryFormat::Table)]
         format: QueryFormat,
+    },
+    /// Evaluate the rules over the KB and print or count the facts of a predicate.
+    ///
+    /// With --no-kb only the given rule files run, on the facts they state
+    /// (`asmkb infer --no-kb --rules chain.dl --count path`).
+    Infer {
+        #[command(flatten)]
+        kb: KbArgs,
+        #[command(flatten)]
+        rules: RuleArgs,
+        /// A mission to load with the KB.
+        #[arg(long, value_name = "FILE")]
+        mission: Option<PathBuf>,
+        /// Count the facts of this predicate (`path`, `asm:mustPrecede`).
+        #[arg(long, value_name = "PRED", conflicts_with = "print")]
+        count: Option<String>,
+        /// Print the facts of this predicate.
+        #[arg(long, value_name = "PRED")]
+        print: Option<String>,
+        /// JSON output.
+        #[arg(long)]
+        json: bool,
+    },
+    /// List the skills and skill primitives that apply to a part type or to a mission's
+    /// attachments, with --explain for the proofs.
+    Skills {
+        #[command(flatten)]
+        kb: KbArgs,
+        #[command(flatten)]
+        rules: RuleArgs,
+        /// A mission file: list the skills of each attachment.
+        #[arg(required_unless_present = "part_type", conflicts_with = "part_type")]
+        mission: Option<PathBuf>,
+        /// A part type (its local name, e.g. `dowel`): the skills it admits.
+        #[arg(long, value_name = "T")]
+        part_type: Option<String>,
+        /// Only this attachment of the mission.
+        #[arg(long, value_name = "ID")]
+        attachment: Option<String>,
+        /// Print the proof of each skill.
+        #[arg(long)]
+        explain: bool,
+        /// JSON output.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Explain why a fact holds: a proof of minimal height naming rules and base facts.
+    ///
+    /// FACT is `pred(arg, ...)` with prefixed names; `m:` is the loaded mission, e.g.
+    /// `asmkb explain 'asm:applicableSkill(m:a1, asm:screw)' --mission examples/paper-example.yaml`.
+    Explain {
+        #[command(flatten)]
+        kb: KbArgs,
+        #[command(flatten)]
+        rules: RuleArgs,
+        /// The fact to explain.
+        fact: String,
+        /// A mission to load with the KB.
+        #[arg(long, value_name = "FILE")]
+        mission: Option<PathBuf>,
+        /// JSON output.
+        #[arg(long)]
+        json: bool,
     },
     /// Run the main job on the bundled examples: load, check, summarize and query them.
     Demo {
@@ -99,6 +184,10 @@ pub fn run() -> ExitCode {
             ExitCode::from(1)
         }
         Err(Failure::Reported(code)) => ExitCode::from(code),
+        Err(Failure::Limit(d)) => {
+            report(std::slice::from_ref(&d));
+            ExitCode::from(3)
+        }
         Err(Failure::Internal(msg)) => {
             eprintln!("error: {msg}");
             ExitCode::from(4)
@@ -113,6 +202,8 @@ pub enum Failure {
     Invalid(Vec<Diagnostic>),
     /// Already reported (e.g. as JSON); exit with this code.
     Reported(u8),
+    /// A resource limit stopped the work: exit 3.
+    Limit(Diagnostic),
     /// Not the user's fault: exit 4.
     Internal(String),
 }
@@ -160,7 +251,7 @@ pub fn resolve_home(flag: Option<&Path>) -> PathBuf {
 }
 
 impl KbArgs {
-    fn sources(&self) -> KbSources {
+    pub fn sources(&self) -> KbSources {
         let mut s = KbSources::new(resolve_home(self.home.as_deref()));
         s.shipped = !self.no_kb;
         s.extra = self.kb.clone();
@@ -224,9 +315,15 @@ pub fn load_all(kb: &KbArgs, mission: Option<&Path>) -> Result<KnowledgeBase, Fa
 
 fn execute(cmd: Command) -> Result<(), Failure> {
     match cmd {
-        Command::Check { kb, mission, json } => cmd_check(&kb, mission.as_deref(), json),
+        Command::Check {
+            kb,
+            rules,
+            mission,
+            json,
+        } => cmd_check(&kb, &rules, mission.as_deref(), json),
         Command::Query {
             kb,
+            rules,
             mission,
             query,
             file,
@@ -240,7 +337,7 @@ fn execute(cmd: Command) -> Result<(), Failure> {
                 })?,
                 (None, None) => unreachable_usage()?,
             };
-            let kbase = load_all(&kb, mission.as_deref())?;
+            let kbase = reason(&kb, &rules, mission.as_deref())?.kb;
             let answer = kbase
                 .query(&text)
                 .map_err(|e| Failure::Invalid(vec![Diagnostic::from(&e)]))?;
@@ -250,6 +347,38 @@ fn execute(cmd: Command) -> Result<(), Failure> {
             print!("{out}");
             Ok(())
         }
+        Command::Infer {
+            kb,
+            rules,
+            mission,
+            count,
+            print,
+            json,
+        } => reason::cmd_infer(&kb, &rules, mission.as_deref(), count, print, json),
+        Command::Skills {
+            kb,
+            rules,
+            mission,
+            part_type,
+            attachment,
+            explain,
+            json,
+        } => reason::cmd_skills(
+            &kb,
+            &rules,
+            mission.as_deref(),
+            part_type.as_deref(),
+            attachment.as_deref(),
+            explain,
+            json,
+        ),
+        Command::Explain {
+            kb,
+            rules,
+            fact,
+            mission,
+            json,
+        } => reason::cmd_explain(&kb, &rules, &fact, mission.as_deref(), json),
         Command::Demo { kb } => crate::demo::run(&kb),
     }
 }
@@ -260,11 +389,20 @@ fn unreachable_usage() -> Result<String, Failure> {
     ]))
 }
 
-fn cmd_check(kb: &KbArgs, mission: Option<&Path>, json: bool) -> Result<(), Failure> {
-    let result = load_all(kb, mission).and_then(|k| {
-        k.summary()
-            .map(|s| (k, s))
-            .map_err(|e| Failure::Internal(e.to_string()))
+fn cmd_check(
+    kb: &KbArgs,
+    rules: &RuleArgs,
+    mission: Option<&Path>,
+    json: bool,
+) -> Result<(), Failure> {
+    let result = reason(kb, rules, mission).and_then(|r| {
+        let mut s =
+            r.kb.summary()
+                .map_err(|e| Failure::Internal(e.to_string()))?;
+        let stats = r.model.stats();
+        s.rules = r.program.rule_count();
+        s.derived = stats.derived_facts;
+        Ok((r.kb, s))
     });
     if json {
         let (ok, summary, diags) = match &result {
@@ -277,6 +415,7 @@ fn cmd_check(kb: &KbArgs, mission: Option<&Path>, json: bool) -> Result<(), Fail
             Err(Failure::Internal(m)) => {
                 (false, None, vec![Diagnostic::error("internal", m.clone())])
             }
+            Err(Failure::Limit(d)) => (false, None, vec![d.clone()]),
             Err(Failure::Reported(_)) => (false, None, Vec::new()),
         };
         let v = serde_json::json!({
@@ -288,6 +427,7 @@ fn cmd_check(kb: &KbArgs, mission: Option<&Path>, json: bool) -> Result<(), Fail
         return match result {
             Ok(_) => Ok(()),
             Err(Failure::Internal(_)) => Err(Failure::Reported(4)),
+            Err(Failure::Limit(_)) => Err(Failure::Reported(3)),
             Err(_) => Err(Failure::Reported(1)),
         };
     }
@@ -298,8 +438,8 @@ fn cmd_check(kb: &KbArgs, mission: Option<&Path>, json: bool) -> Result<(), Fail
 
 pub fn summary_text(s: &Summary) -> String {
     let mut out = format!(
-        "ok: {} triples from {} files; {} part types, {} features, {} skills and primitives, {} repairs\n",
-        s.triples, s.files, s.part_types, s.features, s.skills, s.repairs
+        "ok: {} triples from {} files; {} part types, {} features, {} skills and primitives, {} repairs; {} rules derived {} facts\n",
+        s.triples, s.files, s.part_types, s.features, s.skills, s.repairs, s.rules, s.derived
     );
     if let Some(m) = &s.mission {
         out.push_str(&format!(
@@ -318,6 +458,8 @@ fn summary_json(s: &Summary) -> serde_json::Value {
         "features": s.features,
         "skills": s.skills,
         "repairs": s.repairs,
+        "rules": s.rules,
+        "derived_facts": s.derived,
         "mission": s.mission.as_ref().map(|m| serde_json::json!({
             "name": m.name,
             "parts": m.parts,

@@ -1,0 +1,393 @@
+//! Commands over the rule engine: `infer`, `skills`, `explain`.
+
+use std::path::Path;
+use std::time::Duration;
+
+use serde_json::{Value, json};
+
+use super::{Failure, KbArgs, RuleArgs, load_all, resolve_home};
+use crate::diag::Diagnostic;
+use crate::kb::KnowledgeBase;
+use crate::kb::reason::{ReasonError, RuleSources, load_rules};
+use crate::rules::{self, Limits, Model, Pred, Program, Term};
+use crate::vocab;
+
+/// A KB with its rules evaluated and the derived triples in its inferred graph.
+pub struct Reasoned {
+    pub kb: KnowledgeBase,
+    pub program: Program,
+    pub model: Model,
+}
+
+impl Default for RuleArgs {
+    fn default() -> Self {
+        RuleArgs {
+            rules: Vec::new(),
+            max_facts: 50_000_000,
+            timeout: 60.0,
+        }
+    }
+}
+
+impl RuleArgs {
+    pub fn limits(&self) -> Result<Limits, Failure> {
+        if !(self.timeout.is_finite() && self.timeout > 0.0) {
+            return Err(Failure::Invalid(vec![
+                Diagnostic::error(
+                    "usage",
+                    format!(
+                        "--timeout {} is not a positive number of seconds",
+                        self.timeout
+                    ),
+                )
+                .hint("pass e.g. --timeout 60"),
+            ]));
+        }
+        Ok(Limits {
+            max_facts: self.max_facts,
+            timeout: Duration::from_secs_f64(self.timeout),
+        })
+    }
+}
+
+/// Parses the rules (shipped unless `--no-kb`, plus `--rules`); errors are diagnostics.
+pub fn program(kb: &KbArgs, rules: &RuleArgs) -> Result<Program, Vec<Diagnostic>> {
+    load_rules(&RuleSources {
+        home: resolve_home(kb.home.as_deref()),
+        shipped: !kb.no_kb,
+        extra: rules.rules.clone(),
+        max_file_size: kb.max_file_size,
+    })
+}
+
+/// Loads the KB (and mission) and the rules, reporting the problems of both together,
+/// then evaluates.
+pub fn reason(kb: &KbArgs, rules: &RuleArgs, mission: Option<&Path>) -> Result<Reasoned, Failure> {
+    let limits = rules.limits()?;
+    let loaded = load_all(kb, mission);
+    let program = program(kb, rules);
+    let (mut kbase, program) = match (loaded, program) {
+        (Ok(k), Ok(p)) => (k, p),
+        (Err(Failure::Invalid(mut a)), Err(b)) => {
+            a.extend(b);
+            return Err(Failure::Invalid(a));
+        }
+        (Err(e), _) => return Err(e),
+        (_, Err(b)) => return Err(Failure::Invalid(b)),
+    };
+    let mut model = kbase.materialize(&program, &limits).map_err(|e| match e {
+        ReasonError::Eval(e) => Failure::Limit(Diagnostic::from(&e)),
+        ReasonError::Kb(e) => Failure::Internal(e.to_string()),
+    })?;
+    for (name, ns) in kbase.prefixes() {
+        if model.prefixes().get(name).is_none() {
+            model.prefixes_mut().insert(name, ns);
+        }
+    }
+    if let Some(m) = kbase.mission() {
+        model.prefixes_mut().insert("m", &m.namespace);
+    }
+    Ok(Reasoned {
+        kb: kbase,
+        program,
+        model,
+    })
+}
+
+/// `pred` as written on the command line: `path`, `asm:mustPrecede`, `<iri>`.
+fn parse_pred(text: &str, prefixes: &rules::Prefixes) -> Result<Pred, Failure> {
+    let t = text.trim();
+    if let Some(iri) = t.strip_prefix('<').and_then(|s| s.strip_suffix('>')) {
+        return Ok(Pred::iri(iri));
+    }
+    if let Some((p, local)) = t.split_once(':') {
+        return match prefixes.get(p) {
+            Some(ns) => Ok(Pred::iri(&format!("{ns}{local}"))),
+            None => Err(Failure::Invalid(vec![
+                Diagnostic::error("unknown-prefix", format!("unknown prefix `{p}:` in `{t}`"))
+                    .hint(
+                        "declared prefixes: asm:, kb:, rdf:, rdfs:, owl:, xsd: (m: with --mission)",
+                    ),
+            ])),
+        };
+    }
+    if t.is_empty()
+        || !t
+            .chars()
+            .all(|c| c.is_alphanumeric() || c == '_' || c == '-')
+    {
+        return Err(Failure::Invalid(vec![
+            Diagnostic::error("usage", format!("`{t}` is not a predicate name")).hint(
+                "write a relation name such as `path` or a prefixed IRI such as `asm:mustPrecede`",
+            ),
+        ]));
+    }
+    Ok(Pred::name(t))
+}
+
+fn term_text(t: &Term, model: &Model) -> String {
+    t.display(model.prefixes()).to_string()
+}
+
+pub fn cmd_infer(
+    kb: &KbArgs,
+    rules: &RuleArgs,
+    mission: Option<&Path>,
+    count: Option<String>,
+    print: Option<String>,
+    json: bool,
+) -> Result<(), Failure> {
+    let r = reason(kb, rules, mission)?;
+    let stats = r.model.stats();
+    let which = count.as_ref().or(print.as_ref());
+    let pred = match which {
+        Some(p) => Some(parse_pred(p, r.model.prefixes())?),
+        None => None,
+    };
+    let facts = pred.as_ref().map(|p| r.model.facts(p)).unwrap_or_default();
+    if json {
+        let mut v = json!({
+            "rules": r.program.rule_count(),
+            "strata": r.program.strata(),
+            "base_facts": stats.base_facts,
+            "derived_facts": stats.derived_facts,
+            "rounds": stats.rounds,
+            "millis": stats.elapsed.as_secs_f64() * 1000.0,
+        });
+        if let (Some(p), Some(name)) = (&pred, which) {
+            v["predicate"] = json!(name);
+            v["count"] = json!(r.model.count(p));
+            if print.is_some() {
+                v["facts"] = Value::Array(
+                    facts
+                        .iter()
+                        .map(|row| {
+                            Value::Array(
+                                row.iter().map(|t| json!(term_text(t, &r.model))).collect(),
+                            )
+                        })
+                        .collect(),
+                );
+            }
+        }
+        println!("{}", serde_json::to_string_pretty(&v).unwrap_or_default());
+        return Ok(());
+    }
+    match (&pred, count.is_some()) {
+        (Some(p), true) => println!("{}", r.model.count(p)),
+        (Some(p), false) => {
+            for row in &facts {
+                println!("{}", rules::format_fact(p, row, r.model.prefixes()));
+            }
+        }
+        (None, _) => println!(
+            "{} rules in {} strata: {} base facts, {} derived in {} rounds ({:.1} ms)",
+            r.program.rule_count(),
+            r.program.strata(),
+            stats.base_facts,
+            stats.derived_facts,
+            stats.rounds,
+            stats.elapsed.as_secs_f64() * 1000.0
+        ),
+    }
+    Ok(())
+}
+
+pub fn cmd_explain(
+    kb: &KbArgs,
+    rules: &RuleArgs,
+    fact: &str,
+    mission: Option<&Path>,
+    json: bool,
+) -> Result<(), Failure> {
+    let r = reason(kb, rules, mission)?;
+    let (pred, args) = rules::parse_fact(fact, r.model.prefixes()).map_err(|e| {
+        let mut d = Diagnostic::from(&e);
+        if let Some(l) = &mut d.location {
+            l.file = "<fact>".into();
+        }
+        Failure::Invalid(vec![d])
+    })?;
+    match r.model.explain(&pred, &args) {
+        Some(proof) => {
+            if json {
+                println!("{}", serde_json::to_string_pretty(&proof.to_json()).unwrap_or_default());
+            } else {
+                print!("{proof}");
+            }
+            Ok(())
+        }
+        None => Err(Failure::Invalid(vec![
+            Diagnostic::error(
+                "not-derived",
+                format!("`{}` does not hold", rules::format_fact(&pred, &args, r.model.prefixes())),
+            )
+            .hint(
+                "check the IRIs (m:a1 names attachment a1 of the --mission); `asmkb infer --print PRED` lists what holds",
+            ),
+        ])),
+    }
+}
+
+fn asm_pred(local: &str) -> Pred {
+    Pred::iri(&vocab::asm(local))
+}
+
+pub fn cmd_skills(
+    kb: &KbArgs,
+    rules: &RuleArgs,
+    mission: Option<&Path>,
+    part_type: Option<&str>,
+    attachment: Option<&str>,
+    explain: bool,
+    json: bool,
+) -> Result<(), Failure> {
+    let r = reason(kb, rules, mission)?;
+    let m = &r.model;
+    let proof_of = |pred: &Pred, args: &[Term]| m.explain(pred, args);
+    if let Some(name) = part_type {
+        let types =
+            r.kb.part_types()
+                .map_err(|e| Failure::Internal(e.to_string()))?;
+        let Some(t) = types
+            .iter()
+            .find(|t| t.name == name || t.label.as_deref() == Some(name))
+        else {
+            let names: Vec<String> = types.iter().map(|t| t.name.clone()).collect();
+            return Err(Failure::Invalid(vec![
+                Diagnostic::error("unknown-part-type", format!("unknown part type `{name}`"))
+                    .hint(crate::mission::suggest(name, &names, "known part types")),
+            ]));
+        };
+        let tt = Term::iri(&t.iri);
+        let admits = asm_pred("admitsSkill");
+        let mut skills: Vec<Term> = m
+            .facts(&admits)
+            .into_iter()
+            .filter(|row| row[0] == tt)
+            .map(|row| row[1].clone())
+            .collect();
+        skills.sort();
+        skills.dedup();
+        if json {
+            let v = json!({
+                "part_type": t.name,
+                "iri": t.iri,
+                "skills": skills.iter().map(|s| {
+                    let mut o = json!({"skill": term_text(s, m)});
+                    if explain {
+                        o["proof"] = proof_of(&admits, &[tt.clone(), s.clone()]).map(|p| p.to_json()).unwrap_or(Value::Null);
+                    }
+                    o
+                }).collect::<Vec<_>>(),
+            });
+            println!("{}", serde_json::to_string_pretty(&v).unwrap_or_default());
+            return Ok(());
+        }
+        println!(
+            "{}: {}",
+            t.name,
+            if skills.is_empty() {
+                "no skill applies".to_string()
+            } else {
+                skills
+                    .iter()
+                    .map(|s| term_text(s, m))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            }
+        );
+        if explain {
+            for s in &skills {
+                if let Some(p) = proof_of(&admits, &[tt.clone(), s.clone()]) {
+                    print!("{p}");
+                }
+            }
+        }
+        return Ok(());
+    }
+    let Some(info) = r.kb.mission().cloned() else {
+        return Err(Failure::Internal("no mission loaded".into()));
+    };
+    let ids: Vec<&String> = match attachment {
+        Some(a) if info.attachments.iter().any(|x| x == a) => {
+            info.attachments.iter().filter(|x| *x == a).collect()
+        }
+        Some(a) => {
+            return Err(Failure::Invalid(vec![
+                Diagnostic::error(
+                    "unknown-attachment",
+                    format!("mission `{}` has no attachment `{a}`", info.name),
+                )
+                .hint(crate::mission::suggest(a, &info.attachments, "attachments")),
+            ]));
+        }
+        None => info.attachments.iter().collect(),
+    };
+    let skill_p = asm_pred("applicableSkill");
+    let type_p = asm_pred("attachmentType");
+    let arm_p = asm_pred("assignedArm");
+    let objects = |pred: &Pred, s: &Term| -> Vec<Term> {
+        let mut v: Vec<Term> = m
+            .facts(pred)
+            .into_iter()
+            .filter(|row| row[0] == *s)
+            .map(|row| row[1].clone())
+            .collect();
+        v.sort();
+        v
+    };
+    let mut out = Vec::new();
+    for id in ids {
+        let a = Term::iri(&format!("{}{id}", info.namespace));
+        let skills = objects(&skill_p, &a);
+        let types = objects(&type_p, &a);
+        let arms = objects(&arm_p, &a);
+        out.push((id.clone(), a, types, skills, arms));
+    }
+    if json {
+        let v = json!({
+            "mission": info.name,
+            "attachments": out.iter().map(|(id, a, types, skills, arms)| json!({
+                "id": id,
+                "type": types.first().map(|t| term_text(t, m)),
+                "arm": arms.first().map(|t| term_text(t, m)),
+                "skills": skills.iter().map(|s| {
+                    let mut o = json!({"skill": term_text(s, m)});
+                    if explain {
+                        o["proof"] = proof_of(&skill_p, &[a.clone(), s.clone()]).map(|p| p.to_json()).unwrap_or(Value::Null);
+                    }
+                    o
+                }).collect::<Vec<_>>(),
+            })).collect::<Vec<_>>(),
+        });
+        println!("{}", serde_json::to_string_pretty(&v).unwrap_or_default());
+        return Ok(());
+    }
+    for (id, a, types, skills, arms) in &out {
+        let list = |v: &[Term]| {
+            if v.is_empty() {
+                "-".to_string()
+            } else {
+                v.iter()
+                    .map(|t| term_text(t, m))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            }
+        };
+        println!(
+            "{id}: type {}; skills {}; arm {}",
+            list(types),
+            list(skills),
+            list(arms)
+        );
+        if explain {
+            for s in skills {
+                if let Some(p) = proof_of(&skill_p, &[a.clone(), s.clone()]) {
+                    print!("{p}");
+                }
+            }
+        }
+    }
+    Ok(())
+}

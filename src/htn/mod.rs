@@ -1,0 +1,3 @@
+//! The HTN task planner (SHOP-style), its domain and the plan validator.
+
+pub mod plan;

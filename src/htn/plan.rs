@@ -1,0 +1,74 @@
+//! The task planner's output and the behavior-tree synthesizer's input: a task network
+//! (mission steps -> skills -> primitives) and the grounded primitive sequence.
+//!
+//! These types know nothing of RDF: every name is a plain string (part ids such as
+//! `pB`, arms `left`/`right`, skill and primitive local names such as `pickUp`, `screw`).
+
+use std::collections::BTreeMap;
+
+use nalgebra::Isometry3;
+
+use crate::logic::{Atom, Cnf, State};
+
+/// A whole task plan for one mission.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TaskPlan {
+    pub mission: String,
+    /// One task per mission step, in execution order.
+    pub tasks: Vec<Task>,
+    /// The primitive sequence, in execution order; tasks refer to it by index.
+    pub primitives: Vec<PlannedPrimitive>,
+    /// The state the plan starts from.
+    pub initial: State,
+    /// What must hold at the end (every attachment done).
+    pub goal: Vec<Atom>,
+}
+
+/// One mission step decomposed into skills.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Task {
+    /// The mission step's index.
+    pub step: usize,
+    /// `place`, `attach` or `undo`.
+    pub kind: String,
+    /// Human-readable: `place pC on pD`, `attach a1+a2 (screw pB)`.
+    pub label: String,
+    /// The attachments the step makes (ids).
+    pub attachments: Vec<String>,
+    pub skills: Vec<SkillUse>,
+}
+
+/// One skill of a task, with the method that decomposed it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SkillUse {
+    /// The skill's local name: `detect`, `pickUp`, `move`, `align`, `fasten`, `release`, `verify`.
+    pub skill: String,
+    /// The method's local name (`fastenByScrewing`), or the skill's default decomposition.
+    pub method: String,
+    /// Indices into [`TaskPlan::primitives`].
+    pub primitives: Vec<usize>,
+}
+
+/// A grounded skill primitive `pa = (head, pre, post)` with its parameters.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PlannedPrimitive {
+    pub index: usize,
+    /// The task (mission step index) it belongs to.
+    pub step: usize,
+    /// The skill it belongs to (`fasten`).
+    pub skill: String,
+    /// The primitive's local name (`screw`), the head of `pa`.
+    pub name: String,
+    /// `left` or `right`.
+    pub arm: String,
+    /// Named parameters: `part`, `target`, `arm`, `station`, `attachment`, ...
+    pub params: BTreeMap<String, String>,
+    /// Named poses (`grasp`, `target`, `station`) in the assembly frame.
+    pub poses: BTreeMap<String, Isometry3<f64>>,
+    /// Ground precondition, checked before the action.
+    pub pre: Cnf,
+    /// Ground postcondition, checked after the action (the paper's extension).
+    pub post: Cnf,
+    pub add: Vec<Atom>,
+    pub del: Vec<Atom>,
+}

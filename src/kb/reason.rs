@@ -1,0 +1,204 @@
+//! The bridge between the store and the rule engine: store triples become the
+//! engine's base facts (each with the file, and for missions the line, it came from);
+//! derived IRI-predicate facts go back into the store's inferred graph.
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+
+use oxigraph::model::{BlankNode, Literal, NamedNode, NamedOrBlankNode, Term, Triple};
+
+use super::{KbError, KnowledgeBase};
+use crate::diag::{Diagnostic, Location};
+use crate::rules::{self, Database, Limits, Model, Origin, OriginId, Program, Source};
+use crate::vocab;
+
+/// Rule files to load: the shipped `home/rules/*.dl` and the user's own.
+#[derive(Debug, Clone)]
+pub struct RuleSources {
+    pub home: PathBuf,
+    pub shipped: bool,
+    pub extra: Vec<PathBuf>,
+    pub max_file_size: u64,
+}
+
+/// Reads and parses the rule files; every problem in every file is reported.
+pub fn load_rules(src: &RuleSources) -> Result<Program, Vec<Diagnostic>> {
+    let mut files: Vec<(PathBuf, String)> = Vec::new();
+    let mut errors = Vec::new();
+    if src.shipped {
+        let dir = src.home.join("rules");
+        match std::fs::read_dir(&dir) {
+            Ok(entries) => {
+                let mut v: Vec<PathBuf> = entries
+                    .flatten()
+                    .map(|e| e.path())
+                    .filter(|p| p.extension().is_some_and(|e| e == "dl"))
+                    .collect();
+                v.sort();
+                for p in v {
+                    let shown = p
+                        .strip_prefix(&src.home)
+                        .unwrap_or(&p)
+                        .display()
+                        .to_string();
+                    files.push((p, shown));
+                }
+            }
+            Err(e) => errors.push(
+                Diagnostic::error("io", format!("cannot list {}: {e}", dir.display()))
+                    .hint("set --home (or ASMKB_HOME) to the folder that holds rules/"),
+            ),
+        }
+    }
+    for p in &src.extra {
+        files.push((p.clone(), p.display().to_string()));
+    }
+    let mut sources = Vec::new();
+    for (path, shown) in &files {
+        match read_text(path, shown, src.max_file_size) {
+            Ok(t) => sources.push(Source::new(shown.clone(), t)),
+            Err(d) => errors.push(d),
+        }
+    }
+    if !errors.is_empty() {
+        return Err(errors);
+    }
+    Program::parse(&sources).map_err(|errs| errs.iter().map(Diagnostic::from).collect())
+}
+
+fn read_text(path: &Path, shown: &str, max: u64) -> Result<String, Diagnostic> {
+    let bytes = super::load::read_bounded(path, shown, max)?;
+    String::from_utf8(bytes).map_err(|e| {
+        let valid = &e.as_bytes()[..e.utf8_error().valid_up_to()];
+        let line = valid.iter().filter(|b| **b == b'\n').count() + 1;
+        Diagnostic::error("invalid-utf8", format!("{shown} is not valid UTF-8"))
+            .at(Location::new(shown, line, 1))
+            .hint("save the file as UTF-8")
+    })
+}
+
+/// Store term -> engine term.
+pub fn to_rule_term(t: &Term) -> rules::Term {
+    match t {
+        Term::NamedNode(n) => rules::Term::iri(n.as_str()),
+        Term::BlankNode(b) => rules::Term::Blank(b.as_str().into()),
+        Term::Literal(l) => match l.language() {
+            Some(lang) => rules::Term::LangStr {
+                text: l.value().into(),
+                lang: lang.into(),
+            },
+            None => rules::Term::typed(l.value(), l.datatype().as_str()),
+        },
+        #[allow(unreachable_patterns)]
+        _ => rules::Term::string(&t.to_string()),
+    }
+}
+
+/// Engine term -> store term.
+pub fn to_store_term(t: &rules::Term) -> Term {
+    match t {
+        rules::Term::Iri(i) => NamedNode::new_unchecked(i.to_string()).into(),
+        rules::Term::Blank(b) => BlankNode::new_unchecked(b.to_string()).into(),
+        rules::Term::Str(s) => Literal::new_simple_literal(s.to_string()).into(),
+        rules::Term::Int(i) => Literal::from(*i).into(),
+        rules::Term::Dec(d) => Literal::new_typed_literal(
+            d.to_string(),
+            NamedNode::new_unchecked(format!("{}decimal", vocab::XSD)),
+        )
+        .into(),
+        rules::Term::Bool(b) => Literal::from(*b).into(),
+        rules::Term::Typed { lexical, datatype } => Literal::new_typed_literal(
+            lexical.to_string(),
+            NamedNode::new_unchecked(datatype.to_string()),
+        )
+        .into(),
+        rules::Term::LangStr { text, lang } => {
+            Literal::new_language_tagged_literal_unchecked(text.to_string(), lang.to_string())
+                .into()
+        }
+    }
+}
+
+fn to_subject(t: &rules::Term) -> Option<NamedOrBlankNode> {
+    match to_store_term(t) {
+        Term::NamedNode(n) => Some(n.into()),
+        Term::BlankNode(b) => Some(b.into()),
+        _ => None,
+    }
+}
+
+impl KnowledgeBase {
+    /// Every triple of the store as a base fact of the engine, with its origin.
+    pub fn to_database(&self) -> Database {
+        let mut db = Database::new();
+        let mut origins: HashMap<(String, usize), OriginId> = HashMap::new();
+        let provenance = self.mission_provenance();
+        let inferred = NamedNode::new_unchecked(vocab::INFERRED_GRAPH);
+        let by_graph: HashMap<&str, &str> = self
+            .sources()
+            .iter()
+            .map(|s| (s.graph.as_str(), s.display.as_str()))
+            .collect();
+        let mut origin_of = |file: &str, line: usize, db: &mut Database| -> OriginId {
+            *origins.entry((file.to_string(), line)).or_insert_with(|| {
+                db.add_origin(Origin {
+                    file: file.to_string(),
+                    line: (line > 0).then_some(line),
+                })
+            })
+        };
+        for q in self.store.iter().flatten() {
+            let file = match &q.graph_name {
+                oxigraph::model::GraphName::NamedNode(g) if *g == inferred => continue,
+                oxigraph::model::GraphName::NamedNode(g) => {
+                    by_graph.get(g.as_str()).copied().unwrap_or("<store>")
+                }
+                _ => "<store>",
+            };
+            let triple = Triple::new(q.subject, q.predicate, q.object);
+            let origin = match provenance.get(&triple) {
+                Some(loc) => origin_of(&loc.file, loc.line, &mut db),
+                None => origin_of(file, 0, &mut db),
+            };
+            db.add_triple(
+                to_rule_term(&triple.subject.clone().into()),
+                triple.predicate.as_str(),
+                to_rule_term(&triple.object),
+                origin,
+            );
+        }
+        db
+    }
+
+    /// Evaluates `program` over the whole KB and writes the derived triples into the
+    /// inferred graph (replacing what an earlier run put there).
+    pub fn materialize(
+        &mut self,
+        program: &Program,
+        limits: &Limits,
+    ) -> Result<Model, ReasonError> {
+        let db = self.to_database();
+        let model = rules::evaluate(program, db, limits).map_err(ReasonError::Eval)?;
+        let triples: Vec<Triple> = model
+            .derived_triples()
+            .filter_map(|(s, p, o)| {
+                Some(Triple::new(
+                    to_subject(&s)?,
+                    NamedNode::new_unchecked(p.to_string()),
+                    to_store_term(&o),
+                ))
+            })
+            .collect();
+        self.set_inferred(triples).map_err(ReasonError::Kb)?;
+        Ok(model)
+    }
+}
+
+/// Evaluation failed: a limit was reached or the store refused the results.
+#[derive(Debug, thiserror::Error)]
+pub enum ReasonError {
+    #[error(transparent)]
+    Eval(rules::EvalError),
+    #[error(transparent)]
+    Kb(KbError),
+}

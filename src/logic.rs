@@ -1,0 +1,353 @@
+//! Conditions in conjunctive normal form: the paper's pre- and postconditions
+//! (`pa = (head, pre, post)`, pre and post in CNF), shared by the HTN planner, the plan
+//! validator, the behavior-tree synthesizer and the simulated world.
+//!
+//! In the KB each `asm:precondition` / `asm:postcondition` triple is one clause, a
+//! string of literals joined by `|`; the clauses of one subject are conjoined:
+//!
+//! ```text
+//! "in-hand(?part, ?arm)"                      one positive literal
+//! "is-screw(?part) | is-bolt(?part)"          a disjunction
+//! "!gripper-closed(?arm)"                     a negative literal
+//! ```
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::fmt;
+
+use thiserror::Error;
+
+/// An argument: a variable (`?part`) or a constant (`pB`, `left`).
+#[derive(Debug, Clone, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Arg {
+    Var(String),
+    Const(String),
+}
+
+impl fmt::Display for Arg {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Arg::Var(v) => write!(f, "?{v}"),
+            Arg::Const(c) => f.write_str(c),
+        }
+    }
+}
+
+/// `name(args)` or `!name(args)`.
+#[derive(Debug, Clone, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub struct Literal {
+    pub negated: bool,
+    pub name: String,
+    pub args: Vec<Arg>,
+}
+
+impl Literal {
+    pub fn new(name: &str, args: Vec<Arg>) -> Self {
+        Literal {
+            negated: false,
+            name: name.to_string(),
+            args,
+        }
+    }
+
+    /// Replaces variables by their bindings; unbound variables stay variables.
+    pub fn substitute(&self, b: &Bindings) -> Literal {
+        Literal {
+            negated: self.negated,
+            name: self.name.clone(),
+            args: self
+                .args
+                .iter()
+                .map(|a| match a {
+                    Arg::Var(v) => b
+                        .get(v)
+                        .map(|c| Arg::Const(c.clone()))
+                        .unwrap_or_else(|| a.clone()),
+                    c => c.clone(),
+                })
+                .collect(),
+        }
+    }
+
+    /// The ground atom (ignoring the sign), if every argument is a constant.
+    pub fn atom(&self) -> Option<Atom> {
+        let args = self
+            .args
+            .iter()
+            .map(|a| match a {
+                Arg::Const(c) => Some(c.clone()),
+                Arg::Var(_) => None,
+            })
+            .collect::<Option<Vec<_>>>()?;
+        Some(Atom {
+            name: self.name.clone(),
+            args,
+        })
+    }
+
+    pub fn vars(&self) -> impl Iterator<Item = &str> {
+        self.args.iter().filter_map(|a| match a {
+            Arg::Var(v) => Some(v.as_str()),
+            Arg::Const(_) => None,
+        })
+    }
+}
+
+impl fmt::Display for Literal {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        if self.negated {
+            f.write_str("!")?;
+        }
+        write!(f, "{}(", self.name)?;
+        for (i, a) in self.args.iter().enumerate() {
+            if i > 0 {
+                f.write_str(", ")?;
+            }
+            write!(f, "{a}")?;
+        }
+        f.write_str(")")
+    }
+}
+
+/// A disjunction of literals.
+#[derive(Debug, Clone, PartialEq, Eq, Hash, PartialOrd, Ord, Default)]
+pub struct Clause(pub Vec<Literal>);
+
+impl fmt::Display for Clause {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        for (i, l) in self.0.iter().enumerate() {
+            if i > 0 {
+                f.write_str(" | ")?;
+            }
+            write!(f, "{l}")?;
+        }
+        Ok(())
+    }
+}
+
+/// A conjunction of clauses.
+#[derive(Debug, Clone, PartialEq, Eq, Hash, PartialOrd, Ord, Default)]
+pub struct Cnf(pub Vec<Clause>);
+
+impl fmt::Display for Cnf {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        if self.0.is_empty() {
+            return f.write_str("true");
+        }
+        for (i, c) in self.0.iter().enumerate() {
+            if i > 0 {
+                f.write_str(" & ")?;
+            }
+            if c.0.len() > 1 {
+                write!(f, "({c})")?;
+            } else {
+                write!(f, "{c}")?;
+            }
+        }
+        Ok(())
+    }
+}
+
+/// A ground atom of the state: `in-hand(pB, left)`.
+#[derive(Debug, Clone, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub struct Atom {
+    pub name: String,
+    pub args: Vec<String>,
+}
+
+impl fmt::Display for Atom {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}({})", self.name, self.args.join(", "))
+    }
+}
+
+/// Variable bindings: `part -> pB`.
+pub type Bindings = BTreeMap<String, String>;
+
+/// A set of ground atoms under the closed-world assumption.
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
+pub struct State(pub BTreeSet<Atom>);
+
+impl State {
+    pub fn holds(&self, a: &Atom) -> bool {
+        self.0.contains(a)
+    }
+
+    /// Whether a ground literal holds (negation as absence). `None` if not ground.
+    pub fn literal(&self, l: &Literal) -> Option<bool> {
+        let a = l.atom()?;
+        Some(self.holds(&a) != l.negated)
+    }
+
+    /// Whether a CNF holds under `b`; `None` if some literal is not ground.
+    pub fn cnf(&self, cnf: &Cnf, b: &Bindings) -> Option<bool> {
+        for clause in &cnf.0 {
+            let mut any = false;
+            for l in &clause.0 {
+                if self.literal(&l.substitute(b))? {
+                    any = true;
+                    break;
+                }
+            }
+            if !any {
+                return Some(false);
+            }
+        }
+        Some(true)
+    }
+
+    pub fn add(&mut self, a: Atom) {
+        self.0.insert(a);
+    }
+
+    pub fn remove(&mut self, a: &Atom) {
+        self.0.remove(a);
+    }
+}
+
+/// A clause string that does not parse.
+#[derive(Debug, Clone, PartialEq, Eq, Error)]
+#[error("condition `{text}`, column {column}: {message}")]
+pub struct ConditionError {
+    pub text: String,
+    /// 1-based character column in `text`.
+    pub column: usize,
+    pub message: String,
+}
+
+/// Parses one clause: `lit | lit | ...`, each `name(arg, ...)` or `!name(...)`.
+pub fn parse_clause(text: &str) -> Result<Clause, ConditionError> {
+    let err = |col: usize, msg: &str| ConditionError {
+        text: text.to_string(),
+        column: col + 1,
+        message: msg.to_string(),
+    };
+    let chars: Vec<char> = text.chars().collect();
+    let mut i = 0;
+    let skip_ws = |i: &mut usize| {
+        while *i < chars.len() && chars[*i].is_whitespace() {
+            *i += 1;
+        }
+    };
+    let ident = |i: &mut usize| -> String {
+        let start = *i;
+        while *i < chars.len()
+            && (chars[*i].is_alphanumeric() || matches!(chars[*i], '-' | '_' | '.' | ':'))
+        {
+            *i += 1;
+        }
+        chars[start..*i].iter().collect()
+    };
+    let mut lits = Vec::new();
+    loop {
+        skip_ws(&mut i);
+        let negated = i < chars.len() && (chars[i] == '!' || chars[i] == '~');
+        if negated {
+            i += 1;
+            skip_ws(&mut i);
+        }
+        let name_at = i;
+        let name = ident(&mut i);
+        if name.is_empty() {
+            return Err(err(name_at, "expected a condition name such as `in-hand`"));
+        }
+        skip_ws(&mut i);
+        let mut args = Vec::new();
+        if i < chars.len() && chars[i] == '(' {
+            i += 1;
+            loop {
+                skip_ws(&mut i);
+                if i < chars.len() && chars[i] == ')' && args.is_empty() {
+                    i += 1;
+                    break;
+                }
+                let var = i < chars.len() && chars[i] == '?';
+                if var {
+                    i += 1;
+                }
+                let at = i;
+                let a = ident(&mut i);
+                if a.is_empty() {
+                    return Err(err(at, "expected an argument (`?var` or a name)"));
+                }
+                args.push(if var { Arg::Var(a) } else { Arg::Const(a) });
+                skip_ws(&mut i);
+                match chars.get(i) {
+                    Some(',') => i += 1,
+                    Some(')') => {
+                        i += 1;
+                        break;
+                    }
+                    _ => return Err(err(i, "expected `,` or `)`")),
+                }
+            }
+        }
+        lits.push(Literal {
+            negated,
+            name,
+            args,
+        });
+        skip_ws(&mut i);
+        match chars.get(i) {
+            None => break,
+            Some('|') => i += 1,
+            Some(_) => return Err(err(i, "expected `|` between literals, or the end")),
+        }
+    }
+    Ok(Clause(lits))
+}
+
+/// Parses the clauses of one subject into a CNF.
+pub fn parse_cnf<'a>(clauses: impl IntoIterator<Item = &'a str>) -> Result<Cnf, ConditionError> {
+    Ok(Cnf(clauses
+        .into_iter()
+        .map(parse_clause)
+        .collect::<Result<_, _>>()?))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn parses_disjunctions_negations_and_constants() {
+        let c = parse_clause("is-screw(?part) | !gripper-closed(left) | done").unwrap();
+        assert_eq!(c.0.len(), 3);
+        assert_eq!(c.0[0].args, [Arg::Var("part".into())]);
+        assert!(c.0[1].negated);
+        assert_eq!(c.0[1].args, [Arg::Const("left".into())]);
+        assert!(c.0[2].args.is_empty());
+        assert_eq!(
+            c.to_string(),
+            "is-screw(?part) | !gripper-closed(left) | done()"
+        );
+    }
+
+    #[test]
+    fn errors_name_the_column() {
+        let e = parse_clause("in-hand(?part ?arm)").unwrap_err();
+        assert_eq!(e.column, 15);
+        let e = parse_clause("a(?x) & b(?y)").unwrap_err();
+        assert_eq!(e.column, 7);
+        assert!(parse_clause("").is_err());
+    }
+
+    #[test]
+    fn cnf_evaluates_under_bindings_with_closed_world_negation() {
+        let cnf =
+            parse_cnf(["in-hand(?p, ?a)", "aligned(?p) | seated(?p)", "!jammed(?p)"]).unwrap();
+        let mut s = State::default();
+        let atom = |n: &str, a: &[&str]| Atom {
+            name: n.into(),
+            args: a.iter().map(|x| x.to_string()).collect(),
+        };
+        s.add(atom("in-hand", &["pB", "left"]));
+        s.add(atom("seated", &["pB"]));
+        let mut b = Bindings::new();
+        b.insert("p".into(), "pB".into());
+        b.insert("a".into(), "left".into());
+        assert_eq!(s.cnf(&cnf, &b), Some(true));
+        s.add(atom("jammed", &["pB"]));
+        assert_eq!(s.cnf(&cnf, &b), Some(false));
+        assert_eq!(s.cnf(&cnf, &Bindings::new()), None);
+    }
+}

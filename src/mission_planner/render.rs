@@ -1,0 +1,265 @@
+//! Plan output: text, JSON (hand-built, stable shape), DOT and SVG (layout-rs).
+
+use std::fmt::Write as _;
+
+use petgraph::algo::tred::{dag_to_toposorted_adjacency_list, dag_transitive_reduction_closure};
+use petgraph::graph::{DiGraph, NodeIndex};
+use serde_json::{Value, json};
+use std::collections::HashSet;
+
+use super::error::PlanError;
+use super::{
+    Blocking, Contingency, EdgeReason, MissionPlan, Regrounding, Step, StepEdge, StepKind,
+    direction_label,
+};
+
+/// The largest plan whose drawing leaves out implied links.
+pub const REDUCE_LIMIT: usize = 2_000;
+
+impl Step {
+    /// `pB+pC+pD` for attach and place steps, `undo a2` for undo steps.
+    pub fn text(&self) -> String {
+        match self.kind {
+            StepKind::Undo => format!("undo {}", self.attachments.join(",")),
+            _ => self.subassembly.join("+"),
+        }
+    }
+
+    pub fn to_json(&self) -> Value {
+        let mut v = json!({
+            "index": self.index,
+            "kind": self.kind.name(),
+            "attachments": self.attachments,
+            "parts": self.parts,
+            "subassembly": self.subassembly,
+            "done": self.done,
+        });
+        if !self.done_attachments.is_empty() {
+            v["done_attachments"] = json!(self.done_attachments);
+        }
+        v
+    }
+
+    fn dot_label(&self) -> String {
+        let what = match self.kind {
+            StepKind::Place => format!("place {}", self.parts.join("+")),
+            _ => format!("{} {}", self.kind.name(), self.attachments.join(", ")),
+        };
+        let done = if self.done { " (done)" } else { "" };
+        format!("{}: {what}{done}\\n{}", self.index, self.subassembly.join("+"))
+    }
+}
+
+impl EdgeReason {
+    /// `a1 blocked-by pA`, `placement`, ...
+    pub fn text(&self) -> String {
+        match self {
+            EdgeReason::BlockedBy { blocked, part, .. } => format!("{blocked} blocked-by {part}"),
+            EdgeReason::Placement => "placement".into(),
+            EdgeReason::Executed => "executed".into(),
+            EdgeReason::Undo => "undo first".into(),
+        }
+    }
+
+    fn to_json(&self) -> Value {
+        match self {
+            EdgeReason::BlockedBy { blocked, part, loc } => json!({
+                "relation": "blocked-by", "blocked": blocked, "part": part, "at": loc.to_string(),
+            }),
+            other => json!({ "relation": other.text() }),
+        }
+    }
+}
+
+fn blocking_json(b: &Blocking) -> Value {
+    json!({
+        "blocked": b.blocked,
+        "done": b.done,
+        "done_reversible": b.done_reversible,
+        "part": b.part,
+        "relation": b.relation.name(),
+        "at": b.loc.to_string(),
+    })
+}
+
+fn regrounding_json(r: &Regrounding) -> Value {
+    json!({
+        "attachment": r.attachment,
+        "from": r.from.map(direction_label),
+        "to": direction_label(r.to),
+    })
+}
+
+impl Contingency {
+    pub fn to_json(&self) -> Value {
+        json!({
+            "level": self.level,
+            "order": self.order.name(),
+            "axis": self.axis.name(),
+            "reason": self.reason,
+            "done_attachment": self.done_attachment,
+            "blocked_attachments": self.blocked_attachments,
+            "blocks": self.blocks.iter().map(blocking_json).collect::<Vec<_>>(),
+            "undone": self.undone,
+            "regrounded": self.regrounded.iter().map(regrounding_json).collect::<Vec<_>>(),
+        })
+    }
+}
+
+impl MissionPlan {
+    /// The steps joined by ` -> `, e.g. `pC+pD -> pB+pC+pD -> pA+pB+pC+pD`.
+    pub fn to_text(&self) -> String {
+        let steps: Vec<String> = self.steps.iter().map(Step::text).collect();
+        steps.join(" -> ")
+    }
+
+    /// `{"mission", "steps", "levels", "contingency", "edges", "text"}`.
+    pub fn to_json(&self) -> Value {
+        let edges: Vec<Value> = self
+            .edges
+            .iter()
+            .map(|e| {
+                json!({
+                    "from": e.from,
+                    "to": e.to,
+                    "reasons": e.reasons.iter().map(EdgeReason::to_json).collect::<Vec<_>>(),
+                })
+            })
+            .collect();
+        json!({
+            "mission": self.mission,
+            "steps": self.steps.iter().map(Step::to_json).collect::<Vec<_>>(),
+            "levels": self.levels,
+            "contingency": self.contingency.as_ref().map(Contingency::to_json),
+            "edges": edges,
+            "text": self.to_text(),
+        })
+    }
+
+    /// The precedence graph between steps in DOT: one box per step (labelled with its
+    /// index, kind, attachments and subassembly), edges labelled with their reasons
+    /// (the blocked-by relations' locations in the `tooltip`).
+    pub fn to_dot(&self) -> String {
+        self.dot_of(self.edges.iter())
+    }
+
+    /// [`MissionPlan::to_dot`] without the links a longer path already implies (the
+    /// transitive reduction; graphs of more than [`REDUCE_LIMIT`] steps are kept whole).
+    pub fn to_dot_reduced(&self) -> String {
+        let keep = self.reduction();
+        self.dot_of(self.edges.iter().filter(|e| keep(e.from, e.to)))
+    }
+
+    fn reduction(&self) -> impl Fn(usize, usize) -> bool + use<> {
+        let n = self.steps.len();
+        let mut kept: HashSet<(usize, usize)> = HashSet::new();
+        let whole = n > REDUCE_LIMIT || self.edges.iter().any(|e| e.from >= e.to || e.to >= n);
+        if !whole {
+            let mut g: DiGraph<(), ()> = DiGraph::with_capacity(n, self.edges.len());
+            let order: Vec<NodeIndex> = (0..n).map(|_| g.add_node(())).collect();
+            for e in &self.edges {
+                g.add_edge(order[e.from], order[e.to], ());
+            }
+            let (list, _) = dag_to_toposorted_adjacency_list::<_, u32>(&g, &order);
+            let (tred, _) = dag_transitive_reduction_closure(&list);
+            kept.extend(
+                self.edges
+                    .iter()
+                    .filter(|e| tred.contains_edge(e.from as u32, e.to as u32))
+                    .map(|e| (e.from, e.to)),
+            );
+        }
+        move |u, v| whole || kept.contains(&(u, v))
+    }
+
+    fn dot_of<'e>(&self, edges: impl Iterator<Item = &'e StepEdge>) -> String {
+        let mut s = format!("digraph \"{}\" {{\n", escape(&self.mission));
+        s.push_str("  node [shape=box];\n");
+        for step in &self.steps {
+            let fill = if step.done { ", fillcolor=\"lightgrey\"" } else { "" };
+            let _ = writeln!(
+                s,
+                "  s{} [label=\"{}\"{fill}];",
+                step.index,
+                escape_keep_newlines(&step.dot_label())
+            );
+        }
+        for e in edges {
+            let label: Vec<String> = e.reasons.iter().map(EdgeReason::text).collect();
+            let at: Vec<String> = e
+                .reasons
+                .iter()
+                .filter_map(|r| match r {
+                    EdgeReason::BlockedBy { loc, .. } => Some(loc.to_string()),
+                    _ => None,
+                })
+                .collect();
+            let tooltip = if at.is_empty() {
+                String::new()
+            } else {
+                format!(", tooltip=\"{}\"", escape(&at.join(" ")))
+            };
+            let _ = writeln!(
+                s,
+                "  s{} -> s{} [label=\"{}\"{tooltip}];",
+                e.from,
+                e.to,
+                escape_keep_newlines(&short_label(&label))
+            );
+        }
+        s.push_str("}\n");
+        s
+    }
+
+    /// The precedence graph (its transitive reduction, [`MissionPlan::to_dot_reduced`])
+    /// rendered to SVG by layout-rs (pure Rust, no graphviz).
+    pub fn to_svg(&self) -> Result<String, PlanError> {
+        if self.steps.is_empty() {
+            return Ok(EMPTY_SVG.to_string());
+        }
+        let dot = self.to_dot_reduced();
+        let rendered = std::panic::catch_unwind(|| render_dot(&dot));
+        match rendered {
+            Ok(r) => r,
+            Err(_) => Err(PlanError::Render {
+                message: "the layout engine failed on this graph".into(),
+            }),
+        }
+    }
+}
+
+const EMPTY_SVG: &str =
+    "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"0\" height=\"0\" viewBox=\"0 0 0 0\"></svg>\n";
+
+fn render_dot(dot: &str) -> Result<String, PlanError> {
+    use layout::backends::svg::SVGWriter;
+    use layout::gv::{DotParser, GraphBuilder};
+    let mut parser = DotParser::new(dot);
+    let graph = parser
+        .process()
+        .map_err(|message| PlanError::Render { message })?;
+    let mut builder = GraphBuilder::new();
+    builder.visit_graph(&graph);
+    let mut vg = builder.get();
+    let mut svg = SVGWriter::new();
+    vg.do_it(false, false, false, &mut svg);
+    Ok(svg.finalize())
+}
+
+/// At most three reasons, then `(+k more)`, one per line (`\n` in DOT).
+fn short_label(reasons: &[String]) -> String {
+    let mut shown: Vec<String> = reasons.iter().take(3).cloned().collect();
+    if reasons.len() > 3 {
+        shown.push(format!("(+{} more)", reasons.len() - 3));
+    }
+    shown.join("\\n")
+}
+
+fn escape(s: &str) -> String {
+    s.replace('\\', "\\\\").replace('"', "\\\"")
+}
+
+/// Escapes quotes and backslashes except the `\n` line breaks we put in.
+fn escape_keep_newlines(s: &str) -> String {
+    s.split("\\n").map(escape).collect::<Vec<_>>().join("\\n")
+}
