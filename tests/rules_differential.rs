@@ -111,7 +111,6 @@ fn generate(seed: u64, nrules: usize, nfacts: usize) -> Case {
         }
         if !bound.is_empty() && g.chance(30) {
             let v = next_var;
-            next_var += 1;
             let w = bound[g.below(bound.len())];
             body.push(Lit::Assign(v, w, g.below(3) as i64 - 1));
             bound.push(v);
@@ -152,14 +151,22 @@ fn generate(seed: u64, nrules: usize, nfacts: usize) -> Case {
             })
             .collect();
         rules.push(Rule {
-            head: Atom { pred: h, args: head_args },
+            head: Atom {
+                pred: h,
+                args: head_args,
+            },
             body,
         });
     }
     let facts = (0..nfacts)
         .map(|_| {
             let p = g.below(NPRED);
-            (p, (0..arity[p]).map(|_| g.below(VALUES as usize) as i64).collect())
+            (
+                p,
+                (0..arity[p])
+                    .map(|_| g.below(VALUES as usize) as i64)
+                    .collect(),
+            )
         })
         .collect();
     Case {
@@ -179,7 +186,11 @@ fn show_t(t: &T) -> String {
 }
 
 fn show_atom(a: &Atom) -> String {
-    format!("p{}({})", a.pred, a.args.iter().map(show_t).collect::<Vec<_>>().join(", "))
+    format!(
+        "p{}({})",
+        a.pred,
+        a.args.iter().map(show_t).collect::<Vec<_>>().join(", ")
+    )
 }
 
 fn program_text(case: &Case) -> String {
@@ -205,7 +216,11 @@ fn program_text(case: &Case) -> String {
                 Lit::Assign(v, w, k) => format!("?v{v} = ?v{w} + {k}, ?v{v} >= 0, ?v{v} <= 4"),
             })
             .collect();
-        s.push_str(&format!("[r{i}] {} :- {} .\n", show_atom(&r.head), body.join(", ")));
+        s.push_str(&format!(
+            "[r{i}] {} :- {} .\n",
+            show_atom(&r.head),
+            body.join(", ")
+        ));
     }
     s
 }
@@ -259,14 +274,22 @@ fn present(atom: &Atom, env: &HashMap<usize, i64>, facts: &Facts) -> bool {
 }
 
 /// All solutions of the body, in order of literals (the naive way).
-fn solutions(body: &[Lit], env: HashMap<usize, i64>, facts: &Facts, out: &mut Vec<HashMap<usize, i64>>) {
+fn solutions(
+    body: &[Lit],
+    env: HashMap<usize, i64>,
+    facts: &Facts,
+    out: &mut Vec<HashMap<usize, i64>>,
+) {
     let Some((first, rest)) = body.split_first() else {
         out.push(env);
         return;
     };
     match first {
         Lit::Pos(a) => {
-            let rows: Vec<Vec<i64>> = facts.get(&a.pred).map(|r| r.iter().cloned().collect()).unwrap_or_default();
+            let rows: Vec<Vec<i64>> = facts
+                .get(&a.pred)
+                .map(|r| r.iter().cloned().collect())
+                .unwrap_or_default();
             for r in rows {
                 let mut e = env.clone();
                 if matches(a, &r, &mut e) {
@@ -306,11 +329,20 @@ fn reference(case: &Case) -> Facts {
     for level in 0..3 {
         loop {
             let mut new = Vec::new();
-            for r in case.rules.iter().filter(|r| case.level[r.head.pred] == level) {
+            for r in case
+                .rules
+                .iter()
+                .filter(|r| case.level[r.head.pred] == level)
+            {
                 let mut sols = Vec::new();
                 solutions(&r.body, HashMap::new(), &facts, &mut sols);
                 for env in sols {
-                    let row: Vec<i64> = r.head.args.iter().map(|t| value(t, &env).unwrap()).collect();
+                    let row: Vec<i64> = r
+                        .head
+                        .args
+                        .iter()
+                        .map(|t| value(t, &env).unwrap())
+                        .collect();
                     if !facts.get(&r.head.pred).is_some_and(|s| s.contains(&row)) {
                         new.push((r.head.pred, row));
                     }
@@ -347,24 +379,35 @@ fn check_proof(case: &Case, model: &Model, proof: &Proof, base: &Facts) -> Resul
         Pred::Name(n) => n[1..].parse().unwrap(),
         other => return Err(format!("unexpected predicate {other:?}")),
     };
-    let h = model.height(&proof.pred, &proof.args).ok_or("the fact is not in the model")?;
+    let h = model
+        .height(&proof.pred, &proof.args)
+        .ok_or("the fact is not in the model")?;
     let Some(rule_ref) = &proof.rule else {
         if !base.get(&p).is_some_and(|s| s.contains(&fact)) {
             return Err(format!("{} has no rule but is not a base fact", proof.fact));
         }
         if h != 0 || proof.origin.is_none() {
-            return Err(format!("base fact {} has height {h} / origin {:?}", proof.fact, proof.origin));
+            return Err(format!(
+                "base fact {} has height {h} / origin {:?}",
+                proof.fact, proof.origin
+            ));
         }
         return Ok(());
     };
     let ri: usize = rule_ref.name[1..].parse().unwrap();
     let rule = &case.rules[ri];
     if rule.head.pred != p {
-        return Err(format!("rule {} does not derive {}", rule_ref.name, proof.fact));
+        return Err(format!(
+            "rule {} does not derive {}",
+            rule_ref.name, proof.fact
+        ));
     }
     let mut env = HashMap::new();
     if !matches(&rule.head, &fact, &mut env) {
-        return Err(format!("head of {} does not match {}", rule_ref.name, proof.fact));
+        return Err(format!(
+            "head of {} does not match {}",
+            rule_ref.name, proof.fact
+        ));
     }
     let positives: Vec<&Atom> = rule
         .body
@@ -375,18 +418,36 @@ fn check_proof(case: &Case, model: &Model, proof: &Proof, base: &Facts) -> Resul
         })
         .collect();
     if positives.len() != proof.premises.len() {
-        return Err(format!("{}: {} premises for {} atoms", proof.fact, proof.premises.len(), positives.len()));
+        return Err(format!(
+            "{}: {} premises for {} atoms",
+            proof.fact,
+            proof.premises.len(),
+            positives.len()
+        ));
     }
     for (a, q) in positives.iter().zip(&proof.premises) {
         if q.pred != pred(a.pred) {
-            return Err(format!("premise {} does not match {}", q.fact, show_atom(a)));
+            return Err(format!(
+                "premise {} does not match {}",
+                q.fact,
+                show_atom(a)
+            ));
         }
-        let qh = model.height(&q.pred, &q.args).ok_or_else(|| format!("premise {} not in the model", q.fact))?;
+        let qh = model
+            .height(&q.pred, &q.args)
+            .ok_or_else(|| format!("premise {} not in the model", q.fact))?;
         if qh >= h {
-            return Err(format!("premise {} has height {qh} >= {h} of {}", q.fact, proof.fact));
+            return Err(format!(
+                "premise {} has height {qh} >= {h} of {}",
+                q.fact, proof.fact
+            ));
         }
         if !matches(a, &ints(&q.args), &mut env) {
-            return Err(format!("premise {} does not unify with {}", q.fact, show_atom(a)));
+            return Err(format!(
+                "premise {} does not unify with {}",
+                q.fact,
+                show_atom(a)
+            ));
         }
     }
     let mut model_facts: Facts = HashMap::new();
@@ -398,7 +459,11 @@ fn check_proof(case: &Case, model: &Model, proof: &Proof, base: &Facts) -> Resul
             Lit::Pos(_) => {}
             Lit::Neg(a) => {
                 if present(a, &env, &model_facts) {
-                    return Err(format!("{}: negated {} is present", proof.fact, show_atom(a)));
+                    return Err(format!(
+                        "{}: negated {} is present",
+                        proof.fact,
+                        show_atom(a)
+                    ));
                 }
             }
             Lit::Cmp(a, op, b) => {
@@ -432,7 +497,8 @@ fn run_case(seed: u64, nrules: usize, nfacts: usize) -> Result<(), TestCaseError
         let args: Vec<Term> = row.iter().map(|&i| Term::Int(i)).collect();
         db.add(&pred(*p), &args, o);
     }
-    let model = evaluate(&program, db, &Limits::default()).map_err(|e| TestCaseError::fail(e.to_string()))?;
+    let model = evaluate(&program, db, &Limits::default())
+        .map_err(|e| TestCaseError::fail(e.to_string()))?;
     let expected = reference(&case);
     let mut base: Facts = HashMap::new();
     for (p, row) in &case.facts {
@@ -441,15 +507,23 @@ fn run_case(seed: u64, nrules: usize, nfacts: usize) -> Result<(), TestCaseError
     for p in 0..NPRED {
         let got: BTreeSet<Vec<i64>> = model.facts(&pred(p)).iter().map(|f| ints(f)).collect();
         let want = expected.get(&p).cloned().unwrap_or_default();
-        prop_assert_eq!(&got, &want, "predicate p{} differs\nprogram:\n{}\nfacts: {:?}", p, text, case.facts);
+        prop_assert_eq!(
+            &got,
+            &want,
+            "predicate p{} differs\nprogram:\n{}\nfacts: {:?}",
+            p,
+            text,
+            case.facts
+        );
         prop_assert_eq!(got.len(), model.count(&pred(p)));
         for f in &got {
             let args: Vec<Term> = f.iter().map(|&i| Term::Int(i)).collect();
             let proof = model
                 .explain(&pred(p), &args)
                 .ok_or_else(|| TestCaseError::fail(format!("no proof for p{p}{f:?}\n{text}")))?;
-            check_proof(&case, &model, &proof, &base)
-                .map_err(|e| TestCaseError::fail(format!("{e}\nprogram:\n{text}\nproof:\n{proof}")))?;
+            check_proof(&case, &model, &proof, &base).map_err(|e| {
+                TestCaseError::fail(format!("{e}\nprogram:\n{text}\nproof:\n{proof}"))
+            })?;
         }
     }
     Ok(())
@@ -479,7 +553,11 @@ fn generator_covers_the_language() {
         recursive += case
             .rules
             .iter()
-            .filter(|r| r.body.iter().any(|l| matches!(l, Lit::Pos(a) if a.pred == r.head.pred)))
+            .filter(|r| {
+                r.body
+                    .iter()
+                    .any(|l| matches!(l, Lit::Pos(a) if a.pred == r.head.pred))
+            })
             .count();
         let _ = &case.arity;
     }

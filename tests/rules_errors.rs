@@ -55,7 +55,11 @@ fn unsafe_variables() {
     let d = single("unsafe_head.dl", "unsafe-variable", 2, 12);
     assert!(d.message.contains("`?z` in the head"), "{}", d.message);
     let d = single("unsafe_negation.dl", "unsafe-variable", 3, 34);
-    assert!(d.message.contains("`?t` in a negated atom"), "{}", d.message);
+    assert!(
+        d.message.contains("`?t` in a negated atom"),
+        "{}",
+        d.message
+    );
     let d = single("unsafe_comparison.dl", "unsafe-variable", 2, 22);
     assert!(d.message.contains("`?g` in a comparison"), "{}", d.message);
 }
@@ -63,8 +67,17 @@ fn unsafe_variables() {
 #[test]
 fn arity_clash_names_both_places() {
     let d = single("arity_clash.dl", "arity-clash", 4, 13);
-    assert!(d.message.contains("`edge` is used with 3 argument(s) here"), "{}", d.message);
-    assert!(d.message.contains("with 2 at tests/fixtures/rules/arity_clash.dl:1:1"), "{}", d.message);
+    assert!(
+        d.message.contains("`edge` is used with 3 argument(s) here"),
+        "{}",
+        d.message
+    );
+    assert!(
+        d.message
+            .contains("with 2 at tests/fixtures/rules/arity_clash.dl:1:1"),
+        "{}",
+        d.message
+    );
 }
 
 #[test]
@@ -82,7 +95,11 @@ fn arity_clash_across_files() {
 #[test]
 fn iri_predicate_with_wrong_arity() {
     let d = single("iri_arity.dl", "iri-arity", 2, 14);
-    assert!(d.message.contains("`rdf:type` has 1 argument(s)"), "{}", d.message);
+    assert!(
+        d.message.contains("`rdf:type` has 1 argument(s)"),
+        "{}",
+        d.message
+    );
 }
 
 #[test]
@@ -97,9 +114,16 @@ fn nesting_too_deep() {
     assert!(d.message.contains("deeper than 64"), "{}", d.message);
     // 100,000 nested parentheses: an error, not a stack overflow.
     let n = 100_000;
-    let text = format!("val(?y) :- num(?x), ?y = {}?x{} .\nok(1) .\nbad(", "(".repeat(n), ")".repeat(n));
+    let text = format!(
+        "val(?y) :- num(?x), ?y = {}?x{} .\nok(1) .\nbad(",
+        "(".repeat(n),
+        ")".repeat(n)
+    );
     let e = Program::parse(&[Source::new("deep.dl", text)]).unwrap_err();
-    assert_eq!(summary(&e), vec![("nesting-too-deep", 1, 90), ("rule-syntax", 3, 5)]);
+    assert_eq!(
+        summary(&e),
+        vec![("nesting-too-deep", 1, 90), ("rule-syntax", 3, 5)]
+    );
 }
 
 #[test]
@@ -119,8 +143,11 @@ fn all_errors_of_a_file_are_reported() {
 
 #[test]
 fn lexical_errors() {
-    let e = Program::parse(&[Source::new("lex.dl", "p(\"abc) .\nq(1) :- r(1), $ .\ns(99999999999999999999) .")])
-        .unwrap_err();
+    let e = Program::parse(&[Source::new(
+        "lex.dl",
+        "p(\"abc) .\nq(1) :- r(1), $ .\ns(99999999999999999999) .",
+    )])
+    .unwrap_err();
     let s = summary(&e);
     assert_eq!(s[0], ("rule-syntax", 1, 3));
     assert!(s.contains(&("rule-syntax", 2, 15)), "{e:#?}");

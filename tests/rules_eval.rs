@@ -1,7 +1,9 @@
 //! End-to-end evaluation through the library API: a large transitive closure, the
 //! shipped `rules/rdfs.dl`, and proofs on them.
 
-use asmkb::rules::{ASM, Database, KB, Limits, Origin, Pred, Program, RDF, RDFS, Source, Term, evaluate};
+use asmkb::rules::{
+    ASM, Database, KB, Limits, Origin, Pred, Program, RDF, RDFS, Source, Term, evaluate,
+};
 use std::time::Instant;
 
 const TC: &str = "path(?x,?y) :- edge(?x,?y).\npath(?x,?z) :- path(?x,?y), edge(?y,?z).\n";
@@ -30,19 +32,37 @@ fn transitive_closure_of_a_1000_chain() {
     assert!(model.contains(&path, &[Term::Int(0), Term::Int(1000)]));
     assert!(!model.contains(&path, &[Term::Int(1000), Term::Int(0)]));
     let start = Instant::now();
-    let proof = model.explain(&path, &[Term::Int(0), Term::Int(1000)]).unwrap();
+    let proof = model
+        .explain(&path, &[Term::Int(0), Term::Int(1000)])
+        .unwrap();
     let explain = start.elapsed();
     assert_eq!(proof.depth(), 1001);
     assert_eq!(proof.size(), 2000);
-    // The proof serialises without exhausting the stack.
-    let json = serde_json::to_string(&proof.to_json()).unwrap();
-    assert!(json.len() > 10_000);
-    eprintln!("tc chain: evaluate {eval:?}, explain {explain:?}, {:?}", model.stats());
+    // Deep proofs convert and print without exhausting the stack.
+    let value = proof.to_json();
+    assert_eq!(value["premises"][0]["premises"][0]["fact"], "path(0, 998)");
+    let json = proof.to_json_string();
+    assert_eq!(json.matches("\"fact\":").count(), 2000);
+    assert!(json.starts_with(
+        "{\"absent\":[],\"checks\":[],\"fact\":\"path(0, 1000)\",\"origin\":null,\"premises\":[{"
+    ));
+    assert!(proof.to_string().lines().count() == 2000);
+    // On a shallow proof the text is exactly serde_json's.
+    let shallow = model.explain(&path, &[Term::Int(5), Term::Int(9)]).unwrap();
+    assert_eq!(
+        shallow.to_json_string(),
+        serde_json::to_string(&shallow.to_json()).unwrap()
+    );
+    eprintln!(
+        "tc chain: evaluate {eval:?}, explain {explain:?}, {:?}",
+        model.stats()
+    );
 }
 
 #[test]
 fn rdfs_infers_subclass_typing() {
-    let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/rules/rdfs.dl")).unwrap();
+    let text =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/rules/rdfs.dl")).unwrap();
     let program = Program::parse(&[Source::new("rules/rdfs.dl", text)]).unwrap();
     let mut db = Database::new();
     let o = db.add_origin(Origin {
@@ -67,14 +87,20 @@ fn rdfs_infers_subclass_typing() {
         assert!(model.contains(&type_, &[pb.clone(), asm(class)]), "{class}");
     }
     assert!(!model.contains(&type_, &[pb.clone(), asm("Plate")]));
-    assert!(model.contains(&Pred::iri(&sub), &[Term::iri(&format!("{KB}screw0")), asm("Part")]));
+    assert!(model.contains(
+        &Pred::iri(&sub),
+        &[Term::iri(&format!("{KB}screw0")), asm("Part")]
+    ));
     assert!(model.contains(&Pred::iri(&sp), &[asm("a"), asm("c")]));
     // Derived triples: 4 types + 6 subclass + 1 subproperty.
-    assert_eq!(model.derived_triples().count(), 4 + 6 - 0 + 1 - 0);
+    assert_eq!(model.derived_triples().count(), 4 + 6 + 1);
     let proof = model.explain(&type_, &[pb, asm("Part")]).unwrap();
     assert_eq!(proof.rule.as_ref().unwrap().name, "type-inheritance");
     assert_eq!(proof.rule.as_ref().unwrap().file, "rules/rdfs.dl");
     let text = proof.to_string();
     assert!(text.contains("(fact, kb/catalog.ttl:7)"), "{text}");
-    assert!(text.starts_with("rdf:type(<https://w3id.org/asmkb/mission/paper-example#pB>, asm:Part)"), "{text}");
+    assert!(
+        text.starts_with("rdf:type(<https://w3id.org/asmkb/mission/paper-example#pB>, asm:Part)"),
+        "{text}"
+    );
 }

@@ -14,6 +14,7 @@ use crate::diag::{self, Diagnostic};
 use crate::kb::{KbSources, KnowledgeBase, QueryFormat, Summary};
 use crate::mission;
 
+mod plan;
 mod reason;
 pub use reason::{Reasoned, reason};
 
@@ -158,6 +159,37 @@ pub enum Command {
         /// JSON output.
         #[arg(long)]
         json: bool,
+    },
+    /// Order the mission's attachments (the paper's mission planner), or replan from a
+    /// contingent state with --done.
+    ///
+    /// Prints the steps as `pC+pD -> pB+pC+pD -> pA+pB+pC+pD` (each step's subassembly),
+    /// and the least-commitment levels.
+    Plan {
+        #[command(flatten)]
+        kb: KbArgs,
+        #[command(flatten)]
+        rules: RuleArgs,
+        /// The mission file.
+        mission: PathBuf,
+        /// Attachments already done, comma-separated, in the order they were done.
+        #[arg(long, value_name = "A,B,...")]
+        done: Option<String>,
+        /// A JSON state {"done": ["a2", ...]} (added to --done).
+        #[arg(long, value_name = "FILE")]
+        state: Option<PathBuf>,
+        /// Print the proof of the contingency's classification.
+        #[arg(long)]
+        explain: bool,
+        /// JSON output.
+        #[arg(long)]
+        json: bool,
+        /// Print the precedence graph in DOT.
+        #[arg(long)]
+        dot: bool,
+        /// Render the precedence graph to an SVG file (no graphviz needed).
+        #[arg(long, value_name = "FILE")]
+        svg: Option<PathBuf>,
     },
     /// Run the main job on the bundled examples: load, check, summarize and query them.
     Demo {
@@ -379,6 +411,31 @@ fn execute(cmd: Command) -> Result<(), Failure> {
             mission,
             json,
         } => reason::cmd_explain(&kb, &rules, &fact, mission.as_deref(), json),
+        Command::Plan {
+            kb,
+            rules,
+            mission,
+            done,
+            state,
+            explain,
+            json,
+            dot,
+            svg,
+        } => {
+            let done = plan::done_list(done.as_deref(), state.as_deref())?;
+            plan::cmd_plan(
+                &kb,
+                &rules,
+                &plan::PlanSettings {
+                    mission: &mission,
+                    done,
+                    json,
+                    explain,
+                    dot,
+                    svg,
+                },
+            )
+        }
         Command::Demo { kb } => crate::demo::run(&kb),
     }
 }
@@ -434,6 +491,35 @@ fn cmd_check(
     let (_, s) = result?;
     print!("{}", summary_text(&s));
     Ok(())
+}
+
+/// Writes a file through a temporary file in the same folder and a rename, so a crash
+/// never leaves a half-written file.
+pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<(), Failure> {
+    let io = |e: std::io::Error| {
+        Failure::Invalid(vec![
+            Diagnostic::error("io", format!("cannot write {}: {e}", path.display()))
+                .hint("check that the folder exists and is writable"),
+        ])
+    };
+    let dir = path
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().to_string())
+        .unwrap_or_default();
+    let tmp = dir.join(format!(".{name}.tmp-{}", std::process::id()));
+    {
+        let mut f = std::fs::File::create(&tmp).map_err(io)?;
+        f.write_all(bytes).map_err(io)?;
+        f.sync_all().map_err(io)?;
+    }
+    std::fs::rename(&tmp, path).map_err(|e| {
+        let _ = std::fs::remove_file(&tmp);
+        io(e)
+    })
 }
 
 pub fn summary_text(s: &Summary) -> String {

@@ -211,7 +211,7 @@ pub fn cmd_explain(
     match r.model.explain(&pred, &args) {
         Some(proof) => {
             if json {
-                println!("{}", serde_json::to_string_pretty(&proof.to_json()).unwrap_or_default());
+                println!("{}", proof.to_json_string());
             } else {
                 print!("{proof}");
             }

@@ -1,3 +1,22 @@
-//! The HTN task planner (SHOP-style), its domain and the plan validator.
+//! The HTN task planner (SHOP-style, total order), its domain and the plan validator.
+//!
+//! - [`domain`]: the typed [`Domain`] (operators, compound tasks, methods) and
+//!   [`TaskProblem`] the KB layer (`kb::domain`) compiles from RDF and a mission plan.
+//! - `search`: [`plan_tasks`], depth-first decomposition with backtracking over methods
+//!   and bindings; every search ends in a plan, [`HtnError::NoPlan`] (with the deepest
+//!   failure) or [`HtnError::Limit`].
+//! - [`validate`]: replays a plan's primitives and checks every pre/postcondition and the goal.
+//! - [`plan`]: the output types; `to_text` / `to_json` render them.
 
+pub mod domain;
+mod error;
 pub mod plan;
+mod render;
+mod search;
+mod validate;
+
+pub use domain::{CompoundTask, Domain, Method, Motion, Operator, ProblemStep, Subtask, TaskProblem};
+pub use error::{Failure, HtnError, HtnLimits, LimitKind, MethodFailure};
+pub use plan::{PlannedPrimitive, SkillUse, Task, TaskPlan};
+pub use search::{ATTACHMENT_VAR, plan_tasks};
+pub use validate::{ValidationError, validate};

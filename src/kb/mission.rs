@@ -21,6 +21,10 @@ pub struct MissionInfo {
     pub parts: Vec<(String, String)>,
     /// attachment ids in file order
     pub attachments: Vec<String>,
+    /// each attachment's parts as written (the first is the moving part)
+    pub attachment_parts: Vec<Vec<String>>,
+    /// where each attachment was declared
+    pub attachment_locs: Vec<Location>,
     pub blocked_by: usize,
     pub stability_groups: usize,
     pub triples: usize,
@@ -221,6 +225,12 @@ pub(super) fn to_triples(
         namespace: ns,
         parts,
         attachments: m.attachments.iter().map(|a| a.id.value.clone()).collect(),
+        attachment_parts: m
+            .attachments
+            .iter()
+            .map(|a| a.parts.iter().map(|p| p.value.clone()).collect())
+            .collect(),
+        attachment_locs: m.attachments.iter().map(|a| a.id.loc.clone()).collect(),
         blocked_by: m.blocked_by.len(),
         stability_groups: m.stability_groups.len(),
         triples: out.len(),

@@ -5,8 +5,10 @@
 //! that every `asm:`/`kb:` term used is declared somewhere, answers SPARQL, and hands
 //! typed facts to the stages above it (they never see oxigraph types).
 
+pub mod domain;
 pub mod load;
 mod mission;
+pub mod problem;
 pub mod query;
 pub mod reason;
 
@@ -460,6 +462,41 @@ impl KnowledgeBase {
     /// Mission-triple source locations (for proofs that cite a mission line).
     pub fn mission_provenance(&self) -> &HashMap<Triple, Location> {
         &self.provenance
+    }
+
+    /// Asserts an observed contingency into the mission's graph as an
+    /// `asm:ContingencyRecord` with `(done, blocked, part)` facts (attachment and part
+    /// ids of the mission), for the classification rules. Returns the record's IRI.
+    pub fn assert_contingency_record(
+        &mut self,
+        name: &str,
+        blocks: &[(String, String, String)],
+    ) -> Result<String, KbError> {
+        let Some(info) = &self.mission else {
+            return Err(KbError::Store("no mission is loaded".into()));
+        };
+        let ns = info.namespace.clone();
+        let graph = NamedNode::new_unchecked(info.graph.clone());
+        let record = NamedNode::new_unchecked(format!("{ns}{name}"));
+        let node = |id: &str| NamedNode::new_unchecked(format!("{ns}{id}"));
+        let p = |l: &str| NamedNode::new_unchecked(vocab::asm(l));
+        let mut quads = vec![Quad::new(
+            record.clone(),
+            NamedNode::new_unchecked(vocab::RDF_TYPE),
+            p("ContingencyRecord"),
+            graph.clone(),
+        )];
+        for (done, blocked, part) in blocks {
+            for (prop, id) in [
+                ("doneAttachment", done),
+                ("blockedAttachment", blocked),
+                ("blockingPart", part),
+            ] {
+                quads.push(Quad::new(record.clone(), p(prop), node(id), graph.clone()));
+            }
+        }
+        bulk_insert(&self.store, quads)?;
+        Ok(record.as_str().to_string())
     }
 
     /// Replaces the inferred graph's content with `triples`.

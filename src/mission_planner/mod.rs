@@ -304,9 +304,16 @@ pub struct Contingency {
 /// Plans the mission: steps, levels and the deterministic total order (see the module
 /// docs), or the cycle that makes ordering impossible.
 pub fn plan(problem: &PlanProblem) -> Result<MissionPlan, PlanError> {
+    let t = std::time::Instant::now();
     let ctx = build::Ctx::new(problem)?;
+    eprintln!("ctx {:?}", t.elapsed());
     let graph = build::build(&ctx, &build::Scope::nominal(problem))?;
-    Ok(order::finish(&ctx, &graph))
+    eprintln!("built {:?}", t.elapsed());
+    let laid = order::lay_out(&graph);
+    eprintln!("laid {:?}", t.elapsed());
+    let r = order::to_plan(&ctx, laid, None);
+    eprintln!("plan {:?}", t.elapsed());
+    Ok(r)
 }
 
 /// The short label of a direction (`+x` ... `-z`).

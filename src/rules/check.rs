@@ -41,9 +41,16 @@ pub(crate) enum Expr {
 pub(crate) enum Lit {
     Pos(Atom),
     Neg(Atom),
-    Cmp { lhs: Expr, op: CmpOp, rhs: Expr },
+    Cmp {
+        lhs: Expr,
+        op: CmpOp,
+        rhs: Expr,
+    },
     /// `?var = expr`, binding `?var`.
-    Assign { var: usize, expr: Expr },
+    Assign {
+        var: usize,
+        expr: Expr,
+    },
 }
 
 /// A checked rule with one head atom.
@@ -83,7 +90,12 @@ struct Arities {
 }
 
 impl Arities {
-    fn register(&mut self, atom: &AstAtom, prefixes: &Prefixes, errors: &mut Vec<RuleError>) -> bool {
+    fn register(
+        &mut self,
+        atom: &AstAtom,
+        prefixes: &Prefixes,
+        errors: &mut Vec<RuleError>,
+    ) -> bool {
         let arity = atom.args.len();
         if matches!(atom.pred, Pred::Iri(_)) && arity != 2 {
             errors.push(RuleError::IriArity {
@@ -106,7 +118,8 @@ impl Arities {
             }
             Some(_) => true,
             None => {
-                self.map.insert(atom.pred.clone(), (arity, atom.loc.clone()));
+                self.map
+                    .insert(atom.pred.clone(), (arity, atom.loc.clone()));
                 true
             }
         }
@@ -142,7 +155,11 @@ fn term_vars<'a>(t: &'a AstTerm, out: &mut Vec<(&'a str, &'a Location)>) {
     }
 }
 
-fn expr_vars<'a>(e: &'a AstExpr, out: &mut Vec<(&'a str, &'a Location)>, anon: &mut Option<&'a Location>) {
+fn expr_vars<'a>(
+    e: &'a AstExpr,
+    out: &mut Vec<(&'a str, &'a Location)>,
+    anon: &mut Option<&'a Location>,
+) {
     match e {
         AstExpr::Term(AstTerm::Anon(loc)) => {
             anon.get_or_insert(loc);
@@ -292,11 +309,12 @@ fn convert_rule(
     }
     // 3. Safety.
     let mut reported: HashSet<String> = HashSet::new();
-    let mut check_bound = |v: &str, loc: &Location, ctx: &'static str, errors: &mut Vec<RuleError>| {
-        if !bound.contains(v) && reported.insert(v.to_string()) {
-            errors.push(unsafe_var(loc, v, ctx));
-        }
-    };
+    let mut check_bound =
+        |v: &str, loc: &Location, ctx: &'static str, errors: &mut Vec<RuleError>| {
+            if !bound.contains(v) && reported.insert(v.to_string()) {
+                errors.push(unsafe_var(loc, v, ctx));
+            }
+        };
     for h in &r.heads {
         for t in &h.args {
             match t {
@@ -357,9 +375,11 @@ fn convert_rule(
             AstExpr::Term(AstTerm::Const(c)) => Expr::Const(c.clone()),
             AstExpr::Neg(e) => Expr::Neg(Box::new(conv_expr(e, vars))),
             AstExpr::Abs(e) => Expr::Abs(Box::new(conv_expr(e, vars))),
-            AstExpr::Bin(op, a, b) => {
-                Expr::Bin(*op, Box::new(conv_expr(a, vars)), Box::new(conv_expr(b, vars)))
-            }
+            AstExpr::Bin(op, a, b) => Expr::Bin(
+                *op,
+                Box::new(conv_expr(a, vars)),
+                Box::new(conv_expr(b, vars)),
+            ),
         }
     }
     let mut lits = Vec::new();
@@ -561,7 +581,9 @@ fn stratify(
 
 fn negation_location(files: &[(String, Vec<AstRule>)], r: &Rule, pred: &Pred) -> Option<Location> {
     let (_, rules) = files.iter().find(|(f, _)| *f == r.file)?;
-    let ast = rules.iter().find(|a| a.loc.line == r.line && a.body.is_some())?;
+    let ast = rules
+        .iter()
+        .find(|a| a.loc.line == r.line && a.body.is_some())?;
     ast.body.iter().flatten().find_map(|l| match l {
         AstLit::Neg(a) if a.pred == *pred => Some(a.loc.clone()),
         _ => None,
@@ -577,7 +599,11 @@ mod tests {
         let mut errors = Vec::new();
         let f = parse_file("t.dl", text, &mut errors);
         assert!(errors.is_empty(), "{errors:?}");
-        let c = check(&[("t.dl".to_string(), f.rules)], &Prefixes::new(), &mut errors);
+        let c = check(
+            &[("t.dl".to_string(), f.rules)],
+            &Prefixes::new(),
+            &mut errors,
+        );
         (c, errors)
     }
 
@@ -593,11 +619,19 @@ mod tests {
 
     #[test]
     fn unsafe_variables() {
-        let (_, e) = run("p(?x, ?y) :- q(?x) .\nr(?x) :- q(?x), ~s(?z) .\nt(?x) :- q(?x), ?z > 1 .");
-        let codes: Vec<_> = e.iter().map(|e| (e.code(), e.location().line, e.location().column)).collect();
+        let (_, e) =
+            run("p(?x, ?y) :- q(?x) .\nr(?x) :- q(?x), ~s(?z) .\nt(?x) :- q(?x), ?z > 1 .");
+        let codes: Vec<_> = e
+            .iter()
+            .map(|e| (e.code(), e.location().line, e.location().column))
+            .collect();
         assert_eq!(
             codes,
-            vec![("unsafe-variable", 1, 7), ("unsafe-variable", 2, 20), ("unsafe-variable", 3, 17)]
+            vec![
+                ("unsafe-variable", 1, 7),
+                ("unsafe-variable", 2, 20),
+                ("unsafe-variable", 3, 17)
+            ]
         );
     }
 

@@ -32,7 +32,9 @@ pub enum RuleError {
         first: Location,
         first_arity: usize,
     },
-    #[error("{loc}: the IRI predicate `{pred}` has {arity} argument(s); IRI predicates are triples and take exactly 2")]
+    #[error(
+        "{loc}: the IRI predicate `{pred}` has {arity} argument(s); IRI predicates are triples and take exactly 2"
+    )]
     IriArity {
         loc: Location,
         pred: String,
@@ -120,13 +122,17 @@ impl From<&RuleError> for Diagnostic {
 /// Evaluation stopped before the fixpoint.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum EvalError {
-    #[error("evaluation stopped: {count} facts reached the limit of {limit} (relation `{pred}` was growing)")]
+    #[error(
+        "evaluation stopped: {count} facts reached the limit of {limit} (relation `{pred}` was growing)"
+    )]
     TooManyFacts {
         pred: String,
         count: usize,
         limit: usize,
     },
-    #[error("evaluation stopped after {elapsed:?}, the time limit is {limit:?} (relation `{pred}` was growing, {count} facts so far)")]
+    #[error(
+        "evaluation stopped after {elapsed:?}, the time limit is {limit:?} (relation `{pred}` was growing, {count} facts so far)"
+    )]
     Timeout {
         pred: String,
         count: usize,

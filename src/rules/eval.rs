@@ -210,7 +210,8 @@ pub(crate) fn eval_expr(e: &XExpr, env: &dyn Fn(usize) -> u32, interner: &Intern
             Val::Id(_) => return None,
         },
         XExpr::Bin(op, a, b) => {
-            let (Val::Num(x), Val::Num(y)) = (eval_expr(a, env, interner)?, eval_expr(b, env, interner)?)
+            let (Val::Num(x), Val::Num(y)) =
+                (eval_expr(a, env, interner)?, eval_expr(b, env, interner)?)
             else {
                 return None;
             };
@@ -267,7 +268,8 @@ impl IndexSpec {
     #[inline]
     fn project(&self, row: &Row) -> Option<(Row, Row)> {
         let r = row.as_slice();
-        if self.select.iter().any(|&(p, c)| r[p] != c) || self.eq.iter().any(|&(a, b)| r[a] != r[b]) {
+        if self.select.iter().any(|&(p, c)| r[p] != c) || self.eq.iter().any(|&(a, b)| r[a] != r[b])
+        {
             return None;
         }
         Some((
@@ -293,7 +295,10 @@ enum Filter {
     /// Equality with an already bound variable (an assignment whose variable was bound
     /// earlier by the join order).
     AssignEq(usize, XExpr),
-    Neg { rel: usize, key: Vec<Slot> },
+    Neg {
+        rel: usize,
+        key: Vec<Slot>,
+    },
 }
 
 #[derive(Debug)]
@@ -361,6 +366,10 @@ fn intern_spec(list: &mut Vec<IndexSpec>, spec: IndexSpec) -> usize {
     list.push(spec);
     list.len() - 1
 }
+
+/// Selection `(position, constant)`, equalities `(first, other)` and new variables
+/// `(position, variable)` of an atom.
+type Shape = (Vec<(usize, u32)>, Vec<(usize, usize)>, Vec<(usize, usize)>);
 
 struct Planner<'a> {
     rule: &'a XRule,
@@ -466,7 +475,7 @@ impl Planner<'_> {
     }
 
     /// Selection, equalities and new variables (first occurrences) of `atom`.
-    fn shape(&self, atom: &XAtom) -> (Vec<(usize, u32)>, Vec<(usize, usize)>, Vec<(usize, usize)>) {
+    fn shape(&self, atom: &XAtom) -> Shape {
         let mut select = Vec::new();
         let mut eq = Vec::new();
         let mut new: Vec<(usize, usize)> = Vec::new();
@@ -503,7 +512,11 @@ fn plan_rule(rule: &XRule, in_stratum: &[bool], sizes: &[usize], reg: &mut Regis
         bound: vec![false; n],
         pos_of: vec![usize::MAX; n],
         len: 0,
-        applied: rule.body.iter().map(|l| matches!(l, XLit::Pos(_))).collect(),
+        applied: rule
+            .body
+            .iter()
+            .map(|l| matches!(l, XLit::Pos(_)))
+            .collect(),
     };
     let atoms: Vec<&XAtom> = rule
         .body
@@ -513,7 +526,13 @@ fn plan_rule(rule: &XRule, in_stratum: &[bool], sizes: &[usize], reg: &mut Regis
             _ => None,
         })
         .collect();
-    let size = |a: &XAtom| if in_stratum[a.pred] { usize::MAX } else { sizes[a.pred] };
+    let size = |a: &XAtom| {
+        if in_stratum[a.pred] {
+            usize::MAX
+        } else {
+            sizes[a.pred]
+        }
+    };
     let head_pred = rule.head.pred;
     if atoms.is_empty() {
         let filters = pl.filters(reg);
@@ -532,10 +551,21 @@ fn plan_rule(rule: &XRule, in_stratum: &[bool], sizes: &[usize], reg: &mut Regis
     }
     // Join order.
     let mut remaining: Vec<usize> = (0..atoms.len()).collect();
-    let consts = |a: &XAtom| a.args.iter().filter(|x| matches!(x, XArg::Const(_))).count();
+    let consts = |a: &XAtom| {
+        a.args
+            .iter()
+            .filter(|x| matches!(x, XArg::Const(_)))
+            .count()
+    };
     let first = *remaining
         .iter()
-        .max_by_key(|&&i| (consts(atoms[i]), std::cmp::Reverse(size(atoms[i])), std::cmp::Reverse(i)))
+        .max_by_key(|&&i| {
+            (
+                consts(atoms[i]),
+                std::cmp::Reverse(size(atoms[i])),
+                std::cmp::Reverse(i),
+            )
+        })
         .unwrap();
     remaining.retain(|&i| i != first);
     let a1 = atoms[first];
@@ -552,7 +582,12 @@ fn plan_rule(rule: &XRule, in_stratum: &[bool], sizes: &[usize], reg: &mut Regis
             .iter()
             .max_by_key(|&&i| {
                 let bound = pl.key_of(atoms[i]).len() + consts(atoms[i]);
-                (bound > 0, bound, std::cmp::Reverse(size(atoms[i])), std::cmp::Reverse(i))
+                (
+                    bound > 0,
+                    bound,
+                    std::cmp::Reverse(size(atoms[i])),
+                    std::cmp::Reverse(i),
+                )
             })
             .unwrap()
     };
@@ -675,7 +710,10 @@ fn plan_rule(rule: &XRule, in_stratum: &[bool], sizes: &[usize], reg: &mut Regis
         });
         left = Left::Inter(var);
     }
-    debug_assert!(pl.applied.iter().all(|&a| a), "a filter was never applicable");
+    debug_assert!(
+        pl.applied.iter().all(|&a| a),
+        "a filter was never applicable"
+    );
     RulePlan {
         source,
         pre,
@@ -780,7 +818,8 @@ impl Seen {
     #[inline]
     fn pack(r: &Row) -> u64 {
         let s = r.as_slice();
-        (u64::from(s.first().copied().unwrap_or(0)) << 32) | u64::from(s.get(1).copied().unwrap_or(0))
+        (u64::from(s.first().copied().unwrap_or(0)) << 32)
+            | u64::from(s.get(1).copied().unwrap_or(0))
     }
 
     /// Records the row with its height; false if it was known.
@@ -812,7 +851,12 @@ impl Seen {
                 let mut v: Vec<(u64, u32)> = m.into_iter().collect();
                 v.sort_unstable_by_key(|e| e.0);
                 v.into_iter()
-                    .map(|(k, h)| (Row::build(arity, |i| if i == 0 { (k >> 32) as u32 } else { k as u32 }), h))
+                    .map(|(k, h)| {
+                        (
+                            Row::build(arity, |i| if i == 0 { (k >> 32) as u32 } else { k as u32 }),
+                            h,
+                        )
+                    })
                     .collect()
             }
             Seen::Wide(m) => {
@@ -837,6 +881,9 @@ impl Table {
         self.rows.binary_search(row).ok()
     }
 }
+
+/// A hash index of a table on some bound positions: key values to row numbers.
+pub(crate) type LazyIndex = Arc<FxMap<Row, Vec<u32>>>;
 
 /// Counters of one evaluation.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
@@ -863,7 +910,7 @@ pub struct Model {
     pub(crate) rules: Vec<XRule>,
     pub(crate) rules_by_head: Vec<Vec<usize>>,
     pub(crate) stats: EvalStats,
-    pub(crate) indexes: RwLock<HashMap<(usize, u64), Arc<HashMap<Row, Vec<u32>>>>>,
+    pub(crate) indexes: RwLock<HashMap<(usize, u64), LazyIndex>>,
 }
 
 struct Ctx<'a> {
@@ -893,8 +940,10 @@ impl Ctx<'_> {
                 Filter::Cmp(l, op, r) => {
                     let s = &self.scratch;
                     let env = |v: usize| s[pos_of[v]];
-                    let (Some(a), Some(b)) = (eval_expr(l, &env, self.interner), eval_expr(r, &env, self.interner))
-                    else {
+                    let (Some(a), Some(b)) = (
+                        eval_expr(l, &env, self.interner),
+                        eval_expr(r, &env, self.interner),
+                    ) else {
                         return true;
                     };
                     if !compare(a, *op, b, self.interner) {
@@ -916,7 +965,12 @@ impl Ctx<'_> {
                     let Some(v) = eval_expr(e, &env, self.interner) else {
                         return true;
                     };
-                    if !compare(id_val(s[pos_of[*var]], self.interner), CmpOp::Eq, v, self.interner) {
+                    if !compare(
+                        id_val(s[pos_of[*var]], self.interner),
+                        CmpOp::Eq,
+                        v,
+                        self.interner,
+                    ) {
                         return true;
                     }
                 }
@@ -971,7 +1025,11 @@ fn compile_rule(r: &Rule, pred_id: &HashMap<Pred, usize>, interner: &mut Interne
             Expr::Const(c) => XExpr::Const(interner.intern(c)),
             Expr::Neg(e) => XExpr::Neg(Box::new(expr(e, interner))),
             Expr::Abs(e) => XExpr::Abs(Box::new(expr(e, interner))),
-            Expr::Bin(op, a, b) => XExpr::Bin(*op, Box::new(expr(a, interner)), Box::new(expr(b, interner))),
+            Expr::Bin(op, a, b) => XExpr::Bin(
+                *op,
+                Box::new(expr(a, interner)),
+                Box::new(expr(b, interner)),
+            ),
         }
     }
     XRule {
@@ -1040,10 +1098,21 @@ pub fn evaluate(program: &Program, mut db: Database, limits: &Limits) -> Result<
         }
     }
     preds.sort();
-    let pred_ids: HashMap<Pred, usize> = preds.iter().cloned().enumerate().map(|(i, p)| (p, i)).collect();
+    let pred_ids: HashMap<Pred, usize> = preds
+        .iter()
+        .cloned()
+        .enumerate()
+        .map(|(i, p)| (p, i))
+        .collect();
     let arity: Vec<usize> = preds
         .iter()
-        .map(|p| checked.arities.get(p).copied().unwrap_or_else(|| db.preds[p].arity))
+        .map(|p| {
+            checked
+                .arities
+                .get(p)
+                .copied()
+                .unwrap_or_else(|| db.preds[p].arity)
+        })
         .collect();
     for (p, rel) in &db.preds {
         if let Some(&a) = checked.arities.get(p)
@@ -1066,7 +1135,10 @@ pub fn evaluate(program: &Program, mut db: Database, limits: &Limits) -> Result<
     for (i, r) in rules.iter().enumerate() {
         rules_by_head[r.head.pred].push(i);
     }
-    let stratum_of: Vec<Option<usize>> = preds.iter().map(|p| checked.strata.get(p).copied()).collect();
+    let stratum_of: Vec<Option<usize>> = preds
+        .iter()
+        .map(|p| checked.strata.get(p).copied())
+        .collect();
 
     // Tables of predicates without rules are complete from the start.
     let mut tables: Vec<Option<Table>> = (0..preds.len())
@@ -1083,13 +1155,18 @@ pub fn evaluate(program: &Program, mut db: Database, limits: &Limits) -> Result<
     let name = |p: usize| preds[p].display(&prefixes).to_string();
 
     for s in 0..checked.n_strata {
-        let stratum_rules: Vec<usize> = (0..rules.len()).filter(|&i| checked.rules[i].stratum == s).collect();
+        let stratum_rules: Vec<usize> = (0..rules.len())
+            .filter(|&i| checked.rules[i].stratum == s)
+            .collect();
         if stratum_rules.is_empty() {
             continue;
         }
         strata_run += 1;
         let in_stratum: Vec<bool> = stratum_of.iter().map(|&x| x == Some(s)).collect();
-        let sizes: Vec<usize> = tables.iter().map(|t| t.as_ref().map_or(0, |t| t.rows.len())).collect();
+        let sizes: Vec<usize> = tables
+            .iter()
+            .map(|t| t.as_ref().map_or(0, |t| t.rows.len()))
+            .collect();
         let mut reg = Registry::default();
         let plans: Vec<RulePlan> = stratum_rules
             .iter()
@@ -1113,7 +1190,8 @@ pub fn evaluate(program: &Program, mut db: Database, limits: &Limits) -> Result<
             }
             seen.insert(p, m);
         }
-        let dyn_vars: Vec<Variable<(Row, Row)>> = reg.dyn_specs.iter().map(|_| it.variable("index")).collect();
+        let dyn_vars: Vec<Variable<(Row, Row)>> =
+            reg.dyn_specs.iter().map(|_| it.variable("index")).collect();
         let mut dyn_by_pred: HashMap<usize, Vec<usize>> = HashMap::new();
         for (i, spec) in reg.dyn_specs.iter().enumerate() {
             dyn_by_pred.entry(spec.pred).or_default().push(i);
@@ -1147,7 +1225,8 @@ pub fn evaluate(program: &Program, mut db: Database, limits: &Limits) -> Result<
                 v
             })
             .collect();
-        let inter_vars: Vec<Variable<(Row, Row)>> = (0..reg.inter).map(|_| it.variable("binding")).collect();
+        let inter_vars: Vec<Variable<(Row, Row)>> =
+            (0..reg.inter).map(|_| it.variable("binding")).collect();
         let unit = it.variable::<(Row, Row)>("unit");
         unit.insert(Relation::from_vec(vec![(Row::EMPTY, Row::EMPTY)]));
 
@@ -1283,7 +1362,10 @@ pub fn evaluate(program: &Program, mut db: Database, limits: &Limits) -> Result<
             let entries = seen.remove(&p).expect("a map per predicate").into_sorted();
             let origins = entries
                 .iter()
-                .map(|(r, _)| base.and_then(|b| b.rows.get(r).copied()).unwrap_or(NO_ORIGIN))
+                .map(|(r, _)| {
+                    base.and_then(|b| b.rows.get(r).copied())
+                        .unwrap_or(NO_ORIGIN)
+                })
                 .collect();
             tables[p] = Some(Table {
                 arity: arity[p],
@@ -1327,7 +1409,7 @@ pub fn evaluate(program: &Program, mut db: Database, limits: &Limits) -> Result<
 /// Candidate rows of a lookup.
 pub(crate) enum Cands {
     Range(std::ops::Range<usize>),
-    List(Arc<HashMap<Row, Vec<u32>>>, Row),
+    List(LazyIndex, Row),
 }
 
 impl Cands {
@@ -1368,7 +1450,10 @@ impl Model {
     }
 
     pub(crate) fn terms(&self, row: &Row) -> Vec<Term> {
-        row.as_slice().iter().map(|&i| self.interner.term(i).clone()).collect()
+        row.as_slice()
+            .iter()
+            .map(|&i| self.interner.term(i).clone())
+            .collect()
     }
 
     /// Rows of `pred` whose positions in `mask` equal `key` (in position order).
@@ -1388,14 +1473,17 @@ impl Model {
             Some(i) => i,
             None => {
                 let positions: Vec<usize> = (0..t.arity).filter(|p| mask & (1 << p) != 0).collect();
-                let mut m: HashMap<Row, Vec<u32>> = HashMap::new();
+                let mut m: FxMap<Row, Vec<u32>> = FxMap::default();
                 for (i, r) in t.rows.iter().enumerate() {
                     m.entry(Row::build(positions.len(), |j| r.get(positions[j])))
                         .or_default()
                         .push(i as u32);
                 }
                 let m = Arc::new(m);
-                self.indexes.write().unwrap().insert((pred, mask), m.clone());
+                self.indexes
+                    .write()
+                    .unwrap()
+                    .insert((pred, mask), m.clone());
                 m
             }
         };

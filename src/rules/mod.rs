@@ -52,8 +52,8 @@ pub use eval::{Database, EvalStats, Model, OriginId, evaluate};
 pub use proof::{MAX_PROOF_DEPTH, Proof};
 pub use syntax::MAX_EXPR_DEPTH;
 pub use term::{
-    ASM, BinOp, CmpOp, Decimal, KB, Num, OWL, Pred, PredDisplay, Prefixes, RDF, RDFS, Term, TermDisplay, XSD,
-    format_fact,
+    ASM, BinOp, CmpOp, Decimal, KB, Num, OWL, Pred, PredDisplay, Prefixes, RDF, RDFS, Term,
+    TermDisplay, XSD, format_fact,
 };
 
 use std::sync::Arc;
@@ -164,7 +164,12 @@ impl Program {
 
     /// Predicates used by the program with their arities, sorted.
     pub fn predicates(&self) -> Vec<(Pred, usize)> {
-        let mut v: Vec<_> = self.checked.arities.iter().map(|(p, a)| (p.clone(), *a)).collect();
+        let mut v: Vec<_> = self
+            .checked
+            .arities
+            .iter()
+            .map(|(p, a)| (p.clone(), *a))
+            .collect();
         v.sort();
         v
     }

@@ -8,15 +8,18 @@
 //! Lookups use the sorted rows of each relation (bound prefix: binary search) or a hash
 //! index per bound-position set, built on first use.
 
-use super::eval::{Cands, Model, NO_ORIGIN, Val, XArg, XAtom, XExpr, XLit, XRule, compare, eval_expr, val_lookup};
+use super::eval::{
+    Cands, Model, NO_ORIGIN, Val, XArg, XAtom, XExpr, XLit, XRule, compare, eval_expr, val_lookup,
+};
 use super::term::{BinOp, CmpOp, Interner, Pred, Row, Term, format_fact};
 use super::{Origin, RuleRef};
 use serde_json::{Map, Value, json};
 use std::collections::{HashMap, VecDeque};
 use std::fmt;
 
-/// Proofs deeper than this are cut (the node at the limit says so in `checks`), so
-/// that printing and serialising never recurse without bound.
+/// Proofs deeper than this are cut (the node at the limit says so in `checks`). Proofs
+/// are built, printed and converted without recursion; only serde_json's own
+/// serialisation of [`Proof::to_json`] recurses (see [`Proof::to_json_string`]).
 pub const MAX_PROOF_DEPTH: usize = 2000;
 
 /// Why a fact holds: a base fact (with its origin) or a rule instance with premises.
@@ -39,18 +42,37 @@ pub struct Proof {
 }
 
 impl Proof {
-    /// The stable JSON shape:
+    /// The stable JSON shape (keys print in this order with serde_json's default map):
     /// `{"fact", "rule": {"name","file","line"}|null, "origin": {"file","line"}|null,
     ///   "premises": [...], "absent": [...], "checks": [...]}`.
+    ///
+    /// Built without recursion (proofs can be thousands of levels deep).
     pub fn to_json(&self) -> Value {
-        let strings = |v: &[String]| Value::Array(v.iter().map(|s| Value::String(s.clone())).collect());
+        let mut stack: Vec<(&Proof, bool)> = vec![(self, false)];
+        let mut done: Vec<Value> = Vec::new();
+        while let Some((p, children_done)) = stack.pop() {
+            if !children_done {
+                stack.push((p, true));
+                stack.extend(p.premises.iter().rev().map(|c| (c, false)));
+                continue;
+            }
+            let premises = done.split_off(done.len() - p.premises.len());
+            done.push(p.node_json(premises));
+        }
+        done.pop().expect("the root")
+    }
+
+    fn node_json(&self, premises: Vec<Value>) -> Value {
+        let strings =
+            |v: &[String]| Value::Array(v.iter().map(|s| Value::String(s.clone())).collect());
         let mut m = Map::new();
         m.insert("fact".into(), Value::String(self.fact.clone()));
         m.insert(
             "rule".into(),
-            self.rule
-                .as_ref()
-                .map_or(Value::Null, |r| json!({"name": r.name, "file": r.file, "line": r.line})),
+            self.rule.as_ref().map_or(
+                Value::Null,
+                |r| json!({"name": r.name, "file": r.file, "line": r.line}),
+            ),
         );
         m.insert(
             "origin".into(),
@@ -58,53 +80,123 @@ impl Proof {
                 .as_ref()
                 .map_or(Value::Null, |o| json!({"file": o.file, "line": o.line})),
         );
-        // Built by hand: `json!` would deep-copy the nested premises at every level.
-        m.insert(
-            "premises".into(),
-            Value::Array(self.premises.iter().map(Proof::to_json).collect()),
-        );
+        m.insert("premises".into(), Value::Array(premises));
         m.insert("absent".into(), strings(&self.absent));
         m.insert("checks".into(), strings(&self.checks));
         Value::Object(m)
     }
 
+    /// The JSON of [`Proof::to_json`] as compact text, written without recursion:
+    /// use it for deep proofs (serde_json serialises a `Value` recursively, about 2 KB
+    /// of stack per level in debug builds).
+    pub fn to_json_string(&self) -> String {
+        enum Item<'a> {
+            Open(&'a Proof),
+            Close(&'a Proof),
+            Comma,
+        }
+        fn strings(out: &mut String, key: &str, v: &[String]) {
+            out.push_str(&format!("\"{key}\":["));
+            for (i, s) in v.iter().enumerate() {
+                if i > 0 {
+                    out.push(',');
+                }
+                out.push_str(&Value::String(s.clone()).to_string());
+            }
+            out.push(']');
+        }
+        let mut out = String::new();
+        let mut stack = vec![Item::Open(self)];
+        while let Some(item) = stack.pop() {
+            match item {
+                Item::Open(p) => {
+                    let v = p.node_json(Vec::new());
+                    out.push('{');
+                    strings(&mut out, "absent", &p.absent);
+                    out.push(',');
+                    strings(&mut out, "checks", &p.checks);
+                    out.push_str(&format!(
+                        ",\"fact\":{},\"origin\":{},\"premises\":[",
+                        v["fact"], v["origin"]
+                    ));
+                    stack.push(Item::Close(p));
+                    for (i, c) in p.premises.iter().enumerate().rev() {
+                        stack.push(Item::Open(c));
+                        if i > 0 {
+                            stack.push(Item::Comma);
+                        }
+                    }
+                }
+                Item::Close(p) => {
+                    let v = p.node_json(Vec::new());
+                    out.push_str(&format!("],\"rule\":{}}}", v["rule"]));
+                }
+                Item::Comma => out.push(','),
+            }
+        }
+        out
+    }
+
     /// Number of nodes.
     pub fn size(&self) -> usize {
-        1 + self.premises.iter().map(Proof::size).sum::<usize>()
+        let mut stack = vec![self];
+        let mut n = 0;
+        while let Some(p) = stack.pop() {
+            n += 1;
+            stack.extend(p.premises.iter());
+        }
+        n
     }
 
     /// Height of the tree (a base fact has height 1).
     pub fn depth(&self) -> usize {
-        1 + self.premises.iter().map(Proof::depth).max().unwrap_or(0)
-    }
-
-    fn write(&self, f: &mut fmt::Formatter<'_>, indent: usize) -> fmt::Result {
-        let pad = "  ".repeat(indent);
-        write!(f, "{pad}{}", self.fact)?;
-        match (&self.rule, &self.origin) {
-            (Some(r), _) => writeln!(f, "    <- [{}] {}:{}", r.name, r.file, r.line)?,
-            (None, Some(o)) => match o.line {
-                Some(l) => writeln!(f, "    (fact, {}:{l})", o.file)?,
-                None => writeln!(f, "    (fact, {})", o.file)?,
-            },
-            (None, None) => writeln!(f)?,
+        let mut stack = vec![(self, 1)];
+        let mut max = 0;
+        while let Some((p, d)) = stack.pop() {
+            max = max.max(d);
+            stack.extend(p.premises.iter().map(|c| (c, d + 1)));
         }
-        for p in &self.premises {
-            p.write(f, indent + 1)?;
-        }
-        for a in &self.absent {
-            writeln!(f, "{pad}  not {a}    (absent)")?;
-        }
-        for c in &self.checks {
-            writeln!(f, "{pad}  check {c}")?;
-        }
-        Ok(())
+        max
     }
 }
 
+/// Printed as an indented tree, premises below their conclusion, then the absent
+/// facts and the checks of the rule instance.
 impl fmt::Display for Proof {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        self.write(f, 0)
+        enum Item<'a> {
+            Node(&'a Proof, usize),
+            Tail(&'a Proof, usize),
+        }
+        let mut stack = vec![Item::Node(self, 0)];
+        while let Some(item) = stack.pop() {
+            match item {
+                Item::Node(p, indent) => {
+                    let pad = "  ".repeat(indent);
+                    write!(f, "{pad}{}", p.fact)?;
+                    match (&p.rule, &p.origin) {
+                        (Some(r), _) => writeln!(f, "    <- [{}] {}:{}", r.name, r.file, r.line)?,
+                        (None, Some(o)) => match o.line {
+                            Some(l) => writeln!(f, "    (fact, {}:{l})", o.file)?,
+                            None => writeln!(f, "    (fact, {})", o.file)?,
+                        },
+                        (None, None) => writeln!(f)?,
+                    }
+                    stack.push(Item::Tail(p, indent));
+                    stack.extend(p.premises.iter().rev().map(|c| Item::Node(c, indent + 1)));
+                }
+                Item::Tail(p, indent) => {
+                    let pad = "  ".repeat(indent);
+                    for a in &p.absent {
+                        writeln!(f, "{pad}  not {a}    (absent)")?;
+                    }
+                    for c in &p.checks {
+                        writeln!(f, "{pad}  check {c}")?;
+                    }
+                }
+            }
+        }
+        Ok(())
     }
 }
 
@@ -154,10 +246,14 @@ impl Model {
                 continue;
             }
             if depth >= MAX_PROOF_DEPTH {
-                nodes[n].note = Some(format!("proof cut at depth {MAX_PROOF_DEPTH}: premises not shown"));
+                nodes[n].note = Some(format!(
+                    "proof cut at depth {MAX_PROOF_DEPTH}: premises not shown"
+                ));
                 continue;
             }
-            let inst = self.rules_by_head[p].iter().find_map(|&ri| self.instance(ri, &t.rows[r], h));
+            let inst = self.rules_by_head[p]
+                .iter()
+                .find_map(|&ri| self.instance(ri, &t.rows[r], h));
             match inst {
                 Some(inst) => {
                     for &(pp, pr) in &inst.premises {
@@ -283,9 +379,11 @@ impl Model {
                     op.symbol(),
                     self.show_expr(rhs, &env, 0)
                 )),
-                XLit::Assign { var, expr } => {
-                    checks.push(format!("{} = {}", self.show_expr(expr, &env, 0), self.show(env(*var))))
-                }
+                XLit::Assign { var, expr } => checks.push(format!(
+                    "{} = {}",
+                    self.show_expr(expr, &env, 0),
+                    self.show(env(*var))
+                )),
             }
         }
         Some(Instance {
@@ -352,7 +450,10 @@ impl Model {
                         if !all_bound(lhs) || !all_bound(rhs) {
                             continue;
                         }
-                        match (eval_expr(lhs, &env, &self.interner), eval_expr(rhs, &env, &self.interner)) {
+                        match (
+                            eval_expr(lhs, &env, &self.interner),
+                            eval_expr(rhs, &env, &self.interner),
+                        ) {
                             (Some(x), Some(y)) => compare(x, *op, y, &self.interner),
                             _ => false,
                         }
@@ -376,11 +477,10 @@ impl Model {
                         }
                     }
                     XLit::Neg(a) => {
-                        if !a
-                            .args
-                            .iter()
-                            .all(|x| matches!(x, XArg::Const(_)) || matches!(x, XArg::Var(v) if rule.is_anon(*v) || b[*v].is_some()))
-                        {
+                        if !a.args.iter().all(|x| {
+                            matches!(x, XArg::Const(_))
+                                || matches!(x, XArg::Var(v) if rule.is_anon(*v) || b[*v].is_some())
+                        }) {
                             continue;
                         }
                         let (mask, key) = self.pattern(rule, a, b);
@@ -427,7 +527,9 @@ impl Model {
         let Some((i, cands, _)) = best else {
             return Some(binding);
         };
-        let XLit::Pos(atom) = &rule.body[i] else { unreachable!() };
+        let XLit::Pos(atom) = &rule.body[i] else {
+            unreachable!()
+        };
         let t = &self.tables[atom.pred];
         done[i] = true;
         let mut result = None;

@@ -154,7 +154,10 @@ pub(crate) fn lex(file: &str, text: &str, errors: &mut Vec<RuleError>) -> Vec<To
                 if next.is_some_and(|c| c.is_ascii_alphabetic()) {
                     while j < chars.len()
                         && !chars[j].is_whitespace()
-                        && !matches!(chars[j], '>' | '<' | '"' | '{' | '}' | '|' | '^' | '`' | '\\')
+                        && !matches!(
+                            chars[j],
+                            '>' | '<' | '"' | '{' | '}' | '|' | '^' | '`' | '\\'
+                        )
                     {
                         j += 1;
                     }
@@ -247,7 +250,11 @@ pub(crate) fn lex(file: &str, text: &str, errors: &mut Vec<RuleError>) -> Vec<To
                     j += 1;
                 }
                 if j < chars.len() && chars[j] == ']' {
-                    let name: String = chars[i + 1..j].iter().collect::<String>().trim().to_string();
+                    let name: String = chars[i + 1..j]
+                        .iter()
+                        .collect::<String>()
+                        .trim()
+                        .to_string();
                     push!(Tok::RuleName(name), j + 1 - i)
                 } else {
                     errors.push(syntax(
@@ -290,8 +297,8 @@ pub(crate) fn lex(file: &str, text: &str, errors: &mut Vec<RuleError>) -> Vec<To
                                 j += 2;
                             } else if matches!(e, Some('u') | Some('U')) {
                                 let n = if e == Some('u') { 4 } else { 8 };
-                                let hex: String = chars[(j + 2).min(chars.len())
-                                    ..(j + 2 + n).min(chars.len())]
+                                let hex: String = chars
+                                    [(j + 2).min(chars.len())..(j + 2 + n).min(chars.len())]
                                     .iter()
                                     .collect();
                                 match u32::from_str_radix(&hex, 16).ok().and_then(char::from_u32) {
@@ -718,7 +725,9 @@ impl Parser<'_> {
                 if !w.starts_with(|c: char| c.is_ascii_lowercase() || c == '_') {
                     self.errors.push(RuleError::Syntax {
                         loc: loc.clone(),
-                        message: format!("relation name `{w}` must start with a lowercase letter or `_`"),
+                        message: format!(
+                            "relation name `{w}` must start with a lowercase letter or `_`"
+                        ),
                         hint: "internal relations are named like `must_precede` or `fits-into`; \
                                RDF properties are written as IRIs (`asm:hasFeature`)"
                             .into(),
@@ -727,7 +736,10 @@ impl Parser<'_> {
                 }
                 Pred::name(&w)
             }
-            _ => return self.unexpected("an atom such as `edge(?x, ?y)` or `asm:hasFeature(?p, ?f)`"),
+            _ => {
+                return self
+                    .unexpected("an atom such as `edge(?x, ?y)` or `asm:hasFeature(?p, ?f)`");
+            }
         };
         self.bump();
         self.expect(Tok::LParen, "`(` after the predicate")?;
@@ -980,7 +992,13 @@ mod tests {
         );
         assert_eq!(
             toks("?x > 6."),
-            vec![Tok::Var("x".into()), Tok::Cmp(CmpOp::Gt), Tok::Int(6), Tok::Dot, Tok::Eof]
+            vec![
+                Tok::Var("x".into()),
+                Tok::Cmp(CmpOp::Gt),
+                Tok::Int(6),
+                Tok::Dot,
+                Tok::Eof
+            ]
         );
     }
 
@@ -1030,7 +1048,11 @@ mod tests {
     #[test]
     fn recovers_after_errors() {
         let mut e = Vec::new();
-        let f = parse_file("t.dl", "p(?x) :- q(?x) ?x .\nr(1) .\ns(?y :- t(?y) .\nu(2) .", &mut e);
+        let f = parse_file(
+            "t.dl",
+            "p(?x) :- q(?x) ?x .\nr(1) .\ns(?y :- t(?y) .\nu(2) .",
+            &mut e,
+        );
         assert_eq!(e.len(), 2, "{e:?}");
         assert_eq!(e[0].location().line, 1);
         assert_eq!(e[1].location().line, 3);
@@ -1040,7 +1062,11 @@ mod tests {
     #[test]
     fn deep_nesting_is_an_error_not_a_crash() {
         let n = 100_000;
-        let text = format!("p(?y) :- q(?x), ?y = {}?x{} .", "(".repeat(n), ")".repeat(n));
+        let text = format!(
+            "p(?y) :- q(?x), ?y = {}?x{} .",
+            "(".repeat(n),
+            ")".repeat(n)
+        );
         let mut e = Vec::new();
         parse_file("t.dl", &text, &mut e);
         assert_eq!(e.len(), 1);
@@ -1059,7 +1085,10 @@ mod tests {
             &Prefixes::new(),
         )
         .unwrap();
-        assert_eq!(p, Pred::iri("https://w3id.org/asmkb/ontology#applicableSkill"));
+        assert_eq!(
+            p,
+            Pred::iri("https://w3id.org/asmkb/ontology#applicableSkill")
+        );
         assert_eq!(args[1], Term::iri("https://w3id.org/asmkb/ontology#screw"));
         assert!(parse_ground_atom("<fact>", "p(?x)", &Prefixes::new()).is_err());
         assert!(parse_ground_atom("<fact>", "p(1) q", &Prefixes::new()).is_err());

@@ -119,8 +119,8 @@ impl Term {
                     _ => {}
                 },
                 "integer" | "int" | "long" | "short" | "byte" | "nonNegativeInteger"
-                | "positiveInteger" | "negativeInteger" | "nonPositiveInteger"
-                | "unsignedInt" | "unsignedLong" | "unsignedShort" | "unsignedByte" => {
+                | "positiveInteger" | "negativeInteger" | "nonPositiveInteger" | "unsignedInt"
+                | "unsignedLong" | "unsignedShort" | "unsignedByte" => {
                     if let Ok(i) = lexical.trim_start_matches('+').parse::<i64>() {
                         return Term::Int(i);
                     }
@@ -291,7 +291,8 @@ impl Prefixes {
         if let Some(e) = self.entries.iter_mut().find(|(p, _)| p == prefix) {
             e.1 = namespace.to_string();
         } else {
-            self.entries.push((prefix.to_string(), namespace.to_string()));
+            self.entries
+                .push((prefix.to_string(), namespace.to_string()));
         }
     }
     pub fn get(&self, prefix: &str) -> Option<&str> {
@@ -327,8 +328,7 @@ pub(crate) fn is_local_name(s: &str) -> bool {
     }
     let first = s.chars().next().unwrap();
     (first.is_ascii_alphanumeric() || first == '_')
-        && s
-            .chars()
+        && s.chars()
             .all(|c| c.is_ascii_alphanumeric() || matches!(c, '_' | '-' | '.'))
         && !s.ends_with('.')
 }
@@ -489,19 +489,19 @@ impl CmpOp {
 // ---------------------------------------------------------------------------------------
 // Rows and interning
 
-const INLINE: usize = 4;
+const INLINE: usize = 3;
 
 /// A tuple of interned ids.
 ///
-/// Tuples of up to four ids are stored inline (no allocation, 24 bytes, cheap to clone),
-/// zero-padded, longer ones in a shared slice. The order is the lexicographic order of
+/// Tuples of up to three ids are stored inline (no allocation, 16 bytes, cheap to
+/// clone), zero-padded, longer ones behind a thin shared pointer (also 16 bytes). The order is the lexicographic order of
 /// the id slices (what the prefix lookups of the model rely on); two inline rows
 /// compare as one `u128` each (zero padding keeps that lexicographic, the length breaks
 /// ties), which is what makes datafrog's sorting, merging and galloping fast.
 #[derive(Clone, PartialEq, Eq)]
 pub(crate) enum Row {
     Inline { len: u8, ids: [u32; INLINE] },
-    Heap(Arc<[u32]>),
+    Heap(Arc<Vec<u32>>),
 }
 
 impl Row {
@@ -519,7 +519,7 @@ impl Row {
                 ids,
             }
         } else {
-            Row::Heap(Arc::from(s))
+            Row::Heap(Arc::new(s.to_vec()))
         }
     }
 
@@ -533,7 +533,7 @@ impl Row {
             }
             Row::Inline { len: n as u8, ids }
         } else {
-            Row::Heap((0..n).map(f).collect())
+            Row::Heap(Arc::new((0..n).map(f).collect()))
         }
     }
 
@@ -541,7 +541,7 @@ impl Row {
     pub(crate) fn as_slice(&self) -> &[u32] {
         match self {
             Row::Inline { len, ids } => &ids[..*len as usize],
-            Row::Heap(h) => h,
+            Row::Heap(h) => h.as_slice(),
         }
     }
 
@@ -557,7 +557,7 @@ impl Row {
 
 #[inline]
 fn wide(ids: &[u32; INLINE]) -> u128 {
-    (u128::from(ids[0]) << 96) | (u128::from(ids[1]) << 64) | (u128::from(ids[2]) << 32) | u128::from(ids[3])
+    (u128::from(ids[0]) << 64) | (u128::from(ids[1]) << 32) | u128::from(ids[2])
 }
 
 impl Ord for Row {
@@ -578,8 +578,7 @@ impl Hash for Row {
         match self {
             Row::Inline { len, ids } => {
                 state.write_u64(u64::from(ids[0]) | (u64::from(ids[1]) << 32));
-                state.write_u64(u64::from(ids[2]) | (u64::from(ids[3]) << 32));
-                state.write_u8(*len);
+                state.write_u64(u64::from(ids[2]) | (u64::from(*len) << 32));
             }
             Row::Heap(h) => {
                 for &x in h.iter() {
@@ -683,7 +682,10 @@ mod tests {
     #[test]
     fn decimal_display_keeps_a_point() {
         assert_eq!(Term::dec(6.0).display(&Prefixes::new()).to_string(), "6.0");
-        assert_eq!(Term::dec(-0.5).display(&Prefixes::new()).to_string(), "-0.5");
+        assert_eq!(
+            Term::dec(-0.5).display(&Prefixes::new()).to_string(),
+            "-0.5"
+        );
         assert_eq!(Decimal::new(-0.0), Decimal::new(0.0));
     }
 
@@ -691,12 +693,24 @@ mod tests {
     fn arithmetic() {
         let sub = BinOp::Sub.apply(Num::Dec(6.1), Num::Dec(6.0)).unwrap();
         assert_eq!(sub, Num::Dec(0.1));
-        assert_eq!(BinOp::Add.apply(Num::Int(2), Num::Int(3)), Some(Num::Int(5)));
-        assert_eq!(BinOp::Div.apply(Num::Int(6), Num::Int(3)), Some(Num::Int(2)));
-        assert_eq!(BinOp::Div.apply(Num::Int(1), Num::Int(4)), Some(Num::Dec(0.25)));
+        assert_eq!(
+            BinOp::Add.apply(Num::Int(2), Num::Int(3)),
+            Some(Num::Int(5))
+        );
+        assert_eq!(
+            BinOp::Div.apply(Num::Int(6), Num::Int(3)),
+            Some(Num::Int(2))
+        );
+        assert_eq!(
+            BinOp::Div.apply(Num::Int(1), Num::Int(4)),
+            Some(Num::Dec(0.25))
+        );
         assert_eq!(BinOp::Div.apply(Num::Int(1), Num::Int(0)), None);
         assert_eq!(BinOp::Add.apply(Num::Int(i64::MAX), Num::Int(1)), None);
-        assert_eq!(BinOp::Mul.apply(Num::Int(2), Num::Dec(0.5)), Some(Num::Dec(1.0)));
+        assert_eq!(
+            BinOp::Mul.apply(Num::Int(2), Num::Dec(0.5)),
+            Some(Num::Dec(1.0))
+        );
         assert_eq!(
             Num::Int(6).cmp_num(Num::Dec(6.0)),
             std::cmp::Ordering::Equal
@@ -721,7 +735,10 @@ mod tests {
     fn typed_literals_normalise() {
         assert_eq!(Term::typed("6.0", &format!("{XSD}decimal")), Term::dec(6.0));
         assert_eq!(Term::typed("7", &format!("{XSD}integer")), Term::Int(7));
-        assert_eq!(Term::typed("true", &format!("{XSD}boolean")), Term::Bool(true));
+        assert_eq!(
+            Term::typed("true", &format!("{XSD}boolean")),
+            Term::Bool(true)
+        );
         assert!(matches!(
             Term::typed("2020-01-01", &format!("{XSD}date")),
             Term::Typed { .. }
@@ -730,6 +747,7 @@ mod tests {
 
     #[test]
     fn rows() {
+        assert_eq!(std::mem::size_of::<Row>(), 16);
         let r = Row::from_slice(&[1, 2]);
         assert_eq!(r.as_slice(), &[1, 2]);
         let big = Row::from_slice(&[1, 2, 3, 4, 5]);
@@ -744,9 +762,12 @@ mod tests {
             vec![1],
             vec![1, 0],
             vec![1, 0, 3],
+            vec![1, 2, 3],
+            vec![1, 2, 3, 0],
             vec![1, 2, 3, 4],
             vec![1, 2, 3, 4, 0],
             vec![1, 2, 3, 5],
+            vec![1, 2, 4],
             vec![5],
             vec![u32::MAX, 0, 0, 0, 1],
         ];

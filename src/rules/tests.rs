@@ -54,7 +54,10 @@ fn nonlinear_recursion_and_three_way_joins() {
                  p(?x,?z) :- p(?x,?y), p(?y,?z).\n\
                  tri(?a,?b,?c) :- e(?a,?b), e(?b,?c), p(?a,?c), ?a < ?c.");
     assert_eq!(ints(&m, "p").len(), 10);
-    assert_eq!(ints(&m, "tri"), vec![vec![1, 2, 3], vec![2, 3, 4], vec![3, 4, 5]]);
+    assert_eq!(
+        ints(&m, "tri"),
+        vec![vec![1, 2, 3], vec![2, 3, 4], vec![3, 4, 5]]
+    );
 }
 
 #[test]
@@ -70,11 +73,13 @@ fn constants_and_repeated_variables() {
 
 #[test]
 fn stratified_negation() {
-    let m = run("node(1). node(2). node(3). node(4). edge(1,2). edge(2,3).\n\
+    let m = run(
+        "node(1). node(2). node(3). node(4). edge(1,2). edge(2,3).\n\
                  reach(1).\n\
                  reach(?y) :- reach(?x), edge(?x,?y).\n\
                  unreach(?x) :- node(?x), ~reach(?x).\n\
-                 lonely(?x) :- node(?x), ~edge(?x, _), ~edge(_, ?x).");
+                 lonely(?x) :- node(?x), ~edge(?x, _), ~edge(_, ?x).",
+    );
     assert_eq!(ints(&m, "unreach"), vec![vec![4]]);
     assert_eq!(ints(&m, "lonely"), vec![vec![4]]);
     assert_eq!(m.stats().strata, 2);
@@ -104,13 +109,22 @@ fn arithmetic_and_assignment() {
                       ?d = 7 / 2, ?e = -?a.\n\
                  tight(?h) :- fit(?p, ?h, ?g), ?g < 0.1 + 0.05, ?g > 0.05.");
     let fits = m.facts(&Pred::name("fit"));
-    let mut gaps: Vec<String> = fits.iter().map(|f| f[2].display(m.prefixes()).to_string()).collect();
+    let mut gaps: Vec<String> = fits
+        .iter()
+        .map(|f| f[2].display(m.prefixes()).to_string())
+        .collect();
     gaps.sort();
     assert_eq!(gaps, vec!["0.0", "0.1"]);
     let calc = &m.facts(&Pred::name("calc"))[0];
     assert_eq!(
         calc,
-        &vec![Term::Int(14), Term::Int(20), Term::Int(4), Term::dec(3.5), Term::Int(-14)]
+        &vec![
+            Term::Int(14),
+            Term::Int(20),
+            Term::Int(4),
+            Term::dec(3.5),
+            Term::Int(-14)
+        ]
     );
     assert_eq!(m.facts(&Pred::name("tight")), vec![vec![Term::Int(2)]]);
 }
@@ -130,14 +144,22 @@ fn strings_and_other_terms() {
                  small(?x) :- s(?x), ?x < \"abd\".\n\
                  same(?x) :- s(?x), ?x = asm:x.\n\
                  t(?x) :- s(?x), ?x = true.");
-    assert_eq!(m.facts(&Pred::name("small")), vec![vec![Term::string("abc")]]);
-    assert_eq!(m.facts(&Pred::name("same")), vec![vec![Term::iri(&format!("{ASM}x"))]]);
+    assert_eq!(
+        m.facts(&Pred::name("small")),
+        vec![vec![Term::string("abc")]]
+    );
+    assert_eq!(
+        m.facts(&Pred::name("same")),
+        vec![vec![Term::iri(&format!("{ASM}x"))]]
+    );
     assert_eq!(m.facts(&Pred::name("t")), vec![vec![Term::Bool(true)]]);
 }
 
 #[test]
 fn rules_without_positive_atoms() {
-    let m = run("c(?x) :- ?x = 1 + 1.\n d(5) :- 1 < 2.\n e(5) :- 2 < 1.\n f(1) :- ~c(2).\n g(1) :- ~c(3).");
+    let m = run(
+        "c(?x) :- ?x = 1 + 1.\n d(5) :- 1 < 2.\n e(5) :- 2 < 1.\n f(1) :- ~c(2).\n g(1) :- ~c(3).",
+    );
     assert_eq!(ints(&m, "c"), vec![vec![2]]);
     assert_eq!(ints(&m, "d"), vec![vec![5]]);
     assert!(ints(&m, "e").is_empty());
@@ -162,7 +184,12 @@ fn triples_and_derived_triples() {
         line: Some(3),
     });
     let iri = |l: &str| Term::iri(&format!("{KB}{l}"));
-    db.add_triple(iri("screw0"), &format!("{RDFS}subClassOf"), Term::iri(&format!("{ASM}Screw")), o);
+    db.add_triple(
+        iri("screw0"),
+        &format!("{RDFS}subClassOf"),
+        Term::iri(&format!("{ASM}Screw")),
+        o,
+    );
     db.add_triple(iri("pB"), &format!("{RDF}type"), iri("screw0"), o);
     let m = run_db(
         "rdf:type(?x, ?d) :- rdf:type(?x, ?c), rdfs:subClassOf(?c, ?d).",
@@ -174,7 +201,10 @@ fn triples_and_derived_triples() {
     assert_eq!(&*derived[0].1, RDF.to_string() + "type");
     assert_eq!(derived[0].2, Term::iri(&format!("{ASM}Screw")));
     let p = m
-        .explain(&Pred::iri(&format!("{RDF}type")), &[iri("pB"), Term::iri(&format!("{ASM}Screw"))])
+        .explain(
+            &Pred::iri(&format!("{RDF}type")),
+            &[iri("pB"), Term::iri(&format!("{ASM}Screw"))],
+        )
         .unwrap();
     assert_eq!(p.fact, "rdf:type(kb:pB, asm:Screw)");
     assert_eq!(p.premises.len(), 2);
@@ -191,10 +221,15 @@ fn triples_and_derived_triples() {
 fn proofs_show_rules_checks_and_absences() {
     let m = run("peg(1, 6.0). hole(2, 6.1). blocked(3).\n\
                  [fit] fit(?p, ?h) :- peg(?p, ?d), hole(?h, ?b), ?gap = ?b - ?d, ?gap >= 0, ~blocked(?h).");
-    let p = m.explain(&Pred::name("fit"), &[Term::Int(1), Term::Int(2)]).unwrap();
+    let p = m
+        .explain(&Pred::name("fit"), &[Term::Int(1), Term::Int(2)])
+        .unwrap();
     assert_eq!(p.fact, "fit(1, 2)");
     let r = p.rule.as_ref().unwrap();
-    assert_eq!((r.name.as_str(), r.file.as_str(), r.line), ("fit", "t.dl", 2));
+    assert_eq!(
+        (r.name.as_str(), r.file.as_str(), r.line),
+        ("fit", "t.dl", 2)
+    );
     assert_eq!(p.checks, vec!["6.1 - 6.0 = 0.1", "0.1 >= 0"]);
     assert_eq!(p.absent, vec!["blocked(2)"]);
     assert_eq!(p.premises.len(), 2);
@@ -214,10 +249,16 @@ fn proofs_show_rules_checks_and_absences() {
     assert_eq!(json["premises"][0]["rule"], serde_json::Value::Null);
     assert_eq!(json["absent"][0], "blocked(2)");
     let text = p.to_string();
-    assert!(text.starts_with("fit(1, 2)    <- [fit] t.dl:2\n  peg(1, 6.0)    (fact, t.dl:1)\n"), "{text}");
+    assert!(
+        text.starts_with("fit(1, 2)    <- [fit] t.dl:2\n  peg(1, 6.0)    (fact, t.dl:1)\n"),
+        "{text}"
+    );
     assert!(text.contains("  not blocked(2)    (absent)\n"), "{text}");
     assert!(text.contains("  check 6.1 - 6.0 = 0.1\n"), "{text}");
-    assert!(m.explain(&Pred::name("fit"), &[Term::Int(2), Term::Int(1)]).is_none());
+    assert!(
+        m.explain(&Pred::name("fit"), &[Term::Int(2), Term::Int(1)])
+            .is_none()
+    );
 }
 
 #[test]
@@ -228,7 +269,9 @@ fn proofs_have_decreasing_heights() {
     }
     text.push_str("path(?x,?y) :- edge(?x,?y).\npath(?x,?z) :- path(?x,?y), path(?y,?z).\n");
     let m = run(&text);
-    let p = m.explain(&Pred::name("path"), &[Term::Int(0), Term::Int(50)]).unwrap();
+    let p = m
+        .explain(&Pred::name("path"), &[Term::Int(0), Term::Int(50)])
+        .unwrap();
     fn check(m: &Model, p: &Proof) {
         let h = m.height(&p.pred, &p.args).unwrap();
         if p.rule.is_none() {
@@ -287,7 +330,12 @@ fn limits_stop_unbounded_derivations() {
     .unwrap();
     assert_eq!(e.code(), "timeout");
     assert!(e.to_string().contains("`n`"), "{e}");
-    assert!(crate::diag::Diagnostic::from(&e).hint.unwrap().contains("--timeout"));
+    assert!(
+        crate::diag::Diagnostic::from(&e)
+            .hint
+            .unwrap()
+            .contains("--timeout")
+    );
 }
 
 #[test]
@@ -307,7 +355,10 @@ fn cross_product_is_stopped_within_a_round() {
     )
     .err()
     .unwrap();
-    assert!(matches!(e, EvalError::TooManyFacts { ref pred, .. } if pred == "pair"), "{e:?}");
+    assert!(
+        matches!(e, EvalError::TooManyFacts { ref pred, .. } if pred == "pair"),
+        "{e:?}"
+    );
 }
 
 #[test]
@@ -326,7 +377,8 @@ fn database_arity_mismatch() {
 
 #[test]
 fn parse_fact_round_trips_printed_facts() {
-    let m = run("q(\"a\\\"b\", 6.0, -2, true, asm:screw).\n p(?a,?b,?c,?d,?e) :- q(?a,?b,?c,?d,?e).");
+    let m =
+        run("q(\"a\\\"b\", 6.0, -2, true, asm:screw).\n p(?a,?b,?c,?d,?e) :- q(?a,?b,?c,?d,?e).");
     let f = &m.facts(&Pred::name("p"))[0];
     let printed = format_fact(&Pred::name("p"), f, m.prefixes());
     assert_eq!(printed, "p(\"a\\\"b\", 6.0, -2, true, asm:screw)");

@@ -1,0 +1,1064 @@
+//! The tick engine, with BehaviorTree.CPP v4 semantics.
+//!
+//! [`Tree::build`] validates a document and flattens its main tree (SubTrees inlined, each
+//! instance with its own blackboard scope) into an arena: nodes with child index ranges,
+//! leaves with port bindings resolved to blackboard slots. Ticking allocates nothing
+//! (unless the trace is on). Leaves call a [`World`].
+//!
+//! Control flow follows BT.CPP 4.x (`sequence_node.cpp`, `reactive_sequence.cpp`,
+//! `sequence_with_memory_node.cpp`, `fallback_node.cpp`, `reactive_fallback.cpp`,
+//! `parallel_node.cpp`, `inverter_node.cpp`, `force_*_node.cpp`, `retry_node.cpp`,
+//! `repeat_node.cpp`, `subtree_node.cpp`), including halting (`haltChild`,
+//! `resetChildren`). Two deliberate differences: a RetryUntilSuccessful with
+//! `num_attempts="-1"` (or a Repeat with `num_cycles="-1"`) returns RUNNING after each
+//! failed attempt (each cycle) instead of looping inside one tick, so that a synchronous
+//! child can never hang a tick; and a leaf that returns IDLE counts as FAILURE (BT.CPP
+//! throws).
+
+use std::collections::HashMap;
+
+use super::error::BtError;
+use super::manifest::{Builtin, NodeKind};
+use super::model::{BehaviorTreeDoc, Node, Resolved, blackboard_ref, is_reserved_attr};
+
+/// BehaviorTree.CPP's `NodeStatus`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Status {
+    Idle,
+    Running,
+    Success,
+    Failure,
+    Skipped,
+}
+
+impl Status {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Status::Idle => "IDLE",
+            Status::Running => "RUNNING",
+            Status::Success => "SUCCESS",
+            Status::Failure => "FAILURE",
+            Status::Skipped => "SKIPPED",
+        }
+    }
+    fn active(self) -> bool {
+        !matches!(self, Status::Idle | Status::Skipped)
+    }
+}
+
+/// Index of a node in a built [`Tree`].
+pub type NodeId = u32;
+
+#[derive(Debug, Clone)]
+enum PortValue {
+    Literal(Box<str>),
+    Slot(u32),
+}
+
+#[derive(Debug, Clone)]
+struct PortBinding {
+    name: Box<str>,
+    value: PortValue,
+}
+
+/// The ports of one leaf, resolved against the blackboard.
+pub struct Ports<'a> {
+    bindings: &'a [PortBinding],
+    values: &'a mut [Option<String>],
+}
+
+impl<'a> Ports<'a> {
+    /// The value of an input port: its literal, or the blackboard entry it names
+    /// (`None` if the entry is unset or the node has no such port).
+    pub fn get(&self, name: &str) -> Option<&str> {
+        let b = self.bindings.iter().find(|b| &*b.name == name)?;
+        match &b.value {
+            PortValue::Literal(s) => Some(s),
+            PortValue::Slot(i) => self.values[*i as usize].as_deref(),
+        }
+    }
+
+    /// Writes an output port (one bound to a `{blackboard}` entry). False if the port is
+    /// missing or bound to a literal.
+    pub fn set(&mut self, name: &str, value: &str) -> bool {
+        let Some(b) = self.bindings.iter().find(|b| &*b.name == name) else {
+            return false;
+        };
+        match &b.value {
+            PortValue::Literal(_) => false,
+            PortValue::Slot(i) => {
+                let slot = &mut self.values[*i as usize];
+                match slot {
+                    Some(s) => {
+                        s.clear();
+                        s.push_str(value);
+                    }
+                    None => *slot = Some(value.to_string()),
+                }
+                true
+            }
+        }
+    }
+
+    /// `(port, value)` in attribute order.
+    pub fn iter(&self) -> impl Iterator<Item = (&str, Option<&str>)> + '_ {
+        self.bindings.iter().map(|b| {
+            (
+                &*b.name,
+                match &b.value {
+                    PortValue::Literal(s) => Some(&**s),
+                    PortValue::Slot(i) => self.values[*i as usize].as_deref(),
+                },
+            )
+        })
+    }
+
+    pub fn len(&self) -> usize {
+        self.bindings.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.bindings.is_empty()
+    }
+}
+
+/// What the leaves of a tree act on: a robot, or a simulation of one.
+pub trait World {
+    /// Ticks an Action: SUCCESS, FAILURE or RUNNING (ticked again on the next tick).
+    fn tick_action(&mut self, id: &str, ports: &mut Ports<'_>) -> Status;
+    /// Evaluates a Condition.
+    fn check_condition(&mut self, id: &str, ports: &Ports<'_>) -> bool;
+    /// A RUNNING action is interrupted.
+    fn halt(&mut self, id: &str, ports: &Ports<'_>) {
+        let _ = (id, ports);
+    }
+}
+
+impl<W: World + ?Sized> World for &mut W {
+    fn tick_action(&mut self, id: &str, ports: &mut Ports<'_>) -> Status {
+        (**self).tick_action(id, ports)
+    }
+    fn check_condition(&mut self, id: &str, ports: &Ports<'_>) -> bool {
+        (**self).check_condition(id, ports)
+    }
+    fn halt(&mut self, id: &str, ports: &Ports<'_>) {
+        (**self).halt(id, ports)
+    }
+}
+
+/// One entry of the tick trace: a node finished a tick with `status`, or was halted
+/// (`status == Idle`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct TraceEvent {
+    pub tick: u32,
+    pub node: NodeId,
+    pub status: Status,
+}
+
+#[derive(Debug, Clone, Copy)]
+enum Op {
+    Sequence,
+    ReactiveSequence,
+    SequenceWithMemory,
+    Fallback,
+    ReactiveFallback,
+    Parallel { success: i32, failure: i32 },
+    Inverter,
+    ForceSuccess,
+    ForceFailure,
+    Retry(i32),
+    Repeat(i32),
+    SubTree,
+    Action(u32),
+    Condition(u32),
+    AlwaysSuccess,
+    AlwaysFailure,
+}
+
+#[derive(Debug, Clone)]
+struct Def {
+    op: Op,
+    kids: (u32, u32),
+    parent: u32,
+    label: Box<str>,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct NodeState {
+    status: Status,
+    /// current child / attempt / cycle / running child (+1; 0 = none)
+    idx: u32,
+    /// skipped count / Parallel successes
+    a: u32,
+    /// Parallel failures
+    b: u32,
+}
+
+#[derive(Debug, Clone)]
+struct Leaf {
+    id: Box<str>,
+    ports: (u32, u32),
+}
+
+const NONE: u32 = u32::MAX;
+/// Deepest node nesting after inlining SubTrees.
+pub const MAX_BUILD_DEPTH: usize = 4096;
+
+/// A built, tickable tree.
+#[derive(Debug, Clone)]
+pub struct Tree {
+    defs: Vec<Def>,
+    kids: Vec<u32>,
+    leaves: Vec<Leaf>,
+    bindings: Vec<PortBinding>,
+    state: Vec<NodeState>,
+    values: Vec<Option<String>>,
+    root_scope: HashMap<String, u32>,
+    trace: Option<Vec<TraceEvent>>,
+    ticks: u32,
+}
+
+struct Scope {
+    map: HashMap<String, u32>,
+    parent: Option<usize>,
+    autoremap: bool,
+}
+
+struct Builder<'d> {
+    doc: &'d BehaviorTreeDoc,
+    defs: Vec<Def>,
+    kids: Vec<u32>,
+    leaves: Vec<Leaf>,
+    bindings: Vec<PortBinding>,
+    values: Vec<Option<String>>,
+    scopes: Vec<Scope>,
+    errs: Vec<BtError>,
+}
+
+impl<'d> Builder<'d> {
+    fn slot(&mut self, scope: usize, key: &str) -> u32 {
+        if let Some(&s) = self.scopes[scope].map.get(key) {
+            return s;
+        }
+        let s = match (self.scopes[scope].autoremap, self.scopes[scope].parent) {
+            (true, Some(p)) => self.slot(p, key),
+            _ => {
+                self.values.push(None);
+                (self.values.len() - 1) as u32
+            }
+        };
+        self.scopes[scope].map.insert(key.to_string(), s);
+        s
+    }
+
+    fn int_port(&mut self, n: &Node, scope: usize, port: &str, default: Option<i32>) -> i32 {
+        let Some(v) = n.attr(port) else {
+            return default.unwrap_or(0);
+        };
+        let text = match blackboard_ref(v) {
+            Some(k) => {
+                let key = if k == "=" { port } else { k };
+                let s = self.slot(scope, key);
+                self.values[s as usize].clone()
+            }
+            None => Some(v.to_string()),
+        };
+        match text.as_deref().map(str::trim).map(str::parse::<i32>) {
+            Some(Ok(x)) if x >= -1 => x,
+            _ => {
+                self.errs.push(BtError::BadPortValue {
+                    node: n.id.clone(),
+                    port: port.into(),
+                    message: format!(
+                        "`{v}` is not an integer >= -1 known when the tree is built"
+                    ),
+                    at: n.at,
+                });
+                0
+            }
+        }
+    }
+
+    /// Appends `n` (and its subtree) to the arena; returns its index.
+    fn add(&mut self, n: &Node, scope: usize, parent: u32, depth: usize) -> u32 {
+        let me = self.defs.len() as u32;
+        if depth > MAX_BUILD_DEPTH {
+            self.errs.push(BtError::TooDeep {
+                limit: MAX_BUILD_DEPTH,
+                at: n.at,
+            });
+            return me;
+        }
+        let label: Box<str> = n
+            .name()
+            .or(if n.id == "SubTree" { n.attr("ID") } else { None })
+            .unwrap_or(&n.id)
+            .into();
+        self.defs.push(Def {
+            op: Op::AlwaysFailure,
+            kids: (0, 0),
+            parent,
+            label,
+        });
+        let op = match self.doc.resolve(&n.id) {
+            Some(Resolved::Builtin(b)) => match b {
+                Builtin::Sequence => Op::Sequence,
+                Builtin::ReactiveSequence => Op::ReactiveSequence,
+                Builtin::SequenceWithMemory => Op::SequenceWithMemory,
+                Builtin::Fallback => Op::Fallback,
+                Builtin::ReactiveFallback => Op::ReactiveFallback,
+                Builtin::Parallel => {
+                    let success = self.int_port(n, scope, "success_count", Some(-1));
+                    let failure = self.int_port(n, scope, "failure_count", Some(1));
+                    let c = n.children.len() as i32;
+                    let eff = |t: i32| if t < 0 { (c + t + 1).max(0) } else { t };
+                    if eff(success) > c || eff(failure) > c {
+                        self.errs.push(BtError::BadPortValue {
+                            node: n.id.clone(),
+                            port: "success_count".into(),
+                            message: format!(
+                                "thresholds ({success}, {failure}) exceed the {c} children"
+                            ),
+                            at: n.at,
+                        });
+                    }
+                    Op::Parallel { success, failure }
+                }
+                Builtin::Inverter => Op::Inverter,
+                Builtin::ForceSuccess => Op::ForceSuccess,
+                Builtin::ForceFailure => Op::ForceFailure,
+                Builtin::RetryUntilSuccessful => {
+                    Op::Retry(self.int_port(n, scope, "num_attempts", None))
+                }
+                Builtin::Repeat => Op::Repeat(self.int_port(n, scope, "num_cycles", None)),
+                Builtin::AlwaysSuccess => Op::AlwaysSuccess,
+                Builtin::AlwaysFailure => Op::AlwaysFailure,
+                Builtin::SubTree => {
+                    let Some(tree) = n.attr("ID").and_then(|id| self.doc.tree(id)) else {
+                        return me; // reported by the validator
+                    };
+                    let autoremap = n.attr("_autoremap") == Some("true");
+                    let mut map = HashMap::new();
+                    for (k, v) in &n.attrs {
+                        if k == "ID" || k == "_autoremap" || is_reserved_attr(k) {
+                            continue;
+                        }
+                        let s = match blackboard_ref(v) {
+                            Some(r) => self.slot(scope, if r == "=" { k } else { r }),
+                            None => {
+                                self.values.push(Some(v.clone()));
+                                (self.values.len() - 1) as u32
+                            }
+                        };
+                        map.insert(k.clone(), s);
+                    }
+                    self.scopes.push(Scope {
+                        map,
+                        parent: Some(scope),
+                        autoremap,
+                    });
+                    let inner = self.scopes.len() - 1;
+                    let c = self.add(&tree.root, inner, me, depth + 1);
+                    let at = self.kids.len() as u32;
+                    self.kids.push(c);
+                    self.defs[me as usize].kids = (at, at + 1);
+                    self.defs[me as usize].op = Op::SubTree;
+                    return me;
+                }
+            },
+            Some(Resolved::Custom(m)) => {
+                let start = self.bindings.len() as u32;
+                for (k, v) in &n.attrs {
+                    if is_reserved_attr(k) {
+                        continue;
+                    }
+                    let value = match blackboard_ref(v) {
+                        Some(r) => PortValue::Slot(self.slot(scope, if r == "=" { k } else { r })),
+                        None => PortValue::Literal(v.as_str().into()),
+                    };
+                    self.bindings.push(PortBinding {
+                        name: k.as_str().into(),
+                        value,
+                    });
+                }
+                // ports with defaults that the node omits
+                for p in &m.ports {
+                    if n.attr(&p.name).is_none()
+                        && let Some(d) = &p.default
+                    {
+                        let value = match blackboard_ref(d) {
+                            Some(r) => {
+                                PortValue::Slot(self.slot(scope, if r == "=" { &p.name } else { r }))
+                            }
+                            None => PortValue::Literal(d.as_str().into()),
+                        };
+                        self.bindings.push(PortBinding {
+                            name: p.name.as_str().into(),
+                            value,
+                        });
+                    }
+                }
+                let end = self.bindings.len() as u32;
+                self.leaves.push(Leaf {
+                    id: n.id.as_str().into(),
+                    ports: (start, end),
+                });
+                let l = (self.leaves.len() - 1) as u32;
+                match m.kind {
+                    NodeKind::Condition => Op::Condition(l),
+                    _ => Op::Action(l),
+                }
+            }
+            None => return me, // reported by the validator
+        };
+        self.defs[me as usize].op = op;
+        if !n.children.is_empty() {
+            let mine: Vec<u32> = n
+                .children
+                .iter()
+                .map(|c| self.add(c, scope, me, depth + 1))
+                .collect();
+            let at = self.kids.len() as u32;
+            self.kids.extend(mine);
+            self.defs[me as usize].kids = (at, self.kids.len() as u32);
+        }
+        me
+    }
+}
+
+impl Tree {
+    /// Validates `doc` and builds its main tree.
+    pub fn build(doc: &BehaviorTreeDoc) -> Result<Tree, Vec<BtError>> {
+        let errs = doc.validate();
+        if !errs.is_empty() {
+            return Err(errs);
+        }
+        Tree::build_validated(doc)
+    }
+
+    /// Builds a document already known to be valid (skips [`BehaviorTreeDoc::validate`]).
+    pub fn build_validated(doc: &BehaviorTreeDoc) -> Result<Tree, Vec<BtError>> {
+        let Some(main) = doc.tree(&doc.main_tree) else {
+            return Err(vec![BtError::UnknownTree {
+                id: doc.main_tree.clone(),
+                at: None,
+            }]);
+        };
+        let mut b = Builder {
+            doc,
+            defs: Vec::with_capacity(doc.node_count()),
+            kids: Vec::with_capacity(doc.node_count()),
+            leaves: Vec::new(),
+            bindings: Vec::new(),
+            values: Vec::new(),
+            scopes: vec![Scope {
+                map: HashMap::new(),
+                parent: None,
+                autoremap: false,
+            }],
+            errs: Vec::new(),
+        };
+        b.add(&main.root, 0, NONE, 0);
+        if !b.errs.is_empty() {
+            return Err(b.errs);
+        }
+        let n = b.defs.len();
+        Ok(Tree {
+            defs: b.defs,
+            kids: b.kids,
+            leaves: b.leaves,
+            bindings: b.bindings,
+            state: vec![
+                NodeState {
+                    status: Status::Idle,
+                    idx: 0,
+                    a: 0,
+                    b: 0
+                };
+                n
+            ],
+            values: b.values,
+            root_scope: std::mem::take(&mut b.scopes[0].map),
+            trace: None,
+            ticks: 0,
+        })
+    }
+
+    pub fn node_count(&self) -> usize {
+        self.defs.len()
+    }
+
+    pub fn leaf_count(&self) -> usize {
+        self.leaves.len()
+    }
+
+    pub fn root(&self) -> NodeId {
+        0
+    }
+
+    pub fn status(&self, n: NodeId) -> Status {
+        self.state[n as usize].status
+    }
+
+    /// The node's `name`, its SubTree ID, or its registration ID.
+    pub fn label(&self, n: NodeId) -> &str {
+        &self.defs[n as usize].label
+    }
+
+    /// The registration ID of a leaf (`DetectObject`), `None` for other nodes.
+    pub fn leaf_id(&self, n: NodeId) -> Option<&str> {
+        match self.defs[n as usize].op {
+            Op::Action(l) | Op::Condition(l) => Some(&self.leaves[l as usize].id),
+            _ => None,
+        }
+    }
+
+    /// Whether the node is a Condition leaf (for the monitoring rule: a failed action
+    /// suggests a skill contingency, a failed condition a task contingency).
+    pub fn is_condition(&self, n: NodeId) -> bool {
+        matches!(self.defs[n as usize].op, Op::Condition(_))
+    }
+
+    /// The resolved ports of a leaf, as owned pairs (for tools and reports).
+    pub fn leaf_ports(&self, n: NodeId) -> Vec<(String, Option<String>)> {
+        match self.defs[n as usize].op {
+            Op::Action(l) | Op::Condition(l) => {
+                let (s, e) = self.leaves[l as usize].ports;
+                self.bindings[s as usize..e as usize]
+                    .iter()
+                    .map(|b| {
+                        (
+                            b.name.to_string(),
+                            match &b.value {
+                                PortValue::Literal(v) => Some(v.to_string()),
+                                PortValue::Slot(i) => self.values[*i as usize].clone(),
+                            },
+                        )
+                    })
+                    .collect()
+            }
+            _ => Vec::new(),
+        }
+    }
+
+    pub fn children(&self, n: NodeId) -> &[u32] {
+        let (s, e) = self.defs[n as usize].kids;
+        &self.kids[s as usize..e as usize]
+    }
+
+    pub fn parent(&self, n: NodeId) -> Option<NodeId> {
+        let p = self.defs[n as usize].parent;
+        (p != NONE).then_some(p)
+    }
+
+    /// `Sequence/Fallback#2/PickUp/Grasp`: labels from the root, `#k` (child position)
+    /// where siblings share a label.
+    pub fn path(&self, n: NodeId) -> String {
+        let mut segs = Vec::new();
+        let mut cur = n;
+        loop {
+            let d = &self.defs[cur as usize];
+            match self.parent(cur) {
+                None => {
+                    segs.push(d.label.to_string());
+                    break;
+                }
+                Some(p) => {
+                    let sib = self.children(p);
+                    let same = sib
+                        .iter()
+                        .filter(|&&s| self.defs[s as usize].label == d.label)
+                        .count();
+                    if same > 1 {
+                        let k = sib.iter().position(|&s| s == cur).unwrap_or(0);
+                        segs.push(format!("{}#{k}", d.label));
+                    } else {
+                        segs.push(d.label.to_string());
+                    }
+                    cur = p;
+                }
+            }
+        }
+        segs.reverse();
+        segs.join("/")
+    }
+
+    /// Turns the trace on (and clears it) or off.
+    pub fn set_trace(&mut self, on: bool) {
+        self.trace = on.then(Vec::new);
+    }
+
+    pub fn trace(&self) -> &[TraceEvent] {
+        self.trace.as_deref().unwrap_or(&[])
+    }
+
+    pub fn take_trace(&mut self) -> Vec<TraceEvent> {
+        self.trace.as_mut().map(std::mem::take).unwrap_or_default()
+    }
+
+    /// Ticks so far.
+    pub fn ticks(&self) -> u32 {
+        self.ticks
+    }
+
+    /// A root-scope blackboard entry.
+    pub fn entry(&self, key: &str) -> Option<&str> {
+        let s = *self.root_scope.get(key)?;
+        self.values[s as usize].as_deref()
+    }
+
+    /// Sets a root-scope blackboard entry (only entries the tree refers to exist).
+    pub fn set_entry(&mut self, key: &str, value: &str) -> bool {
+        match self.root_scope.get(key) {
+            Some(&s) => {
+                self.values[s as usize] = Some(value.to_string());
+                true
+            }
+            None => false,
+        }
+    }
+
+    /// One tick of the root.
+    pub fn tick_once<W: World + ?Sized>(&mut self, world: &mut W) -> Status {
+        self.ticks = self.ticks.wrapping_add(1);
+        let mut ex = Exec {
+            defs: &self.defs,
+            kids: &self.kids,
+            leaves: &self.leaves,
+            bindings: &self.bindings,
+            st: &mut self.state,
+            values: &mut self.values,
+            world,
+            trace: &mut self.trace,
+            tick: self.ticks,
+        };
+        let s = ex.tick(0);
+        if s != Status::Running {
+            // BT.CPP: a finished root is reset before the next tick
+            ex.halt_child(0);
+        }
+        s
+    }
+
+    /// Ticks until the root is not RUNNING, at most `max_ticks` times.
+    pub fn tick_while_running<W: World + ?Sized>(&mut self, world: &mut W, max_ticks: usize) -> Status {
+        let mut s = Status::Running;
+        for _ in 0..max_ticks {
+            s = self.tick_once(world);
+            if s != Status::Running {
+                break;
+            }
+        }
+        s
+    }
+
+    /// Halts every RUNNING node.
+    pub fn halt<W: World + ?Sized>(&mut self, world: &mut W) {
+        let mut ex = Exec {
+            defs: &self.defs,
+            kids: &self.kids,
+            leaves: &self.leaves,
+            bindings: &self.bindings,
+            st: &mut self.state,
+            values: &mut self.values,
+            world,
+            trace: &mut self.trace,
+            tick: self.ticks,
+        };
+        ex.halt_child(0);
+    }
+}
+
+struct Exec<'t, W: World + ?Sized> {
+    defs: &'t [Def],
+    kids: &'t [u32],
+    leaves: &'t [Leaf],
+    bindings: &'t [PortBinding],
+    st: &'t mut [NodeState],
+    values: &'t mut [Option<String>],
+    world: &'t mut W,
+    trace: &'t mut Option<Vec<TraceEvent>>,
+    tick: u32,
+}
+
+impl<W: World + ?Sized> Exec<'_, W> {
+    #[inline]
+    fn kids_of(&self, i: u32) -> (u32, u32) {
+        self.defs[i as usize].kids
+    }
+
+    #[inline]
+    fn child(&self, i: u32, k: u32) -> u32 {
+        self.kids[(self.defs[i as usize].kids.0 + k) as usize]
+    }
+
+    fn tick(&mut self, i: u32) -> Status {
+        let s = self.tick_inner(i);
+        self.st[i as usize].status = s;
+        if let Some(t) = self.trace.as_mut() {
+            t.push(TraceEvent {
+                tick: self.tick,
+                node: i,
+                status: s,
+            });
+        }
+        s
+    }
+
+    fn halt_child(&mut self, c: u32) {
+        if self.st[c as usize].status == Status::Running {
+            self.halt_node(c);
+            if let Some(t) = self.trace.as_mut() {
+                t.push(TraceEvent {
+                    tick: self.tick,
+                    node: c,
+                    status: Status::Idle,
+                });
+            }
+        }
+        self.st[c as usize].status = Status::Idle;
+    }
+
+    fn reset_children(&mut self, i: u32) {
+        let (s, e) = self.kids_of(i);
+        for k in s..e {
+            let c = self.kids[k as usize];
+            self.halt_child(c);
+        }
+    }
+
+    fn halt_node(&mut self, i: u32) {
+        match self.defs[i as usize].op {
+            Op::Action(l) => {
+                let leaf = &self.leaves[l as usize];
+                let (s, e) = leaf.ports;
+                let ports = Ports {
+                    bindings: &self.bindings[s as usize..e as usize],
+                    values: self.values,
+                };
+                self.world.halt(&leaf.id, &ports);
+            }
+            Op::Condition(_) | Op::AlwaysSuccess | Op::AlwaysFailure => {}
+            Op::SequenceWithMemory => {
+                // BT.CPP keeps current_child_idx_ on halt
+                self.reset_children(i);
+            }
+            _ => {
+                self.reset_children(i);
+                let st = &mut self.st[i as usize];
+                st.idx = 0;
+                st.a = 0;
+                st.b = 0;
+            }
+        }
+    }
+
+    fn tick_inner(&mut self, i: u32) -> Status {
+        match self.defs[i as usize].op {
+            Op::Action(l) => {
+                let leaf = &self.leaves[l as usize];
+                let (s, e) = leaf.ports;
+                let mut ports = Ports {
+                    bindings: &self.bindings[s as usize..e as usize],
+                    values: self.values,
+                };
+                match self.world.tick_action(&leaf.id, &mut ports) {
+                    Status::Idle => Status::Failure,
+                    s => s,
+                }
+            }
+            Op::Condition(l) => {
+                let leaf = &self.leaves[l as usize];
+                let (s, e) = leaf.ports;
+                let ports = Ports {
+                    bindings: &self.bindings[s as usize..e as usize],
+                    values: self.values,
+                };
+                if self.world.check_condition(&leaf.id, &ports) {
+                    Status::Success
+                } else {
+                    Status::Failure
+                }
+            }
+            Op::AlwaysSuccess => Status::Success,
+            Op::AlwaysFailure => Status::Failure,
+            Op::Sequence => self.sequence(i, false),
+            Op::SequenceWithMemory => self.sequence(i, true),
+            Op::Fallback => self.fallback(i),
+            Op::ReactiveSequence => self.reactive(i, true),
+            Op::ReactiveFallback => self.reactive(i, false),
+            Op::Parallel { success, failure } => self.parallel(i, success, failure),
+            Op::Inverter => {
+                self.st[i as usize].status = Status::Running;
+                let c = self.child(i, 0);
+                match self.tick(c) {
+                    Status::Success => {
+                        self.halt_child(c);
+                        Status::Failure
+                    }
+                    Status::Failure => {
+                        self.halt_child(c);
+                        Status::Success
+                    }
+                    s => s,
+                }
+            }
+            Op::ForceSuccess | Op::ForceFailure => {
+                self.st[i as usize].status = Status::Running;
+                let c = self.child(i, 0);
+                match self.tick(c) {
+                    Status::Success | Status::Failure => {
+                        self.halt_child(c);
+                        if matches!(self.defs[i as usize].op, Op::ForceSuccess) {
+                            Status::Success
+                        } else {
+                            Status::Failure
+                        }
+                    }
+                    s => s,
+                }
+            }
+            Op::Retry(max) => {
+                let c = self.child(i, 0);
+                let mut do_loop = max == -1 || (self.st[i as usize].idx as i64) < max as i64;
+                self.st[i as usize].status = Status::Running;
+                while do_loop {
+                    match self.tick(c) {
+                        Status::Success => {
+                            self.st[i as usize].idx = 0;
+                            self.halt_child(c);
+                            return Status::Success;
+                        }
+                        Status::Failure => {
+                            let st = &mut self.st[i as usize];
+                            st.idx += 1;
+                            do_loop = max == -1 || (st.idx as i64) < max as i64;
+                            self.halt_child(c);
+                            if max == -1 {
+                                return Status::Running;
+                            }
+                        }
+                        Status::Running => return Status::Running,
+                        Status::Skipped | Status::Idle => {
+                            self.halt_child(c);
+                            return Status::Skipped;
+                        }
+                    }
+                }
+                self.st[i as usize].idx = 0;
+                Status::Failure
+            }
+            Op::Repeat(max) => {
+                let c = self.child(i, 0);
+                let mut do_loop = max == -1 || (self.st[i as usize].idx as i64) < max as i64;
+                self.st[i as usize].status = Status::Running;
+                while do_loop {
+                    match self.tick(c) {
+                        Status::Success => {
+                            let st = &mut self.st[i as usize];
+                            st.idx += 1;
+                            do_loop = max == -1 || (st.idx as i64) < max as i64;
+                            self.halt_child(c);
+                            if max == -1 {
+                                return Status::Running;
+                            }
+                        }
+                        Status::Failure => {
+                            self.st[i as usize].idx = 0;
+                            self.halt_child(c);
+                            return Status::Failure;
+                        }
+                        Status::Running => return Status::Running,
+                        Status::Skipped | Status::Idle => {
+                            self.halt_child(c);
+                            return Status::Skipped;
+                        }
+                    }
+                }
+                self.st[i as usize].idx = 0;
+                Status::Success
+            }
+            Op::SubTree => {
+                self.st[i as usize].status = Status::Running;
+                let (s, e) = self.kids_of(i);
+                if s == e {
+                    return Status::Failure;
+                }
+                let c = self.kids[s as usize];
+                self.tick(c)
+            }
+        }
+    }
+
+    fn sequence(&mut self, i: u32, memory: bool) -> Status {
+        let (s, e) = self.kids_of(i);
+        let n = e - s;
+        if !self.st[i as usize].status.active() {
+            self.st[i as usize].a = 0;
+        }
+        self.st[i as usize].status = Status::Running;
+        while self.st[i as usize].idx < n {
+            let k = self.st[i as usize].idx;
+            let c = self.kids[(s + k) as usize];
+            match self.tick(c) {
+                Status::Running => return Status::Running,
+                Status::Failure | Status::Idle => {
+                    if memory {
+                        // do not reset current_child_idx_ on failure
+                        for j in k..n {
+                            let c = self.kids[(s + j) as usize];
+                            self.halt_child(c);
+                        }
+                    } else {
+                        self.reset_children(i);
+                        self.st[i as usize].idx = 0;
+                    }
+                    return Status::Failure;
+                }
+                Status::Success => self.st[i as usize].idx += 1,
+                Status::Skipped => {
+                    let st = &mut self.st[i as usize];
+                    st.idx += 1;
+                    st.a += 1;
+                }
+            }
+        }
+        let all_skipped = self.st[i as usize].a == n;
+        self.reset_children(i);
+        let st = &mut self.st[i as usize];
+        st.idx = 0;
+        st.a = 0;
+        if all_skipped {
+            Status::Skipped
+        } else {
+            Status::Success
+        }
+    }
+
+    fn fallback(&mut self, i: u32) -> Status {
+        let (s, e) = self.kids_of(i);
+        let n = e - s;
+        if !self.st[i as usize].status.active() {
+            self.st[i as usize].a = 0;
+        }
+        self.st[i as usize].status = Status::Running;
+        while self.st[i as usize].idx < n {
+            let k = self.st[i as usize].idx;
+            let c = self.kids[(s + k) as usize];
+            match self.tick(c) {
+                Status::Running => return Status::Running,
+                Status::Success => {
+                    self.reset_children(i);
+                    self.st[i as usize].idx = 0;
+                    return Status::Success;
+                }
+                Status::Failure | Status::Idle => self.st[i as usize].idx += 1,
+                Status::Skipped => {
+                    let st = &mut self.st[i as usize];
+                    st.idx += 1;
+                    st.a += 1;
+                }
+            }
+        }
+        let all_skipped = self.st[i as usize].a == n;
+        self.reset_children(i);
+        let st = &mut self.st[i as usize];
+        st.idx = 0;
+        st.a = 0;
+        if all_skipped {
+            Status::Skipped
+        } else {
+            Status::Failure
+        }
+    }
+
+    /// ReactiveSequence (`and == true`) and ReactiveFallback: every tick starts from the
+    /// first child; a RUNNING child halts all the others.
+    fn reactive(&mut self, i: u32, and: bool) -> Status {
+        let (s, e) = self.kids_of(i);
+        let n = e - s;
+        let mut all_skipped = true;
+        self.st[i as usize].status = Status::Running;
+        for k in 0..n {
+            let c = self.kids[(s + k) as usize];
+            let cs = self.tick(c);
+            all_skipped &= cs == Status::Skipped;
+            match cs {
+                Status::Running => {
+                    for j in 0..n {
+                        if j != k {
+                            let o = self.kids[(s + j) as usize];
+                            self.halt_child(o);
+                        }
+                    }
+                    self.st[i as usize].idx = k + 1;
+                    return Status::Running;
+                }
+                Status::Failure | Status::Idle if and => {
+                    self.reset_children(i);
+                    return Status::Failure;
+                }
+                Status::Success if !and => {
+                    self.reset_children(i);
+                    return Status::Success;
+                }
+                Status::Skipped => self.halt_child(c),
+                _ => {}
+            }
+        }
+        self.reset_children(i);
+        self.st[i as usize].idx = 0;
+        match (all_skipped, and) {
+            (true, _) => Status::Skipped,
+            (false, true) => Status::Success,
+            (false, false) => Status::Failure,
+        }
+    }
+
+    fn parallel(&mut self, i: u32, success: i32, failure: i32) -> Status {
+        let (s, e) = self.kids_of(i);
+        let n = (e - s) as i64;
+        let eff = |t: i32| -> i64 {
+            if t < 0 {
+                (n + t as i64 + 1).max(0)
+            } else {
+                t as i64
+            }
+        };
+        let (need_s, need_f) = (eff(success), eff(failure));
+        self.st[i as usize].status = Status::Running;
+        let mut skipped = 0i64;
+        for k in 0..n as u32 {
+            let c = self.kids[(s + k) as usize];
+            let cst = self.st[c as usize].status;
+            if !matches!(cst, Status::Success | Status::Failure) {
+                match self.tick(c) {
+                    Status::Skipped => skipped += 1,
+                    Status::Success => self.st[i as usize].a += 1,
+                    Status::Failure | Status::Idle => self.st[i as usize].b += 1,
+                    Status::Running => {}
+                }
+            }
+            let (sc, fc) = (self.st[i as usize].a as i64, self.st[i as usize].b as i64);
+            if sc >= need_s || (success < 0 && sc + skipped >= need_s) {
+                self.reset_children(i);
+                let st = &mut self.st[i as usize];
+                st.a = 0;
+                st.b = 0;
+                return Status::Success;
+            }
+            if n - fc < need_s || fc == need_f {
+                self.reset_children(i);
+                let st = &mut self.st[i as usize];
+                st.a = 0;
+                st.b = 0;
+                return Status::Failure;
+            }
+        }
+        if skipped == n {
+            Status::Skipped
+        } else {
+            Status::Running
+        }
+    }
+}

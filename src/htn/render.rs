@@ -1,0 +1,110 @@
+//! Text and JSON renderings of a task plan (hand-built JSON, stable shape).
+
+use std::fmt::Write;
+
+use nalgebra::Isometry3;
+use serde_json::{Value, json};
+
+use super::plan::{PlannedPrimitive, TaskPlan};
+
+fn pose_json(p: &Isometry3<f64>) -> Value {
+    let t = p.translation.vector;
+    let q = p.rotation.quaternion();
+    json!({"x": t.x, "y": t.y, "z": t.z, "qx": q.i, "qy": q.j, "qz": q.k, "qw": q.w})
+}
+
+fn pose_text(p: &Isometry3<f64>) -> String {
+    let t = p.translation.vector;
+    let q = p.rotation.quaternion();
+    let mut s = format!("({:.1}, {:.1}, {:.1})", t.x, t.y, t.z);
+    if (q.w - 1.0).abs() > 1e-9 {
+        let _ = write!(s, " q({:.3}, {:.3}, {:.3}, {:.3})", q.i, q.j, q.k, q.w);
+    }
+    s
+}
+
+fn params_text(p: &PlannedPrimitive) -> String {
+    p.params
+        .iter()
+        .filter(|(k, _)| k.as_str() != "arm" && k.as_str() != "step")
+        .map(|(k, v)| format!("{k}={v}"))
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+impl TaskPlan {
+    /// The task network (steps > skills > primitives, with arm and parameters), then the
+    /// primitive sequence with its pre- and postconditions.
+    pub fn to_text(&self) -> String {
+        let mut s = String::new();
+        let _ = writeln!(
+            s,
+            "task plan for {}: {} steps, {} primitives",
+            self.mission,
+            self.tasks.len(),
+            self.primitives.len()
+        );
+        for t in &self.tasks {
+            let _ = writeln!(s, "step {} {}: {}", t.step, t.kind, t.label);
+            for sk in &t.skills {
+                let _ = writeln!(s, "  {} [{}]", sk.skill, sk.method);
+                for &i in &sk.primitives {
+                    if let Some(p) = self.primitives.get(i) {
+                        let _ = writeln!(s, "    #{i} {}({}) arm {}", p.name, params_text(p), p.arm);
+                    }
+                }
+            }
+        }
+        let _ = writeln!(s, "primitive sequence:");
+        for p in &self.primitives {
+            let _ = writeln!(s, "#{} {}({}) arm {}", p.index, p.name, params_text(p), p.arm);
+            let _ = writeln!(s, "    pre  {}", p.pre);
+            let _ = writeln!(s, "    post {}", p.post);
+            for (k, pose) in &p.poses {
+                let _ = writeln!(s, "    pose {k} {}", pose_text(pose));
+            }
+        }
+        s
+    }
+
+    /// `{"mission", "tasks": [{"step","kind","label","attachments","skills":[{"skill","method","primitives"}]}],
+    /// "primitives": [{"index","step","skill","name","arm","params","poses","pre","post","add","del"}],
+    /// "initial": [...], "goal": [...]}`; conditions are strings, one per clause.
+    pub fn to_json(&self) -> Value {
+        let clauses = |c: &crate::logic::Cnf| -> Value {
+            Value::Array(c.0.iter().map(|c| json!(c.to_string())).collect())
+        };
+        let atoms = |v: &mut dyn Iterator<Item = &crate::logic::Atom>| -> Value {
+            Value::Array(v.map(|a| json!(a.to_string())).collect())
+        };
+        json!({
+            "mission": self.mission,
+            "tasks": self.tasks.iter().map(|t| json!({
+                "step": t.step,
+                "kind": t.kind,
+                "label": t.label,
+                "attachments": t.attachments,
+                "skills": t.skills.iter().map(|sk| json!({
+                    "skill": sk.skill,
+                    "method": sk.method,
+                    "primitives": sk.primitives,
+                })).collect::<Vec<_>>(),
+            })).collect::<Vec<_>>(),
+            "primitives": self.primitives.iter().map(|p| json!({
+                "index": p.index,
+                "step": p.step,
+                "skill": p.skill,
+                "name": p.name,
+                "arm": p.arm,
+                "params": p.params,
+                "poses": p.poses.iter().map(|(k, v)| (k.clone(), pose_json(v))).collect::<serde_json::Map<_, _>>(),
+                "pre": clauses(&p.pre),
+                "post": clauses(&p.post),
+                "add": atoms(&mut p.add.iter()),
+                "del": atoms(&mut p.del.iter()),
+            })).collect::<Vec<_>>(),
+            "initial": atoms(&mut self.initial.0.iter()),
+            "goal": atoms(&mut self.goal.iter()),
+        })
+    }
+}
