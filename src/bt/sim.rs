@@ -76,7 +76,7 @@ pub struct SimWorld {
     hooks: Vec<Box<dyn FaultHook>>,
     primitives: Vec<PlannedPrimitive>,
     /// action ID -> (key port names, key -> primitive indices)
-    actions: HashMap<String, (Vec<String>, HashMap<Vec<String>, Vec<usize>>)>,
+    actions: HashMap<String, ActionIndex>,
     templates: HashMap<String, ActionTemplate>,
     conditions: HashMap<String, Semantics>,
     last_post: Option<Cnf>,
@@ -85,28 +85,32 @@ pub struct SimWorld {
     pub helper_runs: BTreeMap<String, u32>,
 }
 
+/// The key port names of an action ID, and the primitives each key value selects.
+type ActionIndex = (Vec<String>, HashMap<Vec<String>, Vec<usize>>);
+
 impl SimWorld {
     /// The world at the plan's initial state, acting as the plan's primitives (and the
     /// policy's achiever templates), with the conditions of `doc`'s manifests.
     pub fn new(plan: &TaskPlan, doc: &BehaviorTreeDoc, policy: &RepairPolicy) -> SimWorld {
-        let mut actions: HashMap<String, (Vec<String>, HashMap<Vec<String>, Vec<usize>>)> =
-            HashMap::new();
+        let mut actions: HashMap<String, ActionIndex> = HashMap::new();
         for (i, p) in plan.primitives.iter().enumerate() {
             let (params, _) = primitive_ports(p);
-            let e = actions
-                .entry(action_id(&p.name))
-                .or_insert_with(|| (params.iter().map(|(k, _)| k.clone()).collect(), HashMap::new()));
-            let key: Vec<String> = e
-                .0
-                .iter()
-                .map(|k| {
-                    params
-                        .iter()
-                        .find(|(pk, _)| pk == k)
-                        .map(|(_, v)| v.clone())
-                        .unwrap_or_default()
-                })
-                .collect();
+            let e = actions.entry(action_id(&p.name)).or_insert_with(|| {
+                (
+                    params.iter().map(|(k, _)| k.clone()).collect(),
+                    HashMap::new(),
+                )
+            });
+            let key: Vec<String> =
+                e.0.iter()
+                    .map(|k| {
+                        params
+                            .iter()
+                            .find(|(pk, _)| pk == k)
+                            .map(|(_, v)| v.clone())
+                            .unwrap_or_default()
+                    })
+                    .collect();
             e.1.entry(key).or_default().push(i);
         }
         let conditions = doc
@@ -166,18 +170,15 @@ impl SimWorld {
     }
 
     fn find_primitive(&self, id: &str, ports: &[(String, String)]) -> Option<PlannedPrimitive> {
-        let get = |k: &str| {
-            ports
-                .iter()
-                .find(|(pk, _)| pk == k)
-                .map(|(_, v)| v.clone())
-        };
+        let get = |k: &str| ports.iter().find(|(pk, _)| pk == k).map(|(_, v)| v.clone());
         if let Some((keys, map)) = self.actions.get(id) {
             let key: Vec<String> = keys.iter().map(|k| get(k).unwrap_or_default()).collect();
             if let Some(cands) = map.get(&key) {
                 let pick = cands
                     .iter()
-                    .find(|&&i| self.state.cnf(&self.primitives[i].pre, &Bindings::new()) == Some(true))
+                    .find(|&&i| {
+                        self.state.cnf(&self.primitives[i].pre, &Bindings::new()) == Some(true)
+                    })
                     .or(cands.first())?;
                 return Some(self.primitives[*pick].clone());
             }
@@ -193,7 +194,13 @@ impl SimWorld {
         Some(t.ground(&b, &arm))
     }
 
-    fn record(&mut self, node: &str, ports: Vec<(String, String)>, status: Status, reason: Option<String>) {
+    fn record(
+        &mut self,
+        node: &str,
+        ports: Vec<(String, String)>,
+        status: Status,
+        reason: Option<String>,
+    ) {
         self.log.push(SimEvent {
             node: node.to_string(),
             ports,
@@ -216,11 +223,19 @@ impl SimWorld {
             }
             RESET_DRIVER => Status::Success,
             RECORD_DETECTION => {
-                *self.detections.entry(get("part").unwrap_or_default()).or_default() += 1;
+                *self
+                    .detections
+                    .entry(get("part").unwrap_or_default())
+                    .or_default() += 1;
                 Status::Success
             }
             KEEP_LEAST_ERROR => {
-                if self.detections.remove(&get("part").unwrap_or_default()).unwrap_or(0) > 0 {
+                if self
+                    .detections
+                    .remove(&get("part").unwrap_or_default())
+                    .unwrap_or(0)
+                    > 0
+                {
                     Status::Success
                 } else {
                     Status::Failure
@@ -331,7 +346,11 @@ impl World for SimWorld {
                 value = h.observe_condition(id, &resolved, value);
             }
             if self.log_conditions {
-                let s = if value { Status::Success } else { Status::Failure };
+                let s = if value {
+                    Status::Success
+                } else {
+                    Status::Failure
+                };
                 self.record(id, resolved, s, None);
             }
         }

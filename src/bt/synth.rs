@@ -128,7 +128,12 @@ impl ActionTemplate {
             params: self
                 .params
                 .iter()
-                .map(|p| (p.clone(), b.get(p).cloned().unwrap_or_else(|| format!("?{p}"))))
+                .map(|p| {
+                    (
+                        p.clone(),
+                        b.get(p).cloned().unwrap_or_else(|| format!("?{p}")),
+                    )
+                })
                 .collect(),
             poses: BTreeMap::new(),
             pre: cnf(&self.pre),
@@ -160,9 +165,12 @@ pub fn condition_id(predicate: &str) -> String {
     format!("Is{}", camel_id(predicate))
 }
 
+/// `(port, value)` pairs.
+pub type PortList = Vec<(String, String)>;
+
 /// The parameters of a primitive as `(port, value)` pairs (sorted; `arm` added when the
 /// parameters lack it), and its poses as `(<name>_pose, x;y;z;qx;qy;qz;qw)`.
-pub fn primitive_ports(p: &PlannedPrimitive) -> (Vec<(String, String)>, Vec<(String, String)>) {
+pub fn primitive_ports(p: &PlannedPrimitive) -> (PortList, PortList) {
     let mut params: Vec<(String, String)> = p
         .params
         .iter()
@@ -191,6 +199,9 @@ struct ActionModel {
     uses: usize,
 }
 
+/// A lifted skill tree's identity: skill, its port kinds, and its body.
+type LiftKey = (String, Vec<(String, &'static str)>, Node);
+
 struct Synth<'a> {
     plan: &'a TaskPlan,
     policy: &'a RepairPolicy,
@@ -204,7 +215,7 @@ struct Synth<'a> {
     helpers: BTreeSet<&'static str>,
     trees: Vec<TreeDef>,
     ifaces: Vec<NodeManifest>,
-    lifted: HashMap<(String, Vec<(String, &'static str)>, Node), String>,
+    lifted: HashMap<LiftKey, String>,
     used_ids: HashMap<String, usize>,
 }
 
@@ -334,7 +345,11 @@ impl<'a> Synth<'a> {
                                 if k == "name" {
                                     continue;
                                 }
-                                let ty = if k.ends_with("_pose") { types::POSE } else { types::STRING };
+                                let ty = if k.ends_with("_pose") {
+                                    types::POSE
+                                } else {
+                                    types::STRING
+                                };
                                 binder.bind(k, ty, v);
                             }
                         }
@@ -346,7 +361,11 @@ impl<'a> Synth<'a> {
                     Node::sequence(body)
                 };
                 let lifted = self.lift(root, &binder);
-                let base = camel_id(if su.method.is_empty() { &su.skill } else { &su.method });
+                let base = camel_id(if su.method.is_empty() {
+                    &su.skill
+                } else {
+                    &su.method
+                });
                 let tree_id = self.skill_tree(&base, lifted, &binder);
                 let mut inst = Node::subtree(
                     &tree_id,
@@ -456,8 +475,11 @@ impl<'a> Synth<'a> {
     }
 
     fn skill_tree(&mut self, base: &str, lifted: Node, binder: &Binder) -> String {
-        let sig: Vec<(String, &'static str)> =
-            binder.ports.iter().map(|(p, t, _)| (p.clone(), *t)).collect();
+        let sig: Vec<(String, &'static str)> = binder
+            .ports
+            .iter()
+            .map(|(p, t, _)| (p.clone(), *t))
+            .collect();
         let key = (base.to_string(), sig, lifted);
         if let Some(id) = self.lifted.get(&key) {
             return id.clone();
@@ -619,7 +641,11 @@ impl<'a> Synth<'a> {
         visiting: &[Option<usize>],
     ) -> Option<(PlannedPrimitive, Option<usize>)> {
         let atom = lit.atom()?;
-        let index = if lit.negated { &self.deleters } else { &self.adders };
+        let index = if lit.negated {
+            &self.deleters
+        } else {
+            &self.adders
+        };
         if let Some(cands) = index.get(&atom) {
             let ok = |j: &&usize| !visiting.contains(&Some(**j));
             let before = at.and_then(|i| cands.iter().filter(|&&j| j < i).filter(ok).max());
@@ -684,20 +710,14 @@ impl<'a> Synth<'a> {
         for c in &p.pre.0 {
             let base = self.clause_node(c, Some(p));
             let guaranteed = state.cnf(&Cnf(vec![c.clone()]), &Bindings::new()) == Some(true);
-            let perceived = c
-                .0
-                .iter()
-                .any(|l| self.policy.perceived.iter().any(|q| *q == l.name));
+            let perceived = c.0.iter().any(|l| self.policy.perceived.contains(&l.name));
             // an achiever's own preconditions are judged in a state we do not know (the
             // one where its effect is missing), so below the first level only decision
             // points are expanded
             let want = perceived || (depth == 0 && (!guaranteed || in_scope));
             let mut node = base;
             if want && depth < MAX_BACKCHAIN {
-                let found = c
-                    .0
-                    .iter()
-                    .find_map(|l| self.achiever(l, p, at, visiting));
+                let found = c.0.iter().find_map(|l| self.achiever(l, p, at, visiting));
                 if let Some((ach, j)) = found {
                     visiting.push(j);
                     let sub = self.ppa(&ach, j, state, depth + 1, false, false, visiting)?;
@@ -718,8 +738,15 @@ impl<'a> Synth<'a> {
                 .policy
                 .repairs
                 .iter()
-                .filter(|r| r.scope == RepairScope::Primitive(p.name.clone()) && params_match(&r.when, p))
-                .filter(|r| !matches!(r.kind, RepairKind::Retry { .. } | RepairKind::RetryPickUpSegment { .. }))
+                .filter(|r| {
+                    r.scope == RepairScope::Primitive(p.name.clone()) && params_match(&r.when, p)
+                })
+                .filter(|r| {
+                    !matches!(
+                        r.kind,
+                        RepairKind::Retry { .. } | RepairKind::RetryPickUpSegment { .. }
+                    )
+                })
                 .cloned()
                 .collect();
             let ctx = Ctx::of(&[p]);
@@ -764,8 +791,15 @@ impl<'a> Synth<'a> {
                 .policy
                 .repairs
                 .iter()
-                .filter(|r| r.scope == RepairScope::Primitive(p.name.clone()) && params_match(&r.when, p))
-                .filter(|r| matches!(r.kind, RepairKind::Retry { .. } | RepairKind::RetryPickUpSegment { .. }))
+                .filter(|r| {
+                    r.scope == RepairScope::Primitive(p.name.clone()) && params_match(&r.when, p)
+                })
+                .filter(|r| {
+                    matches!(
+                        r.kind,
+                        RepairKind::Retry { .. } | RepairKind::RetryPickUpSegment { .. }
+                    )
+                })
                 .cloned()
                 .collect();
             let ctx = Ctx::of(&[p]);
@@ -776,7 +810,13 @@ impl<'a> Synth<'a> {
         Ok(node)
     }
 
-    fn wrap(&mut self, r: &PrecompiledRepair, x: Node, ctx: &Ctx, skill: bool) -> Result<Node, BtError> {
+    fn wrap(
+        &mut self,
+        r: &PrecompiledRepair,
+        x: Node,
+        ctx: &Ctx,
+        skill: bool,
+    ) -> Result<Node, BtError> {
         let where_ = || match &r.scope {
             RepairScope::Skill(s) => format!("skill `{s}`"),
             RepairScope::Primitive(p) => format!("primitive `{p}`"),
@@ -825,7 +865,10 @@ impl<'a> Synth<'a> {
                     attempts as i64,
                     Node::fallback(vec![
                         x,
-                        Node::force_failure(Node::leaf(RESET_DRIVER, [("driver".to_string(), arm)])),
+                        Node::force_failure(Node::leaf(
+                            RESET_DRIVER,
+                            [("driver".to_string(), arm)],
+                        )),
                     ]),
                 )
                 .named(&r.label)
@@ -847,13 +890,17 @@ impl Ctx {
         Ctx {
             station: find("station"),
             part: find("part"),
-            arm: find("arm").or_else(|| prims.first().map(|p| p.arm.clone()).filter(|a| !a.is_empty())),
+            arm: find("arm").or_else(|| {
+                prims
+                    .first()
+                    .map(|p| p.arm.clone())
+                    .filter(|a| !a.is_empty())
+            }),
         }
     }
 }
 
 fn params_match(when: &BTreeMap<String, String>, p: &PlannedPrimitive) -> bool {
-    when.iter().all(|(k, v)| {
-        p.params.get(k) == Some(v) || (k == "arm" && p.arm == *v)
-    })
+    when.iter()
+        .all(|(k, v)| p.params.get(k) == Some(v) || (k == "arm" && p.arm == *v))
 }

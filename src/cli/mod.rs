@@ -14,8 +14,10 @@ use crate::diag::{self, Diagnostic};
 use crate::kb::{KbSources, KnowledgeBase, QueryFormat, Summary};
 use crate::mission;
 
+mod execute;
 mod plan;
 mod reason;
+pub use execute::{Pipeline, RunReport, pipeline, run_tree};
 pub use reason::{Reasoned, reason};
 
 /// asmkb: a knowledge base and reasoning engine that plans robotic assembly and
@@ -190,6 +192,48 @@ pub enum Command {
         /// Render the precedence graph to an SVG file (no graphviz needed).
         #[arg(long, value_name = "FILE")]
         svg: Option<PathBuf>,
+        /// Also plan the tasks (HTN): skills and grounded primitives for each step,
+        /// validated by replaying them.
+        #[arg(long)]
+        tasks: bool,
+    },
+    /// Synthesize the behavior tree (BehaviorTree.CPP v4 XML) of a mission, with the
+    /// KB's precompiled repairs.
+    Bt {
+        #[command(flatten)]
+        kb: KbArgs,
+        #[command(flatten)]
+        rules: RuleArgs,
+        /// The mission file.
+        mission: PathBuf,
+        /// Write the XML to this file (stdout otherwise).
+        #[arg(short = 'o', long, value_name = "FILE")]
+        output: Option<PathBuf>,
+        /// Print the trees in DOT.
+        #[arg(long)]
+        dot: bool,
+        /// Render the main tree to an SVG file.
+        #[arg(long, value_name = "FILE")]
+        svg: Option<PathBuf>,
+    },
+    /// Synthesize the tree and run it in the simulated world (or run a given tree).
+    Run {
+        #[command(flatten)]
+        kb: KbArgs,
+        #[command(flatten)]
+        rules: RuleArgs,
+        /// The mission file (or --mission with --tree).
+        #[arg(required_unless_present = "mission_flag")]
+        mission: Option<PathBuf>,
+        /// The mission, when running a given --tree.
+        #[arg(long = "mission", value_name = "FILE", id = "mission_flag")]
+        mission_flag: Option<PathBuf>,
+        /// Run this BehaviorTree.CPP XML file instead of synthesizing one.
+        #[arg(long, value_name = "FILE")]
+        tree: Option<PathBuf>,
+        /// JSON run report.
+        #[arg(long)]
+        json: bool,
     },
     /// Run the main job on the bundled examples: load, check, summarize and query them.
     Demo {
@@ -421,8 +465,14 @@ fn execute(cmd: Command) -> Result<(), Failure> {
             json,
             dot,
             svg,
+            tasks,
         } => {
             let done = plan::done_list(done.as_deref(), state.as_deref())?;
+            if tasks {
+                let p = execute::pipeline(&kb, &rules, &mission, &done)?;
+                execute::print_tasks(&p, json);
+                return Ok(());
+            }
             plan::cmd_plan(
                 &kb,
                 &rules,
@@ -435,6 +485,36 @@ fn execute(cmd: Command) -> Result<(), Failure> {
                     svg,
                 },
             )
+        }
+        Command::Bt {
+            kb,
+            rules,
+            mission,
+            output,
+            dot,
+            svg,
+        } => execute::cmd_bt(
+            &kb,
+            &rules,
+            &mission,
+            output.as_deref(),
+            dot,
+            svg.as_deref(),
+        ),
+        Command::Run {
+            kb,
+            rules,
+            mission,
+            mission_flag,
+            tree,
+            json,
+        } => {
+            let m = mission.or(mission_flag).ok_or_else(|| {
+                Failure::Invalid(vec![
+                    Diagnostic::error("usage", "no mission given").hint("asmkb run MISSION"),
+                ])
+            })?;
+            execute::cmd_run(&kb, &rules, &m, tree.as_ref(), json)
         }
         Command::Demo { kb } => crate::demo::run(&kb),
     }

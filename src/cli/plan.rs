@@ -195,10 +195,8 @@ fn print_text(
             c["axis"].as_str().unwrap_or("?"),
             c["reason"].as_str().unwrap_or("")
         );
-        if explain {
-            if let Some(p) = proof {
-                print!("{p}");
-            }
+        if explain && let Some(p) = proof {
+            print!("{p}");
         }
     }
     let levels: Vec<String> = plan

@@ -100,7 +100,7 @@ fn satisfy(
     i: usize,
     b: &Bindings,
     out: &mut Vec<Bindings>,
-    worst: &mut Option<(usize, String)>,
+    worst: &mut Option<(usize, Bindings)>,
 ) {
     if i == clauses.len() {
         if !out.contains(b) {
@@ -108,8 +108,25 @@ fn satisfy(
         }
         return;
     }
-    let clause: Vec<Literal> = clauses[i].0.iter().map(|l| l.substitute(b)).collect();
+    // fast path: a clause already ground under `b` needs no substitution
     let mut open = false;
+    let mut ground_false = true;
+    for l in &clauses[i].0 {
+        if l.args.iter().all(|a| matches!(a, Arg::Const(_))) {
+            if state.literal(l) == Some(true) {
+                return satisfy(state, clauses, i + 1, b, out, worst);
+            }
+        } else {
+            ground_false = false;
+        }
+    }
+    if ground_false {
+        if worst.as_ref().is_none_or(|(w, _)| i >= *w) {
+            *worst = Some((i, b.clone()));
+        }
+        return;
+    }
+    let clause: Vec<Literal> = clauses[i].0.iter().map(|l| l.substitute(b)).collect();
     for l in &clause {
         match state.literal(l) {
             Some(true) => return satisfy(state, clauses, i + 1, b, out, worst),
@@ -144,8 +161,14 @@ fn satisfy(
         }
     }
     if out.len() == before && worst.as_ref().is_none_or(|(w, _)| i >= *w) {
-        *worst = Some((i, Clause(clause).to_string()));
+        *worst = Some((i, b.clone()));
     }
+}
+
+fn worst_text(cnf: &Cnf, worst: Option<(usize, Bindings)>) -> Option<String> {
+    let (i, b) = worst?;
+    let c = cnf.0.get(i)?;
+    Some(Clause(c.0.iter().map(|l| l.substitute(&b)).collect()).to_string())
 }
 
 fn unify(l: &Literal, a: &Atom, b: &Bindings) -> Option<Bindings> {
@@ -332,7 +355,7 @@ impl<'a> Search<'a> {
                             fails.push(MethodFailure {
                                 method: m.name.clone(),
                                 reason: "precondition".into(),
-                                clause: worst.map(|(_, c)| c),
+                                clause: worst_text(&pre, worst),
                             });
                             continue;
                         }
@@ -418,7 +441,7 @@ impl<'a> Search<'a> {
             fails.push(MethodFailure {
                 method: op.name.clone(),
                 reason: "precondition".into(),
-                clause: worst.map(|(_, c)| c),
+                clause: worst_text(&pre, worst),
             });
         }
         for b in sols {

@@ -8,6 +8,7 @@
 pub mod domain;
 pub mod load;
 mod mission;
+pub mod policy;
 pub mod problem;
 pub mod query;
 pub mod reason;

@@ -175,6 +175,10 @@ impl fmt::Display for Proof {
                     let pad = "  ".repeat(indent);
                     write!(f, "{pad}{}", p.fact)?;
                     match (&p.rule, &p.origin) {
+                        // Unnamed rules are named by file:line: print it once.
+                        (Some(r), _) if r.name == format!("{}:{}", r.file, r.line) => {
+                            writeln!(f, "    <- {}:{}", r.file, r.line)?
+                        }
                         (Some(r), _) => writeln!(f, "    <- [{}] {}:{}", r.name, r.file, r.line)?,
                         (None, Some(o)) => match o.line {
                             Some(l) => writeln!(f, "    (fact, {}:{l})", o.file)?,

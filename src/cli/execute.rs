@@ -1,0 +1,247 @@
+//! The task and execution stages on the command line: `plan --tasks`, `bt`, `run`.
+//!
+//! Each command runs the pipeline up to its stage: KB + rules -> mission plan ->
+//! HTN task plan (validated) -> behavior tree (with the KB's precompiled repairs) ->
+//! ticks in the simulated world.
+
+use std::path::{Path, PathBuf};
+
+use serde_json::json;
+
+use super::{Failure, KbArgs, Reasoned, RuleArgs, reason, write_atomically};
+use crate::bt::{self, BehaviorTreeDoc, RepairPolicy, SimWorld, Status, Tree};
+use crate::diag::Diagnostic;
+use crate::htn::{self, HtnLimits, TaskPlan};
+use crate::kb::{domain, policy};
+use crate::mission_planner::{self, MissionPlan};
+
+/// Everything the pipeline produced for one mission.
+pub struct Pipeline {
+    pub reasoned: Reasoned,
+    pub mission_plan: MissionPlan,
+    pub task_plan: TaskPlan,
+    pub policy: RepairPolicy,
+}
+
+fn invalid<E>(e: &E) -> Failure
+where
+    for<'a> &'a E: Into<Diagnostic>,
+{
+    Failure::Invalid(vec![e.into()])
+}
+
+/// KB + rules -> mission plan (replanned from `done`) -> validated task plan.
+pub fn pipeline(
+    kb: &KbArgs,
+    rules: &RuleArgs,
+    mission: &Path,
+    done: &[String],
+) -> Result<Pipeline, Failure> {
+    let r = reason(kb, rules, Some(mission))?;
+    let problem = r.kb.plan_problem(&r.model)?;
+    let mut idx = Vec::new();
+    for id in done {
+        let i = problem
+            .attachments
+            .iter()
+            .position(|a| &a.id == id)
+            .ok_or_else(|| {
+                let ids: Vec<String> = problem.attachments.iter().map(|a| a.id.clone()).collect();
+                Failure::Invalid(vec![
+                    Diagnostic::error(
+                        "unknown-attachment",
+                        format!("--done names `{id}`, which the mission does not declare"),
+                    )
+                    .hint(crate::mission::suggest(id, &ids, "attachments")),
+                ])
+            })?;
+        idx.push(i);
+    }
+    let mission_plan = if idx.is_empty() {
+        mission_planner::plan(&problem)
+    } else {
+        mission_planner::replan(&problem, &idx)
+    }
+    .map_err(|e| invalid(&e))?;
+    let dom = domain::load_domain(&r.kb)
+        .map_err(|es| Failure::Invalid(es.iter().map(Diagnostic::from).collect()))?;
+    let task_problem = domain::task_problem(&r.kb, &mission_plan).map_err(|e| invalid(&e))?;
+    let task_plan = htn::plan_tasks(&task_problem, &dom, &HtnLimits::default()).map_err(|e| {
+        let d: Diagnostic = (&e).into();
+        if matches!(e, htn::HtnError::Limit { .. }) {
+            Failure::Limit(d)
+        } else {
+            Failure::Invalid(vec![d])
+        }
+    })?;
+    htn::validate(&task_plan).map_err(|e| {
+        Failure::Internal(format!(
+            "the task plan does not validate: {}",
+            Diagnostic::from(&e)
+        ))
+    })?;
+    let policy = policy::repair_policy(&r.model)?;
+    Ok(Pipeline {
+        reasoned: r,
+        mission_plan,
+        task_plan,
+        policy,
+    })
+}
+
+/// `asmkb plan MISSION --tasks`.
+pub fn print_tasks(p: &Pipeline, json: bool) {
+    if json {
+        let mut v = p.task_plan.to_json();
+        v["mission_plan"] = p.mission_plan.to_json();
+        v["valid"] = json!(true);
+        println!("{}", serde_json::to_string_pretty(&v).unwrap_or_default());
+    } else {
+        println!("{}", p.mission_plan.to_text());
+        print!("{}", p.task_plan.to_text());
+        println!(
+            "plan valid: every precondition held before its primitive, every postcondition after it, and the goal at the end"
+        );
+    }
+}
+
+/// `asmkb bt MISSION -o tree.xml [--dot | --svg FILE]`.
+pub fn cmd_bt(
+    kb: &KbArgs,
+    rules: &RuleArgs,
+    mission: &Path,
+    output: Option<&Path>,
+    dot: bool,
+    svg: Option<&Path>,
+) -> Result<(), Failure> {
+    let p = pipeline(kb, rules, mission, &[])?;
+    let doc = bt::synthesize(&p.task_plan, &p.policy).map_err(|e| invalid(&e))?;
+    let xml = bt::write_xml(&doc);
+    match output {
+        Some(path) => {
+            write_atomically(path, xml.as_bytes())?;
+            eprintln!(
+                "wrote {}: {} trees, {} nodes, {} node models",
+                path.display(),
+                doc.trees.len(),
+                doc.node_count(),
+                doc.models.len()
+            );
+        }
+        None if !dot => print!("{xml}"),
+        None => {}
+    }
+    if dot {
+        print!("{}", bt::to_dot(&doc));
+    }
+    if let Some(path) = svg {
+        let picture = bt::tree_to_svg(&doc, &doc.main_tree)
+            .ok_or_else(|| Failure::Internal(format!("cannot draw tree `{}`", doc.main_tree)))?;
+        write_atomically(path, picture.as_bytes())?;
+    }
+    Ok(())
+}
+
+/// The result of running a tree in the simulated world.
+pub struct RunReport {
+    pub status: Status,
+    pub ticks: usize,
+    pub actions: usize,
+    pub attachments_done: Vec<String>,
+    pub goal_reached: bool,
+}
+
+/// Ticks `doc` in the simulated world until it stops running (bounded).
+pub fn run_tree(
+    plan: &TaskPlan,
+    doc: &BehaviorTreeDoc,
+    policy: &RepairPolicy,
+    max_ticks: usize,
+) -> Result<(RunReport, SimWorld), Failure> {
+    let mut tree = Tree::build_validated(doc)
+        .map_err(|es| Failure::Invalid(es.iter().map(Diagnostic::from).collect()))?;
+    let mut world = SimWorld::new(plan, doc, policy);
+    let mut ticks = 0;
+    let mut status = Status::Running;
+    while status == Status::Running && ticks < max_ticks {
+        status = tree.tick_once(&mut world);
+        ticks += 1;
+    }
+    let goal_reached = world.all_hold(&plan.goal);
+    let mut attachments_done: Vec<String> = world
+        .state
+        .0
+        .iter()
+        .filter(|a| a.name == "attached")
+        .filter_map(|a| a.args.first().cloned())
+        .collect();
+    attachments_done.sort();
+    let actions = world.log.len();
+    Ok((
+        RunReport {
+            status,
+            ticks,
+            actions,
+            attachments_done,
+            goal_reached,
+        },
+        world,
+    ))
+}
+
+/// `asmkb run MISSION` or `asmkb run --tree tree.xml --mission MISSION`.
+pub fn cmd_run(
+    kb: &KbArgs,
+    rules: &RuleArgs,
+    mission: &Path,
+    tree: Option<&PathBuf>,
+    json: bool,
+) -> Result<(), Failure> {
+    let p = pipeline(kb, rules, mission, &[])?;
+    let doc = match tree {
+        Some(path) => {
+            let shown = path.display().to_string();
+            let text = std::fs::read_to_string(path).map_err(|e| {
+                Failure::Invalid(vec![
+                    Diagnostic::error("io", format!("cannot read {shown}: {e}"))
+                        .hint("pass a BehaviorTree.CPP v4 XML file written by `asmkb bt -o`"),
+                ])
+            })?;
+            bt::read_xml(&text).map_err(|es| {
+                Failure::Invalid(es.iter().map(|e| e.to_diagnostic(&shown)).collect())
+            })?
+        }
+        None => bt::synthesize(&p.task_plan, &p.policy).map_err(|e| invalid(&e))?,
+    };
+    let (report, _world) = run_tree(&p.task_plan, &doc, &p.policy, 100_000)?;
+    let status = format!("{:?}", report.status).to_uppercase();
+    if json {
+        let v = json!({
+            "mission": p.mission_plan.mission,
+            "status": status,
+            "ticks": report.ticks,
+            "actions": report.actions,
+            "attachments_done": report.attachments_done,
+            "goal_reached": report.goal_reached,
+            "contingencies": [],
+        });
+        println!("{}", serde_json::to_string_pretty(&v).unwrap_or_default());
+    } else {
+        println!(
+            "{status} after {} ticks, {} actions; {} attachments done; goal {}",
+            report.ticks,
+            report.actions,
+            report.attachments_done.len(),
+            if report.goal_reached {
+                "reached"
+            } else {
+                "NOT reached"
+            }
+        );
+    }
+    if report.status == Status::Success && report.goal_reached {
+        Ok(())
+    } else {
+        Err(Failure::Reported(1))
+    }
+}
