@@ -7,6 +7,7 @@
 
 pub mod bt;
 pub mod cli;
+pub mod contingency;
 pub mod demo;
 pub mod diag;
 pub mod htn;

@@ -5,6 +5,7 @@
 //! that every `asm:`/`kb:` term used is declared somewhere, answers SPARQL, and hands
 //! typed facts to the stages above it (they never see oxigraph types).
 
+pub mod contingency;
 pub mod domain;
 pub mod load;
 mod mission;
@@ -136,6 +137,8 @@ pub struct KnowledgeBase {
     provenance: HashMap<Triple, Location>,
     /// Prefixes the loaded files declare (first declaration of a name wins).
     prefixes: Vec<(String, String)>,
+    /// The folder holding ontology/, kb/ and rules/.
+    home: PathBuf,
 }
 
 impl std::fmt::Debug for KnowledgeBase {
@@ -259,9 +262,15 @@ impl KnowledgeBase {
                 mission: None,
                 provenance: HashMap::new(),
                 prefixes,
+                home: sources.home.clone(),
             },
             warnings,
         ))
+    }
+
+    /// The folder holding the shipped ontology/, kb/ and rules/.
+    pub fn home(&self) -> &Path {
+        &self.home
     }
 
     /// The prefixes declared by the loaded files, for printing.

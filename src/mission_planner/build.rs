@@ -181,24 +181,16 @@ pub(crate) fn build(ctx: &Ctx, scope: &Scope) -> Result<StepGraph, PlanError> {
             scope.active[e.before] && scope.active[e.after] && !scope.regrounded[e.blocked]
         })
         .collect();
-    let t = std::time::Instant::now();
     check_raw_cycle(ctx, &act, &local, &precs)?;
-    eprintln!("raw {:?}", t.elapsed());
     let stab = stability_complexes(ctx, &act, &local);
     let cond = condense(ctx, &local, &precs, &stab, stab.count);
-    eprintln!("cond {:?}", t.elapsed());
     if let Some(cycle) = find_cycle(&cond.graph) {
         return Err(stability_cycle(ctx, &cond, &cycle, &local, &stab));
     }
-    eprintln!("cyc {:?}", t.elapsed());
     let motion = same_motion(ctx, scope, &local, &stab, &cond);
-    eprintln!("motion {:?}", t.elapsed());
     let merged = condense_complexes(&cond, &motion.merged_of, motion.merged_count);
     let nodes = complex_nodes(&act, &stab.of, &motion.merged_of, motion.merged_count);
-    eprintln!("merged {:?}", t.elapsed());
-    let r = with_placements(ctx, scope, nodes, merged, motion.motions);
-    eprintln!("placed {:?}", t.elapsed());
-    Ok(r)
+    Ok(with_placements(ctx, scope, nodes, merged, motion.motions))
 }
 
 // ---------------------------------------------------------------------------------

@@ -304,16 +304,9 @@ pub struct Contingency {
 /// Plans the mission: steps, levels and the deterministic total order (see the module
 /// docs), or the cycle that makes ordering impossible.
 pub fn plan(problem: &PlanProblem) -> Result<MissionPlan, PlanError> {
-    let t = std::time::Instant::now();
     let ctx = build::Ctx::new(problem)?;
-    eprintln!("ctx {:?}", t.elapsed());
     let graph = build::build(&ctx, &build::Scope::nominal(problem))?;
-    eprintln!("built {:?}", t.elapsed());
-    let laid = order::lay_out(&graph);
-    eprintln!("laid {:?}", t.elapsed());
-    let r = order::to_plan(&ctx, laid, None);
-    eprintln!("plan {:?}", t.elapsed());
-    Ok(r)
+    Ok(order::finish(&ctx, &graph))
 }
 
 /// The short label of a direction (`+x` ... `-z`).

@@ -1,0 +1,325 @@
+//! Classifying contingencies and choosing repairs by rules (`rules/contingency.dl`),
+//! over the KB's fault catalog and repair library: the [`Decide`] implementation the
+//! contingency engine calls.
+//!
+//! To answer within a control cycle, the reasoner does not re-materialize the whole
+//! KB per contingency: at construction it copies the facts the contingency rules read
+//! (catalog, repair library, reversibility of the mission's attachments) out of the
+//! materialized model into a small base; each decision adds the record's facts to a
+//! copy of that base and evaluates only the contingency rules. Decisions are
+//! deterministic, so they are memoized by observation.
+
+use std::collections::HashMap;
+
+use serde_json::Value;
+
+use super::{KnowledgeBase, local_name};
+use crate::contingency::{Decide, Decision, Observation};
+use crate::diag::Diagnostic;
+use crate::rules::{self, Database, Limits, Model, Origin, Pred, Program, Source, Term};
+use crate::vocab;
+
+/// The IRI predicates whose facts the contingency rules read.
+const READS: &[&str] = &[
+    "suggestsLevel",
+    "recoverable",
+    "needsKnowledge",
+    "repairs",
+    "ladderRung",
+    "cost",
+    "maxAttempts",
+    "precondition",
+    "faultName",
+    "btPattern",
+    "missingKnowledge",
+];
+
+/// Classification and repair choice over a fixed KB.
+pub struct Reasoner {
+    program: Program,
+    base: Vec<(Pred, Vec<Term>, Origin)>,
+    /// fault name -> kind IRI
+    kinds: HashMap<String, String>,
+    mission_ns: String,
+    prefixes: Vec<(String, String)>,
+    memo: HashMap<String, Decision>,
+    counter: usize,
+}
+
+impl Reasoner {
+    /// Prepares the reasoner from a KB whose rules are materialized in `model`.
+    pub fn new(kb: &KnowledgeBase, model: &Model) -> Result<Reasoner, Vec<Diagnostic>> {
+        let path = kb.home().join("rules").join("contingency.dl");
+        let shown = "rules/contingency.dl".to_string();
+        let text = super::load::read_bounded(&path, &shown, super::DEFAULT_MAX_FILE_SIZE)
+            .map_err(|d| vec![d])?;
+        let text = String::from_utf8_lossy(&text).into_owned();
+        let program = Program::parse(&[Source::new(shown, text)])
+            .map_err(|es| es.iter().map(Diagnostic::from).collect::<Vec<_>>())?;
+        let mut base = Vec::new();
+        let origin_of = |p: &Pred, args: &[Term]| {
+            model.origin(p, args).cloned().unwrap_or(Origin {
+                file: "<derived>".into(),
+                line: None,
+            })
+        };
+        for local in READS {
+            let p = Pred::iri(&vocab::asm(local));
+            for row in model.facts(&p) {
+                let o = origin_of(&p, &row);
+                base.push((p.clone(), row, o));
+            }
+        }
+        let rev = Pred::name("reversible");
+        for row in model.facts(&rev) {
+            base.push((
+                rev.clone(),
+                row,
+                Origin {
+                    file: "rules/precedence.dl".into(),
+                    line: None,
+                },
+            ));
+        }
+        let mut kinds = HashMap::new();
+        for row in model.facts(&Pred::iri(&vocab::asm("faultName"))) {
+            if let (Term::Iri(k), Term::Str(name)) = (&row[0], &row[1]) {
+                kinds.insert(name.to_string(), k.to_string());
+            }
+        }
+        let mission_ns = kb
+            .mission()
+            .map(|m| m.namespace.clone())
+            .unwrap_or_default();
+        let mut prefixes: Vec<(String, String)> = kb.prefixes().to_vec();
+        if !mission_ns.is_empty() {
+            prefixes.push(("m".into(), mission_ns.clone()));
+        }
+        Ok(Reasoner {
+            program,
+            base,
+            kinds,
+            mission_ns,
+            prefixes,
+            memo: HashMap::new(),
+            counter: 0,
+        })
+    }
+
+    fn memo_key(obs: &Observation) -> String {
+        format!(
+            "{}|{:?}|{:?}|{:?}",
+            obs.fault, obs.symptom, obs.attempts, obs.attachments
+        )
+    }
+
+    fn evaluate(&mut self, obs: &Observation) -> Result<Decision, String> {
+        let fault = obs.fault.split(':').next().unwrap_or(&obs.fault);
+        let fault = fault.split('@').next().unwrap_or(fault);
+        let kind = self.kinds.get(fault).cloned().ok_or_else(|| {
+            let mut names: Vec<String> = self.kinds.keys().cloned().collect();
+            names.sort();
+            format!(
+                "unknown fault `{fault}`: {}",
+                crate::mission::suggest(fault, &names, "faults of the catalog")
+            )
+        })?;
+        self.counter += 1;
+        let rec = Term::iri(&format!("{}contingency-{}", self.mission_ns, self.counter));
+        let mut db = Database::new();
+        let mut origins: HashMap<Origin, rules::OriginId> = HashMap::new();
+        for (p, args, o) in &self.base {
+            let id = *origins
+                .entry(o.clone())
+                .or_insert_with(|| db.add_origin(o.clone()));
+            db.add(p, args, id);
+        }
+        let observed = db.add_origin(Origin {
+            file: "<observation>".into(),
+            line: None,
+        });
+        let asm = |l: &str| Term::iri(&vocab::asm(l));
+        db.add_triple(
+            rec.clone(),
+            vocab::RDF_TYPE,
+            asm("ContingencyRecord"),
+            observed,
+        );
+        db.add_triple(
+            rec.clone(),
+            &vocab::asm("observedSymptom"),
+            asm(obs.symptom.local_name()),
+            observed,
+        );
+        db.add_triple(
+            rec.clone(),
+            &vocab::asm("diagnosedKind"),
+            Term::iri(&kind),
+            observed,
+        );
+        for a in &obs.attachments {
+            db.add_triple(
+                rec.clone(),
+                &vocab::asm("doneAttachment"),
+                Term::iri(&format!("{}{a}", self.mission_ns)),
+                observed,
+            );
+        }
+        for (strategy, n) in &obs.attempts {
+            db.add(
+                &Pred::name("attempts"),
+                &[
+                    rec.clone(),
+                    Term::iri(&format!("{}{strategy}", vocab::KB)),
+                    Term::Int(i64::from(*n)),
+                ],
+                observed,
+            );
+        }
+        let mut model =
+            rules::evaluate(&self.program, db, &Limits::default()).map_err(|e| e.to_string())?;
+        for (p, ns) in &self.prefixes {
+            if model.prefixes().get(p).is_none() {
+                model.prefixes_mut().insert(p, ns);
+            }
+        }
+        let get = |p: &str| -> Option<String> {
+            model
+                .facts(&Pred::iri(&vocab::asm(p)))
+                .into_iter()
+                .find(|r| r[0] == rec)
+                .and_then(|r| match &r[1] {
+                    Term::Iri(i) => Some(i.to_string()),
+                    _ => None,
+                })
+        };
+        let level_iri = get("classifiedLevel");
+        let order_iri = get("classifiedOrder");
+        let axis_iri = get("classifiedAxis");
+        let repair_iri = get("chosenRepair");
+        let short = |iri: &Option<String>, suffix: &str| {
+            iri.as_deref()
+                .map(|i| local_name(i).trim_end_matches(suffix).to_string())
+        };
+        let level = short(&level_iri, "Level").unwrap_or_else(|| "unclassified".into());
+        let class_proof = match (&order_iri, &level_iri) {
+            (Some(o), _) => model
+                .explain(
+                    &Pred::iri(&vocab::asm("classifiedOrder")),
+                    &[rec.clone(), Term::iri(o)],
+                )
+                .map(|p| p.to_json())
+                .unwrap_or(Value::Null),
+            (None, Some(l)) => model
+                .explain(
+                    &Pred::iri(&vocab::asm("classifiedLevel")),
+                    &[rec.clone(), Term::iri(l)],
+                )
+                .map(|p| p.to_json())
+                .unwrap_or(Value::Null),
+            _ => Value::Null,
+        };
+        let (repair_proof, rung, max_attempts, pattern, missing) = match &repair_iri {
+            Some(r) => {
+                let rt = Term::iri(r);
+                let proof = model
+                    .explain(
+                        &Pred::iri(&vocab::asm("chosenRepair")),
+                        &[rec.clone(), rt.clone()],
+                    )
+                    .map(|p| p.to_json())
+                    .unwrap_or(Value::Null);
+                let obj = |p: &str| {
+                    model
+                        .facts(&Pred::iri(&vocab::asm(p)))
+                        .into_iter()
+                        .find(|row| row[0] == rt)
+                        .map(|mut row| row.remove(1))
+                };
+                let int = |t: Option<Term>| match t {
+                    Some(Term::Int(n)) => u32::try_from(n).ok(),
+                    _ => None,
+                };
+                let string = |t: Option<Term>| match t {
+                    Some(Term::Str(s)) => Some(s.to_string()),
+                    _ => None,
+                };
+                (
+                    proof,
+                    int(obj("ladderRung")),
+                    int(obj("maxAttempts")),
+                    string(obj("btPattern")),
+                    string(obj("missingKnowledge")),
+                )
+            }
+            None => (Value::Null, None, None, None, None),
+        };
+        let mut rejected = Vec::new();
+        for row in model.facts(&Pred::name("exhausted")) {
+            if row[0] == rec
+                && let Term::Iri(r) = &row[1]
+            {
+                let n = obs.attempts.get(local_name(r)).copied().unwrap_or(0);
+                rejected.push((
+                    local_name(r).to_string(),
+                    format!("exhausted: attempted {n} time(s), asm:maxAttempts reached"),
+                ));
+            }
+        }
+        for row in model.facts(&Pred::name("excluded")) {
+            if row[0] == rec
+                && let Term::Iri(r) = &row[1]
+            {
+                rejected.push((
+                    local_name(r).to_string(),
+                    "its precondition (reversibility of the done attachment) does not hold".into(),
+                ));
+            }
+        }
+        let mut beaten: Vec<(String, String)> = model
+            .facts(&Pred::name("beaten"))
+            .into_iter()
+            .filter(|row| row[0] == rec)
+            .filter_map(|row| match (&row[1], &row[2]) {
+                (Term::Iri(r), Term::Iri(by)) => {
+                    Some((local_name(r).to_string(), local_name(by).to_string()))
+                }
+                _ => None,
+            })
+            .collect();
+        beaten.sort();
+        beaten.dedup_by(|a, b| a.0 == b.0);
+        for (r, by) in beaten {
+            rejected.push((
+                r,
+                format!("a lower rung or cheaper repair applies first ({by})"),
+            ));
+        }
+        rejected.sort();
+        Ok(Decision {
+            level,
+            order: short(&order_iri, "Order"),
+            axis: axis_iri.as_deref().map(|a| local_name(a).to_string()),
+            repair: repair_iri.as_deref().map(|r| local_name(r).to_string()),
+            rung,
+            max_attempts,
+            pattern,
+            missing_knowledge: missing,
+            rejected,
+            class_proof,
+            repair_proof,
+        })
+    }
+}
+
+impl Decide for Reasoner {
+    fn decide(&mut self, obs: &Observation) -> Result<Decision, String> {
+        let key = Self::memo_key(obs);
+        if let Some(d) = self.memo.get(&key) {
+            return Ok(d.clone());
+        }
+        let d = self.evaluate(obs)?;
+        self.memo.insert(key, d.clone());
+        Ok(d)
+    }
+}
