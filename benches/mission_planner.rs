@@ -1,7 +1,7 @@
 //! Mission planner benchmarks on seeded random acyclic missions (a random DAG over the
 //! attachments: links only go forward in a random permutation).
 //!
-//! - `plan/10000`: 10,000 attachments in modules of 50 parts (each module a tree of
+//! - `plan/10000`: 10,000 attachments in modules of 20 parts (each module a tree of
 //!   two-part attachments), 3 random must-precede links per attachment, 1% in
 //!   stability runs, 50 same-motion pairs.
 //! - `plan_one_product/10000`: the same, but all parts form one product, so the
@@ -45,7 +45,7 @@ impl Rng {
     }
 }
 
-const MODULE: usize = 50;
+const MODULE: usize = 20;
 
 /// A random acyclic mission with `n` attachments.
 fn mission(n: usize, seed: u64, one_product: bool) -> PlanProblem {

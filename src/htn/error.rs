@@ -100,7 +100,7 @@ pub enum HtnError {
         mission: String,
         step: usize,
         label: String,
-        failure: Failure,
+        failure: Box<Failure>,
     },
     /// Steps that can never become ready (their predecessors are not planned).
     #[error("no task plan for mission `{mission}`: step {step} waits for steps that never run")]
@@ -119,7 +119,8 @@ pub enum HtnError {
         what: String,
         text: String,
         message: String,
-        location: Option<Location>,
+        /// Boxed to keep the error small on the happy path.
+        location: Option<Box<Location>>,
     },
     /// The mission plan and the KB disagree (an attachment the KB does not know).
     #[error("task problem: {0}")]
@@ -146,7 +147,7 @@ impl From<&HtnError> for Diagnostic {
             ),
             HtnError::BadCondition { location, .. } => {
                 Diagnostic::error("bad-condition", e.to_string())
-                    .at_opt(location.clone())
+                    .at_opt(location.as_deref().cloned())
                     .hint("a clause is literals joined by `|`, each `name(?var, ...)` or `!name(...)`; subtasks are names joined by ` ; `")
             }
             HtnError::Problem(_) => Diagnostic::error("bad-task-problem", e.to_string()),

@@ -307,7 +307,7 @@ impl<'a> Search<'a> {
         if self.expansions > self.limits.max_expansions {
             return Err(Stop::Limit(LimitKind::Expansions));
         }
-        if self.expansions % 256 == 0 && self.start.elapsed() > self.limits.timeout {
+        if self.expansions.is_multiple_of(256) && self.start.elapsed() > self.limits.timeout {
             return Err(Stop::Limit(LimitKind::Time));
         }
         if depth > self.limits.max_depth {
@@ -547,10 +547,10 @@ impl<'a> Search<'a> {
                 params.insert(v.clone(), env.atts.join("+"));
             }
         }
-        if vars.iter().any(|v| v == "target") {
-            if let Some(f) = b.get("feature") {
-                params.insert("feature".into(), f.clone());
-            }
+        if vars.iter().any(|v| v == "target")
+            && let Some(f) = b.get("feature")
+        {
+            params.insert("feature".into(), f.clone());
         }
         if let Some(s) = b.get("step") {
             params.insert("step".into(), s.clone());
@@ -673,7 +673,7 @@ pub fn plan_tasks(
                     mission: problem.mission.clone(),
                     step: problem.steps[i].index,
                     label: problem.steps[i].label.clone(),
-                    failure: f,
+                    failure: Box::new(f),
                 });
             }
             return Err(HtnError::Unreachable {
@@ -759,7 +759,7 @@ pub fn plan_tasks(
             mission: problem.mission.clone(),
             step: problem.steps.last().map(|s| s.index).unwrap_or(0),
             label: "goal".into(),
-            failure: Failure {
+            failure: Box::new(Failure {
                 step: problem.steps.last().map(|s| s.index).unwrap_or(0),
                 task: "assembly-plan".into(),
                 progress: primitives.len(),
@@ -768,7 +768,7 @@ pub fn plan_tasks(
                     reason: "goal".into(),
                     clause: Some(a.to_string()),
                 }],
-            },
+            }),
         });
     }
     Ok(TaskPlan {

@@ -213,7 +213,7 @@ pub fn load_domain(kb: &KnowledgeBase) -> Result<Domain, Vec<HtnError>> {
             what: what.clone(),
             text: o.clone(),
             message,
-            location: locate(kb, r[3].as_deref(), o),
+            location: locate(kb, r[3].as_deref(), o).map(Box::new),
         };
         match what.as_str() {
             "subtasks" => {
@@ -369,7 +369,8 @@ pub fn load_domain(kb: &KnowledgeBase) -> Result<Domain, Vec<HtnError>> {
                             st.name
                         ),
                         location: locate(kb, c.and_then(|c| c.graph.as_deref()), &text)
-                            .or_else(|| m.source.clone()),
+                            .or_else(|| m.source.clone())
+                            .map(Box::new),
                     });
                 }
             }
@@ -767,8 +768,7 @@ pub fn task_problem(kb: &KnowledgeBase, plan: &MissionPlan) -> Result<TaskProble
             }
         }
         let mut motions = Vec::new();
-        let label;
-        match st.kind {
+        let label = match st.kind {
             StepKind::Place => {
                 // the attach step this placement prepares gives the motion order
                 let next = plan
@@ -818,7 +818,7 @@ pub fn task_problem(kb: &KnowledgeBase, plan: &MissionPlan) -> Result<TaskProble
                     labels.push(format!("{p} on {t}"));
                     motions.push(m);
                 }
-                label = format!("place {}", labels.join(", "));
+                format!("place {}", labels.join(", "))
             }
             StepKind::Attach | StepKind::Undo => {
                 let task = if st.kind == StepKind::Attach {
@@ -863,14 +863,14 @@ pub fn task_problem(kb: &KnowledgeBase, plan: &MissionPlan) -> Result<TaskProble
                     motions.push(m);
                 }
                 let movers: Vec<&str> = groups.iter().map(|(p, _)| p.as_str()).collect();
-                label = format!(
+                format!(
                     "{} {} ({})",
                     st.kind.name(),
                     st.attachments.join("+"),
                     movers.join(", ")
-                );
+                )
             }
-        }
+        };
         let mut fb = Bindings::new();
         fb.insert("step".into(), format!("s{}", st.index));
         let finish = Motion {

@@ -133,11 +133,20 @@ impl Scope {
 /// Why one node precedes another.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(crate) enum Why {
-    /// A must-precede link (index into `must_precede`).
-    Prec(usize),
+    /// Must-precede links: the range `start..end` of the graph's `precs` (indices into
+    /// `must_precede`).
+    Precs(u32, u32),
     Placement,
     Executed,
     Undo,
+}
+
+/// A link of the step graph.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) struct Edge {
+    pub from: usize,
+    pub to: usize,
+    pub why: Why,
 }
 
 /// A step before ordering.
@@ -159,12 +168,12 @@ pub(crate) struct Motion {
     pub members: Vec<usize>,
 }
 
-pub(crate) type Edge = (usize, usize, Vec<Why>);
-
 /// The precedence graph between steps (a DAG).
 pub(crate) struct StepGraph {
     pub nodes: Vec<Node>,
     pub edges: Vec<Edge>,
+    /// The must-precede links behind the edges (see [`Why::Precs`]).
+    pub precs: Vec<usize>,
     pub motions: Vec<Motion>,
 }
 
@@ -184,13 +193,19 @@ pub(crate) fn build(ctx: &Ctx, scope: &Scope) -> Result<StepGraph, PlanError> {
     check_raw_cycle(ctx, &act, &local, &precs)?;
     let stab = stability_complexes(ctx, &act, &local);
     let cond = condense(ctx, &local, &precs, &stab, stab.count);
-    if let Some(cycle) = find_cycle(&cond.graph) {
-        return Err(stability_cycle(ctx, &cond, &cycle, &local, &stab));
-    }
-    let motion = same_motion(ctx, scope, &local, &stab, &cond);
-    let merged = condense_complexes(&cond, &motion.merged_of, motion.merged_count);
+    let topo = topo_or_cycle(&cond.graph)
+        .map_err(|cycle| stability_cycle(ctx, &cond, &cycle, &local, &stab))?;
+    let motion = same_motion(ctx, scope, &local, &stab, &cond, topo);
+    let merged = motion.graph.as_ref().unwrap_or(&cond);
     let nodes = complex_nodes(&act, &stab.of, &motion.merged_of, motion.merged_count);
-    Ok(with_placements(ctx, scope, nodes, merged, motion.motions))
+    Ok(with_placements(
+        ctx,
+        scope,
+        nodes,
+        merged,
+        &motion.topo,
+        motion.motions,
+    ))
 }
 
 // ---------------------------------------------------------------------------------
@@ -214,9 +229,9 @@ fn check_raw_cycle(
             i,
         );
     }
-    match find_cycle(&g) {
-        None => Ok(()),
-        Some(cycle) => {
+    match topo_or_cycle(&g) {
+        Ok(_) => Ok(()),
+        Err(cycle) => {
             let links = cycle.iter().map(|&e| blocked_link(ctx, g[e])).collect();
             Err(PlanError::Cycle { links })
         }
@@ -237,12 +252,16 @@ fn blocked_link(ctx: &Ctx, prec: usize) -> CycleLink {
     }
 }
 
-/// A cycle of `g` (its edges in order), if `g` is not a DAG. Deterministic: the
-/// shortest cycle through the lowest node of the lowest cyclic component.
-pub(crate) fn find_cycle<N, E>(g: &DiGraph<N, E>) -> Option<Vec<EdgeIndex>> {
-    if toposort(g, None).is_ok() {
-        return None;
+/// A topological order of `g`, or else a cycle (its edges in order). Deterministic:
+/// the shortest cycle through the lowest node of the lowest cyclic component.
+pub(crate) fn topo_or_cycle<N, E>(g: &DiGraph<N, E>) -> Result<Vec<NodeIndex>, Vec<EdgeIndex>> {
+    match toposort(g, None) {
+        Ok(order) => Ok(order),
+        Err(_) => Err(find_cycle(g).unwrap_or_default()),
     }
+}
+
+fn find_cycle<N, E>(g: &DiGraph<N, E>) -> Option<Vec<EdgeIndex>> {
     let start_of = |scc: &Vec<NodeIndex>| scc.iter().copied().min();
     let cyclic = tarjan_scc(g)
         .into_iter()
@@ -306,7 +325,10 @@ fn stability_cycle(
     local: &[u32],
     stab: &Complexes,
 ) -> PlanError {
-    let reps: Vec<usize> = cycle.iter().map(|&e| cond.edges[cond.graph[e]].2[0]).collect();
+    let reps: Vec<usize> = cycle
+        .iter()
+        .map(|&e| cond.precs[cond.start[cond.graph[e] as usize] as usize])
+        .collect();
     let mut links = Vec::new();
     for (i, &r) in reps.iter().enumerate() {
         links.push(blocked_link(ctx, r));
@@ -377,11 +399,19 @@ fn stability_complexes(ctx: &Ctx, act: &[usize], local: &[u32]) -> Complexes {
     number_roots(&uf, act.len())
 }
 
-/// A graph over complexes; each edge weight indexes `edges`, which keeps the
-/// must-precede links behind it.
+/// A graph over complexes; edge `k` (the weight of a graph edge) joins `ends[k]` and
+/// stands for the must-precede links `precs[start[k]..start[k + 1]]`.
 pub(crate) struct Condensed {
-    pub graph: DiGraph<(), usize>,
-    pub edges: Vec<(u32, u32, Vec<usize>)>,
+    pub graph: DiGraph<(), u32>,
+    pub ends: Vec<(u32, u32)>,
+    pub start: Vec<u32>,
+    pub precs: Vec<usize>,
+}
+
+impl Condensed {
+    fn links(&self, k: usize) -> &[usize] {
+        &self.precs[self.start[k] as usize..self.start[k + 1] as usize]
+    }
 }
 
 fn condense(ctx: &Ctx, local: &[u32], precs: &[usize], stab: &Complexes, n: usize) -> Condensed {
@@ -399,33 +429,40 @@ fn condense(ctx: &Ctx, local: &[u32], precs: &[usize], stab: &Complexes, n: usiz
 
 fn condensed_from(mut raw: Vec<(u32, u32, usize)>, n: usize) -> Condensed {
     raw.sort_unstable();
-    let mut edges: Vec<(u32, u32, Vec<usize>)> = Vec::new();
+    let mut ends: Vec<(u32, u32)> = Vec::new();
+    let mut start: Vec<u32> = Vec::new();
+    let mut precs = Vec::with_capacity(raw.len());
     for (u, v, i) in raw {
-        match edges.last_mut() {
-            Some((lu, lv, list)) if *lu == u && *lv == v => list.push(i),
-            _ => edges.push((u, v, vec![i])),
+        if ends.last() != Some(&(u, v)) {
+            ends.push((u, v));
+            start.push(precs.len() as u32);
         }
+        precs.push(i);
     }
-    let mut graph: DiGraph<(), usize> = DiGraph::with_capacity(n, edges.len());
+    start.push(precs.len() as u32);
+    let mut graph: DiGraph<(), u32> = DiGraph::with_capacity(n, ends.len());
     for _ in 0..n {
         graph.add_node(());
     }
-    for (k, (u, v, _)) in edges.iter().enumerate() {
-        graph.add_edge(NodeIndex::new(*u as usize), NodeIndex::new(*v as usize), k);
+    for (k, (u, v)) in ends.iter().enumerate() {
+        graph.add_edge(NodeIndex::new(*u as usize), NodeIndex::new(*v as usize), k as u32);
     }
-    Condensed { graph, edges }
+    Condensed {
+        graph,
+        ends,
+        start,
+        precs,
+    }
 }
 
 fn condense_complexes(cond: &Condensed, of: &[u32], n: usize) -> Condensed {
-    let raw = cond
-        .edges
-        .iter()
-        .flat_map(|(u, v, list)| {
-            let (mu, mv) = (of[*u as usize], of[*v as usize]);
-            list.iter().map(move |&i| (mu, mv, i))
-        })
-        .filter(|(u, v, _)| u != v)
-        .collect();
+    let mut raw = Vec::with_capacity(cond.precs.len());
+    for (k, (u, v)) in cond.ends.iter().enumerate() {
+        let (mu, mv) = (of[*u as usize], of[*v as usize]);
+        if mu != mv {
+            raw.extend(cond.links(k).iter().map(|&i| (mu, mv, i)));
+        }
+    }
     condensed_from(raw, n)
 }
 
@@ -434,6 +471,10 @@ struct MotionMerge {
     merged_of: Vec<u32>,
     merged_count: usize,
     motions: Vec<Motion>,
+    /// The merged graph (`None`: nothing merged, the stability graph is it).
+    graph: Option<Condensed>,
+    /// A topological order of the merged graph.
+    topo: Vec<NodeIndex>,
 }
 
 /// Merges same-motion groups whose members no precedence orders; a group ordered
@@ -444,8 +485,9 @@ fn same_motion(
     local: &[u32],
     stab: &Complexes,
     cond: &Condensed,
+    topo: Vec<NodeIndex>,
 ) -> MotionMerge {
-    let pos = topo_positions(&cond.graph);
+    let pos = topo_positions(&topo, stab.count);
     let mut stamp = vec![0u32; stab.count];
     let mut accepted: Vec<(usize, Vec<u32>)> = Vec::new();
     for (gi, g) in ctx.p.same_motion.iter().enumerate() {
@@ -463,6 +505,15 @@ fn same_motion(
         }
         accepted.push((gi, cids));
     }
+    if accepted.iter().all(|(_, cids)| cids.len() < 2) {
+        return MotionMerge {
+            motions: motions_of(ctx, scope, &accepted),
+            merged_of: (0..stab.count as u32).collect(),
+            merged_count: stab.count,
+            graph: None,
+            topo,
+        };
+    }
     loop {
         let mut uf = UnionFind::<u32>::new(stab.count);
         for (_, cids) in &accepted {
@@ -472,12 +523,17 @@ fn same_motion(
         }
         let merged = number_roots(&uf, stab.count);
         let test = condense_complexes(cond, &merged.of, merged.count);
-        let Some(bad) = conflict(cond, &merged, &test) else {
-            return MotionMerge {
-                motions: motions_of(ctx, scope, &accepted),
-                merged_of: merged.of,
-                merged_count: merged.count,
-            };
+        let bad = match conflict(cond, &merged, &test) {
+            Ok(topo) => {
+                return MotionMerge {
+                    motions: motions_of(ctx, scope, &accepted),
+                    merged_of: merged.of,
+                    merged_count: merged.count,
+                    graph: Some(test),
+                    topo,
+                };
+            }
+            Err(bad) => bad,
         };
         // Dissolve the last group merged into a complex that is ordered inside or on a cycle.
         let last = accepted
@@ -492,24 +548,27 @@ fn same_motion(
     }
 }
 
-/// Merged complexes that break the order: one holding both ends of a must-precede link,
-/// or those on a cycle of the merged graph.
-fn conflict(cond: &Condensed, merged: &Complexes, test: &Condensed) -> Option<Vec<u32>> {
+/// A topological order of the merged graph, or the merged complexes that break the
+/// order: one holding both ends of a must-precede link, or those on a cycle.
+fn conflict(
+    cond: &Condensed,
+    merged: &Complexes,
+    test: &Condensed,
+) -> Result<Vec<NodeIndex>, Vec<u32>> {
     let inside = cond
-        .edges
+        .ends
         .iter()
-        .find(|(u, v, _)| merged.of[*u as usize] == merged.of[*v as usize]);
-    if let Some((u, _, _)) = inside {
-        return Some(vec![merged.of[*u as usize]]);
+        .find(|(u, v)| merged.of[*u as usize] == merged.of[*v as usize]);
+    if let Some((u, _)) = inside {
+        return Err(vec![merged.of[*u as usize]]);
     }
-    let cycle = find_cycle(&test.graph)?;
-    Some(
+    topo_or_cycle(&test.graph).map_err(|cycle| {
         cycle
             .iter()
             .filter_map(|&e| test.graph.edge_endpoints(e))
             .map(|(s, _)| s.index() as u32)
-            .collect(),
-    )
+            .collect()
+    })
 }
 
 fn motions_of(ctx: &Ctx, scope: &Scope, accepted: &[(usize, Vec<u32>)]) -> Vec<Motion> {
@@ -527,18 +586,16 @@ fn motions_of(ctx: &Ctx, scope: &Scope, accepted: &[(usize, Vec<u32>)]) -> Vec<M
         .collect()
 }
 
-fn topo_positions(g: &DiGraph<(), usize>) -> Vec<u32> {
-    let mut pos = vec![0; g.node_count()];
-    if let Ok(order) = toposort(g, None) {
-        for (i, n) in order.into_iter().enumerate() {
-            pos[n.index()] = i as u32;
-        }
+fn topo_positions(order: &[NodeIndex], n: usize) -> Vec<u32> {
+    let mut pos = vec![0; n];
+    for (i, v) in order.iter().enumerate() {
+        pos[v.index()] = i as u32;
     }
     pos
 }
 
 /// Whether some member of `cids` reaches another (a DFS pruned by topological position).
-fn ordered(g: &DiGraph<(), usize>, cids: &[u32], pos: &[u32], stamp: &mut [u32], tag: u32) -> bool {
+fn ordered(g: &DiGraph<(), u32>, cids: &[u32], pos: &[u32], stamp: &mut [u32], tag: u32) -> bool {
     if cids.len() < 2 {
         return false;
     }
@@ -583,16 +640,22 @@ fn with_placements(
     ctx: &Ctx,
     scope: &Scope,
     mut nodes: Vec<Node>,
-    merged: Condensed,
+    merged: &Condensed,
+    topo: &[NodeIndex],
     motions: Vec<Motion>,
 ) -> StepGraph {
     let node_of_att = attachment_nodes(ctx.att_count(), &nodes);
     let passive = passive_parts(ctx, scope, &nodes, &node_of_att, &motions);
-    let needs = needs_placement(ctx, scope, &nodes, &merged, &passive);
+    let needs = needs_placement(ctx, scope, &nodes, merged, topo, &passive);
     let mut edges: Vec<Edge> = merged
-        .edges
-        .into_iter()
-        .map(|(u, v, list)| (u as usize, v as usize, list.into_iter().map(Why::Prec).collect()))
+        .ends
+        .iter()
+        .enumerate()
+        .map(|(k, &(u, v))| Edge {
+            from: u as usize,
+            to: v as usize,
+            why: Why::Precs(merged.start[k], merged.start[k + 1]),
+        })
         .collect();
     let mut place_of = vec![usize::MAX; nodes.len()];
     for (s, parts) in needs {
@@ -604,16 +667,21 @@ fn with_placements(
             parts,
             key,
         });
-        edges.push((place_of[s], s, vec![Why::Placement]));
+        edges.push(Edge {
+            from: place_of[s],
+            to: s,
+            why: Why::Placement,
+        });
     }
     for e in edges.iter_mut() {
-        if place_of[e.1] != usize::MAX && e.2 != [Why::Placement] {
-            e.1 = place_of[e.1];
+        if place_of[e.to] != usize::MAX && e.why != Why::Placement {
+            e.to = place_of[e.to];
         }
     }
     StepGraph {
         nodes,
         edges,
+        precs: merged.precs.clone(),
         motions,
     }
 }
@@ -674,6 +742,7 @@ fn needs_placement(
     scope: &Scope,
     nodes: &[Node],
     merged: &Condensed,
+    topo: &[NodeIndex],
     passive: &[Vec<u32>],
 ) -> Vec<(usize, Vec<u32>)> {
     if passive.iter().all(Vec::is_empty) {
@@ -683,7 +752,8 @@ fn needs_placement(
     for &a in &scope.made {
         join(&mut base, &ctx.att_parts[a]);
     }
-    let order = super::order::total_order(nodes, &super::order::levels_of(&merged.graph));
+    let levels = super::order::levels_along(&merged.graph, topo);
+    let order = super::order::total_order(nodes, &levels);
     let mut prefix = base.clone();
     let mut needs = Vec::new();
     for s in order {

@@ -7,14 +7,13 @@ use petgraph::unionfind::UnionFind;
 use super::build::{Ctx, Edge, Node, StepGraph, Why};
 use super::{Contingency, EdgeReason, MissionPlan, Step, StepEdge, StepKind};
 
-/// The level (longest path from a source) of each node of a DAG.
-pub(crate) fn levels_of<E>(g: &DiGraph<(), E>) -> Vec<usize> {
+/// The level (longest path from a source) of each node of a DAG, given a topological
+/// order of it.
+pub(crate) fn levels_along<E>(g: &DiGraph<(), E>, topo: &[NodeIndex]) -> Vec<usize> {
     let mut level = vec![0usize; g.node_count()];
-    let order = toposort(g, None).unwrap_or_default();
-    for n in order {
+    for &n in topo {
         let next = level[n.index()] + 1;
-        let succ: Vec<NodeIndex> = g.neighbors(n).collect();
-        for t in succ {
+        for t in g.neighbors(n) {
             level[t.index()] = level[t.index()].max(next);
         }
     }
@@ -26,8 +25,8 @@ fn graph_of(n: usize, edges: &[Edge]) -> DiGraph<(), ()> {
     for _ in 0..n {
         g.add_node(());
     }
-    for (u, v, _) in edges {
-        g.add_edge(NodeIndex::new(*u), NodeIndex::new(*v), ());
+    for e in edges {
+        g.add_edge(NodeIndex::new(e.from), NodeIndex::new(e.to), ());
     }
     g
 }
@@ -69,11 +68,14 @@ pub(crate) struct Laid {
     pub specs: Vec<Spec>,
     pub levels: Vec<Vec<usize>>,
     pub edges: Vec<Edge>,
+    /// The must-precede links behind the edges (see [`Why::Precs`]).
+    pub precs: Vec<usize>,
 }
 
 /// Orders a step graph.
 pub(crate) fn lay_out(graph: &StepGraph) -> Laid {
-    let level = levels_of(&graph_of(graph.nodes.len(), &graph.edges));
+    let g = graph_of(graph.nodes.len(), &graph.edges);
+    let level = levels_along(&g, &toposort(&g, None).unwrap_or_default());
     let order = total_order(&graph.nodes, &level);
     let mut step_of = vec![0; order.len()];
     for (i, &n) in order.iter().enumerate() {
@@ -89,13 +91,18 @@ pub(crate) fn lay_out(graph: &StepGraph) -> Laid {
     let mut edges: Vec<Edge> = graph
         .edges
         .iter()
-        .map(|(u, v, w)| (step_of[*u], step_of[*v], w.clone()))
+        .map(|e| Edge {
+            from: step_of[e.from],
+            to: step_of[e.to],
+            why: e.why,
+        })
         .collect();
-    edges.sort_by_key(|e| (e.0, e.1));
+    edges.sort_by_key(|e| (e.from, e.to));
     Laid {
         specs: order.iter().map(|&n| Spec::of(&graph.nodes[n])).collect(),
         levels,
         edges,
+        precs: graph.precs.clone(),
     }
 }
 
@@ -115,11 +122,11 @@ pub(crate) fn to_plan(ctx: &Ctx, laid: Laid, contingency: Option<Contingency>) -
         .collect();
     let edges = laid
         .edges
-        .into_iter()
-        .map(|(from, to, why)| StepEdge {
-            from,
-            to,
-            reasons: why.iter().map(|w| reason(ctx, *w)).collect(),
+        .iter()
+        .map(|e| StepEdge {
+            from: e.from,
+            to: e.to,
+            reasons: reasons(ctx, e.why, &laid.precs),
         })
         .collect();
     MissionPlan {
@@ -131,19 +138,20 @@ pub(crate) fn to_plan(ctx: &Ctx, laid: Laid, contingency: Option<Contingency>) -
     }
 }
 
-fn reason(ctx: &Ctx, why: Why) -> EdgeReason {
-    match why {
-        Why::Prec(i) => {
-            let e = &ctx.p.must_precede[i];
-            EdgeReason::BlockedBy {
-                blocked: ctx.p.attachments[e.blocked].id.clone(),
-                part: e.part.clone(),
-                loc: e.loc.clone(),
-            }
+fn reasons(ctx: &Ctx, why: Why, precs: &[usize]) -> Vec<EdgeReason> {
+    let blocked_by = |i: &usize| {
+        let e = &ctx.p.must_precede[*i];
+        EdgeReason::BlockedBy {
+            blocked: ctx.p.attachments[e.blocked].id.clone(),
+            part: e.part.clone(),
+            loc: e.loc.clone(),
         }
-        Why::Placement => EdgeReason::Placement,
-        Why::Executed => EdgeReason::Executed,
-        Why::Undo => EdgeReason::Undo,
+    };
+    match why {
+        Why::Precs(s, e) => precs[s as usize..e as usize].iter().map(blocked_by).collect(),
+        Why::Placement => vec![EdgeReason::Placement],
+        Why::Executed => vec![EdgeReason::Executed],
+        Why::Undo => vec![EdgeReason::Undo],
     }
 }
 

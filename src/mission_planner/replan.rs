@@ -273,8 +273,8 @@ fn continue_pi(ctx: &Ctx, pi: &StepGraph, pos: &[Option<usize>]) -> MissionPlan 
     let placements: Vec<(usize, usize)> = laid
         .edges
         .iter()
-        .filter(|e| e.2.contains(&Why::Placement))
-        .map(|e| (e.0, e.1))
+        .filter(|e| e.why == Why::Placement)
+        .map(|e| (e.from, e.to))
         .collect();
     for (place, step) in placements {
         let s = &laid.specs[step];
@@ -364,12 +364,13 @@ fn compose(pre: Vec<Spec>, rest: Laid) -> Laid {
             Why::Executed
         }
     };
-    let mut edges: Vec<Edge> = (1..k).map(|i| (i - 1, i, vec![why(&pre[i - 1])])).collect();
+    let edge = |from, to, why| Edge { from, to, why };
+    let mut edges: Vec<Edge> = (1..k).map(|i| edge(i - 1, i, why(&pre[i - 1]))).collect();
     if let Some(last) = pre.last() {
         let first_level = rest.levels.first().cloned().unwrap_or_default();
-        edges.extend(first_level.iter().map(|&s| (k - 1, s + k, vec![why(last)])));
+        edges.extend(first_level.iter().map(|&s| edge(k - 1, s + k, why(last))));
     }
-    edges.extend(rest.edges.into_iter().map(|(u, v, w)| (u + k, v + k, w)));
+    edges.extend(rest.edges.iter().map(|e| edge(e.from + k, e.to + k, e.why)));
     let mut levels: Vec<Vec<usize>> = (0..k).map(|i| vec![i]).collect();
     levels.extend(
         rest.levels
@@ -382,5 +383,6 @@ fn compose(pre: Vec<Spec>, rest: Laid) -> Laid {
         specs,
         levels,
         edges,
+        precs: rest.precs,
     }
 }
