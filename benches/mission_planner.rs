@@ -1,13 +1,17 @@
 //! Mission planner benchmarks on seeded random acyclic missions (a random DAG over the
 //! attachments: links only go forward in a random permutation).
 //!
-//! - `plan/10000`: 10,000 attachments in modules of 20 parts (each module a tree of
-//!   two-part attachments), 3 random must-precede links per attachment, 1% in
-//!   stability runs, 50 same-motion pairs.
+//! - `order/10000`: [`order`] (cycle checks, complexes, placements, levels, total
+//!   order; by indices) on 10,000 attachments in modules of 20 parts (each module a tree
+//!   of two-part attachments), 3 random must-precede links per attachment (30,000), 1%
+//!   in stability runs, 50 same-motion pairs.
+//! - `plan/10000`: [`plan`] on the same: the ordering plus the named steps, their
+//!   subassemblies and the 30,000 labelled edges.
 //! - `plan_one_product/10000`: the same, but all parts form one product, so the
 //!   subassemblies in the output grow to the whole product (output size is quadratic).
-//! - `replan/1000/*`: a 1,000-attachment mission from a consistent state, from a
-//!   reversible deviation (undo) and from an irreversible one (pi-hat).
+//! - `replan/1000/*`: a 1,000-attachment mission (modules of 20 parts) from a
+//!   consistent state (half of pi done), from a reversible deviation (undo) and from an
+//!   irreversible one (pi-hat); `replan_one_product/1000/*` the same on one product.
 //!
 //! Run: `cargo bench --bench mission_planner`.
 
@@ -15,9 +19,7 @@ use std::hint::black_box;
 
 use asmkb::diag::Location;
 use asmkb::mission::Direction;
-use asmkb::mission_planner::{
-    Attachment, Group, PlanProblem, Precedence, plan, replan,
-};
+use asmkb::mission_planner::{Attachment, Group, PlanProblem, Precedence, order, plan, replan};
 use criterion::{Criterion, criterion_group, criterion_main};
 
 /// splitmix64: a small seeded generator (no dependency needed).
@@ -127,6 +129,7 @@ fn deviation(p: &PlanProblem, reversible: bool) -> usize {
 
 fn bench_plan(c: &mut Criterion) {
     let p = mission(10_000, 7, false);
+    c.bench_function("order/10000", |b| b.iter(|| order(black_box(&p)).unwrap()));
     c.bench_function("plan/10000", |b| b.iter(|| plan(black_box(&p)).unwrap()));
     let p = mission(10_000, 7, true);
     c.bench_function("plan_one_product/10000", |b| {
@@ -135,20 +138,24 @@ fn bench_plan(c: &mut Criterion) {
 }
 
 fn bench_replan(c: &mut Criterion) {
-    let p = mission(1_000, 11, true);
+    replan_group(c, "replan/1000", mission(1_000, 11, false));
+    replan_group(c, "replan_one_product/1000", mission(1_000, 11, true));
+}
+
+fn replan_group(c: &mut Criterion, name: &str, p: PlanProblem) {
     let pi = plan(&p).unwrap();
     let index = |id: &str| p.attachments.iter().position(|a| a.id == id).unwrap();
     let prefix: Vec<usize> = pi.steps[..pi.steps.len() / 2]
         .iter()
         .flat_map(|s| s.attachments.iter().map(|a| index(a)))
         .collect();
-    c.bench_function("replan/1000/consistent", |b| {
+    c.bench_function(&format!("{name}/consistent"), |b| {
         b.iter(|| replan(black_box(&p), black_box(&prefix)).unwrap())
     });
     let undo = [deviation(&p, true)];
     let r = replan(&p, &undo).unwrap();
     assert!(r.contingency.is_some());
-    c.bench_function("replan/1000/undo", |b| {
+    c.bench_function(&format!("{name}/undo"), |b| {
         b.iter(|| replan(black_box(&p), black_box(&undo)).unwrap())
     });
     let mut q = p.clone();
@@ -158,7 +165,7 @@ fn bench_replan(c: &mut Criterion) {
     let hat = [deviation(&q, false)];
     let r = replan(&q, &hat).unwrap();
     assert!(r.contingency.is_some());
-    c.bench_function("replan/1000/pi-hat", |b| {
+    c.bench_function(&format!("{name}/pi-hat"), |b| {
         b.iter(|| replan(black_box(&q), black_box(&hat)).unwrap())
     });
 }

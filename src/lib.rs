@@ -10,6 +10,8 @@ pub mod cli;
 pub mod contingency;
 pub mod demo;
 pub mod diag;
+pub mod geometry;
+pub mod generate;
 pub mod htn;
 pub mod kb;
 pub mod logic;

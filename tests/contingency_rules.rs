@@ -204,3 +204,46 @@ fn unknown_faults_are_errors_with_a_suggestion() {
         .unwrap_err();
     assert!(e.contains("did you mean `not-detected`?"), "{e}");
 }
+
+#[test]
+fn out_of_order_is_classified_by_the_reversibility_of_the_early_attachment() {
+    let r = reason(
+        &kb_args(),
+        &RuleArgs::default(),
+        Some(&home().join("examples/paper-example.yaml")),
+    )
+    .ok()
+    .unwrap();
+    let mut reasoner = Reasoner::new(&r.kb, &r.model).unwrap();
+    let mut early = |a: &str| {
+        let mut o = observation("out-of-order", Symptom::StateDeviation);
+        o.attachments = vec![a.to_string()];
+        reasoner.decide(&o).unwrap()
+    };
+    let screwed = early("a2");
+    assert_eq!(
+        (
+            screwed.level.as_str(),
+            screwed.order.as_deref(),
+            screwed.axis.as_deref()
+        ),
+        ("mission", Some("first"), Some("procedural"))
+    );
+    assert_eq!(screwed.repair.as_deref(), Some("undoAndResume"));
+    let glued = early("a0");
+    assert_eq!(
+        (
+            glued.level.as_str(),
+            glued.order.as_deref(),
+            glued.axis.as_deref()
+        ),
+        ("mission", Some("higher"), Some("grounding"))
+    );
+    assert_eq!(glued.repair.as_deref(), Some("planPiHat"));
+    assert!(
+        glued
+            .class_proof
+            .to_string()
+            .contains("early-irreversible-is-higher-order")
+    );
+}

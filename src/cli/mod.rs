@@ -14,6 +14,8 @@ use crate::diag::{self, Diagnostic};
 use crate::kb::{KbSources, KnowledgeBase, QueryFormat, Summary};
 use crate::mission;
 
+mod bench;
+mod contingency;
 mod execute;
 mod plan;
 mod reason;
@@ -232,6 +234,86 @@ pub enum Command {
         #[arg(long, value_name = "FILE")]
         tree: Option<PathBuf>,
         /// JSON run report.
+        #[arg(long)]
+        json: bool,
+        /// Inject a fault NAME[@TARGET][:ARG] (repeatable), e.g. `not-detected@pC`,
+        /// `grasp-failed@pB:3`, `part-substituted:dowel`, `out-of-order@a2`.
+        #[arg(long, value_name = "NAME[@TARGET][:ARG]", conflicts_with = "tree")]
+        inject: Vec<String>,
+        /// Per-action probability of a random first-order or platform fault.
+        #[arg(long, value_name = "R", default_value_t = 0.0, conflicts_with = "tree")]
+        fault_rate: f64,
+        /// Seed of the random faults.
+        #[arg(long, value_name = "S", default_value_t = 1)]
+        seed: u64,
+        /// Explain each contingency: symptom, class and repair with their proofs.
+        #[arg(long)]
+        explain: bool,
+        /// Append each finished primitive and attachment to FILE (fsync'd) as it runs.
+        #[arg(long, value_name = "FILE", conflicts_with = "tree")]
+        journal: Option<PathBuf>,
+        /// Continue a crashed run from its journal without repeating finished work.
+        #[arg(long, value_name = "FILE", conflicts_with = "tree")]
+        resume: Option<PathBuf>,
+    },
+    /// Monte Carlo: run the mission many times with random faults at a per-action rate,
+    /// with and without repairs side by side.
+    Eval {
+        #[command(flatten)]
+        kb: KbArgs,
+        #[command(flatten)]
+        rules: RuleArgs,
+        /// The mission file.
+        mission: PathBuf,
+        /// Trials per arm.
+        #[arg(long, value_name = "N", default_value_t = 1000)]
+        trials: usize,
+        /// Per-action probability of a random first-order or platform fault.
+        #[arg(long, value_name = "R", default_value_t = 0.1)]
+        fault_rate: f64,
+        #[arg(long, value_name = "S", default_value_t = 1)]
+        seed: u64,
+        /// Only the arm without repairs.
+        #[arg(long)]
+        no_repair: bool,
+        /// JSON report.
+        #[arg(long)]
+        json: bool,
+        /// Also write an SVG chart of success rate against fault rate (0..0.3).
+        #[arg(long, value_name = "FILE")]
+        svg: Option<PathBuf>,
+    },
+    /// Write a synthetic mission of a controlled size and structure (deterministic per
+    /// seed), for benchmarks and scaling curves.
+    Generate {
+        /// Total number of parts (tiles and screws).
+        #[arg(long, value_name = "N")]
+        parts: usize,
+        #[arg(long, value_name = "S", default_value_t = 1)]
+        seed: u64,
+        #[arg(long, value_enum, default_value_t = crate::generate::Shape::Chain)]
+        shape: crate::generate::Shape,
+        /// Screws per tile.
+        #[arg(long, value_name = "F", default_value_t = 1)]
+        fasteners: usize,
+        /// The file to write (stdout otherwise).
+        #[arg(short = 'o', long, value_name = "FILE")]
+        output: Option<PathBuf>,
+    },
+    /// Time every pipeline stage on generated missions of growing size, and fit the
+    /// growth exponents (figures for BENCHMARKS.md).
+    Bench {
+        #[command(flatten)]
+        kb: KbArgs,
+        /// Mission sizes in parts, comma-separated.
+        #[arg(long, value_name = "N,...", default_value = "10,100,1000", value_delimiter = ',')]
+        sizes: Vec<usize>,
+        /// Repetitions per size (the median is reported).
+        #[arg(long, default_value_t = 3)]
+        reps: usize,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// JSON output.
         #[arg(long)]
         json: bool,
     },
@@ -508,14 +590,78 @@ fn execute(cmd: Command) -> Result<(), Failure> {
             mission_flag,
             tree,
             json,
+            inject,
+            fault_rate,
+            seed,
+            explain,
+            journal,
+            resume,
         } => {
             let m = mission.or(mission_flag).ok_or_else(|| {
                 Failure::Invalid(vec![
                     Diagnostic::error("usage", "no mission given").hint("asmkb run MISSION"),
                 ])
             })?;
+            if !inject.is_empty() || fault_rate != 0.0 || explain || journal.is_some() || resume.is_some() {
+                return contingency::cmd_run_faults(
+                    &kb,
+                    &rules,
+                    &m,
+                    &inject,
+                    fault_rate,
+                    seed,
+                    explain,
+                    json,
+                    journal.as_deref(),
+                    resume.as_deref(),
+                );
+            }
             execute::cmd_run(&kb, &rules, &m, tree.as_ref(), json)
         }
+        Command::Eval {
+            kb,
+            rules,
+            mission,
+            trials,
+            fault_rate,
+            seed,
+            no_repair,
+            json,
+            svg,
+        } => contingency::cmd_eval(&kb, &rules, &mission, trials, fault_rate, seed, no_repair, json, svg.as_deref()),
+        Command::Generate {
+            parts,
+            seed,
+            shape,
+            fasteners,
+            output,
+        } => {
+            if parts < 2 {
+                return Err(Diagnostic::error("usage", format!("--parts {parts} is too small"))
+                    .hint("a mission needs at least two parts")
+                    .into());
+            }
+            let text = crate::generate::generate(&crate::generate::GenSpec {
+                parts,
+                seed,
+                shape,
+                fasteners,
+            });
+            match output {
+                Some(path) => write_atomically(&path, text.as_bytes()),
+                None => {
+                    print!("{text}");
+                    Ok(())
+                }
+            }
+        }
+        Command::Bench {
+            kb,
+            sizes,
+            reps,
+            seed,
+            json,
+        } => bench::cmd_bench(&kb, &sizes, reps, seed, json),
         Command::Demo { kb } => crate::demo::run(&kb),
     }
 }

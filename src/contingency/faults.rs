@@ -500,9 +500,9 @@ impl FaultHook for SharedInjector {
                 if !hit {
                     continue;
                 }
-                inj.armed[i].remaining -= 1;
                 let name = a.spec.name.clone();
                 let ty = a.spec.observed_type.clone();
+                inj.armed[i].remaining -= 1;
                 let instance = inj.armed[i].instance;
                 let mut f = inj.fired_at(instance, &name, condition, ports, ty, Vec::new());
                 f.call = call;

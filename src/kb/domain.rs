@@ -673,9 +673,11 @@ pub fn task_problem(kb: &KnowledgeBase, plan: &MissionPlan) -> Result<TaskProble
     for (i, (id, _)) in info.parts.iter().enumerate() {
         let st = format!("station-{id}");
         station_pose.insert(id.clone(), default_station_pose(i));
+        // where a part is put back when an attachment of it is undone
+        state.add(atom("home-station", &[id, &st]));
+        state.add(atom("camera-aimed", &[&st]));
         if !used.contains(id) {
             state.add(atom("at-station", &[id, &st]));
-            state.add(atom("camera-aimed", &[&st]));
         }
     }
     let target_pose = |target: &str, feature: Option<&(String, String, Isometry3<f64>)>| {

@@ -7,6 +7,7 @@
 
 pub mod contingency;
 pub mod domain;
+pub mod geometry;
 pub mod load;
 mod mission;
 pub mod policy;

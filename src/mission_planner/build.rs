@@ -3,6 +3,7 @@
 //! and placements.
 
 use std::collections::HashMap;
+use std::hash::{BuildHasherDefault, Hasher};
 
 use petgraph::algo::{tarjan_scc, toposort};
 use petgraph::graph::{DiGraph, EdgeIndex, NodeIndex};
@@ -12,6 +13,26 @@ use petgraph::visit::EdgeRef;
 use super::error::{CycleLink, CycleReason, PlanError};
 use super::{PlanProblem, StepKind};
 use crate::diag::Location;
+
+/// FNV-1a: part ids are short and trusted, so a cheap hash will do.
+#[derive(Default)]
+struct Fnv(u64);
+
+impl Hasher for Fnv {
+    fn finish(&self) -> u64 {
+        self.0
+    }
+
+    fn write(&mut self, bytes: &[u8]) {
+        let mut h = if self.0 == 0 { 0xcbf2_9ce4_8422_2325 } else { self.0 };
+        for &b in bytes {
+            h = (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3);
+        }
+        self.0 = h;
+    }
+}
+
+type PartIndex<'a> = HashMap<&'a str, u32, BuildHasherDefault<Fnv>>;
 
 /// The problem with its parts indexed.
 pub(crate) struct Ctx<'a> {
@@ -25,7 +46,7 @@ pub(crate) struct Ctx<'a> {
 impl<'a> Ctx<'a> {
     /// Indexes the problem and checks that every index and part name resolves.
     pub fn new(p: &'a PlanProblem) -> Result<Self, PlanError> {
-        let mut index: HashMap<&str, u32> = HashMap::with_capacity(p.parts.len());
+        let mut index = PartIndex::with_capacity_and_hasher(p.parts.len(), Default::default());
         for (i, part) in p.parts.iter().enumerate() {
             if index.insert(part.as_str(), i as u32).is_some() {
                 return Err(invalid(format!("part `{part}` is listed twice"), None));
@@ -55,7 +76,7 @@ fn invalid(message: String, loc: Option<Location>) -> PlanError {
 
 fn resolve_parts(
     a: &super::Attachment,
-    index: &HashMap<&str, u32>,
+    index: &PartIndex,
 ) -> Result<Vec<u32>, PlanError> {
     if a.parts.is_empty() {
         return Err(invalid(
@@ -190,8 +211,8 @@ pub(crate) fn build(ctx: &Ctx, scope: &Scope) -> Result<StepGraph, PlanError> {
             scope.active[e.before] && scope.active[e.after] && !scope.regrounded[e.blocked]
         })
         .collect();
-    check_raw_cycle(ctx, &act, &local, &precs)?;
     let stab = stability_complexes(ctx, &act, &local);
+    check_inner_cycle(ctx, &act, &local, &precs, &stab)?;
     let cond = condense(ctx, &local, &precs, &stab, stab.count);
     let topo = topo_or_cycle(&cond.graph)
         .map_err(|cycle| stability_cycle(ctx, &cond, &cycle, &local, &stab))?;
@@ -211,17 +232,32 @@ pub(crate) fn build(ctx: &Ctx, scope: &Scope) -> Result<StepGraph, PlanError> {
 // ---------------------------------------------------------------------------------
 // Cycles
 
-fn check_raw_cycle(
+/// Cycles inside one stability complex (the condensed graph cannot see them; every
+/// other cycle shows in it).
+fn check_inner_cycle(
     ctx: &Ctx,
     act: &[usize],
     local: &[u32],
     precs: &[usize],
+    stab: &Complexes,
 ) -> Result<(), PlanError> {
-    let mut g: DiGraph<(), usize> = DiGraph::with_capacity(act.len(), precs.len());
+    let complex = |a: usize| stab.of[local[a] as usize];
+    let inner: Vec<usize> = precs
+        .iter()
+        .copied()
+        .filter(|&i| {
+            let e = &ctx.p.must_precede[i];
+            complex(e.before) == complex(e.after)
+        })
+        .collect();
+    if inner.is_empty() {
+        return Ok(());
+    }
+    let mut g: DiGraph<(), usize> = DiGraph::with_capacity(act.len(), inner.len());
     for _ in act {
         g.add_node(());
     }
-    for &i in precs {
+    for &i in &inner {
         let e = &ctx.p.must_precede[i];
         g.add_edge(
             NodeIndex::new(local[e.before] as usize),

@@ -309,6 +309,33 @@ pub fn plan(problem: &PlanProblem) -> Result<MissionPlan, PlanError> {
     Ok(order::finish(&ctx, &graph))
 }
 
+/// The same ordering as [`plan`], by indices only (no names, subassemblies or edge
+/// reasons are materialized): what a later stage needs to walk the plan cheaply.
+pub fn order(problem: &PlanProblem) -> Result<Ordering, PlanError> {
+    let ctx = build::Ctx::new(problem)?;
+    let graph = build::build(&ctx, &build::Scope::nominal(problem))?;
+    Ok(order::ordering(order::lay_out(&graph)))
+}
+
+/// A plan by indices: steps in total order, levels and edges in step indices.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Ordering {
+    pub steps: Vec<OrderedStep>,
+    pub levels: Vec<Vec<usize>>,
+    /// `(from, to)` step indices, sorted.
+    pub edges: Vec<(usize, usize)>,
+}
+
+/// One step of an [`Ordering`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct OrderedStep {
+    pub kind: StepKind,
+    /// Attachment indices in file order.
+    pub attachments: Vec<usize>,
+    /// For placements: the part indices placed.
+    pub parts: Vec<usize>,
+}
+
 /// The short label of a direction (`+x` ... `-z`).
 pub fn direction_label(d: Direction) -> &'static str {
     Direction::WORDS

@@ -106,6 +106,23 @@ pub(crate) fn lay_out(graph: &StepGraph) -> Laid {
     }
 }
 
+/// The index-only view of a laid-out graph.
+pub(crate) fn ordering(laid: Laid) -> super::Ordering {
+    super::Ordering {
+        steps: laid
+            .specs
+            .into_iter()
+            .map(|s| super::OrderedStep {
+                kind: s.kind,
+                attachments: s.atts,
+                parts: s.parts.into_iter().map(|p| p as usize).collect(),
+            })
+            .collect(),
+        levels: laid.levels,
+        edges: laid.edges.iter().map(|e| (e.from, e.to)).collect(),
+    }
+}
+
 /// The nominal plan of a step graph.
 pub(crate) fn finish(ctx: &Ctx, graph: &StepGraph) -> MissionPlan {
     to_plan(ctx, lay_out(graph), None)

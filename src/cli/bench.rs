@@ -1,0 +1,151 @@
+//! `asmkb bench`: times every pipeline stage on generated missions of growing size
+//! and fits the growth exponent (the slope of log time against log size).
+
+use std::time::{Duration, Instant};
+
+use serde_json::json;
+
+use super::{Failure, KbArgs, RuleArgs, load_all, write_atomically};
+use crate::bt;
+use crate::generate::{GenSpec, Shape, generate};
+use crate::htn::{self, HtnLimits};
+use crate::kb::{domain, policy};
+use crate::mission_planner;
+
+/// The stages, in pipeline order.
+pub const STAGES: &[&str] = &["load", "rules", "order", "tasks", "bt", "xml", "ticks"];
+
+/// One size's figures: median seconds per stage.
+pub struct Row {
+    pub parts: usize,
+    pub attachments: usize,
+    pub seconds: Vec<f64>,
+}
+
+fn median(mut v: Vec<Duration>) -> f64 {
+    v.sort();
+    v[v.len() / 2].as_secs_f64()
+}
+
+fn internal(e: impl std::fmt::Display) -> Failure {
+    Failure::Internal(e.to_string())
+}
+
+/// Times the stages `reps` times on a generated mission of `parts` parts.
+pub fn measure(kb: &KbArgs, parts: usize, seed: u64, reps: usize) -> Result<Row, Failure> {
+    let dir = std::env::temp_dir().join(format!("asmkb-bench-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).map_err(internal)?;
+    let path = dir.join(format!("gen-{parts}.yaml"));
+    let text = generate(&GenSpec {
+        parts,
+        seed,
+        shape: Shape::Layered,
+        fasteners: 1,
+    });
+    write_atomically(&path, text.as_bytes())?;
+    let program = super::reason::program(kb, &RuleArgs::default())?;
+    let limits = RuleArgs::default().limits()?;
+    let mut t: Vec<Vec<Duration>> = vec![Vec::new(); STAGES.len()];
+    let mut attachments = 0;
+    for _ in 0..reps.max(1) {
+        let s = Instant::now();
+        let mut k = load_all(kb, Some(&path))?;
+        t[0].push(s.elapsed());
+        let s = Instant::now();
+        let model = k.materialize(&program, &limits).map_err(internal)?;
+        t[1].push(s.elapsed());
+        let problem = k.plan_problem(&model)?;
+        attachments = problem.attachments.len();
+        let s = Instant::now();
+        let mp = mission_planner::plan(&problem).map_err(|e| Failure::Invalid(vec![(&e).into()]))?;
+        t[2].push(s.elapsed());
+        let s = Instant::now();
+        let dom = domain::load_domain(&k).map_err(|es| Failure::Invalid(es.iter().map(Into::into).collect()))?;
+        let tp = domain::task_problem(&k, &mp).map_err(|e| Failure::Invalid(vec![(&e).into()]))?;
+        let plan = htn::plan_tasks(&tp, &dom, &HtnLimits::default())
+            .map_err(|e| Failure::Invalid(vec![(&e).into()]))?;
+        t[3].push(s.elapsed());
+        let pol = policy::repair_policy(&model)?;
+        let s = Instant::now();
+        let doc = bt::synthesize(&plan, &pol).map_err(|e| Failure::Invalid(vec![(&e).into()]))?;
+        t[4].push(s.elapsed());
+        let s = Instant::now();
+        let xml = bt::write_xml(&doc);
+        let back = bt::read_xml(&xml).map_err(|es| Failure::Invalid(es.iter().map(Into::into).collect()))?;
+        t[5].push(s.elapsed());
+        let s = Instant::now();
+        let (report, _) = super::run_tree(&plan, &back, &pol, 1_000_000)?;
+        t[6].push(s.elapsed());
+        if !report.goal_reached {
+            return Err(internal(format!("the generated {parts}-part mission did not reach its goal")));
+        }
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+    Ok(Row {
+        parts,
+        attachments,
+        seconds: t.into_iter().map(median).collect(),
+    })
+}
+
+/// Least-squares slope of log(time) on log(size) over the rows with size >= `from`.
+pub fn exponent(rows: &[Row], stage: usize, from: usize) -> Option<f64> {
+    let pts: Vec<(f64, f64)> = rows
+        .iter()
+        .filter(|r| r.parts >= from && r.seconds[stage] > 0.0)
+        .map(|r| ((r.parts as f64).ln(), r.seconds[stage].ln()))
+        .collect();
+    if pts.len() < 2 {
+        return None;
+    }
+    let n = pts.len() as f64;
+    let mx = pts.iter().map(|p| p.0).sum::<f64>() / n;
+    let my = pts.iter().map(|p| p.1).sum::<f64>() / n;
+    let sxy: f64 = pts.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum();
+    let sxx: f64 = pts.iter().map(|p| (p.0 - mx).powi(2)).sum();
+    (sxx > 0.0).then(|| sxy / sxx)
+}
+
+pub fn cmd_bench(kb: &KbArgs, sizes: &[usize], reps: usize, seed: u64, json: bool) -> Result<(), Failure> {
+    let mut rows = Vec::new();
+    for &n in sizes {
+        if !json {
+            eprintln!("measuring {n} parts ...");
+        }
+        rows.push(measure(kb, n, seed, reps)?);
+    }
+    let from = sizes.iter().copied().filter(|&s| s >= 1000).min().unwrap_or(0);
+    if json {
+        let v = json!({
+            "stages": STAGES,
+            "rows": rows.iter().map(|r| json!({
+                "parts": r.parts, "attachments": r.attachments,
+                "seconds": STAGES.iter().zip(&r.seconds).map(|(s, t)| (s.to_string(), json!(t))).collect::<serde_json::Map<_, _>>(),
+            })).collect::<Vec<_>>(),
+            "exponents": STAGES.iter().enumerate().map(|(i, s)| (s.to_string(), json!(exponent(&rows, i, from)))).collect::<serde_json::Map<_, _>>(),
+        });
+        println!("{}", serde_json::to_string_pretty(&v).unwrap_or_default());
+        return Ok(());
+    }
+    print!("{:>7} {:>6}", "parts", "atts");
+    for s in STAGES {
+        print!(" {s:>10}");
+    }
+    println!(" {:>10}", "total");
+    for r in &rows {
+        print!("{:>7} {:>6}", r.parts, r.attachments);
+        for t in &r.seconds {
+            print!(" {:>8.2}ms", t * 1000.0);
+        }
+        println!(" {:>8.2}ms", r.seconds.iter().sum::<f64>() * 1000.0);
+    }
+    print!("{:>14}", format!("exp >= {from}"));
+    for i in 0..STAGES.len() {
+        match exponent(&rows, i, from) {
+            Some(e) => print!(" {e:>10.2}"),
+            None => print!(" {:>10}", "-"),
+        }
+    }
+    println!();
+    Ok(())
+}

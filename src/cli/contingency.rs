@@ -1,0 +1,182 @@
+//! `asmkb run MISSION --inject ... | --fault-rate R | --journal FILE | --resume FILE`
+//! (a run under the contingency engine) and `asmkb eval MISSION` (Monte Carlo).
+//!
+//! Exit codes of `run` with faults: 0 the assembly completed (goal reached, whatever
+//! contingencies were repaired on the way); 1 it did not: a safe stop (`jammed`: rung 4,
+//! missing knowledge reported), or a failure no repair recovered; the report is printed
+//! on stdout either way (text, or JSON with `--json`). A bad `--inject` spec is invalid
+//! input: exit 1 with a `bad-fault` diagnostic. The engine failing to build its tree,
+//! or journal I/O trouble that is not the user's, exits 4.
+//!
+//! `--journal FILE` appends every finished primitive and attachment to FILE (write +
+//! fsync) before the next begins; `--resume FILE` replays FILE (checking that the run
+//! matches it), then continues live, appending to the same file, so no finished
+//! attachment is done again. The environment variable `ASMKB_STEP_DELAY_MS` makes the
+//! journaled run sleep after each primitive (for kill tests).
+
+use std::path::Path;
+
+use super::{Failure, KbArgs, RuleArgs, pipeline, write_atomically};
+use crate::contingency::engine::{JournalOptions, RunOptions, RunReport, run_journaled, run_with_faults};
+use crate::contingency::eval::{self, EvalOptions};
+use crate::contingency::setup::retyped_pipeline;
+use crate::contingency::FaultSpec;
+use crate::diag::Diagnostic;
+use crate::kb::contingency::Reasoner;
+
+/// Parses the `--inject` specs; a bad one is a `bad-fault` diagnostic.
+pub fn parse_faults(inject: &[String]) -> Result<Vec<FaultSpec>, Failure> {
+    let mut specs = Vec::new();
+    let mut diags = Vec::new();
+    for text in inject {
+        match FaultSpec::parse(text) {
+            Ok(s) => specs.push(s),
+            Err(e) => diags.push(
+                Diagnostic::error("bad-fault", format!("--inject {e}"))
+                    .hint("write NAME[@TARGET][:ARG], e.g. `not-detected@pC`, `grasp-failed@pB:3`, `part-substituted:dowel`"),
+            ),
+        }
+    }
+    if diags.is_empty() { Ok(specs) } else { Err(Failure::Invalid(diags)) }
+}
+
+fn check_rate(flag: &str, r: f64) -> Result<(), Failure> {
+    if (0.0..=1.0).contains(&r) {
+        Ok(())
+    } else {
+        Err(Diagnostic::error("usage", format!("{flag} {r} is not a probability"))
+            .hint("give a per-action fault rate between 0 and 1, e.g. 0.1")
+            .into())
+    }
+}
+
+fn reasoner(p: &super::Pipeline) -> Result<Reasoner, Failure> {
+    Reasoner::new(&p.reasoned.kb, &p.reasoned.model).map_err(Failure::Invalid)
+}
+
+/// `asmkb run MISSION` with faults injected, a journal, or a resume.
+#[allow(clippy::too_many_arguments)]
+pub fn cmd_run_faults(
+    kb: &KbArgs,
+    rules: &RuleArgs,
+    mission: &Path,
+    inject: &[String],
+    fault_rate: f64,
+    seed: u64,
+    explain: bool,
+    json: bool,
+    journal: Option<&Path>,
+    resume: Option<&Path>,
+) -> Result<(), Failure> {
+    let faults = parse_faults(inject)?;
+    check_rate("--fault-rate", fault_rate)?;
+    if let (Some(j), Some(r)) = (journal, resume)
+        && j != r
+    {
+        return Err(Diagnostic::error(
+            "usage",
+            format!("--journal {} and --resume {} name different files", j.display(), r.display()),
+        )
+        .hint("--resume FILE replays FILE and keeps appending to it; give it alone")
+        .into());
+    }
+    let p = pipeline(kb, rules, mission, &[])?;
+    let mut decide = reasoner(&p)?;
+    let opts = RunOptions { faults, fault_rate, seed, ..RunOptions::default() };
+    let rt = |part: &str, ty: &str, done: &[String]| retyped_pipeline(kb, rules, mission, part, ty, done);
+    let report = match resume.or(journal) {
+        None => run_with_faults(&p, &opts, &mut decide, Some(&rt)),
+        Some(path) => {
+            let step_delay = std::env::var("ASMKB_STEP_DELAY_MS")
+                .ok()
+                .and_then(|v| v.trim().parse::<u64>().ok())
+                .filter(|&ms| ms > 0)
+                .map(std::time::Duration::from_millis);
+            if resume.is_some() && !path.exists() {
+                return Err(Diagnostic::error("io", format!("no journal at {}", path.display()))
+                    .hint("--resume takes the file a run wrote with --journal")
+                    .into());
+            }
+            let j = JournalOptions { path, resume: resume.is_some(), crash_after: None, step_delay };
+            run_journaled(&p, &opts, &mut decide, Some(&rt), &j)
+        }
+    }
+    .map_err(Failure::Internal)?;
+    print_report(&report, explain, json);
+    if report.success() { Ok(()) } else { Err(Failure::Reported(1)) }
+}
+
+/// Prints to stdout, ignoring a closed pipe (`| head`).
+fn out(text: &str) {
+    use std::io::Write;
+    let mut o = std::io::stdout().lock();
+    let _ = o.write_all(text.as_bytes()).and_then(|_| o.flush());
+}
+
+fn print_report(r: &RunReport, explain: bool, json: bool) {
+    if json {
+        out(&(serde_json::to_string_pretty(&r.to_json()).unwrap_or_default() + "\n"));
+    } else {
+        let mut s = r.to_text(explain);
+        if r.replayed > 0 || r.journaled > 0 {
+            s += &format!(
+                "journal: {} primitives replayed, {} entries written; attachments done live: [{}]\n",
+                r.replayed,
+                r.journaled,
+                r.attachments_live.join(", ")
+            );
+        }
+        out(&s);
+    }
+}
+
+/// The fault rates of the `--svg` chart.
+pub const SVG_RATES: &[f64] = &[0.0, 0.05, 0.1, 0.15, 0.2, 0.25, 0.3];
+
+/// `asmkb eval MISSION --trials N --fault-rate R --seed S [--no-repair] [--json] [--svg FILE]`.
+///
+/// Exits 0 when the evaluation ran (whatever the success rate).
+#[allow(clippy::too_many_arguments)]
+pub fn cmd_eval(
+    kb: &KbArgs,
+    rules: &RuleArgs,
+    mission: &Path,
+    trials: usize,
+    fault_rate: f64,
+    seed: u64,
+    no_repair: bool,
+    json: bool,
+    svg: Option<&Path>,
+) -> Result<(), Failure> {
+    check_rate("--fault-rate", fault_rate)?;
+    if trials == 0 {
+        return Err(Diagnostic::error("usage", "--trials 0: nothing to evaluate").hint("e.g. --trials 1000").into());
+    }
+    let p = pipeline(kb, rules, mission, &[])?;
+    let mut decide = reasoner(&p)?;
+    let opts = EvalOptions {
+        trials,
+        fault_rate,
+        seed,
+        repairs: !no_repair,
+        compare: true,
+        progress: true,
+        ..EvalOptions::default()
+    };
+    let report = eval::eval(&p, &mut decide, &opts).map_err(Failure::Internal)?;
+    if json {
+        out(&(serde_json::to_string_pretty(&report.to_json()).unwrap_or_default() + "\n"));
+    } else {
+        out(&report.to_text());
+        eprintln!("{} trials per arm in {:.2?}", trials, report.elapsed);
+    }
+    if let Some(path) = svg {
+        let pts = eval::sweep(&p, &mut decide, SVG_RATES, &opts).map_err(Failure::Internal)?;
+        let title = format!("{}: success rate against fault rate ({trials} trials per point, seed {seed})", report.mission);
+        write_atomically(path, eval::to_svg(&title, &pts).as_bytes())?;
+        if !json {
+            eprintln!("wrote {}", path.display());
+        }
+    }
+    Ok(())
+}

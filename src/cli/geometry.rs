@@ -1,0 +1,145 @@
+//! `asmkb geometry`: the facts geometry grounding derives for a mission (features from
+//! shapes, fit classes, casts and derived blocked-by relations) and where they disagree
+//! with the declared relations.
+
+use std::path::Path;
+
+use serde_json::{Value, json};
+
+use super::reason::program;
+use super::{Failure, KbArgs, RuleArgs, load_all, report};
+use crate::diag::Diagnostic;
+use crate::kb::geometry::{self, Grounding};
+use crate::kb::local_name;
+use crate::kb::reason::ReasonError;
+use crate::rules::{Model, Pred, Term};
+use crate::vocab;
+
+fn reason_failure(e: ReasonError) -> Failure {
+    match e {
+        ReasonError::Eval(e) => Failure::Limit(Diagnostic::from(&e)),
+        ReasonError::Kb(e) => Failure::Internal(e.to_string()),
+    }
+}
+
+/// (attachment id, fit class, insertion feasible) for the mission's attachments.
+fn fits(model: &Model, ns: &str) -> Vec<(String, String, Option<bool>)> {
+    let mut out = Vec::new();
+    let feasible = model.facts(&Pred::iri(&vocab::asm("insertionFeasible")));
+    for row in model.facts(&Pred::iri(&vocab::asm("fitClass"))) {
+        let (Term::Iri(a), Term::Iri(c)) = (&row[0], &row[1]) else {
+            continue;
+        };
+        let Some(id) = a.strip_prefix(ns) else { continue };
+        let f = feasible
+            .iter()
+            .find(|r| r[0] == row[0])
+            .and_then(|r| match r[1] {
+                Term::Bool(b) => Some(b),
+                _ => None,
+            });
+        out.push((id.to_string(), local_name(c).to_string(), f));
+    }
+    out.sort();
+    out
+}
+
+pub fn cmd_geometry(kb: &KbArgs, rules: &RuleArgs, mission: &Path, json: bool) -> Result<(), Failure> {
+    let limits = rules.limits()?;
+    let loaded = load_all(kb, Some(mission));
+    let program = program(kb, rules);
+    let (mut kbase, program) = match (loaded, program) {
+        (Ok(k), Ok(p)) => (k, p),
+        (Err(Failure::Invalid(mut a)), Err(b)) => {
+            a.extend(b);
+            return Err(Failure::Invalid(a));
+        }
+        (Err(e), _) => return Err(e),
+        (_, Err(b)) => return Err(Failure::Invalid(b)),
+    };
+    let bad = geometry::check_shapes(&kbase);
+    let ground = geometry::ground(&mut kbase).map_err(|e| Failure::Internal(e.to_string()))?;
+    let model = kbase.materialize(&program, &limits).map_err(reason_failure)?;
+    let casts: Grounding =
+        geometry::ground_blocks(&mut kbase, &model).map_err(|e| Failure::Internal(e.to_string()))?;
+    let model = kbase.materialize(&program, &limits).map_err(reason_failure)?;
+    let mut warnings = geometry::compare_blocked_by(&kbase, &model, &casts);
+    warnings.extend(bad);
+    crate::diag::sort(&mut warnings);
+    let info = kbase.mission().expect("a mission is loaded");
+    let ns = info.namespace.clone();
+    let short = |iri: &str| vocab::compact(iri, Some(&ns));
+    let fits = fits(&model, &ns);
+    if json {
+        let v = json!({
+            "mission": info.name,
+            "features": ground.features.iter().map(|f| json!({
+                "part_type": short(&f.part_type),
+                "feature": short(&f.feature),
+                "class": f.class,
+                "diameter": f.diameter,
+                "length": f.length,
+                "computation": f.computation,
+            })).collect::<Vec<Value>>(),
+            "fits": fits.iter().map(|(a, c, f)| json!({
+                "attachment": a, "fit_class": c, "insertion_feasible": f,
+            })).collect::<Vec<Value>>(),
+            "casts": casts.casts.iter().map(|c| json!({
+                "attachment": c.attachment,
+                "moving": c.moving,
+                "direction": c.direction,
+                "approach": if c.effective { "effective" } else { "alternative" },
+                "blockers": c.blockers,
+                "mates": c.mates,
+                "computation": c.computation,
+            })).collect::<Vec<Value>>(),
+            "blocked_by": casts.blocks.iter().map(|b| json!({
+                "attachment": b.attachment, "part": b.part, "computation": b.computation,
+            })).collect::<Vec<Value>>(),
+            "ungrounded": casts.ungrounded,
+            "diagnostics": warnings.iter().map(super::diag_json).collect::<Vec<Value>>(),
+        });
+        println!("{}", serde_json::to_string_pretty(&v).unwrap_or_default());
+    } else {
+        println!("geometry of mission {}", info.name);
+        println!("features from shapes: {}", ground.features.len());
+        for f in &ground.features {
+            println!("  {} {} {}: {}", short(&f.part_type), f.class, short(&f.feature), f.computation);
+        }
+        println!("fits: {}", fits.len());
+        for (a, c, f) in &fits {
+            let f = match f {
+                Some(true) => "insertion feasible",
+                Some(false) => "insertion not feasible",
+                None => "",
+            };
+            println!("  {a}: {c} {f}");
+        }
+        println!("casts: {}", casts.casts.len());
+        for c in &casts.casts {
+            println!(
+                "  {} ({} approach): {}",
+                c.attachment,
+                if c.effective { "effective" } else { "alternative" },
+                c.computation
+            );
+        }
+        println!("derived blocked-by: {}", casts.blocks.len());
+        for b in &casts.blocks {
+            println!("  {} blocked-by {}", b.attachment, b.part);
+        }
+        if !casts.ungrounded.is_empty() {
+            println!(
+                "not grounded (no shape or no placement): {}",
+                casts.ungrounded.join(", ")
+            );
+        }
+    }
+    if !warnings.is_empty() && !json {
+        report(&warnings);
+    }
+    if warnings.iter().any(|d| d.is_error()) {
+        return Err(Failure::Reported(1));
+    }
+    Ok(())
+}

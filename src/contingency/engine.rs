@@ -1,0 +1,1072 @@
+//! The contingency engine: runs the tree in the simulated world with faults injected,
+//! turns every fault-caused node failure into an [`Observation`], asks [`Decide`] for
+//! the class and the repair, and applies it on the escalation ladder:
+//!
+//! - rung 1, precompiled: the tree's decorator named after the repair encloses the
+//!   failing node; the outcome is whether the tree recovered. When the root fails, the
+//!   repair is exhausted (`attempts = maxAttempts`) and Decide is asked again.
+//! - rung 1, not precompiled at that node (a sub-goal, re-detect, driver reset): the
+//!   engine applies it (driver reset clears the dropout; the other repair steps are
+//!   re-achieved by the tree, whose checks skip finished work) and resumes ticking,
+//!   counting the attempt.
+//! - rung 2, task replan: the remaining mission is replanned from the attachments done
+//!   (HTN, synthesis) and a new tree runs from the re-observed state; for
+//!   `part-substituted` the pipeline is rebuilt with the part's type changed.
+//! - rung 3, mission replan: `mission_planner::replan` with the attachments done (undo
+//!   and resume pi, or pi-hat), then tasks and tree as for rung 2.
+//! - rung 4: stop safely and report.
+//!
+//! Simplification: after a rung-2/3 replan the world's state is the replanned plan's
+//! initial state (the attachments done carry over; the robot is modelled as putting
+//! back what it holds and re-observing), checked to agree on every `attached` fact.
+
+use std::collections::{BTreeMap, HashMap};
+use std::io::Write;
+use std::path::Path;
+
+use serde_json::{Value, json};
+
+use super::faults::{FaultSpec, Fired, Injector, SharedInjector};
+use super::model::{Decide, Decision, Observation, Symptom};
+use crate::bt::{self, BehaviorTreeDoc, Ports, RepairPolicy, SimWorld, Status, Tree, World};
+use crate::cli::Pipeline;
+use crate::diag::Diagnostic;
+use crate::htn::{self, HtnLimits, TaskPlan};
+use crate::kb::domain;
+use crate::logic::{Atom, State};
+use crate::mission_planner::{self, MissionPlan};
+
+/// Rebuilds the pipeline with a part's type changed (`part`, `new type`, attachments
+/// done); used by `replanTaskWithNewType`.
+pub type Retype<'a> = dyn Fn(&str, &str, &[String]) -> Result<Pipeline, String> + 'a;
+
+/// Options of one run.
+#[derive(Clone, Debug)]
+pub struct RunOptions {
+    pub faults: Vec<FaultSpec>,
+    /// Per-action probability of a random first-order fault.
+    pub fault_rate: f64,
+    pub seed: u64,
+    /// Apply repairs (precompiled and escalation); off: the tree without precompiled
+    /// repairs, stop at the first root failure.
+    pub repairs: bool,
+    pub max_ticks: usize,
+    /// Decisions per contingency before giving up.
+    pub max_decisions: usize,
+}
+
+impl Default for RunOptions {
+    fn default() -> Self {
+        RunOptions {
+            faults: Vec::new(),
+            fault_rate: 0.0,
+            seed: 0,
+            repairs: true,
+            max_ticks: 100_000,
+            max_decisions: 12,
+        }
+    }
+}
+
+/// One explained contingency (one decision for it; an escalation adds another).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Explained {
+    pub name: String,
+    pub instance: usize,
+    pub node: String,
+    pub node_id: String,
+    pub symptom: Symptom,
+    pub skill: Option<String>,
+    pub part: Option<String>,
+    pub attachments: Vec<String>,
+    pub observed_type: Option<String>,
+    pub decision: Decision,
+    /// `recovered`, `escalated`, `stopped`, `unresolved`.
+    pub outcome: String,
+    /// How many times it was observed under this decision.
+    pub observations: u32,
+    pub attempts: BTreeMap<String, u32>,
+    /// What the engine did (the replan, the undo, ...).
+    pub applied: Option<String>,
+}
+
+impl Explained {
+    pub fn to_json(&self) -> Value {
+        let d = &self.decision;
+        json!({
+            "name": self.name,
+            "node": self.node,
+            "node_id": self.node_id,
+            "symptom": self.symptom.local_name(),
+            "skill": self.skill,
+            "part": self.part,
+            "attachments": self.attachments,
+            "observed_type": self.observed_type,
+            "level": d.level,
+            "order": d.order,
+            "axis": d.axis,
+            "repair": d.repair,
+            "rung": d.rung,
+            "max_attempts": d.max_attempts,
+            "missing_knowledge": d.missing_knowledge,
+            "outcome": self.outcome,
+            "observations": self.observations,
+            "attempts": self.attempts,
+            "applied": self.applied,
+            "rejected": d.rejected.iter().map(|(r, why)| json!({"repair": r, "why": why})).collect::<Vec<_>>(),
+            "proof": {"class": d.class_proof, "repair": d.repair_proof},
+        })
+    }
+}
+
+/// The result of a run with faults.
+#[derive(Debug, Clone)]
+pub struct RunReport {
+    pub mission: String,
+    /// `SUCCESS`, `FAILURE`, `STOPPED`, `CRASHED`.
+    pub status: String,
+    pub goal_reached: bool,
+    pub ticks: usize,
+    pub actions: usize,
+    pub attachments_done: Vec<String>,
+    pub contingencies: Vec<Explained>,
+    /// Replans applied (rung 2 and 3).
+    pub replans: usize,
+    /// Why the run stopped, when it did not succeed.
+    pub stop_reason: Option<String>,
+    /// Journal: primitives replayed from it, primitives run live and journaled.
+    pub replayed: usize,
+    pub journaled: usize,
+    /// Attachments completed live in this process (not replayed), in order.
+    pub attachments_live: Vec<String>,
+}
+
+impl RunReport {
+    pub fn success(&self) -> bool {
+        self.status == "SUCCESS" && self.goal_reached
+    }
+
+    pub fn to_json(&self) -> Value {
+        json!({
+            "mission": self.mission,
+            "status": self.status,
+            "goal_reached": self.goal_reached,
+            "ticks": self.ticks,
+            "actions": self.actions,
+            "attachments_done": self.attachments_done,
+            "replans": self.replans,
+            "stop_reason": self.stop_reason,
+            "replayed": self.replayed,
+            "journaled": self.journaled,
+            "attachments_live": self.attachments_live,
+            "contingencies": self.contingencies.iter().map(Explained::to_json).collect::<Vec<_>>(),
+        })
+    }
+
+    pub fn to_text(&self, explain: bool) -> String {
+        let mut s = String::new();
+        for (i, c) in self.contingencies.iter().enumerate() {
+            let d = &c.decision;
+            s += &format!(
+                "contingency {}: {} at {} ({}): {} level{}{} -> repair {} (rung {}): {}\n",
+                i + 1,
+                c.name,
+                if c.node.is_empty() { "-" } else { &c.node },
+                c.symptom.local_name(),
+                d.level,
+                d.order.as_deref().map(|o| format!(", {o} order")).unwrap_or_default(),
+                d.axis.as_deref().map(|a| format!(", {a} axis")).unwrap_or_default(),
+                d.repair.as_deref().unwrap_or("none"),
+                d.rung.map(|r| r.to_string()).unwrap_or_else(|| "-".into()),
+                c.outcome,
+            );
+            if explain {
+                s += &format!(
+                    "  symptom: {} at node {} ({}), observed {} time(s); attempts so far {:?}\n",
+                    c.symptom.local_name(),
+                    c.node,
+                    c.node_id,
+                    c.observations,
+                    c.attempts
+                );
+                s += "  class, because:\n";
+                s += &indent(&proof_text(&d.class_proof, 0), "    ");
+                s += &format!("  repair {}, because:\n", d.repair.as_deref().unwrap_or("none"));
+                s += &indent(&proof_text(&d.repair_proof, 0), "    ");
+                for (r, why) in &d.rejected {
+                    s += &format!("  rejected {r}: {why}\n");
+                }
+                if let Some(m) = &d.missing_knowledge {
+                    s += &format!("  missing knowledge: {m}\n");
+                }
+                if let Some(a) = &c.applied {
+                    s += &format!("  applied: {a}\n");
+                }
+                s += &format!("  outcome: {}\n", c.outcome);
+            }
+        }
+        s += &format!(
+            "{} after {} ticks, {} actions; {} attachments done; goal {}{}\n",
+            self.status,
+            self.ticks,
+            self.actions,
+            self.attachments_done.len(),
+            if self.goal_reached { "reached" } else { "NOT reached" },
+            self.stop_reason.as_deref().map(|r| format!(" ({r})")).unwrap_or_default()
+        );
+        s
+    }
+}
+
+fn indent(text: &str, pre: &str) -> String {
+    text.lines().map(|l| format!("{pre}{l}\n")).collect()
+}
+
+/// Renders a proof-tree JSON (`{"fact"/"conclusion": .., "rule": .., "premises"/"children": [..]}`
+/// or anything else) as indented lines.
+pub fn proof_text(v: &Value, depth: usize) -> String {
+    let pad = "  ".repeat(depth);
+    match v {
+        Value::Null => format!("{pad}(no proof)\n"),
+        Value::Object(m) => {
+            let head = ["fact", "conclusion", "atom", "goal"]
+                .iter()
+                .find_map(|k| m.get(*k))
+                .map(|x| x.as_str().map(str::to_string).unwrap_or_else(|| x.to_string()));
+            let rule = ["rule", "by", "source"]
+                .iter()
+                .find_map(|k| m.get(*k))
+                .map(|x| x.as_str().map(str::to_string).unwrap_or_else(|| x.to_string()));
+            let mut s = String::new();
+            match (head, rule) {
+                (Some(h), Some(r)) => s += &format!("{pad}{h}  [{r}]\n"),
+                (Some(h), None) => s += &format!("{pad}{h}\n"),
+                (None, _) => {
+                    for (k, x) in m {
+                        if !x.is_array() && !x.is_object() {
+                            s += &format!("{pad}{k}: {x}\n");
+                        }
+                    }
+                }
+            }
+            for k in ["premises", "children", "body", "proof"] {
+                if let Some(Value::Array(xs)) = m.get(k) {
+                    for x in xs {
+                        s += &proof_text(x, depth + 1);
+                    }
+                } else if let Some(x @ Value::Object(_)) = m.get(k) {
+                    s += &proof_text(x, depth + 1);
+                }
+            }
+            s
+        }
+        Value::Array(xs) => xs.iter().map(|x| proof_text(x, depth)).collect(),
+        other => format!("{pad}{}\n", other.as_str().map(str::to_string).unwrap_or_else(|| other.to_string())),
+    }
+}
+
+// ---------------------------------------------------------------------------
+// Replanning
+// ---------------------------------------------------------------------------
+
+/// A plan ready to run: task plan, tree document, built tree.
+#[derive(Clone)]
+pub struct Prepared {
+    pub plan: TaskPlan,
+    pub doc: BehaviorTreeDoc,
+    pub tree: Tree,
+    pub mission_plan: Option<MissionPlan>,
+}
+
+fn diags(ds: &[Diagnostic]) -> String {
+    ds.iter().map(|d| d.to_string()).collect::<Vec<_>>().join("; ")
+}
+
+/// Synthesizes and builds the tree for `plan`.
+pub fn prepare(plan: TaskPlan, policy: &RepairPolicy, mission_plan: Option<MissionPlan>) -> Result<Prepared, String> {
+    let doc = bt::synthesize(&plan, policy).map_err(|e| format!("synthesis: {}", Diagnostic::from(&e)))?;
+    let tree = Tree::build_validated(&doc)
+        .map_err(|es| format!("tree: {}", es.iter().map(|e| Diagnostic::from(e).to_string()).collect::<Vec<_>>().join("; ")))?;
+    Ok(Prepared { plan, doc, tree, mission_plan })
+}
+
+/// Replans the remaining mission of `p` from the attachments `done` (in done order):
+/// mission plan (pi continued, undo, or pi-hat), HTN tasks, tree.
+pub fn replan(p: &Pipeline, policy: &RepairPolicy, done: &[String]) -> Result<Prepared, String> {
+    let kb = &p.reasoned.kb;
+    let problem = kb.plan_problem(&p.reasoned.model).map_err(|ds| diags(&ds))?;
+    let mut idx = Vec::new();
+    for id in done {
+        let i = problem
+            .attachments
+            .iter()
+            .position(|a| &a.id == id)
+            .ok_or_else(|| format!("attachment `{id}` is not in the mission"))?;
+        idx.push(i);
+    }
+    let mp = if idx.is_empty() {
+        mission_planner::plan(&problem)
+    } else {
+        mission_planner::replan(&problem, &idx)
+    }
+    .map_err(|e| Diagnostic::from(&e).to_string())?;
+    let dom = domain::load_domain(kb).map_err(|es| es.iter().map(|e| Diagnostic::from(e).to_string()).collect::<Vec<_>>().join("; "))?;
+    let tp = domain::task_problem(kb, &mp).map_err(|e| Diagnostic::from(&e).to_string())?;
+    let plan = htn::plan_tasks(&tp, &dom, &HtnLimits::default()).map_err(|e| Diagnostic::from(&e).to_string())?;
+    prepare(plan, policy, Some(mp))
+}
+
+// ---------------------------------------------------------------------------
+// Journal
+// ---------------------------------------------------------------------------
+
+/// One journal line.
+#[derive(Debug, Clone, PartialEq)]
+pub enum JournalEntry {
+    Primitive { id: String, ports: Vec<(String, String)>, add: Vec<Atom>, del: Vec<Atom> },
+    Attachment(String),
+}
+
+fn atom_json(a: &Atom) -> Value {
+    json!([a.name, a.args])
+}
+
+fn atom_from(v: &Value) -> Option<Atom> {
+    let a = v.as_array()?;
+    Some(Atom {
+        name: a.first()?.as_str()?.to_string(),
+        args: a.get(1)?.as_array()?.iter().filter_map(|x| x.as_str().map(str::to_string)).collect(),
+    })
+}
+
+impl JournalEntry {
+    fn to_line(&self) -> String {
+        let v = match self {
+            JournalEntry::Primitive { id, ports, add, del } => json!({
+                "primitive": id,
+                "ports": ports.iter().map(|(k, v)| json!([k, v])).collect::<Vec<_>>(),
+                "add": add.iter().map(atom_json).collect::<Vec<_>>(),
+                "del": del.iter().map(atom_json).collect::<Vec<_>>(),
+            }),
+            JournalEntry::Attachment(a) => json!({"attachment": a}),
+        };
+        v.to_string()
+    }
+
+    fn parse(line: &str) -> Option<JournalEntry> {
+        let v: Value = serde_json::from_str(line).ok()?;
+        if let Some(a) = v.get("attachment") {
+            return Some(JournalEntry::Attachment(a.as_str()?.to_string()));
+        }
+        let id = v.get("primitive")?.as_str()?.to_string();
+        let ports = v
+            .get("ports")?
+            .as_array()?
+            .iter()
+            .filter_map(|p| Some((p.get(0)?.as_str()?.to_string(), p.get(1)?.as_str()?.to_string())))
+            .collect();
+        let atoms = |k: &str| -> Option<Vec<Atom>> { v.get(k)?.as_array()?.iter().map(atom_from).collect() };
+        Some(JournalEntry::Primitive { id, ports, add: atoms("add")?, del: atoms("del")? })
+    }
+}
+
+/// Reads a journal; a torn last line (crash mid-write) is dropped.
+pub fn read_journal(path: &Path) -> Result<Vec<JournalEntry>, String> {
+    let text = std::fs::read_to_string(path).map_err(|e| format!("cannot read journal {}: {e}", path.display()))?;
+    let lines: Vec<&str> = text.lines().collect();
+    let mut out = Vec::new();
+    for (i, l) in lines.iter().enumerate() {
+        if l.trim().is_empty() {
+            continue;
+        }
+        match JournalEntry::parse(l) {
+            Some(e) => out.push(e),
+            None if i + 1 == lines.len() && !text.ends_with('\n') => break,
+            None => return Err(format!("journal {}:{}: not a journal entry", path.display(), i + 1)),
+        }
+    }
+    Ok(out)
+}
+
+/// Cuts a torn last line (a crash mid-write) off the journal, so appending after it
+/// starts on a fresh line.
+fn drop_torn_tail(path: &Path) -> Result<(), String> {
+    let bytes = std::fs::read(path).map_err(|e| format!("cannot read journal {}: {e}", path.display()))?;
+    if bytes.is_empty() || bytes.ends_with(b"\n") {
+        return Ok(());
+    }
+    let keep = bytes.iter().rposition(|&b| b == b'\n').map(|i| i + 1).unwrap_or(0);
+    let f = std::fs::OpenOptions::new()
+        .write(true)
+        .open(path)
+        .map_err(|e| format!("cannot open journal {}: {e}", path.display()))?;
+    f.set_len(keep as u64)
+        .and_then(|_| f.sync_all())
+        .map_err(|e| format!("cannot repair journal {}: {e}", path.display()))
+}
+
+struct Journal {
+    file: std::fs::File,
+    written: usize,
+}
+
+impl Journal {
+    fn append(&mut self, e: &JournalEntry) -> Result<(), String> {
+        let mut line = e.to_line();
+        line.push('\n');
+        self.file
+            .write_all(line.as_bytes())
+            .and_then(|_| self.file.sync_data())
+            .map_err(|e| format!("journal write: {e}"))?;
+        self.written += 1;
+        Ok(())
+    }
+}
+
+/// Journal settings for [`run_journaled`].
+pub struct JournalOptions<'p> {
+    pub path: &'p Path,
+    /// Replay the existing journal first, then append.
+    pub resume: bool,
+    /// Simulated crash: stop dead after this many live (journaled) primitives.
+    pub crash_after: Option<usize>,
+    /// Sleep after each journaled primitive (for kill tests).
+    pub step_delay: Option<std::time::Duration>,
+}
+
+// ---------------------------------------------------------------------------
+// The monitored world
+// ---------------------------------------------------------------------------
+
+const HELPERS: &[&str] = &["MoveCamera", "ResetDriver", "RecordDetection", "KeepLeastError"];
+
+struct Monitor<'a> {
+    sim: SimWorld,
+    inj: SharedInjector,
+    calls: usize,
+    paused: bool,
+    crashed: bool,
+    actions: usize,
+    /// Attachments observed done, in order.
+    done_order: Vec<String>,
+    attachments_live: Vec<String>,
+    journal: Option<&'a mut Journal>,
+    replay: std::collections::VecDeque<JournalEntry>,
+    replayed: usize,
+    crash_after: Option<usize>,
+    live_primitives: usize,
+    step_delay: Option<std::time::Duration>,
+    error: Option<String>,
+}
+
+fn resolve(ports: &Ports<'_>) -> Vec<(String, String)> {
+    let mut v: Vec<(String, String)> =
+        ports.iter().filter_map(|(k, v)| Some((k.to_string(), v?.to_string()))).collect();
+    v.sort();
+    v
+}
+
+impl Monitor<'_> {
+    fn note_attachments(&mut self, ports: &[(String, String)], live: bool) -> Vec<String> {
+        let mut new = Vec::new();
+        if let Some((_, atts)) = ports.iter().find(|(k, _)| k == "attachment") {
+            for a in atts.split('+') {
+                let at = Atom { name: "attached".into(), args: vec![a.to_string()] };
+                if self.sim.state.holds(&at) && !self.done_order.iter().any(|d| d == a) {
+                    self.done_order.push(a.to_string());
+                    if live {
+                        self.attachments_live.push(a.to_string());
+                    }
+                    new.push(a.to_string());
+                }
+            }
+        }
+        new
+    }
+}
+
+impl World for Monitor<'_> {
+    fn tick_action(&mut self, id: &str, ports: &mut Ports<'_>) -> Status {
+        if self.paused || self.crashed || self.error.is_some() {
+            self.calls += 1;
+            return Status::Running;
+        }
+        self.inj.0.borrow_mut().calls = self.calls;
+        self.calls += 1;
+        let journaling = self.journal.is_some();
+        let before = if journaling { Some(self.sim.state.clone()) } else { None };
+        let s = self.sim.tick_action(id, ports);
+        self.actions += 1;
+        self.inj.after_action(id, s);
+        if !self.inj.0.borrow().fired.is_empty() {
+            self.paused = true;
+        }
+        if s == Status::Success {
+            let r = resolve(ports);
+            let replaying = !self.replay.is_empty();
+            if let Some(before) = before {
+                let add: Vec<Atom> = self.sim.state.0.difference(&before.0).cloned().collect();
+                let del: Vec<Atom> = before.0.difference(&self.sim.state.0).cloned().collect();
+                let entry = JournalEntry::Primitive { id: id.to_string(), ports: r.clone(), add, del };
+                if replaying {
+                    let want = self.replay.pop_front();
+                    if want.as_ref() != Some(&entry) {
+                        self.error = Some(format!(
+                            "the journal does not match this run at primitive {} ({id}): the mission, KB or faults differ",
+                            self.replayed + 1
+                        ));
+                        return Status::Running;
+                    }
+                    self.replayed += 1;
+                    let new = self.note_attachments(&r, false);
+                    for a in new {
+                        if self.replay.front() == Some(&JournalEntry::Attachment(a.clone())) {
+                            self.replay.pop_front();
+                        } else if self.replay.is_empty() {
+                            // the crash fell between the primitive's line and its
+                            // attachment's: record the attachment now (it is done, once)
+                            let j = self.journal.as_mut().expect("journaling");
+                            if let Err(e) = j.append(&JournalEntry::Attachment(a)) {
+                                self.error = Some(e);
+                            }
+                        }
+                    }
+                } else {
+                    let j = self.journal.as_mut().expect("journaling");
+                    if let Err(e) = j.append(&entry) {
+                        self.error = Some(e);
+                        return Status::Running;
+                    }
+                    let new = self.note_attachments(&r, true);
+                    for a in new {
+                        if let Err(e) = self.journal.as_mut().expect("journaling").append(&JournalEntry::Attachment(a)) {
+                            self.error = Some(e);
+                        }
+                    }
+                    if let Some(d) = self.step_delay {
+                        std::thread::sleep(d);
+                    }
+                    self.live_primitives += 1;
+                    if let Some(k) = self.crash_after
+                        && self.live_primitives >= k
+                    {
+                        self.crashed = true;
+                    }
+                }
+            } else if !HELPERS.contains(&id) && r.iter().any(|(k, _)| k == "attachment") {
+                self.note_attachments(&r, true);
+            }
+        }
+        s
+    }
+
+    fn check_condition(&mut self, id: &str, ports: &Ports<'_>) -> bool {
+        self.inj.0.borrow_mut().calls = self.calls;
+        self.calls += 1;
+        let v = self.sim.check_condition(id, ports);
+        if !self.inj.0.borrow().fired.is_empty() {
+            self.paused = true;
+        }
+        v
+    }
+
+    fn halt(&mut self, id: &str, ports: &Ports<'_>) {
+        self.sim.halt(id, ports)
+    }
+}
+
+
+// ---------------------------------------------------------------------------
+// The run loop
+// ---------------------------------------------------------------------------
+
+/// Per-contingency bookkeeping.
+struct Open {
+    attempts: BTreeMap<String, u32>,
+    entry: usize,
+    last: Observation,
+    node: Option<u32>,
+    decisions: usize,
+}
+
+fn is_covered(tree: &Tree, node: Option<u32>, repair: &str) -> bool {
+    let mut cur = node;
+    while let Some(n) = cur {
+        if tree.label(n) == repair {
+            return true;
+        }
+        cur = tree.parent(n);
+    }
+    false
+}
+
+/// The reusable parts of a run: for Monte Carlo, built once.
+pub struct Engine<'p> {
+    pub base: &'p Pipeline,
+    pub policy: RepairPolicy,
+    pub initial: Prepared,
+    /// Replans by attachments done (deterministic, so cached).
+    cache: HashMap<Vec<String>, Prepared>,
+    pub retype: Option<&'p Retype<'p>>,
+    repairs: bool,
+}
+
+impl<'p> Engine<'p> {
+    /// Prepares the pipeline's plan (with or without the precompiled repairs).
+    pub fn new(base: &'p Pipeline, repairs: bool) -> Result<Engine<'p>, String> {
+        let policy = if repairs {
+            base.policy.clone()
+        } else {
+            RepairPolicy { repairs: Vec::new(), ..base.policy.clone() }
+        };
+        let initial = prepare(base.task_plan.clone(), &policy, Some(base.mission_plan.clone()))?;
+        Ok(Engine { base, policy, initial, cache: HashMap::new(), retype: None, repairs })
+    }
+
+    fn replanned(&mut self, retyped: Option<&Pipeline>, done: &[String]) -> Result<Prepared, String> {
+        if let Some(p) = retyped {
+            return replan(p, &self.policy, done);
+        }
+        if let Some(p) = self.cache.get(done) {
+            return Ok(p.clone());
+        }
+        let p = replan(self.base, &self.policy, done)?;
+        self.cache.insert(done.to_vec(), p.clone());
+        Ok(p)
+    }
+
+    /// Runs once with `opts`' faults, deciding with `decide`.
+    pub fn run(&mut self, opts: &RunOptions, decide: &mut dyn Decide) -> RunReport {
+        self.run_inner(opts, decide, None)
+    }
+
+    fn run_inner(&mut self, opts: &RunOptions, decide: &mut dyn Decide, jopts: Option<(&mut Journal, Vec<JournalEntry>, &JournalOptions<'_>)>) -> RunReport {
+        let inj = Injector::new(&opts.faults, opts.fault_rate, opts.seed).shared();
+        let mut cur = self.initial.clone();
+        let mut retyped: Option<Pipeline> = None;
+        let (journal, replay, crash_after, step_delay) = match jopts {
+            Some((j, r, o)) => (Some(j), r, o.crash_after, o.step_delay),
+            None => (None, Vec::new(), None, None),
+        };
+        let mut sim = SimWorld::new(&cur.plan, &cur.doc, &self.policy);
+        sim.add_hook(Box::new(inj.clone()));
+        let mut mon = Monitor {
+            sim,
+            inj: inj.clone(),
+            calls: 0,
+            paused: false,
+            crashed: false,
+            actions: 0,
+            done_order: Vec::new(),
+            attachments_live: Vec::new(),
+            journal,
+            replay: replay.into(),
+            replayed: 0,
+            crash_after,
+            live_primitives: 0,
+            step_delay,
+            error: None,
+        };
+        let mut report = RunReport {
+            mission: self.base.mission_plan.mission.clone(),
+            status: "RUNNING".into(),
+            goal_reached: false,
+            ticks: 0,
+            actions: 0,
+            attachments_done: Vec::new(),
+            contingencies: Vec::new(),
+            replans: 0,
+            stop_reason: None,
+            replayed: 0,
+            journaled: 0,
+            attachments_live: Vec::new(),
+        };
+        let mut open: HashMap<usize, Open> = HashMap::new();
+        let mut last_open: Option<usize> = None;
+        cur.tree.set_trace(true);
+        let goal: Vec<Atom> = self.base.task_plan.goal.clone();
+        let mut final_status: Option<(&str, Option<String>)> = None;
+        while report.ticks < opts.max_ticks {
+            let base_call = mon.calls;
+            let status = cur.tree.tick_once(&mut mon);
+            report.ticks += 1;
+            let trace = cur.tree.take_trace();
+            if let Some(e) = mon.error.take() {
+                cur.tree.halt(&mut mon);
+                final_status = Some(("FAILURE", Some(e)));
+                break;
+            }
+            if mon.crashed {
+                final_status = Some(("CRASHED", Some("simulated crash".into())));
+                break;
+            }
+            mon.paused = false;
+            let fired = inj.take_fired();
+            // the action to take after this tick: None, resume, or a decision to apply
+            let mut apply: Option<(usize, Decision)> = None;
+            if !fired.is_empty() {
+                let leaves: Vec<u32> = trace
+                    .iter()
+                    .filter(|e| e.status != Status::Idle && cur.tree.leaf_id(e.node).is_some())
+                    .map(|e| e.node)
+                    .collect();
+                for f in fired {
+                    // a state deviation: attachments done behind the plan's back
+                    for a in &f.attachments {
+                        if !mon.done_order.contains(a) {
+                            mon.done_order.push(a.clone());
+                        }
+                    }
+                    let node = f.call.checked_sub(base_call).and_then(|k| leaves.get(k).copied());
+                    let obs = observation(&f, node, &cur.tree, &mon.sim.state);
+                    let o = open.entry(f.instance).or_insert_with(|| Open {
+                        attempts: BTreeMap::new(),
+                        entry: usize::MAX,
+                        last: obs.clone(),
+                        node,
+                        decisions: 0,
+                    });
+                    if o.entry != usize::MAX {
+                        let prev = &report.contingencies[o.entry];
+                        if prev.decision.rung == Some(1)
+                            && let Some(r) = &prev.decision.repair
+                        {
+                            *o.attempts.entry(r.clone()).or_default() += 1;
+                        }
+                    }
+                    o.node = node;
+                    o.last = Observation { attempts: o.attempts.clone(), ..obs };
+                    last_open = Some(f.instance);
+                    match self.decide_for(decide, &mut report, o, &f) {
+                        Err(e) => {
+                            final_status = Some(("STOPPED", Some(format!("cannot decide on {}: {e}", f.name))));
+                            break;
+                        }
+                        Ok(d) => {
+                            if !self.repairs {
+                                continue;
+                            }
+                            let rung = d.rung.unwrap_or(4);
+                            if rung >= 2 && apply.is_none() {
+                                apply = Some((f.instance, d));
+                            } else if rung == 1
+                                && d.repair.as_deref() == Some("resetDriverAndRetry")
+                                && !is_covered(&cur.tree, node, "resetDriverAndRetry")
+                            {
+                                // not precompiled here (a transport inside another
+                                // repair's subtree): the engine resets the driver now, so
+                                // the enclosing retry does not meet the dropout again
+                                inj.after_action(crate::bt::synth::RESET_DRIVER, Status::Success);
+                                let e = report.contingencies.len() - 1;
+                                report.contingencies[e].applied =
+                                    Some("resetDriverAndRetry: driver reset by the engine, tree resumed".into());
+                            }
+                        }
+                    }
+                }
+                if final_status.is_some() {
+                    break;
+                }
+            }
+            if apply.is_none() && status == Status::Failure {
+                if !self.repairs {
+                    final_status = Some(("FAILURE", Some("the tree failed (repairs off)".into())));
+                    break;
+                }
+                let Some(inst) = last_open else {
+                    final_status = Some(("FAILURE", Some("the tree failed with no observed contingency".into())));
+                    break;
+                };
+                let o = open.get_mut(&inst).expect("open");
+                let prev = report.contingencies[o.entry].clone();
+                // the rung-1 repair did not hold: exhausted if precompiled here, else one attempt used
+                if let (Some(1), Some(r)) = (prev.decision.rung, &prev.decision.repair) {
+                    let max = prev.decision.max_attempts.unwrap_or(1);
+                    let covered = is_covered(&cur.tree, o.node, r);
+                    let a = o.attempts.entry(r.clone()).or_default();
+                    if covered { *a = (*a).max(max) } else { *a += 1 }
+                }
+                o.last.attempts = o.attempts.clone();
+                let f = fired_of(&prev);
+                match self.decide_for(decide, &mut report, o, &f) {
+                    Err(e) => {
+                        final_status = Some(("STOPPED", Some(format!("cannot decide on {}: {e}", prev.name))));
+                        break;
+                    }
+                    Ok(d) if d.rung == Some(1) => {
+                        // engine-applied local repair, then resume
+                        let r = d.repair.clone().unwrap_or_default();
+                        if r == "resetDriverAndRetry" {
+                            inj.after_action(crate::bt::synth::RESET_DRIVER, Status::Success);
+                        }
+                        let e = report.contingencies.len() - 1;
+                        report.contingencies[e].applied = Some(format!("{r}: repair steps re-achieved, tree resumed"));
+                        continue;
+                    }
+                    Ok(d) => apply = Some((inst, d)),
+                }
+            }
+            if let Some((inst, d)) = apply {
+                cur.tree.halt(&mut mon);
+                let e = open[&inst].entry;
+                let rung = d.rung.unwrap_or(4);
+                let repair = d.repair.clone().unwrap_or_default();
+                if rung >= 4 || d.repair.is_none() {
+                    report.contingencies[e].outcome = "stopped".into();
+                    report.contingencies[e].applied = Some(match &d.missing_knowledge {
+                        Some(m) => format!("stopped safely; missing knowledge reported: {m}"),
+                        None => "stopped safely; handed to the operator".into(),
+                    });
+                    final_status = Some(("STOPPED", Some(format!("{}: {}", report.contingencies[e].name, repair))));
+                    break;
+                }
+                let done: Vec<String> = mon
+                    .done_order
+                    .iter()
+                    .filter(|a| mon.sim.state.holds(&Atom { name: "attached".into(), args: vec![(*a).clone()] }))
+                    .cloned()
+                    .collect();
+                let obs = open[&inst].last.clone();
+                let next = if repair == "replanTaskWithNewType" {
+                    let (Some(part), Some(ty)) = (obs.part.clone(), obs.observed_type.clone()) else {
+                        final_status = Some(("STOPPED", Some("part-substituted without part or type".into())));
+                        break;
+                    };
+                    match self.retype {
+                        None => Err("no way to rebuild the pipeline with a new part type".to_string()),
+                        Some(rt) => rt(&part, &ty, &done).and_then(|p| {
+                            let pr = prepare(p.task_plan.clone(), &self.policy, Some(p.mission_plan.clone()));
+                            retyped = Some(p);
+                            pr
+                        }),
+                    }
+                } else {
+                    self.replanned(retyped.as_ref(), &done)
+                };
+                match next {
+                    Err(err) => {
+                        report.contingencies[e].outcome = "stopped".into();
+                        final_status = Some(("STOPPED", Some(format!("{repair} failed: {err}"))));
+                        break;
+                    }
+                    Ok(p) => {
+                        report.replans += 1;
+                        let what = describe(&repair, &p, &done, obs.observed_type.as_deref(), obs.part.as_deref());
+                        report.contingencies[e].applied = Some(what);
+                        report.contingencies[e].outcome = "recovered".into();
+                        cur = p;
+                        cur.tree.set_trace(true);
+                        let mut sim = SimWorld::new(&cur.plan, &cur.doc, &self.policy);
+                        sim.add_hook(Box::new(inj.clone()));
+                        mon.actions += 0;
+                        let old = std::mem::replace(&mut mon.sim, sim);
+                        report.actions += old.log.len();
+                        mon.done_order = done;
+                    }
+                }
+                continue;
+            }
+            match status {
+                Status::Success => {
+                    final_status = Some(("SUCCESS", None));
+                    break;
+                }
+                Status::Failure => unreachable!("handled above"),
+                _ => {}
+            }
+        }
+        let (st, why) = final_status.unwrap_or(("FAILURE", Some(format!("no result after {} ticks", opts.max_ticks))));
+        report.status = st.to_string();
+        report.stop_reason = why;
+        report.actions += mon.sim.log.len();
+        report.goal_reached = mon.sim.all_hold(&goal);
+        if report.status == "SUCCESS" && !report.goal_reached {
+            report.status = "FAILURE".into();
+            report.stop_reason = Some("the tree succeeded but the goal does not hold".into());
+        }
+        let mut done: Vec<String> = mon
+            .sim
+            .state
+            .0
+            .iter()
+            .filter(|a| a.name == "attached")
+            .filter_map(|a| a.args.first().cloned())
+            .collect();
+        done.sort();
+        report.attachments_done = done;
+        for c in &mut report.contingencies {
+            if c.outcome == "pending" {
+                c.outcome = if report.status == "SUCCESS" { "recovered".into() } else { "unresolved".into() };
+            }
+        }
+        report.replayed = mon.replayed;
+        report.journaled = mon.journal.as_ref().map(|j| j.written).unwrap_or(0);
+        report.attachments_live = std::mem::take(&mut mon.attachments_live);
+        report
+    }
+
+    fn decide_for(&self, decide: &mut dyn Decide, report: &mut RunReport, o: &mut Open, f: &Fired) -> Result<Decision, String> {
+        o.decisions += 1;
+        if o.decisions > 64 {
+            return Err("too many decisions for one contingency".into());
+        }
+        let d = decide.decide(&o.last)?;
+        if o.entry != usize::MAX && report.contingencies[o.entry].decision.repair == d.repair {
+            report.contingencies[o.entry].observations += 1;
+            report.contingencies[o.entry].attempts = o.attempts.clone();
+            return Ok(d);
+        }
+        if o.entry != usize::MAX {
+            report.contingencies[o.entry].outcome = "escalated".into();
+        }
+        report.contingencies.push(Explained {
+            name: f.name.clone(),
+            instance: f.instance,
+            node: o.last.node.clone(),
+            node_id: o.last.node_id.clone(),
+            symptom: o.last.symptom,
+            skill: o.last.skill.clone(),
+            part: o.last.part.clone(),
+            attachments: o.last.attachments.clone(),
+            observed_type: o.last.observed_type.clone(),
+            decision: d.clone(),
+            outcome: "pending".into(),
+            observations: 1,
+            attempts: o.attempts.clone(),
+            applied: None,
+        });
+        o.entry = report.contingencies.len() - 1;
+        Ok(d)
+    }
+}
+
+fn fired_of(e: &Explained) -> Fired {
+    Fired {
+        instance: e.instance,
+        name: e.name.clone(),
+        symptom: e.symptom,
+        skill: e.skill.clone().unwrap_or_default(),
+        leaf: e.node_id.clone(),
+        ports: Vec::new(),
+        part: e.part.clone(),
+        attachments: e.attachments.clone(),
+        observed_type: e.observed_type.clone(),
+        call: 0,
+    }
+}
+
+fn describe(repair: &str, p: &Prepared, done: &[String], ty: Option<&str>, part: Option<&str>) -> String {
+    let steps: Vec<String> = p.plan.tasks.iter().map(|t| t.label.clone()).collect();
+    let mut s = match repair {
+        "replanTaskWithNewType" => format!(
+            "{} is a {}: replanned the remaining tasks with the new type",
+            part.unwrap_or("?"),
+            ty.unwrap_or("?")
+        ),
+        _ => format!("{repair}: replanned from done [{}]", done.join(", ")),
+    };
+    if let Some(c) = p.mission_plan.as_ref().and_then(|m| m.contingency.as_ref()) {
+        if !c.undone.is_empty() {
+            s += &format!("; undo {}", c.undone.join(", "));
+        }
+        if !c.regrounded.is_empty() {
+            s += &format!(
+                "; pi-hat re-grounds {}",
+                c.regrounded.iter().map(|r| r.attachment.clone()).collect::<Vec<_>>().join(", ")
+            );
+        }
+    }
+    let skills: Vec<String> = p.plan.primitives.iter().map(|x| x.name.clone()).collect();
+    s += &format!("; steps: {}; primitives: {}", steps.join(" -> "), skills.join(","));
+    s
+}
+
+fn observation(f: &Fired, node: Option<u32>, tree: &Tree, state: &State) -> Observation {
+    let step = f
+        .ports
+        .iter()
+        .find(|(k, _)| k == "step")
+        .and_then(|(_, v)| v.strip_prefix('s')?.parse().ok());
+    let mut facts: Vec<Atom> = Vec::new();
+    if let Some(part) = &f.part {
+        facts.extend(state.0.iter().filter(|a| a.args.iter().any(|x| x == part)).cloned());
+    }
+    for a in &f.attachments {
+        facts.extend(state.0.iter().filter(|x| x.name == "attached" && x.args.first() == Some(a)).cloned());
+    }
+    Observation {
+        fault: f.name.clone(),
+        node: node.map(|n| tree.path(n)).unwrap_or_default(),
+        node_id: node.and_then(|n| tree.leaf_id(n)).unwrap_or(&f.leaf).to_string(),
+        symptom: f.symptom,
+        skill: (!f.skill.is_empty()).then(|| f.skill.clone()),
+        primitive: crate::bt::synth::action_id(&f.leaf).get(..0).map(|_| lower_first(&f.leaf)),
+        step,
+        attachments: f.attachments.clone(),
+        part: f.part.clone(),
+        observed_type: f.observed_type.clone(),
+        facts,
+        attempts: BTreeMap::new(),
+    }
+}
+
+fn lower_first(s: &str) -> String {
+    let mut c = s.chars();
+    match c.next() {
+        Some(f) => f.to_lowercase().collect::<String>() + c.as_str(),
+        None => String::new(),
+    }
+}
+
+/// Runs the pipeline's plan with faults, deciding with `decide`.
+pub fn run_with_faults(
+    p: &Pipeline,
+    opts: &RunOptions,
+    decide: &mut dyn Decide,
+    retype: Option<&Retype<'_>>,
+) -> Result<RunReport, String> {
+    let mut e = Engine::new(p, opts.repairs)?;
+    // SAFETY of lifetimes: retype only lives for this call
+    let mut e2 = Engine { retype, base: e.base, policy: std::mem::take(&mut e.policy), initial: e.initial.clone(), cache: HashMap::new(), repairs: e.repairs };
+    Ok(e2.run(opts, decide))
+}
+
+/// Runs with a journal: every finished primitive and attachment is appended and synced
+/// before the next begins; with `resume`, the journal is replayed first (the simulated
+/// primitives re-run and are checked against it; they are not journaled again), and the
+/// run continues live after its end.
+pub fn run_journaled(
+    p: &Pipeline,
+    opts: &RunOptions,
+    decide: &mut dyn Decide,
+    retype: Option<&Retype<'_>>,
+    j: &JournalOptions<'_>,
+) -> Result<RunReport, String> {
+    if j.resume {
+        drop_torn_tail(j.path)?;
+    }
+    let replay = if j.resume { read_journal(j.path)? } else { Vec::new() };
+    let file = std::fs::OpenOptions::new()
+        .create(true)
+        .append(j.resume)
+        .write(true)
+        .truncate(!j.resume)
+        .open(j.path)
+        .map_err(|e| format!("cannot open journal {}: {e}", j.path.display()))?;
+    if !j.resume {
+        // make the new file's directory entry durable too
+        let dir = j.path.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
+        if let Ok(d) = std::fs::File::open(dir) {
+            let _ = d.sync_all();
+        }
+    }
+    let mut journal = Journal { file, written: 0 };
+    let e = Engine::new(p, opts.repairs)?;
+    let mut e = Engine { retype, ..e };
+    let n = replay.len();
+    let r = e.run_inner(opts, decide, Some((&mut journal, replay, j)));
+    if r.replayed == 0 && n > 0 && r.status != "CRASHED" {
+        let _ = n;
+    }
+    Ok(r)
+}

@@ -1,0 +1,213 @@
+//! Geometry grounding: shapes, placements, inferred features, fit classes, derived
+//! blocked-by relations and their comparison with the declared ones.
+
+use std::path::{Path, PathBuf};
+
+use asmkb::cli::read_mission;
+use asmkb::diag::Diagnostic;
+use asmkb::kb::geometry::{self, Grounding};
+use asmkb::kb::reason::{RuleSources, load_rules};
+use asmkb::kb::{KbSources, KnowledgeBase};
+use asmkb::rules::{Limits, Model, Pred, Term};
+use asmkb::vocab;
+
+fn home() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn fixture(name: &str) -> PathBuf {
+    home().join("tests/fixtures/geometry").join(name)
+}
+
+struct Run {
+    kb: KnowledgeBase,
+    model: Model,
+    grounding: Grounding,
+    warnings: Vec<Diagnostic>,
+}
+
+/// Loads the shipped KB, `extra` Turtle and the mission, grounds geometry, reasons twice
+/// (features, then the derived blocks as facts).
+fn run(extra: &[PathBuf], mission: &Path) -> Run {
+    let mut src = KbSources::new(home());
+    src.extra = extra.to_vec();
+    let (mut kb, _) = KnowledgeBase::load(&src).unwrap_or_else(|e| panic!("load: {e:?}"));
+    let m = read_mission(mission, 1 << 20).unwrap_or_else(|e| panic!("mission: {e:?}"));
+    kb.add_mission(&m).unwrap_or_else(|e| panic!("add mission: {e:?}"));
+    let program = load_rules(&RuleSources {
+        home: home(),
+        shipped: true,
+        extra: vec![],
+        max_file_size: 1 << 26,
+    })
+    .unwrap_or_else(|e| panic!("rules: {e:?}"));
+    let limits = Limits::default();
+    geometry::ground(&mut kb).unwrap();
+    let model = kb.materialize(&program, &limits).unwrap();
+    let grounding = geometry::ground_blocks(&mut kb, &model).unwrap();
+    let model = kb.materialize(&program, &limits).unwrap();
+    let warnings = geometry::compare_blocked_by(&kb, &model, &grounding);
+    Run {
+        kb,
+        model,
+        grounding,
+        warnings,
+    }
+}
+
+fn pairs(g: &Grounding) -> Vec<(String, String)> {
+    g.blocks
+        .iter()
+        .map(|b| (b.attachment.clone(), b.part.clone()))
+        .collect()
+}
+
+fn p(a: &str, b: &str) -> (String, String) {
+    (a.to_string(), b.to_string())
+}
+
+#[test]
+fn geometry_paper_example_derives_listing_1() {
+    let r = run(
+        &[fixture("paper-example-placements.ttl")],
+        &home().join("examples/paper-example.yaml"),
+    );
+    assert!(r.grounding.ungrounded.is_empty(), "{:?}", r.grounding.ungrounded);
+    assert_eq!(pairs(&r.grounding), vec![p("a1", "pA"), p("a2", "pA")]);
+    assert!(r.warnings.is_empty(), "{:?}", r.warnings);
+    // the derived facts are in the model, with the cast as their origin
+    let ns = vocab::mission_ns("paper-example");
+    let args = [Term::iri(&format!("{ns}a1")), Term::iri(&format!("{ns}pA"))];
+    let pred = Pred::iri(&vocab::asm("derivedBlockedBy"));
+    assert!(r.model.contains(&pred, &args));
+    let origin = r.model.origin(&pred, &args).expect("an origin");
+    assert!(
+        origin.file.starts_with("geometry: cast of pB (cylinder radius 1.5 height 10) along -z")
+            && origin.file.contains("hits pA (cuboid 50 x 50 x 5)"),
+        "{origin:?}"
+    );
+    // pi-hat: once A is glued on, the screw from below (the rules' alternative) is free
+    let below: Vec<_> = r
+        .grounding
+        .casts
+        .iter()
+        .filter(|c| !c.effective && c.moving == "pB")
+        .collect();
+    assert_eq!(below.len(), 2, "{:?}", r.grounding.casts);
+    for c in below {
+        assert_eq!(c.direction, "+z");
+        assert!(c.blockers.is_empty(), "{c:?}");
+        assert!(c.mates.contains(&"pC".to_string()) || c.mates.contains(&"pD".to_string()));
+    }
+    // A itself comes down onto the screw's top face: touching, not blocked
+    let a0 = r.grounding.casts.iter().find(|c| c.attachment == "a0").unwrap();
+    assert!(a0.blockers.is_empty(), "{a0:?}");
+}
+
+#[test]
+fn geometry_unknown_cylinder_gets_insertion() {
+    let r = run(&[fixture("rod.ttl")], &fixture("rod.yaml"));
+    assert_eq!(r.grounding.features.len(), 0, "features come from ground(), not the casts");
+    let ns = vocab::mission_ns("rod-insertion");
+    let a = |id: &str| Term::iri(&format!("{ns}{id}"));
+    // the rod type has a cylindrical body of diameter 6, length 30
+    let body = Term::iri(&format!("{}rod-shape-0", geometry::GEOMETRY_NS));
+    assert!(r.model.contains(
+        &Pred::iri(vocab::RDF_TYPE),
+        &[body.clone(), Term::iri(&vocab::asm("CylindricalBody"))]
+    ));
+    let d = r.model.facts(&Pred::iri(&vocab::asm("diameter")));
+    assert!(d.iter().any(|row| row[0] == body && row[1].as_num().map(|n| n.as_f64()) == Some(6.0)));
+    let origin = r
+        .model
+        .origin(&Pred::iri(&vocab::asm("diameter")), &[body.clone(), d.iter().find(|row| row[0] == body).unwrap()[1].clone()])
+        .unwrap();
+    assert!(origin.file.contains("cylinder radius 3 height 30"), "{origin:?}");
+    let ty = Pred::iri(&vocab::asm("attachmentType"));
+    let insertion = Term::iri(&vocab::asm("cylindricalInsertion"));
+    assert!(r.model.contains(&ty, &[a("into61"), insertion.clone()]));
+    assert!(!r.model.contains(&ty, &[a("into59"), insertion]));
+    // fit classes and feasibility from rules/geometry.dl
+    let fit = Pred::iri(&vocab::asm("fitClass"));
+    assert!(r.model.contains(&fit, &[a("into61"), Term::iri(&vocab::asm("clearanceFit"))]));
+    assert!(r.model.contains(&fit, &[a("into59"), Term::iri(&vocab::asm("interferenceFit"))]));
+    let feasible = Pred::iri(&vocab::asm("insertionFeasible"));
+    assert!(r.model.contains(&feasible, &[a("into61"), Term::Bool(true)]));
+    assert!(r.model.contains(&feasible, &[a("into59"), Term::Bool(false)]));
+    assert!(!r.model.contains(&feasible, &[a("into59"), Term::Bool(true)]));
+}
+
+#[test]
+fn geometry_wrs_belt_drive_spacer_blocked_by_pulley() {
+    let r = run(
+        &[fixture("wrs2020-placements.ttl")],
+        &home().join("examples/wrs2020-belt-drive.yaml"),
+    );
+    let got = pairs(&r.grounding);
+    assert!(got.contains(&p("spacer_on_shaft", "output_pulley")), "{got:?}");
+    // the pulley itself goes on freely, onto the spacer's face
+    assert!(!got.iter().any(|(a, _)| a == "output_pulley_on_shaft"), "{got:?}");
+    let codes: Vec<(&str, &str)> = r
+        .warnings
+        .iter()
+        .map(|d| (d.code, d.message.as_str()))
+        .collect();
+    // no derived relation contradicts the declared order
+    assert!(
+        !r.warnings.iter().any(|d| d.code == "geometry-order-conflict"),
+        "{codes:?}"
+    );
+    // the declared relations geometry does not see are reported, naming both sources
+    let unconfirmed: Vec<&Diagnostic> = r
+        .warnings
+        .iter()
+        .filter(|d| d.code == "geometry-blocked-by-unconfirmed")
+        .collect();
+    assert_eq!(unconfirmed.len(), 2, "{codes:?}");
+    for (d, part) in unconfirmed.iter().zip(["bearing_spacer", "end_cap"]) {
+        assert!(d.message.starts_with(&format!("`shaft_in_bearing` blocked-by `{part}` is declared at ")), "{}", d.message);
+        assert!(d.message.contains("examples/wrs2020-belt-drive.yaml:"), "{}", d.message);
+        assert!(d.message.contains("geometry: cast of shaft (cylinder radius 5 height 75) along +y"), "{}", d.message);
+        let loc = d.location.as_ref().unwrap();
+        assert!(loc.file.ends_with("wrs2020-belt-drive.yaml") && loc.line > 0, "{loc:?}");
+    }
+    assert!(unconfirmed[0].message.contains("penetrates bearing_spacer at its final pose"));
+    assert!(unconfirmed[1].message.contains("end_cap is clear"));
+    // the line is the one of the declaration
+    let text = std::fs::read_to_string(home().join("examples/wrs2020-belt-drive.yaml")).unwrap();
+    let line = text.lines().position(|l| l.contains("shaft_in_bearing: [end_cap, bearing_spacer]")).unwrap() + 1;
+    assert_eq!(unconfirmed[0].location.as_ref().unwrap().line, line);
+    // nothing is warned about a pair geometry cannot see (unplaced parts)
+    assert!(r.warnings.iter().all(|d| !d.message.contains("screw_")), "{codes:?}");
+    assert!(r.kb.mission().is_some());
+}
+
+#[test]
+fn geometry_bad_shapes_are_located() {
+    let mut src = KbSources::new(home());
+    src.extra = vec![fixture("bad-shapes.ttl")];
+    let (kb, _) = KnowledgeBase::load(&src).unwrap_or_else(|e| panic!("load: {e:?}"));
+    let diags = geometry::check_shapes(&kb);
+    let shown = fixture("bad-shapes.ttl").display().to_string();
+    let at = |needle: &str| -> usize {
+        std::fs::read_to_string(fixture("bad-shapes.ttl"))
+            .unwrap()
+            .lines()
+            .position(|l| l.contains(needle))
+            .unwrap()
+            + 1
+    };
+    assert_eq!(diags.len(), 2, "{diags:?}");
+    let neg = diags.iter().find(|d| d.message.contains("negative-rod")).unwrap();
+    assert!(neg.message.contains("radius of the cylinder must be a positive number"), "{}", neg.message);
+    let loc = neg.location.as_ref().unwrap();
+    assert_eq!((loc.file.as_str(), loc.line), (shown.as_str(), at("asm:radius -1.5")));
+    let missing = diags.iter().find(|d| d.message.contains("flat-box")).unwrap();
+    assert!(missing.message.contains("the cuboid has no asm:height"), "{}", missing.message);
+    let loc = missing.location.as_ref().unwrap();
+    assert_eq!((loc.file.as_str(), loc.line), (shown.as_str(), at("asm:width 10.0")));
+    // the shipped shapes are all fine
+    let (kb, _) = KnowledgeBase::load(&KbSources::new(home())).unwrap();
+    assert!(geometry::check_shapes(&kb).is_empty());
+    assert!(kb.shapes().len() >= 23);
+}
