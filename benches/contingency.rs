@@ -1,1 +1,143 @@
-fn main() {}
+//! Contingency engine benchmarks on the WRS 2020 belt drive:
+//!
+//! 1. failure -> classified and repaired tree: from an observation to the decision (cold:
+//!    rules evaluated, not memoized) plus, for rung-2/3 repairs, the replanned tree. A
+//!    sample of 1,000 observations over the first-order catalog; p50/p99 printed.
+//! 2. Monte Carlo: 1,000 trials (with and without repairs) at a 10% per-action rate,
+//!    extrapolated to 10,000.
+//!
+//! `cargo bench --bench contingency` (set ASMKB_HOME to use another KB folder).
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use asmkb::cli::{KbArgs, Pipeline, RuleArgs, pipeline};
+use asmkb::contingency::engine::replan;
+use asmkb::contingency::eval::{EvalOptions, eval};
+use asmkb::contingency::{CATALOG, Decide, Observation};
+use asmkb::kb::contingency::Reasoner;
+use criterion::{Criterion, criterion_group, criterion_main};
+
+fn build() -> Pipeline {
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    let home = std::env::var_os("ASMKB_HOME").map(PathBuf::from).unwrap_or_else(|| root.clone());
+    let kb = KbArgs { home: Some(home), kb: Vec::new(), no_kb: false, max_file_size: asmkb::kb::DEFAULT_MAX_FILE_SIZE };
+    pipeline(&kb, &RuleArgs::default(), &root.join("examples/wrs2020-belt-drive.yaml"), &[]).expect("pipeline")
+}
+
+fn observation(i: usize) -> Observation {
+    let first: Vec<_> = CATALOG.iter().filter(|e| e.first_order).collect();
+    let e = first[i % first.len()];
+    let mut attempts = BTreeMap::new();
+    // vary the record so the reasoner's memo does not answer (a cold decision); every
+    // few, an exhausted local repair, so the ladder climbs to a replan
+    attempts.insert(format!("benchProbe{i}"), 1);
+    if i % 5 == 4 {
+        for r in ["retryGrasp", "moveCameraAndRetry", "retryPickUpSegment", "pickUpFromNewPose", "realignFromRegroundedPose", "replacePartSubgoal", "redetectStation", "detectNTimesLeastError", "resetDriverAndRetry"] {
+            attempts.insert(r.to_string(), 99);
+        }
+    }
+    Observation {
+        fault: e.name.to_string(),
+        node: String::new(),
+        node_id: e.leaf.to_string(),
+        symptom: e.symptom,
+        skill: Some(e.skill.to_string()),
+        primitive: None,
+        step: None,
+        attachments: Vec::new(),
+        part: None,
+        observed_type: None,
+        facts: Vec::new(),
+        attempts,
+    }
+}
+
+fn pct(sorted: &[Duration], q: f64) -> Duration {
+    sorted[((sorted.len() as f64 * q).ceil() as usize).saturating_sub(1).min(sorted.len() - 1)]
+}
+
+fn latency_sample(p: &Pipeline) {
+    let mut r = Reasoner::new(&p.reasoned.kb, &p.reasoned.model).unwrap();
+    let done: Vec<String> = p.mission_plan.steps.iter().take(3).flat_map(|s| s.attachments.clone()).collect();
+    let mut all = Vec::new();
+    let mut replans = Vec::new();
+    for i in 0..1000 {
+        let obs = observation(i);
+        let t = Instant::now();
+        let d = r.decide(&obs).expect("decide");
+        if d.rung.unwrap_or(4) >= 2 && d.rung.unwrap_or(4) <= 3 {
+            let prepared = replan(p, &p.policy, &done).expect("replan");
+            std::hint::black_box(&prepared);
+            replans.push(t.elapsed());
+        }
+        all.push(t.elapsed());
+    }
+    all.sort();
+    replans.sort();
+    println!(
+        "failure -> classified + repaired tree (WRS, 1000 cold observations): p50 {:.2?}  p99 {:.2?}  max {:.2?}",
+        pct(&all, 0.5),
+        pct(&all, 0.99),
+        all[all.len() - 1]
+    );
+    if !replans.is_empty() {
+        println!(
+            "  of which {} needed a replan (rung 2/3): p50 {:.2?}  p99 {:.2?}",
+            replans.len(),
+            pct(&replans, 0.5),
+            pct(&replans, 0.99)
+        );
+    }
+    // warm (memoized) decisions
+    let obs = observation(0);
+    let t = Instant::now();
+    for _ in 0..10_000 {
+        std::hint::black_box(r.decide(&obs).unwrap());
+    }
+    println!("  memoized decision: {:.2?} each", t.elapsed() / 10_000);
+}
+
+fn monte_carlo(p: &Pipeline) {
+    let mut r = Reasoner::new(&p.reasoned.kb, &p.reasoned.model).unwrap();
+    let opts = EvalOptions { trials: 1000, fault_rate: 0.1, seed: 1, ..EvalOptions::default() };
+    let t = Instant::now();
+    let rep = eval(p, &mut r, &opts).unwrap();
+    let el = t.elapsed();
+    println!(
+        "Monte Carlo WRS, 1000 trials x 2 arms at 10%: {:.2?} (extrapolated 10,000: {:.1?}); success {:.1}% with repairs, {:.1}% without",
+        el,
+        el * 10,
+        rep.main.success_rate * 100.0,
+        rep.no_repair.as_ref().map(|a| a.success_rate * 100.0).unwrap_or(0.0)
+    );
+    let t = Instant::now();
+    let rep = eval(p, &mut r, &EvalOptions { compare: false, ..opts }).unwrap();
+    let el = t.elapsed();
+    println!("  with repairs only: {:.2?} (extrapolated 10,000: {:.1?}); {:.1}%", el, el * 10, rep.main.success_rate * 100.0);
+}
+
+fn benches(c: &mut Criterion) {
+    let p = build();
+    latency_sample(&p);
+    monte_carlo(&p);
+    let mut g = c.benchmark_group("contingency");
+    g.sample_size(10);
+    g.bench_function("decide_cold_wrs", |b| {
+        let mut r = Reasoner::new(&p.reasoned.kb, &p.reasoned.model).unwrap();
+        let mut i = 0;
+        b.iter(|| {
+            i += 1;
+            r.decide(&observation(i)).unwrap()
+        })
+    });
+    g.bench_function("monte_carlo_100_trials_wrs", |b| {
+        let mut r = Reasoner::new(&p.reasoned.kb, &p.reasoned.model).unwrap();
+        b.iter(|| eval(&p, &mut r, &EvalOptions { trials: 100, fault_rate: 0.1, seed: 1, compare: false, ..EvalOptions::default() }).unwrap())
+    });
+    g.finish();
+}
+
+criterion_group!(contingency, benches);
+criterion_main!(contingency);

@@ -13,14 +13,17 @@
 //!   consistent state (half of pi done), from a reversible deviation (undo) and from an
 //!   irreversible one (pi-hat); `replan_one_product/1000/*` the same on one product.
 //!
-//! Run: `cargo bench --bench mission_planner`.
+//! Run: `cargo bench --bench mission_planner`. On a busy machine wall-clock figures
+//! mostly measure the other processes; `MISSION_PLANNER_CPU=1 cargo bench --bench
+//! mission_planner` prints the CPU time this thread spends per call instead (median of
+//! 30 runs, from `/proc/thread-self/schedstat`, Linux only).
 
 use std::hint::black_box;
 
 use asmkb::diag::Location;
 use asmkb::mission::Direction;
 use asmkb::mission_planner::{Attachment, Group, PlanProblem, Precedence, order, plan, replan};
-use criterion::{Criterion, criterion_group, criterion_main};
+use criterion::{Criterion, criterion_group};
 
 /// splitmix64: a small seeded generator (no dependency needed).
 struct Rng(u64);
@@ -171,4 +174,66 @@ fn replan_group(c: &mut Criterion, name: &str, p: PlanProblem) {
 }
 
 criterion_group!(benches, bench_plan, bench_replan);
-criterion_main!(benches);
+
+/// CPU nanoseconds this thread has run.
+fn thread_cpu_ns() -> Option<u64> {
+    let text = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
+    text.split_whitespace().next()?.parse().ok()
+}
+
+fn cpu_median(name: &str, mut f: impl FnMut()) {
+    f();
+    let mut runs: Vec<u64> = (0..30)
+        .filter_map(|_| {
+            let t0 = thread_cpu_ns()?;
+            f();
+            Some(thread_cpu_ns()? - t0)
+        })
+        .collect();
+    runs.sort_unstable();
+    match runs.get(runs.len() / 2) {
+        Some(ns) => println!("{name:32} {:8.3} ms CPU", *ns as f64 / 1e6),
+        None => println!("{name:32} (no /proc/thread-self/schedstat)"),
+    }
+}
+
+fn cpu_report() {
+    let p = mission(10_000, 7, false);
+    cpu_median("order/10000", || drop(black_box(order(&p).unwrap())));
+    cpu_median("plan/10000", || drop(black_box(plan(&p).unwrap())));
+    let q = mission(10_000, 7, true);
+    cpu_median("plan_one_product/10000", || drop(black_box(plan(&q).unwrap())));
+    for (name, one) in [("replan/1000", false), ("replan_one_product/1000", true)] {
+        let p = mission(1_000, 11, one);
+        let pi = plan(&p).unwrap();
+        let index = |id: &str| p.attachments.iter().position(|a| a.id == id).unwrap();
+        let prefix: Vec<usize> = pi.steps[..pi.steps.len() / 2]
+            .iter()
+            .flat_map(|s| s.attachments.iter().map(|a| index(a)))
+            .collect();
+        cpu_median(&format!("{name}/consistent"), || {
+            drop(black_box(replan(&p, &prefix).unwrap()))
+        });
+        let undo = [deviation(&p, true)];
+        cpu_median(&format!("{name}/undo"), || {
+            drop(black_box(replan(&p, &undo).unwrap()))
+        });
+        let mut q = p.clone();
+        q.attachments
+            .iter_mut()
+            .for_each(|a| a.alternative_approach = Some(Direction::PosZ));
+        let hat = [deviation(&q, false)];
+        cpu_median(&format!("{name}/pi-hat"), || {
+            drop(black_box(replan(&q, &hat).unwrap()))
+        });
+    }
+}
+
+fn main() {
+    if std::env::var_os("MISSION_PLANNER_CPU").is_some() {
+        cpu_report();
+        return;
+    }
+    benches();
+    Criterion::default().configure_from_args().final_summary();
+}

@@ -784,7 +784,14 @@ impl<'p> Engine<'p> {
                     let max = prev.decision.max_attempts.unwrap_or(1);
                     let covered = is_covered(&cur.tree, o.node, r);
                     let a = o.attempts.entry(r.clone()).or_default();
-                    if covered { *a = (*a).max(max) } else { *a += 1 }
+                    if covered {
+                        // exhausted by this contingency's own firings; a precompiled
+                        // retry used up by other, independent faults (random injection)
+                        // leaves this one with only its own attempts
+                        *a = (*a).max(prev.observations.min(max));
+                    } else {
+                        *a += 1
+                    }
                 }
                 o.last.attempts = o.attempts.clone();
                 let f = fired_of(&prev);

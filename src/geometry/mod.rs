@@ -409,7 +409,9 @@ impl Scene {
         let Some(dir) = Unit::try_new(direction.cast::<f32>(), 1e-6) else {
             return out;
         };
-        let travel = (bounds.maxs - bounds.mins).norm() + (m.aabb.maxs - m.aabb.mins).norm() + 1.0;
+        // far enough that the start is clear of the whole scene along `dir`
+        let extent = (bounds.maxs - bounds.mins) + (m.aabb.maxs - m.aabb.mins);
+        let travel = dir.abs().dot(&extent) + 1.0;
         let back = Translation3::from(-dir.into_inner() * travel);
         let start = back * m.pos;
         let swept = m.aabb.merged(&m.shape.compute_aabb(&start));
@@ -421,7 +423,9 @@ impl Scene {
                 continue;
             }
             let other = &self.placed[q];
-            if penetration(&m.pos, &m.shape, &other.pos, &other.shape) > MATE_DEPTH {
+            if deep_overlap(&m.aabb, &other.aabb, MATE_DEPTH as f32)
+                && penetration(&m.pos, &m.shape, &other.pos, &other.shape) > MATE_DEPTH
+            {
                 out.mates.push(q);
                 continue;
             }
@@ -431,6 +435,12 @@ impl Scene {
         }
         out
     }
+}
+
+/// Do two boxes overlap by more than `depth` along every axis? (Shapes can only
+/// penetrate that deep when their boxes do.)
+fn deep_overlap(a: &Aabb, b: &Aabb, depth: f32) -> bool {
+    (0..3).all(|i| a.maxs[i].min(b.maxs[i]) - a.mins[i].max(b.mins[i]) > depth)
 }
 
 /// How deep two shapes interpenetrate (0 when apart or touching).
@@ -478,8 +488,12 @@ fn blocks(m: &Placed, other: &Placed, dir: Vector3<f32>, travel: f32) -> bool {
         }
         // probe a little further: a real obstacle is penetrated there
         let probe = (at + step.min((travel - at) / 2.0)).min(travel);
-        let pose = Translation3::from(-dir * (travel - probe)) * m.pos;
-        if penetration(&pose, &m.shape, &other.pos, &other.shape) > MATE_DEPTH / 10.0 {
+        let shift = Translation3::from(-dir * (travel - probe));
+        let pose = shift * m.pos;
+        let moved = Aabb::new(shift * m.aabb.mins, shift * m.aabb.maxs);
+        if deep_overlap(&moved, &other.aabb, MATE_DEPTH as f32 / 10.0)
+            && penetration(&pose, &m.shape, &other.pos, &other.shape) > MATE_DEPTH / 10.0
+        {
             return true;
         }
         s = probe;

@@ -39,8 +39,6 @@ pub(crate) struct Ctx<'a> {
     pub p: &'a PlanProblem,
     /// Part indices of each attachment (first = moving part).
     pub att_parts: Vec<Vec<u32>>,
-    /// Rank of each part in the order of part ids (for sorted output).
-    pub part_rank: Vec<u32>,
 }
 
 impl<'a> Ctx<'a> {
@@ -61,7 +59,6 @@ impl<'a> Ctx<'a> {
         Ok(Ctx {
             p,
             att_parts,
-            part_rank: ranks(&p.parts),
         })
     }
 
@@ -121,7 +118,8 @@ fn check_indices(p: &PlanProblem) -> Result<(), PlanError> {
     Ok(())
 }
 
-fn ranks(parts: &[String]) -> Vec<u32> {
+/// The rank of each part in the order of part ids (for sorted output).
+pub(crate) fn ranks(parts: &[String]) -> Vec<u32> {
     let mut by_name: Vec<u32> = (0..parts.len() as u32).collect();
     by_name.sort_by(|&a, &b| parts[a as usize].cmp(&parts[b as usize]));
     let mut rank = vec![0; parts.len()];
@@ -463,8 +461,29 @@ fn condense(ctx: &Ctx, local: &[u32], precs: &[usize], stab: &Complexes, n: usiz
     condensed_from(raw, n)
 }
 
-fn condensed_from(mut raw: Vec<(u32, u32, usize)>, n: usize) -> Condensed {
-    raw.sort_unstable();
+/// Groups `raw` by source (a counting sort), then by target and link.
+fn sorted_by_source(raw: Vec<(u32, u32, usize)>, n: usize) -> Vec<(u32, u32, usize)> {
+    let mut start = vec![0usize; n + 1];
+    for &(u, _, _) in &raw {
+        start[u as usize + 1] += 1;
+    }
+    for i in 0..n {
+        start[i + 1] += start[i];
+    }
+    let mut out = vec![(0, 0, 0); raw.len()];
+    let mut at = start.clone();
+    for e in raw {
+        out[at[e.0 as usize]] = e;
+        at[e.0 as usize] += 1;
+    }
+    for w in start.windows(2) {
+        out[w[0]..w[1]].sort_unstable();
+    }
+    out
+}
+
+fn condensed_from(raw: Vec<(u32, u32, usize)>, n: usize) -> Condensed {
+    let raw = sorted_by_source(raw, n);
     let mut ends: Vec<(u32, u32)> = Vec::new();
     let mut start: Vec<u32> = Vec::new();
     let mut precs = Vec::with_capacity(raw.len());
@@ -764,7 +783,7 @@ fn passive_parts(
         .zip(movers)
         .map(|(mut j, mv)| {
             j.retain(|p| !mv.contains(p));
-            j.sort_unstable_by_key(|&p| ctx.part_rank[p as usize]);
+            j.sort_unstable();
             j.dedup();
             if j.len() < 2 { Vec::new() } else { j }
         })

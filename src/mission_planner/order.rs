@@ -35,7 +35,7 @@ fn graph_of(n: usize, edges: &[Edge]) -> DiGraph<(), ()> {
 /// attach step's key but always has a lower level.
 pub(crate) fn total_order(nodes: &[Node], level: &[usize]) -> Vec<usize> {
     let mut order: Vec<usize> = (0..nodes.len()).collect();
-    order.sort_by_key(|&i| (level[i], nodes[i].key, nodes[i].kind != StepKind::Place));
+    order.sort_unstable_by_key(|&i| (level[i], nodes[i].key, nodes[i].kind != StepKind::Place));
     order
 }
 
@@ -97,7 +97,7 @@ pub(crate) fn lay_out(graph: &StepGraph) -> Laid {
             why: e.why,
         })
         .collect();
-    edges.sort_by_key(|e| (e.from, e.to));
+    edges.sort_unstable_by_key(|e| (e.from, e.to));
     Laid {
         specs: order.iter().map(|&n| Spec::of(&graph.nodes[n])).collect(),
         levels,
@@ -176,6 +176,8 @@ fn reasons(ctx: &Ctx, why: Why, precs: &[usize]) -> Vec<EdgeReason> {
 /// small into large), rebuilt from scratch when an attachment is undone.
 struct Assembly<'c> {
     ctx: &'c Ctx<'c>,
+    /// Rank of each part in the order of part ids.
+    rank: Vec<u32>,
     uf: UnionFind<u32>,
     members: Vec<Vec<u32>>,
     made: Vec<bool>,
@@ -187,6 +189,7 @@ impl<'c> Assembly<'c> {
         let n = ctx.p.parts.len();
         Assembly {
             ctx,
+            rank: super::build::ranks(&ctx.p.parts),
             uf: UnionFind::new(n),
             members: (0..n as u32).map(|p| vec![p]).collect(),
             made: vec![false; ctx.att_count()],
@@ -226,7 +229,7 @@ impl<'c> Assembly<'c> {
     }
 
     fn sort_parts(&self, parts: &mut Vec<u32>) {
-        parts.sort_unstable_by_key(|&p| self.ctx.part_rank[p as usize]);
+        parts.sort_unstable_by_key(|&p| self.rank[p as usize]);
         parts.dedup();
     }
 
