@@ -199,6 +199,14 @@ fn cpu_median(name: &str, mut f: impl FnMut()) {
 
 fn cpu_report() {
     let p = mission(10_000, 7, false);
+    cpu_median("calibrate: petgraph 10k/30k+toposort", || {
+        let mut g = petgraph::graph::DiGraph::<(), ()>::with_capacity(10_000, 30_000);
+        let nodes: Vec<_> = (0..10_000).map(|_| g.add_node(())).collect();
+        for e in &p.must_precede {
+            g.add_edge(nodes[e.before], nodes[e.after], ());
+        }
+        black_box(petgraph::algo::toposort(&g, None).unwrap());
+    });
     cpu_median("order/10000", || drop(black_box(order(&p).unwrap())));
     cpu_median("plan/10000", || drop(black_box(plan(&p).unwrap())));
     let q = mission(10_000, 7, true);

@@ -381,9 +381,12 @@ impl<'a> Synth<'a> {
                 continue;
             }
             let body = Node::sequence(instances).named(&task.label);
+            // An attach task is skipped when its attachments already hold; an undo task
+            // exists precisely because they hold, so it is never guarded by them.
             let goal: Vec<&Atom> = plan
                 .goal
                 .iter()
+                .filter(|_| task.kind != "undo")
                 .filter(|a| a.args.iter().any(|x| task.attachments.contains(x)))
                 .collect();
             let node = if goal.is_empty() {
