@@ -37,7 +37,9 @@ pub fn run(kb: &KbArgs) -> Result<(), Failure> {
         let path = home.join("examples").join(file);
         println!("== {} ==", path.display());
         knowledge(kb, &path, query, what)?;
-        mission_order(kb, &path, file == "paper-example.yaml")?;
+        let paper = file == "paper-example.yaml";
+        mission_order(kb, &path, paper)?;
+        execution(kb, &path, paper)?;
         println!();
     }
     Ok(())
@@ -133,6 +135,63 @@ fn mission_order(kb: &KbArgs, path: &Path, contingencies: bool) -> Result<(), Fa
             .unwrap_or_else(|| "none".into());
         println!("-- {what} (asmkb plan --done {done}): {class}");
         println!("   {}", plan.to_text());
+    }
+    Ok(())
+}
+
+/// The behavior tree, a nominal run, and (for the paper example) one injected fault
+/// per level with its class, repair and outcome.
+fn execution(kb: &KbArgs, path: &Path, faults: bool) -> Result<(), Failure> {
+    let rules = RuleArgs::default();
+    let p = crate::cli::pipeline(kb, &rules, path, &[])?;
+    let doc = crate::bt::synthesize(&p.task_plan, &p.policy)
+        .map_err(|e| Failure::Invalid(vec![(&e).into()]))?;
+    println!(
+        "-- task plan (asmkb plan --tasks): {} primitives, validated; behavior tree (asmkb bt): {} trees, {} nodes",
+        p.task_plan.primitives.len(),
+        doc.trees.len(),
+        doc.node_count()
+    );
+    let (report, _) = crate::cli::run_tree(&p.task_plan, &doc, &p.policy, 100_000)?;
+    println!(
+        "-- nominal run (asmkb run): {:?}, {} actions, {} attachments done",
+        report.status,
+        report.actions,
+        report.attachments_done.len()
+    );
+    if !faults {
+        return Ok(());
+    }
+    let mut decide = crate::kb::contingency::Reasoner::new(&p.reasoned.kb, &p.reasoned.model)?;
+    for (spec, what) in [
+        ("not-detected@pC", "skill level"),
+        ("part-substituted:dowel", "task level"),
+        ("out-of-order@a0", "mission level"),
+    ] {
+        let fault = crate::contingency::faults::FaultSpec::parse(spec).map_err(internal)?;
+        let opts = crate::contingency::engine::RunOptions {
+            faults: vec![fault],
+            ..Default::default()
+        };
+        let rt = |part: &str, ty: &str, done: &[String]| {
+            crate::contingency::setup::retyped_pipeline(kb, &rules, path, part, ty, done)
+        };
+        let r = crate::contingency::engine::run_with_faults(&p, &opts, &mut decide, Some(&rt))
+            .map_err(internal)?;
+        println!("-- {what}: asmkb run --inject {spec}: {}", r.status);
+        for c in &r.contingencies {
+            let d = &c.decision;
+            println!(
+                "   {} ({:?}): {} level, {} order, {} axis -> {} ({})",
+                c.name,
+                c.symptom,
+                d.level,
+                d.order.as_deref().unwrap_or("-"),
+                d.axis.as_deref().unwrap_or("-"),
+                d.repair.as_deref().unwrap_or("none"),
+                c.outcome
+            );
+        }
     }
     Ok(())
 }
