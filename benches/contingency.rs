@@ -21,9 +21,22 @@ use criterion::{Criterion, criterion_group, criterion_main};
 
 fn build() -> Pipeline {
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
-    let home = std::env::var_os("ASMKB_HOME").map(PathBuf::from).unwrap_or_else(|| root.clone());
-    let kb = KbArgs { home: Some(home), kb: Vec::new(), no_kb: false, max_file_size: asmkb::kb::DEFAULT_MAX_FILE_SIZE };
-    pipeline(&kb, &RuleArgs::default(), &root.join("examples/wrs2020-belt-drive.yaml"), &[]).expect("pipeline")
+    let home = std::env::var_os("ASMKB_HOME")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| root.clone());
+    let kb = KbArgs {
+        home: Some(home),
+        kb: Vec::new(),
+        no_kb: false,
+        max_file_size: asmkb::kb::DEFAULT_MAX_FILE_SIZE,
+    };
+    pipeline(
+        &kb,
+        &RuleArgs::default(),
+        &root.join("examples/wrs2020-belt-drive.yaml"),
+        &[],
+    )
+    .expect("pipeline")
 }
 
 fn observation(i: usize) -> Observation {
@@ -34,7 +47,17 @@ fn observation(i: usize) -> Observation {
     // few, an exhausted local repair, so the ladder climbs to a replan
     attempts.insert(format!("benchProbe{i}"), 1);
     if i % 5 == 4 {
-        for r in ["retryGrasp", "moveCameraAndRetry", "retryPickUpSegment", "pickUpFromNewPose", "realignFromRegroundedPose", "replacePartSubgoal", "redetectStation", "detectNTimesLeastError", "resetDriverAndRetry"] {
+        for r in [
+            "retryGrasp",
+            "moveCameraAndRetry",
+            "retryPickUpSegment",
+            "pickUpFromNewPose",
+            "realignFromRegroundedPose",
+            "replacePartSubgoal",
+            "redetectStation",
+            "detectNTimesLeastError",
+            "resetDriverAndRetry",
+        ] {
             attempts.insert(r.to_string(), 99);
         }
     }
@@ -55,12 +78,20 @@ fn observation(i: usize) -> Observation {
 }
 
 fn pct(sorted: &[Duration], q: f64) -> Duration {
-    sorted[((sorted.len() as f64 * q).ceil() as usize).saturating_sub(1).min(sorted.len() - 1)]
+    sorted[((sorted.len() as f64 * q).ceil() as usize)
+        .saturating_sub(1)
+        .min(sorted.len() - 1)]
 }
 
 fn latency_sample(p: &Pipeline) {
     let mut r = Reasoner::new(&p.reasoned.kb, &p.reasoned.model).unwrap();
-    let done: Vec<String> = p.mission_plan.steps.iter().take(3).flat_map(|s| s.attachments.clone()).collect();
+    let done: Vec<String> = p
+        .mission_plan
+        .steps
+        .iter()
+        .take(3)
+        .flat_map(|s| s.attachments.clone())
+        .collect();
     let mut all = Vec::new();
     let mut replans = Vec::new();
     for i in 0..1000 {
@@ -101,7 +132,12 @@ fn latency_sample(p: &Pipeline) {
 
 fn monte_carlo(p: &Pipeline) {
     let mut r = Reasoner::new(&p.reasoned.kb, &p.reasoned.model).unwrap();
-    let opts = EvalOptions { trials: 1000, fault_rate: 0.1, seed: 1, ..EvalOptions::default() };
+    let opts = EvalOptions {
+        trials: 1000,
+        fault_rate: 0.1,
+        seed: 1,
+        ..EvalOptions::default()
+    };
     let t = Instant::now();
     let rep = eval(p, &mut r, &opts).unwrap();
     let el = t.elapsed();
@@ -110,12 +146,28 @@ fn monte_carlo(p: &Pipeline) {
         el,
         el * 10,
         rep.main.success_rate * 100.0,
-        rep.no_repair.as_ref().map(|a| a.success_rate * 100.0).unwrap_or(0.0)
+        rep.no_repair
+            .as_ref()
+            .map(|a| a.success_rate * 100.0)
+            .unwrap_or(0.0)
     );
     let t = Instant::now();
-    let rep = eval(p, &mut r, &EvalOptions { compare: false, ..opts }).unwrap();
+    let rep = eval(
+        p,
+        &mut r,
+        &EvalOptions {
+            compare: false,
+            ..opts
+        },
+    )
+    .unwrap();
     let el = t.elapsed();
-    println!("  with repairs only: {:.2?} (extrapolated 10,000: {:.1?}); {:.1}%", el, el * 10, rep.main.success_rate * 100.0);
+    println!(
+        "  with repairs only: {:.2?} (extrapolated 10,000: {:.1?}); {:.1}%",
+        el,
+        el * 10,
+        rep.main.success_rate * 100.0
+    );
 }
 
 fn benches(c: &mut Criterion) {
@@ -134,7 +186,20 @@ fn benches(c: &mut Criterion) {
     });
     g.bench_function("monte_carlo_100_trials_wrs", |b| {
         let mut r = Reasoner::new(&p.reasoned.kb, &p.reasoned.model).unwrap();
-        b.iter(|| eval(&p, &mut r, &EvalOptions { trials: 100, fault_rate: 0.1, seed: 1, compare: false, ..EvalOptions::default() }).unwrap())
+        b.iter(|| {
+            eval(
+                &p,
+                &mut r,
+                &EvalOptions {
+                    trials: 100,
+                    fault_rate: 0.1,
+                    seed: 1,
+                    compare: false,
+                    ..EvalOptions::default()
+                },
+            )
+            .unwrap()
+        })
     });
     g.finish();
 }

@@ -41,7 +41,10 @@ fn assembly() -> (Vec<(asmkb::geometry::Solid, Pose)>, Vec<ApproachQuery>) {
                 });
                 // a pin through this tile into the one below (top flush with this tile)
                 let p = bodies.len();
-                bodies.push((pin.clone(), Pose::translation(x + 5.0, y + 5.0, k as f64 * 5.0 + 1.0)));
+                bodies.push((
+                    pin.clone(),
+                    Pose::translation(x + 5.0, y + 5.0, k as f64 * 5.0 + 1.0),
+                ));
                 queries.push(ApproachQuery {
                     moving: p,
                     passive: vec![t],
@@ -72,8 +75,9 @@ fn bench(c: &mut Criterion) {
         queries.len(),
         t.elapsed().as_secs_f64() * 1000.0
     );
-    // each tile is blocked by every tile and pin above it in its column
-    assert!(blocks > 0);
+    // per column: tile k is blocked by the 4-k tiles above and the pins k+2.. (pin k+1
+    // already reaches into it, a mate); pin k likewise: 16 + 16
+    assert_eq!(blocks, 3200);
     c.bench_function("geometry/blocked_approaches_1000_parts", |b| {
         b.iter(|| derive(black_box(&bodies), black_box(&queries)))
     });

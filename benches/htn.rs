@@ -30,39 +30,66 @@ fn mission_plan(file: &Path) -> MissionPlan {
         let a = index(&b.attachment.value);
         for (j, other) in m.attachments.iter().enumerate() {
             if j != a && other.parts.iter().any(|p| p.value == b.part.value) {
-                must_precede.push(Precedence { before: a, after: j, blocked: a, part: b.part.value.clone(), loc: b.part.loc.clone() });
+                must_precede.push(Precedence {
+                    before: a,
+                    after: j,
+                    blocked: a,
+                    part: b.part.value.clone(),
+                    loc: b.part.loc.clone(),
+                });
             }
         }
     }
     let mut same_motion = Vec::new();
     for (i, a) in m.attachments.iter().enumerate() {
-        let members: Vec<usize> = (0..m.attachments.len()).filter(|&j| m.attachments[j].parts[0].value == a.parts[0].value).collect();
+        let members: Vec<usize> = (0..m.attachments.len())
+            .filter(|&j| m.attachments[j].parts[0].value == a.parts[0].value)
+            .collect();
         if members.len() > 1 && members[0] == i {
-            same_motion.push(Group { members, loc: a.id.loc.clone() });
+            same_motion.push(Group {
+                members,
+                loc: a.id.loc.clone(),
+            });
         }
     }
     let p = PlanProblem {
         mission: m.name.clone(),
         parts: m.parts.iter().map(|p| p.id.value.clone()).collect(),
-        attachments: m.attachments.iter().map(|a| Attachment {
-            id: a.id.value.clone(),
-            parts: a.parts.iter().map(|p| p.value.clone()).collect(),
-            kind: a.kind.as_ref().map(|k| k.value.clone()),
-            reversible: true,
-            undo: None,
-            approach: a.approach.as_ref().map(|d| d.value),
-            alternative_approach: None,
-            loc: a.id.loc.clone(),
-        }).collect(),
+        attachments: m
+            .attachments
+            .iter()
+            .map(|a| Attachment {
+                id: a.id.value.clone(),
+                parts: a.parts.iter().map(|p| p.value.clone()).collect(),
+                kind: a.kind.as_ref().map(|k| k.value.clone()),
+                reversible: true,
+                undo: None,
+                approach: a.approach.as_ref().map(|d| d.value),
+                alternative_approach: None,
+                loc: a.id.loc.clone(),
+            })
+            .collect(),
         must_precede,
-        stability_groups: m.stability_groups.iter().map(|g| Group { members: g.members.iter().map(|s| index(&s.value)).collect(), loc: g.loc.clone() }).collect(),
+        stability_groups: m
+            .stability_groups
+            .iter()
+            .map(|g| Group {
+                members: g.members.iter().map(|s| index(&s.value)).collect(),
+                loc: g.loc.clone(),
+            })
+            .collect(),
         same_motion,
     };
     mission_planner::plan(&p).unwrap()
 }
 
 fn from_kb(mission: &str) -> (Domain, TaskProblem) {
-    let args = KbArgs { home: Some(home()), kb: vec![], no_kb: false, max_file_size: asmkb::kb::DEFAULT_MAX_FILE_SIZE };
+    let args = KbArgs {
+        home: Some(home()),
+        kb: vec![],
+        no_kb: false,
+        max_file_size: asmkb::kb::DEFAULT_MAX_FILE_SIZE,
+    };
     let path = home().join(mission);
     let r = reason(&args, &RuleArgs::default(), Some(&path)).unwrap_or_else(|_| panic!("reason"));
     let d = load_domain(&r.kb).unwrap();
@@ -71,7 +98,10 @@ fn from_kb(mission: &str) -> (Domain, TaskProblem) {
 }
 
 fn atom(n: &str, a: &[&str]) -> Atom {
-    Atom { name: n.into(), args: a.iter().map(|x| x.to_string()).collect() }
+    Atom {
+        name: n.into(),
+        args: a.iter().map(|x| x.to_string()).collect(),
+    }
 }
 
 /// `n` attachments: tile t_k glued onto t_{k-1} (k odd steps), screw s_k into t_k.
@@ -94,7 +124,12 @@ fn synthetic(n: usize) -> TaskProblem {
     for i in 0..n {
         let k = i / 2 + 1;
         let (moving, target, prim, cat) = if i % 2 == 0 {
-            (format!("t{k}"), format!("t{}", k - 1), "openGripper", "is-tile")
+            (
+                format!("t{k}"),
+                format!("t{}", k - 1),
+                "openGripper",
+                "is-tile",
+            )
         } else {
             (format!("s{k}"), format!("t{k}"), "screw", "is-screw")
         };
@@ -115,7 +150,13 @@ fn synthetic(n: usize) -> TaskProblem {
         let mut poses = BTreeMap::new();
         poses.insert("station".to_string(), ("station".to_string(), sp));
         poses.insert("grasp".to_string(), ("part".to_string(), sp));
-        poses.insert("target".to_string(), ("target".to_string(), Isometry3::translation(0.0, 0.0, 5.0 * k as f64)));
+        poses.insert(
+            "target".to_string(),
+            (
+                "target".to_string(),
+                Isometry3::translation(0.0, 0.0, 5.0 * k as f64),
+            ),
+        );
         let mut fb = Bindings::new();
         fb.insert("step".into(), format!("s{i}"));
         steps.push(ProblemStep {
@@ -125,32 +166,65 @@ fn synthetic(n: usize) -> TaskProblem {
             attachments: vec![a.clone()],
             done: false,
             after: if i > 0 { vec![i - 1] } else { vec![] },
-            motions: vec![Motion { task: "attachMotion".into(), bindings: b, attachments: vec![a.clone()], poses }],
-            finish: Some(Motion { task: "finishStep".into(), bindings: fb, attachments: vec![a], poses: BTreeMap::new() }),
+            motions: vec![Motion {
+                task: "attachMotion".into(),
+                bindings: b,
+                attachments: vec![a.clone()],
+                poses,
+            }],
+            finish: Some(Motion {
+                task: "finishStep".into(),
+                bindings: fb,
+                attachments: vec![a],
+                poses: BTreeMap::new(),
+            }),
         });
     }
-    TaskProblem { mission: format!("synthetic-{n}"), initial: st, goal, steps }
+    TaskProblem {
+        mission: format!("synthetic-{n}"),
+        initial: st,
+        goal,
+        steps,
+    }
 }
 
 fn bench(c: &mut Criterion) {
     let limits = HtnLimits::default();
-    for (name, file) in [("paper", "examples/paper-example.yaml"), ("wrs2020", "examples/wrs2020-belt-drive.yaml")] {
+    for (name, file) in [
+        ("paper", "examples/paper-example.yaml"),
+        ("wrs2020", "examples/wrs2020-belt-drive.yaml"),
+    ] {
         let (d, p) = from_kb(file);
         let plan = plan_tasks(&p, &d, &limits).unwrap();
         validate(&plan).unwrap();
-        eprintln!("{name}: {} steps, {} primitives", plan.tasks.len(), plan.primitives.len());
-        c.bench_function(&format!("htn/plan/{name}"), |b| b.iter(|| plan_tasks(black_box(&p), &d, &limits).unwrap()));
+        eprintln!(
+            "{name}: {} steps, {} primitives",
+            plan.tasks.len(),
+            plan.primitives.len()
+        );
+        c.bench_function(&format!("htn/plan/{name}"), |b| {
+            b.iter(|| plan_tasks(black_box(&p), &d, &limits).unwrap())
+        });
     }
     let (d, _) = from_kb("examples/paper-example.yaml");
     let p = synthetic(1000);
     let t = Instant::now();
     let plan = plan_tasks(&p, &d, &limits).unwrap();
-    eprintln!("synthetic-1000: {} steps, {} primitives, first run {:?}", plan.tasks.len(), plan.primitives.len(), t.elapsed());
+    eprintln!(
+        "synthetic-1000: {} steps, {} primitives, first run {:?}",
+        plan.tasks.len(),
+        plan.primitives.len(),
+        t.elapsed()
+    );
     validate(&plan).unwrap();
     let mut g = c.benchmark_group("htn/synthetic");
     g.sample_size(10);
-    g.bench_function("plan-1000-attachments", |b| b.iter(|| plan_tasks(black_box(&p), &d, &limits).unwrap()));
-    g.bench_function("validate-1000-attachments", |b| b.iter(|| validate(black_box(&plan)).unwrap()));
+    g.bench_function("plan-1000-attachments", |b| {
+        b.iter(|| plan_tasks(black_box(&p), &d, &limits).unwrap())
+    });
+    g.bench_function("validate-1000-attachments", |b| {
+        b.iter(|| validate(black_box(&plan)).unwrap())
+    });
     g.finish();
 }
 

@@ -110,9 +110,12 @@ pub fn generate(spec: &GenSpec) -> String {
         }
     }
     y.push_str("attachments:\n");
-    for t in 1..tiles {
-        let s = support[t].unwrap_or(0);
-        let _ = writeln!(y, "  p{t}: {{parts: [t{t}, t{s}], type: placing, approach: top}}");
+    for (t, s) in support.iter().enumerate().skip(1) {
+        let s = s.unwrap_or(0);
+        let _ = writeln!(
+            y,
+            "  p{t}: {{parts: [t{t}, t{s}], type: placing, approach: top}}"
+        );
         for f in 0..spec.fasteners {
             let _ = writeln!(
                 y,
@@ -121,8 +124,8 @@ pub fn generate(spec: &GenSpec) -> String {
         }
     }
     let mut blocked = String::new();
-    for t in 1..tiles {
-        let above: Vec<String> = on_top[t].iter().map(|c| format!("t{c}")).collect();
+    for (t, tops) in on_top.iter().enumerate().skip(1) {
+        let above: Vec<String> = tops.iter().map(|c| format!("t{c}")).collect();
         // The tile is placed before its own screws go in, and before anything is on it.
         let screws: Vec<String> = (0..spec.fasteners).map(|f| format!("s{t}_{f}")).collect();
         let placing: Vec<String> = above.iter().chain(&screws).cloned().collect();
@@ -200,8 +203,18 @@ mod tests {
         });
         let m = parse_mission("gen.yaml", &text).unwrap();
         for b in &m.blocked_by {
-            let a: usize = b.attachment.value[1..].split('_').next().unwrap().parse().unwrap();
-            let p: usize = b.part.value[1..].split('_').next().unwrap().parse().unwrap();
+            let a: usize = b.attachment.value[1..]
+                .split('_')
+                .next()
+                .unwrap()
+                .parse()
+                .unwrap();
+            let p: usize = b.part.value[1..]
+                .split('_')
+                .next()
+                .unwrap()
+                .parse()
+                .unwrap();
             assert!(p >= a, "{} blocked by {}", b.attachment.value, b.part.value);
         }
     }

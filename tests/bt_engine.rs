@@ -14,7 +14,9 @@ fn tree(body: &str) -> Tree {
 }
 
 fn main_tree(inner: &str) -> Tree {
-    tree(&format!("  <BehaviorTree ID=\"Main\">\n{inner}\n  </BehaviorTree>"))
+    tree(&format!(
+        "  <BehaviorTree ID=\"Main\">\n{inner}\n  </BehaviorTree>"
+    ))
 }
 
 #[test]
@@ -22,7 +24,8 @@ fn sequence_remembers_the_running_child_and_restarts_after_failure() {
     // BT.CPP 4 Sequence keeps current_child_idx_ while a child is RUNNING
     let mut t = main_tree("<Sequence><C1/><A/><B/></Sequence>");
     let mut w = Scripted::default();
-    w.queue.insert("A".into(), vec![Status::Running, Status::Running]);
+    w.queue
+        .insert("A".into(), vec![Status::Running, Status::Running]);
     assert_eq!(t.tick_once(&mut w), Status::Running);
     assert_eq!(t.tick_once(&mut w), Status::Running);
     assert_eq!(w.ticks("C1"), 1, "C1 is not re-ticked while A runs");
@@ -66,7 +69,8 @@ fn reactive_sequence_halts_a_later_running_child_when_an_earlier_one_runs() {
 fn sequence_with_memory_does_not_retick_succeeded_children() {
     let mut t = main_tree("<SequenceWithMemory><A/><B/><C/></SequenceWithMemory>");
     let mut w = Scripted::default();
-    w.queue.insert("B".into(), vec![Status::Running, Status::Failure]);
+    w.queue
+        .insert("B".into(), vec![Status::Running, Status::Failure]);
     assert_eq!(t.tick_once(&mut w), Status::Running);
     assert_eq!(t.tick_once(&mut w), Status::Failure);
     // after RUNNING and after FAILURE, A is not ticked again
@@ -109,9 +113,8 @@ fn reactive_fallback_halts_the_running_child_when_an_earlier_condition_succeeds(
 #[test]
 fn parallel_thresholds() {
     // success_count=2 of 3: two successes win, the running one is halted
-    let mut t = main_tree(
-        "<Parallel success_count=\"2\" failure_count=\"2\"><A/><B/><C/></Parallel>",
-    );
+    let mut t =
+        main_tree("<Parallel success_count=\"2\" failure_count=\"2\"><A/><B/><C/></Parallel>");
     let mut w = Scripted::default();
     w.set("A", Status::Running);
     assert_eq!(t.tick_once(&mut w), Status::Success);
@@ -126,14 +129,16 @@ fn parallel_thresholds() {
     assert_eq!((w.ticks("A"), w.ticks("B")), (1, 2));
 
     // failure_count=2: one failure is not enough, two are
-    let mut t = main_tree("<Parallel success_count=\"-1\" failure_count=\"2\"><A/><B/><C/></Parallel>");
+    let mut t =
+        main_tree("<Parallel success_count=\"-1\" failure_count=\"2\"><A/><B/><C/></Parallel>");
     let mut w = Scripted::default();
     w.set("A", Status::Failure);
     w.set("B", Status::Running);
     w.set("C", Status::Running);
     // all must succeed: one failure makes success impossible -> FAILURE at once
     assert_eq!(t.tick_once(&mut w), Status::Failure);
-    let mut t = main_tree("<Parallel success_count=\"1\" failure_count=\"2\"><A/><B/><C/></Parallel>");
+    let mut t =
+        main_tree("<Parallel success_count=\"1\" failure_count=\"2\"><A/><B/><C/></Parallel>");
     let mut w = Scripted::default();
     w.set("A", Status::Failure);
     w.set("B", Status::Running);
@@ -158,13 +163,31 @@ fn parallel_rejects_thresholds_above_the_children() {
 fn inverter_force_success_force_failure() {
     let mut w = Scripted::default();
     w.set("C1", Status::Failure);
-    assert_eq!(main_tree("<Inverter><C1/></Inverter>").tick_once(&mut w), Status::Success);
-    assert_eq!(main_tree("<Inverter><A/></Inverter>").tick_once(&mut w), Status::Failure);
-    assert_eq!(main_tree("<ForceSuccess><C1/></ForceSuccess>").tick_once(&mut w), Status::Success);
-    assert_eq!(main_tree("<ForceFailure><A/></ForceFailure>").tick_once(&mut w), Status::Failure);
+    assert_eq!(
+        main_tree("<Inverter><C1/></Inverter>").tick_once(&mut w),
+        Status::Success
+    );
+    assert_eq!(
+        main_tree("<Inverter><A/></Inverter>").tick_once(&mut w),
+        Status::Failure
+    );
+    assert_eq!(
+        main_tree("<ForceSuccess><C1/></ForceSuccess>").tick_once(&mut w),
+        Status::Success
+    );
+    assert_eq!(
+        main_tree("<ForceFailure><A/></ForceFailure>").tick_once(&mut w),
+        Status::Failure
+    );
     w.set("B", Status::Running);
-    assert_eq!(main_tree("<Inverter><B/></Inverter>").tick_once(&mut w), Status::Running);
-    assert_eq!(main_tree("<ForceSuccess><B/></ForceSuccess>").tick_once(&mut w), Status::Running);
+    assert_eq!(
+        main_tree("<Inverter><B/></Inverter>").tick_once(&mut w),
+        Status::Running
+    );
+    assert_eq!(
+        main_tree("<ForceSuccess><B/></ForceSuccess>").tick_once(&mut w),
+        Status::Running
+    );
 }
 
 #[test]
@@ -176,12 +199,23 @@ fn retry_until_successful_ticks_a_failing_child_exactly_num_attempts_times() {
     assert_eq!(w.ticks("A"), 3, "all attempts happen within one tick");
     // succeeds on the third attempt
     let mut w = Scripted::default();
-    w.queue.insert("A".into(), vec![Status::Failure, Status::Failure, Status::Success]);
+    w.queue.insert(
+        "A".into(),
+        vec![Status::Failure, Status::Failure, Status::Success],
+    );
     assert_eq!(t.tick_once(&mut w), Status::Success);
     assert_eq!(w.ticks("A"), 3);
     // RUNNING keeps the attempt count across ticks
     let mut w = Scripted::default();
-    w.queue.insert("A".into(), vec![Status::Failure, Status::Running, Status::Failure, Status::Failure]);
+    w.queue.insert(
+        "A".into(),
+        vec![
+            Status::Failure,
+            Status::Running,
+            Status::Failure,
+            Status::Failure,
+        ],
+    );
     assert_eq!(t.tick_once(&mut w), Status::Running);
     assert_eq!(t.tick_once(&mut w), Status::Failure);
     // three failed attempts; the second one was RUNNING for a tick before failing
@@ -192,7 +226,8 @@ fn retry_until_successful_ticks_a_failing_child_exactly_num_attempts_times() {
 fn retry_forever_yields_running_between_attempts() {
     let mut t = main_tree("<RetryUntilSuccessful num_attempts=\"-1\"><A/></RetryUntilSuccessful>");
     let mut w = Scripted::default();
-    w.queue.insert("A".into(), vec![Status::Failure, Status::Failure]);
+    w.queue
+        .insert("A".into(), vec![Status::Failure, Status::Failure]);
     assert_eq!(t.tick_while_running(&mut w, 10), Status::Success);
     assert_eq!(w.ticks("A"), 3);
 }
@@ -204,18 +239,23 @@ fn repeat_num_cycles() {
     assert_eq!(t.tick_once(&mut w), Status::Success);
     assert_eq!(w.ticks("A"), 3);
     let mut w = Scripted::default();
-    w.queue.insert("A".into(), vec![Status::Success, Status::Failure]);
+    w.queue
+        .insert("A".into(), vec![Status::Success, Status::Failure]);
     assert_eq!(t.tick_once(&mut w), Status::Failure);
     assert_eq!(w.ticks("A"), 2);
     // RUNNING in the middle: the cycle count survives the tick
     let mut w = Scripted::default();
-    w.queue.insert("A".into(), vec![Status::Success, Status::Running]);
+    w.queue
+        .insert("A".into(), vec![Status::Success, Status::Running]);
     assert_eq!(t.tick_once(&mut w), Status::Running);
     assert_eq!(t.tick_once(&mut w), Status::Success);
     assert_eq!(w.ticks("A"), 4);
     // num_cycles=0 never ticks the child
     let mut w = Scripted::default();
-    assert_eq!(main_tree("<Repeat num_cycles=\"0\"><A/></Repeat>").tick_once(&mut w), Status::Success);
+    assert_eq!(
+        main_tree("<Repeat num_cycles=\"0\"><A/></Repeat>").tick_once(&mut w),
+        Status::Success
+    );
     assert_eq!(w.ticks("A"), 0);
 }
 
@@ -235,7 +275,8 @@ impl World for Echo {
         Status::Success
     }
     fn check_condition(&mut self, id: &str, ports: &Ports<'_>) -> bool {
-        self.seen.push(format!("{id}:{}", ports.get("key").unwrap_or("-")));
+        self.seen
+            .push(format!("{id}:{}", ports.get("key").unwrap_or("-")));
         true
     }
 }
@@ -265,7 +306,13 @@ fn subtree_remaps_ports_literals_and_autoremap() {
     assert_eq!(t.tick_once(&mut w), Status::Success);
     assert_eq!(
         w.seen,
-        ["A:literal", "Echo:literal", "A:echo-literal", "B:echo-literal", "C:-"]
+        [
+            "A:literal",
+            "Echo:literal",
+            "A:echo-literal",
+            "B:echo-literal",
+            "C:-"
+        ]
     );
     assert_eq!(t.entry("shared"), Some("echo-literal"));
 }

@@ -12,7 +12,11 @@ use asmkb::bt::{
 use asmkb::logic::State;
 use bt_common::{atom, chain_plan, paper_plan, paper_policy, plan_is_sound};
 
-fn run(plan: &asmkb::htn::plan::TaskPlan, policy: &RepairPolicy, world: Option<SimWorld>) -> (Status, SimWorld, BehaviorTreeDoc) {
+fn run(
+    plan: &asmkb::htn::plan::TaskPlan,
+    policy: &RepairPolicy,
+    world: Option<SimWorld>,
+) -> (Status, SimWorld, BehaviorTreeDoc) {
     let doc = synthesize(plan, policy).unwrap();
     let mut tree = Tree::build(&doc).unwrap_or_else(|e| panic!("{e:#?}"));
     let mut w = world.unwrap_or_else(|| SimWorld::new(plan, &doc, policy));
@@ -54,7 +58,11 @@ fn paper_example_runs_to_success_and_makes_every_attachment() {
         .map(|&i| asmkb::bt::synth::action_id(&plan.primitives[i].name))
         .collect();
     assert_eq!(w.succeeded_actions(), expected);
-    assert!(w.helper_runs.is_empty(), "no repair ran: {:?}", w.helper_runs);
+    assert!(
+        w.helper_runs.is_empty(),
+        "no repair ran: {:?}",
+        w.helper_runs
+    );
 }
 
 #[test]
@@ -70,11 +78,20 @@ fn without_repairs_the_paper_example_also_runs() {
 fn a_larger_plan_runs_to_success_and_reuses_skill_subtrees() {
     let plan = chain_plan(12);
     let (s, w, doc) = run(&plan, &paper_policy(), None);
-    assert_eq!(s, Status::Success, "{:#?}", w.log.iter().rev().take(5).collect::<Vec<_>>());
+    assert_eq!(
+        s,
+        Status::Success,
+        "{:#?}",
+        w.log.iter().rev().take(5).collect::<Vec<_>>()
+    );
     assert!(w.all_hold(&plan.goal));
     let instances = find(&doc, &|n| n.id == "SubTree").len();
     assert!(instances >= 12 * 6, "{instances}");
-    assert!(doc.trees.len() < 20, "skill trees are shared: {}", doc.trees.len());
+    assert!(
+        doc.trees.len() < 20,
+        "skill trees are shared: {}",
+        doc.trees.len()
+    );
     // one tree per skill kind (variants only where the lifting differs)
     assert!(doc.tree("PickUp").is_some() && doc.tree("FastenByScrewing").is_some());
 }
@@ -96,25 +113,31 @@ fn every_written_node_is_builtin_or_modelled_with_its_ports() {
                             || b.manifest().port(k).is_some()
                             || (b == Builtin::SubTree
                                 && (k == "ID"
-                                    || back
-                                        .models
-                                        .iter()
-                                        .any(|m| m.kind == NodeKind::SubTree
+                                    || back.models.iter().any(|m| {
+                                        m.kind == NodeKind::SubTree
                                             && Some(m.id.as_str()) == n.attr("ID")
-                                            && m.port(k).is_some())));
+                                            && m.port(k).is_some()
+                                    })));
                         assert!(ok, "{} uses undeclared `{k}`", n.id);
                     }
                 } else {
                     let m = back
                         .models
                         .iter()
-                        .find(|m| m.id == n.id && matches!(m.kind, NodeKind::Action | NodeKind::Condition))
+                        .find(|m| {
+                            m.id == n.id && matches!(m.kind, NodeKind::Action | NodeKind::Condition)
+                        })
                         .unwrap_or_else(|| panic!("`{}` is not in <TreeNodesModel>", n.id));
                     for (k, _) in &n.attrs {
                         assert!(k == "name" || m.port(k).is_some(), "{}.{k}", n.id);
                     }
                     for p in &m.ports {
-                        assert!(!p.required() || n.attr(&p.name).is_some(), "{}.{}", n.id, p.name);
+                        assert!(
+                            !p.required() || n.attr(&p.name).is_some(),
+                            "{}.{}",
+                            n.id,
+                            p.name
+                        );
                         assert!(!p.type_name.is_empty());
                     }
                 }
@@ -127,14 +150,20 @@ fn every_written_node_is_builtin_or_modelled_with_its_ports() {
 #[test]
 fn the_paper_tree_matches_the_fixture() {
     let xml = write_xml(&synthesize(&paper_plan(), &paper_policy()).unwrap());
-    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/bt/paper-example.xml");
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/fixtures/bt/paper-example.xml"
+    );
     if std::env::var_os("BLESS").is_some() {
         std::fs::write(path, &xml).unwrap();
     }
     let expected = std::fs::read_to_string(path).unwrap();
     assert_eq!(xml, expected, "re-run with BLESS=1 to update the fixture");
     // deterministic
-    assert_eq!(xml, write_xml(&synthesize(&paper_plan(), &paper_policy()).unwrap()));
+    assert_eq!(
+        xml,
+        write_xml(&synthesize(&paper_plan(), &paper_policy()).unwrap())
+    );
 }
 
 #[test]
@@ -153,7 +182,8 @@ fn ppa_shape_verification_nodes_and_repairs_are_in_the_tree() {
     assert_eq!(ids[ids.len() - 2], "Grasp");
     // ports are lifted to the skill's interface
     let mut lifted = false;
-    pick.root.walk(&mut |n| lifted |= n.id == "Grasp" && n.attr("part") == Some("{part}"));
+    pick.root
+        .walk(&mut |n| lifted |= n.id == "Grasp" && n.attr("part") == Some("{part}"));
     assert!(lifted);
     assert!(find(&doc, &|n| n.id == "VerifyPose").len() >= 2);
     // retry grasp 3, PickUp segment retried 3 times around the SubTree instance
@@ -167,7 +197,10 @@ fn ppa_shape_verification_nodes_and_repairs_are_in_the_tree() {
     assert_eq!(mc[0].id, "Fallback");
     assert_eq!(mc[0].children[0].id, "DetectObject");
     let r = &mc[0].children[1];
-    assert_eq!((r.id.as_str(), r.attr("num_attempts")), ("RetryUntilSuccessful", Some("4")));
+    assert_eq!(
+        (r.id.as_str(), r.attr("num_attempts")),
+        ("RetryUntilSuccessful", Some("4"))
+    );
     assert_eq!(r.children[0].children[0].id, "MoveCamera");
     assert_eq!(r.children[0].children[0].attr("station"), Some("{station}"));
     // reset the driver and retry
@@ -201,11 +234,9 @@ fn an_unguaranteed_precondition_is_backchained_to_its_achiever() {
     let (s, w, _) = run(&plan, &policy, None);
     assert_eq!(s, Status::Success, "{:#?}", w.log);
     assert!(w.all_hold(&plan.goal));
-    assert!(
-        w.log.iter().any(|e| e.node == "DetectObject"
-            && e.ports.contains(&("part".into(), "pB".into()))
-            && e.status == Status::Success)
-    );
+    assert!(w.log.iter().any(|e| e.node == "DetectObject"
+        && e.ports.contains(&("part".into(), "pB".into()))
+        && e.status == Status::Success));
 }
 
 #[test]
@@ -217,7 +248,11 @@ fn a_part_in_the_wrong_configuration_takes_the_reorient_branch() {
     w.state.remove(&atom("in-configuration(pC, horizontal)"));
     let (s, w, _) = run(&plan, &policy, Some(w));
     assert_eq!(s, Status::Success, "{:#?}", w.log);
-    assert!(w.log.iter().any(|e| e.node == "ReorientPart" && e.status == Status::Success));
+    assert!(
+        w.log
+            .iter()
+            .any(|e| e.node == "ReorientPart" && e.status == Status::Success)
+    );
     assert!(w.all_hold(&plan.goal));
 }
 
@@ -255,22 +290,50 @@ fn precompiled_repairs_recover_from_injected_faults() {
     let plan = paper_plan();
     let policy = paper_policy();
     // detection fails twice: the camera moves and the detection is retried
-    let w = with_fault(FailFirst { action: "DetectObject", n: 2, part: Some("pB") }, &policy);
+    let w = with_fault(
+        FailFirst {
+            action: "DetectObject",
+            n: 2,
+            part: Some("pB"),
+        },
+        &policy,
+    );
     let (s, w, _) = run(&plan, &policy, Some(w));
     assert_eq!(s, Status::Success);
     assert_eq!(w.helper_runs.get("MoveCamera"), Some(&2));
     // grasp fails twice: RetryUntilSuccessful(3) recovers
-    let w = with_fault(FailFirst { action: "Grasp", n: 2, part: None }, &policy);
+    let w = with_fault(
+        FailFirst {
+            action: "Grasp",
+            n: 2,
+            part: None,
+        },
+        &policy,
+    );
     let (s, w, _) = run(&plan, &policy, Some(w));
     assert_eq!(s, Status::Success, "{:#?}", w.log);
     // transport drops out once: the driver is reset and the transport retried
-    let w = with_fault(FailFirst { action: "Transport", n: 1, part: None }, &policy);
+    let w = with_fault(
+        FailFirst {
+            action: "Transport",
+            n: 1,
+            part: None,
+        },
+        &policy,
+    );
     let (s, w, _) = run(&plan, &policy, Some(w));
     assert_eq!(s, Status::Success);
     assert_eq!(w.helper_runs.get("ResetDriver"), Some(&1));
     // without repairs the same fault fails the mission
     let none = RepairPolicy::default();
-    let w = with_fault(FailFirst { action: "Transport", n: 1, part: None }, &none);
+    let w = with_fault(
+        FailFirst {
+            action: "Transport",
+            n: 1,
+            part: None,
+        },
+        &none,
+    );
     let (s, _, _) = run(&plan, &none, Some(w));
     assert_eq!(s, Status::Failure);
 }
@@ -283,7 +346,11 @@ fn grasp_that_closes_on_nothing_is_repaired_by_retrying_the_pickup_segment() {
         fn before_action(&mut self, action: &str, ports: &[(String, String)], _: &State) -> Fault {
             if action == "Grasp" && self.0 > 0 {
                 self.0 -= 1;
-                let arm = ports.iter().find(|(k, _)| k == "arm").map(|(_, v)| v.clone()).unwrap();
+                let arm = ports
+                    .iter()
+                    .find(|(k, _)| k == "arm")
+                    .map(|(_, v)| v.clone())
+                    .unwrap();
                 return Fault::Perturb {
                     add: vec![atom(&format!("gripper-closed({arm})"))],
                     del: vec![atom(&format!("gripper-empty({arm})"))],
@@ -303,7 +370,11 @@ fn grasp_that_closes_on_nothing_is_repaired_by_retrying_the_pickup_segment() {
     let (s, w, _) = run(&plan, &policy, Some(w));
     assert_eq!(s, Status::Success, "{:#?}", w.log);
     // the retried segment opened the gripper (backchained) before grasping again
-    assert!(w.log.iter().any(|e| e.node == "OpenGripper" && e.ports.contains(&("part".into(), "pC".into()))));
+    assert!(
+        w.log
+            .iter()
+            .any(|e| e.node == "OpenGripper" && e.ports.contains(&("part".into(), "pC".into())))
+    );
     assert!(w.all_hold(&plan.goal));
 }
 

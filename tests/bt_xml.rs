@@ -25,7 +25,8 @@ fn malformed_xml_is_located() {
     let xml = "<root BTCPP_format=\"4\">\n  <BehaviorTree ID=\"Main\">\n    <Sequence>\n      <A/>\n    </Fallback>\n  </BehaviorTree>\n</root>\n";
     let (code, line, _) = one(xml);
     assert_eq!((code.as_str(), line), ("bt-xml", 5));
-    let (code, line, _) = one("<root BTCPP_format=\"4\">\n  <BehaviorTree ID=\"Main\">\n    <A x=\"1\" x=\"2\"/>");
+    let (code, line, _) =
+        one("<root BTCPP_format=\"4\">\n  <BehaviorTree ID=\"Main\">\n    <A x=\"1\" x=\"2\"/>");
     assert_eq!((code.as_str(), line), ("bt-xml", 3));
     let (code, _, _) = one("<root BTCPP_format=\"4\"><BehaviorTree ID=\"M\"><A/></BehaviorTree>");
     assert_eq!(code, "bt-xml");
@@ -39,7 +40,10 @@ fn unknown_nodes_and_missing_ports_are_located_with_a_suggestion() {
         "  <BehaviorTree ID=\"Main\">\n    <Sequence>\n      <Sequense/>\n      <RetryUntilSuccessful>\n        <A/>\n      </RetryUntilSuccessful>\n      <A bogus=\"1\"/>\n      <Repeat num_cycles=\"many\"><A/></Repeat>\n      <Inverter><A/><B/></Inverter>\n      <SubTree ID=\"Nowhere\"/>\n    </Sequence>\n  </BehaviorTree>",
     );
     let e = errors(&xml);
-    let got: Vec<(&str, usize)> = e.iter().map(|e| (e.code(), e.pos().unwrap().line)).collect();
+    let got: Vec<(&str, usize)> = e
+        .iter()
+        .map(|e| (e.code(), e.pos().unwrap().line))
+        .collect();
     assert_eq!(
         got,
         [
@@ -92,14 +96,23 @@ fn deep_nesting_is_bounded_without_recursion() {
 
 #[test]
 fn explicit_action_form_reads_as_the_compact_form() {
-    let a = read_xml(&test_xml("  <BehaviorTree ID=\"Main\"><Action ID=\"A\" key=\"x\"/></BehaviorTree>")).unwrap();
-    let b = read_xml(&test_xml("  <BehaviorTree ID=\"Main\"><A key=\"x\"/></BehaviorTree>")).unwrap();
+    let a = read_xml(&test_xml(
+        "  <BehaviorTree ID=\"Main\"><Action ID=\"A\" key=\"x\"/></BehaviorTree>",
+    ))
+    .unwrap();
+    let b = read_xml(&test_xml(
+        "  <BehaviorTree ID=\"Main\"><A key=\"x\"/></BehaviorTree>",
+    ))
+    .unwrap();
     assert_eq!(a, b);
 }
 
 #[test]
 fn a_fixture_reads_and_writes_back_identically() {
-    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/bt/paper-example.xml");
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/fixtures/bt/paper-example.xml"
+    );
     let text = std::fs::read_to_string(path).unwrap();
     let doc = read_xml(&text).unwrap();
     assert_eq!(write_xml(&doc), text);
@@ -134,7 +147,13 @@ fn node(models: Vec<String>) -> impl Strategy<Value = Node> {
         });
     leaf.prop_recursive(6, 64, 4, |inner| {
         (
-            proptest::sample::select(vec!["Sequence", "Fallback", "ReactiveSequence", "Inverter", "Parallel"]),
+            proptest::sample::select(vec![
+                "Sequence",
+                "Fallback",
+                "ReactiveSequence",
+                "Inverter",
+                "Parallel",
+            ]),
             proptest::collection::vec(inner, 1..4),
             proptest::option::of(value()),
         )
@@ -171,7 +190,11 @@ fn doc() -> impl Strategy<Value = BehaviorTreeDoc> {
             trees: roots
                 .into_iter()
                 .enumerate()
-                .map(|(i, root)| TreeDef { id: format!("T{i}"), root, at: None })
+                .map(|(i, root)| TreeDef {
+                    id: format!("T{i}"),
+                    root,
+                    at: None,
+                })
                 .collect(),
             models: models.clone(),
         })

@@ -31,26 +31,108 @@ fn check(p: &asmkb::cli::Pipeline, w: &Want) -> asmkb::contingency::RunReport {
     if w.axis.is_some() {
         assert_eq!(c.decision.axis.as_deref(), w.axis, "{}: axis", w.fault);
     }
-    assert_eq!(c.decision.repair.as_deref(), Some(w.repair), "{}: repair\n{}", w.fault, r.to_text(true));
-    assert_eq!(c.outcome, w.outcome, "{}: outcome\n{}", w.fault, r.to_text(true));
+    assert_eq!(
+        c.decision.repair.as_deref(),
+        Some(w.repair),
+        "{}: repair\n{}",
+        w.fault,
+        r.to_text(true)
+    );
+    assert_eq!(
+        c.outcome,
+        w.outcome,
+        "{}: outcome\n{}",
+        w.fault,
+        r.to_text(true)
+    );
     assert!(!c.node.is_empty(), "{}: node path", w.fault);
     let j = r.to_json();
-    for k in ["name", "node", "level", "order", "axis", "repair", "outcome", "proof", "symptom", "rejected"] {
-        assert!(j["contingencies"][0].get(k).is_some(), "{}: json field {k}", w.fault);
+    for k in [
+        "name", "node", "level", "order", "axis", "repair", "outcome", "proof", "symptom",
+        "rejected",
+    ] {
+        assert!(
+            j["contingencies"][0].get(k).is_some(),
+            "{}: json field {k}",
+            w.fault
+        );
     }
     r
 }
 
 const FIRST: &[Want] = &[
-    Want { fault: "wrong-configuration@pC", level: "task", order: Some("first"), axis: Some("grounding"), repair: "replacePartSubgoal", outcome: "recovered" },
-    Want { fault: "station-moved@pC", level: "task", order: Some("first"), axis: Some("grounding"), repair: "redetectStation", outcome: "recovered" },
-    Want { fault: "part-not-in-hand@pB", level: "task", order: Some("first"), axis: Some("grounding"), repair: "retryPickUpSegment", outcome: "recovered" },
-    Want { fault: "alignment-failed@pB", level: "task", order: Some("first"), axis: Some("grounding"), repair: "realignFromRegroundedPose", outcome: "recovered" },
-    Want { fault: "not-detected@pC", level: "skill", order: Some("first"), axis: Some("grounding"), repair: "moveCameraAndRetry", outcome: "recovered" },
-    Want { fault: "grasp-failed@pB", level: "skill", order: Some("first"), axis: Some("grounding"), repair: "retryGrasp", outcome: "recovered" },
-    Want { fault: "part-dropped@pB", level: "skill", order: Some("first"), axis: Some("grounding"), repair: "pickUpFromNewPose", outcome: "recovered" },
-    Want { fault: "driver-dropout@pB", level: "unclassified", order: None, axis: None, repair: "resetDriverAndRetry", outcome: "recovered" },
-    Want { fault: "sensor-noise@pB", level: "unclassified", order: None, axis: None, repair: "detectNTimesLeastError", outcome: "recovered" },
+    Want {
+        fault: "wrong-configuration@pC",
+        level: "task",
+        order: Some("first"),
+        axis: Some("grounding"),
+        repair: "replacePartSubgoal",
+        outcome: "recovered",
+    },
+    Want {
+        fault: "station-moved@pC",
+        level: "task",
+        order: Some("first"),
+        axis: Some("grounding"),
+        repair: "redetectStation",
+        outcome: "recovered",
+    },
+    Want {
+        fault: "part-not-in-hand@pB",
+        level: "task",
+        order: Some("first"),
+        axis: Some("grounding"),
+        repair: "retryPickUpSegment",
+        outcome: "recovered",
+    },
+    Want {
+        fault: "alignment-failed@pB",
+        level: "task",
+        order: Some("first"),
+        axis: Some("grounding"),
+        repair: "realignFromRegroundedPose",
+        outcome: "recovered",
+    },
+    Want {
+        fault: "not-detected@pC",
+        level: "skill",
+        order: Some("first"),
+        axis: Some("grounding"),
+        repair: "moveCameraAndRetry",
+        outcome: "recovered",
+    },
+    Want {
+        fault: "grasp-failed@pB",
+        level: "skill",
+        order: Some("first"),
+        axis: Some("grounding"),
+        repair: "retryGrasp",
+        outcome: "recovered",
+    },
+    Want {
+        fault: "part-dropped@pB",
+        level: "skill",
+        order: Some("first"),
+        axis: Some("grounding"),
+        repair: "pickUpFromNewPose",
+        outcome: "recovered",
+    },
+    Want {
+        fault: "driver-dropout@pB",
+        level: "unclassified",
+        order: None,
+        axis: None,
+        repair: "resetDriverAndRetry",
+        outcome: "recovered",
+    },
+    Want {
+        fault: "sensor-noise@pB",
+        level: "unclassified",
+        order: None,
+        axis: None,
+        repair: "detectNTimesLeastError",
+        outcome: "recovered",
+    },
 ];
 
 #[test]
@@ -58,7 +140,12 @@ fn every_first_order_and_unclassified_fault_is_classified_repaired_and_the_run_s
     let p = build("paper-example.yaml");
     for w in FIRST {
         let r = check(&p, w);
-        assert!(r.success(), "{}: run should succeed\n{}", w.fault, r.to_text(true));
+        assert!(
+            r.success(),
+            "{}: run should succeed\n{}",
+            w.fault,
+            r.to_text(true)
+        );
         assert_eq!(r.attachments_done, ["a0", "a1", "a2"]);
     }
 }
@@ -66,28 +153,64 @@ fn every_first_order_and_unclassified_fault_is_classified_repaired_and_the_run_s
 #[test]
 fn jammed_stops_safely_and_reports_missing_compliance() {
     let p = build("paper-example.yaml");
-    let r = check(&p, &Want { fault: "jammed", level: "skill", order: Some("higher"), axis: Some("procedural"), repair: "stopSafelyReportCompliance", outcome: "stopped" });
+    let r = check(
+        &p,
+        &Want {
+            fault: "jammed",
+            level: "skill",
+            order: Some("higher"),
+            axis: Some("procedural"),
+            repair: "stopSafelyReportCompliance",
+            outcome: "stopped",
+        },
+    );
     assert_eq!(r.status, "STOPPED");
     assert!(!r.goal_reached);
-    assert_eq!(r.contingencies[0].decision.missing_knowledge.as_deref(), Some("compliance"));
+    assert_eq!(
+        r.contingencies[0].decision.missing_knowledge.as_deref(),
+        Some("compliance")
+    );
     assert!(r.to_text(true).contains("compliance"));
 }
 
 #[test]
 fn part_substituted_replans_the_task_with_insertion() {
     let p = build("paper-example.yaml");
-    let r = check(&p, &Want { fault: "part-substituted:dowel", level: "task", order: Some("higher"), axis: Some("elemental"), repair: "replanTaskWithNewType", outcome: "recovered" });
+    let r = check(
+        &p,
+        &Want {
+            fault: "part-substituted:dowel",
+            level: "task",
+            order: Some("higher"),
+            axis: Some("elemental"),
+            repair: "replanTaskWithNewType",
+            outcome: "recovered",
+        },
+    );
     assert!(r.success(), "{}", r.to_text(true));
     let applied = r.contingencies[0].applied.clone().unwrap_or_default();
     assert!(applied.contains("pB is a dowel"), "{applied}");
     let prims = applied.split("primitives: ").nth(1).unwrap_or_default();
-    assert!(prims.contains("insert") && !prims.contains("screw"), "replanned with insert, not screw: {applied}");
+    assert!(
+        prims.contains("insert") && !prims.contains("screw"),
+        "replanned with insert, not screw: {applied}"
+    );
 }
 
 #[test]
 fn out_of_order_a2_is_undone_and_pi_resumed() {
     let p = build("paper-example.yaml");
-    let r = check(&p, &Want { fault: "out-of-order@a2", level: "mission", order: None, axis: None, repair: "undoAndResume", outcome: "recovered" });
+    let r = check(
+        &p,
+        &Want {
+            fault: "out-of-order@a2",
+            level: "mission",
+            order: None,
+            axis: None,
+            repair: "undoAndResume",
+            outcome: "recovered",
+        },
+    );
     assert!(r.success(), "{}", r.to_text(true));
     let applied = r.contingencies[0].applied.clone().unwrap_or_default();
     assert!(applied.contains("undo a2"), "{applied}");
@@ -96,7 +219,17 @@ fn out_of_order_a2_is_undone_and_pi_resumed() {
 #[test]
 fn out_of_order_a0_plans_pi_hat() {
     let p = build("paper-example.yaml");
-    let r = check(&p, &Want { fault: "out-of-order@a0", level: "mission", order: None, axis: None, repair: "planPiHat", outcome: "recovered" });
+    let r = check(
+        &p,
+        &Want {
+            fault: "out-of-order@a0",
+            level: "mission",
+            order: None,
+            axis: None,
+            repair: "planPiHat",
+            outcome: "recovered",
+        },
+    );
     assert!(r.success(), "{}", r.to_text(true));
     let applied = r.contingencies[0].applied.clone().unwrap_or_default();
     assert!(applied.contains("pi-hat re-grounds"), "{applied}");
@@ -110,21 +243,51 @@ fn repeated_grasp_failures_exhaust_the_precompiled_retry_and_escalate_to_a_task_
     let ladder: Vec<(&str, &str)> = r
         .contingencies
         .iter()
-        .map(|c| (c.decision.repair.as_deref().unwrap_or(""), c.outcome.as_str()))
+        .map(|c| {
+            (
+                c.decision.repair.as_deref().unwrap_or(""),
+                c.outcome.as_str(),
+            )
+        })
         .collect();
-    assert_eq!(ladder, [("retryGrasp", "escalated"), ("taskReplan", "recovered")]);
-    assert!(r.contingencies[1].attempts.get("retryGrasp").copied().unwrap_or(0) >= 3);
+    assert_eq!(
+        ladder,
+        [("retryGrasp", "escalated"), ("taskReplan", "recovered")]
+    );
+    assert!(
+        r.contingencies[1]
+            .attempts
+            .get("retryGrasp")
+            .copied()
+            .unwrap_or(0)
+            >= 3
+    );
 }
 
 #[test]
 fn fault_specs_parse_with_clear_errors() {
     let s = FaultSpec::parse("grasp-failed@pB:5").unwrap();
-    assert_eq!((s.name.as_str(), s.target.as_deref(), s.count), ("grasp-failed", Some("pB"), 5));
+    assert_eq!(
+        (s.name.as_str(), s.target.as_deref(), s.count),
+        ("grasp-failed", Some("pB"), 5)
+    );
     let s = FaultSpec::parse("part-substituted:dowel").unwrap();
     assert_eq!(s.observed_type.as_deref(), Some("dowel"));
     let e = FaultSpec::parse("not-detcted@pC").unwrap_err();
     assert!(e.contains("did you mean `not-detected`"), "{e}");
-    assert!(FaultSpec::parse("grasp-failed:zero").unwrap_err().contains("failure count"));
-    assert!(FaultSpec::parse("out-of-order").unwrap_err().contains("attachment"));
-    assert!(FaultSpec::parse("part-substituted").unwrap_err().contains("type"));
+    assert!(
+        FaultSpec::parse("grasp-failed:zero")
+            .unwrap_err()
+            .contains("failure count")
+    );
+    assert!(
+        FaultSpec::parse("out-of-order")
+            .unwrap_err()
+            .contains("attachment")
+    );
+    assert!(
+        FaultSpec::parse("part-substituted")
+            .unwrap_err()
+            .contains("type")
+    );
 }

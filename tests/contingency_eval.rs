@@ -14,12 +14,25 @@ fn root() -> PathBuf {
 
 /// The KB home: `ASMKB_HOME` if set, else the source tree.
 fn home() -> PathBuf {
-    std::env::var_os("ASMKB_HOME").map(PathBuf::from).unwrap_or_else(root)
+    std::env::var_os("ASMKB_HOME")
+        .map(PathBuf::from)
+        .unwrap_or_else(root)
 }
 
 fn build(name: &str) -> Pipeline {
-    let kb = KbArgs { home: Some(home()), kb: Vec::new(), no_kb: false, max_file_size: asmkb::kb::DEFAULT_MAX_FILE_SIZE };
-    pipeline(&kb, &RuleArgs::default(), &root().join("examples").join(name), &[]).expect("pipeline")
+    let kb = KbArgs {
+        home: Some(home()),
+        kb: Vec::new(),
+        no_kb: false,
+        max_file_size: asmkb::kb::DEFAULT_MAX_FILE_SIZE,
+    };
+    pipeline(
+        &kb,
+        &RuleArgs::default(),
+        &root().join("examples").join(name),
+        &[],
+    )
+    .expect("pipeline")
 }
 
 fn asmkb(args: &[&str]) -> std::process::Output {
@@ -36,12 +49,21 @@ fn asmkb(args: &[&str]) -> std::process::Output {
 fn repairs_lift_wrs_success_to_99_percent_at_a_10_percent_fault_rate() {
     let p = build("wrs2020-belt-drive.yaml");
     let mut r = Reasoner::new(&p.reasoned.kb, &p.reasoned.model).expect("reasoner");
-    let opts = EvalOptions { trials: 200, fault_rate: 0.1, seed: 7, ..EvalOptions::default() };
+    let opts = EvalOptions {
+        trials: 200,
+        fault_rate: 0.1,
+        seed: 7,
+        ..EvalOptions::default()
+    };
     let rep = eval(&p, &mut r, &opts).expect("eval");
     let without = rep.no_repair.as_ref().expect("side by side");
     eprintln!("{}", rep.to_text());
     assert_eq!(rep.main.trials, 200);
-    assert!(rep.main.success_rate >= 0.99, "with repairs: {}", rep.to_text());
+    assert!(
+        rep.main.success_rate >= 0.99,
+        "with repairs: {}",
+        rep.to_text()
+    );
     assert!(
         rep.main.success_rate - without.success_rate >= 0.30,
         "repairs should add at least 30 points: {}",
@@ -57,16 +79,37 @@ fn repairs_lift_wrs_success_to_99_percent_at_a_10_percent_fault_rate() {
     let again = eval(&p, &mut r, &opts).expect("eval");
     assert_eq!(rep.to_json(), again.to_json());
     // another seed, another sample
-    let other = eval(&p, &mut r, &EvalOptions { seed: 8, trials: 20, ..opts.clone() }).expect("eval");
+    let other = eval(
+        &p,
+        &mut r,
+        &EvalOptions {
+            seed: 8,
+            trials: 20,
+            ..opts.clone()
+        },
+    )
+    .expect("eval");
     assert_eq!(other.main.trials, 20);
 }
 
 #[test]
 fn svg_chart_is_well_formed() {
     let pts = [
-        CurvePoint { fault_rate: 0.0, with_repairs: 1.0, without_repairs: 1.0 },
-        CurvePoint { fault_rate: 0.1, with_repairs: 1.0, without_repairs: 0.2 },
-        CurvePoint { fault_rate: 0.3, with_repairs: 0.9, without_repairs: 0.0 },
+        CurvePoint {
+            fault_rate: 0.0,
+            with_repairs: 1.0,
+            without_repairs: 1.0,
+        },
+        CurvePoint {
+            fault_rate: 0.1,
+            with_repairs: 1.0,
+            without_repairs: 0.2,
+        },
+        CurvePoint {
+            fault_rate: 0.3,
+            with_repairs: 0.9,
+            without_repairs: 0.0,
+        },
     ];
     let s = to_svg("t <&>", &pts);
     assert!(s.starts_with("<svg") && s.trim_end().ends_with("</svg>"));
@@ -91,7 +134,11 @@ fn eval_cli_json_shape() {
         "--svg",
         svg.to_str().unwrap(),
     ]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
     assert_eq!(v["trials"], 20);
     let rate = v["success_rate"].as_f64().unwrap();
@@ -104,7 +151,14 @@ fn eval_cli_json_shape() {
     let picture = std::fs::read_to_string(&svg).expect("svg written");
     assert!(picture.contains("<polyline"));
 
-    let out = asmkb(&["eval", "examples/paper-example.yaml", "--trials", "5", "--no-repair", "--json"]);
+    let out = asmkb(&[
+        "eval",
+        "examples/paper-example.yaml",
+        "--trials",
+        "5",
+        "--no-repair",
+        "--json",
+    ]);
     assert!(out.status.success());
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
     assert_eq!(v["repairs"], false);
@@ -113,8 +167,18 @@ fn eval_cli_json_shape() {
 
 #[test]
 fn run_inject_not_detected_json() {
-    let out = asmkb(&["run", "examples/paper-example.yaml", "--inject", "not-detected@pC", "--json"]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let out = asmkb(&[
+        "run",
+        "examples/paper-example.yaml",
+        "--inject",
+        "not-detected@pC",
+        "--json",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
     assert_eq!(v["status"], "SUCCESS");
     let c = &v["contingencies"][0];
@@ -125,21 +189,40 @@ fn run_inject_not_detected_json() {
     assert_eq!(c["axis"], "grounding");
     assert_eq!(c["repair"], "moveCameraAndRetry");
     assert_eq!(c["outcome"], "recovered");
-    assert!(c["proof"].is_object() && !c["proof"]["class"].is_null() && !c["proof"]["repair"].is_null());
+    assert!(
+        c["proof"].is_object() && !c["proof"]["class"].is_null() && !c["proof"]["repair"].is_null()
+    );
 }
 
 #[test]
 fn run_jammed_stops_safely_with_exit_1_and_the_report() {
-    let out = asmkb(&["run", "examples/paper-example.yaml", "--inject", "jammed", "--explain"]);
+    let out = asmkb(&[
+        "run",
+        "examples/paper-example.yaml",
+        "--inject",
+        "jammed",
+        "--explain",
+    ]);
     assert_eq!(out.status.code(), Some(1));
     let text = String::from_utf8_lossy(&out.stdout);
-    assert!(text.contains("STOPPED") && text.contains("compliance"), "{text}");
+    assert!(
+        text.contains("STOPPED") && text.contains("compliance"),
+        "{text}"
+    );
 }
 
 #[test]
 fn bad_inject_is_a_bad_fault_diagnostic() {
-    let out = asmkb(&["run", "examples/paper-example.yaml", "--inject", "not-detcted@pC"]);
+    let out = asmkb(&[
+        "run",
+        "examples/paper-example.yaml",
+        "--inject",
+        "not-detcted@pC",
+    ]);
     assert_eq!(out.status.code(), Some(1));
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("bad-fault") && err.contains("did you mean `not-detected`"), "{err}");
+    assert!(
+        err.contains("bad-fault") && err.contains("did you mean `not-detected`"),
+        "{err}"
+    );
 }

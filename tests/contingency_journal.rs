@@ -8,7 +8,9 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use asmkb::cli::{KbArgs, Pipeline, RuleArgs, pipeline};
-use asmkb::contingency::engine::{JournalEntry, JournalOptions, RunOptions, read_journal, run_journaled};
+use asmkb::contingency::engine::{
+    JournalEntry, JournalOptions, RunOptions, read_journal, run_journaled,
+};
 use asmkb::contingency::faults::Rng;
 use asmkb::kb::contingency::Reasoner;
 
@@ -17,12 +19,25 @@ fn root() -> PathBuf {
 }
 
 fn home() -> PathBuf {
-    std::env::var_os("ASMKB_HOME").map(PathBuf::from).unwrap_or_else(root)
+    std::env::var_os("ASMKB_HOME")
+        .map(PathBuf::from)
+        .unwrap_or_else(root)
 }
 
 fn build(name: &str) -> Pipeline {
-    let kb = KbArgs { home: Some(home()), kb: Vec::new(), no_kb: false, max_file_size: asmkb::kb::DEFAULT_MAX_FILE_SIZE };
-    pipeline(&kb, &RuleArgs::default(), &root().join("examples").join(name), &[]).expect("pipeline")
+    let kb = KbArgs {
+        home: Some(home()),
+        kb: Vec::new(),
+        no_kb: false,
+        max_file_size: asmkb::kb::DEFAULT_MAX_FILE_SIZE,
+    };
+    pipeline(
+        &kb,
+        &RuleArgs::default(),
+        &root().join("examples").join(name),
+        &[],
+    )
+    .expect("pipeline")
 }
 
 fn journal_attachments(path: &Path) -> Vec<String> {
@@ -38,7 +53,11 @@ fn journal_attachments(path: &Path) -> Vec<String> {
 
 fn assert_once(list: &[String], all: &BTreeSet<String>, what: &str) {
     let set: BTreeSet<String> = list.iter().cloned().collect();
-    assert_eq!(set.len(), list.len(), "{what}: an attachment is listed twice: {list:?}");
+    assert_eq!(
+        set.len(),
+        list.len(),
+        "{what}: an attachment is listed twice: {list:?}"
+    );
     assert_eq!(&set, all, "{what}: journal attachments {list:?}");
 }
 
@@ -56,29 +75,52 @@ fn crash_after_k_primitives_then_resume() {
     for k in [1usize, 2, 3, 5, 8, 13, 21, 34, 1000] {
         let path = dir.path().join(format!("run-{k}.journal"));
         let mut r = Reasoner::new(&p.reasoned.kb, &p.reasoned.model).unwrap();
-        let j = JournalOptions { path: &path, resume: false, crash_after: Some(k), step_delay: None };
+        let j = JournalOptions {
+            path: &path,
+            resume: false,
+            crash_after: Some(k),
+            step_delay: None,
+        };
         let first = run_journaled(&p, &opts, &mut r, None, &j).expect("run");
         if first.status != "CRASHED" {
             assert!(first.success(), "k={k}: {}", first.to_text(true));
-            assert_once(&journal_attachments(&path), &all, &format!("k={k} no crash"));
+            assert_once(
+                &journal_attachments(&path),
+                &all,
+                &format!("k={k} no crash"),
+            );
             finished_without_crash = true;
             continue;
         }
         assert_eq!(first.journaled, read_journal(&path).unwrap().len(), "k={k}");
         let before: Vec<String> = journal_attachments(&path);
-        assert_eq!(before, first.attachments_live, "k={k}: journal = attachments done before the crash");
+        assert_eq!(
+            before, first.attachments_live,
+            "k={k}: journal = attachments done before the crash"
+        );
         let mut r = Reasoner::new(&p.reasoned.kb, &p.reasoned.model).unwrap();
-        let j = JournalOptions { path: &path, resume: true, crash_after: None, step_delay: None };
+        let j = JournalOptions {
+            path: &path,
+            resume: true,
+            crash_after: None,
+            step_delay: None,
+        };
         let second = run_journaled(&p, &opts, &mut r, None, &j).expect("resume");
         assert!(second.success(), "k={k}: {}", second.to_text(true));
         assert_eq!(second.attachments_done, ["a0", "a1", "a2"], "k={k}");
         assert!(second.replayed > 0, "k={k}: the journal was replayed");
         for a in &second.attachments_live {
-            assert!(!before.contains(a), "k={k}: {a} done twice (before the crash and after)");
+            assert!(
+                !before.contains(a),
+                "k={k}: {a} done twice (before the crash and after)"
+            );
         }
         assert_once(&journal_attachments(&path), &all, &format!("k={k}"));
     }
-    assert!(finished_without_crash, "the largest k should exceed the run");
+    assert!(
+        finished_without_crash,
+        "the largest k should exceed the run"
+    );
 }
 
 #[test]
@@ -88,13 +130,23 @@ fn a_torn_last_line_is_dropped_on_resume() {
     let path = dir.path().join("torn.journal");
     let opts = RunOptions::default();
     let mut r = Reasoner::new(&p.reasoned.kb, &p.reasoned.model).unwrap();
-    let j = JournalOptions { path: &path, resume: false, crash_after: Some(6), step_delay: None };
+    let j = JournalOptions {
+        path: &path,
+        resume: false,
+        crash_after: Some(6),
+        step_delay: None,
+    };
     let first = run_journaled(&p, &opts, &mut r, None, &j).unwrap();
     assert_eq!(first.status, "CRASHED");
     let mut text = std::fs::read_to_string(&path).unwrap();
     text.push_str("{\"primitive\":\"Scr");
     std::fs::write(&path, text).unwrap();
-    let j = JournalOptions { path: &path, resume: true, crash_after: None, step_delay: None };
+    let j = JournalOptions {
+        path: &path,
+        resume: true,
+        crash_after: None,
+        step_delay: None,
+    };
     let second = run_journaled(&p, &opts, &mut r, None, &j).unwrap();
     assert!(second.success(), "{}", second.to_text(false));
     let all: BTreeSet<String> = ["a0", "a1", "a2"].iter().map(|s| s.to_string()).collect();
@@ -102,7 +154,9 @@ fn a_torn_last_line_is_dropped_on_resume() {
 }
 
 fn journal_lines(path: &Path) -> usize {
-    std::fs::read_to_string(path).map(|t| t.lines().count()).unwrap_or(0)
+    std::fs::read_to_string(path)
+        .map(|t| t.lines().count())
+        .unwrap_or(0)
 }
 
 #[test]
@@ -154,16 +208,26 @@ fn sigkill_at_ten_points_then_resume_through_the_binary() {
             .arg("--json")
             .output()
             .expect("resume");
-        let v: serde_json::Value = serde_json::from_slice(&out.stdout)
-            .unwrap_or_else(|e| panic!("point {point}: {e}: {}", String::from_utf8_lossy(&out.stderr)));
+        let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap_or_else(|e| {
+            panic!(
+                "point {point}: {e}: {}",
+                String::from_utf8_lossy(&out.stderr)
+            )
+        });
         assert!(out.status.success(), "point {point}: {v}");
         assert_eq!(v["status"], "SUCCESS", "point {point}");
         assert_eq!(v["goal_reached"], true);
         assert_eq!(v["attachments_done"], serde_json::json!(["a0", "a1", "a2"]));
         for a in v["attachments_live"].as_array().unwrap() {
-            assert!(!before.iter().any(|b| b == a.as_str().unwrap()), "point {point}: {a} done twice");
+            assert!(
+                !before.iter().any(|b| b == a.as_str().unwrap()),
+                "point {point}: {a} done twice"
+            );
         }
         assert_once(&journal_attachments(&path), &all, &format!("point {point}"));
     }
-    assert!(killed_mid_run >= 5, "most kills should land mid-run ({killed_mid_run}/10)");
+    assert!(
+        killed_mid_run >= 5,
+        "most kills should land mid-run ({killed_mid_run}/10)"
+    );
 }

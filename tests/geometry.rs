@@ -33,7 +33,8 @@ fn run(extra: &[PathBuf], mission: &Path) -> Run {
     src.extra = extra.to_vec();
     let (mut kb, _) = KnowledgeBase::load(&src).unwrap_or_else(|e| panic!("load: {e:?}"));
     let m = read_mission(mission, 1 << 20).unwrap_or_else(|e| panic!("mission: {e:?}"));
-    kb.add_mission(&m).unwrap_or_else(|e| panic!("add mission: {e:?}"));
+    kb.add_mission(&m)
+        .unwrap_or_else(|e| panic!("add mission: {e:?}"));
     let program = load_rules(&RuleSources {
         home: home(),
         shipped: true,
@@ -72,7 +73,11 @@ fn geometry_paper_example_derives_listing_1() {
         &[fixture("paper-example-placements.ttl")],
         &home().join("examples/paper-example.yaml"),
     );
-    assert!(r.grounding.ungrounded.is_empty(), "{:?}", r.grounding.ungrounded);
+    assert!(
+        r.grounding.ungrounded.is_empty(),
+        "{:?}",
+        r.grounding.ungrounded
+    );
     assert_eq!(pairs(&r.grounding), vec![p("a1", "pA"), p("a2", "pA")]);
     assert!(r.warnings.is_empty(), "{:?}", r.warnings);
     // the derived facts are in the model, with the cast as their origin
@@ -82,7 +87,9 @@ fn geometry_paper_example_derives_listing_1() {
     assert!(r.model.contains(&pred, &args));
     let origin = r.model.origin(&pred, &args).expect("an origin");
     assert!(
-        origin.file.starts_with("geometry: cast of pB (cylinder radius 1.5 height 10) along -z")
+        origin
+            .file
+            .starts_with("geometry: cast of pB (cylinder radius 1.5 height 10) along -z")
             && origin.file.contains("hits pA (cuboid 50 x 50 x 5)"),
         "{origin:?}"
     );
@@ -100,14 +107,23 @@ fn geometry_paper_example_derives_listing_1() {
         assert!(c.mates.contains(&"pC".to_string()) || c.mates.contains(&"pD".to_string()));
     }
     // A itself comes down onto the screw's top face: touching, not blocked
-    let a0 = r.grounding.casts.iter().find(|c| c.attachment == "a0").unwrap();
+    let a0 = r
+        .grounding
+        .casts
+        .iter()
+        .find(|c| c.attachment == "a0")
+        .unwrap();
     assert!(a0.blockers.is_empty(), "{a0:?}");
 }
 
 #[test]
 fn geometry_unknown_cylinder_gets_insertion() {
     let r = run(&[fixture("rod.ttl")], &fixture("rod.yaml"));
-    assert_eq!(r.grounding.features.len(), 0, "features come from ground(), not the casts");
+    assert_eq!(
+        r.grounding.features.len(),
+        0,
+        "features come from ground(), not the casts"
+    );
     let ns = vocab::mission_ns("rod-insertion");
     let a = |id: &str| Term::iri(&format!("{ns}{id}"));
     // the rod type has a cylindrical body of diameter 6, length 30
@@ -117,24 +133,51 @@ fn geometry_unknown_cylinder_gets_insertion() {
         &[body.clone(), Term::iri(&vocab::asm("CylindricalBody"))]
     ));
     let d = r.model.facts(&Pred::iri(&vocab::asm("diameter")));
-    assert!(d.iter().any(|row| row[0] == body && row[1].as_num().map(|n| n.as_f64()) == Some(6.0)));
+    assert!(
+        d.iter()
+            .any(|row| row[0] == body && row[1].as_num().map(|n| n.as_f64()) == Some(6.0))
+    );
     let origin = r
         .model
-        .origin(&Pred::iri(&vocab::asm("diameter")), &[body.clone(), d.iter().find(|row| row[0] == body).unwrap()[1].clone()])
+        .origin(
+            &Pred::iri(&vocab::asm("diameter")),
+            &[
+                body.clone(),
+                d.iter().find(|row| row[0] == body).unwrap()[1].clone(),
+            ],
+        )
         .unwrap();
-    assert!(origin.file.contains("cylinder radius 3 height 30"), "{origin:?}");
+    assert!(
+        origin.file.contains("cylinder radius 3 height 30"),
+        "{origin:?}"
+    );
     let ty = Pred::iri(&vocab::asm("attachmentType"));
     let insertion = Term::iri(&vocab::asm("cylindricalInsertion"));
     assert!(r.model.contains(&ty, &[a("into61"), insertion.clone()]));
     assert!(!r.model.contains(&ty, &[a("into59"), insertion]));
     // fit classes and feasibility from rules/geometry.dl
     let fit = Pred::iri(&vocab::asm("fitClass"));
-    assert!(r.model.contains(&fit, &[a("into61"), Term::iri(&vocab::asm("clearanceFit"))]));
-    assert!(r.model.contains(&fit, &[a("into59"), Term::iri(&vocab::asm("interferenceFit"))]));
+    assert!(
+        r.model
+            .contains(&fit, &[a("into61"), Term::iri(&vocab::asm("clearanceFit"))])
+    );
+    assert!(r.model.contains(
+        &fit,
+        &[a("into59"), Term::iri(&vocab::asm("interferenceFit"))]
+    ));
     let feasible = Pred::iri(&vocab::asm("insertionFeasible"));
-    assert!(r.model.contains(&feasible, &[a("into61"), Term::Bool(true)]));
-    assert!(r.model.contains(&feasible, &[a("into59"), Term::Bool(false)]));
-    assert!(!r.model.contains(&feasible, &[a("into59"), Term::Bool(true)]));
+    assert!(
+        r.model
+            .contains(&feasible, &[a("into61"), Term::Bool(true)])
+    );
+    assert!(
+        r.model
+            .contains(&feasible, &[a("into59"), Term::Bool(false)])
+    );
+    assert!(
+        !r.model
+            .contains(&feasible, &[a("into59"), Term::Bool(true)])
+    );
 }
 
 #[test]
@@ -144,9 +187,30 @@ fn geometry_wrs_belt_drive_spacer_blocked_by_pulley() {
         &home().join("examples/wrs2020-belt-drive.yaml"),
     );
     let got = pairs(&r.grounding);
-    assert!(got.contains(&p("spacer_on_shaft", "output_pulley")), "{got:?}");
+    eprintln!("derived: {got:?}");
+    for d in &r.warnings {
+        eprintln!("{d}");
+    }
+    assert!(
+        got.contains(&p("spacer_on_shaft", "output_pulley")),
+        "{got:?}"
+    );
+    // the housing's way in from the front crosses the spacer's and the pulley's places:
+    // derived, and implied by the declared order (no warning)
+    assert_eq!(
+        got,
+        vec![
+            p("bearing_in_plate", "bearing_spacer"),
+            p("bearing_in_plate", "output_pulley"),
+            p("spacer_on_shaft", "output_pulley")
+        ]
+    );
+    assert_eq!(r.warnings.len(), 2, "{:?}", r.warnings);
     // the pulley itself goes on freely, onto the spacer's face
-    assert!(!got.iter().any(|(a, _)| a == "output_pulley_on_shaft"), "{got:?}");
+    assert!(
+        !got.iter().any(|(a, _)| a == "output_pulley_on_shaft"),
+        "{got:?}"
+    );
     let codes: Vec<(&str, &str)> = r
         .warnings
         .iter()
@@ -154,7 +218,9 @@ fn geometry_wrs_belt_drive_spacer_blocked_by_pulley() {
         .collect();
     // no derived relation contradicts the declared order
     assert!(
-        !r.warnings.iter().any(|d| d.code == "geometry-order-conflict"),
+        !r.warnings
+            .iter()
+            .any(|d| d.code == "geometry-order-conflict"),
         "{codes:?}"
     );
     // the declared relations geometry does not see are reported, naming both sources
@@ -165,20 +231,49 @@ fn geometry_wrs_belt_drive_spacer_blocked_by_pulley() {
         .collect();
     assert_eq!(unconfirmed.len(), 2, "{codes:?}");
     for (d, part) in unconfirmed.iter().zip(["bearing_spacer", "end_cap"]) {
-        assert!(d.message.starts_with(&format!("`shaft_in_bearing` blocked-by `{part}` is declared at ")), "{}", d.message);
-        assert!(d.message.contains("examples/wrs2020-belt-drive.yaml:"), "{}", d.message);
-        assert!(d.message.contains("geometry: cast of shaft (cylinder radius 5 height 75) along +y"), "{}", d.message);
+        assert!(
+            d.message.starts_with(&format!(
+                "`shaft_in_bearing` blocked-by `{part}` is declared at "
+            )),
+            "{}",
+            d.message
+        );
+        assert!(
+            d.message.contains("examples/wrs2020-belt-drive.yaml:"),
+            "{}",
+            d.message
+        );
+        assert!(
+            d.message
+                .contains("geometry: cast of shaft (cylinder radius 5 height 75) along +y"),
+            "{}",
+            d.message
+        );
         let loc = d.location.as_ref().unwrap();
-        assert!(loc.file.ends_with("wrs2020-belt-drive.yaml") && loc.line > 0, "{loc:?}");
+        assert!(
+            loc.file.ends_with("wrs2020-belt-drive.yaml") && loc.line > 0,
+            "{loc:?}"
+        );
     }
-    assert!(unconfirmed[0].message.contains("penetrates bearing_spacer at its final pose"));
+    assert!(
+        unconfirmed[0]
+            .message
+            .contains("penetrates bearing_spacer at its final pose")
+    );
     assert!(unconfirmed[1].message.contains("end_cap is clear"));
     // the line is the one of the declaration
     let text = std::fs::read_to_string(home().join("examples/wrs2020-belt-drive.yaml")).unwrap();
-    let line = text.lines().position(|l| l.contains("shaft_in_bearing: [end_cap, bearing_spacer]")).unwrap() + 1;
+    let line = text
+        .lines()
+        .position(|l| l.contains("shaft_in_bearing: [end_cap, bearing_spacer]"))
+        .unwrap()
+        + 1;
     assert_eq!(unconfirmed[0].location.as_ref().unwrap().line, line);
     // nothing is warned about a pair geometry cannot see (unplaced parts)
-    assert!(r.warnings.iter().all(|d| !d.message.contains("screw_")), "{codes:?}");
+    assert!(
+        r.warnings.iter().all(|d| !d.message.contains("screw_")),
+        "{codes:?}"
+    );
     assert!(r.kb.mission().is_some());
 }
 
@@ -198,14 +293,35 @@ fn geometry_bad_shapes_are_located() {
             + 1
     };
     assert_eq!(diags.len(), 2, "{diags:?}");
-    let neg = diags.iter().find(|d| d.message.contains("negative-rod")).unwrap();
-    assert!(neg.message.contains("radius of the cylinder must be a positive number"), "{}", neg.message);
+    let neg = diags
+        .iter()
+        .find(|d| d.message.contains("negative-rod"))
+        .unwrap();
+    assert!(
+        neg.message
+            .contains("radius of the cylinder must be a positive number"),
+        "{}",
+        neg.message
+    );
     let loc = neg.location.as_ref().unwrap();
-    assert_eq!((loc.file.as_str(), loc.line), (shown.as_str(), at("asm:radius -1.5")));
-    let missing = diags.iter().find(|d| d.message.contains("flat-box")).unwrap();
-    assert!(missing.message.contains("the cuboid has no asm:height"), "{}", missing.message);
+    assert_eq!(
+        (loc.file.as_str(), loc.line),
+        (shown.as_str(), at("asm:radius -1.5"))
+    );
+    let missing = diags
+        .iter()
+        .find(|d| d.message.contains("flat-box"))
+        .unwrap();
+    assert!(
+        missing.message.contains("the cuboid has no asm:height"),
+        "{}",
+        missing.message
+    );
     let loc = missing.location.as_ref().unwrap();
-    assert_eq!((loc.file.as_str(), loc.line), (shown.as_str(), at("asm:width 10.0")));
+    assert_eq!(
+        (loc.file.as_str(), loc.line),
+        (shown.as_str(), at("asm:width 10.0"))
+    );
     // the shipped shapes are all fine
     let (kb, _) = KnowledgeBase::load(&KbSources::new(home())).unwrap();
     assert!(geometry::check_shapes(&kb).is_empty());

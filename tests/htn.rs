@@ -42,7 +42,10 @@ fn mission_plan(file: &Path) -> MissionPlan {
             .filter(|&j| &m.attachments[j].parts[0].value == mover)
             .collect();
         if members.len() > 1 && members[0] == i {
-            same_motion.push(Group { members, loc: a.id.loc.clone() });
+            same_motion.push(Group {
+                members,
+                loc: a.id.loc.clone(),
+            });
         }
     }
     let p = PlanProblem {
@@ -120,15 +123,30 @@ fn paper_place_c_on_d_is_pick_transport_align_release() {
     assert_eq!(place.label, "place pC on pD");
     assert_eq!(
         names(&plan, 0),
-        ["detectObject", "computeGrasp", "grasp", "transport", "alignToFeature", "openGripper", "verifyPost"]
+        [
+            "detectObject",
+            "computeGrasp",
+            "grasp",
+            "transport",
+            "alignToFeature",
+            "openGripper",
+            "verifyPost"
+        ]
     );
     let skills: Vec<&str> = place.skills.iter().map(|s| s.skill.as_str()).collect();
-    assert_eq!(skills, ["detect", "pickUp", "move", "align", "release", "verify"]);
+    assert_eq!(
+        skills,
+        ["detect", "pickUp", "move", "align", "release", "verify"]
+    );
     let grasp = plan.primitives.iter().find(|p| p.name == "grasp").unwrap();
     assert_eq!(grasp.params["part"], "pC");
     assert_eq!(grasp.arm, "left");
     assert!(grasp.poses.contains_key("station"));
-    let t = plan.primitives.iter().find(|p| p.name == "transport").unwrap();
+    let t = plan
+        .primitives
+        .iter()
+        .find(|p| p.name == "transport")
+        .unwrap();
     assert_eq!(t.params["target"], "pD");
     assert_eq!(t.params["feature"], "tile-with-hole-top");
     // the target pose is the feature's pose in pD's frame (pD at the origin)
@@ -142,7 +160,11 @@ fn paper_place_c_on_d_is_pick_transport_align_release() {
     assert_eq!(screw.params["target"], "pC");
     assert_eq!(screw.params["feature"], "tile-with-hole-m3");
     assert_eq!(screw.params["attachment"], "a1+a2");
-    let m = plan.tasks[1].skills.iter().find(|s| s.skill == "fasten").unwrap();
+    let m = plan.tasks[1]
+        .skills
+        .iter()
+        .find(|s| s.skill == "fasten")
+        .unwrap();
     assert_eq!(m.method, "fastenByScrewing");
     // A on C is glued: pressed in place
     assert_eq!(fasten_of(&plan, 2), ["press"]);
@@ -152,7 +174,10 @@ fn paper_place_c_on_d_is_pick_transport_align_release() {
     let j = plan.to_json();
     assert_eq!(j["tasks"][1]["skills"][4]["method"], "fastenByScrewing");
     assert_eq!(j["primitives"][0]["name"], "detectObject");
-    assert_eq!(j["primitives"].as_array().unwrap().len(), plan.primitives.len());
+    assert_eq!(
+        j["primitives"].as_array().unwrap().len(),
+        plan.primitives.len()
+    );
 }
 
 #[test]
@@ -160,25 +185,48 @@ fn a_dowel_for_pb_is_inserted() {
     let plan = plan_for("tests/fixtures/htn/paper-dowel.yaml", &[]).unwrap();
     validate(&plan).unwrap();
     assert_eq!(fasten_of(&plan, 1), ["insert"]);
-    let m = plan.tasks[1].skills.iter().find(|s| s.skill == "fasten").unwrap();
+    let m = plan.tasks[1]
+        .skills
+        .iter()
+        .find(|s| s.skill == "fasten")
+        .unwrap();
     assert_eq!(m.method, "fastenByInsertion");
 }
 
 #[test]
 fn a_part_no_fasten_method_accepts_gives_no_plan_naming_the_preconditions() {
-    let err = plan_for("tests/fixtures/htn/mystery.yaml", &["tests/fixtures/htn/mystery.ttl"])
-        .unwrap_err();
+    let err = plan_for(
+        "tests/fixtures/htn/mystery.yaml",
+        &["tests/fixtures/htn/mystery.ttl"],
+    )
+    .unwrap_err();
     let HtnError::NoPlan { failure, .. } = &err else {
         panic!("expected no plan, got {err}");
     };
-    assert!(failure.task.starts_with("fasten(part=pX"), "{}", failure.task);
-    let by = |m: &str| failure.methods.iter().find(|f| f.method == m).unwrap_or_else(|| panic!("{m} in {failure}"));
+    assert!(
+        failure.task.starts_with("fasten(part=pX"),
+        "{}",
+        failure.task
+    );
+    let by = |m: &str| {
+        failure
+            .methods
+            .iter()
+            .find(|f| f.method == m)
+            .unwrap_or_else(|| panic!("{m} in {failure}"))
+    };
     assert_eq!(
         by("fastenByScrewing").clause.as_deref(),
         Some("is-screw(pX) | is-bolt(pX) | is-nut(pX)")
     );
-    assert_eq!(by("fastenByInsertion").clause.as_deref(), Some("applicable(a1, insert)"));
-    assert_eq!(by("fastenInPlace").clause.as_deref(), Some("applicable(a1, openGripper)"));
+    assert_eq!(
+        by("fastenByInsertion").clause.as_deref(),
+        Some("applicable(a1, insert)")
+    );
+    assert_eq!(
+        by("fastenInPlace").clause.as_deref(),
+        Some("applicable(a1, openGripper)")
+    );
     let d = Diagnostic::from(&err);
     assert_eq!(d.code, "no-task-plan");
     assert!(d.message.contains("is-screw(pX)"), "{}", d.message);
@@ -188,20 +236,41 @@ fn a_part_no_fasten_method_accepts_gives_no_plan_naming_the_preconditions() {
 fn wrs_belt_drive_plan_is_valid_and_uses_both_arms_at_the_idler() {
     let plan = plan_for("examples/wrs2020-belt-drive.yaml", &[]).unwrap();
     validate(&plan).unwrap();
-    let step_of = |a: &str| plan.tasks.iter().find(|t| t.attachments.iter().any(|x| x == a)).unwrap().step;
+    let step_of = |a: &str| {
+        plan.tasks
+            .iter()
+            .find(|t| t.attachments.iter().any(|x| x == a))
+            .unwrap()
+            .step
+    };
     assert_eq!(fasten_of(&plan, step_of("belt_on_pulleys")), ["mount"]);
-    for a in ["motor_plate_screw1", "bearing_screw4", "motor_screw6", "end_cap_screw", "output_pulley_clamp2"] {
+    for a in [
+        "motor_plate_screw1",
+        "bearing_screw4",
+        "motor_screw6",
+        "end_cap_screw",
+        "output_pulley_clamp2",
+    ] {
         assert_eq!(fasten_of(&plan, step_of(a)), ["screw"], "{a}");
     }
     let idler = step_of("idler_nut_on_pin");
     assert_eq!(idler, step_of("idler_pin_in_slot"));
     let prims: Vec<_> = plan.primitives.iter().filter(|p| p.step == idler).collect();
-    let hold = prims.iter().position(|p| p.name == "hold").expect("a hold primitive");
-    let nut = prims.iter().position(|p| p.name == "screw").expect("the nut is screwed");
+    let hold = prims
+        .iter()
+        .position(|p| p.name == "hold")
+        .expect("a hold primitive");
+    let nut = prims
+        .iter()
+        .position(|p| p.name == "screw")
+        .expect("the nut is screwed");
     assert!(hold < nut);
     assert_eq!(prims[hold].params["part"], "idler_pin");
     assert_eq!(prims[nut].params["part"], "nut");
-    assert_ne!(prims[hold].arm, prims[nut].arm, "one arm holds, the other screws");
+    assert_ne!(
+        prims[hold].arm, prims[nut].arm,
+        "one arm holds, the other screws"
+    );
     assert_eq!(prims[hold].arm, "right");
     // the pin is let go only after the nut is on
     let release = prims
@@ -209,7 +278,11 @@ fn wrs_belt_drive_plan_is_valid_and_uses_both_arms_at_the_idler() {
         .rposition(|p| p.name == "openGripper" && p.params["part"] == "idler_pin")
         .expect("the pin is released");
     assert!(release > nut);
-    let arms: std::collections::BTreeSet<&str> = prims.iter().map(|p| p.arm.as_str()).filter(|a| !a.is_empty()).collect();
+    let arms: std::collections::BTreeSet<&str> = prims
+        .iter()
+        .map(|p| p.arm.as_str())
+        .filter(|a| !a.is_empty())
+        .collect();
     assert_eq!(arms.len(), 2);
     // arms follow asm:assignedArm elsewhere: the bearing is inserted from the front
     let ins = plan
@@ -222,25 +295,44 @@ fn wrs_belt_drive_plan_is_valid_and_uses_both_arms_at_the_idler() {
 
 #[test]
 fn a_user_skill_file_changes_the_plan_without_code() {
-    let plan = plan_for("examples/paper-example.yaml", &["tests/fixtures/htn/torque-screw.ttl"]).unwrap();
+    let plan = plan_for(
+        "examples/paper-example.yaml",
+        &["tests/fixtures/htn/torque-screw.ttl"],
+    )
+    .unwrap();
     validate(&plan).unwrap();
     assert_eq!(fasten_of(&plan, 1), ["torqueScrew", "checkTorque"]);
     assert!(!plan.primitives.iter().any(|p| p.name == "screw"));
-    let fasten = plan.tasks[1].skills.iter().find(|s| s.method == "fastenByTorqueScrewing").unwrap();
-    let names: Vec<&str> = fasten.primitives.iter().map(|&i| plan.primitives[i].name.as_str()).collect();
+    let fasten = plan.tasks[1]
+        .skills
+        .iter()
+        .find(|s| s.method == "fastenByTorqueScrewing")
+        .unwrap();
+    let names: Vec<&str> = fasten
+        .primitives
+        .iter()
+        .map(|&i| plan.primitives[i].name.as_str())
+        .collect();
     assert_eq!(names, ["torqueScrew", "checkTorque"]);
 }
 
 #[test]
 fn a_malformed_condition_is_a_located_bad_condition() {
     let path = home().join("examples/paper-example.yaml");
-    let r = reason(&kb_args(&["tests/fixtures/htn/bad-condition.ttl"]), &RuleArgs::default(), Some(&path))
-        .unwrap_or_else(|_| panic!("reasoning failed"));
+    let r = reason(
+        &kb_args(&["tests/fixtures/htn/bad-condition.ttl"]),
+        &RuleArgs::default(),
+        Some(&path),
+    )
+    .unwrap_or_else(|_| panic!("reasoning failed"));
     let errs = load_domain(&r.kb).unwrap_err();
     assert_eq!(errs.len(), 1);
     let d = Diagnostic::from(&errs[0]);
     assert_eq!(d.code, "bad-condition");
-    let loc = d.location.clone().unwrap_or_else(|| panic!("no location: {:?}", errs[0]));
+    let loc = d
+        .location
+        .clone()
+        .unwrap_or_else(|| panic!("no location: {:?}", errs[0]));
     assert!(loc.file.ends_with("bad-condition.ttl"), "{}", loc.file);
     assert_eq!(loc.line, 9);
     assert!(d.message.contains("in-hand(?part ?arm)"), "{}", d.message);
@@ -256,15 +348,27 @@ fn the_validator_rejects_a_removed_or_reordered_primitive() {
     t.primitives.remove(g);
     assert_eq!(
         validate(&t).unwrap_err(),
-        ValidationError::Precondition { index: g, name: "transport".into(), clause: "in-hand(pC, left)".into() }
+        ValidationError::Precondition {
+            index: g,
+            name: "transport".into(),
+            clause: "in-hand(pC, left)".into()
+        }
     );
     // swap align and transport
     let mut t = plan.clone();
-    let a = t.primitives.iter().position(|p| p.name == "transport").unwrap();
+    let a = t
+        .primitives
+        .iter()
+        .position(|p| p.name == "transport")
+        .unwrap();
     t.primitives.swap(a, a + 1);
     assert_eq!(
         validate(&t).unwrap_err(),
-        ValidationError::Precondition { index: a, name: "alignToFeature".into(), clause: "near(pC, pD)".into() }
+        ValidationError::Precondition {
+            index: a,
+            name: "alignToFeature".into(),
+            clause: "near(pC, pD)".into()
+        }
     );
     // drop the last primitive: the goal still holds? no: verify is gone but attached(a0) holds;
     // drop the press instead
@@ -272,7 +376,10 @@ fn the_validator_rejects_a_removed_or_reordered_primitive() {
     let p = t.primitives.iter().position(|p| p.name == "press").unwrap();
     t.primitives.remove(p);
     let e = validate(&t).unwrap_err();
-    assert!(matches!(&e, ValidationError::Precondition { index, .. } if *index >= p), "{e}");
+    assert!(
+        matches!(&e, ValidationError::Precondition { index, .. } if *index >= p),
+        "{e}"
+    );
     assert!(e.to_string().contains("attached(a0)"), "{e}");
 }
 
@@ -282,15 +389,42 @@ fn limits_end_the_search() {
     let r = reason(&kb_args(&[]), &RuleArgs::default(), Some(&path)).unwrap_or_else(|_| panic!());
     let domain = load_domain(&r.kb).unwrap();
     let problem = task_problem(&r.kb, &mission_plan(&path)).unwrap();
-    let limits = HtnLimits { max_expansions: 50, ..HtnLimits::default() };
+    let limits = HtnLimits {
+        max_expansions: 50,
+        ..HtnLimits::default()
+    };
     let e = plan_tasks(&problem, &domain, &limits).unwrap_err();
-    assert!(matches!(e, HtnError::Limit { kind: htn::LimitKind::Expansions, .. }), "{e}");
+    assert!(
+        matches!(
+            e,
+            HtnError::Limit {
+                kind: htn::LimitKind::Expansions,
+                ..
+            }
+        ),
+        "{e}"
+    );
     assert_eq!(Diagnostic::from(&e).code, "htn-limit");
     // a method that recurses forever hits the depth limit
     let mut d = domain.clone();
     let fin = d.tasks.get_mut("finishStep").unwrap();
-    fin.methods[1].subtasks.insert(0, htn::Subtask { name: "finishStep".into(), bind: vec![] });
+    fin.methods[1].subtasks.insert(
+        0,
+        htn::Subtask {
+            name: "finishStep".into(),
+            bind: vec![],
+        },
+    );
     fin.methods.swap(0, 1);
     let e = plan_tasks(&problem, &d, &HtnLimits::default()).unwrap_err();
-    assert!(matches!(e, HtnError::Limit { kind: htn::LimitKind::Depth, .. }), "{e}");
+    assert!(
+        matches!(
+            e,
+            HtnError::Limit {
+                kind: htn::LimitKind::Depth,
+                ..
+            }
+        ),
+        "{e}"
+    );
 }

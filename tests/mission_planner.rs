@@ -101,7 +101,10 @@ fn paper_dot_and_svg() {
     let plan = plan(&paper()).unwrap();
     let dot = plan.to_dot();
     assert!(dot.starts_with("digraph \"paper-example\" {"), "{dot}");
-    assert!(dot.contains("s1 [label=\"1: attach a1, a2\\npB+pC+pD\"]"), "{dot}");
+    assert!(
+        dot.contains("s1 [label=\"1: attach a1, a2\\npB+pC+pD\"]"),
+        "{dot}"
+    );
     assert!(
         dot.contains("s1 -> s2 [label=\"a1 blocked-by pA\\na2 blocked-by pA\""),
         "{dot}"
@@ -200,7 +203,10 @@ fn paper_consistent_states_continue_pi() {
     let flags: Vec<bool> = plan.steps.iter().map(|s| s.done).collect();
     assert_eq!(flags, [true, false, false]);
     assert_eq!(plan.steps[1].done_attachments, ["a1"]);
-    assert_eq!(plan.to_json()["steps"][1]["done_attachments"], json!(["a1"]));
+    assert_eq!(
+        plan.to_json()["steps"][1]["done_attachments"],
+        json!(["a1"])
+    );
 
     let plan = replan(&paper(), &[1, 2, 0]).unwrap();
     assert!(plan.contingency.is_none());
@@ -247,8 +253,21 @@ fn done_list_is_validated() {
     assert_eq!(err, PlanError::UnknownDone { index: 7, count: 3 });
     assert!(err.to_string().contains("#7 does not exist"), "{err}");
     let err = replan(&paper(), &[1, 2, 1]).unwrap_err();
-    assert!(matches!(err, PlanError::DoneTwice { first: 0, second: 2, .. }), "{err:?}");
-    assert!(err.to_string().contains("`a1` is listed as done twice"), "{err}");
+    assert!(
+        matches!(
+            err,
+            PlanError::DoneTwice {
+                first: 0,
+                second: 2,
+                ..
+            }
+        ),
+        "{err:?}"
+    );
+    assert!(
+        err.to_string().contains("`a1` is listed as done twice"),
+        "{err}"
+    );
     assert_eq!(Diagnostic::from(&err).code, "done-twice");
 }
 
@@ -293,7 +312,10 @@ fn cycle_through_a_stability_group_is_reported() {
     });
     let err = plan(&p).unwrap_err();
     let msg = err.to_string();
-    assert!(msg.contains("one stability-dependence step (written at examples/paper-example.yaml:21:7)"), "{msg}");
+    assert!(
+        msg.contains("one stability-dependence step (written at examples/paper-example.yaml:21:7)"),
+        "{msg}"
+    );
     let PlanError::Cycle { links } = &err else {
         panic!("{err:?}")
     };
@@ -322,7 +344,10 @@ fn invalid_problems_are_errors() {
     assert!(err.to_string().contains("unknown part `pZ`"), "{err}");
     let mut p = paper();
     p.must_precede[0].after = 9;
-    assert_eq!(Diagnostic::from(&plan(&p).unwrap_err()).code, "invalid-plan-problem");
+    assert_eq!(
+        Diagnostic::from(&plan(&p).unwrap_err()).code,
+        "invalid-plan-problem"
+    );
 }
 
 // ---------------------------------------------------------------------------------
@@ -393,14 +418,25 @@ fn wrs_total_order_respects_every_must_precede_link() {
     };
     let mut covered = 0;
     for e in &p.must_precede {
-        let (b, a) = (step_of(&p.attachments[e.before].id), step_of(&p.attachments[e.after].id));
-        assert!(b <= a, "{} must precede {}", p.attachments[e.before].id, p.attachments[e.after].id);
+        let (b, a) = (
+            step_of(&p.attachments[e.before].id),
+            step_of(&p.attachments[e.after].id),
+        );
+        assert!(
+            b <= a,
+            "{} must precede {}",
+            p.attachments[e.before].id,
+            p.attachments[e.after].id
+        );
         covered += usize::from(b < a);
     }
     assert!(covered > 40);
     let total: usize = plan.steps.iter().map(|s| s.attachments.len()).sum();
     assert_eq!(total, p.attachments.len());
-    assert_eq!(plan.steps.first().unwrap().attachments[0], "motor_plate_on_base");
+    assert_eq!(
+        plan.steps.first().unwrap().attachments[0],
+        "motor_plate_on_base"
+    );
     assert_eq!(plan.steps.last().unwrap().attachments, ["belt_on_pulleys"]);
     assert_eq!(
         plan.steps.last().unwrap().subassembly.len(),
@@ -421,10 +457,20 @@ fn wrs_idler_stability_group_is_one_step() {
     assert_eq!(idler.len(), 1, "{idler:?}");
     assert_eq!(
         idler[0].attachments,
-        ["idler_pin_in_slot", "idler_washer_on_pin", "idler_nut_on_pin"]
+        [
+            "idler_pin_in_slot",
+            "idler_washer_on_pin",
+            "idler_nut_on_pin"
+        ]
     );
     assert_eq!(idler[0].kind, StepKind::Attach);
-    for part in ["idler_pin", "washer", "nut", "bearing_plate", "idler_pulley"] {
+    for part in [
+        "idler_pin",
+        "washer",
+        "nut",
+        "bearing_plate",
+        "idler_pulley",
+    ] {
         assert!(idler[0].parts.iter().any(|x| x == part), "{part}");
     }
     // Levels are antichains over the edges.

@@ -39,15 +39,17 @@ fn shape() -> impl Strategy<Value = Shape> {
             proptest::collection::vec(proptest::collection::vec(0..n, 2..4), 0..3),
             proptest::collection::vec(any::<bool>(), n),
         )
-            .prop_map(|(parts, atts, perm, pairs, runs, motions, reversible)| Shape {
-                parts,
-                atts,
-                perm,
-                pairs,
-                runs,
-                motions,
-                reversible,
-            })
+            .prop_map(
+                |(parts, atts, perm, pairs, runs, motions, reversible)| Shape {
+                    parts,
+                    atts,
+                    perm,
+                    pairs,
+                    runs,
+                    motions,
+                    reversible,
+                },
+            )
     })
 }
 
@@ -61,7 +63,11 @@ fn problem(s: &Shape, acyclic: bool) -> PlanProblem {
     let n = s.atts.len();
     let mut must_precede = Vec::new();
     for (k, &(i, j)) in s.pairs.iter().enumerate() {
-        let (i, j) = if acyclic { (i.min(j), i.max(j)) } else { (i, j) };
+        let (i, j) = if acyclic {
+            (i.min(j), i.max(j))
+        } else {
+            (i, j)
+        };
         if i == j {
             continue;
         }
@@ -128,10 +134,7 @@ fn step_of_attachment(plan: &MissionPlan) -> HashMap<String, usize> {
     let mut of = HashMap::new();
     for s in &plan.steps {
         for a in &s.attachments {
-            assert!(
-                of.insert(a.clone(), s.index).is_none(),
-                "{a} appears twice"
-            );
+            assert!(of.insert(a.clone(), s.index).is_none(), "{a} appears twice");
         }
     }
     of
@@ -157,7 +160,11 @@ fn same_stability_group(p: &PlanProblem, a: usize, b: usize) -> bool {
 
 fn check_plan(p: &PlanProblem, plan: &MissionPlan) {
     let of = step_of_attachment(plan);
-    assert_eq!(of.len(), p.attachments.len(), "every attachment in one step");
+    assert_eq!(
+        of.len(),
+        p.attachments.len(),
+        "every attachment in one step"
+    );
     let level = level_of(plan);
     for (i, s) in plan.steps.iter().enumerate() {
         assert_eq!(s.index, i);
@@ -181,8 +188,11 @@ fn check_plan(p: &PlanProblem, plan: &MissionPlan) {
         assert!(level[e.from] < level[e.to], "edge inside a level");
     }
     for s in plan.steps.iter().filter(|s| s.kind == StepKind::Place) {
-        assert!(plan.edges.iter().any(|e| e.from == s.index
-            && plan.steps[e.to].kind == StepKind::Attach));
+        assert!(
+            plan.edges
+                .iter()
+                .any(|e| e.from == s.index && plan.steps[e.to].kind == StepKind::Attach)
+        );
     }
 }
 
@@ -280,8 +290,16 @@ proptest! {
 /// How many not-done attach steps each attachment appears in.
 fn step_of_attachment_pending(plan: &MissionPlan) -> HashMap<&str, usize> {
     let mut of = HashMap::new();
-    for s in plan.steps.iter().filter(|s| s.kind == StepKind::Attach && !s.done) {
-        for a in s.attachments.iter().filter(|a| !s.done_attachments.contains(a)) {
+    for s in plan
+        .steps
+        .iter()
+        .filter(|s| s.kind == StepKind::Attach && !s.done)
+    {
+        for a in s
+            .attachments
+            .iter()
+            .filter(|a| !s.done_attachments.contains(a))
+        {
             *of.entry(a.as_str()).or_insert(0) += 1;
         }
     }

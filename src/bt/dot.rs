@@ -86,7 +86,12 @@ fn esc_keep(s: &str) -> String {
 /// Every tree of the document, one DOT `digraph` per tree, main tree first.
 pub fn to_dot(doc: &BehaviorTreeDoc) -> String {
     let mut ids: Vec<&str> = vec![doc.main_tree.as_str()];
-    ids.extend(doc.trees.iter().map(|t| t.id.as_str()).filter(|i| *i != doc.main_tree));
+    ids.extend(
+        doc.trees
+            .iter()
+            .map(|t| t.id.as_str())
+            .filter(|i| *i != doc.main_tree),
+    );
     ids.iter()
         .filter_map(|id| tree_to_dot(doc, id))
         .collect::<Vec<_>>()

@@ -269,9 +269,7 @@ impl<'d> Builder<'d> {
                 self.errs.push(BtError::BadPortValue {
                     node: n.id.clone(),
                     port: port.into(),
-                    message: format!(
-                        "`{v}` is not an integer >= -1 known when the tree is built"
-                    ),
+                    message: format!("`{v}` is not an integer >= -1 known when the tree is built"),
                     at: n.at,
                 });
                 0
@@ -291,7 +289,11 @@ impl<'d> Builder<'d> {
         }
         let label: Box<str> = n
             .name()
-            .or(if n.id == "SubTree" { n.attr("ID") } else { None })
+            .or(if n.id == "SubTree" {
+                n.attr("ID")
+            } else {
+                None
+            })
             .unwrap_or(&n.id)
             .into();
         self.defs.push(Def {
@@ -387,9 +389,9 @@ impl<'d> Builder<'d> {
                         && let Some(d) = &p.default
                     {
                         let value = match blackboard_ref(d) {
-                            Some(r) => {
-                                PortValue::Slot(self.slot(scope, if r == "=" { &p.name } else { r }))
-                            }
+                            Some(r) => PortValue::Slot(
+                                self.slot(scope, if r == "=" { &p.name } else { r }),
+                            ),
                             None => PortValue::Literal(d.as_str().into()),
                         };
                         self.bindings.push(PortBinding {
@@ -641,7 +643,11 @@ impl Tree {
     }
 
     /// Ticks until the root is not RUNNING, at most `max_ticks` times.
-    pub fn tick_while_running<W: World + ?Sized>(&mut self, world: &mut W, max_ticks: usize) -> Status {
+    pub fn tick_while_running<W: World + ?Sized>(
+        &mut self,
+        world: &mut W,
+        max_ticks: usize,
+    ) -> Status {
         let mut s = Status::Running;
         for _ in 0..max_ticks {
             s = self.tick_once(world);

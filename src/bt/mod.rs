@@ -13,13 +13,13 @@ pub mod sim;
 pub mod synth;
 pub mod xml;
 
+pub use dot::{to_dot, tree_to_dot, tree_to_svg};
 pub use engine::{NodeId, Ports, Status, TraceEvent, Tree, World};
 pub use error::{BtError, Pos};
 pub use manifest::{Builtin, NodeKind, NodeManifest, PortDirection, PortManifest, Semantics};
 pub use model::{BehaviorTreeDoc, Node, TreeDef};
-pub use xml::{parse_xml, read_xml, write_xml};
 pub use sim::{Fault, FaultHook, SimEvent, SimWorld};
 pub use synth::{
     ActionTemplate, PrecompiledRepair, RepairKind, RepairPolicy, RepairScope, Verifier, synthesize,
 };
-pub use dot::{to_dot, tree_to_dot, tree_to_svg};
+pub use xml::{parse_xml, read_xml, write_xml};

@@ -490,9 +490,8 @@ fn check_value(type_name: &str, v: &str) -> Option<String> {
             .parse::<i64>()
             .err()
             .map(|_| format!("expected an integer, found `{v}`")),
-        manifest::types::BOOL => {
-            (v != "true" && v != "false").then(|| format!("expected `true` or `false`, found `{v}`"))
-        }
+        manifest::types::BOOL => (v != "true" && v != "false")
+            .then(|| format!("expected `true` or `false`, found `{v}`")),
         manifest::types::POSE => super::pose::parse_pose(v).err(),
         _ => None,
     }

@@ -31,7 +31,9 @@ pub fn parse_pose(s: &str) -> Result<Isometry3<f64>, String> {
     let q = Quaternion::new(v[6], v[3], v[4], v[5]);
     let n = q.norm();
     if (n - 1.0).abs() > 1e-3 {
-        return Err(format!("the quaternion of pose `{s}` is not unit (norm {n})"));
+        return Err(format!(
+            "the quaternion of pose `{s}` is not unit (norm {n})"
+        ));
     }
     Ok(Isometry3::from_parts(
         Translation3::new(v[0], v[1], v[2]),

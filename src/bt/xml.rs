@@ -349,7 +349,11 @@ fn xml_error(e: &quick_xml::Error, at: Pos) -> BtError {
     }
 }
 
-fn attributes(e: &BytesStart<'_>, lines: &Lines<'_>, at: Pos) -> Result<Vec<(String, String)>, BtError> {
+fn attributes(
+    e: &BytesStart<'_>,
+    lines: &Lines<'_>,
+    at: Pos,
+) -> Result<Vec<(String, String)>, BtError> {
     let _ = lines;
     let mut out = Vec::new();
     for a in e.attributes().with_checks(true) {
@@ -513,7 +517,9 @@ fn close(
             Some(Frame::Tree { id, root, .. }) => {
                 if root.is_some() {
                     return Err(BtError::Structure {
-                        message: format!("<BehaviorTree ID=\"{id}\"> must have exactly one root node"),
+                        message: format!(
+                            "<BehaviorTree ID=\"{id}\"> must have exactly one root node"
+                        ),
                         at: n.at,
                     });
                 }

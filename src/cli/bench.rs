@@ -57,10 +57,12 @@ pub fn measure(kb: &KbArgs, parts: usize, seed: u64, reps: usize) -> Result<Row,
         let problem = k.plan_problem(&model)?;
         attachments = problem.attachments.len();
         let s = Instant::now();
-        let mp = mission_planner::plan(&problem).map_err(|e| Failure::Invalid(vec![(&e).into()]))?;
+        let mp =
+            mission_planner::plan(&problem).map_err(|e| Failure::Invalid(vec![(&e).into()]))?;
         t[2].push(s.elapsed());
         let s = Instant::now();
-        let dom = domain::load_domain(&k).map_err(|es| Failure::Invalid(es.iter().map(Into::into).collect()))?;
+        let dom = domain::load_domain(&k)
+            .map_err(|es| Failure::Invalid(es.iter().map(Into::into).collect()))?;
         let tp = domain::task_problem(&k, &mp).map_err(|e| Failure::Invalid(vec![(&e).into()]))?;
         let plan = htn::plan_tasks(&tp, &dom, &HtnLimits::default())
             .map_err(|e| Failure::Invalid(vec![(&e).into()]))?;
@@ -71,13 +73,16 @@ pub fn measure(kb: &KbArgs, parts: usize, seed: u64, reps: usize) -> Result<Row,
         t[4].push(s.elapsed());
         let s = Instant::now();
         let xml = bt::write_xml(&doc);
-        let back = bt::read_xml(&xml).map_err(|es| Failure::Invalid(es.iter().map(Into::into).collect()))?;
+        let back = bt::read_xml(&xml)
+            .map_err(|es| Failure::Invalid(es.iter().map(Into::into).collect()))?;
         t[5].push(s.elapsed());
         let s = Instant::now();
         let (report, _) = super::run_tree(&plan, &back, &pol, 1_000_000)?;
         t[6].push(s.elapsed());
         if !report.goal_reached {
-            return Err(internal(format!("the generated {parts}-part mission did not reach its goal")));
+            return Err(internal(format!(
+                "the generated {parts}-part mission did not reach its goal"
+            )));
         }
     }
     let _ = std::fs::remove_dir_all(&dir);
@@ -106,7 +111,13 @@ pub fn exponent(rows: &[Row], stage: usize, from: usize) -> Option<f64> {
     (sxx > 0.0).then(|| sxy / sxx)
 }
 
-pub fn cmd_bench(kb: &KbArgs, sizes: &[usize], reps: usize, seed: u64, json: bool) -> Result<(), Failure> {
+pub fn cmd_bench(
+    kb: &KbArgs,
+    sizes: &[usize],
+    reps: usize,
+    seed: u64,
+    json: bool,
+) -> Result<(), Failure> {
     let mut rows = Vec::new();
     for &n in sizes {
         if !json {
@@ -114,7 +125,12 @@ pub fn cmd_bench(kb: &KbArgs, sizes: &[usize], reps: usize, seed: u64, json: boo
         }
         rows.push(measure(kb, n, seed, reps)?);
     }
-    let from = sizes.iter().copied().filter(|&s| s >= 1000).min().unwrap_or(0);
+    let from = sizes
+        .iter()
+        .copied()
+        .filter(|&s| s >= 1000)
+        .min()
+        .unwrap_or(0);
     if json {
         let v = json!({
             "stages": STAGES,

@@ -17,10 +17,12 @@
 use std::path::Path;
 
 use super::{Failure, KbArgs, RuleArgs, pipeline, write_atomically};
-use crate::contingency::engine::{JournalOptions, RunOptions, RunReport, run_journaled, run_with_faults};
+use crate::contingency::FaultSpec;
+use crate::contingency::engine::{
+    JournalOptions, RunOptions, RunReport, run_journaled, run_with_faults,
+};
 use crate::contingency::eval::{self, EvalOptions};
 use crate::contingency::setup::retyped_pipeline;
-use crate::contingency::FaultSpec;
 use crate::diag::Diagnostic;
 use crate::kb::contingency::Reasoner;
 
@@ -37,16 +39,22 @@ pub fn parse_faults(inject: &[String]) -> Result<Vec<FaultSpec>, Failure> {
             ),
         }
     }
-    if diags.is_empty() { Ok(specs) } else { Err(Failure::Invalid(diags)) }
+    if diags.is_empty() {
+        Ok(specs)
+    } else {
+        Err(Failure::Invalid(diags))
+    }
 }
 
 fn check_rate(flag: &str, r: f64) -> Result<(), Failure> {
     if (0.0..=1.0).contains(&r) {
         Ok(())
     } else {
-        Err(Diagnostic::error("usage", format!("{flag} {r} is not a probability"))
-            .hint("give a per-action fault rate between 0 and 1, e.g. 0.1")
-            .into())
+        Err(
+            Diagnostic::error("usage", format!("{flag} {r} is not a probability"))
+                .hint("give a per-action fault rate between 0 and 1, e.g. 0.1")
+                .into(),
+        )
     }
 }
 
@@ -75,15 +83,26 @@ pub fn cmd_run_faults(
     {
         return Err(Diagnostic::error(
             "usage",
-            format!("--journal {} and --resume {} name different files", j.display(), r.display()),
+            format!(
+                "--journal {} and --resume {} name different files",
+                j.display(),
+                r.display()
+            ),
         )
         .hint("--resume FILE replays FILE and keeps appending to it; give it alone")
         .into());
     }
     let p = pipeline(kb, rules, mission, &[])?;
     let mut decide = reasoner(&p)?;
-    let opts = RunOptions { faults, fault_rate, seed, ..RunOptions::default() };
-    let rt = |part: &str, ty: &str, done: &[String]| retyped_pipeline(kb, rules, mission, part, ty, done);
+    let opts = RunOptions {
+        faults,
+        fault_rate,
+        seed,
+        ..RunOptions::default()
+    };
+    let rt = |part: &str, ty: &str, done: &[String]| {
+        retyped_pipeline(kb, rules, mission, part, ty, done)
+    };
     let report = match resume.or(journal) {
         None => run_with_faults(&p, &opts, &mut decide, Some(&rt)),
         Some(path) => {
@@ -93,17 +112,28 @@ pub fn cmd_run_faults(
                 .filter(|&ms| ms > 0)
                 .map(std::time::Duration::from_millis);
             if resume.is_some() && !path.exists() {
-                return Err(Diagnostic::error("io", format!("no journal at {}", path.display()))
-                    .hint("--resume takes the file a run wrote with --journal")
-                    .into());
+                return Err(
+                    Diagnostic::error("io", format!("no journal at {}", path.display()))
+                        .hint("--resume takes the file a run wrote with --journal")
+                        .into(),
+                );
             }
-            let j = JournalOptions { path, resume: resume.is_some(), crash_after: None, step_delay };
+            let j = JournalOptions {
+                path,
+                resume: resume.is_some(),
+                crash_after: None,
+                step_delay,
+            };
             run_journaled(&p, &opts, &mut decide, Some(&rt), &j)
         }
     }
     .map_err(Failure::Internal)?;
     print_report(&report, explain, json);
-    if report.success() { Ok(()) } else { Err(Failure::Reported(1)) }
+    if report.success() {
+        Ok(())
+    } else {
+        Err(Failure::Reported(1))
+    }
 }
 
 /// Prints to stdout, ignoring a closed pipe (`| head`).
@@ -150,7 +180,11 @@ pub fn cmd_eval(
 ) -> Result<(), Failure> {
     check_rate("--fault-rate", fault_rate)?;
     if trials == 0 {
-        return Err(Diagnostic::error("usage", "--trials 0: nothing to evaluate").hint("e.g. --trials 1000").into());
+        return Err(
+            Diagnostic::error("usage", "--trials 0: nothing to evaluate")
+                .hint("e.g. --trials 1000")
+                .into(),
+        );
     }
     let p = pipeline(kb, rules, mission, &[])?;
     let mut decide = reasoner(&p)?;
@@ -172,7 +206,10 @@ pub fn cmd_eval(
     }
     if let Some(path) = svg {
         let pts = eval::sweep(&p, &mut decide, SVG_RATES, &opts).map_err(Failure::Internal)?;
-        let title = format!("{}: success rate against fault rate ({trials} trials per point, seed {seed})", report.mission);
+        let title = format!(
+            "{}: success rate against fault rate ({trials} trials per point, seed {seed})",
+            report.mission
+        );
         write_atomically(path, eval::to_svg(&title, &pts).as_bytes())?;
         if !json {
             eprintln!("wrote {}", path.display());

@@ -30,7 +30,9 @@ fn fits(model: &Model, ns: &str) -> Vec<(String, String, Option<bool>)> {
         let (Term::Iri(a), Term::Iri(c)) = (&row[0], &row[1]) else {
             continue;
         };
-        let Some(id) = a.strip_prefix(ns) else { continue };
+        let Some(id) = a.strip_prefix(ns) else {
+            continue;
+        };
         let f = feasible
             .iter()
             .find(|r| r[0] == row[0])
@@ -44,7 +46,12 @@ fn fits(model: &Model, ns: &str) -> Vec<(String, String, Option<bool>)> {
     out
 }
 
-pub fn cmd_geometry(kb: &KbArgs, rules: &RuleArgs, mission: &Path, json: bool) -> Result<(), Failure> {
+pub fn cmd_geometry(
+    kb: &KbArgs,
+    rules: &RuleArgs,
+    mission: &Path,
+    json: bool,
+) -> Result<(), Failure> {
     let limits = rules.limits()?;
     let loaded = load_all(kb, Some(mission));
     let program = program(kb, rules);
@@ -59,10 +66,14 @@ pub fn cmd_geometry(kb: &KbArgs, rules: &RuleArgs, mission: &Path, json: bool) -
     };
     let bad = geometry::check_shapes(&kbase);
     let ground = geometry::ground(&mut kbase).map_err(|e| Failure::Internal(e.to_string()))?;
-    let model = kbase.materialize(&program, &limits).map_err(reason_failure)?;
-    let casts: Grounding =
-        geometry::ground_blocks(&mut kbase, &model).map_err(|e| Failure::Internal(e.to_string()))?;
-    let model = kbase.materialize(&program, &limits).map_err(reason_failure)?;
+    let model = kbase
+        .materialize(&program, &limits)
+        .map_err(reason_failure)?;
+    let casts: Grounding = geometry::ground_blocks(&mut kbase, &model)
+        .map_err(|e| Failure::Internal(e.to_string()))?;
+    let model = kbase
+        .materialize(&program, &limits)
+        .map_err(reason_failure)?;
     let mut warnings = geometry::compare_blocked_by(&kbase, &model, &casts);
     warnings.extend(bad);
     crate::diag::sort(&mut warnings);
@@ -104,7 +115,13 @@ pub fn cmd_geometry(kb: &KbArgs, rules: &RuleArgs, mission: &Path, json: bool) -
         println!("geometry of mission {}", info.name);
         println!("features from shapes: {}", ground.features.len());
         for f in &ground.features {
-            println!("  {} {} {}: {}", short(&f.part_type), f.class, short(&f.feature), f.computation);
+            println!(
+                "  {} {} {}: {}",
+                short(&f.part_type),
+                f.class,
+                short(&f.feature),
+                f.computation
+            );
         }
         println!("fits: {}", fits.len());
         for (a, c, f) in &fits {
@@ -120,7 +137,11 @@ pub fn cmd_geometry(kb: &KbArgs, rules: &RuleArgs, mission: &Path, json: bool) -
             println!(
                 "  {} ({} approach): {}",
                 c.attachment,
-                if c.effective { "effective" } else { "alternative" },
+                if c.effective {
+                    "effective"
+                } else {
+                    "alternative"
+                },
                 c.computation
             );
         }

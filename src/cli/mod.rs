@@ -17,6 +17,7 @@ use crate::mission;
 mod bench;
 mod contingency;
 mod execute;
+mod geometry;
 mod plan;
 mod reason;
 pub use execute::{Pipeline, RunReport, pipeline, run_tree};
@@ -306,13 +307,32 @@ pub enum Command {
         #[command(flatten)]
         kb: KbArgs,
         /// Mission sizes in parts, comma-separated.
-        #[arg(long, value_name = "N,...", default_value = "10,100,1000", value_delimiter = ',')]
+        #[arg(
+            long,
+            value_name = "N,...",
+            default_value = "10,100,1000",
+            value_delimiter = ','
+        )]
         sizes: Vec<usize>,
         /// Repetitions per size (the median is reported).
         #[arg(long, default_value_t = 3)]
         reps: usize,
         #[arg(long, default_value_t = 1)]
         seed: u64,
+        /// JSON output.
+        #[arg(long)]
+        json: bool,
+    },
+    /// List the facts derived from geometry: features from shapes, fit classes, casts
+    /// along each approach and the blocked-by relations they imply, compared with the
+    /// declared ones.
+    Geometry {
+        #[command(flatten)]
+        kb: KbArgs,
+        #[command(flatten)]
+        rules: RuleArgs,
+        /// The mission file.
+        mission: PathBuf,
         /// JSON output.
         #[arg(long)]
         json: bool,
@@ -602,7 +622,12 @@ fn execute(cmd: Command) -> Result<(), Failure> {
                     Diagnostic::error("usage", "no mission given").hint("asmkb run MISSION"),
                 ])
             })?;
-            if !inject.is_empty() || fault_rate != 0.0 || explain || journal.is_some() || resume.is_some() {
+            if !inject.is_empty()
+                || fault_rate != 0.0
+                || explain
+                || journal.is_some()
+                || resume.is_some()
+            {
                 return contingency::cmd_run_faults(
                     &kb,
                     &rules,
@@ -628,7 +653,17 @@ fn execute(cmd: Command) -> Result<(), Failure> {
             no_repair,
             json,
             svg,
-        } => contingency::cmd_eval(&kb, &rules, &mission, trials, fault_rate, seed, no_repair, json, svg.as_deref()),
+        } => contingency::cmd_eval(
+            &kb,
+            &rules,
+            &mission,
+            trials,
+            fault_rate,
+            seed,
+            no_repair,
+            json,
+            svg.as_deref(),
+        ),
         Command::Generate {
             parts,
             seed,
@@ -637,9 +672,11 @@ fn execute(cmd: Command) -> Result<(), Failure> {
             output,
         } => {
             if parts < 2 {
-                return Err(Diagnostic::error("usage", format!("--parts {parts} is too small"))
-                    .hint("a mission needs at least two parts")
-                    .into());
+                return Err(
+                    Diagnostic::error("usage", format!("--parts {parts} is too small"))
+                        .hint("a mission needs at least two parts")
+                        .into(),
+                );
             }
             let text = crate::generate::generate(&crate::generate::GenSpec {
                 parts,
@@ -662,6 +699,12 @@ fn execute(cmd: Command) -> Result<(), Failure> {
             seed,
             json,
         } => bench::cmd_bench(&kb, &sizes, reps, seed, json),
+        Command::Geometry {
+            kb,
+            rules,
+            mission,
+            json,
+        } => geometry::cmd_geometry(&kb, &rules, &mission, json),
         Command::Demo { kb } => crate::demo::run(&kb),
     }
 }

@@ -75,6 +75,13 @@ pub fn reason(kb: &KbArgs, rules: &RuleArgs, mission: Option<&Path>) -> Result<R
         (Err(e), _) => return Err(e),
         (_, Err(b)) => return Err(Failure::Invalid(b)),
     };
+    // Shapes first: features inferred from them feed the rules (an unknown cylindrical
+    // part gets a cylindrical body, hence insertion). Bad shapes are input errors.
+    let bad_shapes = crate::kb::geometry::check_shapes(&kbase);
+    if bad_shapes.iter().any(Diagnostic::is_error) {
+        return Err(Failure::Invalid(bad_shapes));
+    }
+    crate::kb::geometry::ground(&mut kbase).map_err(|e| Failure::Internal(e.to_string()))?;
     let mut model = kbase.materialize(&program, &limits).map_err(|e| match e {
         ReasonError::Eval(e) => Failure::Limit(Diagnostic::from(&e)),
         ReasonError::Kb(e) => Failure::Internal(e.to_string()),

@@ -174,8 +174,14 @@ impl RunReport {
                 if c.node.is_empty() { "-" } else { &c.node },
                 c.symptom.local_name(),
                 d.level,
-                d.order.as_deref().map(|o| format!(", {o} order")).unwrap_or_default(),
-                d.axis.as_deref().map(|a| format!(", {a} axis")).unwrap_or_default(),
+                d.order
+                    .as_deref()
+                    .map(|o| format!(", {o} order"))
+                    .unwrap_or_default(),
+                d.axis
+                    .as_deref()
+                    .map(|a| format!(", {a} axis"))
+                    .unwrap_or_default(),
                 d.repair.as_deref().unwrap_or("none"),
                 d.rung.map(|r| r.to_string()).unwrap_or_else(|| "-".into()),
                 c.outcome,
@@ -191,7 +197,10 @@ impl RunReport {
                 );
                 s += "  class, because:\n";
                 s += &indent(&proof_text(&d.class_proof, 0), "    ");
-                s += &format!("  repair {}, because:\n", d.repair.as_deref().unwrap_or("none"));
+                s += &format!(
+                    "  repair {}, because:\n",
+                    d.repair.as_deref().unwrap_or("none")
+                );
                 s += &indent(&proof_text(&d.repair_proof, 0), "    ");
                 for (r, why) in &d.rejected {
                     s += &format!("  rejected {r}: {why}\n");
@@ -211,8 +220,15 @@ impl RunReport {
             self.ticks,
             self.actions,
             self.attachments_done.len(),
-            if self.goal_reached { "reached" } else { "NOT reached" },
-            self.stop_reason.as_deref().map(|r| format!(" ({r})")).unwrap_or_default()
+            if self.goal_reached {
+                "reached"
+            } else {
+                "NOT reached"
+            },
+            self.stop_reason
+                .as_deref()
+                .map(|r| format!(" ({r})"))
+                .unwrap_or_default()
         );
         s
     }
@@ -232,11 +248,19 @@ pub fn proof_text(v: &Value, depth: usize) -> String {
             let head = ["fact", "conclusion", "atom", "goal"]
                 .iter()
                 .find_map(|k| m.get(*k))
-                .map(|x| x.as_str().map(str::to_string).unwrap_or_else(|| x.to_string()));
+                .map(|x| {
+                    x.as_str()
+                        .map(str::to_string)
+                        .unwrap_or_else(|| x.to_string())
+                });
             let rule = ["rule", "by", "source"]
                 .iter()
                 .find_map(|k| m.get(*k))
-                .map(|x| x.as_str().map(str::to_string).unwrap_or_else(|| x.to_string()));
+                .map(|x| {
+                    x.as_str()
+                        .map(str::to_string)
+                        .unwrap_or_else(|| x.to_string())
+                });
             let mut s = String::new();
             match (head, rule) {
                 (Some(h), Some(r)) => s += &format!("{pad}{h}  [{r}]\n"),
@@ -261,7 +285,13 @@ pub fn proof_text(v: &Value, depth: usize) -> String {
             s
         }
         Value::Array(xs) => xs.iter().map(|x| proof_text(x, depth)).collect(),
-        other => format!("{pad}{}\n", other.as_str().map(str::to_string).unwrap_or_else(|| other.to_string())),
+        other => format!(
+            "{pad}{}\n",
+            other
+                .as_str()
+                .map(str::to_string)
+                .unwrap_or_else(|| other.to_string())
+        ),
     }
 }
 
@@ -279,22 +309,44 @@ pub struct Prepared {
 }
 
 fn diags(ds: &[Diagnostic]) -> String {
-    ds.iter().map(|d| d.to_string()).collect::<Vec<_>>().join("; ")
+    ds.iter()
+        .map(|d| d.to_string())
+        .collect::<Vec<_>>()
+        .join("; ")
 }
 
 /// Synthesizes and builds the tree for `plan`.
-pub fn prepare(plan: TaskPlan, policy: &RepairPolicy, mission_plan: Option<MissionPlan>) -> Result<Prepared, String> {
-    let doc = bt::synthesize(&plan, policy).map_err(|e| format!("synthesis: {}", Diagnostic::from(&e)))?;
-    let tree = Tree::build_validated(&doc)
-        .map_err(|es| format!("tree: {}", es.iter().map(|e| Diagnostic::from(e).to_string()).collect::<Vec<_>>().join("; ")))?;
-    Ok(Prepared { plan, doc, tree, mission_plan })
+pub fn prepare(
+    plan: TaskPlan,
+    policy: &RepairPolicy,
+    mission_plan: Option<MissionPlan>,
+) -> Result<Prepared, String> {
+    let doc = bt::synthesize(&plan, policy)
+        .map_err(|e| format!("synthesis: {}", Diagnostic::from(&e)))?;
+    let tree = Tree::build_validated(&doc).map_err(|es| {
+        format!(
+            "tree: {}",
+            es.iter()
+                .map(|e| Diagnostic::from(e).to_string())
+                .collect::<Vec<_>>()
+                .join("; ")
+        )
+    })?;
+    Ok(Prepared {
+        plan,
+        doc,
+        tree,
+        mission_plan,
+    })
 }
 
 /// Replans the remaining mission of `p` from the attachments `done` (in done order):
 /// mission plan (pi continued, undo, or pi-hat), HTN tasks, tree.
 pub fn replan(p: &Pipeline, policy: &RepairPolicy, done: &[String]) -> Result<Prepared, String> {
     let kb = &p.reasoned.kb;
-    let problem = kb.plan_problem(&p.reasoned.model).map_err(|ds| diags(&ds))?;
+    let problem = kb
+        .plan_problem(&p.reasoned.model)
+        .map_err(|ds| diags(&ds))?;
     let mut idx = Vec::new();
     for id in done {
         let i = problem
@@ -310,9 +362,15 @@ pub fn replan(p: &Pipeline, policy: &RepairPolicy, done: &[String]) -> Result<Pr
         mission_planner::replan(&problem, &idx)
     }
     .map_err(|e| Diagnostic::from(&e).to_string())?;
-    let dom = domain::load_domain(kb).map_err(|es| es.iter().map(|e| Diagnostic::from(e).to_string()).collect::<Vec<_>>().join("; "))?;
+    let dom = domain::load_domain(kb).map_err(|es| {
+        es.iter()
+            .map(|e| Diagnostic::from(e).to_string())
+            .collect::<Vec<_>>()
+            .join("; ")
+    })?;
     let tp = domain::task_problem(kb, &mp).map_err(|e| Diagnostic::from(&e).to_string())?;
-    let plan = htn::plan_tasks(&tp, &dom, &HtnLimits::default()).map_err(|e| Diagnostic::from(&e).to_string())?;
+    let plan = htn::plan_tasks(&tp, &dom, &HtnLimits::default())
+        .map_err(|e| Diagnostic::from(&e).to_string())?;
     prepare(plan, policy, Some(mp))
 }
 
@@ -323,7 +381,12 @@ pub fn replan(p: &Pipeline, policy: &RepairPolicy, done: &[String]) -> Result<Pr
 /// One journal line.
 #[derive(Debug, Clone, PartialEq)]
 pub enum JournalEntry {
-    Primitive { id: String, ports: Vec<(String, String)>, add: Vec<Atom>, del: Vec<Atom> },
+    Primitive {
+        id: String,
+        ports: Vec<(String, String)>,
+        add: Vec<Atom>,
+        del: Vec<Atom>,
+    },
     Attachment(String),
 }
 
@@ -335,14 +398,24 @@ fn atom_from(v: &Value) -> Option<Atom> {
     let a = v.as_array()?;
     Some(Atom {
         name: a.first()?.as_str()?.to_string(),
-        args: a.get(1)?.as_array()?.iter().filter_map(|x| x.as_str().map(str::to_string)).collect(),
+        args: a
+            .get(1)?
+            .as_array()?
+            .iter()
+            .filter_map(|x| x.as_str().map(str::to_string))
+            .collect(),
     })
 }
 
 impl JournalEntry {
     fn to_line(&self) -> String {
         let v = match self {
-            JournalEntry::Primitive { id, ports, add, del } => json!({
+            JournalEntry::Primitive {
+                id,
+                ports,
+                add,
+                del,
+            } => json!({
                 "primitive": id,
                 "ports": ports.iter().map(|(k, v)| json!([k, v])).collect::<Vec<_>>(),
                 "add": add.iter().map(atom_json).collect::<Vec<_>>(),
@@ -363,16 +436,29 @@ impl JournalEntry {
             .get("ports")?
             .as_array()?
             .iter()
-            .filter_map(|p| Some((p.get(0)?.as_str()?.to_string(), p.get(1)?.as_str()?.to_string())))
+            .filter_map(|p| {
+                Some((
+                    p.get(0)?.as_str()?.to_string(),
+                    p.get(1)?.as_str()?.to_string(),
+                ))
+            })
             .collect();
-        let atoms = |k: &str| -> Option<Vec<Atom>> { v.get(k)?.as_array()?.iter().map(atom_from).collect() };
-        Some(JournalEntry::Primitive { id, ports, add: atoms("add")?, del: atoms("del")? })
+        let atoms = |k: &str| -> Option<Vec<Atom>> {
+            v.get(k)?.as_array()?.iter().map(atom_from).collect()
+        };
+        Some(JournalEntry::Primitive {
+            id,
+            ports,
+            add: atoms("add")?,
+            del: atoms("del")?,
+        })
     }
 }
 
 /// Reads a journal; a torn last line (crash mid-write) is dropped.
 pub fn read_journal(path: &Path) -> Result<Vec<JournalEntry>, String> {
-    let text = std::fs::read_to_string(path).map_err(|e| format!("cannot read journal {}: {e}", path.display()))?;
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| format!("cannot read journal {}: {e}", path.display()))?;
     let lines: Vec<&str> = text.lines().collect();
     let mut out = Vec::new();
     for (i, l) in lines.iter().enumerate() {
@@ -382,7 +468,13 @@ pub fn read_journal(path: &Path) -> Result<Vec<JournalEntry>, String> {
         match JournalEntry::parse(l) {
             Some(e) => out.push(e),
             None if i + 1 == lines.len() && !text.ends_with('\n') => break,
-            None => return Err(format!("journal {}:{}: not a journal entry", path.display(), i + 1)),
+            None => {
+                return Err(format!(
+                    "journal {}:{}: not a journal entry",
+                    path.display(),
+                    i + 1
+                ));
+            }
         }
     }
     Ok(out)
@@ -391,11 +483,16 @@ pub fn read_journal(path: &Path) -> Result<Vec<JournalEntry>, String> {
 /// Cuts a torn last line (a crash mid-write) off the journal, so appending after it
 /// starts on a fresh line.
 fn drop_torn_tail(path: &Path) -> Result<(), String> {
-    let bytes = std::fs::read(path).map_err(|e| format!("cannot read journal {}: {e}", path.display()))?;
+    let bytes =
+        std::fs::read(path).map_err(|e| format!("cannot read journal {}: {e}", path.display()))?;
     if bytes.is_empty() || bytes.ends_with(b"\n") {
         return Ok(());
     }
-    let keep = bytes.iter().rposition(|&b| b == b'\n').map(|i| i + 1).unwrap_or(0);
+    let keep = bytes
+        .iter()
+        .rposition(|&b| b == b'\n')
+        .map(|i| i + 1)
+        .unwrap_or(0);
     let f = std::fs::OpenOptions::new()
         .write(true)
         .open(path)
@@ -438,7 +535,12 @@ pub struct JournalOptions<'p> {
 // The monitored world
 // ---------------------------------------------------------------------------
 
-const HELPERS: &[&str] = &["MoveCamera", "ResetDriver", "RecordDetection", "KeepLeastError"];
+const HELPERS: &[&str] = &[
+    "MoveCamera",
+    "ResetDriver",
+    "RecordDetection",
+    "KeepLeastError",
+];
 
 struct Monitor<'a> {
     sim: SimWorld,
@@ -460,8 +562,10 @@ struct Monitor<'a> {
 }
 
 fn resolve(ports: &Ports<'_>) -> Vec<(String, String)> {
-    let mut v: Vec<(String, String)> =
-        ports.iter().filter_map(|(k, v)| Some((k.to_string(), v?.to_string()))).collect();
+    let mut v: Vec<(String, String)> = ports
+        .iter()
+        .filter_map(|(k, v)| Some((k.to_string(), v?.to_string())))
+        .collect();
     v.sort();
     v
 }
@@ -471,7 +575,10 @@ impl Monitor<'_> {
         let mut new = Vec::new();
         if let Some((_, atts)) = ports.iter().find(|(k, _)| k == "attachment") {
             for a in atts.split('+') {
-                let at = Atom { name: "attached".into(), args: vec![a.to_string()] };
+                let at = Atom {
+                    name: "attached".into(),
+                    args: vec![a.to_string()],
+                };
                 if self.sim.state.holds(&at) && !self.done_order.iter().any(|d| d == a) {
                     self.done_order.push(a.to_string());
                     if live {
@@ -494,7 +601,11 @@ impl World for Monitor<'_> {
         self.inj.0.borrow_mut().calls = self.calls;
         self.calls += 1;
         let journaling = self.journal.is_some();
-        let before = if journaling { Some(self.sim.state.clone()) } else { None };
+        let before = if journaling {
+            Some(self.sim.state.clone())
+        } else {
+            None
+        };
         let s = self.sim.tick_action(id, ports);
         self.actions += 1;
         self.inj.after_action(id, s);
@@ -507,7 +618,12 @@ impl World for Monitor<'_> {
             if let Some(before) = before {
                 let add: Vec<Atom> = self.sim.state.0.difference(&before.0).cloned().collect();
                 let del: Vec<Atom> = before.0.difference(&self.sim.state.0).cloned().collect();
-                let entry = JournalEntry::Primitive { id: id.to_string(), ports: r.clone(), add, del };
+                let entry = JournalEntry::Primitive {
+                    id: id.to_string(),
+                    ports: r.clone(),
+                    add,
+                    del,
+                };
                 if replaying {
                     let want = self.replay.pop_front();
                     if want.as_ref() != Some(&entry) {
@@ -539,7 +655,12 @@ impl World for Monitor<'_> {
                     }
                     let new = self.note_attachments(&r, true);
                     for a in new {
-                        if let Err(e) = self.journal.as_mut().expect("journaling").append(&JournalEntry::Attachment(a)) {
+                        if let Err(e) = self
+                            .journal
+                            .as_mut()
+                            .expect("journaling")
+                            .append(&JournalEntry::Attachment(a))
+                        {
                             self.error = Some(e);
                         }
                     }
@@ -574,7 +695,6 @@ impl World for Monitor<'_> {
         self.sim.halt(id, ports)
     }
 }
-
 
 // ---------------------------------------------------------------------------
 // The run loop
@@ -617,13 +737,31 @@ impl<'p> Engine<'p> {
         let policy = if repairs {
             base.policy.clone()
         } else {
-            RepairPolicy { repairs: Vec::new(), ..base.policy.clone() }
+            RepairPolicy {
+                repairs: Vec::new(),
+                ..base.policy.clone()
+            }
         };
-        let initial = prepare(base.task_plan.clone(), &policy, Some(base.mission_plan.clone()))?;
-        Ok(Engine { base, policy, initial, cache: HashMap::new(), retype: None, repairs })
+        let initial = prepare(
+            base.task_plan.clone(),
+            &policy,
+            Some(base.mission_plan.clone()),
+        )?;
+        Ok(Engine {
+            base,
+            policy,
+            initial,
+            cache: HashMap::new(),
+            retype: None,
+            repairs,
+        })
     }
 
-    fn replanned(&mut self, retyped: Option<&Pipeline>, done: &[String]) -> Result<Prepared, String> {
+    fn replanned(
+        &mut self,
+        retyped: Option<&Pipeline>,
+        done: &[String],
+    ) -> Result<Prepared, String> {
         if let Some(p) = retyped {
             return replan(p, &self.policy, done);
         }
@@ -640,7 +778,12 @@ impl<'p> Engine<'p> {
         self.run_inner(opts, decide, None)
     }
 
-    fn run_inner(&mut self, opts: &RunOptions, decide: &mut dyn Decide, jopts: Option<(&mut Journal, Vec<JournalEntry>, &JournalOptions<'_>)>) -> RunReport {
+    fn run_inner(
+        &mut self,
+        opts: &RunOptions,
+        decide: &mut dyn Decide,
+        jopts: Option<(&mut Journal, Vec<JournalEntry>, &JournalOptions<'_>)>,
+    ) -> RunReport {
         let inj = Injector::new(&opts.faults, opts.fault_rate, opts.seed).shared();
         let mut cur = self.initial.clone();
         let mut retyped: Option<Pipeline> = None;
@@ -717,7 +860,10 @@ impl<'p> Engine<'p> {
                             mon.done_order.push(a.clone());
                         }
                     }
-                    let node = f.call.checked_sub(base_call).and_then(|k| leaves.get(k).copied());
+                    let node = f
+                        .call
+                        .checked_sub(base_call)
+                        .and_then(|k| leaves.get(k).copied());
                     let obs = observation(&f, node, &cur.tree, &mon.sim.state);
                     let o = open.entry(f.instance).or_insert_with(|| Open {
                         attempts: BTreeMap::new(),
@@ -735,11 +881,17 @@ impl<'p> Engine<'p> {
                         }
                     }
                     o.node = node;
-                    o.last = Observation { attempts: o.attempts.clone(), ..obs };
+                    o.last = Observation {
+                        attempts: o.attempts.clone(),
+                        ..obs
+                    };
                     last_open = Some(f.instance);
                     match self.decide_for(decide, &mut report, o, &f) {
                         Err(e) => {
-                            final_status = Some(("STOPPED", Some(format!("cannot decide on {}: {e}", f.name))));
+                            final_status = Some((
+                                "STOPPED",
+                                Some(format!("cannot decide on {}: {e}", f.name)),
+                            ));
                             break;
                         }
                         Ok(d) => {
@@ -758,8 +910,10 @@ impl<'p> Engine<'p> {
                                 // the enclosing retry does not meet the dropout again
                                 inj.after_action(crate::bt::synth::RESET_DRIVER, Status::Success);
                                 let e = report.contingencies.len() - 1;
-                                report.contingencies[e].applied =
-                                    Some("resetDriverAndRetry: driver reset by the engine, tree resumed".into());
+                                report.contingencies[e].applied = Some(
+                                    "resetDriverAndRetry: driver reset by the engine, tree resumed"
+                                        .into(),
+                                );
                             }
                         }
                     }
@@ -774,7 +928,10 @@ impl<'p> Engine<'p> {
                     break;
                 }
                 let Some(inst) = last_open else {
-                    final_status = Some(("FAILURE", Some("the tree failed with no observed contingency".into())));
+                    final_status = Some((
+                        "FAILURE",
+                        Some("the tree failed with no observed contingency".into()),
+                    ));
                     break;
                 };
                 let o = open.get_mut(&inst).expect("open");
@@ -797,7 +954,10 @@ impl<'p> Engine<'p> {
                 let f = fired_of(&prev);
                 match self.decide_for(decide, &mut report, o, &f) {
                     Err(e) => {
-                        final_status = Some(("STOPPED", Some(format!("cannot decide on {}: {e}", prev.name))));
+                        final_status = Some((
+                            "STOPPED",
+                            Some(format!("cannot decide on {}: {e}", prev.name)),
+                        ));
                         break;
                     }
                     Ok(d) if d.rung == Some(1) => {
@@ -807,7 +967,8 @@ impl<'p> Engine<'p> {
                             inj.after_action(crate::bt::synth::RESET_DRIVER, Status::Success);
                         }
                         let e = report.contingencies.len() - 1;
-                        report.contingencies[e].applied = Some(format!("{r}: repair steps re-achieved, tree resumed"));
+                        report.contingencies[e].applied =
+                            Some(format!("{r}: repair steps re-achieved, tree resumed"));
                         continue;
                     }
                     Ok(d) => apply = Some((inst, d)),
@@ -824,25 +985,43 @@ impl<'p> Engine<'p> {
                         Some(m) => format!("stopped safely; missing knowledge reported: {m}"),
                         None => "stopped safely; handed to the operator".into(),
                     });
-                    final_status = Some(("STOPPED", Some(format!("{}: {}", report.contingencies[e].name, repair))));
+                    final_status = Some((
+                        "STOPPED",
+                        Some(format!("{}: {}", report.contingencies[e].name, repair)),
+                    ));
                     break;
                 }
                 let done: Vec<String> = mon
                     .done_order
                     .iter()
-                    .filter(|a| mon.sim.state.holds(&Atom { name: "attached".into(), args: vec![(*a).clone()] }))
+                    .filter(|a| {
+                        mon.sim.state.holds(&Atom {
+                            name: "attached".into(),
+                            args: vec![(*a).clone()],
+                        })
+                    })
                     .cloned()
                     .collect();
                 let obs = open[&inst].last.clone();
                 let next = if repair == "replanTaskWithNewType" {
-                    let (Some(part), Some(ty)) = (obs.part.clone(), obs.observed_type.clone()) else {
-                        final_status = Some(("STOPPED", Some("part-substituted without part or type".into())));
+                    let (Some(part), Some(ty)) = (obs.part.clone(), obs.observed_type.clone())
+                    else {
+                        final_status = Some((
+                            "STOPPED",
+                            Some("part-substituted without part or type".into()),
+                        ));
                         break;
                     };
                     match self.retype {
-                        None => Err("no way to rebuild the pipeline with a new part type".to_string()),
+                        None => {
+                            Err("no way to rebuild the pipeline with a new part type".to_string())
+                        }
                         Some(rt) => rt(&part, &ty, &done).and_then(|p| {
-                            let pr = prepare(p.task_plan.clone(), &self.policy, Some(p.mission_plan.clone()));
+                            let pr = prepare(
+                                p.task_plan.clone(),
+                                &self.policy,
+                                Some(p.mission_plan.clone()),
+                            );
                             retyped = Some(p);
                             pr
                         }),
@@ -858,7 +1037,13 @@ impl<'p> Engine<'p> {
                     }
                     Ok(p) => {
                         report.replans += 1;
-                        let what = describe(&repair, &p, &done, obs.observed_type.as_deref(), obs.part.as_deref());
+                        let what = describe(
+                            &repair,
+                            &p,
+                            &done,
+                            obs.observed_type.as_deref(),
+                            obs.part.as_deref(),
+                        );
                         report.contingencies[e].applied = Some(what);
                         report.contingencies[e].outcome = "recovered".into();
                         cur = p;
@@ -882,7 +1067,10 @@ impl<'p> Engine<'p> {
                 _ => {}
             }
         }
-        let (st, why) = final_status.unwrap_or(("FAILURE", Some(format!("no result after {} ticks", opts.max_ticks))));
+        let (st, why) = final_status.unwrap_or((
+            "FAILURE",
+            Some(format!("no result after {} ticks", opts.max_ticks)),
+        ));
         report.status = st.to_string();
         report.stop_reason = why;
         report.actions += mon.sim.log.len();
@@ -903,7 +1091,11 @@ impl<'p> Engine<'p> {
         report.attachments_done = done;
         for c in &mut report.contingencies {
             if c.outcome == "pending" {
-                c.outcome = if report.status == "SUCCESS" { "recovered".into() } else { "unresolved".into() };
+                c.outcome = if report.status == "SUCCESS" {
+                    "recovered".into()
+                } else {
+                    "unresolved".into()
+                };
             }
         }
         report.replayed = mon.replayed;
@@ -912,7 +1104,13 @@ impl<'p> Engine<'p> {
         report
     }
 
-    fn decide_for(&self, decide: &mut dyn Decide, report: &mut RunReport, o: &mut Open, f: &Fired) -> Result<Decision, String> {
+    fn decide_for(
+        &self,
+        decide: &mut dyn Decide,
+        report: &mut RunReport,
+        o: &mut Open,
+        f: &Fired,
+    ) -> Result<Decision, String> {
         o.decisions += 1;
         if o.decisions > 64 {
             return Err("too many decisions for one contingency".into());
@@ -962,7 +1160,13 @@ fn fired_of(e: &Explained) -> Fired {
     }
 }
 
-fn describe(repair: &str, p: &Prepared, done: &[String], ty: Option<&str>, part: Option<&str>) -> String {
+fn describe(
+    repair: &str,
+    p: &Prepared,
+    done: &[String],
+    ty: Option<&str>,
+    part: Option<&str>,
+) -> String {
     let steps: Vec<String> = p.plan.tasks.iter().map(|t| t.label.clone()).collect();
     let mut s = match repair {
         "replanTaskWithNewType" => format!(
@@ -979,12 +1183,20 @@ fn describe(repair: &str, p: &Prepared, done: &[String], ty: Option<&str>, part:
         if !c.regrounded.is_empty() {
             s += &format!(
                 "; pi-hat re-grounds {}",
-                c.regrounded.iter().map(|r| r.attachment.clone()).collect::<Vec<_>>().join(", ")
+                c.regrounded
+                    .iter()
+                    .map(|r| r.attachment.clone())
+                    .collect::<Vec<_>>()
+                    .join(", ")
             );
         }
     }
     let skills: Vec<String> = p.plan.primitives.iter().map(|x| x.name.clone()).collect();
-    s += &format!("; steps: {}; primitives: {}", steps.join(" -> "), skills.join(","));
+    s += &format!(
+        "; steps: {}; primitives: {}",
+        steps.join(" -> "),
+        skills.join(",")
+    );
     s
 }
 
@@ -996,18 +1208,35 @@ fn observation(f: &Fired, node: Option<u32>, tree: &Tree, state: &State) -> Obse
         .and_then(|(_, v)| v.strip_prefix('s')?.parse().ok());
     let mut facts: Vec<Atom> = Vec::new();
     if let Some(part) = &f.part {
-        facts.extend(state.0.iter().filter(|a| a.args.iter().any(|x| x == part)).cloned());
+        facts.extend(
+            state
+                .0
+                .iter()
+                .filter(|a| a.args.iter().any(|x| x == part))
+                .cloned(),
+        );
     }
     for a in &f.attachments {
-        facts.extend(state.0.iter().filter(|x| x.name == "attached" && x.args.first() == Some(a)).cloned());
+        facts.extend(
+            state
+                .0
+                .iter()
+                .filter(|x| x.name == "attached" && x.args.first() == Some(a))
+                .cloned(),
+        );
     }
     Observation {
         fault: f.name.clone(),
         node: node.map(|n| tree.path(n)).unwrap_or_default(),
-        node_id: node.and_then(|n| tree.leaf_id(n)).unwrap_or(&f.leaf).to_string(),
+        node_id: node
+            .and_then(|n| tree.leaf_id(n))
+            .unwrap_or(&f.leaf)
+            .to_string(),
         symptom: f.symptom,
         skill: (!f.skill.is_empty()).then(|| f.skill.clone()),
-        primitive: crate::bt::synth::action_id(&f.leaf).get(..0).map(|_| lower_first(&f.leaf)),
+        primitive: crate::bt::synth::action_id(&f.leaf)
+            .get(..0)
+            .map(|_| lower_first(&f.leaf)),
         step,
         attachments: f.attachments.clone(),
         part: f.part.clone(),
@@ -1034,7 +1263,14 @@ pub fn run_with_faults(
 ) -> Result<RunReport, String> {
     let mut e = Engine::new(p, opts.repairs)?;
     // SAFETY of lifetimes: retype only lives for this call
-    let mut e2 = Engine { retype, base: e.base, policy: std::mem::take(&mut e.policy), initial: e.initial.clone(), cache: HashMap::new(), repairs: e.repairs };
+    let mut e2 = Engine {
+        retype,
+        base: e.base,
+        policy: std::mem::take(&mut e.policy),
+        initial: e.initial.clone(),
+        cache: HashMap::new(),
+        repairs: e.repairs,
+    };
     Ok(e2.run(opts, decide))
 }
 
@@ -1052,7 +1288,11 @@ pub fn run_journaled(
     if j.resume {
         drop_torn_tail(j.path)?;
     }
-    let replay = if j.resume { read_journal(j.path)? } else { Vec::new() };
+    let replay = if j.resume {
+        read_journal(j.path)?
+    } else {
+        Vec::new()
+    };
     let file = std::fs::OpenOptions::new()
         .create(true)
         .append(j.resume)
@@ -1062,7 +1302,11 @@ pub fn run_journaled(
         .map_err(|e| format!("cannot open journal {}: {e}", j.path.display()))?;
     if !j.resume {
         // make the new file's directory entry durable too
-        let dir = j.path.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
+        let dir = j
+            .path
+            .parent()
+            .filter(|d| !d.as_os_str().is_empty())
+            .unwrap_or(Path::new("."));
         if let Ok(d) = std::fs::File::open(dir) {
             let _ = d.sync_all();
         }

@@ -176,7 +176,11 @@ impl EvalReport {
         v["mission"] = json!(self.mission);
         v["fault_rate"] = json!(self.fault_rate);
         v["seed"] = json!(self.seed);
-        v["no_repair"] = self.no_repair.as_ref().map(ArmStats::to_json).unwrap_or(Value::Null);
+        v["no_repair"] = self
+            .no_repair
+            .as_ref()
+            .map(ArmStats::to_json)
+            .unwrap_or(Value::Null);
         v
     }
 
@@ -188,7 +192,11 @@ impl EvalReport {
         let arm = |s: &mut String, a: &ArmStats| {
             *s += &format!(
                 "  {:<16} success {:6.2}% ({}/{}); {:.2} faults, {:.2} repairs, {:.2} replans per run\n",
-                if a.repairs { "with repairs" } else { "without repairs" },
+                if a.repairs {
+                    "with repairs"
+                } else {
+                    "without repairs"
+                },
                 a.success_rate * 100.0,
                 a.successes,
                 a.trials,
@@ -197,7 +205,11 @@ impl EvalReport {
                 a.replans_per_run,
             );
             if !a.fatal_failures.is_empty() {
-                let f: Vec<String> = a.fatal_failures.iter().map(|(k, n)| format!("{k}: {n}")).collect();
+                let f: Vec<String> = a
+                    .fatal_failures
+                    .iter()
+                    .map(|(k, n)| format!("{k}: {n}"))
+                    .collect();
                 *s += &format!("  {:<16} fatal failures by class: {}\n", "", f.join(", "));
             }
         };
@@ -226,7 +238,11 @@ struct Progress {
 
 impl Progress {
     fn new(on: bool, total: usize) -> Progress {
-        Progress { on: on && std::io::stderr().is_terminal(), total, last: Instant::now() }
+        Progress {
+            on: on && std::io::stderr().is_terminal(),
+            total,
+            last: Instant::now(),
+        }
     }
     fn tick(&mut self, done: usize) {
         if !self.on || (done != self.total && self.last.elapsed() < Duration::from_millis(100)) {
@@ -251,10 +267,22 @@ impl Progress {
 }
 
 /// Runs the Monte Carlo evaluation of `p`'s mission, deciding with `decide`.
-pub fn eval(p: &Pipeline, decide: &mut dyn Decide, opts: &EvalOptions) -> Result<EvalReport, String> {
+pub fn eval(
+    p: &Pipeline,
+    decide: &mut dyn Decide,
+    opts: &EvalOptions,
+) -> Result<EvalReport, String> {
     let start = Instant::now();
-    let mut with = if opts.repairs { Some(Engine::new(p, true)?) } else { None };
-    let mut without = if !opts.repairs || opts.compare { Some(Engine::new(p, false)?) } else { None };
+    let mut with = if opts.repairs {
+        Some(Engine::new(p, true)?)
+    } else {
+        None
+    };
+    let mut without = if !opts.repairs || opts.compare {
+        Some(Engine::new(p, false)?)
+    } else {
+        None
+    };
     let mut a_with = ArmStats::new(true);
     let mut a_without = ArmStats::new(false);
     let arms = usize::from(with.is_some()) + usize::from(without.is_some());
@@ -275,7 +303,13 @@ pub fn eval(p: &Pipeline, decide: &mut dyn Decide, opts: &EvalOptions) -> Result
             done += 1;
         }
         if let Some(e) = without.as_mut() {
-            let r = e.run(&RunOptions { repairs: false, ..ro }, decide);
+            let r = e.run(
+                &RunOptions {
+                    repairs: false,
+                    ..ro
+                },
+                decide,
+            );
             a_without.add(&r);
             done += 1;
         }
@@ -309,14 +343,32 @@ pub struct CurvePoint {
 }
 
 /// Evaluates at each rate (same trials and seed) and returns the curve.
-pub fn sweep(p: &Pipeline, decide: &mut dyn Decide, rates: &[f64], opts: &EvalOptions) -> Result<Vec<CurvePoint>, String> {
+pub fn sweep(
+    p: &Pipeline,
+    decide: &mut dyn Decide,
+    rates: &[f64],
+    opts: &EvalOptions,
+) -> Result<Vec<CurvePoint>, String> {
     let mut out = Vec::new();
     for &r in rates {
-        let rep = eval(p, decide, &EvalOptions { fault_rate: r, repairs: true, compare: true, ..opts.clone() })?;
+        let rep = eval(
+            p,
+            decide,
+            &EvalOptions {
+                fault_rate: r,
+                repairs: true,
+                compare: true,
+                ..opts.clone()
+            },
+        )?;
         out.push(CurvePoint {
             fault_rate: r,
             with_repairs: rep.main.success_rate,
-            without_repairs: rep.no_repair.as_ref().map(|a| a.success_rate).unwrap_or(0.0),
+            without_repairs: rep
+                .no_repair
+                .as_ref()
+                .map(|a| a.success_rate)
+                .unwrap_or(0.0),
         });
     }
     Ok(out)
@@ -329,15 +381,27 @@ pub fn to_svg(title: &str, points: &[CurvePoint]) -> String {
     let (l, r, t, b) = (70.0, 20.0, 40.0, 60.0);
     let pw = w - l - r;
     let ph = h - t - b;
-    let xmax = points.iter().map(|p| p.fault_rate).fold(0.0_f64, f64::max).max(1e-9);
+    let xmax = points
+        .iter()
+        .map(|p| p.fault_rate)
+        .fold(0.0_f64, f64::max)
+        .max(1e-9);
     let x = |v: f64| l + v / xmax * pw;
     let y = |v: f64| t + (1.0 - v.clamp(0.0, 1.0)) * ph;
-    let esc = |s: &str| s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;");
+    let esc = |s: &str| {
+        s.replace('&', "&amp;")
+            .replace('<', "&lt;")
+            .replace('>', "&gt;")
+    };
     let mut s = format!(
         "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w}\" height=\"{h}\" viewBox=\"0 0 {w} {h}\" font-family=\"sans-serif\" font-size=\"12\">\n"
     );
     s += &format!("<rect x=\"0\" y=\"0\" width=\"{w}\" height=\"{h}\" fill=\"white\"/>\n");
-    s += &format!("<text x=\"{}\" y=\"22\" text-anchor=\"middle\" font-size=\"14\">{}</text>\n", w / 2.0, esc(title));
+    s += &format!(
+        "<text x=\"{}\" y=\"22\" text-anchor=\"middle\" font-size=\"14\">{}</text>\n",
+        w / 2.0,
+        esc(title)
+    );
     // grid and y ticks
     for k in 0..=5 {
         let v = k as f64 / 5.0;
@@ -364,8 +428,16 @@ pub fn to_svg(title: &str, points: &[CurvePoint]) -> String {
             (p.fault_rate * 1000.0).round() / 1000.0
         );
     }
-    s += &format!("<line x1=\"{l}\" y1=\"{t}\" x2=\"{l}\" y2=\"{:.1}\" stroke=\"#333\"/>\n", t + ph);
-    s += &format!("<line x1=\"{l}\" y1=\"{:.1}\" x2=\"{:.1}\" y2=\"{:.1}\" stroke=\"#333\"/>\n", t + ph, l + pw, t + ph);
+    s += &format!(
+        "<line x1=\"{l}\" y1=\"{t}\" x2=\"{l}\" y2=\"{:.1}\" stroke=\"#333\"/>\n",
+        t + ph
+    );
+    s += &format!(
+        "<line x1=\"{l}\" y1=\"{:.1}\" x2=\"{:.1}\" y2=\"{:.1}\" stroke=\"#333\"/>\n",
+        t + ph,
+        l + pw,
+        t + ph
+    );
     s += &format!(
         "<text x=\"{:.1}\" y=\"{:.1}\" text-anchor=\"middle\">fault rate per action</text>\n",
         l + pw / 2.0,
@@ -376,13 +448,29 @@ pub fn to_svg(title: &str, points: &[CurvePoint]) -> String {
         t + ph / 2.0,
         t + ph / 2.0
     );
-    let series = [("with repairs", "#1f77b4", true), ("without repairs", "#d62728", false)];
+    let series = [
+        ("with repairs", "#1f77b4", true),
+        ("without repairs", "#d62728", false),
+    ];
     for (i, (name, color, with)) in series.iter().enumerate() {
         let pts: Vec<String> = points
             .iter()
-            .map(|p| format!("{:.1},{:.1}", x(p.fault_rate), y(if *with { p.with_repairs } else { p.without_repairs })))
+            .map(|p| {
+                format!(
+                    "{:.1},{:.1}",
+                    x(p.fault_rate),
+                    y(if *with {
+                        p.with_repairs
+                    } else {
+                        p.without_repairs
+                    })
+                )
+            })
             .collect();
-        s += &format!("<polyline fill=\"none\" stroke=\"{color}\" stroke-width=\"2\" points=\"{}\"/>\n", pts.join(" "));
+        s += &format!(
+            "<polyline fill=\"none\" stroke=\"{color}\" stroke-width=\"2\" points=\"{}\"/>\n",
+            pts.join(" ")
+        );
         for pt in &pts {
             let (cx, cy) = pt.split_once(',').unwrap_or(("0", "0"));
             s += &format!("<circle cx=\"{cx}\" cy=\"{cy}\" r=\"3\" fill=\"{color}\"/>\n");

@@ -48,18 +48,102 @@ pub struct CatalogEntry {
 
 /// The fault catalog (ontology/contingency.ttl, asm:faultName).
 pub const CATALOG: &[CatalogEntry] = &[
-    CatalogEntry { name: "wrong-configuration", symptom: Symptom::ConditionFailure, skill: "fasten", leaf: "IsAligned", first_order: true, arg: Some("count") },
-    CatalogEntry { name: "station-moved", symptom: Symptom::ConditionFailure, skill: "detect", leaf: "IsAtStation", first_order: true, arg: Some("count") },
-    CatalogEntry { name: "part-not-in-hand", symptom: Symptom::ConditionFailure, skill: "pickUp", leaf: "Grasp", first_order: true, arg: Some("count") },
-    CatalogEntry { name: "alignment-failed", symptom: Symptom::ConditionFailure, skill: "align", leaf: "AlignToFeature", first_order: true, arg: Some("count") },
-    CatalogEntry { name: "not-detected", symptom: Symptom::ActionFailure, skill: "detect", leaf: "DetectObject", first_order: true, arg: Some("count") },
-    CatalogEntry { name: "grasp-failed", symptom: Symptom::ActionFailure, skill: "pickUp", leaf: "Grasp", first_order: true, arg: Some("count") },
-    CatalogEntry { name: "driver-dropout", symptom: Symptom::PlatformFault, skill: "move", leaf: "Transport", first_order: true, arg: Some("count") },
-    CatalogEntry { name: "sensor-noise", symptom: Symptom::PlatformFault, skill: "detect", leaf: "DetectObject", first_order: true, arg: Some("count") },
-    CatalogEntry { name: "part-dropped", symptom: Symptom::ActionFailure, skill: "align", leaf: "AlignToFeature", first_order: true, arg: Some("count") },
-    CatalogEntry { name: "jammed", symptom: Symptom::ActionFailure, skill: "fasten", leaf: "Screw", first_order: false, arg: Some("count") },
-    CatalogEntry { name: "part-substituted", symptom: Symptom::ConditionFailure, skill: "fasten", leaf: "IsAligned", first_order: false, arg: Some("type") },
-    CatalogEntry { name: "out-of-order", symptom: Symptom::StateDeviation, skill: "", leaf: "", first_order: false, arg: None },
+    CatalogEntry {
+        name: "wrong-configuration",
+        symptom: Symptom::ConditionFailure,
+        skill: "fasten",
+        leaf: "IsAligned",
+        first_order: true,
+        arg: Some("count"),
+    },
+    CatalogEntry {
+        name: "station-moved",
+        symptom: Symptom::ConditionFailure,
+        skill: "detect",
+        leaf: "IsAtStation",
+        first_order: true,
+        arg: Some("count"),
+    },
+    CatalogEntry {
+        name: "part-not-in-hand",
+        symptom: Symptom::ConditionFailure,
+        skill: "pickUp",
+        leaf: "Grasp",
+        first_order: true,
+        arg: Some("count"),
+    },
+    CatalogEntry {
+        name: "alignment-failed",
+        symptom: Symptom::ConditionFailure,
+        skill: "align",
+        leaf: "AlignToFeature",
+        first_order: true,
+        arg: Some("count"),
+    },
+    CatalogEntry {
+        name: "not-detected",
+        symptom: Symptom::ActionFailure,
+        skill: "detect",
+        leaf: "DetectObject",
+        first_order: true,
+        arg: Some("count"),
+    },
+    CatalogEntry {
+        name: "grasp-failed",
+        symptom: Symptom::ActionFailure,
+        skill: "pickUp",
+        leaf: "Grasp",
+        first_order: true,
+        arg: Some("count"),
+    },
+    CatalogEntry {
+        name: "driver-dropout",
+        symptom: Symptom::PlatformFault,
+        skill: "move",
+        leaf: "Transport",
+        first_order: true,
+        arg: Some("count"),
+    },
+    CatalogEntry {
+        name: "sensor-noise",
+        symptom: Symptom::PlatformFault,
+        skill: "detect",
+        leaf: "DetectObject",
+        first_order: true,
+        arg: Some("count"),
+    },
+    CatalogEntry {
+        name: "part-dropped",
+        symptom: Symptom::ActionFailure,
+        skill: "align",
+        leaf: "AlignToFeature",
+        first_order: true,
+        arg: Some("count"),
+    },
+    CatalogEntry {
+        name: "jammed",
+        symptom: Symptom::ActionFailure,
+        skill: "fasten",
+        leaf: "Screw",
+        first_order: false,
+        arg: Some("count"),
+    },
+    CatalogEntry {
+        name: "part-substituted",
+        symptom: Symptom::ConditionFailure,
+        skill: "fasten",
+        leaf: "IsAligned",
+        first_order: false,
+        arg: Some("type"),
+    },
+    CatalogEntry {
+        name: "out-of-order",
+        symptom: Symptom::StateDeviation,
+        skill: "",
+        leaf: "",
+        first_order: false,
+        arg: None,
+    },
 ];
 
 pub fn catalog_entry(name: &str) -> Option<&'static CatalogEntry> {
@@ -313,7 +397,13 @@ impl Injector {
         }
     }
 
-    fn action_fault(&mut self, name: &str, action: &str, ports: &[(String, String)], instance: usize) -> Fault {
+    fn action_fault(
+        &mut self,
+        name: &str,
+        action: &str,
+        ports: &[(String, String)],
+        instance: usize,
+    ) -> Fault {
         let part = port(ports, "part").unwrap_or_default().to_string();
         let arm = port(ports, "arm").unwrap_or_default().to_string();
         match name {
@@ -328,9 +418,12 @@ impl Injector {
                 self.driver_down = Some(instance);
                 Fault::Fail
             }
-            "part-not-in-hand" | "alignment-failed" => {
-                Fault::Perturb { add: Vec::new(), del: Vec::new(), fail: false, skip_effects: true }
-            }
+            "part-not-in-hand" | "alignment-failed" => Fault::Perturb {
+                add: Vec::new(),
+                del: Vec::new(),
+                fail: false,
+                skip_effects: true,
+            },
             "part-dropped" => {
                 let f = self.fired_at(instance, name, action, ports, None, Vec::new());
                 self.fire(f);
@@ -393,7 +486,14 @@ impl FaultHook for SharedInjector {
                     inj.armed[i].remaining = 0;
                     let att = inj.armed[i].spec.target.clone().unwrap_or_default();
                     let instance = inj.armed[i].instance;
-                    let mut f = inj.fired_at(instance, "out-of-order", action, ports, None, vec![att.clone()]);
+                    let mut f = inj.fired_at(
+                        instance,
+                        "out-of-order",
+                        action,
+                        ports,
+                        None,
+                        vec![att.clone()],
+                    );
                     f.call = call;
                     f.part = None;
                     inj.fire(f);
@@ -401,7 +501,12 @@ impl FaultHook for SharedInjector {
                 }
             }
             if !add.is_empty() {
-                return Fault::Perturb { add, del: Vec::new(), fail: false, skip_effects: false };
+                return Fault::Perturb {
+                    add,
+                    del: Vec::new(),
+                    fail: false,
+                    skip_effects: false,
+                };
             }
         }
         let part = port(ports, "part").map(str::to_string);
@@ -410,7 +515,9 @@ impl FaultHook for SharedInjector {
             if a.remaining == 0 || a.waiting.is_some() {
                 continue;
             }
-            let Some(e) = catalog_entry(&a.spec.name) else { continue };
+            let Some(e) = catalog_entry(&a.spec.name) else {
+                continue;
+            };
             if e.leaf != action {
                 continue;
             }
@@ -428,14 +535,22 @@ impl FaultHook for SharedInjector {
             return inj.action_fault(&name, action, ports, instance);
         }
         if inj.rate > 0.0 {
-            let cands: Vec<&str> = RANDOM.iter().filter(|(_, a)| *a == action).map(|(n, _)| *n).collect();
+            let cands: Vec<&str> = RANDOM
+                .iter()
+                .filter(|(_, a)| *a == action)
+                .map(|(n, _)| *n)
+                .collect();
             if !cands.is_empty() && inj.rng.next_f64() < inj.rate {
                 let k = inj.rng.below(cands.len());
                 let name = cands[k];
                 let instance = inj.next_instance;
                 inj.next_instance += 1;
                 if matches!(name, "part-not-in-hand" | "alignment-failed") {
-                    inj.random_waiting.push((name.to_string(), part.clone().unwrap_or_default(), instance));
+                    inj.random_waiting.push((
+                        name.to_string(),
+                        part.clone().unwrap_or_default(),
+                        instance,
+                    ));
                 }
                 return inj.action_fault(name, action, ports, instance);
             }
@@ -443,15 +558,27 @@ impl FaultHook for SharedInjector {
         Fault::None
     }
 
-    fn observe_condition(&mut self, condition: &str, ports: &[(String, String)], value: bool) -> bool {
+    fn observe_condition(
+        &mut self,
+        condition: &str,
+        ports: &[(String, String)],
+        value: bool,
+    ) -> bool {
         let mut inj = self.0.borrow_mut();
         let call = inj.calls;
         let part = port(ports, "part").map(str::to_string);
         // verifiers of perturbed actions
         if !value && (condition == "VerifyGrasp" || condition == "VerifyPose") {
-            let want = if condition == "VerifyGrasp" { "part-not-in-hand" } else { "alignment-failed" };
+            let want = if condition == "VerifyGrasp" {
+                "part-not-in-hand"
+            } else {
+                "alignment-failed"
+            };
             for i in 0..inj.armed.len() {
-                if inj.armed[i].spec.name == want && inj.armed[i].waiting.is_some() && inj.armed[i].waiting == part {
+                if inj.armed[i].spec.name == want
+                    && inj.armed[i].waiting.is_some()
+                    && inj.armed[i].waiting == part
+                {
                     inj.armed[i].waiting = None;
                     let instance = inj.armed[i].instance;
                     let mut f = inj.fired_at(instance, want, condition, ports, None, Vec::new());
@@ -460,7 +587,11 @@ impl FaultHook for SharedInjector {
                     return value;
                 }
             }
-            if let Some(k) = inj.random_waiting.iter().position(|(n, p, _)| n == want && Some(p) == part.as_ref()) {
+            if let Some(k) = inj
+                .random_waiting
+                .iter()
+                .position(|(n, p, _)| n == want && Some(p) == part.as_ref())
+            {
                 let (_, _, instance) = inj.random_waiting.remove(k);
                 let mut f = inj.fired_at(instance, want, condition, ports, None, Vec::new());
                 f.call = call;
@@ -479,7 +610,14 @@ impl FaultHook for SharedInjector {
                 }
                 inj.armed[i].remaining -= 1;
                 let instance = inj.armed[i].instance;
-                let mut f = inj.fired_at(instance, "station-moved", condition, ports, None, Vec::new());
+                let mut f = inj.fired_at(
+                    instance,
+                    "station-moved",
+                    condition,
+                    ports,
+                    None,
+                    Vec::new(),
+                );
                 f.call = call;
                 inj.fire(f);
                 return false;

@@ -7,7 +7,9 @@ pub mod faults;
 pub mod model;
 pub mod setup;
 
-pub use engine::{Engine, Explained, JournalOptions, RunOptions, RunReport, run_journaled, run_with_faults};
+pub use engine::{
+    Engine, Explained, JournalOptions, RunOptions, RunReport, run_journaled, run_with_faults,
+};
 pub use eval::{EvalOptions, EvalReport, eval};
 pub use faults::{CATALOG, FaultSpec, Injector};
 pub use model::{Decide, Decision, Observation, Symptom};

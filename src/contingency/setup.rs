@@ -26,13 +26,21 @@ pub fn retype_mission_text(text: &str, part: &str, ty: &str) -> Result<String, S
         {
             let indent = &body[..body.len() - trimmed.len()];
             let comment = after.find('#').map(|i| &after[i..]).unwrap_or("");
-            out += &format!("{indent}{part}: {ty}{}{}\n", if comment.is_empty() { "" } else { "   " }, comment);
+            out += &format!(
+                "{indent}{part}: {ty}{}{}\n",
+                if comment.is_empty() { "" } else { "   " },
+                comment
+            );
             done = true;
             continue;
         }
         out += line;
     }
-    if done { Ok(out) } else { Err(format!("part `{part}` is not declared under `parts:`")) }
+    if done {
+        Ok(out)
+    } else {
+        Err(format!("part `{part}` is not declared under `parts:`"))
+    }
 }
 
 /// Rebuilds the pipeline for `mission` with `part` of type `ty`, replanned from `done`.
@@ -44,13 +52,21 @@ pub fn retyped_pipeline(
     ty: &str,
     done: &[String],
 ) -> Result<Pipeline, String> {
-    let text = std::fs::read_to_string(mission).map_err(|e| format!("cannot read {}: {e}", mission.display()))?;
+    let text = std::fs::read_to_string(mission)
+        .map_err(|e| format!("cannot read {}: {e}", mission.display()))?;
     let new = retype_mission_text(&text, part, ty)?;
     let dir = std::env::temp_dir();
-    let stem = mission.file_stem().and_then(|s| s.to_str()).unwrap_or("mission");
-    let path: PathBuf = dir.join(format!("asmkb-{stem}-{part}-{ty}-{}.yaml", std::process::id()));
+    let stem = mission
+        .file_stem()
+        .and_then(|s| s.to_str())
+        .unwrap_or("mission");
+    let path: PathBuf = dir.join(format!(
+        "asmkb-{stem}-{part}-{ty}-{}.yaml",
+        std::process::id()
+    ));
     std::fs::write(&path, new).map_err(|e| format!("cannot write {}: {e}", path.display()))?;
-    let r = pipeline(kb, rules, &path, done).map_err(|f| format!("replanning with {part}: {ty} failed: {f:?}"));
+    let r = pipeline(kb, rules, &path, done)
+        .map_err(|f| format!("replanning with {part}: {ty} failed: {f:?}"));
     let _ = std::fs::remove_file(&path);
     r
 }

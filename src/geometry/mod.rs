@@ -32,11 +32,26 @@ pub const FINAL_CONTACT: f64 = 0.01;
 /// The primitive of a part type's shape, with its dimensions.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Primitive {
-    Cylinder { radius: f64, height: f64 },
-    Cuboid { width: f64, length: f64, height: f64 },
-    Capsule { radius: f64, height: f64 },
-    Cone { radius: f64, height: f64 },
-    ConvexHull { points: Vec<Point3<f64>> },
+    Cylinder {
+        radius: f64,
+        height: f64,
+    },
+    Cuboid {
+        width: f64,
+        length: f64,
+        height: f64,
+    },
+    Capsule {
+        radius: f64,
+        height: f64,
+    },
+    Cone {
+        radius: f64,
+        height: f64,
+    },
+    ConvexHull {
+        points: Vec<Point3<f64>>,
+    },
 }
 
 impl Primitive {
@@ -95,6 +110,9 @@ impl ShapeError {
 #[derive(Clone)]
 pub struct Solid {
     pub shape: SharedShape,
+    /// The same shape shrunk by [`MATE_DEPTH`] on every side: it touches another shape only
+    /// where the full shape penetrates it, so touching and sliding along faces are not hits.
+    pub shrunk: SharedShape,
     /// parry's frame (axial shapes along its y) in the part type's frame.
     pub local: Isometry3<f32>,
 }
@@ -166,7 +184,9 @@ impl ShapeSpec {
                 check("height", *height);
             }
             Primitive::ConvexHull { points } => {
-                let finite = points.iter().all(|p| p.coords.iter().all(|c| c.is_finite()));
+                let finite = points
+                    .iter()
+                    .all(|p| p.coords.iter().all(|c| c.is_finite()));
                 if !finite || points.len() < 4 || !spans_volume(points) {
                     out.push(ShapeError::DegenerateHull {
                         points: points.len(),
@@ -178,7 +198,7 @@ impl ShapeSpec {
             self.primitive,
             Primitive::Cylinder { .. } | Primitive::Capsule { .. } | Primitive::Cone { .. }
         );
-        if axial && !(self.axis.norm() > 1e-9) {
+        if axial && (self.axis.norm().is_nan() || self.axis.norm() <= 1e-9) {
             out.push(ShapeError::ZeroAxis { kind });
         }
         out
@@ -189,17 +209,31 @@ impl ShapeSpec {
         if let Some(e) = self.validate().into_iter().next() {
             return Err(e);
         }
-        let (shape, rot) = match &self.primitive {
+        let (shape, rot) = self.parry(0.0)?;
+        // shrink by MATE_DEPTH, keeping at least a sliver of every dimension
+        let (shrunk, _) = self.parry(MATE_DEPTH)?;
+        let local = self.pose * Isometry3::from_parts(Translation3::identity(), rot);
+        Ok(Solid {
+            shape,
+            shrunk,
+            local: local.cast(),
+        })
+    }
+
+    /// The parry3d shape with every side moved in by `by` mm (never below a sliver).
+    fn parry(&self, by: f64) -> Result<(SharedShape, UnitQuaternion<f64>), ShapeError> {
+        let less = |v: f64| (v - by).max(v * 0.5) as f32;
+        Ok(match &self.primitive {
             Primitive::Cylinder { radius, height } => (
-                SharedShape::cylinder(*height as f32 / 2.0, *radius as f32),
+                SharedShape::cylinder(less(*height / 2.0), less(*radius)),
                 y_to(&self.axis),
             ),
             Primitive::Cone { radius, height } => (
-                SharedShape::cone(*height as f32 / 2.0, *radius as f32),
+                SharedShape::cone(less(*height / 2.0), less(*radius)),
                 y_to(&self.axis),
             ),
             Primitive::Capsule { radius, height } => (
-                SharedShape::capsule_y((*height - 2.0 * radius) as f32 / 2.0, *radius as f32),
+                SharedShape::capsule_y(((*height - 2.0 * radius) / 2.0) as f32, less(*radius)),
                 y_to(&self.axis),
             ),
             Primitive::Cuboid {
@@ -207,21 +241,30 @@ impl ShapeSpec {
                 length,
                 height,
             } => (
-                SharedShape::cuboid(*width as f32 / 2.0, *length as f32 / 2.0, *height as f32 / 2.0),
+                SharedShape::cuboid(less(*width / 2.0), less(*length / 2.0), less(*height / 2.0)),
                 UnitQuaternion::identity(),
             ),
             Primitive::ConvexHull { points } => {
-                let pts: Vec<parry3d::math::Point<f32>> = points.iter().map(|p| p.cast()).collect();
+                let n = points.len().max(1) as f64;
+                let c = points.iter().fold(Vector3::zeros(), |a, p| a + p.coords) / n;
+                let pts: Vec<parry3d::math::Point<f32>> = points
+                    .iter()
+                    .map(|p| {
+                        let v = p.coords - c;
+                        let l = v.norm();
+                        let k = if l > 0.0 {
+                            (l - by).max(l * 0.5) / l
+                        } else {
+                            1.0
+                        };
+                        Point3::from(c + v * k).cast()
+                    })
+                    .collect();
                 let shape = SharedShape::convex_hull(&pts).ok_or(ShapeError::DegenerateHull {
                     points: points.len(),
                 })?;
                 (shape, UnitQuaternion::identity())
             }
-        };
-        let local = self.pose * Isometry3::from_parts(Translation3::identity(), rot);
-        Ok(Solid {
-            shape,
-            local: local.cast(),
         })
     }
 
@@ -241,7 +284,12 @@ impl ShapeSpec {
                 width,
                 length,
                 height,
-            } => format!("cuboid {} x {} x {}", num(*width), num(*length), num(*height)),
+            } => format!(
+                "cuboid {} x {} x {}",
+                num(*width),
+                num(*length),
+                num(*height)
+            ),
             Primitive::ConvexHull { points } => format!("convex hull of {} points", points.len()),
         }
     }
@@ -340,6 +388,7 @@ pub const DIRECTIONS: [[f64; 3]; 6] = [
 
 struct Placed {
     shape: SharedShape,
+    shrunk: SharedShape,
     pos: Isometry3<f32>,
     aabb: Aabb,
 }
@@ -353,7 +402,9 @@ pub struct Scene {
 
 impl std::fmt::Debug for Scene {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Scene").field("bodies", &self.placed.len()).finish()
+        f.debug_struct("Scene")
+            .field("bodies", &self.placed.len())
+            .finish()
     }
 }
 
@@ -376,6 +427,7 @@ impl Scene {
                 let aabb = solid.shape.compute_aabb(&pos);
                 Placed {
                     shape: solid.shape.clone(),
+                    shrunk: solid.shrunk.clone(),
                     pos,
                     aabb,
                 }
@@ -423,9 +475,7 @@ impl Scene {
                 continue;
             }
             let other = &self.placed[q];
-            if deep_overlap(&m.aabb, &other.aabb, MATE_DEPTH as f32)
-                && penetration(&m.pos, &m.shape, &other.pos, &other.shape) > MATE_DEPTH
-            {
+            if deep_overlap(&m.aabb, &other.aabb, MATE_DEPTH as f32) && overlaps(m, other) {
                 out.mates.push(q);
                 continue;
             }
@@ -443,63 +493,59 @@ fn deep_overlap(a: &Aabb, b: &Aabb, depth: f32) -> bool {
     (0..3).all(|i| a.maxs[i].min(b.maxs[i]) - a.mins[i].max(b.mins[i]) > depth)
 }
 
-/// How deep two shapes interpenetrate (0 when apart or touching).
-fn penetration(p1: &Isometry3<f32>, g1: &SharedShape, p2: &Isometry3<f32>, g2: &SharedShape) -> f64 {
-    match query::contact(p1, g1.as_ref(), p2, g2.as_ref(), 0.0) {
-        Ok(Some(c)) if c.dist < 0.0 => -(c.dist as f64),
-        _ => 0.0,
-    }
+/// Does `m`'s shrunk shape intersect `other` at its final pose? Asked both ways round,
+/// and by the centres: parry3d 0.25's GJK misses some deep containments (a cylinder
+/// standing inside a box, coaxial cylinders) in one argument order or both.
+fn overlaps(m: &Placed, other: &Placed) -> bool {
+    let a = query::intersection_test(&m.pos, m.shrunk.as_ref(), &other.pos, other.shape.as_ref());
+    let b = query::intersection_test(&other.pos, other.shape.as_ref(), &m.pos, m.shrunk.as_ref());
+    a.unwrap_or(false)
+        || b.unwrap_or(false)
+        // and by the frame origins (the primitives' centres): GJK also misses coaxial
+        // cylinders one inside the other
+        || other.shape.contains_point(&other.pos, &Point3::from(m.pos.translation.vector))
+        || m.shrunk.contains_point(&m.pos, &Point3::from(other.pos.translation.vector))
 }
 
 /// Does `m`, travelling `travel` mm along `dir` into its final pose, run into `other`
-/// before the final contact? A touch that only grazes (no penetration just after it) is
-/// skipped and the cast resumed, with growing steps.
+/// (penetrate it by more than [`MATE_DEPTH`]) before it gets there? The shrunk shape is
+/// cast, so touching and sliding along a face are not hits.
 fn blocks(m: &Placed, other: &Placed, dir: Vector3<f32>, travel: f32) -> bool {
+    let start = Translation3::from(-dir * travel) * m.pos;
+    let opts = ShapeCastOptions {
+        max_time_of_impact: 1.0,
+        target_distance: 0.0,
+        stop_at_penetration: true,
+        compute_impact_geometry_on_penetration: false,
+    };
+    let vel = dir * travel;
     let zero = Vector3::zeros();
-    let mut s = 0.0f32; // mm already travelled
-    let mut step = 0.1f32;
-    for _ in 0..48 {
-        let remaining = travel - s;
-        if remaining <= FINAL_CONTACT as f32 {
-            return false;
-        }
-        let start = Translation3::from(-dir * remaining) * m.pos;
-        let opts = ShapeCastOptions {
-            max_time_of_impact: 1.0,
-            target_distance: 0.0,
-            stop_at_penetration: true,
-            compute_impact_geometry_on_penetration: false,
-        };
-        let hit = match query::cast_shapes(
-            &start,
-            &(dir * remaining),
-            m.shape.as_ref(),
+    let hit = query::cast_shapes(
+        &start,
+        &vel,
+        m.shrunk.as_ref(),
+        &other.pos,
+        &zero,
+        other.shape.as_ref(),
+        opts,
+    )
+    .ok()
+    .flatten()
+    // asked the other way round too (see `overlaps`)
+    .or_else(|| {
+        query::cast_shapes(
             &other.pos,
-            &zero,
+            &-vel,
             other.shape.as_ref(),
+            &start,
+            &zero,
+            m.shrunk.as_ref(),
             opts,
-        ) {
-            Ok(Some(h)) => h,
-            _ => return false,
-        };
-        let at = s + hit.time_of_impact * remaining;
-        if travel - at <= FINAL_CONTACT as f32 {
-            return false;
-        }
-        // probe a little further: a real obstacle is penetrated there
-        let probe = (at + step.min((travel - at) / 2.0)).min(travel);
-        let shift = Translation3::from(-dir * (travel - probe));
-        let pose = shift * m.pos;
-        let moved = Aabb::new(shift * m.aabb.mins, shift * m.aabb.maxs);
-        if deep_overlap(&moved, &other.aabb, MATE_DEPTH as f32 / 10.0)
-            && penetration(&pose, &m.shape, &other.pos, &other.shape) > MATE_DEPTH / 10.0
-        {
-            return true;
-        }
-        s = probe;
-        step *= 2.0;
-    }
-    false
+        )
+        .ok()
+        .flatten()
+    });
+    hit.is_some_and(|h| travel * (1.0 - h.time_of_impact) > FINAL_CONTACT as f32)
 }
 
 /// One approach to check: body `moving` travels along `direction` into its final pose;

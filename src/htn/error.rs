@@ -95,7 +95,9 @@ impl fmt::Display for Failure {
 #[derive(Debug, Clone, PartialEq, Error)]
 pub enum HtnError {
     /// No decomposition of a step exists (and no other step is ready).
-    #[error("no task plan for mission `{mission}`: step {step} ({label}) cannot be decomposed; deepest failure: {failure}")]
+    #[error(
+        "no task plan for mission `{mission}`: step {step} ({label}) cannot be decomposed; deepest failure: {failure}"
+    )]
     NoPlan {
         mission: String,
         step: usize,

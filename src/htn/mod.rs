@@ -15,7 +15,9 @@ mod render;
 mod search;
 mod validate;
 
-pub use domain::{CompoundTask, Domain, Method, Motion, Operator, ProblemStep, Subtask, TaskProblem};
+pub use domain::{
+    CompoundTask, Domain, Method, Motion, Operator, ProblemStep, Subtask, TaskProblem,
+};
 pub use error::{Failure, HtnError, HtnLimits, LimitKind, MethodFailure};
 pub use plan::{PlannedPrimitive, SkillUse, Task, TaskPlan};
 pub use search::{ATTACHMENT_VAR, plan_tasks};

@@ -50,14 +50,22 @@ impl TaskPlan {
                 let _ = writeln!(s, "  {} [{}]", sk.skill, sk.method);
                 for &i in &sk.primitives {
                     if let Some(p) = self.primitives.get(i) {
-                        let _ = writeln!(s, "    #{i} {}({}) arm {}", p.name, params_text(p), p.arm);
+                        let _ =
+                            writeln!(s, "    #{i} {}({}) arm {}", p.name, params_text(p), p.arm);
                     }
                 }
             }
         }
         let _ = writeln!(s, "primitive sequence:");
         for p in &self.primitives {
-            let _ = writeln!(s, "#{} {}({}) arm {}", p.index, p.name, params_text(p), p.arm);
+            let _ = writeln!(
+                s,
+                "#{} {}({}) arm {}",
+                p.index,
+                p.name,
+                params_text(p),
+                p.arm
+            );
             let _ = writeln!(s, "    pre  {}", p.pre);
             let _ = writeln!(s, "    post {}", p.post);
             for (k, pose) in &p.poses {

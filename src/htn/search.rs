@@ -243,8 +243,17 @@ fn task_label(name: &str, env: &Env) -> String {
         parts.push(format!("attachment={}", env.atts.join("+")));
     }
     for (k, v) in env.b.iter() {
-        if !["part", "target", "arm", ATTACHMENT_VAR, "step", "motion", "station", "feature"]
-            .contains(&k.as_str())
+        if ![
+            "part",
+            "target",
+            "arm",
+            ATTACHMENT_VAR,
+            "step",
+            "motion",
+            "station",
+            "feature",
+        ]
+        .contains(&k.as_str())
         {
             parts.push(format!("{k}={v}"));
         }

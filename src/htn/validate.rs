@@ -67,9 +67,17 @@ pub fn validate(plan: &TaskPlan) -> Result<(), ValidationError> {
     for (i, p) in plan.primitives.iter().enumerate() {
         if let Some((clause, ground)) = check(&state, &p.pre) {
             return Err(if ground {
-                ValidationError::Precondition { index: i, name: p.name.clone(), clause }
+                ValidationError::Precondition {
+                    index: i,
+                    name: p.name.clone(),
+                    clause,
+                }
             } else {
-                ValidationError::NotGround { index: i, name: p.name.clone(), clause }
+                ValidationError::NotGround {
+                    index: i,
+                    name: p.name.clone(),
+                    clause,
+                }
             });
         }
         for a in &p.del {
@@ -80,14 +88,24 @@ pub fn validate(plan: &TaskPlan) -> Result<(), ValidationError> {
         }
         if let Some((clause, ground)) = check(&state, &p.post) {
             return Err(if ground {
-                ValidationError::Postcondition { index: i, name: p.name.clone(), clause }
+                ValidationError::Postcondition {
+                    index: i,
+                    name: p.name.clone(),
+                    clause,
+                }
             } else {
-                ValidationError::NotGround { index: i, name: p.name.clone(), clause }
+                ValidationError::NotGround {
+                    index: i,
+                    name: p.name.clone(),
+                    clause,
+                }
             });
         }
     }
     match plan.goal.iter().find(|a| !state.holds(a)) {
-        Some(a) => Err(ValidationError::Goal { atom: a.to_string() }),
+        Some(a) => Err(ValidationError::Goal {
+            atom: a.to_string(),
+        }),
         None => Ok(()),
     }
 }

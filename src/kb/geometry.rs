@@ -44,6 +44,9 @@ struct Problem {
     property: Option<&'static str>,
 }
 
+/// (part IRI, file, problems) of a placement that cannot be read.
+type BadPlacement = (String, String, Vec<Problem>);
+
 /// A part type's shape as read from the store.
 #[derive(Debug, Clone)]
 pub struct ShapeRecord {
@@ -114,7 +117,12 @@ fn decimal(v: f64) -> Term {
 
 fn number(t: &Term) -> Option<f64> {
     match t {
-        Term::Literal(l) => l.value().trim().parse::<f64>().ok().filter(|v| v.is_finite()),
+        Term::Literal(l) => l
+            .value()
+            .trim()
+            .parse::<f64>()
+            .ok()
+            .filter(|v| v.is_finite()),
         _ => None,
     }
 }
@@ -181,9 +189,14 @@ impl KnowledgeBase {
             }
         };
         let (x, y, z) = (get("x", 0.0), get("y", 0.0), get("z", 0.0));
-        let (qx, qy, qz, qw) = (get("qx", 0.0), get("qy", 0.0), get("qz", 0.0), get("qw", 1.0));
+        let (qx, qy, qz, qw) = (
+            get("qx", 0.0),
+            get("qy", 0.0),
+            get("qz", 0.0),
+            get("qw", 1.0),
+        );
         let q = Quaternion::new(qw, qx, qy, qz);
-        if !(q.norm() > 1e-9) {
+        if q.norm().is_nan() || q.norm() <= 1e-9 {
             problems.push(Problem {
                 message: "the pose's quaternion is zero".into(),
                 property: Some("qw"),
@@ -337,7 +350,7 @@ impl KnowledgeBase {
     }
 
     /// Every part's `asm:placement` (part IRI -> pose), with the problems found.
-    fn placements(&self) -> (HashMap<String, Pose>, Vec<(String, String, Vec<Problem>)>) {
+    fn placements(&self) -> (HashMap<String, Pose>, Vec<BadPlacement>) {
         let mut ok = HashMap::new();
         let mut bad = Vec::new();
         let quads: Vec<Quad> = self
@@ -391,8 +404,11 @@ impl KnowledgeBase {
             .flatten()
             .collect();
         for q in quads {
-            self.provenance
-                .remove(&Triple::new(q.subject.clone(), q.predicate.clone(), q.object.clone()));
+            self.provenance.remove(&Triple::new(
+                q.subject.clone(),
+                q.predicate.clone(),
+                q.object.clone(),
+            ));
             self.store
                 .remove(&q)
                 .map_err(|e| KbError::Store(e.to_string()))?;
@@ -530,7 +546,10 @@ pub fn casts(kb: &KnowledgeBase, model: &Model) -> Grounding {
         let Some(moving) = parts.first().and_then(|m| index.get(m)) else {
             continue;
         };
-        let passive: Vec<usize> = parts[1..].iter().filter_map(|p| index.get(p).copied()).collect();
+        let passive: Vec<usize> = parts[1..]
+            .iter()
+            .filter_map(|p| index.get(p).copied())
+            .collect();
         let iri = format!("{ns}{a}");
         for (effective, map) in [(true, &approach), (false, &alternative)] {
             for d in map.get(&iri).into_iter().flatten() {
@@ -590,7 +609,8 @@ pub fn casts(kb: &KnowledgeBase, model: &Model) -> Grounding {
         });
     }
     out.blocks.sort();
-    out.blocks.dedup_by(|a, b| a.attachment == b.attachment && a.part == b.part);
+    out.blocks
+        .dedup_by(|a, b| a.attachment == b.attachment && a.part == b.part);
     out
 }
 
@@ -742,13 +762,19 @@ pub fn compare_blocked_by(kb: &KnowledgeBase, model: &Model, g: &Grounding) -> V
         );
     }
     for b in &g.blocks {
-        if declared.iter().any(|(a, p, _)| *a == b.attachment && *p == b.part) {
+        if declared
+            .iter()
+            .any(|(a, p, _)| *a == b.attachment && *p == b.part)
+        {
             continue;
         }
         let Some(&ai) = att_index.get(b.attachment.as_str()) else {
             continue;
         };
-        let others: Vec<usize> = involving(&b.part).into_iter().filter(|&i| i != ai).collect();
+        let others: Vec<usize> = involving(&b.part)
+            .into_iter()
+            .filter(|&i| i != ai)
+            .collect();
         let conflicting: Vec<&str> = others
             .iter()
             .filter(|&&j| reach(j, ai))
@@ -814,7 +840,9 @@ pub fn check_shapes(kb: &KnowledgeBase) -> Vec<Diagnostic> {
                     format!("the shape of {}: {}", short(kb, &rec.part_type), p.message),
                 )
                 .at(loc)
-                .hint("give every dimension as a positive number of mm (see ontology/geometry.ttl)"),
+                .hint(
+                    "give every dimension as a positive number of mm (see ontology/geometry.ttl)",
+                ),
             );
         }
     }
@@ -885,7 +913,9 @@ fn read_prefixes(text: &str) -> Vec<(String, String)> {
     text.lines()
         .filter_map(|l| {
             let l = l.trim();
-            let rest = l.strip_prefix("@prefix").or_else(|| l.strip_prefix("PREFIX"))?;
+            let rest = l
+                .strip_prefix("@prefix")
+                .or_else(|| l.strip_prefix("PREFIX"))?;
             let (name, iri) = rest.trim().split_once(':')?;
             let iri = iri.trim().strip_prefix('<')?.split_once('>')?.0;
             Some((name.trim().to_string(), iri.to_string()))

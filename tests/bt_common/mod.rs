@@ -5,7 +5,7 @@
 use std::collections::{BTreeMap, HashMap};
 
 use asmkb::bt::{
-    ActionTemplate, PrecompiledRepair, Ports, RepairKind, RepairPolicy, RepairScope, Status,
+    ActionTemplate, Ports, PrecompiledRepair, RepairKind, RepairPolicy, RepairScope, Status,
     Verifier, World,
 };
 use asmkb::htn::plan::{PlannedPrimitive, SkillUse, Task, TaskPlan};
@@ -100,50 +100,148 @@ impl Builder {
         }
         let mut skills = Vec::new();
         let pp = &[("part", part), ("station", station)];
-        let d = self.prim(step, "detect", "detectObject", arm, pp,
-            &r(&fv(&["camera-aimed(?station)", "at-station(?part, ?station)"])),
+        let d = self.prim(
+            step,
+            "detect",
+            "detectObject",
+            arm,
+            pp,
+            &r(&fv(&[
+                "camera-aimed(?station)",
+                "at-station(?part, ?station)",
+            ])),
             &r(&fv(&["detected(?part)", "pose-known(?part)"])),
-            &r(&fv(&["detected(?part)", "pose-known(?part)"])), &[]);
-        skills.push(SkillUse { skill: "detect".into(), method: "detect".into(), primitives: vec![d] });
+            &r(&fv(&["detected(?part)", "pose-known(?part)"])),
+            &[],
+        );
+        skills.push(SkillUse {
+            skill: "detect".into(),
+            method: "detect".into(),
+            primitives: vec![d],
+        });
         let pa = &[("part", part), ("arm", arm)];
         let mut cg_pre = fv(&["pose-known(?part)", "gripper-empty(?arm)"]);
         cg_pre.extend(extra_grasp_pre.iter().map(|t| f(t)));
-        let c = self.prim(step, "pickUp", "computeGrasp", arm, pa, &r(&cg_pre),
-            &r(&fv(&["grasp-computed(?part, ?arm)"])), &r(&fv(&["grasp-computed(?part, ?arm)"])), &[]);
-        let g = self.prim(step, "pickUp", "grasp", arm, &[("part", part), ("arm", arm), ("station", station)],
+        let c = self.prim(
+            step,
+            "pickUp",
+            "computeGrasp",
+            arm,
+            pa,
+            &r(&cg_pre),
+            &r(&fv(&["grasp-computed(?part, ?arm)"])),
+            &r(&fv(&["grasp-computed(?part, ?arm)"])),
+            &[],
+        );
+        let g = self.prim(
+            step,
+            "pickUp",
+            "grasp",
+            arm,
+            &[("part", part), ("arm", arm), ("station", station)],
             &r(&fv(&["grasp-computed(?part, ?arm)", "gripper-empty(?arm)"])),
             &r(&fv(&["in-hand(?part, ?arm)"])),
             &r(&fv(&["in-hand(?part, ?arm)", "gripper-closed(?arm)"])),
-            &r(&fv(&["gripper-empty(?arm)", "at-station(?part, ?station)"])));
-        skills.push(SkillUse { skill: "pickUp".into(), method: "pickUp".into(), primitives: vec![c, g] });
+            &r(&fv(&["gripper-empty(?arm)", "at-station(?part, ?station)"])),
+        );
+        skills.push(SkillUse {
+            skill: "pickUp".into(),
+            method: "pickUp".into(),
+            primitives: vec![c, g],
+        });
         let pt = &[("part", part), ("arm", arm), ("target", target)];
-        let t = self.prim(step, "move", "transport", arm, pt, &r(&fv(&["in-hand(?part, ?arm)"])),
-            &r(&fv(&["near(?part, ?target)"])), &r(&fv(&["near(?part, ?target)"])), &[]);
-        skills.push(SkillUse { skill: "move".into(), method: "move".into(), primitives: vec![t] });
-        let a = self.prim(step, "align", "alignToFeature", arm, pt,
+        let t = self.prim(
+            step,
+            "move",
+            "transport",
+            arm,
+            pt,
+            &r(&fv(&["in-hand(?part, ?arm)"])),
+            &r(&fv(&["near(?part, ?target)"])),
+            &r(&fv(&["near(?part, ?target)"])),
+            &[],
+        );
+        skills.push(SkillUse {
+            skill: "move".into(),
+            method: "move".into(),
+            primitives: vec![t],
+        });
+        let a = self.prim(
+            step,
+            "align",
+            "alignToFeature",
+            arm,
+            pt,
             &r(&fv(&["in-hand(?part, ?arm)", "near(?part, ?target)"])),
-            &r(&fv(&["aligned(?part, ?target)"])), &r(&fv(&["aligned(?part, ?target)"])), &[]);
-        skills.push(SkillUse { skill: "align".into(), method: "align".into(), primitives: vec![a] });
+            &r(&fv(&["aligned(?part, ?target)"])),
+            &r(&fv(&["aligned(?part, ?target)"])),
+            &[],
+        );
+        skills.push(SkillUse {
+            skill: "align".into(),
+            method: "align".into(),
+            primitives: vec![a],
+        });
         if let Some(atts) = screw {
             let mut adds = fv(&["screwed(?part, ?target)"]);
             adds.extend(atts.iter().map(|x| format!("attached({x})")));
             let posts: Vec<String> = atts.iter().map(|x| format!("attached({x})")).collect();
-            let sc = self.prim(step, "fasten", "screw", arm,
-                &[("part", part), ("arm", arm), ("target", target), ("attachment", atts[0])],
+            let sc = self.prim(
+                step,
+                "fasten",
+                "screw",
+                arm,
+                &[
+                    ("part", part),
+                    ("arm", arm),
+                    ("target", target),
+                    ("attachment", atts[0]),
+                ],
                 &r(&fv(&["in-hand(?part, ?arm)", "aligned(?part, ?target)"])),
-                &r(&posts), &r(&adds), &r(&fv(&["in-hand(?part, ?arm)"])));
-            skills.push(SkillUse { skill: "fasten".into(), method: "fastenByScrewing".into(), primitives: vec![sc] });
+                &r(&posts),
+                &r(&adds),
+                &r(&fv(&["in-hand(?part, ?arm)"])),
+            );
+            skills.push(SkillUse {
+                skill: "fasten".into(),
+                method: "fastenByScrewing".into(),
+                primitives: vec![sc],
+            });
         }
         let mut radds = fv(&["gripper-empty(?arm)", "executed(?step)"]);
         radds.extend(release_adds.iter().map(|t| f(t)));
-        let o = self.prim(step, "release", "openGripper", arm, pa, &r(&fv(&["gripper-closed(?arm)"])),
-            &r(&fv(&["gripper-empty(?arm)"])), &r(&radds),
-            &r(&fv(&["gripper-closed(?arm)", "in-hand(?part, ?arm)"])));
-        skills.push(SkillUse { skill: "release".into(), method: "release".into(), primitives: vec![o] });
-        let v = self.prim(step, "verify", "verifyPost", arm, &[("step", s.as_str())],
-            &r(&fv(&["executed(?step)"])), &r(&fv(&["postconditions-verified(?step)"])),
-            &r(&fv(&["postconditions-verified(?step)"])), &[]);
-        skills.push(SkillUse { skill: "verify".into(), method: "verify".into(), primitives: vec![v] });
+        let o = self.prim(
+            step,
+            "release",
+            "openGripper",
+            arm,
+            pa,
+            &r(&fv(&["gripper-closed(?arm)"])),
+            &r(&fv(&["gripper-empty(?arm)"])),
+            &r(&radds),
+            &r(&fv(&["gripper-closed(?arm)", "in-hand(?part, ?arm)"])),
+        );
+        skills.push(SkillUse {
+            skill: "release".into(),
+            method: "release".into(),
+            primitives: vec![o],
+        });
+        let v = self.prim(
+            step,
+            "verify",
+            "verifyPost",
+            arm,
+            &[("step", s.as_str())],
+            &r(&fv(&["executed(?step)"])),
+            &r(&fv(&["postconditions-verified(?step)"])),
+            &r(&fv(&["postconditions-verified(?step)"])),
+            &[],
+        );
+        skills.push(SkillUse {
+            skill: "verify".into(),
+            method: "verify".into(),
+            primitives: vec![v],
+        });
         self.tasks.push(Task {
             step,
             kind: kind.to_string(),
@@ -166,32 +264,85 @@ fn state(atoms: &[String]) -> State {
 /// through pC into pD making a1 and a2, place pA on pC making a0). The grasp of pC
 /// needs `in-configuration(pC, horizontal)`, a perception decision point.
 pub fn paper_plan() -> TaskPlan {
-    let mut b = Builder { prims: vec![], tasks: vec![] };
-    b.task("place", "place pC on pD", &[], "pC", "st1", "pD", "left", None,
-        &["placed(pC, pD)"], &["in-configuration(pC, horizontal)"]);
-    b.task("attach", "attach a1+a2 (screw pB)", &["a1", "a2"], "pB", "st2", "pC", "right",
-        Some(&["a1", "a2"]), &[], &[]);
-    b.task("attach", "attach a0 (place pA on pC)", &["a0"], "pA", "st3", "pC", "left", None,
-        &["attached(a0)"], &[]);
+    let mut b = Builder {
+        prims: vec![],
+        tasks: vec![],
+    };
+    b.task(
+        "place",
+        "place pC on pD",
+        &[],
+        "pC",
+        "st1",
+        "pD",
+        "left",
+        None,
+        &["placed(pC, pD)"],
+        &["in-configuration(pC, horizontal)"],
+    );
+    b.task(
+        "attach",
+        "attach a1+a2 (screw pB)",
+        &["a1", "a2"],
+        "pB",
+        "st2",
+        "pC",
+        "right",
+        Some(&["a1", "a2"]),
+        &[],
+        &[],
+    );
+    b.task(
+        "attach",
+        "attach a0 (place pA on pC)",
+        &["a0"],
+        "pA",
+        "st3",
+        "pC",
+        "left",
+        None,
+        &["attached(a0)"],
+        &[],
+    );
     let initial: Vec<String> = [
-        "camera-aimed(st1)", "camera-aimed(st2)", "camera-aimed(st3)",
-        "at-station(pA, st3)", "at-station(pB, st2)", "at-station(pC, st1)", "at-station(pD, st4)",
-        "gripper-empty(left)", "gripper-empty(right)", "in-configuration(pC, horizontal)",
-    ].iter().map(|s| s.to_string()).collect();
+        "camera-aimed(st1)",
+        "camera-aimed(st2)",
+        "camera-aimed(st3)",
+        "at-station(pA, st3)",
+        "at-station(pB, st2)",
+        "at-station(pC, st1)",
+        "at-station(pD, st4)",
+        "gripper-empty(left)",
+        "gripper-empty(right)",
+        "in-configuration(pC, horizontal)",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
     TaskPlan {
         mission: "paper-example".into(),
         tasks: b.tasks,
         primitives: b.prims,
         initial: state(&initial),
-        goal: vec![atom("attached(a0)"), atom("attached(a1)"), atom("attached(a2)")],
+        goal: vec![
+            atom("attached(a0)"),
+            atom("attached(a1)"),
+            atom("attached(a2)"),
+        ],
     }
 }
 
 /// A tower of `n` parts: place p1 on p0, screw s2 into p1 ... alternating, 7-8
 /// primitives per task, both arms. `n = 27` gives about 200 primitives.
 pub fn chain_plan(n: usize) -> TaskPlan {
-    let mut b = Builder { prims: vec![], tasks: vec![] };
-    let mut initial = vec!["gripper-empty(left)".to_string(), "gripper-empty(right)".to_string()];
+    let mut b = Builder {
+        prims: vec![],
+        tasks: vec![],
+    };
+    let mut initial = vec![
+        "gripper-empty(left)".to_string(),
+        "gripper-empty(right)".to_string(),
+    ];
     let mut goal = Vec::new();
     for i in 1..=n {
         let part = format!("p{i}");
@@ -203,13 +354,33 @@ pub fn chain_plan(n: usize) -> TaskPlan {
         let arm = if i % 2 == 0 { "right" } else { "left" };
         goal.push(atom(&format!("attached({att})")));
         if i % 3 == 0 {
-            b.task("attach", &format!("attach {att} (screw {part})"), &[&att], &part, &station,
-                &target, arm, Some(&[att.as_str()]), &[], &[]);
+            b.task(
+                "attach",
+                &format!("attach {att} (screw {part})"),
+                &[&att],
+                &part,
+                &station,
+                &target,
+                arm,
+                Some(&[att.as_str()]),
+                &[],
+                &[],
+            );
         } else {
             let adds = [format!("attached({att})")];
             let adds: Vec<&str> = adds.iter().map(|s| s.as_str()).collect();
-            b.task("attach", &format!("attach {att} (place {part} on {target})"), &[&att], &part,
-                &station, &target, arm, None, &adds, &[]);
+            b.task(
+                "attach",
+                &format!("attach {att} (place {part} on {target})"),
+                &[&att],
+                &part,
+                &station,
+                &target,
+                arm,
+                None,
+                &adds,
+                &[],
+            );
         }
     }
     TaskPlan {
@@ -231,8 +402,12 @@ pub fn plan_is_sound(plan: &TaskPlan) -> Result<State, String> {
                 if s.cnf(&p.pre, &Bindings::new()) != Some(true) {
                     return Err(format!("{} (#{i}) pre {} fails", p.name, p.pre));
                 }
-                for a in &p.del { s.remove(a); }
-                for a in &p.add { s.add(a.clone()); }
+                for a in &p.del {
+                    s.remove(a);
+                }
+                for a in &p.add {
+                    s.add(a.clone());
+                }
             }
         }
     }
@@ -250,13 +425,26 @@ pub fn paper_policy() -> RepairPolicy {
     };
     RepairPolicy {
         repairs: vec![
-            rep("moveCameraAndRetry", RepairScope::Primitive("detectObject".into()),
-                RepairKind::MoveCameraAndRetry { attempts: 4 }),
-            rep("retryGrasp", RepairScope::Primitive("grasp".into()), RepairKind::Retry { attempts: 3 }),
-            rep("resetDriverAndRetry", RepairScope::Primitive("transport".into()),
-                RepairKind::ResetDriverAndRetry { attempts: 2 }),
-            rep("retryPickUpSegment", RepairScope::Skill("pickUp".into()),
-                RepairKind::RetryPickUpSegment { attempts: 3 }),
+            rep(
+                "moveCameraAndRetry",
+                RepairScope::Primitive("detectObject".into()),
+                RepairKind::MoveCameraAndRetry { attempts: 4 },
+            ),
+            rep(
+                "retryGrasp",
+                RepairScope::Primitive("grasp".into()),
+                RepairKind::Retry { attempts: 3 },
+            ),
+            rep(
+                "resetDriverAndRetry",
+                RepairScope::Primitive("transport".into()),
+                RepairKind::ResetDriverAndRetry { attempts: 2 },
+            ),
+            rep(
+                "retryPickUpSegment",
+                RepairScope::Skill("pickUp".into()),
+                RepairKind::RetryPickUpSegment { attempts: 3 },
+            ),
         ],
         verifiers: vec![
             Verifier::new("grasp", "VerifyGrasp"),
@@ -269,7 +457,12 @@ pub fn paper_policy() -> RepairPolicy {
             params: vec!["part".into(), "configuration".into(), "arm".into()],
             pre: parse_cnf(["pose-known(?part)", "gripper-empty(?arm)"]).unwrap(),
             post: parse_cnf(["in-configuration(?part, ?configuration)"]).unwrap(),
-            add: vec![parse_clause("in-configuration(?part, ?configuration)").unwrap().0.remove(0)],
+            add: vec![
+                parse_clause("in-configuration(?part, ?configuration)")
+                    .unwrap()
+                    .0
+                    .remove(0),
+            ],
             del: vec![],
         }],
     }

@@ -4,9 +4,9 @@
 use std::path::{Path, PathBuf};
 
 use asmkb::cli::{KbArgs, Pipeline, RuleArgs, pipeline};
+use asmkb::contingency::FaultSpec;
 use asmkb::contingency::engine::{RunOptions, RunReport, run_with_faults};
 use asmkb::contingency::setup::retyped_pipeline;
-use asmkb::contingency::FaultSpec;
 use asmkb::kb::contingency::Reasoner;
 
 pub fn root() -> PathBuf {
@@ -14,7 +14,12 @@ pub fn root() -> PathBuf {
 }
 
 pub fn kb_args() -> KbArgs {
-    KbArgs { home: Some(root()), kb: Vec::new(), no_kb: false, max_file_size: asmkb::kb::DEFAULT_MAX_FILE_SIZE }
+    KbArgs {
+        home: Some(root()),
+        kb: Vec::new(),
+        no_kb: false,
+        max_file_size: asmkb::kb::DEFAULT_MAX_FILE_SIZE,
+    }
 }
 
 pub fn mission(name: &str) -> PathBuf {
@@ -30,12 +35,20 @@ pub fn reasoner(p: &Pipeline) -> Reasoner {
 }
 
 pub fn run(p: &Pipeline, name: &str, faults: &[&str]) -> RunReport {
-    let specs: Vec<FaultSpec> = faults.iter().map(|f| FaultSpec::parse(f).expect("spec")).collect();
-    let opts = RunOptions { faults: specs, ..RunOptions::default() };
+    let specs: Vec<FaultSpec> = faults
+        .iter()
+        .map(|f| FaultSpec::parse(f).expect("spec"))
+        .collect();
+    let opts = RunOptions {
+        faults: specs,
+        ..RunOptions::default()
+    };
     let mut r = reasoner(p);
     let path: PathBuf = mission(name);
     let kb = kb_args();
     let rules = RuleArgs::default();
-    let rt = move |part: &str, ty: &str, done: &[String]| retyped_pipeline(&kb, &rules, Path::new(&path), part, ty, done);
+    let rt = move |part: &str, ty: &str, done: &[String]| {
+        retyped_pipeline(&kb, &rules, Path::new(&path), part, ty, done)
+    };
     run_with_faults(p, &opts, &mut r, Some(&rt)).expect("run")
 }
