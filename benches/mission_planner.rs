@@ -60,7 +60,11 @@ fn mission(n: usize, seed: u64, one_product: bool) -> PlanProblem {
     let attachments: Vec<Attachment> = (0..n)
         .map(|i| {
             let new = i + 1;
-            let start = if one_product { 0 } else { new / MODULE * MODULE };
+            let start = if one_product {
+                0
+            } else {
+                new / MODULE * MODULE
+            };
             let base = match (new - start, new < n) {
                 (0, true) => new + 1,
                 (0, false) => new - 1,
@@ -210,7 +214,9 @@ fn cpu_report() {
     cpu_median("order/10000", || drop(black_box(order(&p).unwrap())));
     cpu_median("plan/10000", || drop(black_box(plan(&p).unwrap())));
     let q = mission(10_000, 7, true);
-    cpu_median("plan_one_product/10000", || drop(black_box(plan(&q).unwrap())));
+    cpu_median("plan_one_product/10000", || {
+        drop(black_box(plan(&q).unwrap()))
+    });
     for (name, one) in [("replan/1000", false), ("replan_one_product/1000", true)] {
         let p = mission(1_000, 11, one);
         let pi = plan(&p).unwrap();

@@ -24,7 +24,11 @@ impl Hasher for Fnv {
     }
 
     fn write(&mut self, bytes: &[u8]) {
-        let mut h = if self.0 == 0 { 0xcbf2_9ce4_8422_2325 } else { self.0 };
+        let mut h = if self.0 == 0 {
+            0xcbf2_9ce4_8422_2325
+        } else {
+            self.0
+        };
         for &b in bytes {
             h = (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3);
         }
@@ -56,10 +60,7 @@ impl<'a> Ctx<'a> {
             .map(|a| resolve_parts(a, &index))
             .collect::<Result<Vec<_>, _>>()?;
         check_indices(p)?;
-        Ok(Ctx {
-            p,
-            att_parts,
-        })
+        Ok(Ctx { p, att_parts })
     }
 
     pub fn att_count(&self) -> usize {
@@ -71,10 +72,7 @@ fn invalid(message: String, loc: Option<Location>) -> PlanError {
     PlanError::InvalidProblem { message, loc }
 }
 
-fn resolve_parts(
-    a: &super::Attachment,
-    index: &PartIndex,
-) -> Result<Vec<u32>, PlanError> {
+fn resolve_parts(a: &super::Attachment, index: &PartIndex) -> Result<Vec<u32>, PlanError> {
     if a.parts.is_empty() {
         return Err(invalid(
             format!("attachment `{}` joins no part", a.id),
@@ -423,7 +421,11 @@ fn number_roots(uf: &UnionFind<u32>, n: usize) -> Complexes {
 fn stability_complexes(ctx: &Ctx, act: &[usize], local: &[u32]) -> Complexes {
     let mut uf = UnionFind::<u32>::new(act.len());
     for g in &ctx.p.stability_groups {
-        let mut members = g.members.iter().map(|&m| local[m]).filter(|&l| l != u32::MAX);
+        let mut members = g
+            .members
+            .iter()
+            .map(|&m| local[m])
+            .filter(|&l| l != u32::MAX);
         if let Some(first) = members.next() {
             for m in members {
                 uf.union(first, m);
@@ -500,7 +502,11 @@ fn condensed_from(raw: Vec<(u32, u32, usize)>, n: usize) -> Condensed {
         graph.add_node(());
     }
     for (k, (u, v)) in ends.iter().enumerate() {
-        graph.add_edge(NodeIndex::new(*u as usize), NodeIndex::new(*v as usize), k as u32);
+        graph.add_edge(
+            NodeIndex::new(*u as usize),
+            NodeIndex::new(*v as usize),
+            k as u32,
+        );
     }
     Condensed {
         graph,

@@ -64,9 +64,7 @@ pub enum PlanError {
     #[error("done attachment #{index} does not exist (the mission has {count} attachments)")]
     UnknownDone { index: usize, count: usize },
     /// `done` lists one attachment twice.
-    #[error(
-        "attachment `{attachment}` is listed as done twice (positions {first} and {second})"
-    )]
+    #[error("attachment `{attachment}` is listed as done twice (positions {first} and {second})")]
     DoneTwice {
         attachment: String,
         first: usize,

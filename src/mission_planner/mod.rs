@@ -70,8 +70,8 @@ use crate::diag::Location;
 use crate::mission::Direction;
 
 pub use error::{CycleLink, CycleReason, PlanError};
-pub use replan::replan;
 pub use render::REDUCE_LIMIT;
+pub use replan::replan;
 
 /// The input of the mission planner, built by the KB/rules layer.
 #[derive(Debug, Clone, PartialEq)]

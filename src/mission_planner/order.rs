@@ -165,7 +165,10 @@ fn reasons(ctx: &Ctx, why: Why, precs: &[usize]) -> Vec<EdgeReason> {
         }
     };
     match why {
-        Why::Precs(s, e) => precs[s as usize..e as usize].iter().map(blocked_by).collect(),
+        Why::Precs(s, e) => precs[s as usize..e as usize]
+            .iter()
+            .map(blocked_by)
+            .collect(),
         Why::Placement => vec![EdgeReason::Placement],
         Why::Executed => vec![EdgeReason::Executed],
         Why::Undo => vec![EdgeReason::Undo],
@@ -200,7 +203,11 @@ impl<'c> Assembly<'c> {
     fn step(&mut self, index: usize, s: &Spec) -> Step {
         let mut parts: Vec<u32> = match s.kind {
             StepKind::Place => s.parts.clone(),
-            _ => s.atts.iter().flat_map(|&a| self.ctx.att_parts[a].iter().copied()).collect(),
+            _ => s
+                .atts
+                .iter()
+                .flat_map(|&a| self.ctx.att_parts[a].iter().copied())
+                .collect(),
         };
         self.sort_parts(&mut parts);
         let around = match s.kind {
@@ -215,7 +222,9 @@ impl<'c> Assembly<'c> {
             StepKind::Undo => self.undo(&s.atts),
         };
         let names = |v: &[usize]| -> Vec<String> {
-            v.iter().map(|&a| self.ctx.p.attachments[a].id.clone()).collect()
+            v.iter()
+                .map(|&a| self.ctx.p.attachments[a].id.clone())
+                .collect()
         };
         Step {
             index,

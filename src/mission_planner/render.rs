@@ -46,7 +46,11 @@ impl Step {
             _ => format!("{} {}", self.kind.name(), self.attachments.join(", ")),
         };
         let done = if self.done { " (done)" } else { "" };
-        format!("{}: {what}{done}\\n{}", self.index, self.subassembly.join("+"))
+        format!(
+            "{}: {what}{done}\\n{}",
+            self.index,
+            self.subassembly.join("+")
+        )
     }
 }
 
@@ -176,7 +180,11 @@ impl MissionPlan {
         let mut s = format!("digraph \"{}\" {{\n", escape(&self.mission));
         s.push_str("  node [shape=box];\n");
         for step in &self.steps {
-            let fill = if step.done { ", fillcolor=\"lightgrey\"" } else { "" };
+            let fill = if step.done {
+                ", fillcolor=\"lightgrey\""
+            } else {
+                ""
+            };
             let _ = writeln!(
                 s,
                 "  s{} [label=\"{}\"{fill}];",
@@ -228,8 +236,7 @@ impl MissionPlan {
     }
 }
 
-const EMPTY_SVG: &str =
-    "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"0\" height=\"0\" viewBox=\"0 0 0 0\"></svg>\n";
+const EMPTY_SVG: &str = "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"0\" height=\"0\" viewBox=\"0 0 0 0\"></svg>\n";
 
 fn render_dot(dot: &str) -> Result<String, PlanError> {
     use layout::backends::svg::SVGWriter;

@@ -88,7 +88,13 @@ fn find_blocks(ctx: &Ctx, pi: &StepGraph, pos: &[Option<usize>]) -> Vec<Block> {
             }
         }
     }
-    blocks.sort_by_key(|b| (b.blocked, pos[b.done], b.relation == BlockRelation::SameMotion));
+    blocks.sort_by_key(|b| {
+        (
+            b.blocked,
+            pos[b.done],
+            b.relation == BlockRelation::SameMotion,
+        )
+    });
     blocks.dedup_by(|a, b| a.blocked == b.blocked && a.done == b.done && a.part == b.part);
     blocks
 }
@@ -264,7 +270,12 @@ fn reason_text(
 fn continue_pi(ctx: &Ctx, pi: &StepGraph, pos: &[Option<usize>]) -> MissionPlan {
     let mut laid = order::lay_out(pi);
     for spec in laid.specs.iter_mut() {
-        spec.done_atts = spec.atts.iter().copied().filter(|&a| pos[a].is_some()).collect();
+        spec.done_atts = spec
+            .atts
+            .iter()
+            .copied()
+            .filter(|&a| pos[a].is_some())
+            .collect();
         spec.done = spec.kind == StepKind::Attach && spec.done_atts.len() == spec.atts.len();
         if spec.done {
             spec.done_atts.clear();
