@@ -16,7 +16,8 @@
 //! Run: `cargo bench --bench mission_planner`. On a busy machine wall-clock figures
 //! mostly measure the other processes; `MISSION_PLANNER_CPU=1 cargo bench --bench
 //! mission_planner` prints the CPU time this thread spends per call instead (median of
-//! 30 runs, from `/proc/thread-self/schedstat`, Linux only).
+//! 30 runs, from `/proc/thread-self/schedstat`, Linux only); `MISSION_PLANNER_CPU=order`
+//! runs only the figures whose name contains `order`.
 
 use std::hint::black_box;
 
@@ -179,13 +180,19 @@ fn replan_group(c: &mut Criterion, name: &str, p: PlanProblem) {
 
 criterion_group!(benches, bench_plan, bench_replan);
 
-/// CPU nanoseconds this thread has run.
+/// CPU nanoseconds this thread has run (the yield makes the kernel account the
+/// running slice first).
 fn thread_cpu_ns() -> Option<u64> {
+    std::thread::yield_now();
     let text = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
     text.split_whitespace().next()?.parse().ok()
 }
 
 fn cpu_median(name: &str, mut f: impl FnMut()) {
+    let filter = std::env::var("MISSION_PLANNER_CPU").unwrap_or_default();
+    if !name.contains(filter.as_str()) && filter != "1" {
+        return;
+    }
     f();
     let mut runs: Vec<u64> = (0..30)
         .filter_map(|_| {

@@ -486,3 +486,28 @@ fn wrs_idler_stability_group_is_one_step() {
     }
     assert!(plan.to_svg().unwrap().contains("<svg"));
 }
+
+#[test]
+fn overlapping_same_motion_groups_do_not_swallow_an_order() {
+    // Found by proptest: [a1, a2] and [a0, a1] would merge a0 and a2, which a0 -> a2 orders.
+    let mut p = paper();
+    p.must_precede = vec![precede(0, 2, "pA", 17)];
+    p.same_motion = vec![
+        Group {
+            members: vec![1, 2],
+            loc: at(13, 3),
+        },
+        Group {
+            members: vec![0, 1],
+            loc: at(12, 3),
+        },
+    ];
+    let plan = plan(&p).unwrap();
+    let step = |id: &str| {
+        plan.steps
+            .iter()
+            .position(|s| s.attachments.iter().any(|a| a == id))
+            .unwrap()
+    };
+    assert!(step("a0") < step("a2"), "{}", plan.to_text());
+}
