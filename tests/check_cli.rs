@@ -1,22 +1,11 @@
 //! `asmkb check` and `asmkb query` through the binary: the good inputs, and one
 //! fixture per diagnostic with its code, location and exit code.
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::path::Path;
+use std::process::Output;
 
-fn home() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
-
-fn asmkb(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_asmkb"))
-        .args(args)
-        .arg("--home")
-        .arg(home())
-        .current_dir(home())
-        .output()
-        .expect("run asmkb")
-}
+mod common;
+use common::{asmkb, home};
 
 fn stdout(o: &Output) -> String {
     String::from_utf8_lossy(&o.stdout).into_owned()

@@ -1,22 +1,11 @@
 //! Hostile inputs through the binary: each is rejected with a clear error and a
 //! non-zero exit, never a panic, a hang or an exhausted machine.
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::path::Path;
+use std::process::Output;
 
-fn home() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
-
-fn asmkb(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_asmkb"))
-        .args(args)
-        .arg("--home")
-        .arg(home())
-        .current_dir(home())
-        .output()
-        .expect("run asmkb")
-}
+mod common;
+use common::asmkb;
 
 /// Asserts exit 1, the diagnostic code, and no panic.
 fn rejected(o: &Output, code: &str) -> String {

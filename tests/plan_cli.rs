@@ -1,24 +1,10 @@
 //! `asmkb plan` through the binary: the paper's nominal order, its two mission-level
 //! contingencies (undo, pi-hat), classification by the rules, and errors.
 
-use std::path::PathBuf;
-use std::process::{Command, Output};
-
 use serde_json::{Value, json};
 
-fn home() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
-
-fn asmkb(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_asmkb"))
-        .args(args)
-        .arg("--home")
-        .arg(home())
-        .current_dir(home())
-        .output()
-        .expect("run asmkb")
-}
+mod common;
+use common::{asmkb, home};
 
 fn plan_json(args: &[&str]) -> Value {
     let mut a = vec!["plan", "examples/paper-example.yaml", "--json"];

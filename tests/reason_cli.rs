@@ -1,22 +1,10 @@
 //! The shipped rules through the binary: skills, explanations, a new part type with
 //! no code, rule-file errors, and the evaluation limits.
 
-use std::path::PathBuf;
-use std::process::{Command, Output};
+use std::process::Output;
 
-fn home() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
-
-fn asmkb(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_asmkb"))
-        .args(args)
-        .arg("--home")
-        .arg(home())
-        .current_dir(home())
-        .output()
-        .expect("run asmkb")
-}
+mod common;
+use common::{asmkb, home};
 
 fn out(o: &Output) -> String {
     String::from_utf8_lossy(&o.stdout).into_owned()

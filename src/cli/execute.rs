@@ -30,6 +30,36 @@ where
     Failure::Invalid(vec![e.into()])
 }
 
+/// `--done` ids as attachment indices; an unknown id is an error with a suggestion.
+pub fn resolve_done(
+    problem: &mission_planner::PlanProblem,
+    done: &[String],
+) -> Result<Vec<usize>, Failure> {
+    done.iter()
+        .map(|id| {
+            problem
+                .attachments
+                .iter()
+                .position(|a| &a.id == id)
+                .ok_or_else(|| {
+                    let ids: Vec<String> =
+                        problem.attachments.iter().map(|a| a.id.clone()).collect();
+                    Failure::Invalid(vec![
+                        Diagnostic::error(
+                            "unknown-attachment",
+                            format!("--done names `{id}`, which the mission does not declare"),
+                        )
+                        .hint(crate::mission::suggest(
+                            id,
+                            &ids,
+                            "attachments",
+                        )),
+                    ])
+                })
+        })
+        .collect()
+}
+
 /// KB + rules -> mission plan (replanned from `done`) -> validated task plan.
 pub fn pipeline(
     kb: &KbArgs,
@@ -39,24 +69,7 @@ pub fn pipeline(
 ) -> Result<Pipeline, Failure> {
     let r = reason(kb, rules, Some(mission))?;
     let problem = r.kb.plan_problem(&r.model)?;
-    let mut idx = Vec::new();
-    for id in done {
-        let i = problem
-            .attachments
-            .iter()
-            .position(|a| &a.id == id)
-            .ok_or_else(|| {
-                let ids: Vec<String> = problem.attachments.iter().map(|a| a.id.clone()).collect();
-                Failure::Invalid(vec![
-                    Diagnostic::error(
-                        "unknown-attachment",
-                        format!("--done names `{id}`, which the mission does not declare"),
-                    )
-                    .hint(crate::mission::suggest(id, &ids, "attachments")),
-                ])
-            })?;
-        idx.push(i);
-    }
+    let idx = resolve_done(&problem, done)?;
     let mission_plan = if idx.is_empty() {
         mission_planner::plan(&problem)
     } else {

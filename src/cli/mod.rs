@@ -59,10 +59,10 @@ pub struct RuleArgs {
     pub rules: Vec<PathBuf>,
     /// Stop evaluation when this many facts exist (a runaway program is an error, not
     /// an exhausted machine).
-    #[arg(long, value_name = "N", default_value_t = 50_000_000)]
+    #[arg(long, value_name = "N", default_value_t = crate::rules::Limits::default().max_facts)]
     pub max_facts: usize,
     /// Stop evaluation after this many seconds.
-    #[arg(long, value_name = "SECONDS", default_value_t = 60.0)]
+    #[arg(long, value_name = "SECONDS", default_value_t = crate::rules::Limits::default().timeout.as_secs_f64())]
     pub timeout: f64,
 }
 

@@ -72,21 +72,7 @@ pub fn done_list(done: Option<&str>, state: Option<&Path>) -> Result<Vec<String>
 pub fn cmd_plan(kb: &KbArgs, rules: &RuleArgs, s: &PlanSettings) -> Result<(), Failure> {
     let mut r = reason(kb, rules, Some(s.mission))?;
     let problem = r.kb.plan_problem(&r.model)?;
-    let mut done = Vec::new();
-    for id in &s.done {
-        match problem.attachments.iter().position(|a| &a.id == id) {
-            Some(i) => done.push(i),
-            None => {
-                let ids: Vec<String> = problem.attachments.iter().map(|a| a.id.clone()).collect();
-                return Err(Diagnostic::error(
-                    "unknown-attachment",
-                    format!("--done names `{id}`, which the mission does not declare"),
-                )
-                .hint(crate::mission::suggest(id, &ids, "attachments"))
-                .into());
-            }
-        }
-    }
+    let done = super::execute::resolve_done(&problem, &s.done)?;
     let result = if done.is_empty() {
         mission_planner::plan(&problem)
     } else {

@@ -23,8 +23,8 @@ impl Default for RuleArgs {
     fn default() -> Self {
         RuleArgs {
             rules: Vec::new(),
-            max_facts: 50_000_000,
-            timeout: 60.0,
+            max_facts: Limits::default().max_facts,
+            timeout: Limits::default().timeout.as_secs_f64(),
         }
     }
 }
