@@ -16,3 +16,12 @@ relations:
   blocked-by:
     a1: pA
     a2: pA
+# Where each part ends up, in the assembly frame (mm; shapes in kb/shapes.ttl, whose tiles
+# have their frame at a corner): D on the table, C on D, A glued on C over the hole, the
+# screw B through C into D with its head's seat on C's top face. From these, geometry
+# derives Listing 1's blocked-by relations (`asmkb geometry examples/paper-example.yaml`).
+placements:
+  pD: {x: 0, y: 0, z: 0}
+  pC: {x: 0, y: 0, z: 5}
+  pA: {x: 0, y: 0, z: 10}
+  pB: {x: 25, y: 25, z: 10}

@@ -160,3 +160,36 @@ relations:
     # the pin must be held through the slot while the washer and nut are put on behind
     # (the WRC "three-part" coordination task); done as one complex attachment
     - [idler_pin_in_slot, idler_washer_on_pin, idler_nut_on_pin]
+
+# Where the round parts end up, in the assembly frame (mm; shapes in kb/shapes.ttl). From
+# these, geometry derives blocked-by relations (`asmkb geometry`) that the planner uses with
+# the declared ones; here they agree. Placed: the output shaft group, the output pulley's
+# clamp screws, and the motor with its pulley and screws. Not placed (their shapes are
+# bounding boxes or their places are not fixed by the product): the plates, the base, the
+# belt, the idler group and the other screws.
+# - Output shaft group: the shaft's axis runs along y at x 0, z 60. The round parts' x axis
+#   (the catalog's axis) points to -y, a quarter turn about z (qz -0.7071068, qw 0.7071068).
+#   Along y: output pulley -24..-4, spacer -4..0, bearing housing 0..30, end cap 30..35, the
+#   shaft -45..30. The clamp screws stand on the pulley's top (z 91) and go down into it.
+# - Motor group at x -100, z 60: the motor's gearbox face at y 0 (the motor plate's back
+#   face), its body behind (part z to +y: qx -0.7071068); its pulley in front, y -20..-8;
+#   the set screw on the pulley's top (z 76); the six M3 screws from the front (part -z to
+#   +y: qx 0.7071068) on a 12 mm radius around the motor's axis, seats at the plate's front
+#   face (y -5), so that the pulley covers them.
+placements:
+  bearing_housing: {x: 0, y: 30, z: 60, qz: -0.7071068, qw: 0.7071068}
+  shaft: {x: 0, y: -7.5, z: 60, qz: -0.7071068, qw: 0.7071068}
+  end_cap: {x: 0, y: 32.5, z: 60, qz: -0.7071068, qw: 0.7071068}
+  bearing_spacer: {x: 0, y: -2, z: 60, qz: -0.7071068, qw: 0.7071068}
+  output_pulley: {x: 0, y: -14, z: 60, qz: -0.7071068, qw: 0.7071068}
+  screw_op1: {x: 0, y: -18, z: 91}
+  screw_op2: {x: 0, y: -10, z: 91}
+  motor: {x: -100, y: 0, z: 60, qx: -0.7071068, qw: 0.7071068}
+  motor_pulley: {x: -100, y: -14, z: 60, qz: -0.7071068, qw: 0.7071068}
+  set_screw: {x: -100, y: -14, z: 76}
+  screw_m1: {x: -88, y: -5, z: 60, qx: 0.7071068, qw: 0.7071068}
+  screw_m2: {x: -94, y: -5, z: 70.392, qx: 0.7071068, qw: 0.7071068}
+  screw_m3: {x: -106, y: -5, z: 70.392, qx: 0.7071068, qw: 0.7071068}
+  screw_m4: {x: -112, y: -5, z: 60, qx: 0.7071068, qw: 0.7071068}
+  screw_m5: {x: -106, y: -5, z: 49.608, qx: 0.7071068, qw: 0.7071068}
+  screw_m6: {x: -94, y: -5, z: 49.608, qx: 0.7071068, qw: 0.7071068}

@@ -26,8 +26,8 @@ struct Run {
     warnings: Vec<Diagnostic>,
 }
 
-/// Loads the shipped KB, `extra` Turtle and the mission, grounds geometry, reasons twice
-/// (features, then the derived blocks as facts).
+/// Loads the shipped KB, `extra` Turtle and the mission, grounds geometry, reasons, and
+/// merges the derived blocks (reasoning again with them as facts).
 fn run(extra: &[PathBuf], mission: &Path) -> Run {
     let mut src = KbSources::new(home());
     src.extra = extra.to_vec();
@@ -45,9 +45,8 @@ fn run(extra: &[PathBuf], mission: &Path) -> Run {
     let limits = Limits::default();
     geometry::ground(&mut kb).unwrap();
     let model = kb.materialize(&program, &limits).unwrap();
-    let grounding = geometry::ground_blocks(&mut kb, &model).unwrap();
-    let model = kb.materialize(&program, &limits).unwrap();
-    let warnings = geometry::compare_blocked_by(&kb, &model, &grounding);
+    let (model, grounding, warnings) =
+        geometry::merge_blocks(&mut kb, &program, &limits, model).unwrap();
     Run {
         kb,
         model,
@@ -68,10 +67,52 @@ fn p(a: &str, b: &str) -> (String, String) {
 }
 
 #[test]
+fn geometry_paper_example_placed_in_its_file_derives_listing_1() {
+    let r = run(&[], &home().join("examples/paper-example.yaml"));
+    assert!(
+        r.grounding.ungrounded.is_empty(),
+        "{:?}",
+        r.grounding.ungrounded
+    );
+    assert_eq!(pairs(&r.grounding), vec![p("a1", "pA"), p("a2", "pA")]);
+    assert!(r.warnings.is_empty(), "{:?}", r.warnings);
+    // the origin names the shapes' lines in kb/shapes.ttl and the placements' in the mission
+    let text = std::fs::read_to_string(home().join("examples/paper-example.yaml")).unwrap();
+    let line_of = |needle: &str| text.lines().position(|l| l.contains(needle)).unwrap() + 1;
+    let shapes = std::fs::read_to_string(home().join("kb/shapes.ttl")).unwrap();
+    let shape_line = |needle: &str| shapes.lines().position(|l| l.starts_with(needle)).unwrap() + 1;
+    let b = &r.grounding.blocks[0];
+    assert_eq!((b.moving.as_str(), b.direction.as_str()), ("pB", "-z"));
+    let file = home()
+        .join("examples/paper-example.yaml")
+        .display()
+        .to_string();
+    let want = format!(
+        "geometry: cast of pB (kb:screw0: cylinder radius 1.5 height 10 at kb/shapes.ttl:{}; placed at {file}:{}:7) along -z into its placement hits pA (kb:plain-tile: cuboid 50 x 50 x 5 at kb/shapes.ttl:{}; placed at {file}:{}:7)",
+        shape_line("kb:screw0 asm:shape"),
+        line_of("pB: {x: 25"),
+        shape_line("kb:plain-tile asm:shape"),
+        line_of("pA: {x: 0")
+    );
+    assert_eq!(b.computation, want);
+    // the merged model has the derived must-precede links, located at the declared lines
+    let problem = r.kb.plan_problem(&r.model).unwrap();
+    assert_eq!(problem.must_precede.len(), 2);
+    for pr in &problem.must_precede {
+        assert_eq!(pr.loc.file, file);
+        assert_eq!(
+            pr.loc.line,
+            line_of(&format!("{}: pA", problem.attachments[pr.before].id))
+        );
+    }
+}
+
+#[test]
 fn geometry_paper_example_derives_listing_1() {
+    // placements given in Turtle (the KB), the mission without them
     let r = run(
         &[fixture("paper-example-placements.ttl")],
-        &home().join("examples/paper-example.yaml"),
+        &fixture("listing-1.yaml"),
     );
     assert!(
         r.grounding.ungrounded.is_empty(),
@@ -86,11 +127,17 @@ fn geometry_paper_example_derives_listing_1() {
     let pred = Pred::iri(&vocab::asm("derivedBlockedBy"));
     assert!(r.model.contains(&pred, &args));
     let origin = r.model.origin(&pred, &args).expect("an origin");
+    let placed = std::fs::read_to_string(fixture("paper-example-placements.ttl")).unwrap();
+    let pa_line = placed.lines().position(|l| l.starts_with("m:pA")).unwrap() + 1;
     assert!(
         origin
             .file
-            .starts_with("geometry: cast of pB (cylinder radius 1.5 height 10) along -z")
-            && origin.file.contains("hits pA (cuboid 50 x 50 x 5)"),
+            .starts_with("geometry: cast of pB (kb:screw0: cylinder radius 1.5 height 10 at kb/shapes.ttl:")
+            && origin.file.contains(" along -z ")
+            && origin.file.contains(&format!(
+                "hits pA (kb:plain-tile: cuboid 50 x 50 x 5 at kb/shapes.ttl:21; placed at {}:{pa_line}:",
+                fixture("paper-example-placements.ttl").display()
+            )),
         "{origin:?}"
     );
     // pi-hat: once A is glued on, the screw from below (the rules' alternative) is free
@@ -182,99 +229,103 @@ fn geometry_unknown_cylinder_gets_insertion() {
 
 #[test]
 fn geometry_wrs_belt_drive_spacer_blocked_by_pulley() {
-    let r = run(
-        &[fixture("wrs2020-placements.ttl")],
-        &home().join("examples/wrs2020-belt-drive.yaml"),
-    );
+    let r = run(&[], &home().join("examples/wrs2020-belt-drive.yaml"));
     let got = pairs(&r.grounding);
-    eprintln!("derived: {got:?}");
-    for d in &r.warnings {
-        eprintln!("{d}");
-    }
     assert!(
         got.contains(&p("spacer_on_shaft", "output_pulley")),
         "{got:?}"
     );
-    // the housing's way in from the front crosses the spacer's and the pulley's places:
-    // derived, and implied by the declared order (no warning)
-    assert_eq!(
-        got,
-        vec![
-            p("bearing_in_plate", "bearing_spacer"),
-            p("bearing_in_plate", "output_pulley"),
-            p("spacer_on_shaft", "output_pulley")
-        ]
-    );
-    assert_eq!(r.warnings.len(), 2, "{:?}", r.warnings);
+    // the housing's way in from the front crosses the spacer's, the pulley's and its clamp
+    // screws' places (implied by the declared order); the pulley covers the motor's screws
+    // (declared)
+    let mut want = vec![
+        p("bearing_in_plate", "bearing_spacer"),
+        p("bearing_in_plate", "output_pulley"),
+        p("bearing_in_plate", "screw_op1"),
+        p("bearing_in_plate", "screw_op2"),
+    ];
+    for i in 1..=6 {
+        want.push(p(&format!("motor_screw{i}"), "motor_pulley"));
+    }
+    want.push(p("spacer_on_shaft", "output_pulley"));
+    assert_eq!(got, want);
     // the pulley itself goes on freely, onto the spacer's face
     assert!(
         !got.iter().any(|(a, _)| a == "output_pulley_on_shaft"),
         "{got:?}"
     );
+    // derived and declared agree: the declared relations geometry judges are derived, the
+    // others are implied by the declared order; the shaft's relations to the end cap and
+    // spacer (parts joined to the shaft) are not judged by a cast of the shaft alone
+    assert!(r.warnings.is_empty(), "{:?}", r.warnings);
+    let shaft = r
+        .grounding
+        .casts
+        .iter()
+        .find(|c| c.effective && c.attachment == "shaft_in_bearing")
+        .unwrap();
+    assert!(shaft.blockers.is_empty(), "{shaft:?}");
+    assert!(
+        shaft.mates.contains(&"bearing_spacer".to_string()),
+        "{shaft:?}"
+    );
+    // the grounded parts are the placed ones
+    for part in ["screw_bh1", "screw_ec", "idler_pin", "belt", "base"] {
+        assert!(
+            r.grounding.ungrounded.iter().any(|u| u == part),
+            "{part}: {:?}",
+            r.grounding.ungrounded
+        );
+    }
+    assert_eq!(r.grounding.ungrounded.len(), 34 - 16);
+    assert!(r.kb.mission().is_some());
+}
+
+#[test]
+fn geometry_unconfirmed_declared_relation_names_both_places() {
+    // the WRS example with its end cap screw placed: `end_cap_screw` blocked-by
+    // `bearing_spacer` is declared for a procedural reason geometry does not see
+    let text = std::fs::read_to_string(home().join("examples/wrs2020-belt-drive.yaml")).unwrap()
+        + "  screw_ec: {x: 0, y: 35, z: 60, qx: -0.7071068, qw: 0.7071068}\n";
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("wrs.yaml");
+    std::fs::write(&path, &text).unwrap();
+    let r = run(&[], &path);
     let codes: Vec<(&str, &str)> = r
         .warnings
         .iter()
         .map(|d| (d.code, d.message.as_str()))
         .collect();
-    // no derived relation contradicts the declared order
-    assert!(
-        !r.warnings
-            .iter()
-            .any(|d| d.code == "geometry-order-conflict"),
-        "{codes:?}"
-    );
-    // the declared relations geometry does not see are reported, naming both sources
-    let unconfirmed: Vec<&Diagnostic> = r
-        .warnings
-        .iter()
-        .filter(|d| d.code == "geometry-blocked-by-unconfirmed")
-        .collect();
-    assert_eq!(unconfirmed.len(), 2, "{codes:?}");
-    for (d, part) in unconfirmed.iter().zip(["bearing_spacer", "end_cap"]) {
-        assert!(
-            d.message.starts_with(&format!(
-                "`shaft_in_bearing` blocked-by `{part}` is declared at "
-            )),
-            "{}",
-            d.message
-        );
-        assert!(
-            d.message.contains("examples/wrs2020-belt-drive.yaml:"),
-            "{}",
-            d.message
-        );
-        assert!(
-            d.message
-                .contains("geometry: cast of shaft (cylinder radius 5 height 75) along +y"),
-            "{}",
-            d.message
-        );
-        let loc = d.location.as_ref().unwrap();
-        assert!(
-            loc.file.ends_with("wrs2020-belt-drive.yaml") && loc.line > 0,
-            "{loc:?}"
-        );
-    }
-    assert!(
-        unconfirmed[0]
-            .message
-            .contains("penetrates bearing_spacer at its final pose")
-    );
-    assert!(unconfirmed[1].message.contains("end_cap is clear"));
-    // the line is the one of the declaration
-    let text = std::fs::read_to_string(home().join("examples/wrs2020-belt-drive.yaml")).unwrap();
+    assert_eq!(r.warnings.len(), 1, "{codes:?}");
+    let d = &r.warnings[0];
+    assert_eq!(d.code, "geometry-blocked-by-unconfirmed");
+    let shown = path.display().to_string();
     let line = text
         .lines()
-        .position(|l| l.contains("shaft_in_bearing: [end_cap, bearing_spacer]"))
+        .position(|l| l.contains("end_cap_screw: bearing_spacer"))
         .unwrap()
         + 1;
-    assert_eq!(unconfirmed[0].location.as_ref().unwrap().line, line);
-    // nothing is warned about a pair geometry cannot see (unplaced parts)
     assert!(
-        r.warnings.iter().all(|d| !d.message.contains("screw_")),
-        "{codes:?}"
+        d.message.starts_with(&format!(
+            "`end_cap_screw` blocked-by `bearing_spacer` is declared at {shown}:{line}:"
+        )),
+        "{}",
+        d.message
     );
-    assert!(r.kb.mission().is_some());
+    assert!(
+        d.message
+            .contains("bearing_spacer is clear of the swept shape"),
+        "{}",
+        d.message
+    );
+    assert!(
+        d.message.contains(
+            "geometry: cast of screw_ec (kb:screw-m4: cylinder radius 2 height 10 at kb/shapes.ttl:"
+        ),
+        "{}",
+        d.message
+    );
+    assert_eq!(d.location.as_ref().unwrap().line, line);
 }
 
 #[test]

@@ -69,18 +69,26 @@ pub fn cmd_geometry(
     let model = kbase
         .materialize(&program, &limits)
         .map_err(reason_failure)?;
-    let casts: Grounding = geometry::ground_blocks(&mut kbase, &model)
-        .map_err(|e| Failure::Internal(e.to_string()))?;
-    let model = kbase
-        .materialize(&program, &limits)
-        .map_err(reason_failure)?;
-    let mut warnings = geometry::compare_blocked_by(&kbase, &model, &casts);
+    let (model, casts, mut warnings): (Model, Grounding, Vec<Diagnostic>) =
+        geometry::merge_blocks(&mut kbase, &program, &limits, model).map_err(reason_failure)?;
     warnings.extend(bad);
     crate::diag::sort(&mut warnings);
     let info = kbase.mission().expect("a mission is loaded");
     let ns = info.namespace.clone();
     let short = |iri: &str| vocab::compact(iri, Some(&ns));
     let fits = fits(&model, &ns);
+    let declared_pairs: Vec<(String, String)> = model
+        .facts(&Pred::iri(&vocab::asm("blockedBy")))
+        .into_iter()
+        .filter_map(|r| match (&r[0], &r[1]) {
+            (Term::Iri(a), Term::Iri(p)) => Some((
+                a.strip_prefix(ns.as_str())?.to_string(),
+                p.strip_prefix(ns.as_str())?.to_string(),
+            )),
+            _ => None,
+        })
+        .collect();
+    let declared = |a: &str, p: &str| declared_pairs.iter().any(|(x, y)| x == a && y == p);
     if json {
         let v = json!({
             "mission": info.name,
@@ -105,7 +113,9 @@ pub fn cmd_geometry(
                 "computation": c.computation,
             })).collect::<Vec<Value>>(),
             "blocked_by": casts.blocks.iter().map(|b| json!({
-                "attachment": b.attachment, "part": b.part, "computation": b.computation,
+                "attachment": b.attachment, "part": b.part, "moving": b.moving,
+                "approach": b.direction, "declared": declared(&b.attachment, &b.part),
+                "computation": b.computation,
             })).collect::<Vec<Value>>(),
             "ungrounded": casts.ungrounded,
             "diagnostics": warnings.iter().map(super::diag_json).collect::<Vec<Value>>(),
@@ -147,7 +157,16 @@ pub fn cmd_geometry(
         }
         println!("derived blocked-by: {}", casts.blocks.len());
         for b in &casts.blocks {
-            println!("  {} blocked-by {}", b.attachment, b.part);
+            println!(
+                "  {} blocked-by {}{}",
+                b.attachment,
+                b.part,
+                if declared(&b.attachment, &b.part) {
+                    " (also declared)"
+                } else {
+                    ""
+                }
+            );
         }
         if !casts.ungrounded.is_empty() {
             println!(

@@ -25,6 +25,7 @@ impl Default for RuleArgs {
             rules: Vec::new(),
             max_facts: Limits::default().max_facts,
             timeout: Limits::default().timeout.as_secs_f64(),
+            plan: Default::default(),
         }
     }
 }
@@ -82,10 +83,18 @@ pub fn reason(kb: &KbArgs, rules: &RuleArgs, mission: Option<&Path>) -> Result<R
         return Err(Failure::Invalid(bad_shapes));
     }
     crate::kb::geometry::ground(&mut kbase).map_err(|e| Failure::Internal(e.to_string()))?;
-    let mut model = kbase.materialize(&program, &limits).map_err(|e| match e {
+    let failure = |e: ReasonError| match e {
         ReasonError::Eval(e) => Failure::Limit(Diagnostic::from(&e)),
         ReasonError::Kb(e) => Failure::Internal(e.to_string()),
-    })?;
+    };
+    let model = kbase.materialize(&program, &limits).map_err(failure)?;
+    // Blocked-by relations derived from placements join the declared ones (warned where
+    // they disagree).
+    let (mut model, _, warnings) =
+        crate::kb::geometry::merge_blocks(&mut kbase, &program, &limits, model).map_err(failure)?;
+    if !warnings.is_empty() {
+        super::report(&warnings);
+    }
     for (name, ns) in kbase.prefixes() {
         if model.prefixes().get(name).is_none() {
             model.prefixes_mut().insert(name, ns);

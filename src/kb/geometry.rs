@@ -9,8 +9,10 @@
 //! - `asm:derivedBlockedBy`: the moving part of each attachment cast along its effective
 //!   approach into its placement; every other placed part it runs into blocks it.
 //!
-//! Use: [`ground`] before `materialize` (features), then [`ground_blocks`] with the model
-//! (approaches come from the rules) and materialize again to have the blocks as facts.
+//! Use: [`ground`] before `materialize` (features), then [`merge_blocks`] with the model
+//! (approaches come from the rules): it writes the blocks as facts, evaluates the rules again
+//! (`rules/geometry.dl` makes must-precede links of them, as `rules/precedence.dl` does of
+//! the declared ones) and compares derived with declared relations ([`compare_blocked_by`]).
 
 use std::collections::{HashMap, HashSet};
 use std::path::{Path, PathBuf};
@@ -20,12 +22,13 @@ use oxigraph::model::{
     GraphName, GraphNameRef, Literal, NamedNode, NamedOrBlankNode, Quad, Term, Triple,
 };
 
+use super::reason::ReasonError;
 use super::{KbError, KnowledgeBase, Role, local_name};
 use crate::diag::{Diagnostic, Location};
 use crate::geometry::{
     self, ApproachQuery, DIRECTIONS, Pose, Primitive, Scene, ShapeError, ShapeSpec, Solid,
 };
-use crate::rules::{Model, Pred, Term as RTerm};
+use crate::rules::{Limits, Model, Pred, Program, Term as RTerm};
 use crate::vocab;
 
 /// The named graph of the facts the geometry grounding derives.
@@ -64,8 +67,13 @@ pub struct DerivedBlock {
     pub attachment: String,
     /// Part id of the blocking part.
     pub part: String,
-    /// What computed it, with the shapes it used.
+    /// What computed it: the moving part, the approach, the parts hit, with their shapes
+    /// (and where those are written) and where their placements are written.
     pub computation: String,
+    /// The attachment's moving part (the one cast).
+    pub moving: String,
+    /// The approach it was cast along (`+x` ... `-z`).
+    pub direction: String,
 }
 
 /// One cast: an attachment's moving part along one direction.
@@ -195,6 +203,17 @@ impl KnowledgeBase {
             get("qz", 0.0),
             get("qw", 1.0),
         );
+        for (l, v) in [("x", x), ("y", y), ("z", z)] {
+            if v.abs() > crate::mission::Placement::MAX_OFFSET {
+                problems.push(Problem {
+                    message: format!(
+                        "asm:{l} {v} is beyond the limit of {} mm",
+                        crate::mission::Placement::MAX_OFFSET
+                    ),
+                    property: Some(l),
+                });
+            }
+        }
         let q = Quaternion::new(qw, qx, qy, qz);
         if q.norm().is_nan() || q.norm() <= 1e-9 {
             problems.push(Problem {
@@ -347,6 +366,41 @@ impl KnowledgeBase {
         } else {
             Err(problems)
         }
+    }
+
+    /// Where each part's `asm:placement` is written: the mission line for a mission's
+    /// `placement:`, else the Turtle file (and line, when found).
+    fn placement_locations(&self) -> HashMap<String, Location> {
+        let mut out = HashMap::new();
+        let mut texts: HashMap<String, Option<String>> = HashMap::new();
+        let pred = asm("placement");
+        for q in self
+            .store
+            .quads_for_pattern(None, Some(pred.as_ref()), None, None)
+            .flatten()
+        {
+            let NamedOrBlankNode::NamedNode(p) = &q.subject else {
+                continue;
+            };
+            let t = Triple::new(q.subject.clone(), pred.clone(), q.object.clone());
+            let loc = match self.provenance.get(&t) {
+                Some(l) => l.clone(),
+                None => {
+                    let file = self.graph_display(&q.graph_name);
+                    texts
+                        .entry(file.clone())
+                        .or_insert_with(|| read_source(self, &file))
+                        .as_deref()
+                        .and_then(|text| {
+                            locate(text, self.prefixes(), p.as_str(), "placement", None)
+                        })
+                        .map(|(l, c)| Location::new(&file, l, c))
+                        .unwrap_or_else(|| Location::file_only(&file))
+                }
+            };
+            out.insert(p.as_str().to_string(), loc);
+        }
+        out
     }
 
     /// Every part's `asm:placement` (part IRI -> pose), with the problems found.
@@ -509,16 +563,34 @@ pub fn casts(kb: &KnowledgeBase, model: &Model) -> Grounding {
         return out;
     };
     let ns = info.namespace.clone();
-    let shapes: HashMap<String, (ShapeSpec, Solid)> = kb
+    let (placements, _) = kb.placements();
+    if !info
+        .parts
+        .iter()
+        .any(|(id, _)| placements.contains_key(&format!("{ns}{id}")))
+    {
+        // nothing placed: nothing to cast (the common case, kept cheap)
+        out.ungrounded = info.parts.iter().map(|(p, _)| p.clone()).collect();
+        return out;
+    }
+    let mut texts: HashMap<String, Option<String>> = HashMap::new();
+    let shapes: HashMap<String, (ShapeSpec, Solid, String)> = kb
         .shapes()
         .into_iter()
         .filter_map(|r| {
             let spec = r.spec.ok()?;
             let solid = spec.build().ok()?;
-            Some((r.part_type, (spec, solid)))
+            let at = texts
+                .entry(r.file.clone())
+                .or_insert_with(|| read_source(kb, &r.file))
+                .as_deref()
+                .and_then(|t| locate(t, kb.prefixes(), &r.part_type, "shape", None))
+                .map(|(l, _)| format!("{}:{l}", r.file))
+                .unwrap_or_else(|| r.file.clone());
+            Some((r.part_type, (spec, solid, at)))
         })
         .collect();
-    let (placements, _) = kb.placements();
+    let placed_at = kb.placement_locations();
     // the scene: every mission part with a shape (through its type) and a placement
     let mut index: HashMap<String, usize> = HashMap::new();
     let mut bodies: Vec<(Solid, Pose)> = Vec::new();
@@ -527,11 +599,19 @@ pub fn casts(kb: &KnowledgeBase, model: &Model) -> Grounding {
     for (id, ty) in &info.parts {
         let iri = format!("{ns}{id}");
         match (shapes.get(ty), placements.get(&iri)) {
-            (Some((spec, solid)), Some(pose)) => {
+            (Some((spec, solid, at)), Some(pose)) => {
                 index.insert(id.clone(), bodies.len());
                 bodies.push((solid.clone(), *pose));
                 names.push(id.clone());
-                described.push(spec.describe());
+                let placed = placed_at
+                    .get(&iri)
+                    .map(|l| format!("; placed at {l}"))
+                    .unwrap_or_default();
+                described.push(format!(
+                    "{}: {} at {at}{placed}",
+                    short(kb, ty),
+                    spec.describe()
+                ));
             }
             _ => out.ungrounded.push(id.clone()),
         }
@@ -595,6 +675,8 @@ pub fn casts(kb: &KnowledgeBase, model: &Model) -> Grounding {
                     attachment: a.clone(),
                     part: b.clone(),
                     computation: computation.clone(),
+                    moving: m.clone(),
+                    direction: dir.clone(),
                 });
             }
         }
@@ -647,14 +729,40 @@ pub fn ground_blocks(kb: &mut KnowledgeBase, model: &Model) -> Result<Grounding,
     Ok(g)
 }
 
-/// Compares derived and declared blocked-by relations. Only pairs where both the
-/// attachment's moving part and the part are grounded (shape and placement) are compared.
-/// Warnings:
+/// Grounds the derived blocked-by relations as facts ([`ground_blocks`]), evaluates the
+/// rules again when there are any (so that they become must-precede links, see
+/// `rules/geometry.dl`), and compares them with the declared ones ([`compare_blocked_by`]).
+/// Without placements nothing is derived and `model` is returned as it is.
+pub fn merge_blocks(
+    kb: &mut KnowledgeBase,
+    program: &Program,
+    limits: &Limits,
+    model: Model,
+) -> Result<(Model, Grounding, Vec<Diagnostic>), ReasonError> {
+    let g = ground_blocks(kb, &model).map_err(ReasonError::Kb)?;
+    let model = if g.blocks.is_empty() {
+        model
+    } else {
+        kb.materialize(program, limits)?
+    };
+    let warnings = compare_blocked_by(kb, &model, &g);
+    Ok((model, g, warnings))
+}
+
+/// Compares derived and declared blocked-by relations and warns where they disagree.
+///
+/// Geometry judges a pair (attachment `a`, part `p`) only when `a`'s moving part and `p` both
+/// have a shape and a placement, and `p` is not joined to the moving part by another
+/// attachment (then `p` travels with it, and the relation orders a subassembly, which a
+/// cast of the moving part alone cannot judge: the end cap on the shaft). Warnings:
 /// - `geometry-blocked-by-unconfirmed`: declared, but the cast finds the part clear;
 /// - `geometry-order-conflict`: derived, and the declared relations order an attachment
-///   of the part before this one;
+///   of the part before this one (the merged relations form a precedence cycle);
 /// - `geometry-blocked-by-undeclared`: derived, not declared and not implied by the
-///   declared order.
+///   declared order (merged, it changes the plan).
+///
+/// A derived relation that the declared ones imply (a already precedes every other
+/// attachment of p) is agreement, not a warning.
 pub fn compare_blocked_by(kb: &KnowledgeBase, model: &Model, g: &Grounding) -> Vec<Diagnostic> {
     let Some(info) = kb.mission() else {
         return Vec::new();
@@ -695,33 +803,6 @@ pub fn compare_blocked_by(kb: &KnowledgeBase, model: &Model, g: &Grounding) -> V
         declared.push((a_id, p_id, loc));
     }
     declared.sort_by(|x, y| (&x.0, &x.1).cmp(&(&y.0, &y.1)));
-    // the declared order: must-precede closure over attachments
-    let n = info.attachments.len();
-    let mut succ: Vec<Vec<usize>> = vec![Vec::new(); n];
-    for row in model.facts(&Pred::iri(&vocab::asm("mustPrecede"))) {
-        if let (RTerm::Iri(a), RTerm::Iri(b)) = (&row[0], &row[1])
-            && let (Some(a), Some(b)) = (strip(a), strip(b))
-            && let (Some(&i), Some(&j)) = (att_index.get(a.as_str()), att_index.get(b.as_str()))
-        {
-            succ[i].push(j);
-        }
-    }
-    let reach = |from: usize, to: usize| -> bool {
-        let mut seen = vec![false; n];
-        let mut stack = vec![from];
-        while let Some(x) = stack.pop() {
-            for &y in &succ[x] {
-                if y == to {
-                    return true;
-                }
-                if !seen[y] {
-                    seen[y] = true;
-                    stack.push(y);
-                }
-            }
-        }
-        false
-    };
     let involving = |p: &str| -> Vec<usize> {
         info.attachment_parts
             .iter()
@@ -729,6 +810,58 @@ pub fn compare_blocked_by(kb: &KnowledgeBase, model: &Model, g: &Grounding) -> V
             .filter(|(_, ps)| ps.iter().any(|q| q == p))
             .map(|(i, _)| i)
             .collect()
+    };
+    // the declared order (as rules/precedence.dl has it): `a` blocked-by `p` puts `a`
+    // before every other attachment involving `p`; each link remembers its relation
+    let n = info.attachments.len();
+    let mut succ: Vec<Vec<(usize, usize)>> = vec![Vec::new(); n];
+    for (k, (a, p, _)) in declared.iter().enumerate() {
+        let Some(&i) = att_index.get(a.as_str()) else {
+            continue;
+        };
+        for j in involving(p) {
+            if j != i {
+                succ[i].push((j, k));
+            }
+        }
+    }
+    // the declared relations along a shortest path of links from -> to
+    let path = |from: usize, to: usize| -> Option<Vec<usize>> {
+        let mut prev: Vec<Option<(usize, usize)>> = vec![None; n];
+        let mut seen = vec![false; n];
+        let mut queue = std::collections::VecDeque::from([from]);
+        seen[from] = true;
+        while let Some(x) = queue.pop_front() {
+            for &(y, k) in &succ[x] {
+                if seen[y] {
+                    continue;
+                }
+                seen[y] = true;
+                prev[y] = Some((x, k));
+                if y == to {
+                    let mut rels = Vec::new();
+                    let mut at = to;
+                    while let Some((x, k)) = prev[at] {
+                        rels.push(k);
+                        at = x;
+                        if at == from {
+                            break;
+                        }
+                    }
+                    rels.reverse();
+                    return Some(rels);
+                }
+                queue.push_back(y);
+            }
+        }
+        None
+    };
+    // `p` joined to `m` by an attachment other than `ai`
+    let joined = |m: &str, p: &str, ai: usize| -> bool {
+        info.attachment_parts
+            .iter()
+            .enumerate()
+            .any(|(j, ps)| j != ai && ps.iter().any(|q| q == m) && ps.iter().any(|q| q == p))
     };
     let mut out = Vec::new();
     let effective: HashMap<&str, &CastRecord> = g
@@ -738,10 +871,13 @@ pub fn compare_blocked_by(kb: &KnowledgeBase, model: &Model, g: &Grounding) -> V
         .map(|c| (c.attachment.as_str(), c))
         .collect();
     for (a, p, loc) in &declared {
-        let Some(cast) = effective.get(a.as_str()) else {
+        let (Some(cast), Some(&ai)) = (effective.get(a.as_str()), att_index.get(a.as_str())) else {
             continue;
         };
-        if !grounded.contains(p.as_str()) || cast.blockers.iter().any(|b| b == p) {
+        if !grounded.contains(p.as_str())
+            || cast.blockers.iter().any(|b| b == p)
+            || joined(&cast.moving, p, ai)
+        {
             continue;
         }
         let why = if cast.mates.iter().any(|m| m == p) {
@@ -775,41 +911,61 @@ pub fn compare_blocked_by(kb: &KnowledgeBase, model: &Model, g: &Grounding) -> V
             .into_iter()
             .filter(|&i| i != ai)
             .collect();
-        let conflicting: Vec<&str> = others
+        let conflict = others
             .iter()
-            .filter(|&&j| reach(j, ai))
-            .map(|&j| info.attachments[j].as_str())
-            .collect();
-        let loc = info.attachment_locs[ai].clone();
-        if !conflicting.is_empty() {
+            .find_map(|&j| path(j, ai).map(|rels| (j, rels)));
+        if let Some((j, rels)) = conflict {
+            let chain = rels
+                .iter()
+                .map(|&k| {
+                    let (a, p, loc) = &declared[k];
+                    format!("`{a}` blocked-by `{p}` (written at {loc})")
+                })
+                .collect::<Vec<_>>()
+                .join(", ");
+            let at = rels
+                .first()
+                .map(|&k| declared[k].2.clone())
+                .unwrap_or_else(|| info.attachment_locs[ai].clone());
             out.push(
                 Diagnostic::warning(
                     "geometry-order-conflict",
                     format!(
-                        "geometry derives `{}` blocked-by `{}` ({}), but the blocked-by relations declared in {} order {} before `{}`",
+                        "geometry derives `{}` blocked-by `{}` ({}), so `{}` must come before `{}`; but the declared relations order `{}` before `{}`: {chain}",
                         b.attachment,
                         b.part,
                         b.computation,
-                        info.file,
-                        conflicting.iter().map(|c| format!("`{c}`")).collect::<Vec<_>>().join(", "),
-                        b.attachment
+                        b.attachment,
+                        info.attachments[j],
+                        info.attachments[j],
+                        b.attachment,
                     ),
                 )
-                .at(loc)
-                .hint("one of the two is wrong: fix the placements or shapes, or the declared relations"),
+                .at(at)
+                .hint("the merged relations form a precedence cycle: fix the placements or shapes, or the declared relations"),
             );
-        } else if !others.iter().all(|&j| reach(ai, j)) {
+        } else if !others.iter().all(|&j| path(ai, j).is_some()) {
+            let after: Vec<String> = others
+                .iter()
+                .filter(|&&j| path(ai, j).is_none())
+                .map(|&j| format!("`{}`", info.attachments[j]))
+                .collect();
             out.push(
                 Diagnostic::warning(
                     "geometry-blocked-by-undeclared",
                     format!(
-                        "geometry derives `{}` blocked-by `{}` ({}); {} neither declares nor implies it",
-                        b.attachment, b.part, b.computation, info.file
+                        "geometry derives `{}` blocked-by `{}` ({}); {} neither declares nor implies it, and the planner now orders `{}` before {}",
+                        b.attachment,
+                        b.part,
+                        b.computation,
+                        info.file,
+                        b.attachment,
+                        after.join(", ")
                     ),
                 )
-                .at(loc)
+                .at(info.attachment_locs[ai].clone())
                 .hint(format!(
-                    "add `{}: {}` under relations: blocked-by, or merge the derived relations",
+                    "declare it (`{}: {}` under relations: blocked-by) if it is right, or fix the placements or shapes",
                     b.attachment, b.part
                 )),
             );

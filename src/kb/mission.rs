@@ -1,5 +1,7 @@
 //! A typed [`Mission`] becomes triples (see docs/VOCABULARY.md, "Attachments"), each
-//! remembered with the line and column it was written at.
+//! remembered with the line and column it was written at. A part's placement becomes
+//! `m:pA asm:placement <.../mission/NAME/placement#pA>`, a pose node (`asm:x` .. `asm:qw`,
+//! each component at the place it was written) that [`super::geometry`] reads.
 
 use oxigraph::model::{Literal, NamedNode, Term, Triple};
 
@@ -127,6 +129,22 @@ pub(super) fn to_triples(
             &p.id.loc,
         );
         push(&mission_node, &asm("hasPart"), s.clone().into(), &p.id.loc);
+        if let Some(pl) = &p.placement {
+            let pose = NamedNode::new_unchecked(format!(
+                "{}/placement#{}",
+                ns.trim_end_matches('#'),
+                p.id.value
+            ));
+            push(&s, &asm("placement"), pose.clone().into(), &pl.loc);
+            push(&pose, &rdf_type, asm("Pose").into(), &pl.loc);
+            for (key, c) in &pl.components {
+                let lit = Literal::new_typed_literal(
+                    c.value.to_string(),
+                    NamedNode::new_unchecked(format!("{}decimal", vocab::XSD)),
+                );
+                push(&pose, &asm(key), lit.into(), &c.loc);
+            }
+        }
         parts.push((p.id.value.clone(), ty.iri.clone()));
     }
 

@@ -2,6 +2,11 @@
 //! attachments with their inferred types, reversibility and approaches, the
 //! must-precede links (with where their blocked-by relation was written), same-motion
 //! and stability groups. The planner itself never sees RDF.
+//!
+//! Must-precede links come from declared blocked-by relations (`asm:blockedBy`, located in
+//! the mission file) and from those geometry derives (`asm:derivedBlockedBy`, whose origin
+//! is the cast: moving part, approach, the parts hit, their shapes and placements). Where
+//! both give a link, the declared relation's location is kept.
 
 use std::collections::HashMap;
 
@@ -103,6 +108,7 @@ impl KnowledgeBase {
         }
 
         let blocked_by = NamedNode::new_unchecked(vocab::asm("blockedBy"));
+        let derived_blocked_by = NamedNode::new_unchecked(vocab::asm("derivedBlockedBy"));
         let mut must_precede = Vec::new();
         let mut via = model.facts(&Pred::name("must_precede_via"));
         via.sort();
@@ -114,15 +120,17 @@ impl KnowledgeBase {
             let (Some(&before), Some(&after)) = (index.get(a), index.get(b)) else {
                 continue;
             };
-            let triple = Triple::new(
-                NamedNode::new_unchecked(a),
-                blocked_by.clone(),
-                NamedNode::new_unchecked(p),
-            );
-            let loc = self
-                .mission_provenance()
-                .get(&triple)
-                .cloned()
+            let written = |pred: &NamedNode| {
+                self.mission_provenance()
+                    .get(&Triple::new(
+                        NamedNode::new_unchecked(a),
+                        pred.clone(),
+                        NamedNode::new_unchecked(p),
+                    ))
+                    .cloned()
+            };
+            let loc = written(&blocked_by)
+                .or_else(|| written(&derived_blocked_by))
                 .unwrap_or_else(|| Location::file_only(&info.file));
             must_precede.push(Precedence {
                 before,

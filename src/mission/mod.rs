@@ -12,6 +12,7 @@
 //! name: paper-example          # optional; defaults to the file stem
 //! parts:
 //!   pA: plain-tile             # id: part type
+//!   pB: {type: screw0, placement: {x: 25, y: 25, z: 10}}   # with its pose (see below)
 //! attachments:
 //!   a0: pA, pC                 # comma-separated parts (the paper's form)
 //!   a1: [pB, pC]               # a YAML list
@@ -21,7 +22,12 @@
 //!     a1: pA                   # one part or a list of parts
 //!   stability-dependence:
 //!     - [a1, a2]               # groups of attachment ids
+//! placements:                  # poses in the assembly frame, beside or instead of
+//!   pA: {z: 10}                # `placement:` in a part's map form
 //! ```
+//!
+//! A placement is a map of `x y z` (mm) and `qx qy qz qw` (a unit quaternion); omitted
+//! components are 0 (`qw` 1), so `{z: 10}` is a translation.
 //!
 //! The first part of an attachment is its *moving part*, the one brought to the others.
 
@@ -59,6 +65,38 @@ pub struct PartDecl {
     pub id: Spanned<String>,
     /// The part type as written (resolved against the KB by [`crate::kb`]).
     pub part_type: Spanned<String>,
+    /// Where the part ends up in the assembly frame, if stated.
+    pub placement: Option<Placement>,
+}
+
+/// A part's pose in the assembly frame, as written: the components given (in the order
+/// of [`Placement::KEYS`]), each with its place; omitted ones take [`Placement::DEFAULTS`].
+/// The quaternion is checked to be a unit quaternion within [`Placement::UNIT_TOLERANCE`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct Placement {
+    pub components: Vec<(&'static str, Spanned<f64>)>,
+    /// The placement map itself.
+    pub loc: Location,
+}
+
+impl Placement {
+    pub const KEYS: &'static [&'static str] = &["x", "y", "z", "qx", "qy", "qz", "qw"];
+    pub const DEFAULTS: [f64; 7] = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0];
+    /// How far the quaternion's norm may be from 1.
+    pub const UNIT_TOLERANCE: f64 = 1e-3;
+    /// The largest translation component (mm): 1 km.
+    pub const MAX_OFFSET: f64 = 1e6;
+
+    /// `[x, y, z, qx, qy, qz, qw]` with the defaults filled in.
+    pub fn values(&self) -> [f64; 7] {
+        let mut v = Self::DEFAULTS;
+        for (k, c) in &self.components {
+            if let Some(i) = Self::KEYS.iter().position(|x| x == k) {
+                v[i] = c.value;
+            }
+        }
+        v
+    }
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -202,6 +240,12 @@ pub enum MissionError {
     UnknownDirection { loc: Location, word: String },
     #[error("a stability-dependence group needs at least two attachments, this one has {count}")]
     SmallGroup { loc: Location, count: usize },
+    #[error("{message}")]
+    BadPlacement {
+        loc: Location,
+        message: String,
+        hint: String,
+    },
 }
 
 impl MissionError {
@@ -217,7 +261,8 @@ impl MissionError {
             | MissionError::TooFewParts { loc, .. }
             | MissionError::RepeatedPart { loc, .. }
             | MissionError::UnknownDirection { loc, .. }
-            | MissionError::SmallGroup { loc, .. } => loc,
+            | MissionError::SmallGroup { loc, .. }
+            | MissionError::BadPlacement { loc, .. } => loc,
         }
     }
 
@@ -234,6 +279,7 @@ impl MissionError {
             MissionError::RepeatedPart { .. } => "repeated-part",
             MissionError::UnknownDirection { .. } => "unknown-direction",
             MissionError::SmallGroup { .. } => "small-stability-group",
+            MissionError::BadPlacement { .. } => "bad-placement",
         }
     }
 
@@ -243,7 +289,9 @@ impl MissionError {
                 "fix the YAML syntax at this position (indentation, a missing `:` or bracket)"
                     .into()
             }
-            MissionError::Shape { hint, .. } => hint.clone(),
+            MissionError::Shape { hint, .. } | MissionError::BadPlacement { hint, .. } => {
+                hint.clone()
+            }
             MissionError::UnknownKey { key, known, .. } => {
                 let known: Vec<String> = known.iter().map(|s| s.to_string()).collect();
                 suggest(key, &known, "known keys")
@@ -385,10 +433,11 @@ struct MissionParser<'a> {
     limits: MissionLimits,
 }
 
-const TOP_KEYS: &[&str] = &["name", "parts", "attachments", "relations"];
+const TOP_KEYS: &[&str] = &["name", "parts", "attachments", "relations", "placements"];
 const RELATION_KEYS: &[&str] = &["blocked-by", "stability-dependence"];
 const ATTACHMENT_KEYS: &[&str] = &["parts", "type", "approach"];
-const PART_KEYS: &[&str] = &["type"];
+const PART_KEYS: &[&str] = &["type", "placement"];
+const PLACEMENT_HINT: &str = "a placement is a map such as `{x: 0, y: 0, z: 10, qx: 0, qy: 0, qz: 0, qw: 1}` (mm and a unit quaternion; omitted components are 0, qw 1)";
 
 impl<'a> MissionParser<'a> {
     fn loc(&self, pos: Pos) -> Location {
@@ -567,10 +616,14 @@ impl<'a> MissionParser<'a> {
             Some(n) => {
                 for (id, v) in self.entries(n, "parts") {
                     self.check_id(&id);
+                    let mut placement = None;
                     let ty = match v {
                         Node::Map { .. } => {
                             let e = self.entries(v, "a part");
                             self.check_keys(&e, "a part", PART_KEYS);
+                            if let Some((_, n)) = e.iter().find(|(k, _)| k.value == "placement") {
+                                placement = self.placement(n, &id.value);
+                            }
                             match e.iter().find(|(k, _)| k.value == "type") {
                                 Some((_, t)) => self.scalar(t, "a part type"),
                                 None => {
@@ -586,7 +639,11 @@ impl<'a> MissionParser<'a> {
                         _ => self.scalar(v, "a part type such as `plain-tile`"),
                     };
                     if let Some(part_type) = ty {
-                        mission.parts.push(PartDecl { id, part_type });
+                        mission.parts.push(PartDecl {
+                            id,
+                            part_type,
+                            placement,
+                        });
                     }
                 }
             }
@@ -649,7 +706,127 @@ impl<'a> MissionParser<'a> {
                 }
             }
         }
+        if let Some(n) = get("placements") {
+            for (id, v) in self.entries(n, "placements") {
+                if !self.known_part(&id, &part_ids, "placements".into()) {
+                    continue;
+                }
+                let Some(pl) = self.placement(v, &id.value) else {
+                    continue;
+                };
+                let Some(part) = mission.parts.iter_mut().find(|p| p.id.value == id.value) else {
+                    continue;
+                };
+                match &part.placement {
+                    Some(first) => self.errors.push(MissionError::BadPlacement {
+                        loc: id.loc.clone(),
+                        message: format!(
+                            "part `{}` is placed twice (first at {})",
+                            id.value, first.loc
+                        ),
+                        hint: "give one placement per part: in the part's map form or under `placements:`".into(),
+                    }),
+                    None => part.placement = Some(pl),
+                }
+            }
+        }
         mission
+    }
+
+    /// A placement map: numbers for `x y z qx qy qz qw`, the quaternion a unit one.
+    fn placement(&mut self, node: &Node, part: &str) -> Option<Placement> {
+        let loc = self.loc(node.pos());
+        if !matches!(node, Node::Map { .. }) {
+            self.errors.push(MissionError::BadPlacement {
+                loc,
+                message: format!(
+                    "the placement of `{part}` must be a map, found {}",
+                    node.kind()
+                ),
+                hint: PLACEMENT_HINT.into(),
+            });
+            return None;
+        }
+        let e = self.entries(node, "a placement");
+        self.check_keys(&e, "a placement", Placement::KEYS);
+        let mut ok = e
+            .iter()
+            .all(|(k, _)| Placement::KEYS.contains(&k.value.as_str()));
+        let mut components = Vec::new();
+        for key in Placement::KEYS {
+            let Some((_, v)) = e.iter().find(|(k, _)| k.value == *key) else {
+                continue;
+            };
+            let text = v.as_str().filter(|_| !v.is_null()).map(str::trim);
+            match text
+                .and_then(|t| t.parse::<f64>().ok())
+                .filter(|x| x.is_finite())
+            {
+                Some(value) if !key.starts_with('q') && value.abs() > Placement::MAX_OFFSET => {
+                    ok = false;
+                    self.errors.push(MissionError::BadPlacement {
+                        loc: self.loc(v.pos()),
+                        message: format!(
+                            "`{key}` of the placement of `{part}` is {value} mm, beyond the limit of {} mm",
+                            Placement::MAX_OFFSET
+                        ),
+                        hint: "give the pose in millimetres in the assembly frame".into(),
+                    });
+                }
+                Some(value) => components.push((
+                    *key,
+                    Spanned {
+                        value,
+                        loc: self.loc(v.pos()),
+                    },
+                )),
+                None => {
+                    ok = false;
+                    let found = match text {
+                        Some(t) => format!("`{t}`"),
+                        None => v.kind().to_string(),
+                    };
+                    self.errors.push(MissionError::BadPlacement {
+                        loc: self.loc(v.pos()),
+                        message: format!(
+                            "`{key}` of the placement of `{part}` is not a number: {found}"
+                        ),
+                        hint: if key.starts_with('q') {
+                            "write a number, e.g. `qw: 1` (the quaternion is qx qy qz qw)".into()
+                        } else {
+                            format!("write a number of millimetres, e.g. `{key}: 10`")
+                        },
+                    });
+                }
+            }
+        }
+        if !ok {
+            return None;
+        }
+        let p = Placement { components, loc };
+        let v = p.values();
+        let norm = v[3..].iter().map(|c| c * c).sum::<f64>().sqrt();
+        if (norm - 1.0).abs() > Placement::UNIT_TOLERANCE {
+            let at = p
+                .components
+                .iter()
+                .find(|(k, _)| k.starts_with('q'))
+                .map(|(_, c)| c.loc.clone())
+                .unwrap_or_else(|| p.loc.clone());
+            self.errors.push(MissionError::BadPlacement {
+                loc: at,
+                message: format!(
+                    "the placement of `{part}` has a rotation quaternion of norm {}, not a unit quaternion",
+                    (norm * 1e6).round() / 1e6
+                ),
+                hint: format!(
+                    "qx² + qy² + qz² + qw² must be 1 (within {}); omitted components are 0 and qw 1, so a quarter turn about z is `qz: 0.7071068, qw: 0.7071068`",
+                    Placement::UNIT_TOLERANCE
+                ),
+            });
+            return None;
+        }
+        Some(p)
     }
 
     fn known_part(&mut self, p: &Spanned<String>, known: &[String], context: String) -> bool {
@@ -813,6 +990,7 @@ fn section_item(section: &str) -> &'static str {
         "parts" => "part",
         "attachments" => "attachment",
         "blocked-by" => "blocked-by entry",
+        "placements" => "placement",
         _ => "key",
     }
 }
