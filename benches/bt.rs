@@ -1,6 +1,9 @@
 //! Behavior-tree benchmarks: one tick of a 1,000-leaf Sequence, parse+build of a
 //! 1,000-node XML, synthesis of a ~200-primitive plan.
 
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 use std::hint::black_box;
 
 use asmkb::bt::{Ports, Status, Tree, World, read_xml, synthesize};

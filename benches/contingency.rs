@@ -8,6 +8,9 @@
 //!
 //! `cargo bench --bench contingency` (set ASMKB_HOME to use another KB folder).
 
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};

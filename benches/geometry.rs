@@ -3,6 +3,9 @@
 //! by a 2 x 8 pin through it into the tile below; every part comes down (-z) into place.
 //! Target: at most 100 ms for the whole derivation (scene with BVH + 1,000 casts).
 
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 use std::hint::black_box;
 use std::time::Instant;
 

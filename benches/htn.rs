@@ -3,6 +3,9 @@
 //! mission (a chain of tiles, each glued onto the previous one and screwed by its own
 //! screw) planned with the shipped domain. Target: a task plan in at most 100 ms.
 
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 use std::collections::BTreeMap;
 use std::hint::black_box;
 use std::path::{Path, PathBuf};

@@ -3,6 +3,9 @@
 //!
 //! Run: `cargo bench --bench load` (figures in BENCHMARKS.md).
 
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 use std::fmt::Write as _;
 use std::path::Path;
 

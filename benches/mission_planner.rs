@@ -19,6 +19,9 @@
 //! 30 runs, from `/proc/thread-self/schedstat`, Linux only); `MISSION_PLANNER_CPU=order`
 //! runs only the figures whose name contains `order`.
 
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 use std::hint::black_box;
 
 use asmkb::diag::Location;

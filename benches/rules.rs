@@ -3,6 +3,9 @@
 //!
 //! `cargo bench --bench rules`
 
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 use asmkb::rules::{Database, Limits, Model, Origin, Pred, Program, Source, Term, evaluate};
 use criterion::{Criterion, criterion_group, criterion_main};
 use std::hint::black_box;

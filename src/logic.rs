@@ -163,32 +163,169 @@ impl fmt::Display for Atom {
 /// Variable bindings: `part -> pB`.
 pub type Bindings = BTreeMap<String, String>;
 
+/// A ground atom seen without owning it: an [`Atom`], or a [`Literal`] whose variables
+/// are resolved through bindings. Lets [`State`] look atoms up without allocating (the
+/// planner, the synthesizer and the simulated world test literals millions of times).
+pub trait AtomKey {
+    fn name(&self) -> &str;
+    fn arity(&self) -> usize;
+    fn arg(&self, i: usize) -> &str;
+}
+
+impl AtomKey for Atom {
+    fn name(&self) -> &str {
+        &self.name
+    }
+    fn arity(&self) -> usize {
+        self.args.len()
+    }
+    fn arg(&self, i: usize) -> &str {
+        &self.args[i]
+    }
+}
+
+impl<'a> std::borrow::Borrow<dyn AtomKey + 'a> for Atom {
+    fn borrow(&self) -> &(dyn AtomKey + 'a) {
+        self
+    }
+}
+
+/// The same order as `Atom`'s derived one: name, then the arguments lexicographically.
+impl Ord for dyn AtomKey + '_ {
+    fn cmp(&self, o: &Self) -> std::cmp::Ordering {
+        self.name().cmp(o.name()).then_with(|| {
+            let (n, m) = (self.arity(), o.arity());
+            for i in 0..n.min(m) {
+                match self.arg(i).cmp(o.arg(i)) {
+                    std::cmp::Ordering::Equal => {}
+                    other => return other,
+                }
+            }
+            n.cmp(&m)
+        })
+    }
+}
+impl PartialOrd for dyn AtomKey + '_ {
+    fn partial_cmp(&self, o: &Self) -> Option<std::cmp::Ordering> {
+        Some(self.cmp(o))
+    }
+}
+impl PartialEq for dyn AtomKey + '_ {
+    fn eq(&self, o: &Self) -> bool {
+        self.cmp(o) == std::cmp::Ordering::Equal
+    }
+}
+impl Eq for dyn AtomKey + '_ {}
+
+/// A literal's atom with its variables resolved by a lookup (all of them bound).
+struct Resolved<'a> {
+    lit: &'a Literal,
+    args: [&'a str; 8],
+    more: Vec<&'a str>,
+}
+
+impl<'a> Resolved<'a> {
+    fn new(lit: &'a Literal, lookup: &dyn Fn(&str) -> Option<&'a str>) -> Option<Resolved<'a>> {
+        let mut r = Resolved {
+            lit,
+            args: [""; 8],
+            more: Vec::new(),
+        };
+        for (i, a) in lit.args.iter().enumerate() {
+            let v = match a {
+                Arg::Const(c) => c.as_str(),
+                Arg::Var(v) => lookup(v)?,
+            };
+            if i < 8 {
+                r.args[i] = v;
+            } else {
+                r.more.push(v);
+            }
+        }
+        Some(r)
+    }
+}
+
+impl AtomKey for Resolved<'_> {
+    fn name(&self) -> &str {
+        &self.lit.name
+    }
+    fn arity(&self) -> usize {
+        self.lit.args.len()
+    }
+    fn arg(&self, i: usize) -> &str {
+        if i < 8 {
+            self.args[i]
+        } else {
+            self.more[i - 8]
+        }
+    }
+}
+
 /// A set of ground atoms under the closed-world assumption.
 #[derive(Debug, Clone, PartialEq, Eq, Default)]
 pub struct State(pub BTreeSet<Atom>);
 
 impl State {
     pub fn holds(&self, a: &Atom) -> bool {
+        self.0.contains(a as &dyn AtomKey)
+    }
+
+    /// Whether an atom given by view holds.
+    pub fn holds_key(&self, a: &dyn AtomKey) -> bool {
         self.0.contains(a)
     }
 
     /// Whether a ground literal holds (negation as absence). `None` if not ground.
     pub fn literal(&self, l: &Literal) -> Option<bool> {
-        let a = l.atom()?;
-        Some(self.holds(&a) != l.negated)
+        self.literal_with(l, &|_| None)
+    }
+
+    /// Whether a literal holds with its variables resolved by `lookup`; `None` if one is
+    /// unbound.
+    pub fn literal_with<'a>(
+        &self,
+        l: &'a Literal,
+        lookup: &dyn Fn(&str) -> Option<&'a str>,
+    ) -> Option<bool> {
+        let r = Resolved::new(l, lookup)?;
+        Some(self.0.contains(&r as &dyn AtomKey) != l.negated)
+    }
+
+    /// Whether one clause (a disjunction) holds under `b`; `None` if a literal it
+    /// reaches is not ground.
+    pub fn clause(&self, clause: &Clause, b: &Bindings) -> Option<bool> {
+        let lookup = |v: &str| b.get(v).map(String::as_str);
+        self.clause_with(clause, &lookup)
+    }
+
+    fn clause_with<'a>(
+        &self,
+        clause: &'a Clause,
+        lookup: &dyn Fn(&str) -> Option<&'a str>,
+    ) -> Option<bool> {
+        for l in &clause.0 {
+            if self.literal_with(l, lookup)? {
+                return Some(true);
+            }
+        }
+        Some(false)
     }
 
     /// Whether a CNF holds under `b`; `None` if some literal is not ground.
     pub fn cnf(&self, cnf: &Cnf, b: &Bindings) -> Option<bool> {
+        let lookup = |v: &str| b.get(v).map(String::as_str);
+        self.cnf_with(cnf, &lookup)
+    }
+
+    /// Whether a CNF holds with its variables resolved by `lookup`.
+    pub fn cnf_with<'a>(
+        &self,
+        cnf: &'a Cnf,
+        lookup: &dyn Fn(&str) -> Option<&'a str>,
+    ) -> Option<bool> {
         for clause in &cnf.0 {
-            let mut any = false;
-            for l in &clause.0 {
-                if self.literal(&l.substitute(b))? {
-                    any = true;
-                    break;
-                }
-            }
-            if !any {
+            if !self.clause_with(clause, lookup)? {
                 return Some(false);
             }
         }
@@ -200,7 +337,7 @@ impl State {
     }
 
     pub fn remove(&mut self, a: &Atom) {
-        self.0.remove(a);
+        self.0.remove(a as &dyn AtomKey);
     }
 }
 
@@ -349,5 +486,47 @@ mod tests {
         s.add(atom("jammed", &["pB"]));
         assert_eq!(s.cnf(&cnf, &b), Some(false));
         assert_eq!(s.cnf(&cnf, &Bindings::new()), None);
+    }
+
+    #[test]
+    fn borrowed_lookup_order_matches_the_derived_order() {
+        let names = ["a", "ab", "b"];
+        let argsets: Vec<Vec<String>> = vec![
+            vec![],
+            vec!["x".into()],
+            vec!["x".into(), "y".into()],
+            vec!["xy".into()],
+            vec!["y".into()],
+            (0..10).map(|i| format!("v{i}")).collect(),
+            (0..10).map(|i| format!("v{}", 9 - i)).collect(),
+        ];
+        let mut atoms = Vec::new();
+        for n in names {
+            for a in &argsets {
+                atoms.push(Atom {
+                    name: n.into(),
+                    args: a.clone(),
+                });
+            }
+        }
+        for x in &atoms {
+            for y in &atoms {
+                let k: (&dyn AtomKey, &dyn AtomKey) = (x, y);
+                assert_eq!(x.cmp(y), k.0.cmp(k.1), "{x} vs {y}");
+            }
+        }
+        // literals with more than eight arguments resolve through the overflow
+        let state = State(atoms.iter().cloned().collect());
+        let lit = Literal::new("a", (0..10).map(|i| Arg::Var(format!("p{i}"))).collect());
+        let mut b = Bindings::new();
+        for i in 0..10 {
+            b.insert(format!("p{i}"), format!("v{i}"));
+        }
+        assert_eq!(
+            state.cnf(&Cnf(vec![Clause(vec![lit.clone()])]), &b),
+            Some(true)
+        );
+        b.insert("p9".into(), "zz".into());
+        assert_eq!(state.cnf(&Cnf(vec![Clause(vec![lit])]), &b), Some(false));
     }
 }

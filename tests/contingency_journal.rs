@@ -154,80 +154,345 @@ fn a_torn_last_line_is_dropped_on_resume() {
 }
 
 fn journal_lines(path: &Path) -> usize {
-    std::fs::read_to_string(path)
-        .map(|t| t.lines().count())
+    std::fs::read(path)
+        .map(|t| t.iter().filter(|&&b| b == b'\n').count())
         .unwrap_or(0)
 }
 
-#[test]
-fn sigkill_at_ten_points_then_resume_through_the_binary() {
+/// The action IDs of the primitives whose effects attach (`Screw`, `Press`, ...).
+fn attaching_actions(p: &Pipeline) -> BTreeSet<String> {
+    p.task_plan
+        .primitives
+        .iter()
+        .filter(|x| x.add.iter().any(|a| a.name == "attached"))
+        .map(|x| asmkb::bt::synth::action_id(&x.name))
+        .collect()
+}
+
+/// Replays a journal (complete or cut by a kill): no attaching primitive runs for an
+/// attachment already done, no attachment is listed twice, and the attachment lines
+/// agree with the state changes. Returns the attachments done.
+fn check_journal(path: &Path, attaching: &BTreeSet<String>, what: &str) -> BTreeSet<String> {
+    let entries = read_journal(path).unwrap_or_else(|e| panic!("{what}: {e}"));
+    let mut attached = BTreeSet::new();
+    let mut listed = BTreeSet::new();
+    for (n, e) in entries.iter().enumerate() {
+        match e {
+            JournalEntry::Primitive {
+                id,
+                ports,
+                add,
+                del,
+            } => {
+                if attaching.contains(id) {
+                    let atts = ports
+                        .iter()
+                        .find(|(k, _)| k == "attachment")
+                        .map(|(_, v)| v.as_str())
+                        .unwrap_or("");
+                    for a in atts.split('+').filter(|a| !a.is_empty()) {
+                        assert!(
+                            !attached.contains(a),
+                            "{what}: entry {}: {id} ran again for {a}, already done",
+                            n + 1
+                        );
+                    }
+                }
+                for d in del.iter().filter(|d| d.name == "attached") {
+                    attached.remove(&d.args[0]);
+                }
+                for x in add.iter().filter(|x| x.name == "attached") {
+                    attached.insert(x.args[0].clone());
+                }
+            }
+            JournalEntry::Attachment(a) => {
+                assert!(
+                    listed.insert(a.clone()),
+                    "{what}: entry {}: {a} listed twice",
+                    n + 1
+                );
+                assert!(
+                    attached.contains(a),
+                    "{what}: entry {}: {a} listed but not done",
+                    n + 1
+                );
+            }
+        }
+    }
+    // a kill between a primitive's line and its attachment's leaves at most the last
+    // primitive's attachments unlisted; resume lists them
+    assert!(
+        listed.is_subset(&attached),
+        "{what}: listed {listed:?}, done {attached:?}"
+    );
+    attached
+}
+
+/// How a kill point is chosen.
+#[derive(Debug, Clone, Copy)]
+enum Trigger {
+    /// This many ms after the process starts (possibly before it journals anything).
+    AfterStart(u64),
+    /// This many ms after the process appends its first line.
+    AfterFirstLine(u64),
+    /// As soon as the journal has this many lines.
+    AtLength(usize),
+}
+
+#[derive(Default, Debug)]
+struct Tally {
+    points: usize,
+    /// Killed after the process had appended to the journal.
+    mid_run: usize,
+    /// Killed before it appended anything (loading the KB, replaying the journal).
+    before_journaling: usize,
+    /// The process finished before the kill point.
+    finished: usize,
+}
+
+/// A chain of kills on one run: start (`--journal`), kill at a random point, resume
+/// (`--resume`), kill again, ... `kills` times, then a last resume to the end. Checks
+/// the journal after every kill and at the end.
+fn kill_chain(name: &str, chain: u64, kills: usize, span: usize, dir: &Path) -> Tally {
     let bin = env!("CARGO_BIN_EXE_asmkb");
-    let dir = tempfile::tempdir().unwrap();
-    let mission = root().join("examples").join("paper-example.yaml");
-    let all: BTreeSet<String> = ["a0", "a1", "a2"].iter().map(|s| s.to_string()).collect();
-    let mut rng = Rng::new(2024);
-    let deadline = Instant::now() + Duration::from_secs(120);
-    let mut killed_mid_run = 0;
-    for point in 0..10 {
-        assert!(Instant::now() < deadline, "the kill test took too long");
-        let path = dir.path().join(format!("kill-{point}.journal"));
-        let mut child = Command::new(bin)
-            .arg("run")
-            .arg(&mission)
-            .arg("--home")
-            .arg(home())
-            .arg("--journal")
-            .arg(&path)
-            .env("ASMKB_STEP_DELAY_MS", "15")
+    let mission = root().join("examples").join(name);
+    let p = build(name);
+    let attaching = attaching_actions(&p);
+    let all: BTreeSet<String> = p
+        .task_plan
+        .goal
+        .iter()
+        .filter(|a| a.name == "attached")
+        .map(|a| a.args[0].clone())
+        .collect();
+    let path = dir.join(format!("{name}-{chain}.journal"));
+    let mut rng = Rng::new(0x5eed_0000 + chain);
+    let mut tally = Tally::default();
+    let command = |path: &Path| {
+        let mut c = Command::new(bin);
+        c.arg("run").arg(&mission).arg("--home").arg(home());
+        // a run killed before it created its journal starts afresh
+        c.arg(if path.exists() {
+            "--resume"
+        } else {
+            "--journal"
+        })
+        .arg(path)
+        .env("ASMKB_STEP_DELAY_MS", "2");
+        c
+    };
+    for k in 0..kills {
+        let what = format!("{name} chain {chain} kill {k}");
+        let len0 = journal_lines(&path);
+        let trigger = match rng.below(4) {
+            0 => Trigger::AfterStart(rng.below(800) as u64),
+            1 => Trigger::AfterFirstLine(rng.below(150) as u64),
+            _ => Trigger::AtLength(len0 + 1 + rng.below(span)),
+        };
+        let mut child = command(&path)
             .stdout(Stdio::null())
             .stderr(Stdio::null())
             .spawn()
             .expect("spawn");
-        // wait until the run has started journaling, then a random few ms more
         let t0 = Instant::now();
-        while journal_lines(&path) == 0 && t0.elapsed() < Duration::from_secs(30) {
-            if child.try_wait().unwrap().is_some() {
-                break;
+        let waited = |child: &mut std::process::Child, done: &dyn Fn() -> bool| {
+            while !done() && t0.elapsed() < Duration::from_secs(30) {
+                if child.try_wait().unwrap().is_some() {
+                    return;
+                }
+                std::thread::sleep(Duration::from_millis(1));
             }
-            std::thread::sleep(Duration::from_millis(2));
+        };
+        match trigger {
+            Trigger::AfterStart(ms) => {
+                waited(&mut child, &|| t0.elapsed() >= Duration::from_millis(ms))
+            }
+            Trigger::AfterFirstLine(ms) => {
+                waited(&mut child, &|| journal_lines(&path) > len0);
+                let t1 = Instant::now();
+                waited(&mut child, &|| t1.elapsed() >= Duration::from_millis(ms));
+            }
+            Trigger::AtLength(n) => waited(&mut child, &|| journal_lines(&path) >= n),
         }
-        std::thread::sleep(Duration::from_millis(rng.below(400) as u64));
         let _ = child.kill(); // SIGKILL on unix
         let status = child.wait().unwrap();
-        if !status.success() {
-            killed_mid_run += 1;
+        tally.points += 1;
+        if status.success() {
+            tally.finished += 1;
+        } else if journal_lines(&path) > len0 {
+            tally.mid_run += 1;
+        } else {
+            tally.before_journaling += 1;
         }
-        let before = journal_attachments(&path);
-        let out = Command::new(bin)
-            .arg("run")
-            .arg(&mission)
-            .arg("--home")
-            .arg(home())
-            .arg("--resume")
-            .arg(&path)
-            .arg("--json")
-            .output()
-            .expect("resume");
-        let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap_or_else(|e| {
-            panic!(
-                "point {point}: {e}: {}",
-                String::from_utf8_lossy(&out.stderr)
-            )
-        });
-        assert!(out.status.success(), "point {point}: {v}");
-        assert_eq!(v["status"], "SUCCESS", "point {point}");
-        assert_eq!(v["goal_reached"], true);
-        assert_eq!(v["attachments_done"], serde_json::json!(["a0", "a1", "a2"]));
-        for a in v["attachments_live"].as_array().unwrap() {
-            assert!(
-                !before.iter().any(|b| b == a.as_str().unwrap()),
-                "point {point}: {a} done twice"
-            );
+        if path.exists() {
+            check_journal(&path, &attaching, &format!("{what} ({trigger:?})"));
         }
-        assert_once(&journal_attachments(&path), &all, &format!("point {point}"));
     }
-    assert!(
-        killed_mid_run >= 5,
-        "most kills should land mid-run ({killed_mid_run}/10)"
+    let before = if path.exists() {
+        journal_attachments(&path)
+    } else {
+        Vec::new()
+    };
+    let out = command(&path).arg("--json").output().expect("resume");
+    let what = format!("{name} chain {chain}: last resume");
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout)
+        .unwrap_or_else(|e| panic!("{what}: {e}: {}", String::from_utf8_lossy(&out.stderr)));
+    assert!(out.status.success(), "{what}: {v}");
+    assert_eq!(v["status"], "SUCCESS", "{what}");
+    assert_eq!(v["goal_reached"], true, "{what}");
+    let done: BTreeSet<String> = v["attachments_done"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|a| a.as_str().unwrap().to_string())
+        .collect();
+    assert_eq!(done, all, "{what}");
+    for a in v["attachments_live"].as_array().unwrap() {
+        assert!(
+            !before.iter().any(|b| b == a.as_str().unwrap()),
+            "{what}: {a} done twice"
+        );
+    }
+    let attached = check_journal(&path, &attaching, &what);
+    assert_eq!(attached, all, "{what}: the journal's final state");
+    assert_once(&journal_attachments(&path), &all, &what);
+    tally
+}
+
+/// 100 SIGKILLs at random points (deterministic seeds), each followed by a resume
+/// through the binary: 90 on the paper example (18 chains of 5 kills; its run journals
+/// ~56 lines) and 10 on the WRS belt drive (2 chains of 5; ~590 lines, ten times
+/// longer, hence fewer). Chains run on four threads: the runs mostly wait on the
+/// journal's fsyncs.
+#[test]
+fn sigkill_at_a_hundred_points_then_resume_through_the_binary() {
+    let dir = tempfile::tempdir().unwrap();
+    let start = Instant::now();
+    let mut jobs: Vec<(&str, u64, usize)> =
+        (0..18).map(|c| ("paper-example.yaml", c, 12)).collect();
+    jobs.extend((0..2).map(|c| ("wrs2020-belt-drive.yaml", 100 + c, 150)));
+    let jobs = std::sync::Mutex::new(jobs);
+    let tallies = std::sync::Mutex::new(Vec::new());
+    std::thread::scope(|s| {
+        for _ in 0..4 {
+            s.spawn(|| {
+                loop {
+                    let Some((name, chain, span)) = jobs.lock().unwrap().pop() else {
+                        break;
+                    };
+                    let t = kill_chain(name, chain, 5, span, dir.path());
+                    tallies.lock().unwrap().push(t);
+                }
+            });
+        }
+    });
+    let tallies = tallies.into_inner().unwrap();
+    let sum = |f: fn(&Tally) -> usize| tallies.iter().map(f).sum::<usize>();
+    let (points, mid, early, finished) = (
+        sum(|t| t.points),
+        sum(|t| t.mid_run),
+        sum(|t| t.before_journaling),
+        sum(|t| t.finished),
     );
+    eprintln!(
+        "{points} kill points in {:.1?}: {mid} mid-run, {early} before journaling, {finished} after the run finished",
+        start.elapsed()
+    );
+    assert_eq!(points, 100);
+    assert!(
+        mid >= 60,
+        "most kills should land mid-run ({mid}/100, {early} early, {finished} finished)"
+    );
+}
+
+/// `cli::write_atomically` replaces a file whole or not at all: when the temporary file
+/// cannot be made, or the rename fails, the old file (or folder) is left as it was and
+/// no temporary file is left behind.
+#[test]
+fn a_failed_write_keeps_the_old_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("tree.xml");
+    std::fs::write(&out, "old tree").unwrap();
+    asmkb::cli::write_atomically(&out, b"new tree").expect("write");
+    assert_eq!(std::fs::read_to_string(&out).unwrap(), "new tree");
+    // the temporary file's name is taken by a folder: creating it fails
+    let tmp = dir
+        .path()
+        .join(format!(".tree.xml.tmp-{}", std::process::id()));
+    std::fs::create_dir(&tmp).unwrap();
+    std::fs::write(tmp.join("x"), "x").unwrap();
+    assert!(asmkb::cli::write_atomically(&out, b"newer tree").is_err());
+    assert_eq!(std::fs::read_to_string(&out).unwrap(), "new tree");
+    std::fs::remove_dir_all(&tmp).unwrap();
+    // the target is a non-empty folder: the rename fails, the temporary file is removed
+    let folder = dir.path().join("report.json");
+    std::fs::create_dir(&folder).unwrap();
+    std::fs::write(folder.join("keep"), "keep").unwrap();
+    assert!(asmkb::cli::write_atomically(&folder, b"{}").is_err());
+    assert_eq!(
+        std::fs::read_to_string(folder.join("keep")).unwrap(),
+        "keep"
+    );
+    // a folder that does not exist
+    assert!(asmkb::cli::write_atomically(&dir.path().join("no/such/dir/f"), b"x").is_err());
+    let left: Vec<String> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().to_string())
+        .collect();
+    let mut left = left;
+    left.sort();
+    assert_eq!(left, ["report.json", "tree.xml"], "no temporary file left");
+}
+
+/// `asmkb generate -o FILE` killed at random moments: FILE is the old mission or the
+/// whole new one, never a part of it.
+#[test]
+fn a_killed_write_never_leaves_half_a_file() {
+    let bin = env!("CARGO_BIN_EXE_asmkb");
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("m.yaml");
+    let old = "name: old\nparts:\n  a: screw0\n";
+    let spec = asmkb::generate::GenSpec {
+        parts: 60_000,
+        seed: 9,
+        shape: asmkb::generate::Shape::Layered,
+        fasteners: 2,
+    };
+    let new = asmkb::generate::generate(&spec);
+    let command = || {
+        let mut c = Command::new(bin);
+        c.args(["generate", "--parts", "60000", "--seed", "9"])
+            .args(["--shape", "layered", "--fasteners", "2", "-o"])
+            .arg(&out)
+            .stdout(Stdio::null())
+            .stderr(Stdio::null());
+        c
+    };
+    // how long a whole run takes here, to spread the kills over it
+    let t0 = Instant::now();
+    assert!(command().status().unwrap().success());
+    let whole = t0.elapsed().as_millis().max(1) as usize;
+    assert!(std::fs::read_to_string(&out).unwrap() == new);
+    let mut rng = Rng::new(77);
+    let (mut olds, mut news) = (0, 0);
+    for _ in 0..12 {
+        std::fs::write(&out, old).unwrap();
+        let mut child = command().spawn().expect("spawn");
+        std::thread::sleep(Duration::from_millis(rng.below(whole * 3 / 2) as u64));
+        let _ = child.kill();
+        let _ = child.wait();
+        let got = std::fs::read_to_string(&out).unwrap();
+        if got == old {
+            olds += 1;
+        } else {
+            assert!(
+                got == new,
+                "a half-written file ({} bytes of {})",
+                got.len(),
+                new.len()
+            );
+            news += 1;
+        }
+    }
+    eprintln!("{olds} kills kept the old file, {news} found the new one whole");
 }

@@ -16,6 +16,7 @@
 //! throws).
 
 use std::collections::HashMap;
+use std::sync::Arc;
 
 use super::error::BtError;
 use super::manifest::{Builtin, NodeKind};
@@ -207,15 +208,22 @@ pub const MAX_BUILD_DEPTH: usize = 4096;
 /// A built, tickable tree.
 #[derive(Debug, Clone)]
 pub struct Tree {
+    /// The built structure, immutable once built and shared by clones (a Monte Carlo
+    /// trial clones a tree for the price of its run-time state).
+    shape: Arc<Shape>,
+    state: Vec<NodeState>,
+    values: Vec<Option<String>>,
+    trace: Option<Vec<TraceEvent>>,
+    ticks: u32,
+}
+
+#[derive(Debug)]
+struct Shape {
     defs: Vec<Def>,
     kids: Vec<u32>,
     leaves: Vec<Leaf>,
     bindings: Vec<PortBinding>,
-    state: Vec<NodeState>,
-    values: Vec<Option<String>>,
     root_scope: HashMap<String, u32>,
-    trace: Option<Vec<TraceEvent>>,
-    ticks: u32,
 }
 
 struct Scope {
@@ -466,10 +474,13 @@ impl Tree {
         }
         let n = b.defs.len();
         Ok(Tree {
-            defs: b.defs,
-            kids: b.kids,
-            leaves: b.leaves,
-            bindings: b.bindings,
+            shape: Arc::new(Shape {
+                defs: b.defs,
+                kids: b.kids,
+                leaves: b.leaves,
+                bindings: b.bindings,
+                root_scope: std::mem::take(&mut b.scopes[0].map),
+            }),
             state: vec![
                 NodeState {
                     status: Status::Idle,
@@ -480,18 +491,17 @@ impl Tree {
                 n
             ],
             values: b.values,
-            root_scope: std::mem::take(&mut b.scopes[0].map),
             trace: None,
             ticks: 0,
         })
     }
 
     pub fn node_count(&self) -> usize {
-        self.defs.len()
+        self.shape.defs.len()
     }
 
     pub fn leaf_count(&self) -> usize {
-        self.leaves.len()
+        self.shape.leaves.len()
     }
 
     pub fn root(&self) -> NodeId {
@@ -504,13 +514,13 @@ impl Tree {
 
     /// The node's `name`, its SubTree ID, or its registration ID.
     pub fn label(&self, n: NodeId) -> &str {
-        &self.defs[n as usize].label
+        &self.shape.defs[n as usize].label
     }
 
     /// The registration ID of a leaf (`DetectObject`), `None` for other nodes.
     pub fn leaf_id(&self, n: NodeId) -> Option<&str> {
-        match self.defs[n as usize].op {
-            Op::Action(l) | Op::Condition(l) => Some(&self.leaves[l as usize].id),
+        match self.shape.defs[n as usize].op {
+            Op::Action(l) | Op::Condition(l) => Some(&self.shape.leaves[l as usize].id),
             _ => None,
         }
     }
@@ -518,15 +528,15 @@ impl Tree {
     /// Whether the node is a Condition leaf (for the monitoring rule: a failed action
     /// suggests a skill contingency, a failed condition a task contingency).
     pub fn is_condition(&self, n: NodeId) -> bool {
-        matches!(self.defs[n as usize].op, Op::Condition(_))
+        matches!(self.shape.defs[n as usize].op, Op::Condition(_))
     }
 
     /// The resolved ports of a leaf, as owned pairs (for tools and reports).
     pub fn leaf_ports(&self, n: NodeId) -> Vec<(String, Option<String>)> {
-        match self.defs[n as usize].op {
+        match self.shape.defs[n as usize].op {
             Op::Action(l) | Op::Condition(l) => {
-                let (s, e) = self.leaves[l as usize].ports;
-                self.bindings[s as usize..e as usize]
+                let (s, e) = self.shape.leaves[l as usize].ports;
+                self.shape.bindings[s as usize..e as usize]
                     .iter()
                     .map(|b| {
                         (
@@ -544,12 +554,12 @@ impl Tree {
     }
 
     pub fn children(&self, n: NodeId) -> &[u32] {
-        let (s, e) = self.defs[n as usize].kids;
-        &self.kids[s as usize..e as usize]
+        let (s, e) = self.shape.defs[n as usize].kids;
+        &self.shape.kids[s as usize..e as usize]
     }
 
     pub fn parent(&self, n: NodeId) -> Option<NodeId> {
-        let p = self.defs[n as usize].parent;
+        let p = self.shape.defs[n as usize].parent;
         (p != NONE).then_some(p)
     }
 
@@ -559,7 +569,7 @@ impl Tree {
         let mut segs = Vec::new();
         let mut cur = n;
         loop {
-            let d = &self.defs[cur as usize];
+            let d = &self.shape.defs[cur as usize];
             match self.parent(cur) {
                 None => {
                     segs.push(d.label.to_string());
@@ -569,7 +579,7 @@ impl Tree {
                     let sib = self.children(p);
                     let same = sib
                         .iter()
-                        .filter(|&&s| self.defs[s as usize].label == d.label)
+                        .filter(|&&s| self.shape.defs[s as usize].label == d.label)
                         .count();
                     if same > 1 {
                         let k = sib.iter().position(|&s| s == cur).unwrap_or(0);
@@ -605,13 +615,13 @@ impl Tree {
 
     /// A root-scope blackboard entry.
     pub fn entry(&self, key: &str) -> Option<&str> {
-        let s = *self.root_scope.get(key)?;
+        let s = *self.shape.root_scope.get(key)?;
         self.values[s as usize].as_deref()
     }
 
     /// Sets a root-scope blackboard entry (only entries the tree refers to exist).
     pub fn set_entry(&mut self, key: &str, value: &str) -> bool {
-        match self.root_scope.get(key) {
+        match self.shape.root_scope.get(key) {
             Some(&s) => {
                 self.values[s as usize] = Some(value.to_string());
                 true
@@ -624,10 +634,10 @@ impl Tree {
     pub fn tick_once<W: World + ?Sized>(&mut self, world: &mut W) -> Status {
         self.ticks = self.ticks.wrapping_add(1);
         let mut ex = Exec {
-            defs: &self.defs,
-            kids: &self.kids,
-            leaves: &self.leaves,
-            bindings: &self.bindings,
+            defs: &self.shape.defs,
+            kids: &self.shape.kids,
+            leaves: &self.shape.leaves,
+            bindings: &self.shape.bindings,
             st: &mut self.state,
             values: &mut self.values,
             world,
@@ -661,10 +671,10 @@ impl Tree {
     /// Halts every RUNNING node.
     pub fn halt<W: World + ?Sized>(&mut self, world: &mut W) {
         let mut ex = Exec {
-            defs: &self.defs,
-            kids: &self.kids,
-            leaves: &self.leaves,
-            bindings: &self.bindings,
+            defs: &self.shape.defs,
+            kids: &self.shape.kids,
+            leaves: &self.shape.leaves,
+            bindings: &self.shape.bindings,
             st: &mut self.state,
             values: &mut self.values,
             world,

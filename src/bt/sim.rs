@@ -3,7 +3,9 @@
 //! and conditions read the state. Deterministic. Faults are injected through
 //! [`FaultHook`]s consulted before each action and after each condition.
 
+use std::borrow::Cow;
 use std::collections::{BTreeMap, HashMap};
+use std::sync::Arc;
 
 use crate::htn::plan::{PlannedPrimitive, TaskPlan};
 use crate::logic::{Atom, Bindings, Cnf, State};
@@ -44,6 +46,12 @@ pub trait FaultHook {
         let _ = (action, ports, state);
         Fault::None
     }
+    /// Whether [`FaultHook::observe_condition`] wants to see this condition with this
+    /// value (a cheap filter: the world resolves ports only for hooks that watch).
+    fn watches_condition(&self, condition: &str, value: bool) -> bool {
+        let _ = (condition, value);
+        true
+    }
     /// Called after each condition; may change what the condition reports.
     fn observe_condition(
         &mut self,
@@ -74,24 +82,49 @@ pub struct SimWorld {
     /// Conditions are logged only when this is on (they are many).
     pub log_conditions: bool,
     hooks: Vec<Box<dyn FaultHook>>,
-    primitives: Vec<PlannedPrimitive>,
-    /// action ID -> (key port names, key -> primitive indices)
-    actions: HashMap<String, ActionIndex>,
-    templates: HashMap<String, ActionTemplate>,
-    conditions: HashMap<String, Semantics>,
-    last_post: Option<Cnf>,
+    model: Arc<SimModel>,
+    last_post: Option<LastPost>,
     detections: BTreeMap<String, u32>,
     /// Times each helper (MoveCamera, ResetDriver, ...) ran.
     pub helper_runs: BTreeMap<String, u32>,
 }
 
-/// The key port names of an action ID, and the primitives each key value selects.
-type ActionIndex = (Vec<String>, HashMap<Vec<String>, Vec<usize>>);
+/// The postcondition the last action promised (what `VerifyGrasp`-style nodes check).
+enum LastPost {
+    Primitive(usize),
+    Owned(Cnf),
+}
 
-impl SimWorld {
-    /// The world at the plan's initial state, acting as the plan's primitives (and the
-    /// policy's achiever templates), with the conditions of `doc`'s manifests.
-    pub fn new(plan: &TaskPlan, doc: &BehaviorTreeDoc, policy: &RepairPolicy) -> SimWorld {
+/// The key port names of an action ID, and the primitives each key value selects.
+/// (Key values are joined by `KEY_SEP` into one string.)
+type ActionIndex = (Vec<String>, HashMap<String, Vec<usize>>);
+
+const KEY_SEP: char = '\u{1f}';
+
+fn join_key<'a>(values: impl Iterator<Item = &'a str>) -> String {
+    let mut k = String::new();
+    for (i, v) in values.enumerate() {
+        if i > 0 {
+            k.push(KEY_SEP);
+        }
+        k.push_str(v);
+    }
+    k
+}
+
+/// What a simulated world acts as, built once per plan and shared by every world (and
+/// every Monte Carlo trial) that runs it: the plan's primitives indexed by action ID and
+/// key ports, the policy's achiever templates, and the conditions' semantics.
+pub struct SimModel {
+    primitives: Vec<PlannedPrimitive>,
+    /// action ID -> (key port names, key -> primitive indices)
+    actions: HashMap<String, ActionIndex>,
+    templates: HashMap<String, ActionTemplate>,
+    conditions: HashMap<String, Semantics>,
+}
+
+impl SimModel {
+    pub fn new(plan: &TaskPlan, doc: &BehaviorTreeDoc, policy: &RepairPolicy) -> SimModel {
         let mut actions: HashMap<String, ActionIndex> = HashMap::new();
         for (i, p) in plan.primitives.iter().enumerate() {
             let (params, _) = primitive_ports(p);
@@ -101,16 +134,13 @@ impl SimWorld {
                     HashMap::new(),
                 )
             });
-            let key: Vec<String> =
-                e.0.iter()
-                    .map(|k| {
-                        params
-                            .iter()
-                            .find(|(pk, _)| pk == k)
-                            .map(|(_, v)| v.clone())
-                            .unwrap_or_default()
-                    })
-                    .collect();
+            let key = join_key(e.0.iter().map(|k| {
+                params
+                    .iter()
+                    .find(|(pk, _)| pk == k)
+                    .map(|(_, v)| v.as_str())
+                    .unwrap_or_default()
+            }));
             e.1.entry(key).or_default().push(i);
         }
         let conditions = doc
@@ -119,11 +149,7 @@ impl SimWorld {
             .filter(|m| m.kind == NodeKind::Condition)
             .filter_map(|m| Some((m.id.clone(), m.semantics.clone()?)))
             .collect();
-        SimWorld {
-            state: plan.initial.clone(),
-            log: Vec::new(),
-            log_conditions: false,
-            hooks: Vec::new(),
+        SimModel {
             primitives: plan.primitives.clone(),
             actions,
             templates: policy
@@ -132,6 +158,61 @@ impl SimWorld {
                 .map(|t| (action_id(&t.name), t.clone()))
                 .collect(),
             conditions,
+        }
+    }
+
+    fn find_primitive(
+        &self,
+        state: &State,
+        id: &str,
+        ports: &[(String, String)],
+    ) -> Option<(Cow<'_, PlannedPrimitive>, Option<usize>)> {
+        let get = |k: &str| {
+            ports
+                .iter()
+                .find(|(pk, _)| pk == k)
+                .map(|(_, v)| v.as_str())
+        };
+        if let Some((keys, map)) = self.actions.get(id) {
+            let key = join_key(keys.iter().map(|k| get(k).unwrap_or_default()));
+            if let Some(cands) = map.get(&key) {
+                let pick = cands
+                    .iter()
+                    .find(|&&i| state.cnf(&self.primitives[i].pre, &Bindings::new()) == Some(true))
+                    .or(cands.first())?;
+                return Some((Cow::Borrowed(&self.primitives[*pick]), Some(*pick)));
+            }
+        }
+        let t = self.templates.get(id)?;
+        let mut b = Bindings::new();
+        for p in &t.params {
+            if let Some(v) = get(&port_name(p)) {
+                b.insert(p.clone(), v.to_string());
+            }
+        }
+        let arm = b.get("arm").cloned().unwrap_or_default();
+        Some((Cow::Owned(t.ground(&b, &arm)), None))
+    }
+}
+
+impl SimWorld {
+    /// The world at the plan's initial state, acting as the plan's primitives (and the
+    /// policy's achiever templates), with the conditions of `doc`'s manifests.
+    pub fn new(plan: &TaskPlan, doc: &BehaviorTreeDoc, policy: &RepairPolicy) -> SimWorld {
+        SimWorld::with_model(
+            Arc::new(SimModel::new(plan, doc, policy)),
+            plan.initial.clone(),
+        )
+    }
+
+    /// A world over a shared model, starting in `state` (cheap: nothing is rebuilt).
+    pub fn with_model(model: Arc<SimModel>, state: State) -> SimWorld {
+        SimWorld {
+            state,
+            log: Vec::new(),
+            log_conditions: false,
+            hooks: Vec::new(),
+            model,
             last_post: None,
             detections: BTreeMap::new(),
             helper_runs: BTreeMap::new(),
@@ -157,7 +238,7 @@ impl SimWorld {
     }
 
     fn actions_known(&self, id: &str) -> bool {
-        self.actions.contains_key(id) || self.templates.contains_key(id)
+        self.model.actions.contains_key(id) || self.model.templates.contains_key(id)
     }
 
     fn resolve(ports: &Ports<'_>) -> Vec<(String, String)> {
@@ -167,31 +248,6 @@ impl SimWorld {
             .collect();
         v.sort();
         v
-    }
-
-    fn find_primitive(&self, id: &str, ports: &[(String, String)]) -> Option<PlannedPrimitive> {
-        let get = |k: &str| ports.iter().find(|(pk, _)| pk == k).map(|(_, v)| v.clone());
-        if let Some((keys, map)) = self.actions.get(id) {
-            let key: Vec<String> = keys.iter().map(|k| get(k).unwrap_or_default()).collect();
-            if let Some(cands) = map.get(&key) {
-                let pick = cands
-                    .iter()
-                    .find(|&&i| {
-                        self.state.cnf(&self.primitives[i].pre, &Bindings::new()) == Some(true)
-                    })
-                    .or(cands.first())?;
-                return Some(self.primitives[*pick].clone());
-            }
-        }
-        let t = self.templates.get(id)?;
-        let mut b = Bindings::new();
-        for p in &t.params {
-            if let Some(v) = get(&port_name(p)) {
-                b.insert(p.clone(), v);
-            }
-        }
-        let arm = b.get("arm").cloned().unwrap_or_default();
-        Some(t.ground(&b, &arm))
     }
 
     fn record(
@@ -292,7 +348,8 @@ impl World for SimWorld {
             self.record(id, resolved, s, None);
             return s;
         }
-        let Some(p) = self.find_primitive(id, &resolved) else {
+        let model = self.model.clone();
+        let Some((p, index)) = model.find_primitive(&self.state, id, &resolved) else {
             self.record(id, resolved, Status::Failure, Some("unknown action".into()));
             return Status::Failure;
         };
@@ -301,7 +358,7 @@ impl World for SimWorld {
                 .pre
                 .0
                 .iter()
-                .find(|c| self.state.cnf(&Cnf(vec![(*c).clone()]), &Bindings::new()) != Some(true))
+                .find(|c| self.state.clause(c, &Bindings::new()) != Some(true))
                 .map(|c| c.to_string())
                 .unwrap_or_default();
             self.record(
@@ -320,30 +377,37 @@ impl World for SimWorld {
                 self.state.add(a.clone());
             }
         }
-        self.last_post = Some(p.post.clone());
+        self.last_post = Some(match (index, p) {
+            (Some(i), _) => LastPost::Primitive(i),
+            (None, p) => LastPost::Owned(p.into_owned().post),
+        });
         self.record(id, resolved, Status::Success, None);
         Status::Success
     }
 
     fn check_condition(&mut self, id: &str, ports: &Ports<'_>) -> bool {
-        let mut value = match self.conditions.get(id) {
+        let mut value = match self.model.conditions.get(id) {
             Some(Semantics::Cnf(cnf)) => {
-                let b: Bindings = ports
-                    .iter()
-                    .filter_map(|(k, v)| Some((k.to_string(), v?.to_string())))
-                    .collect();
-                self.state.cnf(cnf, &b) == Some(true)
+                let lookup = |k: &str| ports.get(k);
+                self.state.cnf_with(cnf, &lookup) == Some(true)
             }
-            Some(Semantics::PostOfLastAction) => self
-                .last_post
-                .as_ref()
-                .is_some_and(|c| self.state.cnf(c, &Bindings::new()) == Some(true)),
+            Some(Semantics::PostOfLastAction) => {
+                let post = match &self.last_post {
+                    Some(LastPost::Primitive(i)) => Some(&self.model.primitives[*i].post),
+                    Some(LastPost::Owned(c)) => Some(c),
+                    None => None,
+                };
+                post.is_some_and(|c| self.state.cnf(c, &Bindings::new()) == Some(true))
+            }
             None => false,
         };
-        if !self.hooks.is_empty() || self.log_conditions {
+        let watched = self.hooks.iter().any(|h| h.watches_condition(id, value));
+        if watched || self.log_conditions {
             let resolved = Self::resolve(ports);
             for h in &mut self.hooks {
-                value = h.observe_condition(id, &resolved, value);
+                if h.watches_condition(id, value) {
+                    value = h.observe_condition(id, &resolved, value);
+                }
             }
             if self.log_conditions {
                 let s = if value {

@@ -16,7 +16,9 @@
 //!   instances ([`RepairKind`]).
 //! - Each task is `Fallback(task goal, Sequence(skill instances))` in the main tree.
 
+use std::borrow::Cow;
 use std::collections::{BTreeMap, BTreeSet, HashMap};
+use std::rc::Rc;
 
 use crate::htn::plan::{PlannedPrimitive, TaskPlan};
 use crate::logic::{Arg, Atom, Bindings, Clause, Cnf, Literal, State};
@@ -217,6 +219,18 @@ struct Synth<'a> {
     ifaces: Vec<NodeManifest>,
     lifted: HashMap<LiftKey, String>,
     used_ids: HashMap<String, usize>,
+    /// `primitive_ports` of the plan's primitives, by index (formatting poses is dear).
+    ports: Vec<Option<Rc<(PortList, PortList)>>>,
+}
+
+/// Whether a repair's scope is the skill `skill` (without building a scope to compare).
+fn scoped_to_skill(r: &PrecompiledRepair, skill: &str) -> bool {
+    matches!(&r.scope, RepairScope::Skill(s) if s == skill)
+}
+
+/// Whether a repair's scope is the primitive `name`.
+fn scoped_to_primitive(r: &PrecompiledRepair, name: &str) -> bool {
+    matches!(&r.scope, RepairScope::Primitive(s) if s == name)
 }
 
 /// Value -> port of one skill instance.
@@ -282,7 +296,18 @@ impl<'a> Synth<'a> {
             ifaces: Vec::new(),
             lifted: HashMap::new(),
             used_ids: HashMap::new(),
+            ports: vec![None; plan.primitives.len()],
         })
+    }
+
+    /// The ports of `p`, the plan's primitive `at` when given (then cached).
+    fn ports_of(&mut self, p: &PlannedPrimitive, at: Option<usize>) -> Rc<(PortList, PortList)> {
+        match at {
+            Some(i) if i < self.ports.len() => self.ports[i]
+                .get_or_insert_with(|| Rc::new(primitive_ports(p)))
+                .clone(),
+            _ => Rc::new(primitive_ports(p)),
+        }
     }
 
     fn run(mut self) -> Result<BehaviorTreeDoc, BtError> {
@@ -302,18 +327,18 @@ impl<'a> Synth<'a> {
                     .repairs
                     .iter()
                     .filter(|r| {
-                        r.scope == RepairScope::Skill(su.skill.clone())
+                        scoped_to_skill(r, &su.skill)
                             && prims.iter().any(|p| params_match(&r.when, p))
                     })
                     .collect();
                 let mut body = Vec::new();
                 for &i in &su.primitives {
                     let p = &plan.primitives[i];
-                    let in_scope = !skill_scoped.is_empty()
-                        || self.policy.repairs.iter().any(|r| {
-                            r.scope == RepairScope::Primitive(p.name.clone())
-                                && params_match(&r.when, p)
-                        });
+                    let in_scope =
+                        !skill_scoped.is_empty()
+                            || self.policy.repairs.iter().any(|r| {
+                                scoped_to_primitive(r, &p.name) && params_match(&r.when, p)
+                            });
                     let mut visiting = vec![Some(i)];
                     let node = self.ppa(p, Some(i), &state, 0, in_scope, true, &mut visiting)?;
                     body.push(node);
@@ -326,12 +351,12 @@ impl<'a> Synth<'a> {
                 }
                 // lift the skill body over its parameter values
                 let mut binder = Binder::default();
-                for p in &prims {
-                    let (params, poses) = primitive_ports(p);
-                    for (k, v) in &params {
+                for (&i, p) in su.primitives.iter().zip(&prims) {
+                    let ports = self.ports_of(p, Some(i));
+                    for (k, v) in &ports.0 {
                         binder.bind(k, types::STRING, v);
                     }
-                    for (k, v) in &poses {
+                    for (k, v) in &ports.1 {
                         binder.bind(k, types::POSE, v);
                     }
                 }
@@ -618,21 +643,32 @@ impl<'a> Synth<'a> {
         }
     }
 
-    fn action_node(&mut self, p: &PlannedPrimitive) -> Node {
+    fn action_node(&mut self, p: &PlannedPrimitive, at: Option<usize>) -> Node {
         let id = action_id(&p.name);
-        let (params, poses) = primitive_ports(p);
+        let ports = self.ports_of(p, at);
+        let (params, poses) = &*ports;
         let m = self.action_models.entry(id.clone()).or_insert(ActionModel {
             ports: BTreeMap::new(),
             uses: 0,
         });
         m.uses += 1;
-        for (k, _) in &params {
-            m.ports.entry(k.clone()).or_insert((types::STRING, 0)).1 += 1;
+        for (k, _) in params {
+            match m.ports.get_mut(k) {
+                Some(e) => e.1 += 1,
+                None => {
+                    m.ports.insert(k.clone(), (types::STRING, 1));
+                }
+            }
         }
-        for (k, _) in &poses {
-            m.ports.entry(k.clone()).or_insert((types::POSE, 0)).1 += 1;
+        for (k, _) in poses {
+            match m.ports.get_mut(k) {
+                Some(e) => e.1 += 1,
+                None => {
+                    m.ports.insert(k.clone(), (types::POSE, 1));
+                }
+            }
         }
-        Node::leaf(&id, params.into_iter().chain(poses))
+        Node::leaf(&id, params.iter().chain(poses).cloned())
     }
 
     /// An achiever for one literal of a clause that the state does not guarantee.
@@ -642,7 +678,7 @@ impl<'a> Synth<'a> {
         needer: &PlannedPrimitive,
         at: Option<usize>,
         visiting: &[Option<usize>],
-    ) -> Option<(PlannedPrimitive, Option<usize>)> {
+    ) -> Option<(Cow<'a, PlannedPrimitive>, Option<usize>)> {
         let atom = lit.atom()?;
         let index = if lit.negated {
             &self.deleters
@@ -654,7 +690,7 @@ impl<'a> Synth<'a> {
             let before = at.and_then(|i| cands.iter().filter(|&&j| j < i).filter(ok).max());
             let after = cands.iter().filter(ok).find(|&&j| at.is_none_or(|i| j > i));
             if let Some(&j) = before.or(after) {
-                return Some((self.plan.primitives[j].clone(), Some(j)));
+                return Some((Cow::Borrowed(&self.plan.primitives[j]), Some(j)));
             }
         }
         if lit.negated {
@@ -692,7 +728,7 @@ impl<'a> Synth<'a> {
                         }
                     }
                 }
-                return Some((t.ground(&b, &needer.arm), None));
+                return Some((Cow::Owned(t.ground(&b, &needer.arm)), None));
             }
         }
         None
@@ -712,7 +748,7 @@ impl<'a> Synth<'a> {
         let mut seq = Vec::new();
         for c in &p.pre.0 {
             let base = self.clause_node(c, Some(p));
-            let guaranteed = state.cnf(&Cnf(vec![c.clone()]), &Bindings::new()) == Some(true);
+            let guaranteed = state.clause(c, &Bindings::new()) == Some(true);
             let perceived = c.0.iter().any(|l| self.policy.perceived.contains(&l.name));
             // an achiever's own preconditions are judged in a state we do not know (the
             // one where its effect is missing), so below the first level only decision
@@ -735,15 +771,13 @@ impl<'a> Synth<'a> {
             }
             seq.push(node);
         }
-        let mut act = self.action_node(p);
+        let mut act = self.action_node(p, at);
         if top {
             let reps: Vec<PrecompiledRepair> = self
                 .policy
                 .repairs
                 .iter()
-                .filter(|r| {
-                    r.scope == RepairScope::Primitive(p.name.clone()) && params_match(&r.when, p)
-                })
+                .filter(|r| scoped_to_primitive(r, &p.name) && params_match(&r.when, p))
                 .filter(|r| {
                     !matches!(
                         r.kind,
@@ -762,7 +796,8 @@ impl<'a> Synth<'a> {
             && !p.post.0.is_empty()
         {
             let id = camel_id(&v.condition);
-            let (params, _) = primitive_ports(p);
+            let ports_of = self.ports_of(p, at);
+            let params = &ports_of.0;
             let mut ports: Vec<(String, String)> = Vec::new();
             for c in &p.post.0 {
                 for l in &c.0 {
@@ -794,9 +829,7 @@ impl<'a> Synth<'a> {
                 .policy
                 .repairs
                 .iter()
-                .filter(|r| {
-                    r.scope == RepairScope::Primitive(p.name.clone()) && params_match(&r.when, p)
-                })
+                .filter(|r| scoped_to_primitive(r, &p.name) && params_match(&r.when, p))
                 .filter(|r| {
                     matches!(
                         r.kind,

@@ -272,15 +272,21 @@ pub fn parse_xml(text: &str) -> Result<BehaviorTreeDoc, BtError> {
             }
             Event::End(_) => close(&mut stack, &mut trees, &mut models)?,
             Event::Text(t) => {
-                let at = lines.pos(end.saturating_sub(t.len()));
-                let s = t.unescape().map_err(|e| xml_error(&e, at))?;
+                // the position is computed only for an error (most texts are indentation)
+                let at = || lines.pos(end.saturating_sub(t.len()));
+                if t.iter().all(u8::is_ascii_whitespace)
+                    && !matches!(stack.last(), Some(Frame::Port { .. }) | None)
+                {
+                    continue;
+                }
+                let s = t.unescape().map_err(|e| xml_error(&e, at()))?;
                 match stack.last_mut() {
                     Some(Frame::Port { port }) => port.description.push_str(&s),
                     _ if s.trim().is_empty() => {}
                     None => {
                         return Err(BtError::Xml {
                             message: "text outside the <root> element".into(),
-                            at: Some(at),
+                            at: Some(at()),
                         });
                     }
                     _ => {}

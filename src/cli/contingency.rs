@@ -75,6 +75,7 @@ pub fn cmd_run_faults(
     json: bool,
     journal: Option<&Path>,
     resume: Option<&Path>,
+    max_ticks: usize,
 ) -> Result<(), Failure> {
     let faults = parse_faults(inject)?;
     check_rate("--fault-rate", fault_rate)?;
@@ -98,6 +99,7 @@ pub fn cmd_run_faults(
         faults,
         fault_rate,
         seed,
+        max_ticks,
         ..RunOptions::default()
     };
     let rt = |part: &str, ty: &str, done: &[String]| {
@@ -131,6 +133,14 @@ pub fn cmd_run_faults(
     print_report(&report, explain, json);
     if report.success() {
         Ok(())
+    } else if report.status == "FAILURE"
+        && report.ticks >= max_ticks
+        && report
+            .stop_reason
+            .as_deref()
+            .is_some_and(|r| r.starts_with("no result after"))
+    {
+        Err(Failure::Limit(super::execute::tick_limit(max_ticks)))
     } else {
         Err(Failure::Reported(1))
     }
@@ -177,8 +187,17 @@ pub fn cmd_eval(
     no_repair: bool,
     json: bool,
     svg: Option<&Path>,
+    max_ticks: usize,
+    threads: Option<usize>,
 ) -> Result<(), Failure> {
     check_rate("--fault-rate", fault_rate)?;
+    if threads == Some(0) {
+        return Err(
+            Diagnostic::error("usage", "--threads 0: no worker to run the trials")
+                .hint("omit --threads for one per core, or give 1 or more")
+                .into(),
+        );
+    }
     if trials == 0 {
         return Err(
             Diagnostic::error("usage", "--trials 0: nothing to evaluate")
@@ -195,7 +214,8 @@ pub fn cmd_eval(
         repairs: !no_repair,
         compare: true,
         progress: true,
-        ..EvalOptions::default()
+        max_ticks,
+        threads: threads.unwrap_or_else(eval::default_threads),
     };
     let report = eval::eval(&p, &mut decide, &opts).map_err(Failure::Internal)?;
     if json {

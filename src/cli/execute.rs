@@ -11,7 +11,7 @@ use serde_json::json;
 use super::{Failure, KbArgs, Reasoned, RuleArgs, reason, write_atomically};
 use crate::bt::{self, BehaviorTreeDoc, RepairPolicy, SimWorld, Status, Tree};
 use crate::diag::Diagnostic;
-use crate::htn::{self, HtnLimits, TaskPlan};
+use crate::htn::{self, TaskPlan};
 use crate::kb::{domain, policy};
 use crate::mission_planner::{self, MissionPlan};
 
@@ -79,9 +79,22 @@ pub fn pipeline(
     let dom = domain::load_domain(&r.kb)
         .map_err(|es| Failure::Invalid(es.iter().map(Diagnostic::from).collect()))?;
     let task_problem = domain::task_problem(&r.kb, &mission_plan).map_err(|e| invalid(&e))?;
-    let task_plan = htn::plan_tasks(&task_problem, &dom, &HtnLimits::default()).map_err(|e| {
-        let d: Diagnostic = (&e).into();
-        if matches!(e, htn::HtnError::Limit { .. }) {
+    let limits = rules.plan.htn_limits()?;
+    let task_plan = htn::plan_tasks(&task_problem, &dom, &limits).map_err(|e| {
+        let mut d: Diagnostic = (&e).into();
+        if let htn::HtnError::Limit { kind, .. } = &e {
+            d.hint = Some(
+                match kind {
+                    htn::LimitKind::Time => "raise the limit with --plan-timeout SECONDS",
+                    htn::LimitKind::Expansions => {
+                        "raise the limit with --max-expansions N, or give methods stronger preconditions"
+                    }
+                    htn::LimitKind::Depth => {
+                        "a method probably recurses without progress (check its subtasks); --max-plan-depth N raises the limit"
+                    }
+                }
+                .into(),
+            );
             Failure::Limit(d)
         } else {
             Failure::Invalid(vec![d])
@@ -129,6 +142,7 @@ pub fn cmd_bt(
 ) -> Result<(), Failure> {
     let p = pipeline(kb, rules, mission, &[])?;
     let doc = bt::synthesize(&p.task_plan, &p.policy).map_err(|e| invalid(&e))?;
+    rules.plan.check_tree(&doc, "the synthesized tree")?;
     let xml = bt::write_xml(&doc);
     match output {
         Some(path) => {
@@ -209,24 +223,33 @@ pub fn cmd_run(
     mission: &Path,
     tree: Option<&PathBuf>,
     json: bool,
+    max_ticks: usize,
 ) -> Result<(), Failure> {
     let p = pipeline(kb, rules, mission, &[])?;
     let doc = match tree {
         Some(path) => {
             let shown = path.display().to_string();
-            let text = std::fs::read_to_string(path).map_err(|e| {
+            let bytes = crate::kb::load::read_bounded(path, &shown, kb.max_file_size)
+                .map_err(|d| Failure::Invalid(vec![d]))?;
+            let text = String::from_utf8(bytes).map_err(|_| {
                 Failure::Invalid(vec![
-                    Diagnostic::error("io", format!("cannot read {shown}: {e}"))
-                        .hint("pass a BehaviorTree.CPP v4 XML file written by `asmkb bt -o`"),
+                    Diagnostic::error("invalid-utf8", format!("{shown} is not valid UTF-8"))
+                        .hint("save the tree as UTF-8"),
                 ])
             })?;
-            bt::read_xml(&text).map_err(|es| {
+            let doc = bt::read_xml(&text).map_err(|es| {
                 Failure::Invalid(es.iter().map(|e| e.to_diagnostic(&shown)).collect())
-            })?
+            })?;
+            rules.plan.check_tree(&doc, &shown)?;
+            doc
         }
-        None => bt::synthesize(&p.task_plan, &p.policy).map_err(|e| invalid(&e))?,
+        None => {
+            let doc = bt::synthesize(&p.task_plan, &p.policy).map_err(|e| invalid(&e))?;
+            rules.plan.check_tree(&doc, "the synthesized tree")?;
+            doc
+        }
     };
-    let (report, _world) = run_tree(&p.task_plan, &doc, &p.policy, 100_000)?;
+    let (report, _world) = run_tree(&p.task_plan, &doc, &p.policy, max_ticks)?;
     let status = format!("{:?}", report.status).to_uppercase();
     if json {
         let v = json!({
@@ -254,7 +277,18 @@ pub fn cmd_run(
     }
     if report.status == Status::Success && report.goal_reached {
         Ok(())
+    } else if report.status == Status::Running {
+        Err(Failure::Limit(tick_limit(max_ticks)))
     } else {
         Err(Failure::Reported(1))
     }
+}
+
+/// The diagnostic of a run stopped by `--max-ticks`.
+pub fn tick_limit(max_ticks: usize) -> Diagnostic {
+    Diagnostic::error(
+        "tick-limit",
+        format!("the run stopped after {max_ticks} ticks of the tree without finishing"),
+    )
+    .hint("raise the limit with --max-ticks N")
 }

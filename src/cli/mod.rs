@@ -64,6 +64,84 @@ pub struct RuleArgs {
     /// Stop evaluation after this many seconds.
     #[arg(long, value_name = "SECONDS", default_value_t = crate::rules::Limits::default().timeout.as_secs_f64())]
     pub timeout: f64,
+    #[command(flatten)]
+    pub plan: PlanLimitArgs,
+}
+
+/// The largest behavior tree asmkb builds or reads, in nodes (a 1,000-part mission's
+/// tree has about 12,000).
+pub const DEFAULT_MAX_TREE_NODES: usize = 1_000_000;
+
+/// How far the task planner searches and how large a tree may grow; reaching a bound
+/// is exit 3 with the flag to raise it.
+#[derive(Debug, Args, Clone)]
+pub struct PlanLimitArgs {
+    /// Stop the task planner (HTN) after this many expansions (methods and primitives
+    /// tried, whole plan).
+    #[arg(long, value_name = "N", default_value_t = crate::htn::HtnLimits::default().max_expansions)]
+    pub max_expansions: u64,
+    /// Stop the task planner when a step's decomposition nests deeper than this.
+    #[arg(long, value_name = "N", default_value_t = crate::htn::HtnLimits::default().max_depth)]
+    pub max_plan_depth: usize,
+    /// Stop the task planner after this many seconds.
+    #[arg(long, value_name = "SECONDS", default_value_t = crate::htn::HtnLimits::default().timeout.as_secs_f64())]
+    pub plan_timeout: f64,
+    /// Refuse a behavior tree of more nodes than this (synthesized by `bt` and `run`, or
+    /// read with `run --tree`).
+    #[arg(long, value_name = "N", default_value_t = DEFAULT_MAX_TREE_NODES)]
+    pub max_tree_nodes: usize,
+}
+
+impl Default for PlanLimitArgs {
+    fn default() -> Self {
+        let h = crate::htn::HtnLimits::default();
+        PlanLimitArgs {
+            max_expansions: h.max_expansions,
+            max_plan_depth: h.max_depth,
+            plan_timeout: h.timeout.as_secs_f64(),
+            max_tree_nodes: DEFAULT_MAX_TREE_NODES,
+        }
+    }
+}
+
+impl PlanLimitArgs {
+    /// The task planner's limits; a timeout that is not a positive number is a usage error.
+    pub fn htn_limits(&self) -> Result<crate::htn::HtnLimits, Failure> {
+        if !(self.plan_timeout.is_finite() && self.plan_timeout > 0.0) {
+            return Err(Diagnostic::error(
+                "usage",
+                format!(
+                    "--plan-timeout {} is not a positive number of seconds",
+                    self.plan_timeout
+                ),
+            )
+            .hint("pass e.g. --plan-timeout 10")
+            .into());
+        }
+        Ok(crate::htn::HtnLimits {
+            max_expansions: self.max_expansions,
+            max_depth: self.max_plan_depth,
+            timeout: std::time::Duration::from_secs_f64(self.plan_timeout),
+        })
+    }
+
+    /// A tree of more than `--max-tree-nodes` nodes is a limit failure (exit 3).
+    pub fn check_tree(&self, doc: &crate::bt::BehaviorTreeDoc, what: &str) -> Result<(), Failure> {
+        let n = doc.node_count();
+        if n <= self.max_tree_nodes {
+            return Ok(());
+        }
+        Err(Failure::Limit(
+            Diagnostic::error(
+                "tree-limit",
+                format!(
+                    "{what} has {n} nodes, more than the limit of {}",
+                    self.max_tree_nodes
+                ),
+            )
+            .hint("raise the limit with --max-tree-nodes N"),
+        ))
+    }
 }
 
 #[derive(Debug, Subcommand)]
@@ -256,6 +334,10 @@ pub enum Command {
         /// Continue a crashed run from its journal without repeating finished work.
         #[arg(long, value_name = "FILE", conflicts_with = "tree")]
         resume: Option<PathBuf>,
+        /// Stop the run (exit 3) when the tree has been ticked this many times without
+        /// finishing.
+        #[arg(long, value_name = "N", default_value_t = DEFAULT_MAX_TICKS)]
+        max_ticks: usize,
     },
     /// Monte Carlo: run the mission many times with random faults at a per-action rate,
     /// with and without repairs side by side.
@@ -283,6 +365,12 @@ pub enum Command {
         /// Also write an SVG chart of success rate against fault rate (0..0.3).
         #[arg(long, value_name = "FILE")]
         svg: Option<PathBuf>,
+        /// Ticks of the tree per trial; a trial that has not finished by then fails.
+        #[arg(long, value_name = "N", default_value_t = DEFAULT_MAX_TICKS)]
+        max_ticks: usize,
+        /// Worker threads (default: one per core); the report is the same for any number.
+        #[arg(long, value_name = "N")]
+        threads: Option<usize>,
     },
     /// Write a synthetic mission of a controlled size and structure (deterministic per
     /// seed), for benchmarks and scaling curves.
@@ -343,6 +431,10 @@ pub enum Command {
         kb: KbArgs,
     },
 }
+
+/// Ticks of a run's tree before it is stopped (`run`, `eval`): a tick runs the tree
+/// until an action reports RUNNING, so a run of the bundled examples takes a handful.
+pub const DEFAULT_MAX_TICKS: usize = 100_000;
 
 /// Parses the command line and runs it; the binary's `main` is just this.
 pub fn run() -> ExitCode {
@@ -509,10 +601,23 @@ fn execute(cmd: Command) -> Result<(), Failure> {
         } => {
             let text = match (query, file) {
                 (Some(q), _) => q,
-                (None, Some(f)) => std::fs::read_to_string(&f).map_err(|e| {
-                    Diagnostic::error("io", format!("cannot read {}: {e}", f.display()))
-                        .hint("pass the query text directly or a readable file with --file")
-                })?,
+                (None, Some(f)) => {
+                    let shown = f.display().to_string();
+                    let bytes = crate::kb::load::read_bounded(&f, &shown, kb.max_file_size)
+                        .map_err(|d| {
+                            if d.code == "io" {
+                                d.hint(
+                                    "pass the query text directly or a readable file with --file",
+                                )
+                            } else {
+                                d
+                            }
+                        })?;
+                    String::from_utf8(bytes).map_err(|_| {
+                        Diagnostic::error("invalid-utf8", format!("{shown} is not valid UTF-8"))
+                            .hint("save the query as UTF-8")
+                    })?
+                }
                 (None, None) => unreachable_usage()?,
             };
             let kbase = reason(&kb, &rules, mission.as_deref())?.kb;
@@ -616,6 +721,7 @@ fn execute(cmd: Command) -> Result<(), Failure> {
             explain,
             journal,
             resume,
+            max_ticks,
         } => {
             let m = mission.or(mission_flag).ok_or_else(|| {
                 Failure::Invalid(vec![
@@ -639,9 +745,10 @@ fn execute(cmd: Command) -> Result<(), Failure> {
                     json,
                     journal.as_deref(),
                     resume.as_deref(),
+                    max_ticks,
                 );
             }
-            execute::cmd_run(&kb, &rules, &m, tree.as_ref(), json)
+            execute::cmd_run(&kb, &rules, &m, tree.as_ref(), json, max_ticks)
         }
         Command::Eval {
             kb,
@@ -653,6 +760,8 @@ fn execute(cmd: Command) -> Result<(), Failure> {
             no_repair,
             json,
             svg,
+            max_ticks,
+            threads,
         } => contingency::cmd_eval(
             &kb,
             &rules,
@@ -663,6 +772,8 @@ fn execute(cmd: Command) -> Result<(), Failure> {
             no_repair,
             json,
             svg.as_deref(),
+            max_ticks,
+            threads,
         ),
         Command::Generate {
             parts,
@@ -763,7 +874,14 @@ fn cmd_check(
 }
 
 /// Writes a file through a temporary file in the same folder and a rename, so a crash
-/// never leaves a half-written file.
+/// never leaves a half-written file: `path` is the old file or the whole new one. Every
+/// file asmkb writes goes through here (the journal, append-only and synced per line,
+/// is the exception).
+///
+/// The temporary file `.NAME.tmp-PID` is created anew (a stale one is removed first,
+/// and a symbolic link planted in its place is never followed), synced, renamed over
+/// `path`, and the folder is synced so that the rename survives a power loss too. On
+/// failure the temporary file is removed and `path` is untouched.
 pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<(), Failure> {
     let io = |e: std::io::Error| {
         Failure::Invalid(vec![
@@ -780,15 +898,29 @@ pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<(), Failure> {
         .map(|n| n.to_string_lossy().to_string())
         .unwrap_or_default();
     let tmp = dir.join(format!(".{name}.tmp-{}", std::process::id()));
-    {
-        let mut f = std::fs::File::create(&tmp).map_err(io)?;
-        f.write_all(bytes).map_err(io)?;
-        f.sync_all().map_err(io)?;
+    if std::fs::symlink_metadata(&tmp).is_ok_and(|m| !m.is_dir()) {
+        let _ = std::fs::remove_file(&tmp);
     }
+    let written = std::fs::OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .open(&tmp)
+        .and_then(|mut f| {
+            let r = f.write_all(bytes).and_then(|_| f.sync_all());
+            if r.is_err() {
+                let _ = std::fs::remove_file(&tmp);
+            }
+            r
+        });
+    written.map_err(io)?;
     std::fs::rename(&tmp, path).map_err(|e| {
         let _ = std::fs::remove_file(&tmp);
         io(e)
-    })
+    })?;
+    if let Ok(d) = std::fs::File::open(dir) {
+        let _ = d.sync_all();
+    }
+    Ok(())
 }
 
 pub fn summary_text(s: &Summary) -> String {

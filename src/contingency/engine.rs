@@ -23,11 +23,13 @@
 use std::collections::{BTreeMap, HashMap};
 use std::io::Write;
 use std::path::Path;
+use std::sync::Arc;
 
 use serde_json::{Value, json};
 
 use super::faults::{FaultSpec, Fired, Injector, SharedInjector};
 use super::model::{Decide, Decision, Observation, Symptom};
+use crate::bt::sim::SimModel;
 use crate::bt::{self, BehaviorTreeDoc, Ports, RepairPolicy, SimWorld, Status, Tree, World};
 use crate::cli::Pipeline;
 use crate::diag::Diagnostic;
@@ -114,7 +116,7 @@ impl Explained {
             "attempts": self.attempts,
             "applied": self.applied,
             "rejected": d.rejected.iter().map(|(r, why)| json!({"repair": r, "why": why})).collect::<Vec<_>>(),
-            "proof": {"class": d.class_proof, "repair": d.repair_proof},
+            "proof": {"class": *d.class_proof, "repair": *d.repair_proof},
         })
     }
 }
@@ -299,13 +301,16 @@ pub fn proof_text(v: &Value, depth: usize) -> String {
 // Replanning
 // ---------------------------------------------------------------------------
 
-/// A plan ready to run: task plan, tree document, built tree.
+/// A plan ready to run: task plan, tree document, built tree, and the simulated world's
+/// model of it. Cheap to clone: everything but the tree's run-time state is shared, so
+/// a Monte Carlo trial starts from a clone without rebuilding anything.
 #[derive(Clone)]
 pub struct Prepared {
-    pub plan: TaskPlan,
-    pub doc: BehaviorTreeDoc,
+    pub plan: Arc<TaskPlan>,
+    pub doc: Arc<BehaviorTreeDoc>,
     pub tree: Tree,
-    pub mission_plan: Option<MissionPlan>,
+    pub mission_plan: Option<Arc<MissionPlan>>,
+    pub sim: Arc<SimModel>,
 }
 
 fn diags(ds: &[Diagnostic]) -> String {
@@ -332,11 +337,13 @@ pub fn prepare(
                 .join("; ")
         )
     })?;
+    let sim = Arc::new(SimModel::new(&plan, &doc, policy));
     Ok(Prepared {
-        plan,
-        doc,
+        plan: Arc::new(plan),
+        doc: Arc::new(doc),
         tree,
-        mission_plan,
+        mission_plan: mission_plan.map(Arc::new),
+        sim,
     })
 }
 
@@ -613,9 +620,17 @@ impl World for Monitor<'_> {
             self.paused = true;
         }
         if s == Status::Success {
+            let Some(before) = before else {
+                // not journaling: only an attaching action needs its ports resolved
+                if !HELPERS.contains(&id) && ports.get("attachment").is_some() {
+                    let r = resolve(ports);
+                    self.note_attachments(&r, true);
+                }
+                return s;
+            };
             let r = resolve(ports);
             let replaying = !self.replay.is_empty();
-            if let Some(before) = before {
+            {
                 let add: Vec<Atom> = self.sim.state.0.difference(&before.0).cloned().collect();
                 let del: Vec<Atom> = before.0.difference(&self.sim.state.0).cloned().collect();
                 let entry = JournalEntry::Primitive {
@@ -674,8 +689,6 @@ impl World for Monitor<'_> {
                         self.crashed = true;
                     }
                 }
-            } else if !HELPERS.contains(&id) && r.iter().any(|(k, _)| k == "attachment") {
-                self.note_attachments(&r, true);
             }
         }
         s
@@ -791,7 +804,7 @@ impl<'p> Engine<'p> {
             Some((j, r, o)) => (Some(j), r, o.crash_after, o.step_delay),
             None => (None, Vec::new(), None, None),
         };
-        let mut sim = SimWorld::new(&cur.plan, &cur.doc, &self.policy);
+        let mut sim = SimWorld::with_model(cur.sim.clone(), cur.plan.initial.clone());
         sim.add_hook(Box::new(inj.clone()));
         let mut mon = Monitor {
             sim,
@@ -1048,7 +1061,8 @@ impl<'p> Engine<'p> {
                         report.contingencies[e].outcome = "recovered".into();
                         cur = p;
                         cur.tree.set_trace(true);
-                        let mut sim = SimWorld::new(&cur.plan, &cur.doc, &self.policy);
+                        let mut sim =
+                            SimWorld::with_model(cur.sim.clone(), cur.plan.initial.clone());
                         sim.add_hook(Box::new(inj.clone()));
                         mon.actions += 0;
                         let old = std::mem::replace(&mut mon.sim, sim);

@@ -14,6 +14,7 @@
 
 use std::collections::BTreeMap;
 use std::io::{IsTerminal, Write};
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
 
 use serde_json::{Value, json};
@@ -37,6 +38,8 @@ pub struct EvalOptions {
     /// Draw a progress bar on stderr (only if stderr is a terminal).
     pub progress: bool,
     pub max_ticks: usize,
+    /// Worker threads (trials are independent; the report does not depend on this).
+    pub threads: usize,
 }
 
 impl Default for EvalOptions {
@@ -49,8 +52,14 @@ impl Default for EvalOptions {
             compare: true,
             progress: false,
             max_ticks: 100_000,
+            threads: default_threads(),
         }
     }
+}
+
+/// One worker per core the machine offers.
+pub fn default_threads() -> usize {
+    std::thread::available_parallelism().map_or(1, |n| n.get())
 }
 
 /// The statistics of one arm (with or without repairs).
@@ -121,6 +130,26 @@ impl ArmStats {
         }
         self.replans_per_run += r.replans as f64;
         self.actions_per_run += r.actions as f64;
+    }
+
+    /// Adds another worker's counts (before [`ArmStats::finish`]); every figure is a sum
+    /// of integers, so the merged result does not depend on how trials were split.
+    fn merge(&mut self, o: ArmStats) {
+        self.trials += o.trials;
+        self.successes += o.successes;
+        for (k, n) in o.fatal_failures {
+            *self.fatal_failures.entry(k).or_default() += n;
+        }
+        for (k, n) in o.statuses {
+            *self.statuses.entry(k).or_default() += n;
+        }
+        self.contingencies_per_run += o.contingencies_per_run;
+        self.repairs_per_run += o.repairs_per_run;
+        for (k, n) in o.repairs_by_strategy {
+            *self.repairs_by_strategy.entry(k).or_default() += n;
+        }
+        self.replans_per_run += o.replans_per_run;
+        self.actions_per_run += o.actions_per_run;
     }
 
     fn finish(&mut self) {
@@ -266,56 +295,46 @@ impl Progress {
     }
 }
 
-/// Runs the Monte Carlo evaluation of `p`'s mission, deciding with `decide`.
-pub fn eval(
+/// Runs the Monte Carlo evaluation of `p`'s mission, deciding with `decide` (each worker
+/// thread decides with its own clone).
+pub fn eval<D: Decide + Clone + Send>(
     p: &Pipeline,
-    decide: &mut dyn Decide,
+    decide: &mut D,
     opts: &EvalOptions,
 ) -> Result<EvalReport, String> {
     let start = Instant::now();
-    let mut with = if opts.repairs {
-        Some(Engine::new(p, true)?)
-    } else {
-        None
-    };
-    let mut without = if !opts.repairs || opts.compare {
-        Some(Engine::new(p, false)?)
-    } else {
-        None
-    };
+    let arms = usize::from(opts.repairs) + usize::from(!opts.repairs || opts.compare);
+    let threads = opts.threads.clamp(1, opts.trials.max(1));
+    let done = AtomicUsize::new(0);
+    let mut bar = Progress::new(opts.progress, opts.trials * arms);
+    let results: Vec<Result<(ArmStats, ArmStats), String>> = std::thread::scope(|scope| {
+        let workers: Vec<_> = (0..threads)
+            .map(|t| {
+                let mut d = decide.clone();
+                let done = &done;
+                scope.spawn(move || run_trials(p, &mut d, opts, t, threads, done))
+            })
+            .collect();
+        while !workers.iter().all(|w| w.is_finished()) {
+            bar.tick(done.load(Ordering::Relaxed));
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        workers
+            .into_iter()
+            .map(|w| {
+                w.join()
+                    .unwrap_or_else(|_| Err("a Monte Carlo worker panicked".into()))
+            })
+            .collect()
+    });
+    bar.tick(opts.trials * arms);
     let mut a_with = ArmStats::new(true);
     let mut a_without = ArmStats::new(false);
-    let arms = usize::from(with.is_some()) + usize::from(without.is_some());
-    let mut bar = Progress::new(opts.progress, opts.trials * arms);
-    let mut done = 0;
-    for i in 0..opts.trials {
-        let ro = RunOptions {
-            faults: Vec::new(),
-            fault_rate: opts.fault_rate,
-            seed: trial_seed(opts.seed, i),
-            repairs: true,
-            max_ticks: opts.max_ticks,
-            ..RunOptions::default()
-        };
-        if let Some(e) = with.as_mut() {
-            let r = e.run(&ro, decide);
-            a_with.add(&r);
-            done += 1;
-        }
-        if let Some(e) = without.as_mut() {
-            let r = e.run(
-                &RunOptions {
-                    repairs: false,
-                    ..ro
-                },
-                decide,
-            );
-            a_without.add(&r);
-            done += 1;
-        }
-        bar.tick(done);
+    for r in results {
+        let (w, wo) = r?;
+        a_with.merge(w);
+        a_without.merge(wo);
     }
-    bar.tick(opts.trials * arms);
     a_with.finish();
     a_without.finish();
     let (main, no_repair) = if opts.repairs {
@@ -334,6 +353,56 @@ pub fn eval(
     })
 }
 
+/// Worker `t` of `threads`: the trials `i` with `i % threads == t`, both arms.
+fn run_trials(
+    p: &Pipeline,
+    decide: &mut dyn Decide,
+    opts: &EvalOptions,
+    t: usize,
+    threads: usize,
+    done: &AtomicUsize,
+) -> Result<(ArmStats, ArmStats), String> {
+    let mut with = if opts.repairs {
+        Some(Engine::new(p, true)?)
+    } else {
+        None
+    };
+    let mut without = if !opts.repairs || opts.compare {
+        Some(Engine::new(p, false)?)
+    } else {
+        None
+    };
+    let mut a_with = ArmStats::new(true);
+    let mut a_without = ArmStats::new(false);
+    for i in (t..opts.trials).step_by(threads) {
+        let ro = RunOptions {
+            faults: Vec::new(),
+            fault_rate: opts.fault_rate,
+            seed: trial_seed(opts.seed, i),
+            repairs: true,
+            max_ticks: opts.max_ticks,
+            ..RunOptions::default()
+        };
+        if let Some(e) = with.as_mut() {
+            let r = e.run(&ro, decide);
+            a_with.add(&r);
+            done.fetch_add(1, Ordering::Relaxed);
+        }
+        if let Some(e) = without.as_mut() {
+            let r = e.run(
+                &RunOptions {
+                    repairs: false,
+                    ..ro
+                },
+                decide,
+            );
+            a_without.add(&r);
+            done.fetch_add(1, Ordering::Relaxed);
+        }
+    }
+    Ok((a_with, a_without))
+}
+
 /// One point of a success-rate curve.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CurvePoint {
@@ -343,9 +412,9 @@ pub struct CurvePoint {
 }
 
 /// Evaluates at each rate (same trials and seed) and returns the curve.
-pub fn sweep(
+pub fn sweep<D: Decide + Clone + Send>(
     p: &Pipeline,
-    decide: &mut dyn Decide,
+    decide: &mut D,
     rates: &[f64],
     opts: &EvalOptions,
 ) -> Result<Vec<CurvePoint>, String> {

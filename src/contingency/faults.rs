@@ -558,6 +558,15 @@ impl FaultHook for SharedInjector {
         Fault::None
     }
 
+    fn watches_condition(&self, condition: &str, value: bool) -> bool {
+        // the conditions `observe_condition` acts on, with the value it acts on
+        if value {
+            matches!(condition, "IsAtStation" | "IsAligned")
+        } else {
+            matches!(condition, "VerifyGrasp" | "VerifyPose")
+        }
+    }
+
     fn observe_condition(
         &mut self,
         condition: &str,

@@ -81,8 +81,8 @@ pub struct Decision {
     pub missing_knowledge: Option<String>,
     /// Repairs that applied to the kind but were not chosen, with why.
     pub rejected: Vec<(String, String)>,
-    pub class_proof: serde_json::Value,
-    pub repair_proof: serde_json::Value,
+    pub class_proof: std::sync::Arc<serde_json::Value>,
+    pub repair_proof: std::sync::Arc<serde_json::Value>,
 }
 
 /// Classifies an observation and chooses a repair; implemented over the KB

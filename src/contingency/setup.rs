@@ -1,7 +1,7 @@
 //! Building the pipeline for the engine, and rebuilding it with a part's type changed
 //! (`part-substituted`: the mission file is rewritten with the new type into a
-//! temporary file, and the whole pipeline (KB, rules, mission plan from the attachments
-//! done, HTN) is run again on it).
+//! temporary file, written atomically, and the whole pipeline (KB, rules, mission plan
+//! from the attachments done, HTN) is run again on it).
 
 use std::path::{Path, PathBuf};
 
@@ -64,7 +64,12 @@ pub fn retyped_pipeline(
         "asmkb-{stem}-{part}-{ty}-{}.yaml",
         std::process::id()
     ));
-    std::fs::write(&path, new).map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+    // Through a temporary file and a rename, like every file asmkb writes: a crash
+    // never leaves half a mission behind.
+    crate::cli::write_atomically(&path, new.as_bytes()).map_err(|f| match f {
+        crate::cli::Failure::Invalid(ds) if !ds.is_empty() => ds[0].message.clone(),
+        other => format!("cannot write {}: {other:?}", path.display()),
+    })?;
     let r = pipeline(kb, rules, &path, done)
         .map_err(|f| format!("replanning with {part}: {ty} failed: {f:?}"));
     let _ = std::fs::remove_file(&path);

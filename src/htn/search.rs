@@ -108,27 +108,12 @@ fn satisfy(
         }
         return;
     }
-    // fast path: a clause already ground under `b` needs no substitution
+    // a literal that holds under `b` satisfies the clause; free variables are bound from
+    // the state's atoms through the clause's positive literals
+    let lookup = |v: &str| b.get(v).map(String::as_str);
     let mut open = false;
-    let mut ground_false = true;
     for l in &clauses[i].0 {
-        if l.args.iter().all(|a| matches!(a, Arg::Const(_))) {
-            if state.literal(l) == Some(true) {
-                return satisfy(state, clauses, i + 1, b, out, worst);
-            }
-        } else {
-            ground_false = false;
-        }
-    }
-    if ground_false {
-        if worst.as_ref().is_none_or(|(w, _)| i >= *w) {
-            *worst = Some((i, b.clone()));
-        }
-        return;
-    }
-    let clause: Vec<Literal> = clauses[i].0.iter().map(|l| l.substitute(b)).collect();
-    for l in &clause {
-        match state.literal(l) {
+        match state.literal_with(l, &lookup) {
             Some(true) => return satisfy(state, clauses, i + 1, b, out, worst),
             Some(false) => {}
             None => open = true,
@@ -136,25 +121,35 @@ fn satisfy(
     }
     let before = out.len();
     if open {
-        for l in clause.iter().filter(|l| !l.negated && l.atom().is_none()) {
-            // scan only the atoms that share the literal's leading ground arguments
-            let prefix: Vec<String> = l
+        for l in clauses[i].0.iter().filter(|l| !l.negated) {
+            let resolved: Vec<Option<&str>> = l
                 .args
                 .iter()
-                .map_while(|a| match a {
-                    Arg::Const(c) => Some(c.clone()),
-                    Arg::Var(_) => None,
+                .map(|a| match a {
+                    Arg::Const(c) => Some(c.as_str()),
+                    Arg::Var(v) => lookup(v),
                 })
                 .collect();
+            if resolved.iter().all(Option::is_some) {
+                continue;
+            }
+            // scan only the atoms that share the literal's leading ground arguments
+            let prefix: Vec<&str> = resolved.iter().map_while(|x| *x).collect();
             let lo = Atom {
                 name: l.name.clone(),
-                args: prefix.clone(),
+                args: prefix.iter().map(|x| x.to_string()).collect(),
             };
             for atom in state.0.range(lo..) {
-                if atom.name != l.name || atom.args.get(..prefix.len()) != Some(&prefix[..]) {
+                if atom.name != l.name
+                    || atom.args.len() < prefix.len()
+                    || atom.args[..prefix.len()]
+                        .iter()
+                        .zip(&prefix)
+                        .any(|(x, y)| x != y)
+                {
                     break;
                 }
-                if let Some(bb) = unify(l, atom, b) {
+                if let Some(bb) = unify(l, &resolved, atom, b) {
                     satisfy(state, clauses, i + 1, &bb, out, worst);
                 }
             }
@@ -171,23 +166,28 @@ fn worst_text(cnf: &Cnf, worst: Option<(usize, Bindings)>) -> Option<String> {
     Some(Clause(c.0.iter().map(|l| l.substitute(&b)).collect()).to_string())
 }
 
-fn unify(l: &Literal, a: &Atom, b: &Bindings) -> Option<Bindings> {
+/// Extends `b` so that `l` (whose arguments resolve to `resolved` under `b`) matches `a`.
+fn unify(l: &Literal, resolved: &[Option<&str>], a: &Atom, b: &Bindings) -> Option<Bindings> {
     if l.args.len() != a.args.len() {
         return None;
     }
-    let mut bb = b.clone();
-    for (x, v) in l.args.iter().zip(&a.args) {
-        match x {
-            Arg::Const(c) if c != v => return None,
-            Arg::Const(_) => {}
-            Arg::Var(name) => match bb.get(name) {
-                Some(c) if c != v => return None,
+    // check everything before allocating the extended bindings
+    let mut fresh: Vec<(&str, &str)> = Vec::new();
+    for ((x, r), v) in l.args.iter().zip(resolved).zip(&a.args) {
+        match (r, x) {
+            (Some(c), _) if *c != v.as_str() => return None,
+            (Some(_), _) => {}
+            (None, Arg::Var(name)) => match fresh.iter().find(|(n, _)| n == name) {
+                Some((_, prev)) if *prev != v.as_str() => return None,
                 Some(_) => {}
-                None => {
-                    bb.insert(name.clone(), v.clone());
-                }
+                None => fresh.push((name.as_str(), v.as_str())),
             },
+            (None, Arg::Const(_)) => return None,
         }
+    }
+    let mut bb = b.clone();
+    for (n, v) in fresh {
+        bb.insert(n.to_string(), v.to_string());
     }
     Some(bb)
 }

@@ -35,6 +35,7 @@ const READS: &[&str] = &[
 ];
 
 /// Classification and repair choice over a fixed KB.
+#[derive(Clone)]
 pub struct Reasoner {
     program: Program,
     base: Vec<(Pred, Vec<Term>, Origin)>,
@@ -306,8 +307,8 @@ impl Reasoner {
             pattern,
             missing_knowledge: missing,
             rejected,
-            class_proof,
-            repair_proof,
+            class_proof: class_proof.into(),
+            repair_proof: repair_proof.into(),
         })
     }
 }

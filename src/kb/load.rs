@@ -1,13 +1,16 @@
 //! Reading RDF files into quads, with every syntax error located and every file its
 //! own named graph (so a fact's graph says which file it came from).
 
-use std::collections::HashSet;
+use std::collections::{HashMap, HashSet};
 use std::path::{Path, PathBuf};
 
 use oxigraph::io::{RdfFormat, RdfParser};
 use oxigraph::model::{GraphName, NamedNode, NamedOrBlankNode, Quad, Term};
+use oxigraph::store::Store;
 
+use super::{DEFAULT_MAX_FILE_SIZE, KnowledgeBase, SourceInfo};
 use crate::diag::{Diagnostic, Location};
+use crate::vocab;
 
 /// The role a file plays; the term check treats all alike, the summary counts them.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -115,6 +118,19 @@ pub fn parse_file(
     sink: &mut dyn FnMut(Quad),
 ) -> Result<ParsedFile, Vec<Diagnostic>> {
     let bytes = read_bounded(path, display, max_bytes).map_err(|d| vec![d])?;
+    parse_bytes(&bytes, path, display, role, watched, sink)
+}
+
+/// [`parse_file`] on bytes already in memory: `path` gives the format (by its
+/// extension, Turtle by default) and the graph; nothing is read from it.
+pub fn parse_bytes(
+    bytes: &[u8],
+    path: &Path,
+    display: &str,
+    role: Role,
+    watched: &dyn Fn(&str) -> bool,
+    sink: &mut dyn FnMut(Quad),
+) -> Result<ParsedFile, Vec<Diagnostic>> {
     let format = rdf_format(path).unwrap_or(RdfFormat::Turtle);
     let graph = file_graph(path);
     let base = graph.as_str().to_string();
@@ -129,7 +145,7 @@ pub fn parse_file(
     let mut used = HashSet::new();
     let mut declared = HashSet::new();
     let mut triples = 0usize;
-    let mut it = parser.for_slice(&bytes);
+    let mut it = parser.for_slice(bytes);
     for q in it.by_ref() {
         match q {
             Ok(q) => {
@@ -182,7 +198,7 @@ pub fn parse_file(
     if !errors.is_empty() {
         return Err(errors);
     }
-    let text = String::from_utf8_lossy(&bytes).into_owned();
+    let text = String::from_utf8_lossy(bytes).into_owned();
     Ok(ParsedFile {
         display: display.to_string(),
         path: path.to_path_buf(),
@@ -194,6 +210,89 @@ pub fn parse_file(
         used,
         declared,
     })
+}
+
+/// The shipped ontology and KB parsed once, to load many in-memory user texts next to
+/// them without reading the files again (the fuzz target of the `check` path).
+pub struct Preloaded {
+    home: PathBuf,
+    files: Vec<ParsedFile>,
+    quads: Vec<Quad>,
+}
+
+impl Preloaded {
+    /// Parses `home/ontology` and `home/kb`, as [`KnowledgeBase::load`] does.
+    pub fn new(home: &Path) -> Result<Preloaded, Vec<Diagnostic>> {
+        let watched = |iri: &str| iri.starts_with(vocab::ASM) || iri.starts_with(vocab::KB);
+        let (mut files, mut quads, mut errors) = (Vec::new(), Vec::new(), Vec::new());
+        for (dir, role) in [("ontology", Role::Ontology), ("kb", Role::Kb)] {
+            for f in rdf_files(&home.join(dir)).map_err(|d| vec![d])? {
+                let shown = super::display_path(&f, home);
+                let mut sink = |q: Quad| quads.push(q);
+                match parse_file(&f, &shown, role, DEFAULT_MAX_FILE_SIZE, &watched, &mut sink) {
+                    Ok(p) => files.push(p),
+                    Err(ds) => errors.extend(ds),
+                }
+            }
+        }
+        if !errors.is_empty() {
+            return Err(errors);
+        }
+        Ok(Preloaded {
+            home: home.to_path_buf(),
+            files,
+            quads,
+        })
+    }
+
+    /// Loads `bytes` as the user file `display` (as `--kb display` would, Turtle unless
+    /// its extension says otherwise) together with the preloaded files: the same
+    /// result and diagnostics as [`KnowledgeBase::load`]. No size limit is applied.
+    pub fn load_user_text(
+        &self,
+        display: &str,
+        bytes: &[u8],
+    ) -> Result<(KnowledgeBase, Vec<Diagnostic>), Vec<Diagnostic>> {
+        let watched = |iri: &str| iri.starts_with(vocab::ASM) || iri.starts_with(vocab::KB);
+        let mut quads = Vec::new();
+        let path = Path::new(display);
+        let user = parse_bytes(bytes, path, display, Role::User, &watched, &mut |q| {
+            quads.push(q)
+        })?;
+        let mut parsed = self.files.clone();
+        parsed.push(user);
+        let errors = super::check_terms(&parsed);
+        if !errors.is_empty() {
+            return Err(errors);
+        }
+        let store = Store::new().map_err(|e| vec![Diagnostic::error("kb", e.to_string())])?;
+        super::bulk_insert(&store, self.quads.iter().cloned().chain(quads))
+            .map_err(|e| vec![Diagnostic::from(&e)])?;
+        let mut sources = Vec::new();
+        let mut prefixes: Vec<(String, String)> = Vec::new();
+        for p in parsed {
+            for (name, ns) in &p.prefixes {
+                if !prefixes.iter().any(|(n, _)| n == name) {
+                    prefixes.push((name.clone(), ns.clone()));
+                }
+            }
+            sources.push(SourceInfo {
+                display: p.display,
+                graph: p.graph.as_str().to_string(),
+                role: p.role,
+                triples: p.triples,
+            });
+        }
+        let kb = KnowledgeBase {
+            store,
+            sources,
+            mission: None,
+            provenance: HashMap::new(),
+            prefixes,
+            home: self.home.clone(),
+        };
+        Ok((kb, Vec::new()))
+    }
 }
 
 fn strip_position_prefix(msg: &str) -> String {

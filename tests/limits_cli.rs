@@ -1,0 +1,113 @@
+//! The resource limits of the command line (README, "Limits"): each flag's limit is
+//! enforced, with exit code 3 and a message naming the limit and the flag to raise it.
+
+mod common;
+
+use common::asmkb;
+
+const PAPER: &str = "examples/paper-example.yaml";
+
+/// Runs `args`, expects exit 3, returns stderr.
+fn limited(args: &[&str]) -> String {
+    let o = asmkb(args);
+    let err = String::from_utf8_lossy(&o.stderr).to_string();
+    assert!(!err.contains("panicked"), "panic: {err}");
+    assert_eq!(o.status.code(), Some(3), "{args:?}: {err}");
+    err
+}
+
+#[test]
+fn task_planner_expansions() {
+    let err = limited(&["plan", PAPER, "--tasks", "--max-expansions", "5"]);
+    assert!(err.contains("error[htn-limit]"), "{err}");
+    assert!(err.contains("expansions limit (5)"), "{err}");
+    assert!(err.contains("--max-expansions"), "{err}");
+}
+
+#[test]
+fn task_planner_depth() {
+    let err = limited(&["plan", PAPER, "--tasks", "--max-plan-depth", "1"]);
+    assert!(err.contains("depth limit (1)"), "{err}");
+    assert!(err.contains("--max-plan-depth"), "{err}");
+}
+
+#[test]
+fn task_planner_time() {
+    let dir = tempfile::tempdir().unwrap();
+    let m = dir.path().join("m.yaml");
+    let text = asmkb::generate::generate(&asmkb::generate::GenSpec {
+        parts: 300,
+        seed: 1,
+        shape: asmkb::generate::Shape::Random,
+        fasteners: 1,
+    });
+    std::fs::write(&m, text).unwrap();
+    let m = m.to_str().unwrap();
+    let err = limited(&["plan", m, "--tasks", "--plan-timeout", "0.0001"]);
+    assert!(err.contains("time limit (0.000 s)"), "{err}");
+    assert!(err.contains("--plan-timeout"), "{err}");
+    // not a positive number of seconds: a usage error
+    let o = asmkb(&["plan", m, "--tasks", "--plan-timeout", "0"]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--plan-timeout 0 is not a positive"));
+}
+
+#[test]
+fn tree_size_synthesized_and_read() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("tree.xml");
+    std::fs::write(&out, "old").unwrap();
+    let o = out.to_str().unwrap();
+    let err = limited(&["bt", PAPER, "-o", o, "--max-tree-nodes", "10"]);
+    assert!(err.contains("error[tree-limit]"), "{err}");
+    assert!(
+        err.contains("the synthesized tree has 203 nodes, more than the limit of 10"),
+        "{err}"
+    );
+    assert!(err.contains("--max-tree-nodes"), "{err}");
+    assert_eq!(
+        std::fs::read_to_string(&out).unwrap(),
+        "old",
+        "nothing written"
+    );
+    let err = limited(&["run", PAPER, "--max-tree-nodes", "10"]);
+    assert!(err.contains("error[tree-limit]"), "{err}");
+    // a tree read with --tree
+    assert!(asmkb(&["bt", PAPER, "-o", o]).status.success());
+    let err = limited(&[
+        "run",
+        "--tree",
+        o,
+        "--mission",
+        PAPER,
+        "--max-tree-nodes",
+        "5",
+    ]);
+    assert!(
+        err.contains("has 203 nodes, more than the limit of 5"),
+        "{err}"
+    );
+    assert!(
+        asmkb(&["run", "--tree", o, "--mission", PAPER])
+            .status
+            .success()
+    );
+}
+
+#[test]
+fn ticks_of_a_run() {
+    // a fault the first tick does not get past
+    let err = limited(&[
+        "run",
+        PAPER,
+        "--inject",
+        "not-detected@pC",
+        "--max-ticks",
+        "1",
+    ]);
+    assert!(err.contains("error[tick-limit]"), "{err}");
+    assert!(err.contains("stopped after 1 ticks"), "{err}");
+    assert!(err.contains("--max-ticks"), "{err}");
+    let err = limited(&["run", PAPER, "--max-ticks", "0"]);
+    assert!(err.contains("stopped after 0 ticks"), "{err}");
+}
