@@ -1,5 +1,5 @@
 // mimalloc: the pipeline allocates many small strings and vectors (terms, literals,
-// tree nodes); it is about twice as fast as glibc's allocator on them (BENCHMARKS.md).
+// tree nodes); it halved Monte Carlo time against glibc's allocator (BENCHMARKS.md).
 #[global_allocator]
 static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 

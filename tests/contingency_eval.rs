@@ -75,9 +75,21 @@ fn repairs_lift_wrs_success_to_99_percent_at_a_10_percent_fault_rate() {
     assert_eq!(failed, without.trials - without.successes);
     assert!(rep.main.repairs_per_run > 0.0);
 
-    // same seed, same report
+    // same seed, same report; and the same whatever the number of worker threads
     let again = eval(&p, &mut r, &opts).expect("eval");
     assert_eq!(rep.to_json(), again.to_json());
+    for threads in [1, 3] {
+        let split = eval(
+            &p,
+            &mut r,
+            &EvalOptions {
+                threads,
+                ..opts.clone()
+            },
+        )
+        .expect("eval");
+        assert_eq!(rep.to_json(), split.to_json(), "{threads} threads");
+    }
     // another seed, another sample
     let other = eval(
         &p,

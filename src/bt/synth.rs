@@ -314,6 +314,14 @@ impl<'a> Synth<'a> {
         let plan = self.plan;
         let mut state = plan.initial.clone();
         let mut task_nodes = Vec::new();
+        // goal atoms by the constants they mention (a task's goal is the goal atoms that
+        // mention one of its attachments), so that no task scans the whole goal
+        let mut goal_by_arg: HashMap<&str, Vec<usize>> = HashMap::new();
+        for (i, a) in plan.goal.iter().enumerate() {
+            for x in &a.args {
+                goal_by_arg.entry(x.as_str()).or_default().push(i);
+            }
+        }
         for task in &plan.tasks {
             let mut instances = Vec::new();
             for su in &task.skills {
@@ -408,12 +416,19 @@ impl<'a> Synth<'a> {
             let body = Node::sequence(instances).named(&task.label);
             // An attach task is skipped when its attachments already hold; an undo task
             // exists precisely because they hold, so it is never guarded by them.
-            let goal: Vec<&Atom> = plan
-                .goal
-                .iter()
-                .filter(|_| task.kind != "undo")
-                .filter(|a| a.args.iter().any(|x| task.attachments.contains(x)))
-                .collect();
+            let mut goal_ix: Vec<usize> = if task.kind == "undo" {
+                Vec::new()
+            } else {
+                task.attachments
+                    .iter()
+                    .filter_map(|x| goal_by_arg.get(x.as_str()))
+                    .flatten()
+                    .copied()
+                    .collect()
+            };
+            goal_ix.sort_unstable();
+            goal_ix.dedup();
+            let goal: Vec<&Atom> = goal_ix.iter().map(|&i| &plan.goal[i]).collect();
             let node = if goal.is_empty() {
                 body
             } else {
@@ -686,9 +701,15 @@ impl<'a> Synth<'a> {
             &self.adders
         };
         if let Some(cands) = index.get(&atom) {
+            // `cands` is ascending (indices pushed in plan order): search from where `at`
+            // would go, so that an atom many primitives add costs no scan
             let ok = |j: &&usize| !visiting.contains(&Some(**j));
-            let before = at.and_then(|i| cands.iter().filter(|&&j| j < i).filter(ok).max());
-            let after = cands.iter().filter(ok).find(|&&j| at.is_none_or(|i| j > i));
+            let split = at.map_or(0, |i| cands.partition_point(|&j| j < i));
+            let before = at.and_then(|_| cands[..split].iter().rev().find(ok));
+            let after = cands[split..]
+                .iter()
+                .filter(ok)
+                .find(|&&j| at.is_none_or(|i| j > i));
             if let Some(&j) = before.or(after) {
                 return Some((Cow::Borrowed(&self.plan.primitives[j]), Some(j)));
             }

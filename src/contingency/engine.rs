@@ -65,7 +65,7 @@ impl Default for RunOptions {
             seed: 0,
             repairs: true,
             max_ticks: 100_000,
-            max_decisions: 12,
+            max_decisions: 64,
         }
     }
 }
@@ -899,7 +899,7 @@ impl<'p> Engine<'p> {
                         ..obs
                     };
                     last_open = Some(f.instance);
-                    match self.decide_for(decide, &mut report, o, &f) {
+                    match self.decide_for(decide, &mut report, o, &f, opts.max_decisions) {
                         Err(e) => {
                             final_status = Some((
                                 "STOPPED",
@@ -965,7 +965,7 @@ impl<'p> Engine<'p> {
                 }
                 o.last.attempts = o.attempts.clone();
                 let f = fired_of(&prev);
-                match self.decide_for(decide, &mut report, o, &f) {
+                match self.decide_for(decide, &mut report, o, &f, opts.max_decisions) {
                     Err(e) => {
                         final_status = Some((
                             "STOPPED",
@@ -1124,10 +1124,13 @@ impl<'p> Engine<'p> {
         report: &mut RunReport,
         o: &mut Open,
         f: &Fired,
+        max_decisions: usize,
     ) -> Result<Decision, String> {
         o.decisions += 1;
-        if o.decisions > 64 {
-            return Err("too many decisions for one contingency".into());
+        if o.decisions > max_decisions {
+            return Err(format!(
+                "more than {max_decisions} decisions for one contingency (RunOptions::max_decisions)"
+            ));
         }
         let d = decide.decide(&o.last)?;
         if o.entry != usize::MAX && report.contingencies[o.entry].decision.repair == d.repair {
