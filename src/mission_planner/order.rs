@@ -182,6 +182,8 @@ struct Assembly<'c> {
     /// Rank of each part in the order of part ids.
     rank: Vec<u32>,
     uf: UnionFind<u32>,
+    /// The part names, shared by every step's [`Subassembly`].
+    names: std::sync::Arc<[String]>,
     members: Vec<Vec<u32>>,
     made: Vec<bool>,
     placed: Vec<Vec<u32>>,
@@ -194,6 +196,7 @@ impl<'c> Assembly<'c> {
             ctx,
             rank: super::build::ranks(&ctx.p.parts),
             uf: UnionFind::new(n),
+            names: ctx.p.parts.clone().into(),
             members: (0..n as u32).map(|p| vec![p]).collect(),
             made: vec![false; ctx.att_count()],
             placed: Vec::new(),
@@ -310,7 +313,7 @@ impl<'c> Assembly<'c> {
     }
 
     /// The sorted part names of the subassemblies containing `parts`.
-    fn component(&mut self, parts: &[u32]) -> Vec<String> {
+    fn component(&mut self, parts: &[u32]) -> super::Subassembly {
         let mut roots: Vec<u32> = parts.iter().map(|&p| self.uf.find_mut(p)).collect();
         roots.sort_unstable();
         roots.dedup();
@@ -319,6 +322,6 @@ impl<'c> Assembly<'c> {
             .flat_map(|&r| self.members[r as usize].iter().copied())
             .collect();
         self.sort_parts(&mut all);
-        self.names(&all)
+        super::Subassembly::new(self.names.clone(), all)
     }
 }

@@ -31,7 +31,7 @@ impl Step {
             "kind": self.kind.name(),
             "attachments": self.attachments,
             "parts": self.parts,
-            "subassembly": self.subassembly,
+            "subassembly": self.subassembly.iter().collect::<Vec<_>>(),
             "done": self.done,
         });
         if !self.done_attachments.is_empty() {
