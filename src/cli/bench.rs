@@ -95,10 +95,21 @@ pub fn measure(kb: &KbArgs, parts: usize, seed: u64, reps: usize) -> Result<Row,
 
 /// Least-squares slope of log(time) on log(size) over the rows with size >= `from`.
 pub fn exponent(rows: &[Row], stage: usize, from: usize) -> Option<f64> {
-    let pts: Vec<(f64, f64)> = rows
-        .iter()
-        .filter(|r| r.parts >= from && r.seconds[stage] > 0.0)
-        .map(|r| ((r.parts as f64).ln(), r.seconds[stage].ln()))
+    log_log_fit(rows.iter().map(|r| (r.parts, r.seconds[stage])), from).map(|(slope, _)| slope)
+}
+
+/// The least-squares line of ln(seconds) on ln(size) through the points of size >=
+/// `from` (points of zero time are left out): `(slope, intercept)`, the slope being the
+/// growth exponent. `None` with fewer than two distinct sizes. `asmkb bench` and
+/// `asmkb bench-report` both fit with this.
+pub fn log_log_fit(
+    points: impl IntoIterator<Item = (usize, f64)>,
+    from: usize,
+) -> Option<(f64, f64)> {
+    let pts: Vec<(f64, f64)> = points
+        .into_iter()
+        .filter(|&(n, t)| n >= from && n > 0 && t > 0.0)
+        .map(|(n, t)| ((n as f64).ln(), t.ln()))
         .collect();
     if pts.len() < 2 {
         return None;
@@ -108,7 +119,10 @@ pub fn exponent(rows: &[Row], stage: usize, from: usize) -> Option<f64> {
     let my = pts.iter().map(|p| p.1).sum::<f64>() / n;
     let sxy: f64 = pts.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum();
     let sxx: f64 = pts.iter().map(|p| (p.0 - mx).powi(2)).sum();
-    (sxx > 0.0).then(|| sxy / sxx)
+    (sxx > 0.0).then(|| {
+        let slope = sxy / sxx;
+        (slope, my - slope * mx)
+    })
 }
 
 pub fn cmd_bench(

@@ -15,6 +15,7 @@ use crate::kb::{KbSources, KnowledgeBase, QueryFormat, Summary};
 use crate::mission;
 
 mod bench;
+mod bench_report;
 mod contingency;
 mod execute;
 mod geometry;
@@ -408,6 +409,30 @@ pub enum Command {
         #[arg(long, default_value_t = 1)]
         seed: u64,
         /// JSON output.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Turn criterion's results of `cargo bench --bench scale` into a table of time
+    /// against size per stage, the fitted growth exponents, and one log-log SVG chart per
+    /// stage.
+    BenchReport {
+        /// criterion's result folder (TARGET_DIR/criterion).
+        #[arg(long, value_name = "DIR", default_value = "target/criterion")]
+        criterion: PathBuf,
+        /// Write one SVG chart per stage (STAGE.svg) into this folder (created if needed).
+        #[arg(long, value_name = "DIR")]
+        out: Option<PathBuf>,
+        /// Which of criterion's point estimates to report.
+        #[arg(long, value_enum, default_value_t = bench_report::Statistic::Median)]
+        statistic: bench_report::Statistic,
+        /// Fit the growth exponent over the sizes from this many parts up.
+        #[arg(long, value_name = "N", default_value_t = 1000)]
+        fit_from: usize,
+        /// Only the benchmark groups whose id starts with this; the stage is the rest.
+        #[arg(long, value_name = "PREFIX", default_value = "scale/")]
+        group_prefix: String,
+        /// JSON output: {"statistic", "fit_from", "stages": [{"stage", "points":
+        /// [{"parts", "seconds"}], "exponent"}]}.
         #[arg(long)]
         json: bool,
     },
@@ -810,6 +835,21 @@ fn execute(cmd: Command) -> Result<(), Failure> {
             seed,
             json,
         } => bench::cmd_bench(&kb, &sizes, reps, seed, json),
+        Command::BenchReport {
+            criterion,
+            out,
+            statistic,
+            fit_from,
+            group_prefix,
+            json,
+        } => bench_report::cmd_bench_report(&bench_report::Settings {
+            criterion: &criterion,
+            group_prefix: &group_prefix,
+            statistic,
+            fit_from,
+            out: out.as_deref(),
+            json,
+        }),
         Command::Geometry {
             kb,
             rules,

@@ -1,0 +1,536 @@
+//! `asmkb bench-report`: turns criterion's results of `cargo bench --bench scale` into a
+//! table of time against size per stage, the fitted growth exponents, and one log-log
+//! SVG chart per stage.
+//!
+//! Criterion 0.8 writes, for a benchmark `BenchmarkId::from_parameter(N)` of the group
+//! `scale/STAGE`, the folder `DIR/scale_STAGE/N/new/` (the group's `/` made `_`) holding
+//! `benchmark.json` (`group_id`, `function_id`, `value_str`, ...) and `estimates.json`
+//! (`mean`, `median`, ... each with a `point_estimate` in nanoseconds). The report finds
+//! every `new/benchmark.json` below DIR and takes the group and size from it, not from
+//! the folder names.
+
+use std::path::{Path, PathBuf};
+
+use serde_json::{Value, json};
+
+use super::bench::log_log_fit;
+use super::{Failure, write_atomically};
+use crate::diag::{Diagnostic, Location};
+
+/// The stages of `benches/scale.rs`, in pipeline order (other groups follow, sorted).
+pub const SCALE_STAGES: &[&str] = &[
+    "load",
+    "rules",
+    "order",
+    "replan",
+    "tasks",
+    "bt",
+    "xml_write",
+    "xml_read",
+    "tick",
+];
+
+/// Which of criterion's point estimates is reported.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Statistic {
+    Median,
+    Mean,
+}
+
+impl Statistic {
+    fn key(self) -> &'static str {
+        match self {
+            Statistic::Median => "median",
+            Statistic::Mean => "mean",
+        }
+    }
+}
+
+pub struct Settings<'a> {
+    /// criterion's output folder (`target/criterion`).
+    pub criterion: &'a Path,
+    /// Only groups whose id starts with this; the stage is the rest of the id.
+    pub group_prefix: &'a str,
+    pub statistic: Statistic,
+    /// The exponent is fitted over the sizes >= this.
+    pub fit_from: usize,
+    /// Where the charts go.
+    pub out: Option<&'a Path>,
+    pub json: bool,
+}
+
+/// One stage's measurements: (parts, seconds), sorted by parts.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Series {
+    pub stage: String,
+    pub points: Vec<(usize, f64)>,
+}
+
+fn shown(p: &Path) -> String {
+    p.display().to_string()
+}
+
+fn read_json(path: &Path) -> Result<Value, Diagnostic> {
+    let text = std::fs::read_to_string(path).map_err(|e| {
+        Diagnostic::error("io", format!("cannot read {}: {e}", shown(path)))
+            .at(Location::file_only(shown(path)))
+            .hint("re-run `cargo bench --bench scale` to rewrite criterion's results")
+    })?;
+    serde_json::from_str(&text).map_err(|e| {
+        Diagnostic::error(
+            "malformed-criterion-json",
+            format!("{} is not valid JSON: {e}", shown(path)),
+        )
+        .at(Location::new(shown(path), e.line(), e.column()))
+        .hint("re-run `cargo bench --bench scale` to rewrite criterion's results")
+    })
+}
+
+fn malformed(path: &Path, what: String) -> Diagnostic {
+    Diagnostic::error(
+        "malformed-criterion-json",
+        format!("{}: {what}", shown(path)),
+    )
+    .at(Location::file_only(shown(path)))
+    .hint("re-run `cargo bench --bench scale` to rewrite criterion's results")
+}
+
+/// Every `new/` folder holding a `benchmark.json` below `dir` (sorted; symbolic links
+/// are not followed; criterion nests them at most three deep).
+fn result_dirs(dir: &Path, depth: usize, found: &mut Vec<PathBuf>) {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return;
+    };
+    let mut subdirs: Vec<PathBuf> = entries
+        .flatten()
+        .filter(|e| e.file_type().is_ok_and(|t| t.is_dir()))
+        .map(|e| e.path())
+        .collect();
+    subdirs.sort();
+    for d in subdirs {
+        if d.file_name().is_some_and(|n| n == "new") {
+            if d.join("benchmark.json").is_file() {
+                found.push(d);
+            }
+        } else if depth > 0 {
+            result_dirs(&d, depth - 1, found);
+        }
+    }
+}
+
+/// Reads the results of the groups `prefix*` under `dir`, one series per stage, in
+/// pipeline order.
+pub fn collect(dir: &Path, prefix: &str, statistic: Statistic) -> Result<Vec<Series>, Failure> {
+    if !dir.is_dir() {
+        return Err(Diagnostic::error(
+            "no-criterion-results",
+            format!("criterion's result folder {} does not exist", shown(dir)),
+        )
+        .hint("run `cargo bench --bench scale` first, or pass --criterion DIR (criterion writes to TARGET_DIR/criterion)")
+        .into());
+    }
+    let mut dirs = Vec::new();
+    result_dirs(dir, 4, &mut dirs);
+    let mut errors = Vec::new();
+    let mut series: Vec<Series> = Vec::new();
+    for d in dirs {
+        let bpath = d.join("benchmark.json");
+        let b = match read_json(&bpath) {
+            Ok(b) => b,
+            Err(e) => {
+                errors.push(e);
+                continue;
+            }
+        };
+        let Some(group) = b.get("group_id").and_then(Value::as_str) else {
+            errors.push(malformed(&bpath, "no `group_id` string".into()));
+            continue;
+        };
+        let Some(rest) = group.strip_prefix(prefix) else {
+            continue;
+        };
+        let stage = match b.get("function_id").and_then(Value::as_str) {
+            Some(f) => format!("{rest}/{f}"),
+            None => rest.to_string(),
+        };
+        let Some(parts) = b
+            .get("value_str")
+            .and_then(Value::as_str)
+            .and_then(|v| v.parse::<usize>().ok())
+        else {
+            errors.push(malformed(
+                &bpath,
+                format!(
+                    "`value_str` of group `{group}` is not a number of parts (use BenchmarkId::from_parameter(parts))"
+                ),
+            ));
+            continue;
+        };
+        let epath = d.join("estimates.json");
+        let e = match read_json(&epath) {
+            Ok(e) => e,
+            Err(e) => {
+                errors.push(e);
+                continue;
+            }
+        };
+        let key = statistic.key();
+        let Some(ns) = e
+            .get(key)
+            .and_then(|s| s.get("point_estimate"))
+            .and_then(Value::as_f64)
+            .filter(|v| v.is_finite() && *v >= 0.0)
+        else {
+            errors.push(malformed(
+                &epath,
+                format!("no `{key}.point_estimate` number of nanoseconds"),
+            ));
+            continue;
+        };
+        let seconds = ns / 1e9;
+        match series.iter_mut().find(|s| s.stage == stage) {
+            Some(s) => s.points.push((parts, seconds)),
+            None => series.push(Series {
+                stage,
+                points: vec![(parts, seconds)],
+            }),
+        }
+    }
+    if !errors.is_empty() {
+        return Err(Failure::Invalid(errors));
+    }
+    if series.is_empty() {
+        return Err(Diagnostic::error(
+            "no-criterion-results",
+            format!(
+                "no results of groups `{prefix}*` in {} (no `new/benchmark.json` of such a group)",
+                shown(dir)
+            ),
+        )
+        .hint("run `cargo bench --bench scale` first, or pass --group-prefix PREFIX")
+        .into());
+    }
+    let rank = |s: &str| {
+        SCALE_STAGES
+            .iter()
+            .position(|k| *k == s)
+            .unwrap_or(SCALE_STAGES.len())
+    };
+    series.sort_by(|a, b| {
+        rank(&a.stage)
+            .cmp(&rank(&b.stage))
+            .then(a.stage.cmp(&b.stage))
+    });
+    for s in &mut series {
+        s.points
+            .sort_by(|a, b| a.0.cmp(&b.0).then(a.1.total_cmp(&b.1)));
+        s.points.dedup_by_key(|p| p.0);
+    }
+    Ok(series)
+}
+
+/// The growth exponent and intercept (of ln seconds on ln parts) from `from` parts up.
+pub fn fit(s: &Series, from: usize) -> Option<(f64, f64)> {
+    log_log_fit(s.points.iter().copied(), from)
+}
+
+/// Milliseconds with four significant digits (`20.16`, `0.0001400`).
+fn ms(seconds: f64) -> String {
+    let v = seconds * 1e3;
+    if v <= 0.0 || !v.is_finite() {
+        return format!("{v}");
+    }
+    let decimals = (3 - v.log10().floor() as i32).clamp(0, 9) as usize;
+    format!("{v:.decimals$}")
+}
+
+/// `1,000` for 1000.
+fn grouped(n: usize) -> String {
+    let s = n.to_string();
+    let mut out = String::new();
+    for (i, c) in s.chars().enumerate() {
+        if i > 0 && (s.len() - i).is_multiple_of(3) {
+            out.push(',');
+        }
+        out.push(c);
+    }
+    out
+}
+
+/// The table: one row per stage, one column per size (milliseconds), and the exponent.
+pub fn table(series: &[Series], from: usize, statistic: Statistic) -> String {
+    let mut sizes: Vec<usize> = series
+        .iter()
+        .flat_map(|s| s.points.iter().map(|p| p.0))
+        .collect();
+    sizes.sort_unstable();
+    sizes.dedup();
+    let width = series
+        .iter()
+        .map(|s| s.stage.len())
+        .max()
+        .unwrap_or(5)
+        .max(5);
+    let mut out = format!(
+        "{} of criterion's estimates, milliseconds per call\n{:<width$}",
+        statistic.key(),
+        "stage"
+    );
+    for n in &sizes {
+        out.push_str(&format!(" {:>12}", grouped(*n)));
+    }
+    out.push_str(&format!("  exponent (>= {})\n", grouped(from)));
+    for s in series {
+        out.push_str(&format!("{:<width$}", s.stage));
+        for n in &sizes {
+            let cell = s
+                .points
+                .iter()
+                .find(|p| p.0 == *n)
+                .map(|p| ms(p.1))
+                .unwrap_or_else(|| "-".into());
+            out.push_str(&format!(" {cell:>12}"));
+        }
+        match fit(s, from) {
+            Some((e, _)) => out.push_str(&format!("  {e:.2}\n")),
+            None => out.push_str("  -\n"),
+        }
+    }
+    out
+}
+
+/// The JSON report: `{"statistic", "fit_from", "stages": [{"stage", "points": [{"parts",
+/// "seconds"}], "exponent"}]}`.
+pub fn to_json(series: &[Series], from: usize, statistic: Statistic) -> Value {
+    json!({
+        "statistic": statistic.key(),
+        "fit_from": from,
+        "stages": series.iter().map(|s| json!({
+            "stage": s.stage,
+            "points": s.points.iter().map(|(n, t)| json!({"parts": n, "seconds": t})).collect::<Vec<_>>(),
+            "exponent": fit(s, from).map(|f| f.0),
+        })).collect::<Vec<_>>(),
+    })
+}
+
+fn esc(s: &str) -> String {
+    s.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
+        .replace('"', "&quot;")
+}
+
+/// A decade of seconds as a label: `1 ms`, `100 µs`, `10 s`.
+fn time_label(k: i32) -> String {
+    let (unit, base) = match k {
+        -9..=-7 => ("ns", -9),
+        -6..=-4 => ("µs", -6),
+        -3..=-1 => ("ms", -3),
+        0..=2 => ("s", 0),
+        _ => return format!("1e{k} s"),
+    };
+    format!("{} {unit}", 10_u64.pow((k - base) as u32))
+}
+
+fn decades(values: impl Iterator<Item = f64>) -> (i32, i32) {
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for v in values.filter(|v| *v > 0.0 && v.is_finite()) {
+        lo = lo.min(v.log10());
+        hi = hi.max(v.log10());
+    }
+    if !lo.is_finite() {
+        return (0, 1);
+    }
+    let (lo, mut hi) = ((lo + 1e-9).floor() as i32, (hi - 1e-9).ceil() as i32);
+    if hi <= lo {
+        hi = lo + 1;
+    }
+    (lo, hi)
+}
+
+/// One stage's chart: time against parts on log-log axes with decade ticks, the
+/// points, and the fitted line (over the sizes from `from` up) with its exponent in the
+/// title.
+pub fn chart_svg(title_prefix: &str, s: &Series, from: usize) -> String {
+    let (w, h) = (640.0, 420.0);
+    let (l, r, t, b) = (80.0, 24.0, 48.0, 56.0);
+    let (pw, ph) = (w - l - r, h - t - b);
+    let fitted = fit(s, from);
+    let fit_range: Vec<usize> = s
+        .points
+        .iter()
+        .map(|p| p.0)
+        .filter(|&n| n >= from && n > 0)
+        .collect();
+    let line = fitted.and_then(|(slope, c)| {
+        let (a, z) = (*fit_range.first()?, *fit_range.last()?);
+        let y = |n: usize| (slope * (n as f64).ln() + c).exp();
+        Some(((a, y(a)), (z, y(z))))
+    });
+    let (x0, x1) = decades(s.points.iter().map(|p| p.0 as f64));
+    let (y0, y1) = decades(
+        s.points
+            .iter()
+            .map(|p| p.1)
+            .chain(line.iter().flat_map(|(p, q)| [p.1, q.1])),
+    );
+    let x = |n: f64| l + (n.log10() - x0 as f64) / (x1 - x0) as f64 * pw;
+    let y = |v: f64| t + (1.0 - (v.log10() - y0 as f64) / (y1 - y0) as f64) * ph;
+    let title = match fitted {
+        Some((e, _)) => format!(
+            "{title_prefix}{}: growth exponent {e:.2} (fitted from {} parts)",
+            s.stage,
+            grouped(from)
+        ),
+        None => format!(
+            "{title_prefix}{}: growth exponent - (fewer than two sizes from {} parts)",
+            s.stage,
+            grouped(from)
+        ),
+    };
+    let mut o = format!(
+        "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w}\" height=\"{h}\" viewBox=\"0 0 {w} {h}\" font-family=\"sans-serif\" font-size=\"12\">\n"
+    );
+    o += &format!("<rect x=\"0\" y=\"0\" width=\"{w}\" height=\"{h}\" fill=\"white\"/>\n");
+    o += &format!(
+        "<text x=\"{:.1}\" y=\"24\" text-anchor=\"middle\" font-size=\"14\">{}</text>\n",
+        w / 2.0,
+        esc(&title)
+    );
+    // decade grid, ticks and labels; minor ticks at 2..9 of each decade
+    for k in x0..=x1 {
+        let v = 10f64.powi(k);
+        let px = x(v);
+        o += &format!(
+            "<line x1=\"{px:.1}\" y1=\"{t}\" x2=\"{px:.1}\" y2=\"{:.1}\" stroke=\"#ddd\"/>\n<line x1=\"{px:.1}\" y1=\"{:.1}\" x2=\"{px:.1}\" y2=\"{:.1}\" stroke=\"#333\"/>\n<text x=\"{px:.1}\" y=\"{:.1}\" text-anchor=\"middle\">{}</text>\n",
+            t + ph,
+            t + ph,
+            t + ph + 6.0,
+            t + ph + 20.0,
+            grouped(10_usize.pow(k.max(0) as u32))
+        );
+        if k < x1 {
+            for m in 2..10 {
+                let px = x(v * m as f64);
+                o += &format!(
+                    "<line x1=\"{px:.1}\" y1=\"{:.1}\" x2=\"{px:.1}\" y2=\"{:.1}\" stroke=\"#333\"/>\n",
+                    t + ph,
+                    t + ph + 3.0
+                );
+            }
+        }
+    }
+    for k in y0..=y1 {
+        let v = 10f64.powi(k);
+        let py = y(v);
+        o += &format!(
+            "<line x1=\"{l}\" y1=\"{py:.1}\" x2=\"{:.1}\" y2=\"{py:.1}\" stroke=\"#ddd\"/>\n<line x1=\"{:.1}\" y1=\"{py:.1}\" x2=\"{l}\" y2=\"{py:.1}\" stroke=\"#333\"/>\n<text x=\"{:.1}\" y=\"{:.1}\" text-anchor=\"end\">{}</text>\n",
+            l + pw,
+            l - 6.0,
+            l - 9.0,
+            py + 4.0,
+            esc(&time_label(k))
+        );
+        if k < y1 {
+            for m in 2..10 {
+                let py = y(v * m as f64);
+                o += &format!(
+                    "<line x1=\"{:.1}\" y1=\"{py:.1}\" x2=\"{l}\" y2=\"{py:.1}\" stroke=\"#333\"/>\n",
+                    l - 3.0
+                );
+            }
+        }
+    }
+    o += &format!(
+        "<rect x=\"{l}\" y=\"{t}\" width=\"{pw}\" height=\"{ph}\" fill=\"none\" stroke=\"#333\"/>\n"
+    );
+    o += &format!(
+        "<text x=\"{:.1}\" y=\"{:.1}\" text-anchor=\"middle\">parts</text>\n",
+        l + pw / 2.0,
+        h - 14.0
+    );
+    o += &format!(
+        "<text x=\"18\" y=\"{:.1}\" text-anchor=\"middle\" transform=\"rotate(-90 18 {:.1})\">time per call</text>\n",
+        t + ph / 2.0,
+        t + ph / 2.0
+    );
+    let pts: Vec<(f64, f64)> = s
+        .points
+        .iter()
+        .filter(|p| p.0 > 0 && p.1 > 0.0)
+        .map(|p| (x(p.0 as f64), y(p.1)))
+        .collect();
+    if pts.len() > 1 {
+        let list: Vec<String> = pts.iter().map(|(a, b)| format!("{a:.1},{b:.1}")).collect();
+        o += &format!(
+            "<polyline fill=\"none\" stroke=\"#1f77b4\" stroke-width=\"1\" points=\"{}\"/>\n",
+            list.join(" ")
+        );
+    }
+    if let (Some(((a, ya), (z, yz))), Some((e, _))) = (line, fitted) {
+        o += &format!(
+            "<line x1=\"{:.1}\" y1=\"{:.1}\" x2=\"{:.1}\" y2=\"{:.1}\" stroke=\"#d62728\" stroke-width=\"2\" stroke-dasharray=\"6 4\"/>\n",
+            x(a as f64),
+            y(ya),
+            x(z as f64),
+            y(yz)
+        );
+        o += &format!(
+            "<line x1=\"{:.1}\" y1=\"{:.1}\" x2=\"{:.1}\" y2=\"{:.1}\" stroke=\"#d62728\" stroke-width=\"2\" stroke-dasharray=\"6 4\"/>\n<text x=\"{:.1}\" y=\"{:.1}\">fit: time ~ parts^{e:.2}</text>\n",
+            l + 12.0,
+            t + 16.0,
+            l + 40.0,
+            t + 16.0,
+            l + 46.0,
+            t + 20.0
+        );
+    }
+    for (p, (cx, cy)) in s.points.iter().filter(|p| p.0 > 0 && p.1 > 0.0).zip(&pts) {
+        o += &format!(
+            "<circle cx=\"{cx:.1}\" cy=\"{cy:.1}\" r=\"4\" fill=\"#1f77b4\"><title>{} parts: {} ms</title></circle>\n",
+            grouped(p.0),
+            ms(p.1)
+        );
+    }
+    o += "</svg>\n";
+    o
+}
+
+/// A stage name as a file name: letters, digits, `-` and `_` kept, the rest `_`.
+pub fn chart_file(stage: &str) -> String {
+    let safe: String = stage
+        .chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '-' || c == '_' {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect();
+    format!("{safe}.svg")
+}
+
+pub fn cmd_bench_report(s: &Settings<'_>) -> Result<(), Failure> {
+    let series = collect(s.criterion, s.group_prefix, s.statistic)?;
+    if let Some(out) = s.out {
+        std::fs::create_dir_all(out).map_err(|e| {
+            Diagnostic::error("io", format!("cannot create {}: {e}", shown(out)))
+                .hint("pass a writable folder with --out DIR")
+        })?;
+        for st in &series {
+            let path = out.join(chart_file(&st.stage));
+            write_atomically(&path, chart_svg(s.group_prefix, st, s.fit_from).as_bytes())?;
+        }
+        if !s.json {
+            eprintln!("wrote {} charts to {}", series.len(), shown(out));
+        }
+    }
+    if s.json {
+        let v = to_json(&series, s.fit_from, s.statistic);
+        println!("{}", serde_json::to_string_pretty(&v).unwrap_or_default());
+    } else {
+        print!("{}", table(&series, s.fit_from, s.statistic));
+    }
+    Ok(())
+}

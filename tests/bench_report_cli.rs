@@ -1,0 +1,279 @@
+//! `asmkb bench-report` on a fake criterion folder laid out as criterion 0.8 writes it
+//! (`DIR/scale_STAGE/N/new/{benchmark.json,estimates.json}`), with times t = c * n^1.5:
+//! the table, the exponent, the charts (well-formed SVG) and the JSON; and the errors.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+use quick_xml::Reader;
+use quick_xml::events::Event;
+use serde_json::{Value, json};
+
+const SIZES: [usize; 4] = [10, 100, 1000, 10_000];
+
+fn asmkb(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_asmkb"))
+        .args(args)
+        .output()
+        .expect("run asmkb")
+}
+
+/// One result folder as criterion 0.8 writes it; `ns` is the median, the mean is 10%
+/// more.
+fn write_result(root: &Path, group: &str, size: usize, ns: f64, which: &str) {
+    let dir = root
+        .join(group.replace('/', "_"))
+        .join(size.to_string())
+        .join(which);
+    std::fs::create_dir_all(&dir).unwrap();
+    let benchmark = json!({
+        "group_id": group, "function_id": null, "value_str": size.to_string(),
+        "throughput": null, "full_id": format!("{group}/{size}"),
+        "directory_name": format!("{}/{size}", group.replace('/', "_")),
+        "title": format!("{group}/{size}"),
+    });
+    let est = |v: f64| {
+        json!({
+            "confidence_interval": {"confidence_level": 0.95, "lower_bound": v * 0.9, "upper_bound": v * 1.1},
+            "point_estimate": v, "standard_error": v * 0.01,
+        })
+    };
+    let estimates = json!({
+        "mean": est(ns * 1.1), "median": est(ns), "median_abs_dev": est(ns * 0.05),
+        "slope": null, "std_dev": est(ns * 0.07),
+    });
+    std::fs::write(dir.join("benchmark.json"), benchmark.to_string()).unwrap();
+    std::fs::write(dir.join("estimates.json"), estimates.to_string()).unwrap();
+    std::fs::write(dir.join("sample.json"), "{}").unwrap();
+}
+
+/// `scale/load` at 1000 ns * n^1.5, `scale/tick` at 50 ns * n^1.5, plus a group that is
+/// not a scale stage and stale `base/` results, both to be ignored.
+fn fake_criterion(root: &Path) {
+    for n in SIZES {
+        let f = (n as f64).powf(1.5);
+        write_result(root, "scale/load", n, 1000.0 * f, "new");
+        write_result(root, "scale/load", n, 1.0, "base");
+        write_result(root, "scale/tick", n, 50.0 * f, "new");
+        write_result(root, "other/thing", n, 7.0, "new");
+    }
+    std::fs::create_dir_all(root.join("report")).unwrap();
+}
+
+fn ok(o: &Output) -> String {
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    String::from_utf8(o.stdout.clone()).unwrap()
+}
+
+#[test]
+fn table_with_the_fitted_exponent() {
+    let tmp = tempfile::tempdir().unwrap();
+    let crit = tmp.path().join("criterion");
+    fake_criterion(&crit);
+    let text = ok(&asmkb(&[
+        "bench-report",
+        "--criterion",
+        crit.to_str().unwrap(),
+    ]));
+    let lines: Vec<&str> = text.lines().collect();
+    assert_eq!(lines.len(), 4, "{text}");
+    assert!(lines[0].starts_with("median"), "{text}");
+    let head: Vec<&str> = lines[1].split_whitespace().collect();
+    assert_eq!(
+        head,
+        [
+            "stage", "10", "100", "1,000", "10,000", "exponent", "(>=", "1,000)"
+        ]
+    );
+    // 1000 ns * n^1.5 in ms: 0.03162, 1.000, 31.62, 1000 (4 significant digits)
+    let load: Vec<&str> = lines[2].split_whitespace().collect();
+    assert_eq!(
+        load,
+        ["load", "0.03162", "1.000", "31.62", "1000", "1.50"],
+        "{text}"
+    );
+    let tick: Vec<&str> = lines[3].split_whitespace().collect();
+    assert_eq!(tick[0], "tick");
+    assert_eq!(tick[5], "1.50");
+    assert!(!text.contains("other"), "{text}");
+    // the mean is 10% more
+    let text = ok(&asmkb(&[
+        "bench-report",
+        "--criterion",
+        crit.to_str().unwrap(),
+        "--statistic",
+        "mean",
+    ]));
+    assert!(text.starts_with("mean"), "{text}");
+    assert!(text.contains(" 1.100 "), "{text}");
+}
+
+#[test]
+fn json_has_the_stable_shape() {
+    let tmp = tempfile::tempdir().unwrap();
+    let crit = tmp.path().join("criterion");
+    fake_criterion(&crit);
+    let o = asmkb(&[
+        "bench-report",
+        "--criterion",
+        crit.to_str().unwrap(),
+        "--json",
+    ]);
+    let v: Value = serde_json::from_str(&ok(&o)).expect("JSON");
+    assert_eq!(v["statistic"], "median");
+    assert_eq!(v["fit_from"], 1000);
+    let stages = v["stages"].as_array().unwrap();
+    let names: Vec<&str> = stages
+        .iter()
+        .map(|s| s["stage"].as_str().unwrap())
+        .collect();
+    assert_eq!(names, ["load", "tick"]);
+    for s in stages {
+        let mut keys: Vec<&String> = s.as_object().unwrap().keys().collect();
+        keys.sort();
+        assert_eq!(keys, ["exponent", "points", "stage"]);
+        let e = s["exponent"].as_f64().unwrap();
+        assert!((e - 1.5).abs() < 1e-9, "{e}");
+        let pts = s["points"].as_array().unwrap();
+        let parts: Vec<u64> = pts.iter().map(|p| p["parts"].as_u64().unwrap()).collect();
+        assert_eq!(parts, [10, 100, 1000, 10_000]);
+        for p in pts {
+            assert_eq!(p.as_object().unwrap().len(), 2);
+            assert!(p["seconds"].as_f64().unwrap() > 0.0);
+        }
+    }
+    let load = &stages[0]["points"][2]["seconds"];
+    assert!((load.as_f64().unwrap() - 1000.0 * 1000f64.powf(1.5) / 1e9).abs() < 1e-12);
+    // with too few sizes from --fit-from up, the exponent is null
+    let o = asmkb(&[
+        "bench-report",
+        "--criterion",
+        crit.to_str().unwrap(),
+        "--json",
+        "--fit-from",
+        "5000",
+    ]);
+    let v: Value = serde_json::from_str(&ok(&o)).unwrap();
+    assert_eq!(v["stages"][0]["exponent"], Value::Null);
+}
+
+/// Parses the whole document; returns the root's name and the number of `circle`s.
+fn parse_svg(text: &str) -> (String, usize) {
+    let mut r = Reader::from_str(text);
+    let (mut root, mut circles, mut depth) = (None, 0, 0i32);
+    loop {
+        match r.read_event().expect("well-formed XML") {
+            Event::Start(e) => {
+                depth += 1;
+                let name = String::from_utf8(e.name().as_ref().to_vec()).unwrap();
+                if name == "circle" {
+                    circles += 1;
+                }
+                root.get_or_insert(name);
+            }
+            Event::Empty(e) => {
+                let name = String::from_utf8(e.name().as_ref().to_vec()).unwrap();
+                if name == "circle" {
+                    circles += 1;
+                }
+                root.get_or_insert(name);
+            }
+            Event::End(_) => depth -= 1,
+            Event::Eof => break,
+            _ => {}
+        }
+    }
+    assert_eq!(depth, 0, "every element is closed");
+    (root.unwrap_or_default(), circles)
+}
+
+#[test]
+fn one_well_formed_svg_per_stage() {
+    let tmp = tempfile::tempdir().unwrap();
+    let crit = tmp.path().join("criterion");
+    fake_criterion(&crit);
+    let out = tmp.path().join("charts/new");
+    let o = asmkb(&[
+        "bench-report",
+        "--criterion",
+        crit.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    ok(&o);
+    let mut files: Vec<String> = std::fs::read_dir(&out)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().to_string())
+        .collect();
+    files.sort();
+    assert_eq!(files, ["load.svg", "tick.svg"]);
+    for f in &files {
+        let text = std::fs::read_to_string(out.join(f)).unwrap();
+        let (root, circles) = parse_svg(&text);
+        assert_eq!(root, "svg", "{f}");
+        assert_eq!(circles, 4, "{f}: one point per size");
+        assert!(text.contains("growth exponent 1.50"), "{f}");
+        // decade ticks on both axes: 10 .. 10,000 parts; 1000 ns * n^1.5 spans 10 µs .. 1 s
+        for label in [">10<", ">100<", ">1,000<", ">10,000<"] {
+            assert!(text.contains(label), "{f}: {label}");
+        }
+    }
+    let load = std::fs::read_to_string(out.join("load.svg")).unwrap();
+    for label in [">10 µs<", ">1 ms<", ">1 s<"] {
+        assert!(load.contains(label), "{label}");
+    }
+}
+
+fn fails(args: &[&str]) -> String {
+    let o = asmkb(args);
+    assert_eq!(o.status.code(), Some(1), "{args:?}");
+    assert!(o.stdout.is_empty());
+    String::from_utf8(o.stderr).unwrap()
+}
+
+#[test]
+fn a_missing_folder_is_named() {
+    let tmp = tempfile::tempdir().unwrap();
+    let missing = tmp.path().join("nope");
+    let err = fails(&["bench-report", "--criterion", missing.to_str().unwrap()]);
+    assert!(err.contains("error[no-criterion-results]"), "{err}");
+    assert!(err.contains(missing.to_str().unwrap()), "{err}");
+    assert!(err.contains("does not exist"), "{err}");
+    assert!(err.contains("cargo bench --bench scale"), "{err}");
+}
+
+#[test]
+fn a_folder_without_scale_results_is_an_error() {
+    let tmp = tempfile::tempdir().unwrap();
+    write_result(tmp.path(), "other/thing", 10, 5.0, "new");
+    let err = fails(&["bench-report", "--criterion", tmp.path().to_str().unwrap()]);
+    assert!(err.contains("error[no-criterion-results]"), "{err}");
+    assert!(err.contains("scale/"), "{err}");
+}
+
+#[test]
+fn malformed_estimates_name_the_file() {
+    let tmp = tempfile::tempdir().unwrap();
+    fake_criterion(tmp.path());
+    let bad = tmp.path().join("scale_load/1000/new/estimates.json");
+    std::fs::write(&bad, "{\"mean\": {\"point_estimate\": 1.0,").unwrap();
+    let out = tmp.path().join("charts");
+    let err = fails(&[
+        "bench-report",
+        "--criterion",
+        tmp.path().to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(err.contains("error[malformed-criterion-json]"), "{err}");
+    assert!(
+        err.contains(&format!("{}:1:", bad.display())),
+        "file:line:column first: {err}"
+    );
+    assert!(!out.exists(), "nothing written on error");
+    // valid JSON without the estimate
+    std::fs::write(&bad, "{\"mean\": {}}").unwrap();
+    let err = fails(&["bench-report", "--criterion", tmp.path().to_str().unwrap()]);
+    assert!(err.contains(bad.to_str().unwrap()), "{err}");
+    assert!(err.contains("median.point_estimate"), "{err}");
+}
