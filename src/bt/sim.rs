@@ -166,7 +166,7 @@ impl SimModel {
         state: &State,
         id: &str,
         ports: &[(String, String)],
-    ) -> Option<(Cow<'_, PlannedPrimitive>, Option<usize>)> {
+    ) -> Option<(Cow<'_, PlannedPrimitive>, Option<usize>, bool)> {
         let get = |k: &str| {
             ports
                 .iter()
@@ -176,11 +176,16 @@ impl SimModel {
         if let Some((keys, map)) = self.actions.get(id) {
             let key = join_key(keys.iter().map(|k| get(k).unwrap_or_default()));
             if let Some(cands) = map.get(&key) {
-                let pick = cands
+                // the first candidate whose precondition holds, else the first (it fails)
+                let holds = cands
                     .iter()
-                    .find(|&&i| state.cnf(&self.primitives[i].pre, &Bindings::new()) == Some(true))
-                    .or(cands.first())?;
-                return Some((Cow::Borrowed(&self.primitives[*pick]), Some(*pick)));
+                    .find(|&&i| state.cnf(&self.primitives[i].pre, &Bindings::new()) == Some(true));
+                let pick = holds.or(cands.first())?;
+                return Some((
+                    Cow::Borrowed(&self.primitives[*pick]),
+                    Some(*pick),
+                    holds.is_some(),
+                ));
             }
         }
         let t = self.templates.get(id)?;
@@ -191,7 +196,7 @@ impl SimModel {
             }
         }
         let arm = b.get("arm").cloned().unwrap_or_default();
-        Some((Cow::Owned(t.ground(&b, &arm)), None))
+        Some((Cow::Owned(t.ground(&b, &arm)), None, false))
     }
 }
 
@@ -349,11 +354,12 @@ impl World for SimWorld {
             return s;
         }
         let model = self.model.clone();
-        let Some((p, index)) = model.find_primitive(&self.state, id, &resolved) else {
+        let Some((p, index, known_to_hold)) = model.find_primitive(&self.state, id, &resolved)
+        else {
             self.record(id, resolved, Status::Failure, Some("unknown action".into()));
             return Status::Failure;
         };
-        if self.state.cnf(&p.pre, &Bindings::new()) != Some(true) {
+        if !known_to_hold && self.state.cnf(&p.pre, &Bindings::new()) != Some(true) {
             let failed = p
                 .pre
                 .0

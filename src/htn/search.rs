@@ -10,6 +10,7 @@
 //! The state is changed in place with an undo trail, so backtracking costs only what it
 //! undoes.
 
+use std::borrow::Cow;
 use std::collections::BTreeMap;
 use std::rc::Rc;
 use std::time::Instant;
@@ -73,6 +74,22 @@ pub(crate) fn expand_cnf(cnf: &Cnf, b: &Bindings, atts: &[String]) -> Cnf {
         }
     }
     Cnf(out)
+}
+
+/// The clauses to satisfy for `cnf` under `b`: `cnf` itself when no clause ranges over
+/// the attachment set (`satisfy` resolves variables through the bindings, so nothing
+/// needs substituting), else its expansion.
+fn clauses_to_satisfy<'c>(cnf: &'c Cnf, b: &Bindings, atts: &[String]) -> Cow<'c, Cnf> {
+    let multi = !b.contains_key(ATTACHMENT_VAR)
+        && cnf
+            .0
+            .iter()
+            .any(|c| c.0.iter().any(|l| l.vars().any(|v| v == ATTACHMENT_VAR)));
+    if multi {
+        Cow::Owned(expand_cnf(cnf, b, atts))
+    } else {
+        Cow::Borrowed(cnf)
+    }
 }
 
 fn expand_lits(lits: &[Literal], b: &Bindings, atts: &[String]) -> Vec<Literal> {
@@ -356,7 +373,7 @@ impl<'a> Search<'a> {
                     let mut fails = Vec::new();
                     let mut done = false;
                     'methods: for m in &ct.methods {
-                        let pre = expand_cnf(&m.pre, &env.b, &env.atts);
+                        let pre = clauses_to_satisfy(&m.pre, &env.b, &env.atts);
                         let mut sols = Vec::new();
                         let mut worst = None;
                         satisfy(&self.state, &pre.0, 0, &env.b, &mut sols, &mut worst);
@@ -441,7 +458,7 @@ impl<'a> Search<'a> {
         stack: &mut Vec<Item>,
         depth: usize,
     ) -> Result<bool, Stop> {
-        let pre = expand_cnf(&op.pre, &env.b, &env.atts);
+        let pre = clauses_to_satisfy(&op.pre, &env.b, &env.atts);
         let mut sols = Vec::new();
         let mut worst = None;
         satisfy(&self.state, &pre.0, 0, &env.b, &mut sols, &mut worst);

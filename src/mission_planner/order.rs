@@ -264,7 +264,11 @@ impl<'c> Assembly<'c> {
         if big.len() < small.len() {
             std::mem::swap(&mut big, &mut small);
         }
+        // members stay sorted by part rank: two sorted runs, which the stable sort merges
+        // in linear time, so a step's subassembly is a copy, not a sort
         big.append(&mut small);
+        let rank = &self.rank;
+        big.sort_by_key(|&p| rank[p as usize]);
         self.members[root as usize] = big;
     }
 
@@ -317,11 +321,16 @@ impl<'c> Assembly<'c> {
         let mut roots: Vec<u32> = parts.iter().map(|&p| self.uf.find_mut(p)).collect();
         roots.sort_unstable();
         roots.dedup();
-        let mut all: Vec<u32> = roots
-            .iter()
-            .flat_map(|&r| self.members[r as usize].iter().copied())
-            .collect();
-        self.sort_parts(&mut all);
+        let all: Vec<u32> = if let [r] = roots[..] {
+            self.members[r as usize].clone()
+        } else {
+            let mut all: Vec<u32> = roots
+                .iter()
+                .flat_map(|&r| self.members[r as usize].iter().copied())
+                .collect();
+            self.sort_parts(&mut all);
+            all
+        };
         super::Subassembly::new(self.names.clone(), all)
     }
 }
