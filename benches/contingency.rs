@@ -27,12 +27,7 @@ fn build() -> Pipeline {
     let home = std::env::var_os("ASMKB_HOME")
         .map(PathBuf::from)
         .unwrap_or_else(|| root.clone());
-    let kb = KbArgs {
-        home: Some(home),
-        kb: Vec::new(),
-        no_kb: false,
-        max_file_size: asmkb::kb::DEFAULT_MAX_FILE_SIZE,
-    };
+    let kb = KbArgs::shipped(home);
     pipeline(
         &kb,
         &RuleArgs::default(),

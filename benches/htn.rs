@@ -87,12 +87,7 @@ fn mission_plan(file: &Path) -> MissionPlan {
 }
 
 fn from_kb(mission: &str) -> (Domain, TaskProblem) {
-    let args = KbArgs {
-        home: Some(home()),
-        kb: vec![],
-        no_kb: false,
-        max_file_size: asmkb::kb::DEFAULT_MAX_FILE_SIZE,
-    };
+    let args = KbArgs::shipped(home());
     let path = home().join(mission);
     let r = reason(&args, &RuleArgs::default(), Some(&path)).unwrap_or_else(|_| panic!("reason"));
     let d = load_domain(&r.kb).unwrap();

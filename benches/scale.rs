@@ -68,12 +68,7 @@ fn home() -> PathBuf {
 }
 
 fn kb_args() -> KbArgs {
-    KbArgs {
-        home: Some(home()),
-        kb: Vec::new(),
-        no_kb: false,
-        max_file_size: asmkb::kb::DEFAULT_MAX_FILE_SIZE,
-    }
+    KbArgs::shipped(home())
 }
 
 fn program() -> Program {

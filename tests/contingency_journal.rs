@@ -25,12 +25,7 @@ fn home() -> PathBuf {
 }
 
 fn build(name: &str) -> Pipeline {
-    let kb = KbArgs {
-        home: Some(home()),
-        kb: Vec::new(),
-        no_kb: false,
-        max_file_size: asmkb::kb::DEFAULT_MAX_FILE_SIZE,
-    };
+    let kb = KbArgs::shipped(home());
     pipeline(
         &kb,
         &RuleArgs::default(),

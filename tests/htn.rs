@@ -81,10 +81,8 @@ fn mission_plan(file: &Path) -> MissionPlan {
 
 fn kb_args(extra: &[&str]) -> KbArgs {
     KbArgs {
-        home: Some(home()),
         kb: extra.iter().map(|e| home().join(e)).collect(),
-        no_kb: false,
-        max_file_size: asmkb::kb::DEFAULT_MAX_FILE_SIZE,
+        ..KbArgs::shipped(home())
     }
 }
 

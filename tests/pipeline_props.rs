@@ -111,12 +111,7 @@ fn settings() -> &'static (KbArgs, RuleArgs, PathBuf) {
     static S: OnceLock<(KbArgs, RuleArgs, PathBuf)> = OnceLock::new();
     S.get_or_init(|| {
         let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
-        let kb = KbArgs {
-            home: Some(root),
-            kb: Vec::new(),
-            no_kb: false,
-            max_file_size: asmkb::kb::DEFAULT_MAX_FILE_SIZE,
-        };
+        let kb = KbArgs::shipped(root);
         let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("pipeline_props");
         std::fs::create_dir_all(&dir).expect("tmp dir");
         (kb, RuleArgs::default(), dir)

@@ -546,6 +546,17 @@ pub fn resolve_home(flag: Option<&Path>) -> PathBuf {
 }
 
 impl KbArgs {
+    /// The shipped ontology and KB under `home`, no extra files, the default size limit
+    /// (what tests, benches and embedders usually want).
+    pub fn shipped(home: impl Into<PathBuf>) -> KbArgs {
+        KbArgs {
+            home: Some(home.into()),
+            kb: Vec::new(),
+            no_kb: false,
+            max_file_size: crate::kb::DEFAULT_MAX_FILE_SIZE,
+        }
+    }
+
     pub fn sources(&self) -> KbSources {
         let mut s = KbSources::new(resolve_home(self.home.as_deref()));
         s.shipped = !self.no_kb;

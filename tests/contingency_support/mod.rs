@@ -14,12 +14,7 @@ pub fn root() -> PathBuf {
 }
 
 pub fn kb_args() -> KbArgs {
-    KbArgs {
-        home: Some(root()),
-        kb: Vec::new(),
-        no_kb: false,
-        max_file_size: asmkb::kb::DEFAULT_MAX_FILE_SIZE,
-    }
+    KbArgs::shipped(root())
 }
 
 pub fn mission(name: &str) -> PathBuf {
