@@ -1,34 +1,13 @@
 //! Monte Carlo evaluation of the contingency engine on the WRS 2020 belt drive, and
 //! the `run --inject` / `eval` command lines.
 
-use std::path::PathBuf;
 use std::process::Command;
 
-use asmkb::cli::{KbArgs, Pipeline, RuleArgs, pipeline};
 use asmkb::contingency::eval::{CurvePoint, EvalOptions, eval, to_svg};
 use asmkb::kb::contingency::Reasoner;
 
-fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
-
-/// The KB home: `ASMKB_HOME` if set, else the source tree.
-fn home() -> PathBuf {
-    std::env::var_os("ASMKB_HOME")
-        .map(PathBuf::from)
-        .unwrap_or_else(root)
-}
-
-fn build(name: &str) -> Pipeline {
-    let kb = KbArgs::shipped(home());
-    pipeline(
-        &kb,
-        &RuleArgs::default(),
-        &root().join("examples").join(name),
-        &[],
-    )
-    .expect("pipeline")
-}
+mod contingency_support;
+use contingency_support::{build, home, root};
 
 fn asmkb(args: &[&str]) -> std::process::Output {
     Command::new(env!("CARGO_BIN_EXE_asmkb"))

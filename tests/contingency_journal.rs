@@ -3,37 +3,19 @@
 //! attachment, and the journal lists each attachment exactly once.
 
 use std::collections::BTreeSet;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use asmkb::cli::{KbArgs, Pipeline, RuleArgs, pipeline};
+use asmkb::cli::Pipeline;
 use asmkb::contingency::engine::{
     JournalEntry, JournalOptions, RunOptions, read_journal, run_journaled,
 };
 use asmkb::contingency::faults::Rng;
 use asmkb::kb::contingency::Reasoner;
 
-fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
-
-fn home() -> PathBuf {
-    std::env::var_os("ASMKB_HOME")
-        .map(PathBuf::from)
-        .unwrap_or_else(root)
-}
-
-fn build(name: &str) -> Pipeline {
-    let kb = KbArgs::shipped(home());
-    pipeline(
-        &kb,
-        &RuleArgs::default(),
-        &root().join("examples").join(name),
-        &[],
-    )
-    .expect("pipeline")
-}
+mod contingency_support;
+use contingency_support::{build, home, root};
 
 fn journal_attachments(path: &Path) -> Vec<String> {
     read_journal(path)

@@ -6,21 +6,11 @@ use std::path::Path;
 
 use serde_json::{Value, json};
 
-use super::reason::program;
-use super::{Failure, KbArgs, RuleArgs, load_all, report};
-use crate::diag::Diagnostic;
-use crate::kb::geometry::{self, Grounding};
+use super::reason::{GeometryOutcome, reason_with_geometry};
+use super::{Failure, KbArgs, RuleArgs, report};
 use crate::kb::local_name;
-use crate::kb::reason::ReasonError;
 use crate::rules::{Model, Pred, Term};
 use crate::vocab;
-
-fn reason_failure(e: ReasonError) -> Failure {
-    match e {
-        ReasonError::Eval(e) => Failure::Limit(Diagnostic::from(&e)),
-        ReasonError::Kb(e) => Failure::Internal(e.to_string()),
-    }
-}
 
 /// (attachment id, fit class, insertion feasible) for the mission's attachments.
 fn fits(model: &Model, ns: &str) -> Vec<(String, String, Option<bool>)> {
@@ -52,31 +42,17 @@ pub fn cmd_geometry(
     mission: &Path,
     json: bool,
 ) -> Result<(), Failure> {
-    let limits = rules.limits()?;
-    let loaded = load_all(kb, Some(mission));
-    let program = program(kb, rules);
-    let (mut kbase, program) = match (loaded, program) {
-        (Ok(k), Ok(p)) => (k, p),
-        (Err(Failure::Invalid(mut a)), Err(b)) => {
-            a.extend(b);
-            return Err(Failure::Invalid(a));
-        }
-        (Err(e), _) => return Err(e),
-        (_, Err(b)) => return Err(Failure::Invalid(b)),
-    };
-    let bad = geometry::check_shapes(&kbase);
-    let ground = geometry::ground(&mut kbase).map_err(|e| Failure::Internal(e.to_string()))?;
-    let model = kbase
-        .materialize(&program, &limits)
-        .map_err(reason_failure)?;
-    let (model, casts, mut warnings): (Model, Grounding, Vec<Diagnostic>) =
-        geometry::merge_blocks(&mut kbase, &program, &limits, model).map_err(reason_failure)?;
-    warnings.extend(bad);
-    crate::diag::sort(&mut warnings);
+    let (reasoned, outcome) = reason_with_geometry(kb, rules, Some(mission), false)?;
+    let (kbase, model) = (&reasoned.kb, &reasoned.model);
+    let GeometryOutcome {
+        features: ground,
+        casts,
+        warnings,
+    } = outcome;
     let info = kbase.mission().expect("a mission is loaded");
     let ns = info.namespace.clone();
     let short = |iri: &str| vocab::compact(iri, Some(&ns));
-    let fits = fits(&model, &ns);
+    let fits = fits(model, &ns);
     let declared_pairs: Vec<(String, String)> = model
         .facts(&Pred::iri(&vocab::asm("blockedBy")))
         .into_iter()

@@ -8,6 +8,7 @@ use serde_json::{Value, json};
 use super::{Failure, KbArgs, RuleArgs, load_all, resolve_home};
 use crate::diag::Diagnostic;
 use crate::kb::KnowledgeBase;
+use crate::kb::geometry::{self, Grounding};
 use crate::kb::reason::{ReasonError, RuleSources, load_rules};
 use crate::rules::{self, Limits, Model, Pred, Program, Term};
 use crate::vocab;
@@ -61,9 +62,43 @@ pub fn program(kb: &KbArgs, rules: &RuleArgs) -> Result<Program, Vec<Diagnostic>
     })
 }
 
+/// A rule-evaluation failure as the CLI reports it (a limit exits 3).
+pub(super) fn reason_failure(e: ReasonError) -> Failure {
+    match e {
+        ReasonError::Eval(e) => Failure::Limit(Diagnostic::from(&e)),
+        ReasonError::Kb(e) => Failure::Internal(e.to_string()),
+    }
+}
+
+/// What the geometry grounding computed on the way to the model.
+pub struct GeometryOutcome {
+    /// Features inferred from shapes.
+    pub features: Grounding,
+    /// Casts and the blocked-by relations they derive.
+    pub casts: Grounding,
+    /// Disagreements between derived and declared relations (and, when shapes are not
+    /// strict, the shapes that could not be built).
+    pub warnings: Vec<Diagnostic>,
+}
+
 /// Loads the KB (and mission) and the rules, reporting the problems of both together,
-/// then evaluates.
+/// then evaluates; geometry warnings are printed.
 pub fn reason(kb: &KbArgs, rules: &RuleArgs, mission: Option<&Path>) -> Result<Reasoned, Failure> {
+    let (r, geometry) = reason_with_geometry(kb, rules, mission, true)?;
+    if !geometry.warnings.is_empty() {
+        super::report(&geometry.warnings);
+    }
+    Ok(r)
+}
+
+/// [`reason`], returning what geometry computed. With `strict_shapes`, a shape that
+/// cannot be built is an input error; without, it is one of the warnings.
+pub fn reason_with_geometry(
+    kb: &KbArgs,
+    rules: &RuleArgs,
+    mission: Option<&Path>,
+    strict_shapes: bool,
+) -> Result<(Reasoned, GeometryOutcome), Failure> {
     let limits = rules.limits()?;
     let loaded = load_all(kb, mission);
     let program = program(kb, rules);
@@ -77,23 +112,22 @@ pub fn reason(kb: &KbArgs, rules: &RuleArgs, mission: Option<&Path>) -> Result<R
         (_, Err(b)) => return Err(Failure::Invalid(b)),
     };
     // Shapes first: features inferred from them feed the rules (an unknown cylindrical
-    // part gets a cylindrical body, hence insertion). Bad shapes are input errors.
-    let bad_shapes = crate::kb::geometry::check_shapes(&kbase);
-    if bad_shapes.iter().any(Diagnostic::is_error) {
+    // part gets a cylindrical body, hence insertion).
+    let bad_shapes = geometry::check_shapes(&kbase);
+    if strict_shapes && bad_shapes.iter().any(Diagnostic::is_error) {
         return Err(Failure::Invalid(bad_shapes));
     }
-    crate::kb::geometry::ground(&mut kbase).map_err(|e| Failure::Internal(e.to_string()))?;
-    let failure = |e: ReasonError| match e {
-        ReasonError::Eval(e) => Failure::Limit(Diagnostic::from(&e)),
-        ReasonError::Kb(e) => Failure::Internal(e.to_string()),
-    };
-    let model = kbase.materialize(&program, &limits).map_err(failure)?;
+    let features = geometry::ground(&mut kbase).map_err(|e| Failure::Internal(e.to_string()))?;
+    let model = kbase
+        .materialize(&program, &limits)
+        .map_err(reason_failure)?;
     // Blocked-by relations derived from placements join the declared ones (warned where
     // they disagree).
-    let (mut model, _, warnings) =
-        crate::kb::geometry::merge_blocks(&mut kbase, &program, &limits, model).map_err(failure)?;
-    if !warnings.is_empty() {
-        super::report(&warnings);
+    let (mut model, casts, mut warnings) =
+        geometry::merge_blocks(&mut kbase, &program, &limits, model).map_err(reason_failure)?;
+    if !strict_shapes {
+        warnings.extend(bad_shapes);
+        crate::diag::sort(&mut warnings);
     }
     for (name, ns) in kbase.prefixes() {
         if model.prefixes().get(name).is_none() {
@@ -103,11 +137,18 @@ pub fn reason(kb: &KbArgs, rules: &RuleArgs, mission: Option<&Path>) -> Result<R
     if let Some(m) = kbase.mission() {
         model.prefixes_mut().insert("m", &m.namespace);
     }
-    Ok(Reasoned {
-        kb: kbase,
-        program,
-        model,
-    })
+    Ok((
+        Reasoned {
+            kb: kbase,
+            program,
+            model,
+        },
+        GeometryOutcome {
+            features,
+            casts,
+            warnings,
+        },
+    ))
 }
 
 /// `pred` as written on the command line: `path`, `asm:mustPrecede`, `<iri>`.

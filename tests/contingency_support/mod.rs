@@ -13,8 +13,15 @@ pub fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
 }
 
+/// The KB home: `ASMKB_HOME` if set, else the source tree.
+pub fn home() -> PathBuf {
+    std::env::var_os("ASMKB_HOME")
+        .map(PathBuf::from)
+        .unwrap_or_else(root)
+}
+
 pub fn kb_args() -> KbArgs {
-    KbArgs::shipped(root())
+    KbArgs::shipped(home())
 }
 
 pub fn mission(name: &str) -> PathBuf {
