@@ -1,12 +1,17 @@
 //! Contingency engine benchmarks on the WRS 2020 belt drive:
 //!
 //! 1. failure -> classified and repaired tree: from an observation to the decision (cold:
-//!    rules evaluated, not memoized) plus, for rung-2/3 repairs, the replanned tree. A
-//!    sample of 1,000 observations over the first-order catalog; p50/p99 printed.
+//!    rules evaluated, not memoized) plus, for rung-2/3 repairs, the replanned tree (with
+//!    the engine's `Replanner`, which read the KB when the engine was made). A sample of
+//!    1,000 observations over the first-order catalog; p50/p99 printed.
 //! 2. Monte Carlo: 1,000 trials (with and without repairs) at a 10% per-action rate,
 //!    extrapolated to 10,000.
 //!
-//! `cargo bench --bench contingency` (set ASMKB_HOME to use another KB folder).
+//! 3. criterion: `contingency/replan_wrs` (the rung-2/3 repaired tree alone),
+//!    `contingency/decide_cold_wrs`, `contingency/monte_carlo_100_trials_wrs`.
+//!
+//! `cargo bench --bench contingency` (set ASMKB_HOME to use another KB folder;
+//! ASMKB_BENCH_NO_SAMPLES=1 skips the printed samples 1 and 2).
 
 #[global_allocator]
 static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
@@ -16,7 +21,7 @@ use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use asmkb::cli::{KbArgs, Pipeline, RuleArgs, pipeline};
-use asmkb::contingency::engine::replan;
+use asmkb::contingency::engine::{Engine, Replanner};
 use asmkb::contingency::eval::{EvalOptions, eval};
 use asmkb::contingency::{CATALOG, Decide, Observation};
 use asmkb::kb::contingency::Reasoner;
@@ -90,6 +95,13 @@ fn latency_sample(p: &Pipeline) {
         .take(3)
         .flat_map(|s| s.attachments.clone())
         .collect();
+    // the engine reads the KB for replanning once, when it is made
+    let t = Instant::now();
+    let replanner = Replanner::new(p).expect("replanner");
+    println!(
+        "replanner set-up (KB read once per engine): {:.2?}",
+        t.elapsed()
+    );
     let mut all = Vec::new();
     let mut replans = Vec::new();
     for i in 0..1000 {
@@ -97,7 +109,7 @@ fn latency_sample(p: &Pipeline) {
         let t = Instant::now();
         let d = r.decide(&obs).expect("decide");
         if d.rung.unwrap_or(4) >= 2 && d.rung.unwrap_or(4) <= 3 {
-            let prepared = replan(p, &p.policy, &done).expect("replan");
+            let prepared = replanner.replan(&p.policy, &done).expect("replan");
             std::hint::black_box(&prepared);
             replans.push(t.elapsed());
         }
@@ -119,6 +131,40 @@ fn latency_sample(p: &Pipeline) {
             pct(&replans, 0.99)
         );
     }
+    // anticipated: a fresh engine per sample (so nothing is cached), the replan from the
+    // attachments done asked for when the last one was done, a robot motion's worth of
+    // time (50 ms, far less than a real motion), then the failure
+    let steps = &p.mission_plan.steps;
+    let mut anticipated = Vec::new();
+    for i in (0..1000).filter(|i| i % 5 == 4).take(100) {
+        let done: Vec<String> = steps
+            .iter()
+            .take(i % steps.len())
+            .flat_map(|s| s.attachments.clone())
+            .collect();
+        let mut engine = Engine::new(p, true).expect("engine");
+        engine.set_anticipation(true);
+        engine.anticipate(&done);
+        std::thread::sleep(Duration::from_millis(50));
+        // not seen before, so the decision is cold too
+        let obs = observation(i + 1000);
+        let t = Instant::now();
+        let d = r.decide(&obs).expect("decide");
+        if !matches!(d.rung, Some(2 | 3)) {
+            continue;
+        }
+        let tree = engine.repaired_tree(&done).expect("replan");
+        anticipated.push(t.elapsed());
+        std::hint::black_box(&tree);
+    }
+    anticipated.sort();
+    println!(
+        "  anticipated (engine with --anticipate, {} replans): p50 {:.2?}  p99 {:.2?}  max {:.2?}",
+        anticipated.len(),
+        pct(&anticipated, 0.5),
+        pct(&anticipated, 0.99),
+        anticipated[anticipated.len() - 1]
+    );
     // warm (memoized) decisions
     let obs = observation(0);
     let t = Instant::now();
@@ -170,10 +216,23 @@ fn monte_carlo(p: &Pipeline) {
 
 fn benches(c: &mut Criterion) {
     let p = build();
-    latency_sample(&p);
-    monte_carlo(&p);
+    if std::env::var_os("ASMKB_BENCH_NO_SAMPLES").is_none() {
+        latency_sample(&p);
+        monte_carlo(&p);
+    }
     let mut g = c.benchmark_group("contingency");
     g.sample_size(10);
+    g.bench_function("replan_wrs", |b| {
+        let replanner = Replanner::new(&p).unwrap();
+        let done: Vec<String> = p
+            .mission_plan
+            .steps
+            .iter()
+            .take(3)
+            .flat_map(|s| s.attachments.clone())
+            .collect();
+        b.iter(|| replanner.replan(&p.policy, &done).unwrap())
+    });
     g.bench_function("decide_cold_wrs", |b| {
         let mut r = Reasoner::new(&p.reasoned.kb, &p.reasoned.model).unwrap();
         let mut i = 0;

@@ -217,6 +217,30 @@ impl PartialEq for dyn AtomKey + '_ {
 }
 impl Eq for dyn AtomKey + '_ {}
 
+/// A ground atom made of borrowed strings, for lookups: `Key::new("attached", &[a])`.
+pub struct Key<'a> {
+    pub name: &'a str,
+    pub args: &'a [&'a str],
+}
+
+impl<'a> Key<'a> {
+    pub fn new(name: &'a str, args: &'a [&'a str]) -> Key<'a> {
+        Key { name, args }
+    }
+}
+
+impl AtomKey for Key<'_> {
+    fn name(&self) -> &str {
+        self.name
+    }
+    fn arity(&self) -> usize {
+        self.args.len()
+    }
+    fn arg(&self, i: usize) -> &str {
+        self.args[i]
+    }
+}
+
 /// A literal's atom with its variables resolved by a lookup (all of them bound).
 struct Resolved<'a> {
     lit: &'a Literal,

@@ -6,6 +6,7 @@ mod contingency_support;
 use contingency_support::*;
 
 use asmkb::contingency::FaultSpec;
+use asmkb::contingency::engine::RunOptions;
 
 struct Want {
     fault: &'static str,
@@ -290,4 +291,72 @@ fn fault_specs_parse_with_clear_errors() {
             .unwrap_err()
             .contains("type")
     );
+}
+
+#[test]
+fn anticipated_replans_give_the_same_report_as_replans_computed_on_failure() {
+    // anticipation only moves when a replan is computed (a worker thread, ahead of
+    // need); every report, escalations and pi-hat included, must be the same
+    for (name, faults, rate, seed) in [
+        ("paper-example.yaml", vec!["grasp-failed@pB:12"], 0.0, 1),
+        ("paper-example.yaml", vec!["out-of-order@a0"], 0.0, 1),
+        ("wrs2020-belt-drive.yaml", vec![], 0.3, 7),
+        ("wrs2020-belt-drive.yaml", vec![], 0.3, 11),
+        ("wrs2020-belt-drive.yaml", vec!["grasp-failed:9"], 0.0, 1),
+    ] {
+        let p = build(name);
+        let opts = RunOptions {
+            faults: faults
+                .iter()
+                .map(|f| FaultSpec::parse(f).expect("spec"))
+                .collect(),
+            fault_rate: rate,
+            seed,
+            ..RunOptions::default()
+        };
+        let plain = run_opts(&p, name, &opts);
+        let ahead = run_opts(
+            &p,
+            name,
+            &RunOptions {
+                anticipate: true,
+                ..opts.clone()
+            },
+        );
+        assert_eq!(
+            plain.to_json(),
+            ahead.to_json(),
+            "{name} {faults:?} rate {rate} seed {seed}"
+        );
+        if faults.first() == Some(&"grasp-failed@pB:12") {
+            assert!(plain.replans >= 1, "the case must replan");
+        }
+    }
+}
+
+#[test]
+fn an_anticipated_repaired_tree_equals_the_one_computed_on_failure() {
+    use asmkb::bt::write_xml;
+    use asmkb::contingency::engine::{Engine, Replanner};
+    let p = build("wrs2020-belt-drive.yaml");
+    let replanner = Replanner::new(&p).expect("replanner");
+    let mut engine = Engine::new(&p, true).expect("engine");
+    engine.set_anticipation(true);
+    let mut done: Vec<String> = Vec::new();
+    for step in p.mission_plan.steps.iter().take(4) {
+        done.extend(step.attachments.iter().cloned());
+        engine.anticipate(&done);
+    }
+    // the latest request is computed (the earlier ones may be skipped as superseded)
+    for k in [done.len(), 1, 0] {
+        let d = &done[..k];
+        let ahead = engine.repaired_tree(d).expect("anticipated");
+        let now = replanner.replan(&p.policy, d).expect("replan");
+        assert_eq!(write_xml(&ahead.doc), write_xml(&now.doc), "done {d:?}");
+        assert_eq!(ahead.plan, now.plan);
+    }
+    match engine.repaired_tree(&["no-such-attachment".to_string()]) {
+        Err(err) => assert!(err.contains("no-such-attachment"), "{err}"),
+        Ok(_) => panic!("a replan from an unknown attachment must fail"),
+    }
 }

@@ -212,3 +212,40 @@ fn bad_inject_is_a_bad_fault_diagnostic() {
         "{err}"
     );
 }
+
+#[test]
+fn run_with_anticipate_prints_the_same_report() {
+    let args = [
+        "run",
+        "examples/paper-example.yaml",
+        "--inject",
+        "grasp-failed@pB:12",
+        "--json",
+    ];
+    let plain = asmkb(&args);
+    let mut with: Vec<&str> = args.to_vec();
+    with.push("--anticipate");
+    let ahead = asmkb(&with);
+    assert!(
+        plain.status.success() && ahead.status.success(),
+        "{}",
+        String::from_utf8_lossy(&ahead.stderr)
+    );
+    assert_eq!(
+        String::from_utf8_lossy(&plain.stdout),
+        String::from_utf8_lossy(&ahead.stdout)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&ahead.stdout).expect("json");
+    assert_eq!(v["contingencies"][1]["repair"], "taskReplan");
+    // a given tree has no replans to anticipate
+    let out = asmkb(&[
+        "run",
+        "--mission",
+        "examples/paper-example.yaml",
+        "--tree",
+        "examples/paper-example.yaml",
+        "--anticipate",
+    ]);
+    assert_eq!(out.status.code(), Some(2), "a usage error");
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--anticipate"));
+}

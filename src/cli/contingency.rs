@@ -76,6 +76,7 @@ pub fn cmd_run_faults(
     journal: Option<&Path>,
     resume: Option<&Path>,
     max_ticks: usize,
+    anticipate: bool,
 ) -> Result<(), Failure> {
     let faults = parse_faults(inject)?;
     check_rate("--fault-rate", fault_rate)?;
@@ -100,6 +101,7 @@ pub fn cmd_run_faults(
         fault_rate,
         seed,
         max_ticks,
+        anticipate,
         ..RunOptions::default()
     };
     let rt = |part: &str, ty: &str, done: &[String]| {

@@ -339,6 +339,11 @@ pub enum Command {
         /// finishing.
         #[arg(long, value_name = "N", default_value_t = DEFAULT_MAX_TICKS)]
         max_ticks: usize,
+        /// Compute the replan from each new set of attachments done ahead of need, on a
+        /// worker thread, so a repair that replans finds its tree ready (as a robot
+        /// would run); the report is the same.
+        #[arg(long, conflicts_with = "tree")]
+        anticipate: bool,
     },
     /// Monte Carlo: run the mission many times with random faults at a per-action rate,
     /// with and without repairs side by side.
@@ -758,6 +763,7 @@ fn execute(cmd: Command) -> Result<(), Failure> {
             journal,
             resume,
             max_ticks,
+            anticipate,
         } => {
             let m = mission.or(mission_flag).ok_or_else(|| {
                 Failure::Invalid(vec![
@@ -769,6 +775,7 @@ fn execute(cmd: Command) -> Result<(), Failure> {
                 || explain
                 || journal.is_some()
                 || resume.is_some()
+                || anticipate
             {
                 return contingency::cmd_run_faults(
                     &kb,
@@ -782,6 +789,7 @@ fn execute(cmd: Command) -> Result<(), Failure> {
                     journal.as_deref(),
                     resume.as_deref(),
                     max_ticks,
+                    anticipate,
                 );
             }
             execute::cmd_run(&kb, &rules, &m, tree.as_ref(), json, max_ticks)

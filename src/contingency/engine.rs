@@ -20,10 +20,10 @@
 //! initial state (the attachments done carry over; the robot is modelled as putting
 //! back what it holds and re-observing), checked to agree on every `attached` fact.
 
-use std::collections::{BTreeMap, HashMap};
+use std::collections::{BTreeMap, HashMap, HashSet};
 use std::io::Write;
 use std::path::Path;
-use std::sync::Arc;
+use std::sync::{Arc, mpsc};
 
 use serde_json::{Value, json};
 
@@ -35,7 +35,7 @@ use crate::cli::Pipeline;
 use crate::diag::Diagnostic;
 use crate::htn::{self, HtnLimits, TaskPlan};
 use crate::kb::domain;
-use crate::logic::{Atom, State};
+use crate::logic::{Atom, Key, State};
 use crate::mission_planner::{self, MissionPlan};
 
 /// Rebuilds the pipeline with a part's type changed (`part`, `new type`, attachments
@@ -55,6 +55,9 @@ pub struct RunOptions {
     pub max_ticks: usize,
     /// Decisions per contingency before giving up.
     pub max_decisions: usize,
+    /// Compute the replan from each new set of attachments done ahead of need, on a
+    /// worker thread (see [`Engine::set_anticipation`]); the report is the same.
+    pub anticipate: bool,
 }
 
 impl Default for RunOptions {
@@ -66,6 +69,7 @@ impl Default for RunOptions {
             repairs: true,
             max_ticks: 100_000,
             max_decisions: 64,
+            anticipate: false,
         }
     }
 }
@@ -348,37 +352,188 @@ pub fn prepare(
 }
 
 /// Replans the remaining mission of `p` from the attachments `done` (in done order):
-/// mission plan (pi continued, undo, or pi-hat), HTN tasks, tree.
+/// mission plan (pi continued, undo, or pi-hat), HTN tasks, tree. A one-off: an engine
+/// keeps a [`Replanner`], which reads the KB once.
 pub fn replan(p: &Pipeline, policy: &RepairPolicy, done: &[String]) -> Result<Prepared, String> {
-    let kb = &p.reasoned.kb;
-    let problem = kb
-        .plan_problem(&p.reasoned.model)
-        .map_err(|ds| diags(&ds))?;
-    let mut idx = Vec::new();
-    for id in done {
-        let i = problem
+    Replanner::new(p)?.replan(policy, done)
+}
+
+/// What a replan needs from the KB, read once: the mission planner's problem, the HTN
+/// domain and the task facts. A replan is then in-memory work only (mission planner, HTN
+/// over the remaining steps, synthesis and build of the tree), which is what the
+/// failure-to-repaired-tree latency is made of.
+pub struct Replanner {
+    problem: mission_planner::PlanProblem,
+    /// Attachment id -> index into `problem.attachments`.
+    index: HashMap<String, usize>,
+    domain: htn::Domain,
+    facts: domain::TaskFacts,
+}
+
+impl Replanner {
+    /// Reads the pipeline's KB (its mission loaded, its rules materialized).
+    pub fn new(p: &Pipeline) -> Result<Replanner, String> {
+        let kb = &p.reasoned.kb;
+        let problem = kb
+            .plan_problem(&p.reasoned.model)
+            .map_err(|ds| diags(&ds))?;
+        let index = problem
             .attachments
             .iter()
-            .position(|a| &a.id == id)
-            .ok_or_else(|| format!("attachment `{id}` is not in the mission"))?;
-        idx.push(i);
+            .enumerate()
+            .map(|(i, a)| (a.id.clone(), i))
+            .collect();
+        let domain = domain::load_domain(kb).map_err(|es| {
+            es.iter()
+                .map(|e| Diagnostic::from(e).to_string())
+                .collect::<Vec<_>>()
+                .join("; ")
+        })?;
+        let facts = domain::task_facts(kb).map_err(|e| Diagnostic::from(&e).to_string())?;
+        Ok(Replanner {
+            problem,
+            index,
+            domain,
+            facts,
+        })
     }
-    let mp = if idx.is_empty() {
-        mission_planner::plan(&problem)
-    } else {
-        mission_planner::replan(&problem, &idx)
-    }
-    .map_err(|e| Diagnostic::from(&e).to_string())?;
-    let dom = domain::load_domain(kb).map_err(|es| {
-        es.iter()
-            .map(|e| Diagnostic::from(e).to_string())
-            .collect::<Vec<_>>()
-            .join("; ")
-    })?;
-    let tp = domain::task_problem(kb, &mp).map_err(|e| Diagnostic::from(&e).to_string())?;
-    let plan = htn::plan_tasks(&tp, &dom, &HtnLimits::default())
+
+    /// Replans from the attachments `done` (in done order).
+    pub fn replan(&self, policy: &RepairPolicy, done: &[String]) -> Result<Prepared, String> {
+        let idx = done
+            .iter()
+            .map(|id| {
+                self.index
+                    .get(id)
+                    .copied()
+                    .ok_or_else(|| format!("attachment `{id}` is not in the mission"))
+            })
+            .collect::<Result<Vec<usize>, String>>()?;
+        let mp = if idx.is_empty() {
+            mission_planner::plan(&self.problem)
+        } else {
+            mission_planner::replan(&self.problem, &idx)
+        }
         .map_err(|e| Diagnostic::from(&e).to_string())?;
-    prepare(plan, policy, Some(mp))
+        let tp = self
+            .facts
+            .problem(&mp)
+            .map_err(|e| Diagnostic::from(&e).to_string())?;
+        let plan = htn::plan_tasks(&tp, &self.domain, &HtnLimits::default())
+            .map_err(|e| Diagnostic::from(&e).to_string())?;
+        prepare(plan, policy, Some(mp))
+    }
+}
+
+/// Replans computed ahead of need on a worker thread. Whenever an attachment is done,
+/// the engine asks for the replan from the new set of attachments done; the robot's next
+/// motions take seconds, the replan milliseconds, so when a failure then climbs to a
+/// replan (rung 2 or 3) its tree is ready and the control loop does not wait. A replan
+/// from a set nobody anticipated (an out-of-order attachment, a changed part type) is
+/// computed when it is needed. Replans are deterministic, so a run's report is the
+/// same with or without anticipation; only the latency differs.
+/// A set of attachments done and its replan (None: skipped for a newer request).
+type Anticipated = (Vec<String>, Option<Result<Prepared, String>>);
+
+struct Anticipator {
+    requests: Option<mpsc::Sender<Vec<String>>>,
+    /// A replan from a set of attachments done, or None when it was skipped for a newer
+    /// request (the worker computes only the latest one, so it never falls behind).
+    results: mpsc::Receiver<Anticipated>,
+    pending: HashSet<Vec<String>>,
+    stop: Arc<std::sync::atomic::AtomicBool>,
+    worker: Option<std::thread::JoinHandle<()>>,
+}
+
+impl Anticipator {
+    fn new(replanner: Arc<Replanner>, policy: RepairPolicy) -> Anticipator {
+        use std::sync::atomic::Ordering;
+        let (req_tx, req_rx) = mpsc::channel::<Vec<String>>();
+        let (res_tx, res_rx) = mpsc::channel();
+        let stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let stopped = stop.clone();
+        let worker = std::thread::Builder::new()
+            .name("asmkb-anticipate".into())
+            .spawn(move || {
+                while let Ok(mut done) = req_rx.recv() {
+                    // keep only the latest request
+                    while let Ok(newer) = req_rx.try_recv() {
+                        let old = std::mem::replace(&mut done, newer);
+                        if res_tx.send((old, None)).is_err() {
+                            return;
+                        }
+                    }
+                    if stopped.load(Ordering::Relaxed) {
+                        return;
+                    }
+                    let r = replanner.replan(&policy, &done);
+                    if res_tx.send((done, Some(r))).is_err() {
+                        return;
+                    }
+                }
+            })
+            .ok();
+        Anticipator {
+            requests: worker.as_ref().map(|_| req_tx),
+            results: res_rx,
+            pending: HashSet::new(),
+            stop,
+            worker,
+        }
+    }
+
+    /// Asks for the replan from `done` (unless it is cached or already asked for).
+    fn request(&mut self, done: &[String], cache: &HashMap<Vec<String>, Prepared>) {
+        if cache.contains_key(done) || self.pending.contains(done) {
+            return;
+        }
+        if let Some(tx) = &self.requests
+            && tx.send(done.to_vec()).is_ok()
+        {
+            self.pending.insert(done.to_vec());
+        }
+    }
+
+    /// Moves the finished replans into `cache`; with `wait`, blocks until the one from
+    /// `wait` has arrived (if it was asked for) and returns it; None when it was not
+    /// asked for or was skipped.
+    fn collect(
+        &mut self,
+        cache: &mut HashMap<Vec<String>, Prepared>,
+        wait: Option<&[String]>,
+    ) -> Option<Result<Prepared, String>> {
+        let mut wanted = wait.filter(|w| self.pending.contains(*w));
+        let mut found = None;
+        loop {
+            let next = if wanted.is_some() {
+                self.results.recv().ok()
+            } else {
+                self.results.try_recv().ok()
+            };
+            let Some((done, r)) = next else { break };
+            self.pending.remove(&done);
+            let hit = wanted.is_some_and(|w| w == done.as_slice());
+            if let Some(Ok(p)) = &r {
+                cache.insert(done, p.clone());
+            }
+            if hit {
+                found = r;
+                wanted = None;
+            }
+        }
+        found
+    }
+}
+
+impl Drop for Anticipator {
+    fn drop(&mut self) {
+        // the queued requests are dropped; the worker finishes the replan it is on
+        self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        self.requests = None;
+        if let Some(w) = self.worker.take() {
+            let _ = w.join();
+        }
+    }
 }
 
 // ---------------------------------------------------------------------------
@@ -578,6 +733,19 @@ fn resolve(ports: &Ports<'_>) -> Vec<(String, String)> {
 }
 
 impl Monitor<'_> {
+    /// The attachments done that still hold, in done order.
+    fn done_now(&self) -> Vec<String> {
+        self.done_order
+            .iter()
+            .filter(|a| {
+                self.sim
+                    .state
+                    .holds_key(&Key::new("attached", &[a.as_str()]))
+            })
+            .cloned()
+            .collect()
+    }
+
     fn note_attachments(&mut self, ports: &[(String, String)], live: bool) -> Vec<String> {
         let mut new = Vec::new();
         if let Some((_, atts)) = ports.iter().find(|(k, _)| k == "attachment") {
@@ -740,6 +908,11 @@ pub struct Engine<'p> {
     pub initial: Prepared,
     /// Replans by attachments done (deterministic, so cached).
     cache: HashMap<Vec<String>, Prepared>,
+    /// The KB read for replanning: read when the engine is made (with repairs), so a
+    /// repair's replan is in-memory work only.
+    replanner: Option<Arc<Replanner>>,
+    /// Replans computed ahead, when anticipation is on.
+    anticipator: Option<Anticipator>,
     pub retype: Option<&'p Retype<'p>>,
     repairs: bool,
 }
@@ -765,9 +938,44 @@ impl<'p> Engine<'p> {
             policy,
             initial,
             cache: HashMap::new(),
+            replanner: if repairs {
+                Some(Arc::new(Replanner::new(base)?))
+            } else {
+                None
+            },
+            anticipator: None,
             retype: None,
             repairs,
         })
+    }
+
+    /// Turns anticipation on or off (see [`Anticipator`]): with it on, each attachment
+    /// done starts the replan from the new set of attachments done on a worker thread.
+    /// Off by default (a Monte Carlo trial gains nothing from it: its replans are cached
+    /// across trials). Without repairs there is nothing to anticipate.
+    pub fn set_anticipation(&mut self, on: bool) {
+        self.anticipator = match (&self.replanner, on) {
+            (Some(r), true) => Some(
+                self.anticipator
+                    .take()
+                    .unwrap_or_else(|| Anticipator::new(r.clone(), self.policy.clone())),
+            ),
+            _ => None,
+        };
+    }
+
+    /// Asks for the replan from `done` ahead of need (a no-op without anticipation).
+    pub fn anticipate(&mut self, done: &[String]) {
+        if let Some(a) = self.anticipator.as_mut() {
+            a.request(done, &self.cache);
+        }
+    }
+
+    /// The repaired tree of a rung-2/3 repair: the replan from the attachments `done`
+    /// (in done order): cached, anticipated (waited for if still being computed) or
+    /// computed now.
+    pub fn repaired_tree(&mut self, done: &[String]) -> Result<Prepared, String> {
+        self.replanned(None, done)
     }
 
     fn replanned(
@@ -781,7 +989,20 @@ impl<'p> Engine<'p> {
         if let Some(p) = self.cache.get(done) {
             return Ok(p.clone());
         }
-        let p = replan(self.base, &self.policy, done)?;
+        if let Some(a) = self.anticipator.as_mut()
+            && let Some(r) = a.collect(&mut self.cache, Some(done))
+        {
+            return r;
+        }
+        let r = match &self.replanner {
+            Some(r) => r.clone(),
+            None => {
+                let r = Arc::new(Replanner::new(self.base)?);
+                self.replanner = Some(r.clone());
+                r
+            }
+        };
+        let p = r.replan(&self.policy, done)?;
         self.cache.insert(done.to_vec(), p.clone());
         Ok(p)
     }
@@ -842,7 +1063,20 @@ impl<'p> Engine<'p> {
         cur.tree.set_trace(true);
         let goal: Vec<Atom> = self.base.task_plan.goal.clone();
         let mut final_status: Option<(&str, Option<String>)> = None;
+        if opts.anticipate && self.repairs && self.anticipator.is_none() {
+            self.set_anticipation(true);
+        }
+        // how many attachments were done when the last replan was anticipated
+        let mut anticipated: Option<usize> = None;
         while report.ticks < opts.max_ticks {
+            if self.anticipator.is_some()
+                && retyped.is_none()
+                && anticipated != Some(mon.done_order.len())
+            {
+                anticipated = Some(mon.done_order.len());
+                let done = mon.done_now();
+                self.anticipate(&done);
+            }
             let base_call = mon.calls;
             let status = cur.tree.tick_once(&mut mon);
             report.ticks += 1;
@@ -1004,17 +1238,7 @@ impl<'p> Engine<'p> {
                     ));
                     break;
                 }
-                let done: Vec<String> = mon
-                    .done_order
-                    .iter()
-                    .filter(|a| {
-                        mon.sim.state.holds(&Atom {
-                            name: "attached".into(),
-                            args: vec![(*a).clone()],
-                        })
-                    })
-                    .cloned()
-                    .collect();
+                let done = mon.done_now();
                 let obs = open[&inst].last.clone();
                 let next = if repair == "replanTaskWithNewType" {
                     let (Some(part), Some(ty)) = (obs.part.clone(), obs.observed_type.clone())
@@ -1234,13 +1458,12 @@ fn observation(f: &Fired, node: Option<u32>, tree: &Tree, state: &State) -> Obse
         );
     }
     for a in &f.attachments {
-        facts.extend(
-            state
-                .0
-                .iter()
-                .filter(|x| x.name == "attached" && x.args.first() == Some(a))
-                .cloned(),
-        );
+        if state.holds_key(&Key::new("attached", &[a.as_str()])) {
+            facts.push(Atom {
+                name: "attached".into(),
+                args: vec![a.clone()],
+            });
+        }
     }
     Observation {
         fault: f.name.clone(),
@@ -1286,6 +1509,8 @@ pub fn run_with_faults(
         policy: std::mem::take(&mut e.policy),
         initial: e.initial.clone(),
         cache: HashMap::new(),
+        replanner: e.replanner.take(),
+        anticipator: None,
         repairs: e.repairs,
     };
     Ok(e2.run(opts, decide))

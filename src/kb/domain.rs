@@ -449,11 +449,13 @@ fn feature_preference(kind: Option<&str>) -> &'static [&'static str] {
     }
 }
 
+#[derive(Clone)]
 struct PartFacts {
     feats: Vec<(String, String, Isometry3<f64>)>,
     placement: Option<Isometry3<f64>>,
 }
 
+#[derive(Clone)]
 struct AttFacts {
     moving: Option<String>,
     passive: Vec<String>,
@@ -463,8 +465,32 @@ struct AttFacts {
 
 /// Builds the planning problem for `plan` from the KB's mission facts (the KB must have
 /// the mission loaded and the rules materialized: asm:applicableSkill, asm:assignedArm,
-/// asm:attachmentType, asm:fitsInto, rdf:type closure).
+/// asm:attachmentType, asm:fitsInto, rdf:type closure). Equal to
+/// `task_facts(kb)?.problem(plan)`.
 pub fn task_problem(kb: &KnowledgeBase, plan: &MissionPlan) -> Result<TaskProblem, HtnError> {
+    task_facts(kb)?.problem(plan)
+}
+
+/// What the task problem needs from the KB, read once (seven queries): the facts that do
+/// not depend on the mission plan, the parts' features and placements, the attachments'
+/// moving and passive parts, types and arms. [`TaskFacts::problem`] then builds the task
+/// problem of any mission plan (a replan) without touching the KB.
+#[derive(Clone)]
+pub struct TaskFacts {
+    mission: String,
+    /// Attachment ids of the mission, in file order (the goal).
+    attachments: Vec<String>,
+    /// The plan-independent initial facts.
+    base: State,
+    parts: BTreeMap<String, PartFacts>,
+    atts: BTreeMap<String, AttFacts>,
+    stable: BTreeSet<String>,
+    /// Part ids in mission order, with their station poses.
+    stations: Vec<(String, Isometry3<f64>)>,
+}
+
+/// Reads the [`TaskFacts`] of the KB's mission.
+pub fn task_facts(kb: &KnowledgeBase) -> Result<TaskFacts, HtnError> {
     let info = kb
         .mission()
         .ok_or_else(|| HtnError::Problem("no mission is loaded in the KB".into()))?
@@ -649,262 +675,292 @@ pub fn task_problem(kb: &KnowledgeBase, plan: &MissionPlan) -> Result<TaskProble
             stable.insert(a);
         }
     }
-    // which parts the done steps used
-    let mut used = BTreeSet::new();
-    for st in plan.steps.iter() {
-        let done_atts: Vec<&String> = if st.done {
-            st.attachments.iter().collect()
-        } else {
-            st.done_attachments.iter().collect()
-        };
-        for a in done_atts {
-            if st.kind != StepKind::Undo {
-                state.add(atom("attached", &[a]));
-            }
-            if let Some(m) = atts.get(a).and_then(|f| f.moving.clone()) {
-                used.insert(m);
-            }
-        }
-        if st.done && st.kind == StepKind::Place {
-            used.extend(st.parts.iter().cloned());
-        }
-    }
-    let mut station_pose = BTreeMap::new();
+    let mut stations = Vec::with_capacity(info.parts.len());
     for (i, (id, _)) in info.parts.iter().enumerate() {
         let st = format!("station-{id}");
-        station_pose.insert(id.clone(), default_station_pose(i));
+        stations.push((id.clone(), default_station_pose(i)));
         // where a part is put back when an attachment of it is undone
         state.add(atom("home-station", &[id, &st]));
         state.add(atom("camera-aimed", &[&st]));
-        if !used.contains(id) {
-            state.add(atom("at-station", &[id, &st]));
-        }
     }
-    let target_pose = |target: &str, feature: Option<&(String, String, Isometry3<f64>)>| {
-        let base = parts
-            .get(target)
-            .and_then(|p| p.placement)
-            .unwrap_or_else(Isometry3::identity);
-        match feature {
-            Some((_, _, f)) => base * f,
-            None => base,
-        }
-    };
-    let pick_feature = |target: &str, kind: Option<&str>| {
-        let pf = parts.get(target)?;
-        // within a class, the first by IRI; planar faces: the top one (largest z)
-        feature_preference(kind).iter().find_map(|c| {
-            pf.feats
-                .iter()
-                .filter(|(_, fc, _)| fc == c)
-                .fold(
-                    None::<&(String, String, Isometry3<f64>)>,
-                    |best, f| match best {
-                        Some(b) if c != &"PlanarFace" || b.2.translation.z >= f.2.translation.z => {
-                            Some(b)
-                        }
-                        _ => Some(f),
-                    },
-                )
-                .cloned()
-        })
-    };
-    let make_motion = |task: &str,
-                       step: usize,
-                       k: usize,
-                       part: &str,
-                       target: Option<&str>,
-                       kind: Option<&str>,
-                       attachments: Vec<String>|
-     -> Motion {
-        let mut b = Bindings::new();
-        b.insert("step".into(), format!("s{step}"));
-        b.insert("motion".into(), format!("s{step}m{k}"));
-        b.insert("part".into(), part.to_string());
-        b.insert("station".into(), format!("station-{part}"));
-        let mut poses = BTreeMap::new();
-        let sp = station_pose
-            .get(part)
-            .copied()
-            .unwrap_or_else(Isometry3::identity);
-        poses.insert("station".to_string(), ("station".to_string(), sp));
-        poses.insert("grasp".to_string(), ("part".to_string(), sp));
-        if let Some(t) = target {
-            b.insert("target".into(), t.to_string());
-            let f = pick_feature(t, kind);
-            if let Some((name, _, _)) = &f {
-                b.insert("feature".into(), name.clone());
+    Ok(TaskFacts {
+        mission: info.name.clone(),
+        attachments: info.attachments.clone(),
+        base: state,
+        parts,
+        atts,
+        stable,
+        stations,
+    })
+}
+
+impl TaskFacts {
+    /// The task problem of `plan` (a plan of this mission: its steps name only the
+    /// mission's attachments).
+    pub fn problem(&self, plan: &MissionPlan) -> Result<TaskProblem, HtnError> {
+        let TaskFacts {
+            parts,
+            atts,
+            stable,
+            ..
+        } = self;
+        let mut state = self.base.clone();
+        // which parts the done steps used
+        let mut used = BTreeSet::new();
+        for st in plan.steps.iter() {
+            let done_atts: Vec<&String> = if st.done {
+                st.attachments.iter().collect()
+            } else {
+                st.done_attachments.iter().collect()
+            };
+            for a in done_atts {
+                if st.kind != StepKind::Undo {
+                    state.add(atom("attached", &[a]));
+                }
+                if let Some(m) = atts.get(a).and_then(|f| f.moving.clone()) {
+                    used.insert(m);
+                }
             }
-            poses.insert(
-                "target".to_string(),
-                ("target".to_string(), target_pose(t, f.as_ref())),
-            );
-        }
-        Motion {
-            task: task.to_string(),
-            bindings: b,
-            attachments,
-            poses,
-        }
-    };
-    let mut steps = Vec::new();
-    for st in &plan.steps {
-        let after: Vec<usize> = plan
-            .edges
-            .iter()
-            .filter(|e| e.to == st.index)
-            .map(|e| e.from)
-            .collect();
-        let pending: Vec<String> = st
-            .attachments
-            .iter()
-            .filter(|a| !st.done_attachments.contains(a))
-            .cloned()
-            .collect();
-        for a in &st.attachments {
-            if !atts.contains_key(a) {
-                return Err(HtnError::Problem(format!(
-                    "step {} names attachment `{a}`, which the KB's mission `{}` does not have",
-                    st.index, info.name
-                )));
+            if st.done && st.kind == StepKind::Place {
+                used.extend(st.parts.iter().cloned());
             }
         }
-        let mut motions = Vec::new();
-        let label = match st.kind {
-            StepKind::Place => {
-                // the attach step this placement prepares gives the motion order
-                let next = plan
-                    .edges
+        let mut station_pose = HashMap::with_capacity(self.stations.len());
+        for (id, pose) in &self.stations {
+            station_pose.insert(id.as_str(), *pose);
+            if !used.contains(id) {
+                state.add(atom("at-station", &[id, &format!("station-{id}")]));
+            }
+        }
+        // the precedence links into each step, and each step's placement successor
+        let mut after_of: Vec<Vec<usize>> = vec![Vec::new(); plan.steps.len()];
+        let mut placement_next: HashMap<usize, usize> = HashMap::new();
+        for e in &plan.edges {
+            if let Some(v) = after_of.get_mut(e.to) {
+                v.push(e.from);
+            }
+            if e.reasons.iter().any(|r| matches!(r, EdgeReason::Placement)) {
+                placement_next.entry(e.from).or_insert(e.to);
+            }
+        }
+        let target_pose = |target: &str, feature: Option<&(String, String, Isometry3<f64>)>| {
+            let base = parts
+                .get(target)
+                .and_then(|p| p.placement)
+                .unwrap_or_else(Isometry3::identity);
+            match feature {
+                Some((_, _, f)) => base * f,
+                None => base,
+            }
+        };
+        let pick_feature = |target: &str, kind: Option<&str>| {
+            let pf = parts.get(target)?;
+            // within a class, the first by IRI; planar faces: the top one (largest z)
+            feature_preference(kind).iter().find_map(|c| {
+                pf.feats
                     .iter()
-                    .find(|e| {
-                        e.from == st.index
-                            && e.reasons.iter().any(|r| matches!(r, EdgeReason::Placement))
-                    })
-                    .and_then(|e| plan.steps.get(e.to));
-                let mut order: Vec<String> = Vec::new();
-                if let Some(n) = next {
-                    for a in &n.attachments {
-                        if let Some(f) = atts.get(a) {
-                            for p in &f.passive {
-                                if st.parts.contains(p) && !order.contains(p) {
-                                    order.push(p.clone());
+                    .filter(|(_, fc, _)| fc == c)
+                    .fold(
+                        None::<&(String, String, Isometry3<f64>)>,
+                        |best, f| match best {
+                            Some(b)
+                                if c != &"PlanarFace" || b.2.translation.z >= f.2.translation.z =>
+                            {
+                                Some(b)
+                            }
+                            _ => Some(f),
+                        },
+                    )
+                    .cloned()
+            })
+        };
+        let make_motion = |task: &str,
+                           step: usize,
+                           k: usize,
+                           part: &str,
+                           target: Option<&str>,
+                           kind: Option<&str>,
+                           attachments: Vec<String>|
+         -> Motion {
+            let mut b = Bindings::new();
+            b.insert("step".into(), format!("s{step}"));
+            b.insert("motion".into(), format!("s{step}m{k}"));
+            b.insert("part".into(), part.to_string());
+            b.insert("station".into(), format!("station-{part}"));
+            let mut poses = BTreeMap::new();
+            let sp = station_pose
+                .get(part)
+                .copied()
+                .unwrap_or_else(Isometry3::identity);
+            poses.insert("station".to_string(), ("station".to_string(), sp));
+            poses.insert("grasp".to_string(), ("part".to_string(), sp));
+            if let Some(t) = target {
+                b.insert("target".into(), t.to_string());
+                let f = pick_feature(t, kind);
+                if let Some((name, _, _)) = &f {
+                    b.insert("feature".into(), name.clone());
+                }
+                poses.insert(
+                    "target".to_string(),
+                    ("target".to_string(), target_pose(t, f.as_ref())),
+                );
+            }
+            Motion {
+                task: task.to_string(),
+                bindings: b,
+                attachments,
+                poses,
+            }
+        };
+        let mut steps = Vec::new();
+        for st in &plan.steps {
+            let after: Vec<usize> = after_of.get(st.index).cloned().unwrap_or_default();
+            let pending: Vec<String> = st
+                .attachments
+                .iter()
+                .filter(|a| !st.done_attachments.contains(a))
+                .cloned()
+                .collect();
+            for a in &st.attachments {
+                if !atts.contains_key(a) {
+                    return Err(HtnError::Problem(format!(
+                        "step {} names attachment `{a}`, which the KB's mission `{}` does not have",
+                        st.index, self.mission
+                    )));
+                }
+            }
+            let mut motions = Vec::new();
+            let label = match st.kind {
+                StepKind::Place => {
+                    // the attach step this placement prepares gives the motion order
+                    let next = placement_next
+                        .get(&st.index)
+                        .and_then(|&to| plan.steps.get(to));
+                    let mut order: Vec<String> = Vec::new();
+                    if let Some(n) = next {
+                        for a in &n.attachments {
+                            if let Some(f) = atts.get(a) {
+                                for p in &f.passive {
+                                    if st.parts.contains(p) && !order.contains(p) {
+                                        order.push(p.clone());
+                                    }
                                 }
                             }
                         }
                     }
-                }
-                for p in &st.parts {
-                    if !order.contains(p) {
-                        order.push(p.clone());
+                    for p in &st.parts {
+                        if !order.contains(p) {
+                            order.push(p.clone());
+                        }
                     }
-                }
-                let arm = next
-                    .and_then(|n| n.attachments.first())
-                    .and_then(|a| atts.get(a))
-                    .and_then(|f| f.arm.clone());
-                let mut labels = Vec::new();
-                for k in (0..order.len().saturating_sub(1)).rev() {
-                    let (p, t) = (&order[k], &order[k + 1]);
-                    let m = make_motion(
-                        "placeMotion",
-                        st.index,
-                        motions.len(),
-                        p,
-                        Some(t),
-                        None,
-                        Vec::new(),
-                    );
-                    if let Some(arm) = &arm {
-                        state.add(atom("assigned-arm", &[&m.bindings["motion"], arm]));
+                    let arm = next
+                        .and_then(|n| n.attachments.first())
+                        .and_then(|a| atts.get(a))
+                        .and_then(|f| f.arm.clone());
+                    let mut labels = Vec::new();
+                    for k in (0..order.len().saturating_sub(1)).rev() {
+                        let (p, t) = (&order[k], &order[k + 1]);
+                        let m = make_motion(
+                            "placeMotion",
+                            st.index,
+                            motions.len(),
+                            p,
+                            Some(t),
+                            None,
+                            Vec::new(),
+                        );
+                        if let Some(arm) = &arm {
+                            state.add(atom("assigned-arm", &[&m.bindings["motion"], arm]));
+                        }
+                        labels.push(format!("{p} on {t}"));
+                        motions.push(m);
                     }
-                    labels.push(format!("{p} on {t}"));
-                    motions.push(m);
+                    format!("place {}", labels.join(", "))
                 }
-                format!("place {}", labels.join(", "))
-            }
-            StepKind::Attach | StepKind::Undo => {
-                let task = if st.kind == StepKind::Attach {
-                    "attachMotion"
+                StepKind::Attach | StepKind::Undo => {
+                    let task = if st.kind == StepKind::Attach {
+                        "attachMotion"
+                    } else {
+                        "undoMotion"
+                    };
+                    // one motion per moving part, in attachment order
+                    let mut groups: Vec<(String, Vec<String>)> = Vec::new();
+                    for a in &pending {
+                        let m = atts[a].moving.clone().unwrap_or_default();
+                        match groups.iter_mut().find(|(g, _)| *g == m) {
+                            Some((_, v)) => v.push(a.clone()),
+                            None => groups.push((m, vec![a.clone()])),
+                        }
+                    }
+                    let stability = st.kind == StepKind::Attach
+                        && st.attachments.len() > 1
+                        && st.attachments.iter().all(|a| stable.contains(a));
+                    for (k, (part, group)) in groups.iter().enumerate() {
+                        let f = &atts[&group[0]];
+                        let target = f.passive.first().cloned();
+                        let m = make_motion(
+                            task,
+                            st.index,
+                            k,
+                            part,
+                            target.as_deref(),
+                            f.kind.as_deref(),
+                            group.clone(),
+                        );
+                        if let Some(arm) = &f.arm {
+                            state.add(atom("assigned-arm", &[&m.bindings["motion"], arm]));
+                        }
+                        if stability
+                            && groups[k + 1..]
+                                .iter()
+                                .any(|(_, g)| g.iter().any(|a| atts[a].passive.contains(part)))
+                        {
+                            state.add(atom("must-hold", &[part]));
+                        }
+                        motions.push(m);
+                    }
+                    let movers: Vec<&str> = groups.iter().map(|(p, _)| p.as_str()).collect();
+                    format!(
+                        "{} {} ({})",
+                        st.kind.name(),
+                        st.attachments.join("+"),
+                        movers.join(", ")
+                    )
+                }
+            };
+            let mut fb = Bindings::new();
+            fb.insert("step".into(), format!("s{}", st.index));
+            let finish = Motion {
+                task: "finishStep".into(),
+                bindings: fb,
+                attachments: if st.kind == StepKind::Attach {
+                    st.attachments.clone()
                 } else {
-                    "undoMotion"
-                };
-                // one motion per moving part, in attachment order
-                let mut groups: Vec<(String, Vec<String>)> = Vec::new();
-                for a in &pending {
-                    let m = atts[a].moving.clone().unwrap_or_default();
-                    match groups.iter_mut().find(|(g, _)| *g == m) {
-                        Some((_, v)) => v.push(a.clone()),
-                        None => groups.push((m, vec![a.clone()])),
-                    }
-                }
-                let stability = st.kind == StepKind::Attach
-                    && st.attachments.len() > 1
-                    && st.attachments.iter().all(|a| stable.contains(a));
-                for (k, (part, group)) in groups.iter().enumerate() {
-                    let f = &atts[&group[0]];
-                    let target = f.passive.first().cloned();
-                    let m = make_motion(
-                        task,
-                        st.index,
-                        k,
-                        part,
-                        target.as_deref(),
-                        f.kind.as_deref(),
-                        group.clone(),
-                    );
-                    if let Some(arm) = &f.arm {
-                        state.add(atom("assigned-arm", &[&m.bindings["motion"], arm]));
-                    }
-                    if stability
-                        && groups[k + 1..]
-                            .iter()
-                            .any(|(_, g)| g.iter().any(|a| atts[a].passive.contains(part)))
-                    {
-                        state.add(atom("must-hold", &[part]));
-                    }
-                    motions.push(m);
-                }
-                let movers: Vec<&str> = groups.iter().map(|(p, _)| p.as_str()).collect();
-                format!(
-                    "{} {} ({})",
-                    st.kind.name(),
-                    st.attachments.join("+"),
-                    movers.join(", ")
-                )
-            }
-        };
-        let mut fb = Bindings::new();
-        fb.insert("step".into(), format!("s{}", st.index));
-        let finish = Motion {
-            task: "finishStep".into(),
-            bindings: fb,
-            attachments: if st.kind == StepKind::Attach {
-                st.attachments.clone()
-            } else {
-                Vec::new()
-            },
-            poses: BTreeMap::new(),
-        };
-        steps.push(ProblemStep {
-            index: st.index,
-            kind: st.kind.name().to_string(),
-            label,
-            attachments: st.attachments.clone(),
-            done: st.done,
-            after,
-            motions,
-            finish: Some(finish),
-        });
+                    Vec::new()
+                },
+                poses: BTreeMap::new(),
+            };
+            steps.push(ProblemStep {
+                index: st.index,
+                kind: st.kind.name().to_string(),
+                label,
+                attachments: st.attachments.clone(),
+                done: st.done,
+                after,
+                motions,
+                finish: Some(finish),
+            });
+        }
+        let goal = self
+            .attachments
+            .iter()
+            .map(|a| atom("attached", &[a]))
+            .collect();
+        Ok(TaskProblem {
+            mission: self.mission.clone(),
+            initial: state,
+            goal,
+            steps,
+        })
     }
-    let goal = info
-        .attachments
-        .iter()
-        .map(|a| atom("attached", &[a]))
-        .collect();
-    Ok(TaskProblem {
-        mission: info.name.clone(),
-        initial: state,
-        goal,
-        steps,
-    })
 }

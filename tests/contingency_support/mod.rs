@@ -45,6 +45,12 @@ pub fn run(p: &Pipeline, name: &str, faults: &[&str]) -> RunReport {
         faults: specs,
         ..RunOptions::default()
     };
+    run_opts(p, name, &opts)
+}
+
+/// Runs `name`'s pipeline `p` with `opts` (and a retype for `part-substituted`).
+pub fn run_opts(p: &Pipeline, name: &str, opts: &RunOptions) -> RunReport {
+    let opts = opts.clone();
     let mut r = reasoner(p);
     let path: PathBuf = mission(name);
     let kb = kb_args();
