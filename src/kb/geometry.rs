@@ -803,14 +803,21 @@ pub fn compare_blocked_by(kb: &KnowledgeBase, model: &Model, g: &Grounding) -> V
         declared.push((a_id, p_id, loc));
     }
     declared.sort_by(|x, y| (&x.0, &x.1).cmp(&(&y.0, &y.1)));
-    let involving = |p: &str| -> Vec<usize> {
-        info.attachment_parts
-            .iter()
-            .enumerate()
-            .filter(|(_, ps)| ps.iter().any(|q| q == p))
-            .map(|(i, _)| i)
-            .collect()
-    };
+    // part -> the attachments involving it, in mission order
+    let mut by_part: HashMap<&str, Vec<usize>> = HashMap::new();
+    for (i, ps) in info.attachment_parts.iter().enumerate() {
+        for q in ps {
+            let v = by_part.entry(q.as_str()).or_default();
+            if v.last() != Some(&i) {
+                v.push(i);
+            }
+        }
+    }
+    let involving = |p: &str| -> Vec<usize> { by_part.get(p).cloned().unwrap_or_default() };
+    let declared_set: HashSet<(&str, &str)> = declared
+        .iter()
+        .map(|(a, p, _)| (a.as_str(), p.as_str()))
+        .collect();
     // the declared order (as rules/precedence.dl has it): `a` blocked-by `p` puts `a`
     // before every other attachment involving `p`; each link remembers its relation
     let n = info.attachments.len();
@@ -858,10 +865,11 @@ pub fn compare_blocked_by(kb: &KnowledgeBase, model: &Model, g: &Grounding) -> V
     };
     // `p` joined to `m` by an attachment other than `ai`
     let joined = |m: &str, p: &str, ai: usize| -> bool {
-        info.attachment_parts
-            .iter()
-            .enumerate()
-            .any(|(j, ps)| j != ai && ps.iter().any(|q| q == m) && ps.iter().any(|q| q == p))
+        by_part
+            .get(m)
+            .into_iter()
+            .flatten()
+            .any(|&j| j != ai && info.attachment_parts[j].iter().any(|q| q == p))
     };
     let mut out = Vec::new();
     let effective: HashMap<&str, &CastRecord> = g
@@ -898,10 +906,7 @@ pub fn compare_blocked_by(kb: &KnowledgeBase, model: &Model, g: &Grounding) -> V
         );
     }
     for b in &g.blocks {
-        if declared
-            .iter()
-            .any(|(a, p, _)| *a == b.attachment && *p == b.part)
-        {
+        if declared_set.contains(&(b.attachment.as_str(), b.part.as_str())) {
             continue;
         }
         let Some(&ai) = att_index.get(b.attachment.as_str()) else {

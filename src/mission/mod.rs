@@ -427,6 +427,24 @@ pub fn parse_mission_with(
     }
 }
 
+/// The ids declared so far (parts or attachments), in file order, with a set for the
+/// membership tests (a list scan per reference made a 10,000-part mission quadratic).
+struct Known {
+    list: Vec<String>,
+    set: std::collections::HashSet<String>,
+}
+
+impl Known {
+    fn new(list: Vec<String>) -> Known {
+        let set = list.iter().cloned().collect();
+        Known { list, set }
+    }
+
+    fn contains(&self, id: &String) -> bool {
+        self.set.contains(id)
+    }
+}
+
 struct MissionParser<'a> {
     file: &'a str,
     errors: Vec<MissionError>,
@@ -653,7 +671,7 @@ impl<'a> MissionParser<'a> {
                 hint: "add `parts:` with one `id: part-type` line per part".into(),
             }),
         }
-        let part_ids: Vec<String> = mission.parts.iter().map(|p| p.id.value.clone()).collect();
+        let part_ids = Known::new(mission.parts.iter().map(|p| p.id.value.clone()).collect());
 
         match get("attachments") {
             Some(n) => {
@@ -670,11 +688,13 @@ impl<'a> MissionParser<'a> {
                 hint: "add `attachments:` with one `id: partA, partB` line per attachment".into(),
             }),
         }
-        let att_ids: Vec<String> = mission
-            .attachments
-            .iter()
-            .map(|a| a.id.value.clone())
-            .collect();
+        let att_ids = Known::new(
+            mission
+                .attachments
+                .iter()
+                .map(|a| a.id.value.clone())
+                .collect(),
+        );
 
         if let Some(rel) = get("relations") {
             let rels = self.entries(rel, "relations");
@@ -829,7 +849,7 @@ impl<'a> MissionParser<'a> {
         Some(p)
     }
 
-    fn known_part(&mut self, p: &Spanned<String>, known: &[String], context: String) -> bool {
+    fn known_part(&mut self, p: &Spanned<String>, known: &Known, context: String) -> bool {
         if known.contains(&p.value) {
             return true;
         }
@@ -837,12 +857,12 @@ impl<'a> MissionParser<'a> {
             loc: p.loc.clone(),
             part: p.value.clone(),
             context,
-            known: known.to_vec(),
+            known: known.list.clone(),
         });
         false
     }
 
-    fn known_attachment(&mut self, a: &Spanned<String>, known: &[String], context: &str) -> bool {
+    fn known_attachment(&mut self, a: &Spanned<String>, known: &Known, context: &str) -> bool {
         if known.contains(&a.value) {
             return true;
         }
@@ -850,7 +870,7 @@ impl<'a> MissionParser<'a> {
             loc: a.loc.clone(),
             attachment: a.value.clone(),
             context: context.to_string(),
-            known: known.to_vec(),
+            known: known.list.clone(),
         });
         false
     }
@@ -859,7 +879,7 @@ impl<'a> MissionParser<'a> {
         &mut self,
         id: Spanned<String>,
         v: &Node,
-        part_ids: &[String],
+        part_ids: &Known,
     ) -> Option<AttachmentDecl> {
         let mut kind = None;
         let mut approach = None;
@@ -948,7 +968,7 @@ impl<'a> MissionParser<'a> {
         })
     }
 
-    fn groups(&mut self, v: &Node, att_ids: &[String]) -> Vec<StabilityGroup> {
+    fn groups(&mut self, v: &Node, att_ids: &Known) -> Vec<StabilityGroup> {
         let Node::Seq { items, .. } = v else {
             if !v.is_null() {
                 self.shape(
