@@ -81,6 +81,11 @@ pub struct SimWorld {
     pub log: Vec<SimEvent>,
     /// Conditions are logged only when this is on (they are many).
     pub log_conditions: bool,
+    /// Events are logged only when this is on (the default); [`SimWorld::recorded`]
+    /// counts them either way (a Monte Carlo trial needs only the count).
+    pub log_actions: bool,
+    /// Events recorded (equal to `log.len()` while `log_actions` is on).
+    pub recorded: usize,
     hooks: Vec<Box<dyn FaultHook>>,
     model: Arc<SimModel>,
     last_post: Option<LastPost>,
@@ -216,6 +221,8 @@ impl SimWorld {
             state,
             log: Vec::new(),
             log_conditions: false,
+            log_actions: true,
+            recorded: 0,
             hooks: Vec::new(),
             model,
             last_post: None,
@@ -262,12 +269,15 @@ impl SimWorld {
         status: Status,
         reason: Option<String>,
     ) {
-        self.log.push(SimEvent {
-            node: node.to_string(),
-            ports,
-            status,
-            reason,
-        });
+        self.recorded += 1;
+        if self.log_actions {
+            self.log.push(SimEvent {
+                node: node.to_string(),
+                ports,
+                status,
+                reason,
+            });
+        }
     }
 
     fn helper(&mut self, id: &str, ports: &[(String, String)]) -> Option<Status> {

@@ -1026,6 +1026,7 @@ impl<'p> Engine<'p> {
             None => (None, Vec::new(), None, None),
         };
         let mut sim = SimWorld::with_model(cur.sim.clone(), cur.plan.initial.clone());
+        sim.log_actions = false;
         sim.add_hook(Box::new(inj.clone()));
         let mut mon = Monitor {
             sim,
@@ -1287,10 +1288,10 @@ impl<'p> Engine<'p> {
                         cur.tree.set_trace(true);
                         let mut sim =
                             SimWorld::with_model(cur.sim.clone(), cur.plan.initial.clone());
+                        sim.log_actions = false;
                         sim.add_hook(Box::new(inj.clone()));
-                        mon.actions += 0;
                         let old = std::mem::replace(&mut mon.sim, sim);
-                        report.actions += old.log.len();
+                        report.actions += old.recorded;
                         mon.done_order = done;
                     }
                 }
@@ -1311,7 +1312,7 @@ impl<'p> Engine<'p> {
         ));
         report.status = st.to_string();
         report.stop_reason = why;
-        report.actions += mon.sim.log.len();
+        report.actions += mon.sim.recorded;
         report.goal_reached = mon.sim.all_hold(&goal);
         if report.status == "SUCCESS" && !report.goal_reached {
             report.status = "FAILURE".into();
