@@ -101,6 +101,88 @@ fn crash_after_k_primitives_then_resume() {
 }
 
 #[test]
+fn an_attachment_undone_and_done_again_is_journaled_again_and_resumes() {
+    // out-of-order@a2 on the paper example: a2 is done early (behind the tree's back),
+    // undone (reversible) and done again with a1; the journal lists a1 and a2 once
+    // each after their completion by the tree, and a resume from any cut after the
+    // undo finishes without redoing them
+    let p = build("paper-example.yaml");
+    let attaching = attaching_actions(&p);
+    let opts = RunOptions {
+        faults: vec![asmkb::contingency::FaultSpec::parse("out-of-order@a2").unwrap()],
+        ..RunOptions::default()
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let full = dir.path().join("full.journal");
+    let mut r = Reasoner::new(&p.reasoned.kb, &p.reasoned.model).unwrap();
+    let j = JournalOptions {
+        path: &full,
+        resume: false,
+        crash_after: None,
+        step_delay: None,
+    };
+    let run = run_journaled(&p, &opts, &mut r, None, &j).expect("run");
+    assert!(run.success(), "{}", run.to_text(true));
+    let entries = read_journal(&full).unwrap();
+    let undone = entries.iter().position(|e| {
+        matches!(e, JournalEntry::Primitive { del, .. }
+            if del.iter().any(|d| d.name == "attached" && d.args[0] == "a2"))
+    });
+    let undone = undone.expect("a2 is undone");
+    let listed: Vec<String> = journal_attachments(&full);
+    assert!(listed.contains(&"a2".to_string()), "a2 redone: {listed:?}");
+    check_journal(&full, &attaching, "full run");
+    let primitives = entries
+        .iter()
+        .filter(|e| matches!(e, JournalEntry::Primitive { .. }))
+        .count();
+    let at_undo = entries[..=undone]
+        .iter()
+        .filter(|e| matches!(e, JournalEntry::Primitive { .. }))
+        .count();
+    for k in (at_undo..primitives).step_by(3) {
+        let path = dir.path().join(format!("cut-{k}.journal"));
+        let mut r = Reasoner::new(&p.reasoned.kb, &p.reasoned.model).unwrap();
+        let first = run_journaled(
+            &p,
+            &opts,
+            &mut r,
+            None,
+            &JournalOptions {
+                path: &path,
+                resume: false,
+                crash_after: Some(k),
+                step_delay: None,
+            },
+        )
+        .expect("run");
+        assert_eq!(first.status, "CRASHED", "k={k}");
+        let mut r = Reasoner::new(&p.reasoned.kb, &p.reasoned.model).unwrap();
+        let second = run_journaled(
+            &p,
+            &opts,
+            &mut r,
+            None,
+            &JournalOptions {
+                path: &path,
+                resume: true,
+                crash_after: None,
+                step_delay: None,
+            },
+        )
+        .expect("resume");
+        assert!(second.success(), "k={k}: {}", second.to_text(true));
+        assert_eq!(second.attachments_done, ["a0", "a1", "a2"], "k={k}");
+        check_journal(&path, &attaching, &format!("k={k}"));
+        assert_eq!(
+            read_journal(&path).unwrap(),
+            entries,
+            "k={k}: crash and resume journal the same run"
+        );
+    }
+}
+
+#[test]
 fn a_torn_last_line_is_dropped_on_resume() {
     let p = build("paper-example.yaml");
     let dir = tempfile::tempdir().unwrap();
@@ -176,7 +258,9 @@ fn check_journal(path: &Path, attaching: &BTreeSet<String>, what: &str) -> BTree
                     }
                 }
                 for d in del.iter().filter(|d| d.name == "attached") {
+                    // undone: its next completion is listed again
                     attached.remove(&d.args[0]);
+                    listed.remove(&d.args[0]);
                 }
                 for x in add.iter().filter(|x| x.name == "attached") {
                     attached.insert(x.args[0].clone());

@@ -713,6 +713,8 @@ struct Monitor<'a> {
     actions: usize,
     /// Attachments observed done, in order.
     done_order: Vec<String>,
+    /// The attachments seen to hold (done by the tree, or behind its back).
+    held: HashSet<String>,
     attachments_live: Vec<String>,
     journal: Option<&'a mut Journal>,
     replay: std::collections::VecDeque<JournalEntry>,
@@ -746,15 +748,19 @@ impl Monitor<'_> {
             .collect()
     }
 
+    /// The attachments named by an action's `attachment` port that it has just done:
+    /// they hold now and did not when last seen (so one undone and done again counts
+    /// again, and moves to the end of the done order). Attachments it names that no
+    /// longer hold (an undo) are forgotten.
     fn note_attachments(&mut self, ports: &[(String, String)], live: bool) -> Vec<String> {
         let mut new = Vec::new();
         if let Some((_, atts)) = ports.iter().find(|(k, _)| k == "attachment") {
-            for a in atts.split('+') {
-                let at = Atom {
-                    name: "attached".into(),
-                    args: vec![a.to_string()],
-                };
-                if self.sim.state.holds(&at) && !self.done_order.iter().any(|d| d == a) {
+            for a in atts.split('+').filter(|a| !a.is_empty()) {
+                let holds = self.sim.state.holds_key(&Key::new("attached", &[a]));
+                if !holds {
+                    self.held.remove(a);
+                } else if self.held.insert(a.to_string()) {
+                    self.done_order.retain(|d| d != a);
                     self.done_order.push(a.to_string());
                     if live {
                         self.attachments_live.push(a.to_string());
@@ -1036,6 +1042,7 @@ impl<'p> Engine<'p> {
             crashed: false,
             actions: 0,
             done_order: Vec::new(),
+            held: HashSet::new(),
             attachments_live: Vec::new(),
             journal,
             replay: replay.into(),
@@ -1104,7 +1111,8 @@ impl<'p> Engine<'p> {
                 for f in fired {
                     // a state deviation: attachments done behind the plan's back
                     for a in &f.attachments {
-                        if !mon.done_order.contains(a) {
+                        if mon.held.insert(a.clone()) {
+                            mon.done_order.retain(|d| d != a);
                             mon.done_order.push(a.clone());
                         }
                     }
@@ -1292,6 +1300,7 @@ impl<'p> Engine<'p> {
                         sim.add_hook(Box::new(inj.clone()));
                         let old = std::mem::replace(&mut mon.sim, sim);
                         report.actions += old.recorded;
+                        mon.held = done.iter().cloned().collect();
                         mon.done_order = done;
                     }
                 }
