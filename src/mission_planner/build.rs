@@ -41,8 +41,10 @@ type PartIndex<'a> = HashMap<&'a str, u32, BuildHasherDefault<Fnv>>;
 /// The problem with its parts indexed.
 pub(crate) struct Ctx<'a> {
     pub p: &'a PlanProblem,
-    /// Part indices of each attachment (first = moving part).
-    pub att_parts: Vec<Vec<u32>>,
+    /// Part indices of every attachment, one after the other (see [`Ctx::att_parts`]).
+    parts: Vec<u32>,
+    /// Attachment `a`'s parts are `parts[start[a]..start[a + 1]]`.
+    start: Vec<u32>,
 }
 
 impl<'a> Ctx<'a> {
@@ -54,17 +56,24 @@ impl<'a> Ctx<'a> {
                 return Err(invalid(format!("part `{part}` is listed twice"), None));
             }
         }
-        let att_parts = p
-            .attachments
-            .iter()
-            .map(|a| resolve_parts(a, &index))
-            .collect::<Result<Vec<_>, _>>()?;
+        let mut parts = Vec::with_capacity(p.attachments.len() * 3);
+        let mut start = Vec::with_capacity(p.attachments.len() + 1);
+        start.push(0);
+        for a in &p.attachments {
+            resolve_parts(a, &index, &mut parts)?;
+            start.push(parts.len() as u32);
+        }
         check_indices(p)?;
-        Ok(Ctx { p, att_parts })
+        Ok(Ctx { p, parts, start })
     }
 
     pub fn att_count(&self) -> usize {
         self.p.attachments.len()
+    }
+
+    /// Part indices of attachment `a` (first = moving part).
+    pub fn att_parts(&self, a: usize) -> &[u32] {
+        &self.parts[self.start[a] as usize..self.start[a + 1] as usize]
     }
 }
 
@@ -72,24 +81,28 @@ fn invalid(message: String, loc: Option<Location>) -> PlanError {
     PlanError::InvalidProblem { message, loc }
 }
 
-fn resolve_parts(a: &super::Attachment, index: &PartIndex) -> Result<Vec<u32>, PlanError> {
+/// Appends the part indices of `a` to `out`.
+fn resolve_parts(
+    a: &super::Attachment,
+    index: &PartIndex,
+    out: &mut Vec<u32>,
+) -> Result<(), PlanError> {
     if a.parts.is_empty() {
         return Err(invalid(
             format!("attachment `{}` joins no part", a.id),
             Some(a.loc.clone()),
         ));
     }
-    a.parts
-        .iter()
-        .map(|name| {
-            index.get(name.as_str()).copied().ok_or_else(|| {
-                invalid(
-                    format!("attachment `{}` names unknown part `{name}`", a.id),
-                    Some(a.loc.clone()),
-                )
-            })
-        })
-        .collect()
+    for name in &a.parts {
+        let i = index.get(name.as_str()).copied().ok_or_else(|| {
+            invalid(
+                format!("attachment `{}` names unknown part `{name}`", a.id),
+                Some(a.loc.clone()),
+            )
+        })?;
+        out.push(i);
+    }
+    Ok(())
 }
 
 fn check_indices(p: &PlanProblem) -> Result<(), PlanError> {
@@ -114,17 +127,6 @@ fn check_indices(p: &PlanProblem) -> Result<(), PlanError> {
         }
     }
     Ok(())
-}
-
-/// The rank of each part in the order of part ids (for sorted output).
-pub(crate) fn ranks(parts: &[String]) -> Vec<u32> {
-    let mut by_name: Vec<u32> = (0..parts.len() as u32).collect();
-    by_name.sort_by(|&a, &b| parts[a as usize].cmp(&parts[b as usize]));
-    let mut rank = vec![0; parts.len()];
-    for (r, &i) in by_name.iter().enumerate() {
-        rank[i as usize] = r as u32;
-    }
-    rank
 }
 
 /// What to plan: the attachments still to make, those re-grounded (their blocked-by
@@ -779,7 +781,7 @@ fn passive_parts(
         }
         let s = node_of_att[m.members[0]];
         for &a in &m.members {
-            let parts = &ctx.att_parts[a];
+            let parts = ctx.att_parts(a);
             movers[s].push(parts[0]);
             joined[s].extend_from_slice(&parts[1..]);
         }
@@ -811,7 +813,7 @@ fn needs_placement(
     }
     let mut base = UnionFind::<u32>::new(ctx.p.parts.len());
     for &a in &scope.made {
-        join(&mut base, &ctx.att_parts[a]);
+        join(&mut base, ctx.att_parts(a));
     }
     let levels = super::order::levels_along(&merged.graph, topo);
     let order = super::order::total_order(nodes, &levels);
@@ -825,7 +827,7 @@ fn needs_placement(
             needs.push((s, passive[s].clone()));
         }
         for &a in &nodes[s].atts {
-            join(&mut prefix, &ctx.att_parts[a]);
+            join(&mut prefix, ctx.att_parts(a));
         }
     }
     needs
@@ -861,7 +863,7 @@ fn connected_by_ancestors(
                 seen[p.index()] = true;
                 stack.push(p);
                 for &a in &nodes[p.index()].atts {
-                    join(&mut uf, &ctx.att_parts[a]);
+                    join(&mut uf, ctx.att_parts(a));
                 }
             }
         }

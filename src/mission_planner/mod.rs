@@ -65,6 +65,9 @@ mod error;
 mod order;
 mod render;
 mod replan;
+mod subassembly;
+#[cfg(test)]
+mod tests;
 
 use crate::diag::Location;
 use crate::mission::Direction;
@@ -72,6 +75,7 @@ use crate::mission::Direction;
 pub use error::{CycleLink, CycleReason, PlanError};
 pub use render::REDUCE_LIMIT;
 pub use replan::replan;
+pub use subassembly::Subassembly;
 
 /// The input of the mission planner, built by the KB/rules layer.
 #[derive(Debug, Clone, PartialEq)]
@@ -180,57 +184,6 @@ pub struct Step {
     pub done: bool,
     /// For a partially executed complex step: the attachments already done.
     pub done_attachments: Vec<String>,
-}
-
-/// A step's subassembly: indices into the plan's part names, which all steps share. On
-/// a one-product mission every step's subassembly is the product so far, so the plan
-/// holds about n²/2 members: as `u32`s that is 200 MB at 10,000 parts, as strings it
-/// was 2 GB.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Subassembly {
-    names: std::sync::Arc<[String]>,
-    parts: Vec<u32>,
-}
-
-impl Subassembly {
-    /// `parts` index `names`.
-    pub fn new(names: std::sync::Arc<[String]>, parts: Vec<u32>) -> Subassembly {
-        debug_assert!(parts.iter().all(|&p| (p as usize) < names.len()));
-        Subassembly { names, parts }
-    }
-
-    pub fn len(&self) -> usize {
-        self.parts.len()
-    }
-
-    pub fn is_empty(&self) -> bool {
-        self.parts.is_empty()
-    }
-
-    /// The part ids, in order.
-    pub fn iter(&self) -> impl Iterator<Item = &str> + '_ {
-        self.parts.iter().map(|&p| self.names[p as usize].as_str())
-    }
-
-    pub fn contains(&self, part: &str) -> bool {
-        self.iter().any(|p| p == part)
-    }
-
-    /// `pB+pC+pD` with `sep` = `+`.
-    pub fn join(&self, sep: &str) -> String {
-        let mut s = String::new();
-        for (i, p) in self.iter().enumerate() {
-            if i > 0 {
-                s.push_str(sep);
-            }
-            s.push_str(p);
-        }
-        s
-    }
-
-    pub fn to_vec(&self) -> Vec<String> {
-        self.iter().map(str::to_string).collect()
-    }
 }
 
 /// A link of the precedence graph between two steps.
@@ -357,7 +310,7 @@ pub struct Contingency {
 pub fn plan(problem: &PlanProblem) -> Result<MissionPlan, PlanError> {
     let ctx = build::Ctx::new(problem)?;
     let graph = build::build(&ctx, &build::Scope::nominal(problem))?;
-    Ok(order::finish(&ctx, &graph))
+    Ok(order::finish(&ctx, graph))
 }
 
 /// The same ordering as [`plan`], by indices only (no names, subassemblies or edge
@@ -365,7 +318,7 @@ pub fn plan(problem: &PlanProblem) -> Result<MissionPlan, PlanError> {
 pub fn order(problem: &PlanProblem) -> Result<Ordering, PlanError> {
     let ctx = build::Ctx::new(problem)?;
     let graph = build::build(&ctx, &build::Scope::nominal(problem))?;
-    Ok(order::ordering(order::lay_out(&graph)))
+    Ok(order::ordering(order::lay_out(graph)))
 }
 
 /// A plan by indices: steps in total order, levels and edges in step indices.

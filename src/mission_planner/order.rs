@@ -1,10 +1,9 @@
 //! Least-commitment levels, the total order, and the steps with their subassemblies.
 
-use petgraph::algo::toposort;
 use petgraph::graph::{DiGraph, NodeIndex};
-use petgraph::unionfind::UnionFind;
 
 use super::build::{Ctx, Edge, Node, StepGraph, Why};
+use super::subassembly::{Components, Subassembly};
 use super::{Contingency, EdgeReason, MissionPlan, Step, StepEdge, StepKind};
 
 /// The level (longest path from a source) of each node of a DAG, given a topological
@@ -20,15 +19,66 @@ pub(crate) fn levels_along<E>(g: &DiGraph<(), E>, topo: &[NodeIndex]) -> Vec<usi
     level
 }
 
-fn graph_of(n: usize, edges: &[Edge]) -> DiGraph<(), ()> {
-    let mut g = DiGraph::with_capacity(n, edges.len());
-    for _ in 0..n {
-        g.add_node(());
-    }
+/// The level of each of the `n` nodes of a DAG given by its edges (Kahn's algorithm over
+/// the edges grouped by source); all 0 if the edges have a cycle.
+fn levels_of(n: usize, edges: &[Edge]) -> Vec<usize> {
+    let mut start = vec![0u32; n + 1];
+    let mut indegree = vec![0u32; n];
     for e in edges {
-        g.add_edge(NodeIndex::new(e.from), NodeIndex::new(e.to), ());
+        start[e.from + 1] += 1;
+        indegree[e.to] += 1;
     }
-    g
+    for i in 0..n {
+        start[i + 1] += start[i];
+    }
+    let mut targets = vec![0u32; edges.len()];
+    let mut at = start.clone();
+    for e in edges {
+        targets[at[e.from] as usize] = e.to as u32;
+        at[e.from] += 1;
+    }
+    let mut level = vec![0usize; n];
+    let mut queue: Vec<u32> = (0..n as u32)
+        .filter(|&v| indegree[v as usize] == 0)
+        .collect();
+    let mut head = 0;
+    while let Some(&u) = queue.get(head) {
+        head += 1;
+        let (u, next) = (u as usize, level[u as usize] + 1);
+        for &t in &targets[start[u] as usize..start[u + 1] as usize] {
+            let t = t as usize;
+            level[t] = level[t].max(next);
+            indegree[t] -= 1;
+            if indegree[t] == 0 {
+                queue.push(t as u32);
+            }
+        }
+    }
+    if queue.len() < n {
+        level.iter_mut().for_each(|l| *l = 0);
+    }
+    level
+}
+
+/// `edges` (between `n` nodes) sorted by source (a counting sort), then by target.
+fn sorted_by_ends(edges: Vec<Edge>, n: usize) -> Vec<Edge> {
+    let mut start = vec![0usize; n + 1];
+    for e in &edges {
+        start[e.from + 1] += 1;
+    }
+    for i in 0..n {
+        start[i + 1] += start[i];
+    }
+    let mut out = edges.clone();
+    let mut at = start.clone();
+    for e in edges {
+        out[at[e.from]] = e;
+        at[e.from] += 1;
+    }
+    for w in start.windows(2) {
+        out[w[0]..w[1]].sort_unstable_by_key(|e| e.to);
+    }
+    out
 }
 
 /// Nodes sorted by (level, earliest attachment in file order); a placement shares its
@@ -51,11 +101,12 @@ pub(crate) struct Spec {
 }
 
 impl Spec {
-    pub fn of(node: &Node) -> Spec {
+    /// The step of `node` (whose lists it takes).
+    pub fn of(node: &mut Node) -> Spec {
         Spec {
             kind: node.kind,
-            atts: node.atts.clone(),
-            parts: node.parts.clone(),
+            atts: std::mem::take(&mut node.atts),
+            parts: std::mem::take(&mut node.parts),
             done: false,
             done_atts: Vec::new(),
         }
@@ -73,10 +124,15 @@ pub(crate) struct Laid {
 }
 
 /// Orders a step graph.
-pub(crate) fn lay_out(graph: &StepGraph) -> Laid {
-    let g = graph_of(graph.nodes.len(), &graph.edges);
-    let level = levels_along(&g, &toposort(&g, None).unwrap_or_default());
-    let order = total_order(&graph.nodes, &level);
+pub(crate) fn lay_out(graph: StepGraph) -> Laid {
+    let StepGraph {
+        mut nodes,
+        mut edges,
+        precs,
+        ..
+    } = graph;
+    let level = levels_of(nodes.len(), &edges);
+    let order = total_order(&nodes, &level);
     let mut step_of = vec![0; order.len()];
     for (i, &n) in order.iter().enumerate() {
         step_of[n] = i;
@@ -88,21 +144,15 @@ pub(crate) fn lay_out(graph: &StepGraph) -> Laid {
         }
         levels[level[n]].push(i);
     }
-    let mut edges: Vec<Edge> = graph
-        .edges
-        .iter()
-        .map(|e| Edge {
-            from: step_of[e.from],
-            to: step_of[e.to],
-            why: e.why,
-        })
-        .collect();
-    edges.sort_unstable_by_key(|e| (e.from, e.to));
+    for e in edges.iter_mut() {
+        (e.from, e.to) = (step_of[e.from], step_of[e.to]);
+    }
+    let edges = sorted_by_ends(edges, order.len());
     Laid {
-        specs: order.iter().map(|&n| Spec::of(&graph.nodes[n])).collect(),
+        specs: order.iter().map(|&n| Spec::of(&mut nodes[n])).collect(),
         levels,
         edges,
-        precs: graph.precs.clone(),
+        precs,
     }
 }
 
@@ -124,19 +174,24 @@ pub(crate) fn ordering(laid: Laid) -> super::Ordering {
 }
 
 /// The nominal plan of a step graph.
-pub(crate) fn finish(ctx: &Ctx, graph: &StepGraph) -> MissionPlan {
+pub(crate) fn finish(ctx: &Ctx, graph: StepGraph) -> MissionPlan {
     to_plan(ctx, lay_out(graph), None)
 }
 
 /// Computes parts and subassemblies along the order and builds the plan.
 pub(crate) fn to_plan(ctx: &Ctx, laid: Laid, contingency: Option<Contingency>) -> MissionPlan {
     let mut asm = Assembly::new(ctx);
-    let steps = laid
-        .specs
-        .iter()
-        .enumerate()
-        .map(|(i, s)| asm.step(i, s))
-        .collect();
+    let mut steps = Vec::with_capacity(laid.specs.len());
+    let mut rest = &laid.specs[..];
+    while let Some(s) = rest.first() {
+        let run = match s.kind {
+            StepKind::Undo => rest.iter().take_while(|s| s.kind == StepKind::Undo).count(),
+            _ => 1,
+        };
+        let (now, later) = rest.split_at(run);
+        asm.steps(steps.len(), now, &mut steps);
+        rest = later;
+    }
     let edges = laid
         .edges
         .iter()
@@ -175,55 +230,69 @@ fn reasons(ctx: &Ctx, why: Why, precs: &[usize]) -> Vec<EdgeReason> {
     }
 }
 
-/// The parts joined so far: a union-find whose roots keep their member lists (merged
-/// small into large), rebuilt from scratch when an attachment is undone.
+/// The parts joined so far along the order (see [`Components`]), the attachments made
+/// and the placements done.
 struct Assembly<'c> {
     ctx: &'c Ctx<'c>,
-    /// Rank of each part in the order of part ids.
-    rank: Vec<u32>,
-    uf: UnionFind<u32>,
-    /// The part names, shared by every step's [`Subassembly`].
-    names: std::sync::Arc<[String]>,
-    members: Vec<Vec<u32>>,
+    comps: Components,
     made: Vec<bool>,
     placed: Vec<Vec<u32>>,
+    /// Reused for the parts of each step.
+    buf: Vec<u32>,
 }
 
 impl<'c> Assembly<'c> {
     fn new(ctx: &'c Ctx<'c>) -> Self {
-        let n = ctx.p.parts.len();
         Assembly {
             ctx,
-            rank: super::build::ranks(&ctx.p.parts),
-            uf: UnionFind::new(n),
-            names: ctx.p.parts.clone().into(),
-            members: (0..n as u32).map(|p| vec![p]).collect(),
+            comps: Components::new(&ctx.p.parts),
             made: vec![false; ctx.att_count()],
             placed: Vec::new(),
+            buf: Vec::new(),
         }
     }
 
-    fn step(&mut self, index: usize, s: &Spec) -> Step {
-        let mut parts: Vec<u32> = match s.kind {
-            StepKind::Place => s.parts.clone(),
-            _ => s
-                .atts
-                .iter()
-                .flat_map(|&a| self.ctx.att_parts[a].iter().copied())
-                .collect(),
-        };
-        self.sort_parts(&mut parts);
-        let around = match s.kind {
-            StepKind::Attach => {
-                s.atts.iter().for_each(|&a| self.attach(a));
-                parts.clone()
+    /// Makes the steps `specs`, numbered from `first`, onto `out`: one attach or place
+    /// step, or a run of undo steps.
+    fn steps(&mut self, first: usize, specs: &[Spec], out: &mut Vec<Step>) {
+        match specs {
+            [s] if s.kind != StepKind::Undo => {
+                let mut parts = std::mem::take(&mut self.buf);
+                self.parts_into(s, &mut parts);
+                if s.kind == StepKind::Attach {
+                    s.atts.iter().for_each(|&a| self.attach(a));
+                } else {
+                    self.place(&parts);
+                }
+                let subassembly = self.comps.subassembly(&parts);
+                out.push(self.step(first, s, &parts, subassembly));
+                self.buf = parts;
             }
-            StepKind::Place => {
-                self.place(&parts);
-                parts.clone()
+            _ => self.undo(first, specs, out),
+        }
+    }
+
+    /// The parts a step touches, sorted.
+    fn parts_of(&self, s: &Spec) -> Vec<u32> {
+        let mut parts = Vec::new();
+        self.parts_into(s, &mut parts);
+        parts
+    }
+
+    /// [`Assembly::parts_of`] into `parts` (cleared first).
+    fn parts_into(&self, s: &Spec, parts: &mut Vec<u32>) {
+        parts.clear();
+        match s.kind {
+            StepKind::Place => parts.extend_from_slice(&s.parts),
+            _ => {
+                let of = s.atts.iter().flat_map(|&a| self.ctx.att_parts(a));
+                parts.extend(of.copied());
             }
-            StepKind::Undo => self.undo(&s.atts),
-        };
+        }
+        self.sort_parts(parts);
+    }
+
+    fn step(&self, index: usize, s: &Spec, parts: &[u32], subassembly: Subassembly) -> Step {
         let names = |v: &[usize]| -> Vec<String> {
             v.iter()
                 .map(|&a| self.ctx.p.attachments[a].id.clone())
@@ -233,104 +302,71 @@ impl<'c> Assembly<'c> {
             index,
             kind: s.kind,
             attachments: names(&s.atts),
-            parts: self.names(&parts),
-            subassembly: self.component(&around),
+            parts: parts
+                .iter()
+                .map(|&p| self.ctx.p.parts[p as usize].clone())
+                .collect(),
+            subassembly,
             done: s.done,
             done_attachments: names(&s.done_atts),
         }
     }
 
     fn sort_parts(&self, parts: &mut Vec<u32>) {
-        parts.sort_unstable_by_key(|&p| self.rank[p as usize]);
+        parts.sort_unstable_by_key(|&p| self.comps.rank(p));
         parts.dedup();
-    }
-
-    fn names(&self, parts: &[u32]) -> Vec<String> {
-        parts
-            .iter()
-            .map(|&p| self.ctx.p.parts[p as usize].clone())
-            .collect()
-    }
-
-    fn union(&mut self, a: u32, b: u32) {
-        let (ra, rb) = (self.uf.find_mut(a), self.uf.find_mut(b));
-        if ra == rb {
-            return;
-        }
-        self.uf.union(ra, rb);
-        let root = self.uf.find_mut(ra);
-        let mut big = std::mem::take(&mut self.members[ra as usize]);
-        let mut small = std::mem::take(&mut self.members[rb as usize]);
-        if big.len() < small.len() {
-            std::mem::swap(&mut big, &mut small);
-        }
-        // members stay sorted by part rank: two sorted runs, which the stable sort merges
-        // in linear time, so a step's subassembly is a copy, not a sort
-        big.append(&mut small);
-        let rank = &self.rank;
-        big.sort_by_key(|&p| rank[p as usize]);
-        self.members[root as usize] = big;
-    }
-
-    fn join(&mut self, parts: &[u32]) {
-        for &p in parts.iter().skip(1) {
-            self.union(parts[0], p);
-        }
     }
 
     fn attach(&mut self, a: usize) {
         self.made[a] = true;
-        let ctx = self.ctx;
-        self.join(&ctx.att_parts[a]);
+        self.comps.join(self.ctx.att_parts(a));
     }
 
     fn place(&mut self, parts: &[u32]) {
         self.placed.push(parts.to_vec());
-        self.join(parts);
+        self.comps.join(parts);
     }
 
-    /// Undoes `atts`; returns the parts whose subassembly the step reports (the undone
-    /// attachments' parts other than their moving parts).
-    fn undo(&mut self, atts: &[usize]) -> Vec<u32> {
+    /// A run of undo steps. Each reports the subassembly the undone attachments' parts
+    /// other than their moving parts stay in, once undone. A union-find cannot split,
+    /// so the components after the whole run are rebuilt once, and the earlier steps'
+    /// states are found backwards from there, joining back what each step undid.
+    fn undo(&mut self, first: usize, specs: &[Spec], out: &mut Vec<Step>) {
         let ctx = self.ctx;
-        for &a in atts {
-            self.made[a] = false;
+        // the made attachments each step undoes
+        let undone: Vec<Vec<usize>> = specs
+            .iter()
+            .map(|s| {
+                s.atts
+                    .iter()
+                    .copied()
+                    .filter(|&a| std::mem::replace(&mut self.made[a], false))
+                    .collect()
+            })
+            .collect();
+        self.comps.reset();
+        for a in (0..ctx.att_count()).filter(|&a| self.made[a]) {
+            self.comps.join(ctx.att_parts(a));
         }
-        let n = ctx.p.parts.len();
-        self.uf = UnionFind::new(n);
-        self.members = (0..n as u32).map(|p| vec![p]).collect();
-        for a in 0..ctx.att_count() {
-            if self.made[a] {
-                self.join(&ctx.att_parts[a]);
+        for placed in &self.placed {
+            self.comps.join(placed);
+        }
+        let after = self.comps.clone();
+        let mut steps: Vec<Step> = Vec::with_capacity(specs.len());
+        for (i, s) in specs.iter().enumerate().rev() {
+            let mut rest: Vec<u32> = s
+                .atts
+                .iter()
+                .flat_map(|&a| ctx.att_parts(a)[1..].iter().copied())
+                .collect();
+            self.sort_parts(&mut rest);
+            let subassembly = self.comps.subassembly(&rest);
+            steps.push(self.step(first + i, s, &self.parts_of(s), subassembly));
+            for &a in &undone[i] {
+                self.comps.join(ctx.att_parts(a));
             }
         }
-        for placed in std::mem::take(&mut self.placed) {
-            self.join(&placed);
-            self.placed.push(placed);
-        }
-        let mut rest: Vec<u32> = atts
-            .iter()
-            .flat_map(|&a| ctx.att_parts[a][1..].iter().copied())
-            .collect();
-        self.sort_parts(&mut rest);
-        rest
-    }
-
-    /// The sorted part names of the subassemblies containing `parts`.
-    fn component(&mut self, parts: &[u32]) -> super::Subassembly {
-        let mut roots: Vec<u32> = parts.iter().map(|&p| self.uf.find_mut(p)).collect();
-        roots.sort_unstable();
-        roots.dedup();
-        let all: Vec<u32> = if let [r] = roots[..] {
-            self.members[r as usize].clone()
-        } else {
-            let mut all: Vec<u32> = roots
-                .iter()
-                .flat_map(|&r| self.members[r as usize].iter().copied())
-                .collect();
-            self.sort_parts(&mut all);
-            all
-        };
-        super::Subassembly::new(self.names.clone(), all)
+        self.comps = after;
+        out.extend(steps.into_iter().rev());
     }
 }

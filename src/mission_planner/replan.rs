@@ -19,7 +19,7 @@ pub fn replan(problem: &PlanProblem, done: &[usize]) -> Result<MissionPlan, Plan
     let pi = build::build(&ctx, &Scope::nominal(problem))?;
     let blocks = find_blocks(&ctx, &pi, &pos);
     if blocks.is_empty() {
-        return Ok(continue_pi(&ctx, &pi, &pos));
+        return Ok(continue_pi(&ctx, pi, &pos));
     }
     let repair = classify(&ctx, &blocks, &pos)?;
     repaired(&ctx, &pi, done, repair)
@@ -267,7 +267,7 @@ fn reason_text(
 }
 
 /// pi with the done steps marked.
-fn continue_pi(ctx: &Ctx, pi: &StepGraph, pos: &[Option<usize>]) -> MissionPlan {
+fn continue_pi(ctx: &Ctx, pi: StepGraph, pos: &[Option<usize>]) -> MissionPlan {
     let mut laid = order::lay_out(pi);
     for spec in laid.specs.iter_mut() {
         spec.done_atts = spec
@@ -304,7 +304,10 @@ fn repaired(
     let n = ctx.att_count();
     let mut made = vec![false; n];
     for &a in done {
-        made[a] = !repair.undo.contains(&a);
+        made[a] = true;
+    }
+    for &a in &repair.undo {
+        made[a] = false;
     }
     let mut regrounded = vec![false; n];
     for &a in &repair.reground {
@@ -315,7 +318,7 @@ fn repaired(
         regrounded,
         made: done.iter().copied().filter(|&a| made[a]).collect(),
     };
-    let rest = order::lay_out(&build::build(ctx, &scope)?);
+    let rest = order::lay_out(build::build(ctx, &scope)?);
     let mut pre = history(pi, done);
     pre.extend(repair.undo.iter().map(|&a| Spec {
         kind: StepKind::Undo,
