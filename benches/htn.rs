@@ -2,6 +2,10 @@
 //! problem compiled from the KB; planning timed), and a generated 1,000-attachment
 //! mission (a chain of tiles, each glued onto the previous one and screwed by its own
 //! screw) planned with the shipped domain. Target: a task plan in at most 100 ms.
+//!
+//! `htn/kb/task-problem-1000-parts`: the task problem read from the KB (`task_facts`,
+//! then `problem`) of a generated 1,000-part layered mission (`asmkb generate --shape
+//! layered`, seed 1), the KB reasoned over once.
 
 #[global_allocator]
 static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
@@ -12,8 +16,9 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use asmkb::cli::{KbArgs, RuleArgs, reason};
+use asmkb::generate::{GenSpec, Shape, generate};
 use asmkb::htn::{Domain, HtnLimits, Motion, ProblemStep, TaskProblem, plan_tasks, validate};
-use asmkb::kb::domain::{default_station_pose, load_domain, task_problem};
+use asmkb::kb::domain::{default_station_pose, load_domain, task_facts, task_problem};
 use asmkb::logic::{Atom, Bindings, State};
 use asmkb::mission::parse_mission;
 use asmkb::mission_planner::{self, Attachment, Group, MissionPlan, PlanProblem, Precedence};
@@ -222,6 +227,24 @@ fn bench(c: &mut Criterion) {
     });
     g.bench_function("validate-1000-attachments", |b| {
         b.iter(|| validate(black_box(&plan)).unwrap())
+    });
+    g.finish();
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("layered-1000.yaml");
+    let text = generate(&GenSpec {
+        parts: 1000,
+        seed: 1,
+        shape: Shape::Layered,
+        fasteners: 1,
+    });
+    std::fs::write(&path, text).unwrap();
+    let r = reason(&KbArgs::shipped(home()), &RuleArgs::default(), Some(&path))
+        .unwrap_or_else(|_| panic!("reason"));
+    let mp = mission_planner::plan(&r.kb.plan_problem(&r.model).unwrap()).unwrap();
+    let mut g = c.benchmark_group("htn/kb");
+    g.sample_size(20);
+    g.bench_function("task-problem-1000-parts", |b| {
+        b.iter(|| task_facts(black_box(&r.kb)).unwrap().problem(&mp).unwrap())
     });
     g.finish();
 }

@@ -426,3 +426,122 @@ fn limits_end_the_search() {
         "{e}"
     );
 }
+
+/// A hand-built domain: `grab` binds `?arm` from the state (the first free gripper in
+/// the atoms' string order: `arm10` before `arm9`), makes every attachment of the motion
+/// (`attached(?attachment)` once per attachment), and a step with no free gripper fails
+/// naming the clause as far as it is ground.
+#[test]
+fn free_variables_bind_in_string_order_and_failures_name_the_clause() {
+    use asmkb::htn::{CompoundTask, Domain, Method, Motion, Operator, ProblemStep, TaskProblem};
+    use asmkb::logic::{Atom, Bindings, Cnf, State, parse_clause};
+    use std::collections::BTreeMap;
+    let cnf = |cs: &[&str]| Cnf(cs.iter().map(|c| parse_clause(c).unwrap()).collect());
+    let lits = |c: &str| parse_clause(c).unwrap().0;
+    let atom = |n: &str, a: &[&str]| Atom {
+        name: n.into(),
+        args: a.iter().map(|x| x.to_string()).collect(),
+    };
+    let mut d = Domain::default();
+    d.operators.insert(
+        "grab".into(),
+        Operator {
+            name: "grab".into(),
+            skill: "pickUp".into(),
+            pre: cnf(&["gripper-empty(?arm)", "part(?part) | tool(?part)"]),
+            post: cnf(&["holding(?arm, ?part)", "attached(?attachment)"]),
+            add: lits("holding(?arm, ?part)")
+                .into_iter()
+                .chain(lits("attached(?attachment)"))
+                .collect(),
+            del: lits("gripper-empty(?arm)"),
+            source: None,
+        },
+    );
+    d.tasks.insert(
+        "attachMotion".into(),
+        CompoundTask {
+            name: "attachMotion".into(),
+            is_skill: false,
+            methods: vec![Method {
+                name: "byGrabbing".into(),
+                task: "attachMotion".into(),
+                priority: 0,
+                pre: cnf(&["!broken(?part)"]),
+                subtasks: vec![htn::Subtask {
+                    name: "grab".into(),
+                    bind: vec![],
+                }],
+                post: Cnf::default(),
+                source: None,
+            }],
+        },
+    );
+    let mut initial = State::default();
+    for a in ["arm9", "arm10", "right"] {
+        initial.add(atom("gripper-empty", &[a]));
+    }
+    let parts = ["p1", "p2", "p3", "p4"];
+    let mut steps = Vec::new();
+    for (i, p) in parts.iter().enumerate() {
+        initial.add(atom("part", &[p]));
+        let mut b = Bindings::new();
+        b.insert("part".into(), p.to_string());
+        let atts = vec![format!("a{i}x"), format!("a{i}y")];
+        steps.push(ProblemStep {
+            index: i,
+            kind: "attach".into(),
+            label: format!("attach {p}"),
+            attachments: atts.clone(),
+            done: false,
+            after: if i > 0 { vec![i - 1] } else { vec![] },
+            motions: vec![Motion {
+                task: "attachMotion".into(),
+                bindings: b,
+                attachments: atts,
+                poses: BTreeMap::new(),
+            }],
+            finish: None,
+        });
+    }
+    let mut problem = TaskProblem {
+        mission: "hand-built".into(),
+        initial,
+        goal: Vec::new(),
+        steps,
+    };
+    // three grippers for four parts: the fourth step has none left
+    let e = plan_tasks(&problem, &d, &HtnLimits::default()).unwrap_err();
+    let HtnError::NoPlan { step, failure, .. } = &e else {
+        panic!("expected no plan, got {e}");
+    };
+    assert_eq!(*step, 3);
+    assert_eq!(failure.task, "grab(part=p4, attachment=a3x+a3y)");
+    assert_eq!(failure.methods.len(), 1);
+    assert_eq!(failure.methods[0].reason, "precondition");
+    assert_eq!(
+        failure.methods[0].clause.as_deref(),
+        Some("gripper-empty(?arm)")
+    );
+    problem.steps.pop();
+    let plan = plan_tasks(&problem, &d, &HtnLimits::default()).unwrap();
+    validate(&plan).unwrap();
+    let arms: Vec<&str> = plan.primitives.iter().map(|p| p.arm.as_str()).collect();
+    assert_eq!(arms, ["arm10", "arm9", "right"]);
+    let p = &plan.primitives[1];
+    assert_eq!(p.params["attachment"], "a1x+a1y");
+    assert_eq!(
+        p.add.iter().map(|a| a.to_string()).collect::<Vec<_>>(),
+        ["holding(arm9, p2)", "attached(a1x)", "attached(a1y)"]
+    );
+    assert_eq!(
+        p.post.to_string(),
+        "holding(arm9, p2) & attached(a1x) & attached(a1y)"
+    );
+    assert_eq!(
+        p.pre.to_string(),
+        "gripper-empty(arm9) & (part(p2) | tool(p2))"
+    );
+    assert_eq!(plan.tasks[1].skills[0].skill, "pickUp");
+    assert_eq!(plan.tasks[1].skills[0].method, "byGrabbing");
+}

@@ -10,6 +10,7 @@
 
 pub mod domain;
 mod error;
+mod intern;
 pub mod plan;
 mod render;
 mod search;

@@ -7,310 +7,883 @@
 //! step is tried; when no ready step can be decomposed there is no plan, and the error
 //! carries the deepest failure (most primitives planned in the step, then deepest stack).
 //!
+//! The search runs on interned symbols (`intern`): the domain is compiled once per call
+//! (conditions with `u32` predicate names, constants and variables), bindings are dense
+//! arrays indexed by variable, and the state is a set of `u32` keys whose order is the
+//! string order of the atoms, so candidates are enumerated in the same order as over
+//! string atoms. Strings are built only for what the plan outputs (each committed step's
+//! primitives) and for the failures the error reports.
+//!
 //! The state is changed in place with an undo trail, so backtracking costs only what it
 //! undoes.
 
-use std::borrow::Cow;
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet, HashSet};
+use std::ops::Bound;
 use std::rc::Rc;
 use std::time::Instant;
 
 use nalgebra::Isometry3;
 
-use super::domain::{Domain, Motion, Operator, Subtask, TaskProblem};
+use super::domain::{Domain, Motion, TaskProblem};
 use super::error::{Failure, HtnError, HtnLimits, LimitKind, MethodFailure};
+use super::intern::{FxBuild, FxHashMap, Key, KeyBuf, NONE, Symbols};
 use super::plan::{PlannedPrimitive, SkillUse, Task, TaskPlan};
-use crate::logic::{Arg, Atom, Bindings, Clause, Cnf, Literal, State};
+use crate::logic::{Arg, Atom, Clause, Cnf, Literal};
 
 /// The variable that a motion binds to a set of attachments.
 pub const ATTACHMENT_VAR: &str = "attachment";
 
-#[derive(Clone)]
-struct Env {
-    b: Rc<Bindings>,
-    atts: Rc<Vec<String>>,
-    poses: Rc<BTreeMap<String, (String, Isometry3<f64>)>>,
+/// Bindings: the value of each variable (by id), [`NONE`] if unbound.
+type Binds = Rc<[u32]>;
+
+#[derive(Clone, Copy)]
+enum CArg {
+    Var(u32),
+    Const(u32),
 }
 
-struct Use {
-    skill: String,
-    method: String,
-    id: usize,
+/// A compiled literal.
+struct CLit<'a> {
+    negated: bool,
+    name: u32,
+    /// The predicate's name, for output.
+    text: &'a str,
+    args: Vec<CArg>,
 }
 
-enum Item {
-    Task {
-        name: String,
-        env: Env,
-        parent: Option<Rc<Use>>,
-    },
-    Post {
-        method: String,
-        task: String,
-        cnf: Cnf,
-        env: Env,
-    },
-}
-
-enum Stop {
-    Limit(LimitKind),
-}
-
-/// Grounds a CNF under `b`, conjoining each clause that mentions `?attachment` over the
-/// attachment set (a clause over an empty set vanishes).
-pub(crate) fn expand_cnf(cnf: &Cnf, b: &Bindings, atts: &[String]) -> Cnf {
-    let mut out = Vec::with_capacity(cnf.0.len());
-    for c in &cnf.0 {
-        let multi = !b.contains_key(ATTACHMENT_VAR)
-            && c.0.iter().any(|l| l.vars().any(|v| v == ATTACHMENT_VAR));
-        if multi {
-            for a in atts {
-                let mut bb = b.clone();
-                bb.insert(ATTACHMENT_VAR.into(), a.clone());
-                out.push(Clause(c.0.iter().map(|l| l.substitute(&bb)).collect()));
-            }
-        } else {
-            out.push(Clause(c.0.iter().map(|l| l.substitute(b)).collect()));
-        }
+impl CLit<'_> {
+    fn mentions(&self, var: u32) -> bool {
+        self.args
+            .iter()
+            .any(|a| matches!(a, CArg::Var(v) if *v == var))
     }
-    Cnf(out)
 }
 
-/// The clauses to satisfy for `cnf` under `b`: `cnf` itself when no clause ranges over
-/// the attachment set (`satisfy` resolves variables through the bindings, so nothing
-/// needs substituting), else its expansion.
-fn clauses_to_satisfy<'c>(cnf: &'c Cnf, b: &Bindings, atts: &[String]) -> Cow<'c, Cnf> {
-    let multi = !b.contains_key(ATTACHMENT_VAR)
-        && cnf
+struct CClause<'a> {
+    lits: Vec<CLit<'a>>,
+    /// A literal mentions `?attachment`.
+    att: bool,
+}
+
+struct CCnf<'a> {
+    clauses: Vec<CClause<'a>>,
+    att: bool,
+}
+
+#[derive(Clone, Copy)]
+enum Target<'a> {
+    Op(u32),
+    Task(u32),
+    Unknown(&'a str),
+}
+
+struct COp<'a> {
+    name: &'a str,
+    skill: &'a str,
+    pre: CCnf<'a>,
+    post: CCnf<'a>,
+    add: Vec<CLit<'a>>,
+    del: Vec<CLit<'a>>,
+    /// The variables it mentions, sorted by name.
+    vars: Vec<(&'a str, u32)>,
+    mentions_target: bool,
+}
+
+struct CSub<'a> {
+    target: Target<'a>,
+    name: &'a str,
+    bind: Vec<(u32, CArg)>,
+}
+
+struct CMethod<'a> {
+    name: &'a str,
+    pre: CCnf<'a>,
+    post: CCnf<'a>,
+    subtasks: Vec<CSub<'a>>,
+}
+
+struct CTask<'a> {
+    name: &'a str,
+    is_skill: bool,
+    methods: Vec<CMethod<'a>>,
+}
+
+/// Variable names numbered from 0 (no order needed).
+struct Vars<'a> {
+    t: Symbols<'a>,
+    /// Ids sorted by name.
+    by_name: Vec<u32>,
+    att: u32,
+    part: u32,
+    target: u32,
+    arm: u32,
+    step: u32,
+    feature: u32,
+}
+
+/// The domain and the problem's symbols, compiled for one search.
+struct Compiled<'a> {
+    syms: Symbols<'a>,
+    vars: Vars<'a>,
+    ops: Vec<COp<'a>>,
+    tasks: Vec<CTask<'a>>,
+    op_index: FxHashMap<&'a str, u32>,
+    task_index: FxHashMap<&'a str, u32>,
+}
+
+fn lits_of(cnf: &Cnf) -> impl Iterator<Item = &Literal> {
+    cnf.0.iter().flat_map(|c| c.0.iter())
+}
+
+impl<'a> Compiled<'a> {
+    /// The compiled domain, and the problem's initial state.
+    fn new(domain: &'a Domain, problem: &'a TaskProblem) -> (Compiled<'a>, BTreeSet<Key>) {
+        // every string the search can meet: the state's, the goal's, the motions' and the
+        // domain's constants, numbered as met, then renumbered in string order
+        let mut all = Symbols::growing();
+        let mut vars = Symbols::growing();
+        for v in [ATTACHMENT_VAR, "part", "target", "arm", "step", "feature"] {
+            vars.intern(v);
+        }
+        let initial: Vec<Key> = problem
+            .initial
             .0
             .iter()
-            .any(|c| c.0.iter().any(|l| l.vars().any(|v| v == ATTACHMENT_VAR)));
-    if multi {
-        Cow::Owned(expand_cnf(cnf, b, atts))
-    } else {
-        Cow::Borrowed(cnf)
-    }
-}
-
-fn expand_lits(lits: &[Literal], b: &Bindings, atts: &[String]) -> Vec<Literal> {
-    let mut out = Vec::new();
-    for l in lits {
-        if !b.contains_key(ATTACHMENT_VAR) && l.vars().any(|v| v == ATTACHMENT_VAR) {
-            for a in atts {
-                let mut bb = b.clone();
-                bb.insert(ATTACHMENT_VAR.into(), a.clone());
-                out.push(l.substitute(&bb));
+            .map(|a| {
+                let mut k = KeyBuf::new(a.args.len() + 1);
+                let s = k.slice_mut();
+                s[0] = all.intern(&a.name);
+                for (x, v) in s[1..].iter_mut().zip(&a.args) {
+                    *x = all.intern(v);
+                }
+                Key::new(k.slice())
+            })
+            .collect();
+        for a in &problem.goal {
+            all.intern(&a.name);
+            for v in &a.args {
+                all.intern(v);
             }
-        } else {
-            out.push(l.substitute(b));
+        }
+        for st in &problem.steps {
+            for m in st.motions.iter().chain(st.finish.iter()) {
+                for (k, v) in &m.bindings {
+                    vars.intern(k);
+                    all.intern(v);
+                }
+                for a in &m.attachments {
+                    all.intern(a);
+                }
+            }
+        }
+        fn lit<'a>(l: &'a Literal, all: &mut Symbols<'a>, vars: &mut Symbols<'a>) {
+            all.intern(&l.name);
+            for a in &l.args {
+                match a {
+                    Arg::Const(c) => all.intern(c),
+                    Arg::Var(v) => vars.intern(v),
+                };
+            }
+        }
+        for op in domain.operators.values() {
+            for l in lits_of(&op.pre)
+                .chain(lits_of(&op.post))
+                .chain(&op.add)
+                .chain(&op.del)
+            {
+                lit(l, &mut all, &mut vars);
+            }
+        }
+        for t in domain.tasks.values() {
+            for m in &t.methods {
+                for l in lits_of(&m.pre).chain(lits_of(&m.post)) {
+                    lit(l, &mut all, &mut vars);
+                }
+                for st in &m.subtasks {
+                    for (p, a) in &st.bind {
+                        vars.intern(p);
+                        match a {
+                            Arg::Const(c) => all.intern(c),
+                            Arg::Var(v) => vars.intern(v),
+                        };
+                    }
+                }
+            }
+        }
+        let (syms, rank) = all.into_sorted();
+        // the initial atoms come in string order, which the renumbered keys keep
+        let initial: BTreeSet<Key> = initial.iter().map(|k| k.renumbered(&rank)).collect();
+        let mut by_name: Vec<u32> = (0..vars.len() as u32).collect();
+        by_name.sort_by_key(|&i| vars.name(i));
+        let id = |v: &str| vars.id(v).unwrap_or(NONE);
+        let vars = Vars {
+            att: id(ATTACHMENT_VAR),
+            part: id("part"),
+            target: id("target"),
+            arm: id("arm"),
+            step: id("step"),
+            feature: id("feature"),
+            by_name,
+            t: vars,
+        };
+        let op_index: FxHashMap<&'a str, u32> = domain
+            .operators
+            .keys()
+            .enumerate()
+            .map(|(i, k)| (k.as_str(), i as u32))
+            .collect();
+        let task_index: FxHashMap<&'a str, u32> = domain
+            .tasks
+            .keys()
+            .enumerate()
+            .map(|(i, k)| (k.as_str(), i as u32))
+            .collect();
+        let mut c = Compiled {
+            syms,
+            vars,
+            ops: Vec::new(),
+            tasks: Vec::new(),
+            op_index,
+            task_index,
+        };
+        c.ops = domain
+            .operators
+            .values()
+            .map(|op| {
+                let mut names: Vec<&'a str> = lits_of(&op.pre)
+                    .chain(lits_of(&op.post))
+                    .chain(&op.add)
+                    .chain(&op.del)
+                    .flat_map(|l| l.vars())
+                    .collect();
+                names.sort_unstable();
+                names.dedup();
+                COp {
+                    name: &op.name,
+                    skill: &op.skill,
+                    pre: c.cnf(&op.pre),
+                    post: c.cnf(&op.post),
+                    add: op.add.iter().map(|l| c.lit(l)).collect(),
+                    del: op.del.iter().map(|l| c.lit(l)).collect(),
+                    mentions_target: names.contains(&"target"),
+                    vars: names.iter().map(|v| (*v, c.var(v))).collect(),
+                }
+            })
+            .collect();
+        c.tasks = domain
+            .tasks
+            .values()
+            .map(|t| CTask {
+                name: &t.name,
+                is_skill: t.is_skill,
+                methods: t
+                    .methods
+                    .iter()
+                    .map(|m| CMethod {
+                        name: &m.name,
+                        pre: c.cnf(&m.pre),
+                        post: c.cnf(&m.post),
+                        subtasks: m
+                            .subtasks
+                            .iter()
+                            .map(|st| CSub {
+                                target: c.target(&st.name),
+                                name: &st.name,
+                                bind: st.bind.iter().map(|(p, a)| (c.var(p), c.arg(a))).collect(),
+                            })
+                            .collect(),
+                    })
+                    .collect(),
+            })
+            .collect();
+        (c, initial)
+    }
+
+    fn var(&self, v: &str) -> u32 {
+        self.vars.t.id(v).unwrap_or(NONE)
+    }
+
+    fn arg(&self, a: &Arg) -> CArg {
+        match a {
+            Arg::Var(v) => CArg::Var(self.var(v)),
+            Arg::Const(c) => CArg::Const(self.syms.id(c).unwrap_or(NONE)),
         }
     }
-    out
+
+    fn lit(&self, l: &'a Literal) -> CLit<'a> {
+        CLit {
+            negated: l.negated,
+            name: self.syms.id(&l.name).unwrap_or(NONE),
+            text: &l.name,
+            args: l.args.iter().map(|a| self.arg(a)).collect(),
+        }
+    }
+
+    fn cnf(&self, cnf: &'a Cnf) -> CCnf<'a> {
+        let clauses: Vec<CClause<'a>> = cnf
+            .0
+            .iter()
+            .map(|c| {
+                let lits: Vec<CLit<'a>> = c.0.iter().map(|l| self.lit(l)).collect();
+                CClause {
+                    att: lits.iter().any(|l| l.mentions(self.vars.att)),
+                    lits,
+                }
+            })
+            .collect();
+        CCnf {
+            att: clauses.iter().any(|c| c.att),
+            clauses,
+        }
+    }
+
+    /// An operator first, else a compound task, as the name is looked up.
+    fn target(&self, name: &'a str) -> Target<'a> {
+        if let Some(&i) = self.op_index.get(name) {
+            Target::Op(i)
+        } else if let Some(&i) = self.task_index.get(name) {
+            Target::Task(i)
+        } else {
+            Target::Unknown(name)
+        }
+    }
+
+    fn key_of(&self, a: &Atom) -> Option<Key> {
+        let mut k = KeyBuf::new(a.args.len() + 1);
+        let s = k.slice_mut();
+        s[0] = self.syms.id(&a.name)?;
+        for (x, v) in s[1..].iter_mut().zip(&a.args) {
+            *x = self.syms.id(v)?;
+        }
+        Some(Key::new(k.slice()))
+    }
+
+    /// The value of `a` under `b`, `?attachment` being `att` when that is not [`NONE`].
+    #[inline]
+    fn val(&self, a: CArg, b: &[u32], att: u32) -> u32 {
+        match a {
+            CArg::Const(c) => c,
+            CArg::Var(v) if v == self.vars.att && att != NONE => att,
+            CArg::Var(v) => b.get(v as usize).copied().unwrap_or(NONE),
+        }
+    }
+
+    /// The ground key of `l` under `b` into `buf`; `false` if a variable is unbound.
+    /// (Every name and constant of the domain is a symbol: [`Compiled::new`] numbers
+    /// them all.)
+    #[inline]
+    fn ground(&self, l: &CLit, b: &[u32], att: u32, buf: &mut KeyBuf) -> bool {
+        let s = buf.slice_mut();
+        s[0] = l.name;
+        for (x, a) in s[1..].iter_mut().zip(&l.args) {
+            let v = self.val(*a, b, att);
+            if v == NONE {
+                return false;
+            }
+            *x = v;
+        }
+        true
+    }
+
+    /// Whether `l` holds under `b` (negation as absence); `None` if not ground.
+    #[inline]
+    fn holds(&self, state: &IState, l: &CLit, b: &[u32], att: u32) -> Option<bool> {
+        let mut buf = KeyBuf::new(l.args.len() + 1);
+        if !self.ground(l, b, att, &mut buf) {
+            return None;
+        }
+        Some(state.contains(buf.slice()) != l.negated)
+    }
+
+    /// The literal as far as `b` grounds it: `!name(c, ?v)`.
+    fn lit_text(&self, l: &CLit, b: &[u32], att: u32) -> String {
+        let mut s = String::new();
+        if l.negated {
+            s.push('!');
+        }
+        s.push_str(l.text);
+        s.push('(');
+        for (i, a) in l.args.iter().enumerate() {
+            if i > 0 {
+                s.push_str(", ");
+            }
+            match self.val(*a, b, att) {
+                NONE => {
+                    s.push('?');
+                    if let CArg::Var(v) = a {
+                        s.push_str(self.vars.t.name(*v));
+                    }
+                }
+                c => s.push_str(self.syms.name(c)),
+            }
+        }
+        s.push(')');
+        s
+    }
+
+    fn clause_text(&self, g: &Goal, b: &[u32]) -> String {
+        g.clause
+            .lits
+            .iter()
+            .map(|l| self.lit_text(l, b, g.att))
+            .collect::<Vec<_>>()
+            .join(" | ")
+    }
+
+    /// The clauses to satisfy for `cnf` under `b`: each clause that mentions
+    /// `?attachment` (unbound) once per attachment of the set (none for an empty set).
+    fn goals<'c>(&self, cnf: &'c CCnf<'a>, b: &[u32], atts: &[u32]) -> Vec<Goal<'c, 'a>> {
+        let multi = cnf.att && self.val(CArg::Var(self.vars.att), b, NONE) == NONE;
+        let mut out = Vec::with_capacity(cnf.clauses.len());
+        for c in &cnf.clauses {
+            if multi && c.att {
+                out.extend(atts.iter().map(|&a| Goal { clause: c, att: a }));
+            } else {
+                out.push(Goal {
+                    clause: c,
+                    att: NONE,
+                });
+            }
+        }
+        out
+    }
+
+    /// Effects as ground keys (a literal over `?attachment` once per attachment); `None`
+    /// if one is not ground.
+    fn effects(&self, lits: &[CLit], b: &[u32], atts: &[u32]) -> Option<Vec<Key>> {
+        let mut out = Vec::with_capacity(lits.len());
+        let multi = self.val(CArg::Var(self.vars.att), b, NONE) == NONE;
+        for l in lits {
+            let mut buf = KeyBuf::new(l.args.len() + 1);
+            let mut one = |att: u32, out: &mut Vec<Key>| {
+                if self.ground(l, b, att, &mut buf) {
+                    out.push(Key::new(buf.slice()));
+                    true
+                } else {
+                    false
+                }
+            };
+            if multi && l.mentions(self.vars.att) {
+                for &a in atts {
+                    if !one(a, &mut out) {
+                        return None;
+                    }
+                }
+            } else if !one(NONE, &mut out) {
+                return None;
+            }
+        }
+        Some(out)
+    }
+
+    /// `(literal, attachment)` of each effect as [`Compiled::effects`] expands them.
+    fn effect_instances<'l>(
+        &self,
+        lits: &'l [CLit<'a>],
+        b: &[u32],
+        atts: &'l [u32],
+    ) -> Vec<(&'l CLit<'a>, u32)> {
+        let multi = self.val(CArg::Var(self.vars.att), b, NONE) == NONE;
+        let mut out = Vec::new();
+        for l in lits {
+            if multi && l.mentions(self.vars.att) {
+                out.extend(atts.iter().map(|&a| (l, a)));
+            } else {
+                out.push((l, NONE));
+            }
+        }
+        out
+    }
+
+    /// The first clause of `goals` that no ground literal makes true, as text.
+    fn false_clause(&self, state: &IState, goals: &[Goal], b: &[u32]) -> Option<String> {
+        goals
+            .iter()
+            .find(|g| {
+                !g.clause
+                    .lits
+                    .iter()
+                    .any(|l| self.holds(state, l, b, g.att) == Some(true))
+            })
+            .map(|g| self.clause_text(g, b))
+    }
+
+    fn is_ground(&self, goals: &[Goal], b: &[u32]) -> bool {
+        goals.iter().all(|g| {
+            g.clause
+                .lits
+                .iter()
+                .all(|l| l.args.iter().all(|a| self.val(*a, b, g.att) != NONE))
+        })
+    }
+
+    fn first_unbound<'l>(
+        &self,
+        lits: impl IntoIterator<Item = (&'l CLit<'l>, u32)>,
+        b: &[u32],
+    ) -> Option<String> {
+        lits.into_iter()
+            .find(|(l, att)| l.args.iter().any(|a| self.val(*a, b, *att) == NONE))
+            .map(|(l, att)| self.lit_text(l, b, att))
+    }
+
+    fn ground_cnf(&self, goals: &[Goal], b: &[u32]) -> Cnf {
+        Cnf(goals
+            .iter()
+            .map(|g| {
+                Clause(
+                    g.clause
+                        .lits
+                        .iter()
+                        .map(|l| self.ground_lit(l, b, g.att))
+                        .collect(),
+                )
+            })
+            .collect())
+    }
+
+    fn ground_lit(&self, l: &CLit, b: &[u32], att: u32) -> Literal {
+        Literal {
+            negated: l.negated,
+            name: l.text.to_string(),
+            args: l
+                .args
+                .iter()
+                .map(|a| match self.val(*a, b, att) {
+                    NONE => Arg::Var(match a {
+                        CArg::Var(v) => self.vars.t.name(*v).to_string(),
+                        CArg::Const(_) => String::new(),
+                    }),
+                    c => Arg::Const(self.syms.name(c).to_string()),
+                })
+                .collect(),
+        }
+    }
+
+    fn ground_atom(&self, l: &CLit, b: &[u32], att: u32) -> Atom {
+        Atom {
+            name: l.text.to_string(),
+            args: l
+                .args
+                .iter()
+                .map(|a| self.syms.name(self.val(*a, b, att)).to_string())
+                .collect(),
+        }
+    }
+
+    fn binds_of(&self, m: &Motion) -> Binds {
+        let mut b = vec![NONE; self.vars.t.len()];
+        for (k, v) in &m.bindings {
+            if let (Some(k), Some(v)) = (self.vars.t.id(k), self.syms.id(v)) {
+                b[k as usize] = v;
+            }
+        }
+        b.into()
+    }
+
+    fn bound(&self, b: &[u32], var: u32) -> Option<&'a str> {
+        match b.get(var as usize) {
+            Some(&v) if v != NONE => Some(self.syms.name(v)),
+            _ => None,
+        }
+    }
+
+    /// `name(part=pX, target=pY, arm=left, attachment=a1+a2, other=...)`.
+    fn task_label(&self, name: &str, env: &Env) -> String {
+        let b = &env.b[..];
+        let v = &self.vars;
+        let mut parts: Vec<String> = [("part", v.part), ("target", v.target), ("arm", v.arm)]
+            .iter()
+            .filter_map(|(k, id)| self.bound(b, *id).map(|x| format!("{k}={x}")))
+            .collect();
+        if let Some(a) = self.bound(b, v.att) {
+            parts.push(format!("attachment={a}"));
+        } else if !env.m.atts.is_empty() {
+            parts.push(format!("attachment={}", env.m.att_text));
+        }
+        for &id in &v.by_name {
+            let k = v.t.name(id);
+            if let Some(x) = self.bound(b, id)
+                && ![
+                    "part",
+                    "target",
+                    "arm",
+                    ATTACHMENT_VAR,
+                    "step",
+                    "motion",
+                    "station",
+                    "feature",
+                ]
+                .contains(&k)
+            {
+                parts.push(format!("{k}={x}"));
+            }
+        }
+        format!("{name}({})", parts.join(", "))
+    }
 }
 
-/// Every extension of `b` under which the (already expanded) clauses hold in `state`;
-/// free variables are bound from the state's atoms through positive literals. On
-/// failure, `worst` gets the clause reached deepest, as far as it was ground.
+/// The state: a hash set for membership tests, and the same keys sorted (in the atoms'
+/// string order) for the scans that bind free variables.
+struct IState {
+    set: HashSet<Key, FxBuild>,
+    sorted: BTreeSet<Key>,
+}
+
+impl IState {
+    fn new(sorted: BTreeSet<Key>) -> IState {
+        let mut set = HashSet::with_capacity_and_hasher(sorted.len(), FxBuild::default());
+        set.extend(sorted.iter().cloned());
+        IState { set, sorted }
+    }
+
+    #[inline]
+    fn contains(&self, k: &[u32]) -> bool {
+        self.set.contains(k)
+    }
+
+    /// Adds `k`; `false` if it was there.
+    fn insert(&mut self, k: &Key) -> bool {
+        if !self.set.insert(k.clone()) {
+            return false;
+        }
+        self.sorted.insert(k.clone());
+        true
+    }
+
+    /// Removes `k`; `false` if it was not there.
+    fn remove(&mut self, k: &Key) -> bool {
+        if !self.set.remove(k) {
+            return false;
+        }
+        self.sorted.remove(k);
+        true
+    }
+
+    /// The keys from `k` on, in order.
+    fn from<'s>(&'s self, k: &[u32]) -> impl Iterator<Item = &'s Key> + 's {
+        self.sorted
+            .range::<[u32], _>((Bound::Included(k), Bound::Unbounded))
+    }
+}
+
+/// One clause to satisfy, `?attachment` standing for `att` (unless [`NONE`]).
+#[derive(Clone, Copy)]
+struct Goal<'c, 'a> {
+    clause: &'c CClause<'a>,
+    att: u32,
+}
+
+/// Every extension of `b` under which the goals from `i` on hold in `state`; free
+/// variables are bound from the state's atoms through positive literals. On failure,
+/// `worst` gets the goal reached deepest with its bindings.
+#[allow(clippy::too_many_arguments)]
 fn satisfy(
-    state: &State,
-    clauses: &[Clause],
+    c: &Compiled,
+    state: &IState,
+    goals: &[Goal],
     i: usize,
-    b: &Bindings,
-    out: &mut Vec<Bindings>,
-    worst: &mut Option<(usize, Bindings)>,
+    b: &[u32],
+    out: &mut Vec<Binds>,
+    worst: &mut Option<(usize, Binds)>,
 ) {
-    if i == clauses.len() {
-        if !out.contains(b) {
-            out.push(b.clone());
+    if i == goals.len() {
+        if !out.iter().any(|o| o[..] == *b) {
+            out.push(b.into());
         }
         return;
     }
     // a literal that holds under `b` satisfies the clause; free variables are bound from
     // the state's atoms through the clause's positive literals
-    let lookup = |v: &str| b.get(v).map(String::as_str);
+    let g = goals[i];
     let mut open = false;
-    for l in &clauses[i].0 {
-        match state.literal_with(l, &lookup) {
-            Some(true) => return satisfy(state, clauses, i + 1, b, out, worst),
+    for l in &g.clause.lits {
+        match c.holds(state, l, b, g.att) {
+            Some(true) => return satisfy(c, state, goals, i + 1, b, out, worst),
             Some(false) => {}
             None => open = true,
         }
     }
     let before = out.len();
     if open {
-        for l in clauses[i].0.iter().filter(|l| !l.negated) {
-            let resolved: Vec<Option<&str>> = l
-                .args
-                .iter()
-                .map(|a| match a {
-                    Arg::Const(c) => Some(c.as_str()),
-                    Arg::Var(v) => lookup(v),
-                })
-                .collect();
-            if resolved.iter().all(Option::is_some) {
+        for l in g.clause.lits.iter().filter(|l| !l.negated) {
+            let mut res = KeyBuf::new(l.args.len() + 1);
+            let r = res.slice_mut();
+            r[0] = l.name;
+            let mut all = true;
+            for (x, a) in r[1..].iter_mut().zip(&l.args) {
+                *x = c.val(*a, b, g.att);
+                all &= *x != NONE;
+            }
+            if all {
                 continue;
             }
             // scan only the atoms that share the literal's leading ground arguments
-            let prefix: Vec<&str> = resolved.iter().map_while(|x| *x).collect();
-            let lo = Atom {
-                name: l.name.clone(),
-                args: prefix.iter().map(|x| x.to_string()).collect(),
-            };
-            for atom in state.0.range(lo..) {
-                if atom.name != l.name
-                    || atom.args.len() < prefix.len()
-                    || atom.args[..prefix.len()]
-                        .iter()
-                        .zip(&prefix)
-                        .any(|(x, y)| x != y)
-                {
+            let r = res.slice();
+            let k = 1 + r[1..].iter().take_while(|&&x| x != NONE).count();
+            let prefix = &r[..k];
+            for key in state.from(prefix) {
+                let a = key.as_slice();
+                if a.len() < k || a[..k] != *prefix {
                     break;
                 }
-                if let Some(bb) = unify(l, &resolved, atom, b) {
-                    satisfy(state, clauses, i + 1, &bb, out, worst);
+                if let Some(bb) = unify(l, r, a, b) {
+                    satisfy(c, state, goals, i + 1, &bb, out, worst);
                 }
             }
         }
     }
     if out.len() == before && worst.as_ref().is_none_or(|(w, _)| i >= *w) {
-        *worst = Some((i, b.clone()));
+        *worst = Some((i, b.into()));
     }
 }
 
-fn worst_text(cnf: &Cnf, worst: Option<(usize, Bindings)>) -> Option<String> {
-    let (i, b) = worst?;
-    let c = cnf.0.get(i)?;
-    Some(Clause(c.0.iter().map(|l| l.substitute(&b)).collect()).to_string())
-}
-
-/// Extends `b` so that `l` (whose arguments resolve to `resolved` under `b`) matches `a`.
-fn unify(l: &Literal, resolved: &[Option<&str>], a: &Atom, b: &Bindings) -> Option<Bindings> {
-    if l.args.len() != a.args.len() {
+/// Extends `b` so that `l` (whose key resolves to `resolved` under `b`, [`NONE`] where
+/// unbound) matches the atom `a`.
+fn unify(l: &CLit, resolved: &[u32], a: &[u32], b: &[u32]) -> Option<Vec<u32>> {
+    if a.len() != resolved.len() {
         return None;
     }
     // check everything before allocating the extended bindings
-    let mut fresh: Vec<(&str, &str)> = Vec::new();
-    for ((x, r), v) in l.args.iter().zip(resolved).zip(&a.args) {
-        match (r, x) {
-            (Some(c), _) if *c != v.as_str() => return None,
-            (Some(_), _) => {}
-            (None, Arg::Var(name)) => match fresh.iter().find(|(n, _)| n == name) {
-                Some((_, prev)) if *prev != v.as_str() => return None,
-                Some(_) => {}
-                None => fresh.push((name.as_str(), v.as_str())),
-            },
-            (None, Arg::Const(_)) => return None,
+    let mut fresh: [(u32, u32); 8] = [(NONE, NONE); 8];
+    let mut more: Vec<(u32, u32)> = Vec::new();
+    let mut n = 0;
+    for ((x, &r), &v) in l.args.iter().zip(&resolved[1..]).zip(&a[1..]) {
+        if r != NONE {
+            if r != v {
+                return None;
+            }
+            continue;
+        }
+        let CArg::Var(name) = *x else { return None };
+        match fresh[..n]
+            .iter()
+            .chain(more.iter())
+            .find(|(f, _)| *f == name)
+        {
+            Some((_, prev)) if *prev != v => return None,
+            Some(_) => {}
+            None if n < fresh.len() => {
+                fresh[n] = (name, v);
+                n += 1;
+            }
+            None => more.push((name, v)),
         }
     }
-    let mut bb = b.clone();
-    for (n, v) in fresh {
-        bb.insert(n.to_string(), v.to_string());
+    let mut bb = b.to_vec();
+    for &(f, v) in fresh[..n].iter().chain(more.iter()) {
+        bb[f as usize] = v;
     }
     Some(bb)
 }
 
-fn ground_atoms(lits: &[Literal]) -> Option<Vec<Atom>> {
-    lits.iter().map(|l| l.atom()).collect()
+/// A motion's attachments and poses, shared by every task of its decomposition.
+struct MotionCtx<'a> {
+    atts: Vec<u32>,
+    att_text: String,
+    /// `(name, variable, pose)` in name order.
+    poses: Vec<(&'a str, u32, Isometry3<f64>)>,
 }
 
-fn is_ground(cnf: &Cnf) -> bool {
-    cnf.0.iter().all(|c| c.0.iter().all(|l| l.atom().is_some()))
+#[derive(Clone)]
+struct Env<'a> {
+    b: Binds,
+    m: Rc<MotionCtx<'a>>,
 }
 
-fn first_unbound(cnf: &Cnf, lits: &[&[Literal]]) -> Option<String> {
-    cnf.0
-        .iter()
-        .flat_map(|c| c.0.iter())
-        .chain(lits.iter().flat_map(|l| l.iter()))
-        .find(|l| l.atom().is_none())
-        .map(|l| l.to_string())
+struct Use<'a> {
+    skill: &'a str,
+    method: &'a str,
+    id: usize,
 }
 
-fn false_clause(state: &State, cnf: &Cnf) -> Option<String> {
-    cnf.0
-        .iter()
-        .find(|c| !c.0.iter().any(|l| state.literal(l) == Some(true)))
-        .map(|c| c.to_string())
+enum Item<'c, 'a> {
+    Task {
+        target: Target<'a>,
+        /// The name the task was called by.
+        name: &'a str,
+        env: Env<'a>,
+        parent: Option<Rc<Use<'a>>>,
+    },
+    Post {
+        method: &'c CMethod<'a>,
+        task: &'a str,
+        env: Env<'a>,
+    },
 }
 
-fn op_vars(op: &Operator) -> Vec<String> {
-    let mut v: Vec<String> = op
-        .pre
-        .0
-        .iter()
-        .chain(op.post.0.iter())
-        .flat_map(|c| c.0.iter())
-        .chain(op.add.iter())
-        .chain(op.del.iter())
-        .flat_map(|l| l.vars().map(str::to_string).collect::<Vec<_>>())
-        .collect();
-    v.sort();
-    v.dedup();
-    v
+/// A primitive applied in the current step, made into a [`PlannedPrimitive`] when the
+/// step is committed.
+struct Pending<'c, 'a> {
+    op: &'c COp<'a>,
+    b: Binds,
+    env: Env<'a>,
+    skill: &'a str,
 }
 
-fn task_label(name: &str, env: &Env) -> String {
-    let mut parts: Vec<String> = ["part", "target", "arm"]
-        .iter()
-        .filter_map(|k| env.b.get(*k).map(|v| format!("{k}={v}")))
-        .collect();
-    if let Some(a) = env.b.get(ATTACHMENT_VAR) {
-        parts.push(format!("attachment={a}"));
-    } else if !env.atts.is_empty() {
-        parts.push(format!("attachment={}", env.atts.join("+")));
-    }
-    for (k, v) in env.b.iter() {
-        if ![
-            "part",
-            "target",
-            "arm",
-            ATTACHMENT_VAR,
-            "step",
-            "motion",
-            "station",
-            "feature",
-        ]
-        .contains(&k.as_str())
-        {
-            parts.push(format!("{k}={v}"));
-        }
-    }
-    format!("{name}({})", parts.join(", "))
+/// A method's or operator's failure, made into a [`MethodFailure`] only if the search
+/// reports it.
+enum Fail<'c, 'a> {
+    Pre {
+        method: &'a str,
+        goals: Vec<Goal<'c, 'a>>,
+        worst: Option<(usize, Binds)>,
+    },
+    Done(MethodFailure),
+}
+
+enum Stop {
+    Limit(LimitKind),
 }
 
 enum Change {
-    Added(Atom),
-    Removed(Atom),
+    Added(Key),
+    Removed(Key),
 }
 
-struct Search<'a> {
-    domain: &'a Domain,
-    limits: &'a HtnLimits,
+struct Search<'c, 'a> {
+    c: &'c Compiled<'a>,
+    limits: &'c HtnLimits,
     start: Instant,
     expansions: u64,
-    state: State,
+    state: IState,
     trail: Vec<Change>,
-    out: Vec<(PlannedPrimitive, Rc<Use>)>,
+    out: Vec<(Pending<'c, 'a>, Rc<Use<'a>>)>,
     next_use: usize,
     step: usize,
     best: Option<(usize, usize, Failure)>,
-    vars_cache: BTreeMap<String, Vec<String>>,
 }
 
-impl<'a> Search<'a> {
-    fn record(&mut self, depth: usize, task: String, methods: Vec<MethodFailure>) {
+impl<'c, 'a> Search<'c, 'a> {
+    fn record(&mut self, depth: usize, task: &str, env: &Env<'a>, fails: Vec<Fail<'c, 'a>>) {
         let progress = self.out.len();
         if self
             .best
             .as_ref()
             .is_none_or(|(p, d, _)| (progress, depth) > (*p, *d))
         {
+            let c = self.c;
+            let methods = fails
+                .into_iter()
+                .map(|f| match f {
+                    Fail::Done(m) => m,
+                    Fail::Pre {
+                        method,
+                        goals,
+                        worst,
+                    } => MethodFailure {
+                        method: method.to_string(),
+                        reason: "precondition".into(),
+                        clause: worst.and_then(|(i, b)| goals.get(i).map(|g| c.clause_text(g, &b))),
+                    },
+                })
+                .collect();
             self.best = Some((
                 progress,
                 depth,
                 Failure {
                     step: self.step,
-                    task,
+                    task: c.task_label(task, env),
                     progress,
                     methods,
                 },
@@ -321,14 +894,18 @@ impl<'a> Search<'a> {
     fn undo(&mut self, mark: usize) {
         while self.trail.len() > mark {
             match self.trail.pop() {
-                Some(Change::Added(a)) => self.state.remove(&a),
-                Some(Change::Removed(a)) => self.state.add(a),
+                Some(Change::Added(a)) => {
+                    self.state.remove(&a);
+                }
+                Some(Change::Removed(a)) => {
+                    self.state.insert(&a);
+                }
                 None => {}
             }
         }
     }
 
-    fn solve(&mut self, stack: &mut Vec<Item>, depth: usize) -> Result<bool, Stop> {
+    fn solve(&mut self, stack: &mut Vec<Item<'c, 'a>>, depth: usize) -> Result<bool, Stop> {
         self.expansions += 1;
         if self.expansions > self.limits.max_expansions {
             return Err(Stop::Limit(LimitKind::Expansions));
@@ -342,83 +919,78 @@ impl<'a> Search<'a> {
         let Some(item) = stack.pop() else {
             return Ok(true);
         };
+        let c = self.c;
         let ok = match &item {
-            Item::Post {
-                method,
-                task,
-                cnf,
-                env,
-            } => {
-                let g = expand_cnf(cnf, &env.b, &env.atts);
-                match false_clause(&self.state, &g) {
+            Item::Post { method, task, env } => {
+                let goals = c.goals(&method.post, &env.b, &env.m.atts);
+                match c.false_clause(&self.state, &goals, &env.b) {
                     None => self.solve(stack, depth + 1)?,
-                    Some(c) => {
+                    Some(cl) => {
                         self.record(
                             depth,
-                            task_label(task, env),
-                            vec![MethodFailure {
-                                method: method.clone(),
+                            task,
+                            env,
+                            vec![Fail::Done(MethodFailure {
+                                method: method.name.to_string(),
                                 reason: "postcondition".into(),
-                                clause: Some(c),
-                            }],
+                                clause: Some(cl),
+                            })],
                         );
                         false
                     }
                 }
             }
-            Item::Task { name, env, parent } => {
-                if let Some(op) = self.domain.operators.get(name) {
-                    self.apply_operator(op, env, parent, stack, depth)?
-                } else if let Some(ct) = self.domain.tasks.get(name) {
+            Item::Task {
+                target,
+                name,
+                env,
+                parent,
+            } => match *target {
+                Target::Op(i) => {
+                    self.apply_operator(&c.ops[i as usize], env, parent, stack, depth)?
+                }
+                Target::Task(t) => {
+                    let ct = &c.tasks[t as usize];
                     let mut fails = Vec::new();
                     let mut done = false;
                     'methods: for m in &ct.methods {
-                        let pre = clauses_to_satisfy(&m.pre, &env.b, &env.atts);
+                        let goals = c.goals(&m.pre, &env.b, &env.m.atts);
                         let mut sols = Vec::new();
                         let mut worst = None;
-                        satisfy(&self.state, &pre.0, 0, &env.b, &mut sols, &mut worst);
+                        satisfy(c, &self.state, &goals, 0, &env.b, &mut sols, &mut worst);
                         if sols.is_empty() {
-                            fails.push(MethodFailure {
-                                method: m.name.clone(),
-                                reason: "precondition".into(),
-                                clause: worst_text(&pre, worst),
+                            fails.push(Fail::Pre {
+                                method: m.name,
+                                goals,
+                                worst,
                             });
                             continue;
                         }
                         for b in sols {
                             self.expansions += 1;
                             let new_env = Env {
-                                b: Rc::new(b),
-                                atts: env.atts.clone(),
-                                poses: env.poses.clone(),
+                                b,
+                                m: env.m.clone(),
                             };
                             self.next_use += 1;
-                            let u = if ct.is_skill {
-                                Rc::new(Use {
-                                    skill: ct.name.clone(),
-                                    method: m.name.clone(),
-                                    id: self.next_use,
-                                })
-                            } else {
-                                Rc::new(Use {
-                                    skill: String::new(),
-                                    method: m.name.clone(),
-                                    id: self.next_use,
-                                })
-                            };
+                            let u = Rc::new(Use {
+                                skill: if ct.is_skill { ct.name } else { "" },
+                                method: m.name,
+                                id: self.next_use,
+                            });
                             let len = stack.len();
-                            if !m.post.0.is_empty() {
+                            if !m.post.clauses.is_empty() {
                                 stack.push(Item::Post {
-                                    method: m.name.clone(),
-                                    task: name.clone(),
-                                    cnf: m.post.clone(),
+                                    method: m,
+                                    task: name,
                                     env: new_env.clone(),
                                 });
                             }
                             for st in m.subtasks.iter().rev() {
                                 stack.push(Item::Task {
-                                    name: st.name.clone(),
-                                    env: rename(&new_env, st),
+                                    target: st.target,
+                                    name: st.name,
+                                    env: rename(c, &new_env, st),
                                     parent: Some(u.clone()),
                                 });
                             }
@@ -427,22 +999,23 @@ impl<'a> Search<'a> {
                                 break 'methods;
                             }
                             stack.truncate(len);
-                            fails.push(MethodFailure {
-                                method: m.name.clone(),
+                            fails.push(Fail::Done(MethodFailure {
+                                method: m.name.to_string(),
                                 reason: "subtasks failed".into(),
                                 clause: None,
-                            });
+                            }));
                         }
                     }
                     if !done {
-                        self.record(depth, task_label(name, env), fails);
+                        self.record(depth, name, env, fails);
                     }
                     done
-                } else {
-                    self.record(depth, task_label(name, env), Vec::new());
+                }
+                Target::Unknown(n) => {
+                    self.record(depth, n, env, Vec::new());
                     false
                 }
-            }
+            },
         };
         if !ok {
             stack.push(item);
@@ -452,90 +1025,105 @@ impl<'a> Search<'a> {
 
     fn apply_operator(
         &mut self,
-        op: &Operator,
-        env: &Env,
-        parent: &Option<Rc<Use>>,
-        stack: &mut Vec<Item>,
+        op: &'c COp<'a>,
+        env: &Env<'a>,
+        parent: &Option<Rc<Use<'a>>>,
+        stack: &mut Vec<Item<'c, 'a>>,
         depth: usize,
     ) -> Result<bool, Stop> {
-        let pre = clauses_to_satisfy(&op.pre, &env.b, &env.atts);
+        let c = self.c;
+        let atts = &env.m.atts[..];
+        let goals = c.goals(&op.pre, &env.b, atts);
         let mut sols = Vec::new();
         let mut worst = None;
-        satisfy(&self.state, &pre.0, 0, &env.b, &mut sols, &mut worst);
+        satisfy(c, &self.state, &goals, 0, &env.b, &mut sols, &mut worst);
         let mut fails = Vec::new();
         if sols.is_empty() {
-            fails.push(MethodFailure {
-                method: op.name.clone(),
-                reason: "precondition".into(),
-                clause: worst_text(&pre, worst),
+            fails.push(Fail::Pre {
+                method: op.name,
+                goals,
+                worst,
             });
         }
         for b in sols {
-            let gpre = expand_cnf(&op.pre, &b, &env.atts);
-            let gpost = expand_cnf(&op.post, &b, &env.atts);
-            let add = expand_lits(&op.add, &b, &env.atts);
-            let del = expand_lits(&op.del, &b, &env.atts);
-            let (Some(add_a), Some(del_a)) = (ground_atoms(&add), ground_atoms(&del)) else {
-                fails.push(MethodFailure {
-                    method: op.name.clone(),
+            let (Some(add), Some(del)) =
+                (c.effects(&op.add, &b, atts), c.effects(&op.del, &b, atts))
+            else {
+                let mut lits = c.effect_instances(&op.add, &b, atts);
+                lits.extend(c.effect_instances(&op.del, &b, atts));
+                fails.push(Fail::Done(MethodFailure {
+                    method: op.name.to_string(),
                     reason: "unbound variable in".into(),
-                    clause: first_unbound(&Cnf::default(), &[&add, &del]),
-                });
+                    clause: c.first_unbound(lits, &b),
+                }));
                 continue;
             };
-            if !is_ground(&gpre) || !is_ground(&gpost) {
-                let mut c = gpre.clone();
-                c.0.extend(gpost.0.iter().cloned());
-                fails.push(MethodFailure {
-                    method: op.name.clone(),
+            let gpre = c.goals(&op.pre, &b, atts);
+            let gpost = c.goals(&op.post, &b, atts);
+            if !c.is_ground(&gpre, &b) || !c.is_ground(&gpost, &b) {
+                let lits = gpre
+                    .iter()
+                    .chain(gpost.iter())
+                    .flat_map(|g| g.clause.lits.iter().map(move |l| (l, g.att)));
+                fails.push(Fail::Done(MethodFailure {
+                    method: op.name.to_string(),
                     reason: "unbound variable in".into(),
-                    clause: first_unbound(&c, &[]),
-                });
+                    clause: c.first_unbound(lits, &b),
+                }));
                 continue;
             }
             let mark = self.trail.len();
-            for a in &del_a {
-                if self.state.holds(a) {
-                    self.state.remove(a);
-                    self.trail.push(Change::Removed(a.clone()));
+            for a in del {
+                if self.state.remove(&a) {
+                    self.trail.push(Change::Removed(a));
                 }
             }
-            for a in &add_a {
-                if !self.state.holds(a) {
-                    self.state.add(a.clone());
-                    self.trail.push(Change::Added(a.clone()));
+            for a in add {
+                if self.state.insert(&a) {
+                    self.trail.push(Change::Added(a));
                 }
             }
-            if let Some(c) = false_clause(&self.state, &gpost) {
+            if let Some(cl) = c.false_clause(&self.state, &gpost, &b) {
                 self.undo(mark);
-                fails.push(MethodFailure {
-                    method: op.name.clone(),
+                fails.push(Fail::Done(MethodFailure {
+                    method: op.name.to_string(),
                     reason: "postcondition".into(),
-                    clause: Some(c),
-                });
+                    clause: Some(cl),
+                }));
                 continue;
             }
-            let prim = self.primitive(op, &b, env, parent, gpre, gpost, add_a, del_a);
+            let skill = match parent {
+                Some(u) if !u.skill.is_empty() => u.skill,
+                _ => op.skill,
+            };
             let u = match parent {
                 Some(u) if !u.skill.is_empty() => u.clone(),
                 Some(u) => {
                     self.next_use += 1;
                     Rc::new(Use {
-                        skill: op.skill.clone(),
-                        method: u.method.clone(),
+                        skill: op.skill,
+                        method: u.method,
                         id: self.next_use,
                     })
                 }
                 None => {
                     self.next_use += 1;
                     Rc::new(Use {
-                        skill: op.skill.clone(),
-                        method: op.name.clone(),
+                        skill: op.skill,
+                        method: op.name,
                         id: self.next_use,
                     })
                 }
             };
-            self.out.push((prim, u));
+            self.out.push((
+                Pending {
+                    op,
+                    b,
+                    env: env.clone(),
+                    skill,
+                },
+                u,
+            ));
             if self.solve(stack, depth + 1)? {
                 return Ok(true);
             }
@@ -543,103 +1131,90 @@ impl<'a> Search<'a> {
             self.undo(mark);
         }
         if !fails.is_empty() {
-            self.record(depth, task_label(&op.name, env), fails);
+            self.record(depth, op.name, env, fails);
         }
         Ok(false)
     }
+}
 
-    #[allow(clippy::too_many_arguments)]
-    fn primitive(
-        &mut self,
-        op: &Operator,
-        b: &Bindings,
-        env: &Env,
-        parent: &Option<Rc<Use>>,
-        pre: Cnf,
-        post: Cnf,
-        add: Vec<Atom>,
-        del: Vec<Atom>,
-    ) -> PlannedPrimitive {
-        let vars = self
-            .vars_cache
-            .entry(op.name.clone())
-            .or_insert_with(|| op_vars(op))
-            .clone();
-        let mut params = BTreeMap::new();
-        for v in &vars {
-            if let Some(x) = b.get(v) {
-                params.insert(v.clone(), x.clone());
-            } else if v == ATTACHMENT_VAR && !env.atts.is_empty() {
-                params.insert(v.clone(), env.atts.join("+"));
-            }
+/// The output form of an applied primitive.
+fn primitive(c: &Compiled, p: &Pending, step: usize) -> PlannedPrimitive {
+    let (op, b, m) = (p.op, &p.b[..], &p.env.m);
+    let atts = &m.atts[..];
+    let mut params = BTreeMap::new();
+    for &(v, id) in &op.vars {
+        if let Some(x) = c.bound(b, id) {
+            params.insert(v.to_string(), x.to_string());
+        } else if v == ATTACHMENT_VAR && !atts.is_empty() {
+            params.insert(v.to_string(), m.att_text.clone());
         }
-        if vars.iter().any(|v| v == "target")
-            && let Some(f) = b.get("feature")
-        {
-            params.insert("feature".into(), f.clone());
-        }
-        if let Some(s) = b.get("step") {
-            params.insert("step".into(), s.clone());
-        }
-        let poses = env
-            .poses
-            .iter()
-            .filter(|(_, (var, _))| vars.iter().any(|v| v == var) && b.get(var).is_some())
-            .map(|(k, (_, p))| (k.clone(), *p))
-            .collect();
-        let skill = match parent {
-            Some(u) if !u.skill.is_empty() => u.skill.clone(),
-            _ => op.skill.clone(),
-        };
-        PlannedPrimitive {
-            index: 0,
-            step: self.step,
-            skill,
-            name: op.name.clone(),
-            arm: b.get("arm").cloned().unwrap_or_default(),
-            params,
-            poses,
-            pre,
-            post,
-            add,
-            del,
-        }
+    }
+    if op.mentions_target
+        && let Some(f) = c.bound(b, c.vars.feature)
+    {
+        params.insert("feature".into(), f.to_string());
+    }
+    if let Some(s) = c.bound(b, c.vars.step) {
+        params.insert("step".into(), s.to_string());
+    }
+    let poses = m
+        .poses
+        .iter()
+        .filter(|(_, var, _)| op.vars.iter().any(|(_, id)| id == var) && c.bound(b, *var).is_some())
+        .map(|(k, _, pose)| (k.to_string(), *pose))
+        .collect();
+    let atoms = |lits: &[CLit]| -> Vec<Atom> {
+        c.effect_instances(lits, b, atts)
+            .into_iter()
+            .map(|(l, att)| c.ground_atom(l, b, att))
+            .collect()
+    };
+    PlannedPrimitive {
+        index: 0,
+        step,
+        skill: p.skill.to_string(),
+        name: op.name.to_string(),
+        arm: c.bound(b, c.vars.arm).unwrap_or_default().to_string(),
+        params,
+        poses,
+        pre: c.ground_cnf(&c.goals(&op.pre, b, atts), b),
+        post: c.ground_cnf(&c.goals(&op.post, b, atts), b),
+        add: atoms(&op.add),
+        del: atoms(&op.del),
     }
 }
 
-fn rename(env: &Env, st: &Subtask) -> Env {
+fn rename<'a>(c: &Compiled<'a>, env: &Env<'a>, st: &CSub) -> Env<'a> {
     if st.bind.is_empty() {
         return env.clone();
     }
-    let mut b = (*env.b).clone();
-    for (param, arg) in &st.bind {
-        match arg {
-            Arg::Const(c) => {
-                b.insert(param.clone(), c.clone());
-            }
-            Arg::Var(v) => match env.b.get(v) {
-                Some(x) => {
-                    b.insert(param.clone(), x.clone());
-                }
-                None => {
-                    b.remove(param);
-                }
-            },
+    let mut b = env.b.to_vec();
+    for &(param, arg) in &st.bind {
+        // a parameter no one mentions is never read
+        if let Some(x) = b.get_mut(param as usize) {
+            *x = c.val(arg, &env.b, NONE);
         }
     }
     Env {
-        b: Rc::new(b),
-        atts: env.atts.clone(),
-        poses: env.poses.clone(),
+        b: b.into(),
+        m: env.m.clone(),
     }
 }
 
-fn env_of(m: &Motion) -> Env {
-    Env {
-        b: Rc::new(m.bindings.clone()),
-        atts: Rc::new(m.attachments.clone()),
-        poses: Rc::new(m.poses.clone()),
-    }
+fn motion_ctx<'a>(c: &Compiled<'a>, m: &'a Motion) -> Rc<MotionCtx<'a>> {
+    Rc::new(MotionCtx {
+        atts: m
+            .attachments
+            .iter()
+            .map(|a| c.syms.id(a).unwrap_or(NONE))
+            .collect(),
+        att_text: m.attachments.join("+"),
+        poses: m
+            .poses
+            .iter()
+            .map(|(k, (var, pose))| (k.as_str(), c.var(var), *pose))
+            .collect(),
+    })
 }
 
 /// Plans the problem's steps with the domain's methods: a task plan, no plan (with the
@@ -649,18 +1224,20 @@ pub fn plan_tasks(
     domain: &Domain,
     limits: &HtnLimits,
 ) -> Result<TaskPlan, HtnError> {
+    let start = Instant::now();
+    let (c, initial) = Compiled::new(domain, problem);
+    let state = IState::new(initial);
     let mut s = Search {
-        domain,
+        c: &c,
         limits,
-        start: Instant::now(),
+        start,
         expansions: 0,
-        state: problem.initial.clone(),
+        state,
         trail: Vec::new(),
         out: Vec::new(),
         next_use: 0,
         step: 0,
         best: None,
-        vars_cache: BTreeMap::new(),
     };
     let n = problem.steps.len();
     let pos: BTreeMap<usize, usize> = problem
@@ -671,6 +1248,8 @@ pub fn plan_tasks(
         .collect();
     let mut done: Vec<bool> = problem.steps.iter().map(|st| st.done).collect();
     let mut failed: Vec<Option<Failure>> = vec![None; n];
+    // the indices of `failed` that are set
+    let mut failed_at: Vec<usize> = Vec::new();
     let mut tasks: Vec<Task> = Vec::new();
     let mut primitives: Vec<PlannedPrimitive> = Vec::new();
     let mut first_open = 0;
@@ -715,8 +1294,12 @@ pub fn plan_tasks(
         let mut stack: Vec<Item> = Vec::new();
         for m in step.finish.iter().chain(step.motions.iter().rev()) {
             stack.push(Item::Task {
-                name: m.task.clone(),
-                env: env_of(m),
+                target: c.target(&m.task),
+                name: &m.task,
+                env: Env {
+                    b: c.binds_of(m),
+                    m: motion_ctx(&c, m),
+                },
                 parent: None,
             });
         }
@@ -741,20 +1324,22 @@ pub fn plan_tasks(
                     methods: Vec::new(),
                 });
                 failed[i] = Some(f);
+                failed_at.push(i);
             }
             Ok(true) => {
                 let mut skills: Vec<SkillUse> = Vec::new();
                 let mut last_use = usize::MAX;
-                for (mut p, u) in s.out.drain(..) {
+                for (pending, u) in s.out.drain(..) {
+                    let mut p = primitive(&c, &pending, step.index);
                     p.index = primitives.len();
                     if u.id != last_use {
                         skills.push(SkillUse {
                             skill: if u.skill.is_empty() {
                                 p.skill.clone()
                             } else {
-                                u.skill.clone()
+                                u.skill.to_string()
                             },
-                            method: u.method.clone(),
+                            method: u.method.to_string(),
                             primitives: Vec::new(),
                         });
                         last_use = u.id;
@@ -773,14 +1358,17 @@ pub fn plan_tasks(
                 });
                 done[i] = true;
                 // the state changed: steps that failed may now decompose
-                for f in failed.iter_mut() {
-                    *f = None;
+                for j in failed_at.drain(..) {
+                    failed[j] = None;
                 }
             }
         }
     }
-    let missing: Vec<&Atom> = problem.goal.iter().filter(|a| !s.state.holds(a)).collect();
-    if let Some(a) = missing.first() {
+    let missing = problem
+        .goal
+        .iter()
+        .find(|a| c.key_of(a).is_none_or(|k| !s.state.contains(k.as_slice())));
+    if let Some(a) = missing {
         return Err(HtnError::NoPlan {
             mission: problem.mission.clone(),
             step: problem.steps.last().map(|s| s.index).unwrap_or(0),

@@ -1,10 +1,14 @@
-//! The plan validator: replays the primitive sequence from the plan's initial state.
+//! The plan validator: replays the primitive sequence from the plan's initial state
+//! (over interned atoms: a hash set of symbol ids).
 
 use thiserror::Error;
 
+use std::collections::HashSet;
+
+use super::intern::{FxBuild, Key, KeyBuf, Symbols};
 use super::plan::TaskPlan;
 use crate::diag::Diagnostic;
-use crate::logic::{Cnf, State};
+use crate::logic::{Arg, Atom, Cnf, Literal};
 
 /// What the replay found false.
 #[derive(Debug, Clone, PartialEq, Eq, Error)]
@@ -38,34 +42,99 @@ impl From<&ValidationError> for Diagnostic {
     }
 }
 
-/// The first clause of a ground CNF that is false (or not ground) in `state`.
-fn check(state: &State, cnf: &Cnf) -> Option<(String, bool)> {
-    for c in &cnf.0 {
-        let mut any = false;
-        for l in &c.0 {
-            match state.literal(l) {
-                Some(true) => {
-                    any = true;
-                    break;
-                }
-                Some(false) => {}
-                None => return Some((c.to_string(), false)),
+/// The replayed state: interned atoms (membership only, so symbols are numbered as met).
+struct Replay<'p> {
+    syms: Symbols<'p>,
+    state: HashSet<Key, FxBuild>,
+}
+
+impl<'p> Replay<'p> {
+    fn key(&mut self, a: &'p Atom) -> Key {
+        let mut k = KeyBuf::new(a.args.len() + 1);
+        let s = k.slice_mut();
+        s[0] = self.syms.intern(&a.name);
+        for (x, v) in s[1..].iter_mut().zip(&a.args) {
+            *x = self.syms.intern(v);
+        }
+        Key::new(k.slice())
+    }
+
+    fn holds(&self, a: &Atom) -> bool {
+        let mut k = KeyBuf::new(a.args.len() + 1);
+        let s = k.slice_mut();
+        let Some(n) = self.syms.id(&a.name) else {
+            return false;
+        };
+        s[0] = n;
+        for (x, v) in s[1..].iter_mut().zip(&a.args) {
+            let Some(v) = self.syms.id(v) else {
+                return false;
+            };
+            *x = v;
+        }
+        self.state.contains(k.slice())
+    }
+
+    /// Whether a ground literal holds (negation as absence); `None` if not ground.
+    fn literal(&self, l: &Literal) -> Option<bool> {
+        let mut k = KeyBuf::new(l.args.len() + 1);
+        let s = k.slice_mut();
+        let mut known = true;
+        for (x, a) in s[1..].iter_mut().zip(&l.args) {
+            match a {
+                Arg::Const(c) => match self.syms.id(c) {
+                    Some(v) => *x = v,
+                    None => known = false,
+                },
+                Arg::Var(_) => return None,
             }
         }
-        if !any {
-            return Some((c.to_string(), true));
+        match self.syms.id(&l.name) {
+            Some(n) if known => {
+                s[0] = n;
+                Some(self.state.contains(k.slice()) != l.negated)
+            }
+            // a symbol no atom of the state has
+            _ => Some(l.negated),
         }
     }
-    None
+
+    /// The first clause of a ground CNF that is false (or not ground).
+    fn check(&self, cnf: &Cnf) -> Option<(String, bool)> {
+        for c in &cnf.0 {
+            let mut any = false;
+            for l in &c.0 {
+                match self.literal(l) {
+                    Some(true) => {
+                        any = true;
+                        break;
+                    }
+                    Some(false) => {}
+                    None => return Some((c.to_string(), false)),
+                }
+            }
+            if !any {
+                return Some((c.to_string(), true));
+            }
+        }
+        None
+    }
 }
 
 /// Replays `plan.primitives` from `plan.initial`: every precondition before its
 /// primitive, every postcondition after it (delete effects, then add effects applied),
 /// and the goal at the end.
 pub fn validate(plan: &TaskPlan) -> Result<(), ValidationError> {
-    let mut state = plan.initial.clone();
+    let mut r = Replay {
+        syms: Symbols::growing(),
+        state: HashSet::with_capacity_and_hasher(plan.initial.0.len(), FxBuild::default()),
+    };
+    for a in &plan.initial.0 {
+        let k = r.key(a);
+        r.state.insert(k);
+    }
     for (i, p) in plan.primitives.iter().enumerate() {
-        if let Some((clause, ground)) = check(&state, &p.pre) {
+        if let Some((clause, ground)) = r.check(&p.pre) {
             return Err(if ground {
                 ValidationError::Precondition {
                     index: i,
@@ -81,12 +150,16 @@ pub fn validate(plan: &TaskPlan) -> Result<(), ValidationError> {
             });
         }
         for a in &p.del {
-            state.remove(a);
+            if r.holds(a) {
+                let k = r.key(a);
+                r.state.remove(&k);
+            }
         }
         for a in &p.add {
-            state.add(a.clone());
+            let k = r.key(a);
+            r.state.insert(k);
         }
-        if let Some((clause, ground)) = check(&state, &p.post) {
+        if let Some((clause, ground)) = r.check(&p.post) {
             return Err(if ground {
                 ValidationError::Postcondition {
                     index: i,
@@ -102,7 +175,7 @@ pub fn validate(plan: &TaskPlan) -> Result<(), ValidationError> {
             });
         }
     }
-    match plan.goal.iter().find(|a| !state.holds(a)) {
+    match plan.goal.iter().find(|a| !r.holds(a)) {
         Some(a) => Err(ValidationError::Goal {
             atom: a.to_string(),
         }),

@@ -49,10 +49,11 @@
 //! x = 100 (i mod 6), y = -400 - 100 (i div 6), z = 0, identity rotation); a part without
 //! `asm:placement` sits at the assembly origin; a feature without a pose at its part's origin.
 
-use std::collections::{BTreeMap, BTreeSet, HashMap};
+use std::cmp::Ordering;
+use std::collections::{BTreeMap, BTreeSet, HashMap, HashSet};
 
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
-use oxigraph::model::{NamedNode, Term, Triple};
+use oxigraph::model::{NamedNode, NamedOrBlankNode, Term, Triple};
 
 use super::{KnowledgeBase, local_name};
 use crate::diag::Location;
@@ -74,6 +75,148 @@ fn text(t: &Option<Term>) -> Option<String> {
         Some(Term::BlankNode(b)) => Some(format!("_:{}", b.as_str())),
         _ => None,
     }
+}
+
+/// A term as [`text`] gives it.
+fn term_text(t: &Term) -> String {
+    match t {
+        Term::NamedNode(n) => n.as_str().to_string(),
+        Term::Literal(l) => l.value().to_string(),
+        Term::BlankNode(b) => format!("_:{}", b.as_str()),
+    }
+}
+
+/// SPARQL's ORDER BY order of terms: blank nodes, then IRIs, then literals; IRIs and
+/// blank nodes by their strings, literals by value, datatype and language (SPARQL
+/// compares numeric and date literals by value: these keys are IRIs in the KB).
+fn term_cmp(a: &Term, b: &Term) -> Ordering {
+    fn rank(t: &Term) -> u8 {
+        match t {
+            Term::BlankNode(_) => 0,
+            Term::NamedNode(_) => 1,
+            Term::Literal(_) => 2,
+        }
+    }
+    match (a, b) {
+        (Term::BlankNode(x), Term::BlankNode(y)) => x.as_str().cmp(y.as_str()),
+        (Term::NamedNode(x), Term::NamedNode(y)) => x.as_str().cmp(y.as_str()),
+        (Term::Literal(x), Term::Literal(y)) => {
+            (x.value(), x.datatype(), x.language()).cmp(&(y.value(), y.datatype(), y.language()))
+        }
+        _ => rank(a).cmp(&rank(b)),
+    }
+}
+
+fn store_err(e: impl std::fmt::Display) -> HtnError {
+    HtnError::Problem(e.to_string())
+}
+
+fn subject_of(t: &Term) -> Option<NamedOrBlankNode> {
+    match t {
+        Term::NamedNode(n) => Some(n.clone().into()),
+        Term::BlankNode(b) => Some(b.clone().into()),
+        Term::Literal(_) => None,
+    }
+}
+
+/// `?c rdfs:subClassOf* <root>`: the root and every class below it.
+fn subclasses(kb: &KnowledgeBase, root: &str) -> Result<HashSet<Term>, HtnError> {
+    let sub = NamedNode::new_unchecked(vocab::RDFS_SUBCLASS_OF);
+    let root: Term = NamedNode::new_unchecked(root).into();
+    let mut seen = HashSet::from([root.clone()]);
+    let mut todo = vec![root];
+    while let Some(c) = todo.pop() {
+        for q in kb
+            .store
+            .quads_for_pattern(None, Some(sub.as_ref()), Some(c.as_ref()), None)
+        {
+            let x: Term = q.map_err(store_err)?.subject.into();
+            if seen.insert(x.clone()) {
+                todo.push(x);
+            }
+        }
+    }
+    Ok(seen)
+}
+
+/// `[x, y, z, qx, qy, qz, qw]` of one solution of [`pose_pattern`], as [`text`] gives
+/// them.
+type PoseRow = Vec<Option<String>>;
+
+/// A feature's classes, each with the feature's pose rows.
+type FeatureRows = Vec<(Term, Vec<PoseRow>)>;
+
+/// A feature's classes at or below asm:Feature (one per `?f a ?fc` quad), each with the
+/// rows of `OPTIONAL { ?f asm:pose ?n . POSE(?n) }` (one row of unbound values when
+/// there is none).
+fn feature_rows(
+    kb: &KnowledgeBase,
+    f: &Term,
+    classes: &HashSet<Term>,
+) -> Result<FeatureRows, HtnError> {
+    let Some(fs) = subject_of(f) else {
+        return Ok(Vec::new());
+    };
+    let (rdf_type, pose) = (vocab::RDF_TYPE, asm("pose"));
+    let mut types = Vec::new();
+    let mut poses = Vec::new();
+    for q in kb
+        .store
+        .quads_for_pattern(Some(fs.as_ref()), None, None, None)
+    {
+        let q = q.map_err(store_err)?;
+        if q.predicate.as_str() == rdf_type {
+            if classes.contains(&q.object) {
+                types.push(q.object);
+            }
+        } else if q.predicate.as_str() == pose
+            && let Some(n) = subject_of(&q.object)
+        {
+            poses.extend(pose_rows(kb, &n)?);
+        }
+    }
+    if poses.is_empty() {
+        poses.push(vec![None; 7]);
+    }
+    Ok(types.into_iter().map(|t| (t, poses.clone())).collect())
+}
+
+/// The solutions of [`pose_pattern`] for one node: `[x, y, z, qx, qy, qz, qw]` as
+/// [`text`] gives them (the rotation's components optional).
+fn pose_rows(kb: &KnowledgeBase, n: &NamedOrBlankNode) -> Result<Vec<PoseRow>, HtnError> {
+    const KEYS: [&str; 7] = ["x", "y", "z", "qx", "qy", "qz", "qw"];
+    let mut vals: [Vec<Option<String>>; 7] = Default::default();
+    for q in kb
+        .store
+        .quads_for_pattern(Some(n.as_ref()), None, None, None)
+    {
+        let q = q.map_err(store_err)?;
+        if let Some(i) = q
+            .predicate
+            .as_str()
+            .strip_prefix(vocab::ASM)
+            .and_then(|l| KEYS.iter().position(|k| *k == l))
+        {
+            vals[i].push(Some(term_text(&q.object)));
+        }
+    }
+    let mut rows: Vec<PoseRow> = vec![Vec::new()];
+    for (i, v) in vals.iter_mut().enumerate() {
+        if v.is_empty() && i >= 3 {
+            v.push(None);
+        }
+        rows = rows
+            .iter()
+            .flat_map(|r| {
+                v.iter().map(move |x| {
+                    let mut r = r.clone();
+                    r.push(x.clone());
+                    r
+                })
+            })
+            .collect();
+    }
+    Ok(rows)
 }
 
 fn rows(kb: &KnowledgeBase, q: &str) -> Result<Vec<Vec<Option<String>>>, HtnError> {
@@ -411,8 +554,6 @@ fn pose_of(r: &[Option<String>]) -> Option<Isometry3<f64>> {
     Some(Isometry3::from_parts(Translation3::new(x, y, z), rot))
 }
 
-const POSE_VARS: &str = "?x ?y ?z ?qx ?qy ?qz ?qw";
-
 fn pose_pattern(node: &str) -> String {
     format!(
         "{node} <{x}> ?x ; <{y}> ?y ; <{z}> ?z . OPTIONAL {{ {node} <{qx}> ?qx }} OPTIONAL {{ {node} <{qy}> ?qy }} OPTIONAL {{ {node} <{qz}> ?qz }} OPTIONAL {{ {node} <{qw}> ?qw }}",
@@ -471,10 +612,18 @@ pub fn task_problem(kb: &KnowledgeBase, plan: &MissionPlan) -> Result<TaskProble
     task_facts(kb)?.problem(plan)
 }
 
-/// What the task problem needs from the KB, read once (seven queries): the facts that do
-/// not depend on the mission plan, the parts' features and placements, the attachments'
-/// moving and passive parts, types and arms. [`TaskFacts::problem`] then builds the task
-/// problem of any mission plan (a replan) without touching the KB.
+/// What the task problem needs from the KB, read once: the facts that do not depend on
+/// the mission plan, the parts' features and placements, the attachments' moving and
+/// passive parts, types and arms. [`TaskFacts::problem`] then builds the task problem of
+/// any mission plan (a replan) without touching the KB.
+///
+/// The parts' categories and features and the attachments' facts (one triple each per
+/// part or attachment: most of the reading at scale) are read by scanning the store's
+/// quads, as SPARQL over the union graph would give them (a row per quad, in the order
+/// of its ORDER BY where the order matters); placements, fits, arms and stability groups
+/// by SPARQL queries. The scans were queries once (sorting 65,000 rows by decoded terms
+/// took most of the 2 s of this function at 10,000 parts); a unit test checks that both
+/// give the same task problems.
 #[derive(Clone)]
 pub struct TaskFacts {
     mission: String,
@@ -502,19 +651,48 @@ pub fn task_facts(kb: &KnowledgeBase) -> Result<TaskFacts, HtnError> {
             .to_string()
     };
     let mut state = State::default();
-    // parts and their categories
-    let q = format!(
-        "SELECT ?p ?c WHERE {{ ?p <{pid}> ?id ; a ?c . ?c <{sub}>* <{part}> }} ORDER BY ?p ?c",
-        pid = asm("partId"),
-        sub = vocab::RDFS_SUBCLASS_OF,
-        part = asm("Part")
-    );
-    for r in rows(kb, &q)? {
-        let (Some(p), Some(c)) = (&r[0], &r[1]) else {
-            continue;
-        };
-        let p = id_of(p);
-        state.add(atom(&format!("is-{}", kebab(local_name(c))), &[&p]));
+    // the mission's parts (subjects of asm:partId) and their categories: classes at or
+    // below asm:Part (`?p asm:partId ?id ; a ?c . ?c rdfs:subClassOf* asm:Part`)
+    let subjects = |p: &str| -> Result<Vec<NamedOrBlankNode>, HtnError> {
+        let p = NamedNode::new_unchecked(asm(p));
+        let mut seen = HashSet::new();
+        let mut out = Vec::new();
+        for q in kb
+            .store
+            .quads_for_pattern(None, Some(p.as_ref()), None, None)
+        {
+            let q = q.map_err(store_err)?;
+            if seen.insert(q.subject.clone()) {
+                out.push(q.subject);
+            }
+        }
+        Ok(out)
+    };
+    let rdf_type = NamedNode::new_unchecked(vocab::RDF_TYPE);
+    let has_feature = NamedNode::new_unchecked(asm("hasFeature"));
+    let part_classes = subclasses(kb, &asm("Part"))?;
+    // each part's types and features, one scan of its triples
+    let mut part_nodes: Vec<(String, Vec<Term>)> = Vec::new();
+    for p in subjects("partId")? {
+        let pid = id_of(&term_text(&p.clone().into()));
+        let mut feats = Vec::new();
+        for q in kb
+            .store
+            .quads_for_pattern(Some(p.as_ref()), None, None, None)
+        {
+            let q = q.map_err(store_err)?;
+            if q.predicate == rdf_type {
+                if part_classes.contains(&q.object) {
+                    state.add(atom(
+                        &format!("is-{}", kebab(local_name(&term_text(&q.object)))),
+                        &[&pid],
+                    ));
+                }
+            } else if q.predicate == has_feature {
+                feats.push(q.object);
+            }
+        }
+        part_nodes.push((pid, feats));
     }
     let mut parts: BTreeMap<String, PartFacts> = BTreeMap::new();
     for (id, _) in &info.parts {
@@ -527,28 +705,42 @@ pub fn task_facts(kb: &KnowledgeBase) -> Result<TaskFacts, HtnError> {
             },
         );
     }
-    // features (with their poses)
-    let q = format!(
-        "SELECT ?x ?y ?z ?qx ?qy ?qz ?qw ?p ?f ?fc WHERE {{ ?p <{pid}> ?id ; <{hf}> ?f . ?f a ?fc . ?fc <{sub}>* <{feat}> . OPTIONAL {{ ?f <{pose}> ?n . {pat} }} }} ORDER BY ?p ?f ?fc",
-        pid = asm("partId"),
-        hf = asm("hasFeature"),
-        sub = vocab::RDFS_SUBCLASS_OF,
-        feat = asm("Feature"),
-        pose = asm("pose"),
-        pat = pose_pattern("?n")
-    );
-    let _ = POSE_VARS;
-    for r in rows(kb, &q)? {
-        let (Some(p), Some(f), Some(fc)) = (&r[7], &r[8], &r[9]) else {
-            continue;
-        };
-        let p = id_of(p);
-        state.add(atom(&format!("has-{}", kebab(local_name(fc))), &[&p]));
-        if let Some(pf) = parts.get_mut(&p) {
-            let pose = pose_of(&r[0..7]).unwrap_or_else(Isometry3::identity);
-            let e = (local_name(f).to_string(), local_name(fc).to_string(), pose);
-            if !pf.feats.contains(&e) {
-                pf.feats.push(e);
+    // features with their poses, per part in SPARQL order of (feature, class): `?p
+    // asm:partId ?id ; asm:hasFeature ?f . ?f a ?fc . ?fc rdfs:subClassOf* asm:Feature .
+    // OPTIONAL { ?f asm:pose ?n . POSE(?n) }`
+    let feature_classes = subclasses(kb, &asm("Feature"))?;
+    // the classes of a feature (below asm:Feature), each with the feature's pose rows;
+    // parts share their types' features, so each is read once
+    let mut feature_info: HashMap<Term, FeatureRows> = HashMap::new();
+    for (pid, feats) in &part_nodes {
+        let mut found: Vec<(&Term, &Term, &PoseRow)> = Vec::new();
+        for f in feats {
+            if !feature_info.contains_key(f) {
+                let info = feature_rows(kb, f, &feature_classes)?;
+                feature_info.insert(f.clone(), info);
+            }
+        }
+        for f in feats {
+            for (fc, poses) in &feature_info[f] {
+                found.extend(poses.iter().map(|r| (f, fc, r)));
+            }
+        }
+        found.sort_by(|a, b| term_cmp(a.0, b.0).then_with(|| term_cmp(a.1, b.1)));
+        for (f, fc, r) in found {
+            state.add(atom(
+                &format!("has-{}", kebab(local_name(&term_text(fc)))),
+                &[pid],
+            ));
+            if let Some(pf) = parts.get_mut(pid) {
+                let pose = pose_of(r).unwrap_or_else(Isometry3::identity);
+                let e = (
+                    local_name(&term_text(f)).to_string(),
+                    local_name(&term_text(fc)).to_string(),
+                    pose,
+                );
+                if !pf.feats.contains(&e) {
+                    pf.feats.push(e);
+                }
             }
         }
     }
@@ -607,43 +799,90 @@ pub fn task_facts(kb: &KnowledgeBase) -> Result<TaskFacts, HtnError> {
             },
         );
     }
-    let q = format!(
-        "SELECT ?a ?p ?o WHERE {{ ?a <{aid}> ?id ; ?p ?o . VALUES ?p {{ <{sk}> <{arm}> <{ty}> <{mv}> <{inv}> }} }} ORDER BY ?a ?p ?o",
-        aid = asm("attachmentId"),
-        sk = asm("applicableSkill"),
-        arm = asm("assignedArm"),
-        ty = asm("attachmentType"),
-        mv = asm("movingPart"),
-        inv = asm("involves")
-    );
+    // `?a asm:attachmentId ?id ; ?p ?o . VALUES ?p { ... }`, in SPARQL order of
+    // (?a, ?p, ?o), a row for each asm:attachmentId of ?a: one scan of each
+    // attachment's triples
+    let mut att_ids: Vec<(NamedOrBlankNode, usize)> = Vec::new();
+    let mut at: HashMap<NamedOrBlankNode, usize> = HashMap::new();
+    let aid = NamedNode::new_unchecked(asm("attachmentId"));
+    for q in kb
+        .store
+        .quads_for_pattern(None, Some(aid.as_ref()), None, None)
+    {
+        let s = q.map_err(store_err)?.subject;
+        match at.get(&s) {
+            Some(&i) => att_ids[i].1 += 1,
+            None => {
+                at.insert(s.clone(), att_ids.len());
+                att_ids.push((s, 1));
+            }
+        }
+    }
+    drop(at);
+    // as `term_cmp`: blank nodes first, each kind by its string
+    let node_key = |s: &NamedOrBlankNode| match s {
+        NamedOrBlankNode::BlankNode(b) => (0, b.as_str().to_string()),
+        NamedOrBlankNode::NamedNode(n) => (1, n.as_str().to_string()),
+    };
+    att_ids.sort_by_cached_key(|x| node_key(&x.0));
+    let mut preds: Vec<NamedNode> = [
+        "applicableSkill",
+        "assignedArm",
+        "attachmentType",
+        "movingPart",
+        "involves",
+    ]
+    .iter()
+    .map(|l| NamedNode::new_unchecked(asm(l)))
+    .collect();
+    preds.sort_by(|a, b| a.as_str().cmp(b.as_str()));
+    let mut att_rows: Vec<(String, usize, Term)> = Vec::new();
+    let mut rows_of: Vec<(usize, Term)> = Vec::new();
+    for (s, n) in &att_ids {
+        rows_of.clear();
+        for q in kb
+            .store
+            .quads_for_pattern(Some(s.as_ref()), None, None, None)
+        {
+            let q = q.map_err(store_err)?;
+            if let Some(k) = preds.iter().position(|p| *p == q.predicate) {
+                rows_of.push((k, q.object));
+            }
+        }
+        rows_of.sort_by(|x, y| x.0.cmp(&y.0).then_with(|| term_cmp(&x.1, &y.1)));
+        let a = term_text(&s.clone().into());
+        for (k, o) in &rows_of {
+            for _ in 0..*n {
+                att_rows.push((a.clone(), *k, o.clone()));
+            }
+        }
+    }
     let involves = NamedNode::new_unchecked(asm("involves"));
     let prov = kb.mission_provenance();
     let mut passive_loc: HashMap<(String, String), Option<Location>> = HashMap::new();
-    for r in rows(kb, &q)? {
-        let (Some(a_iri), Some(p), Some(o)) = (&r[0], &r[1], &r[2]) else {
-            continue;
-        };
+    for (a_iri, k, o) in &att_rows {
         let a = id_of(a_iri);
         let Some(f) = atts.get_mut(&a) else { continue };
-        match local_name(p) {
-            "applicableSkill" => state.add(atom("applicable", &[&a, local_name(o)])),
+        let o = term_text(o);
+        match local_name(preds[*k].as_str()) {
+            "applicableSkill" => state.add(atom("applicable", &[&a, local_name(&o)])),
             "assignedArm" => {
-                let n = arm_name(o);
+                let n = arm_name(&o);
                 f.arm.get_or_insert(n);
             }
             "attachmentType" => {
-                state.add(atom("attachment-type", &[&a, local_name(o)]));
-                f.kind.get_or_insert(local_name(o).to_string());
+                state.add(atom("attachment-type", &[&a, local_name(&o)]));
+                f.kind.get_or_insert(local_name(&o).to_string());
             }
-            "movingPart" => f.moving = Some(id_of(o)),
+            "movingPart" => f.moving = Some(id_of(&o)),
             _ => {
-                f.passive.push(id_of(o));
+                f.passive.push(id_of(&o));
                 let t = Triple::new(
                     NamedNode::new_unchecked(a_iri.clone()),
                     involves.clone(),
                     NamedNode::new_unchecked(o.clone()),
                 );
-                passive_loc.insert((a.clone(), id_of(o)), prov.get(&t).cloned());
+                passive_loc.insert((a.clone(), id_of(&o)), prov.get(&t).cloned());
             }
         }
     }
@@ -962,5 +1201,264 @@ impl TaskFacts {
             goal,
             steps,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::cli::{KbArgs, RuleArgs, reason};
+    use crate::generate::{GenSpec, Shape, generate};
+    use crate::mission_planner;
+
+    /// The SPARQL form of [`task_facts`] (its first implementation), the reference its
+    /// quad scans are checked against.
+    fn task_facts_by_sparql(kb: &KnowledgeBase) -> Result<TaskFacts, HtnError> {
+        let info = kb
+            .mission()
+            .ok_or_else(|| HtnError::Problem("no mission is loaded in the KB".into()))?
+            .clone();
+        let ns = info.namespace.clone();
+        let id_of = |iri: &str| {
+            iri.strip_prefix(ns.as_str())
+                .unwrap_or(local_name(iri))
+                .to_string()
+        };
+        let mut state = State::default();
+        // parts and their categories
+        let q = format!(
+            "SELECT ?p ?c WHERE {{ ?p <{pid}> ?id ; a ?c . ?c <{sub}>* <{part}> }} ORDER BY ?p ?c",
+            pid = asm("partId"),
+            sub = vocab::RDFS_SUBCLASS_OF,
+            part = asm("Part")
+        );
+        for r in rows(kb, &q)? {
+            let (Some(p), Some(c)) = (&r[0], &r[1]) else {
+                continue;
+            };
+            let p = id_of(p);
+            state.add(atom(&format!("is-{}", kebab(local_name(c))), &[&p]));
+        }
+        let mut parts: BTreeMap<String, PartFacts> = BTreeMap::new();
+        for (id, _) in &info.parts {
+            state.add(atom("part", &[id]));
+            parts.insert(
+                id.clone(),
+                PartFacts {
+                    feats: Vec::new(),
+                    placement: None,
+                },
+            );
+        }
+        // features (with their poses)
+        let q = format!(
+            "SELECT ?x ?y ?z ?qx ?qy ?qz ?qw ?p ?f ?fc WHERE {{ ?p <{pid}> ?id ; <{hf}> ?f . ?f a ?fc . ?fc <{sub}>* <{feat}> . OPTIONAL {{ ?f <{pose}> ?n . {pat} }} }} ORDER BY ?p ?f ?fc",
+            pid = asm("partId"),
+            hf = asm("hasFeature"),
+            sub = vocab::RDFS_SUBCLASS_OF,
+            feat = asm("Feature"),
+            pose = asm("pose"),
+            pat = pose_pattern("?n")
+        );
+        for r in rows(kb, &q)? {
+            let (Some(p), Some(f), Some(fc)) = (&r[7], &r[8], &r[9]) else {
+                continue;
+            };
+            let p = id_of(p);
+            state.add(atom(&format!("has-{}", kebab(local_name(fc))), &[&p]));
+            if let Some(pf) = parts.get_mut(&p) {
+                let pose = pose_of(&r[0..7]).unwrap_or_else(Isometry3::identity);
+                let e = (local_name(f).to_string(), local_name(fc).to_string(), pose);
+                if !pf.feats.contains(&e) {
+                    pf.feats.push(e);
+                }
+            }
+        }
+        // placements
+        let q = format!(
+            "SELECT ?x ?y ?z ?qx ?qy ?qz ?qw ?p WHERE {{ ?p <{pid}> ?id ; <{pl}> ?n . {pat} }}",
+            pid = asm("partId"),
+            pl = asm("placement"),
+            pat = pose_pattern("?n")
+        );
+        for r in rows(kb, &q)? {
+            let Some(p) = &r[7] else { continue };
+            if let (Some(pf), Some(pose)) = (parts.get_mut(&id_of(p)), pose_of(&r[0..7])) {
+                pf.placement.get_or_insert(pose);
+            }
+        }
+        // fits-into
+        let q = format!(
+            "SELECT ?p ?q WHERE {{ ?p <{fi}> ?q . ?p <{pid}> ?a . ?q <{pid}> ?b }}",
+            fi = asm("fitsInto"),
+            pid = asm("partId")
+        );
+        for r in rows(kb, &q)? {
+            if let (Some(p), Some(q)) = (&r[0], &r[1]) {
+                state.add(atom("fits-into", &[&id_of(p), &id_of(q)]));
+            }
+        }
+        // arms
+        let q = format!("SELECT ?a WHERE {{ ?a a <{}> }} ORDER BY ?a", asm("Arm"));
+        let mut arms = Vec::new();
+        for r in rows(kb, &q)? {
+            if let Some(a) = &r[0] {
+                let l = local_name(a);
+                let name = l.strip_suffix("Arm").filter(|s| !s.is_empty()).unwrap_or(l);
+                arms.push((a.clone(), name.to_string()));
+                state.add(atom("arm", &[name]));
+                state.add(atom("gripper-empty", &[name]));
+            }
+        }
+        let arm_name = |iri: &str| {
+            arms.iter()
+                .find(|(a, _)| a == iri)
+                .map(|(_, n)| n.clone())
+                .unwrap_or_else(|| local_name(iri).to_string())
+        };
+        // attachments
+        let mut atts: BTreeMap<String, AttFacts> = BTreeMap::new();
+        for a in &info.attachments {
+            atts.insert(
+                a.clone(),
+                AttFacts {
+                    moving: None,
+                    passive: Vec::new(),
+                    kind: None,
+                    arm: None,
+                },
+            );
+        }
+        let q = format!(
+            "SELECT ?a ?p ?o WHERE {{ ?a <{aid}> ?id ; ?p ?o . VALUES ?p {{ <{sk}> <{arm}> <{ty}> <{mv}> <{inv}> }} }} ORDER BY ?a ?p ?o",
+            aid = asm("attachmentId"),
+            sk = asm("applicableSkill"),
+            arm = asm("assignedArm"),
+            ty = asm("attachmentType"),
+            mv = asm("movingPart"),
+            inv = asm("involves")
+        );
+        let involves = NamedNode::new_unchecked(asm("involves"));
+        let prov = kb.mission_provenance();
+        let mut passive_loc: HashMap<(String, String), Option<Location>> = HashMap::new();
+        for r in rows(kb, &q)? {
+            let (Some(a_iri), Some(p), Some(o)) = (&r[0], &r[1], &r[2]) else {
+                continue;
+            };
+            let a = id_of(a_iri);
+            let Some(f) = atts.get_mut(&a) else { continue };
+            match local_name(p) {
+                "applicableSkill" => state.add(atom("applicable", &[&a, local_name(o)])),
+                "assignedArm" => {
+                    let n = arm_name(o);
+                    f.arm.get_or_insert(n);
+                }
+                "attachmentType" => {
+                    state.add(atom("attachment-type", &[&a, local_name(o)]));
+                    f.kind.get_or_insert(local_name(o).to_string());
+                }
+                "movingPart" => f.moving = Some(id_of(o)),
+                _ => {
+                    f.passive.push(id_of(o));
+                    let t = Triple::new(
+                        NamedNode::new_unchecked(a_iri.clone()),
+                        involves.clone(),
+                        NamedNode::new_unchecked(o.clone()),
+                    );
+                    passive_loc.insert((a.clone(), id_of(o)), prov.get(&t).cloned());
+                }
+            }
+        }
+        for (a, f) in atts.iter_mut() {
+            let m = f.moving.clone();
+            f.passive.retain(|p| Some(p) != m.as_ref());
+            // file order of the mission's part list of this attachment
+            f.passive.sort_by_key(|p| {
+                passive_loc
+                    .get(&(a.clone(), p.clone()))
+                    .cloned()
+                    .flatten()
+                    .map(|l| (l.line, l.column))
+                    .unwrap_or((usize::MAX, 0))
+            });
+        }
+        // stability groups
+        let q = format!(
+            "SELECT ?a WHERE {{ ?g a <{sg}> ; <{gm}> ?x . ?x <{aid}> ?id BIND(?x AS ?a) }}",
+            sg = asm("StabilityGroup"),
+            gm = asm("groupMember"),
+            aid = asm("attachmentId")
+        );
+        let mut stable = BTreeSet::new();
+        for r in rows(kb, &q)? {
+            if let Some(a) = &r[0] {
+                let a = id_of(a);
+                state.add(atom("stability-dependent", &[&a]));
+                stable.insert(a);
+            }
+        }
+        let mut stations = Vec::with_capacity(info.parts.len());
+        for (i, (id, _)) in info.parts.iter().enumerate() {
+            let st = format!("station-{id}");
+            stations.push((id.clone(), default_station_pose(i)));
+            // where a part is put back when an attachment of it is undone
+            state.add(atom("home-station", &[id, &st]));
+            state.add(atom("camera-aimed", &[&st]));
+        }
+        Ok(TaskFacts {
+            mission: info.name.clone(),
+            attachments: info.attachments.clone(),
+            base: state,
+            parts,
+            atts,
+            stable,
+            stations,
+        })
+    }
+
+    /// The quad scans of [`task_facts`] give the task problems the SPARQL queries gave.
+    #[test]
+    fn task_facts_agree_with_their_sparql_form() {
+        let home = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+        let dir = tempfile::tempdir().unwrap();
+        let mut missions = vec![
+            home.join("examples/paper-example.yaml"),
+            home.join("examples/wrs2020-belt-drive.yaml"),
+            home.join("tests/fixtures/htn/paper-dowel.yaml"),
+        ];
+        for (i, shape) in [Shape::Layered, Shape::Random, Shape::Tree]
+            .into_iter()
+            .enumerate()
+        {
+            let m = dir.path().join(format!("g{i}.yaml"));
+            let text = generate(&GenSpec {
+                parts: 40,
+                seed: i as u64 + 1,
+                shape,
+                fasteners: i + 1,
+            });
+            std::fs::write(&m, text).unwrap();
+            missions.push(m);
+        }
+        for m in missions {
+            let Ok(r) = reason(
+                &KbArgs::shipped(home.clone()),
+                &RuleArgs::default(),
+                Some(&m),
+            ) else {
+                panic!("reasoning over {} failed", m.display());
+            };
+            let problem = r.kb.plan_problem(&r.model).unwrap();
+            let plan = mission_planner::plan(&problem).unwrap();
+            let new = task_facts(&r.kb).unwrap();
+            let old = task_facts_by_sparql(&r.kb).unwrap();
+            assert_eq!(new.base, old.base, "{}", m.display());
+            assert_eq!(
+                new.problem(&plan).unwrap(),
+                old.problem(&plan).unwrap(),
+                "{}",
+                m.display()
+            );
+        }
     }
 }
