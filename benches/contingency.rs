@@ -86,15 +86,19 @@ fn pct(sorted: &[Duration], q: f64) -> Duration {
         .min(sorted.len() - 1)]
 }
 
-fn latency_sample(p: &Pipeline) {
-    let mut r = Reasoner::new(&p.reasoned.kb, &p.reasoned.model).unwrap();
-    let done: Vec<String> = p
-        .mission_plan
+/// The attachments of the plan's first `k` steps, in plan order.
+fn done_after(p: &Pipeline, k: usize) -> Vec<String> {
+    p.mission_plan
         .steps
         .iter()
-        .take(3)
+        .take(k)
         .flat_map(|s| s.attachments.clone())
-        .collect();
+        .collect()
+}
+
+fn latency_sample(p: &Pipeline) {
+    let mut r = Reasoner::new(&p.reasoned.kb, &p.reasoned.model).unwrap();
+    let done = done_after(p, 3);
     // the engine reads the KB for replanning once, when it is made
     let t = Instant::now();
     let replanner = Replanner::new(p).expect("replanner");
@@ -134,14 +138,10 @@ fn latency_sample(p: &Pipeline) {
     // anticipated: a fresh engine per sample (so nothing is cached), the replan from the
     // attachments done asked for when the last one was done, a robot motion's worth of
     // time (50 ms, far less than a real motion), then the failure
-    let steps = &p.mission_plan.steps;
+    let steps = p.mission_plan.steps.len();
     let mut anticipated = Vec::new();
     for i in (0..1000).filter(|i| i % 5 == 4).take(100) {
-        let done: Vec<String> = steps
-            .iter()
-            .take(i % steps.len())
-            .flat_map(|s| s.attachments.clone())
-            .collect();
+        let done = done_after(p, i % steps);
         let mut engine = Engine::new(p, true).expect("engine");
         engine.set_anticipation(true);
         engine.anticipate(&done);
@@ -224,13 +224,7 @@ fn benches(c: &mut Criterion) {
     g.sample_size(10);
     g.bench_function("replan_wrs", |b| {
         let replanner = Replanner::new(&p).unwrap();
-        let done: Vec<String> = p
-            .mission_plan
-            .steps
-            .iter()
-            .take(3)
-            .flat_map(|s| s.attachments.clone())
-            .collect();
+        let done = done_after(&p, 3);
         b.iter(|| replanner.replan(&p.policy, &done).unwrap())
     });
     g.bench_function("decide_cold_wrs", |b| {

@@ -10,6 +10,7 @@ pub mod cli;
 pub mod contingency;
 pub mod demo;
 pub mod diag;
+mod fxhash;
 pub mod generate;
 pub mod geometry;
 pub mod htn;

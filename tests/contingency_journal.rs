@@ -9,7 +9,7 @@ use std::time::{Duration, Instant};
 
 use asmkb::cli::Pipeline;
 use asmkb::contingency::engine::{
-    JournalEntry, JournalOptions, RunOptions, read_journal, run_journaled,
+    JournalEntry, JournalOptions, RunOptions, RunReport, read_journal, run_journaled,
 };
 use asmkb::contingency::faults::Rng;
 use asmkb::kb::contingency::Reasoner;
@@ -26,6 +26,25 @@ fn journal_attachments(path: &Path) -> Vec<String> {
             _ => None,
         })
         .collect()
+}
+
+/// One journaled run of `p` with a fresh reasoner: `resume` replays `path` first;
+/// `crash_after` stops dead after that many live primitives.
+fn journaled(
+    p: &Pipeline,
+    opts: &RunOptions,
+    path: &Path,
+    resume: bool,
+    crash_after: Option<usize>,
+) -> RunReport {
+    let mut r = Reasoner::new(&p.reasoned.kb, &p.reasoned.model).unwrap();
+    let j = JournalOptions {
+        path,
+        resume,
+        crash_after,
+        step_delay: None,
+    };
+    run_journaled(p, opts, &mut r, None, &j).expect("journaled run")
 }
 
 fn assert_once(list: &[String], all: &BTreeSet<String>, what: &str) {
@@ -51,14 +70,7 @@ fn crash_after_k_primitives_then_resume() {
     let mut finished_without_crash = false;
     for k in [1usize, 2, 3, 5, 8, 13, 21, 34, 1000] {
         let path = dir.path().join(format!("run-{k}.journal"));
-        let mut r = Reasoner::new(&p.reasoned.kb, &p.reasoned.model).unwrap();
-        let j = JournalOptions {
-            path: &path,
-            resume: false,
-            crash_after: Some(k),
-            step_delay: None,
-        };
-        let first = run_journaled(&p, &opts, &mut r, None, &j).expect("run");
+        let first = journaled(&p, &opts, &path, false, Some(k));
         if first.status != "CRASHED" {
             assert!(first.success(), "k={k}: {}", first.to_text(true));
             assert_once(
@@ -75,14 +87,7 @@ fn crash_after_k_primitives_then_resume() {
             before, first.attachments_live,
             "k={k}: journal = attachments done before the crash"
         );
-        let mut r = Reasoner::new(&p.reasoned.kb, &p.reasoned.model).unwrap();
-        let j = JournalOptions {
-            path: &path,
-            resume: true,
-            crash_after: None,
-            step_delay: None,
-        };
-        let second = run_journaled(&p, &opts, &mut r, None, &j).expect("resume");
+        let second = journaled(&p, &opts, &path, true, None);
         assert!(second.success(), "k={k}: {}", second.to_text(true));
         assert_eq!(second.attachments_done, ["a0", "a1", "a2"], "k={k}");
         assert!(second.replayed > 0, "k={k}: the journal was replayed");
@@ -114,14 +119,7 @@ fn an_attachment_undone_and_done_again_is_journaled_again_and_resumes() {
     };
     let dir = tempfile::tempdir().unwrap();
     let full = dir.path().join("full.journal");
-    let mut r = Reasoner::new(&p.reasoned.kb, &p.reasoned.model).unwrap();
-    let j = JournalOptions {
-        path: &full,
-        resume: false,
-        crash_after: None,
-        step_delay: None,
-    };
-    let run = run_journaled(&p, &opts, &mut r, None, &j).expect("run");
+    let run = journaled(&p, &opts, &full, false, None);
     assert!(run.success(), "{}", run.to_text(true));
     let entries = read_journal(&full).unwrap();
     let undone = entries.iter().position(|e| {
@@ -142,35 +140,9 @@ fn an_attachment_undone_and_done_again_is_journaled_again_and_resumes() {
         .count();
     for k in (at_undo..primitives).step_by(3) {
         let path = dir.path().join(format!("cut-{k}.journal"));
-        let mut r = Reasoner::new(&p.reasoned.kb, &p.reasoned.model).unwrap();
-        let first = run_journaled(
-            &p,
-            &opts,
-            &mut r,
-            None,
-            &JournalOptions {
-                path: &path,
-                resume: false,
-                crash_after: Some(k),
-                step_delay: None,
-            },
-        )
-        .expect("run");
+        let first = journaled(&p, &opts, &path, false, Some(k));
         assert_eq!(first.status, "CRASHED", "k={k}");
-        let mut r = Reasoner::new(&p.reasoned.kb, &p.reasoned.model).unwrap();
-        let second = run_journaled(
-            &p,
-            &opts,
-            &mut r,
-            None,
-            &JournalOptions {
-                path: &path,
-                resume: true,
-                crash_after: None,
-                step_delay: None,
-            },
-        )
-        .expect("resume");
+        let second = journaled(&p, &opts, &path, true, None);
         assert!(second.success(), "k={k}: {}", second.to_text(true));
         assert_eq!(second.attachments_done, ["a0", "a1", "a2"], "k={k}");
         check_journal(&path, &attaching, &format!("k={k}"));
@@ -188,25 +160,12 @@ fn a_torn_last_line_is_dropped_on_resume() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("torn.journal");
     let opts = RunOptions::default();
-    let mut r = Reasoner::new(&p.reasoned.kb, &p.reasoned.model).unwrap();
-    let j = JournalOptions {
-        path: &path,
-        resume: false,
-        crash_after: Some(6),
-        step_delay: None,
-    };
-    let first = run_journaled(&p, &opts, &mut r, None, &j).unwrap();
+    let first = journaled(&p, &opts, &path, false, Some(6));
     assert_eq!(first.status, "CRASHED");
     let mut text = std::fs::read_to_string(&path).unwrap();
     text.push_str("{\"primitive\":\"Scr");
     std::fs::write(&path, text).unwrap();
-    let j = JournalOptions {
-        path: &path,
-        resume: true,
-        crash_after: None,
-        step_delay: None,
-    };
-    let second = run_journaled(&p, &opts, &mut r, None, &j).unwrap();
+    let second = journaled(&p, &opts, &path, true, None);
     assert!(second.success(), "{}", second.to_text(false));
     let all: BTreeSet<String> = ["a0", "a1", "a2"].iter().map(|s| s.to_string()).collect();
     assert_once(&journal_attachments(&path), &all, "torn");

@@ -83,8 +83,8 @@ pub struct SimWorld {
     pub log_conditions: bool,
     /// Events are logged only when this is on (the default); [`SimWorld::recorded`]
     /// counts them either way (a Monte Carlo trial needs only the count).
-    pub log_actions: bool,
-    /// Events recorded (equal to `log.len()` while `log_actions` is on).
+    pub keep_log: bool,
+    /// Events recorded (equal to `log.len()` while `keep_log` is on).
     pub recorded: usize,
     hooks: Vec<Box<dyn FaultHook>>,
     model: Arc<SimModel>,
@@ -221,7 +221,7 @@ impl SimWorld {
             state,
             log: Vec::new(),
             log_conditions: false,
-            log_actions: true,
+            keep_log: true,
             recorded: 0,
             hooks: Vec::new(),
             model,
@@ -270,7 +270,7 @@ impl SimWorld {
         reason: Option<String>,
     ) {
         self.recorded += 1;
-        if self.log_actions {
+        if self.keep_log {
             self.log.push(SimEvent {
                 node: node.to_string(),
                 ports,

@@ -1032,7 +1032,7 @@ impl<'p> Engine<'p> {
             None => (None, Vec::new(), None, None),
         };
         let mut sim = SimWorld::with_model(cur.sim.clone(), cur.plan.initial.clone());
-        sim.log_actions = false;
+        sim.keep_log = false;
         sim.add_hook(Box::new(inj.clone()));
         let mut mon = Monitor {
             sim,
@@ -1296,7 +1296,7 @@ impl<'p> Engine<'p> {
                         cur.tree.set_trace(true);
                         let mut sim =
                             SimWorld::with_model(cur.sim.clone(), cur.plan.initial.clone());
-                        sim.log_actions = false;
+                        sim.keep_log = false;
                         sim.add_hook(Box::new(inj.clone()));
                         let old = std::mem::replace(&mut mon.sim, sim);
                         report.actions += old.recorded;

@@ -638,21 +638,48 @@ pub struct TaskFacts {
     stations: Vec<(String, Isometry3<f64>)>,
 }
 
+/// The rows [`task_facts`] reads per part and per attachment. Features and attachment
+/// facts come in the order of their SPARQL form's ORDER BY within each part or
+/// attachment (the assembly of [`TaskFacts`] depends on it); categories in any order.
+struct FactRows {
+    /// `?p asm:partId ?id ; a ?c . ?c rdfs:subClassOf* asm:Part` ORDER BY ?p ?c: (part
+    /// id, class IRI).
+    categories: Vec<(String, String)>,
+    /// `?p asm:partId ?id ; asm:hasFeature ?f . ?f a ?fc . ?fc rdfs:subClassOf*
+    /// asm:Feature . OPTIONAL { ?f asm:pose ?n . POSE(?n) }` ORDER BY ?p ?f ?fc: (part
+    /// id, feature IRI, feature class IRI, pose row).
+    features: Vec<(String, String, String, PoseRow)>,
+    /// `?a asm:attachmentId ?id ; ?p ?o . VALUES ?p { applicableSkill assignedArm
+    /// attachmentType movingPart involves }` ORDER BY ?a ?p ?o: (attachment IRI,
+    /// predicate's local name, object).
+    attachments: Vec<(String, String, String)>,
+}
+
 /// Reads the [`TaskFacts`] of the KB's mission.
 pub fn task_facts(kb: &KnowledgeBase) -> Result<TaskFacts, HtnError> {
-    let info = kb
-        .mission()
-        .ok_or_else(|| HtnError::Problem("no mission is loaded in the KB".into()))?
-        .clone();
-    let ns = info.namespace.clone();
-    let id_of = |iri: &str| {
-        iri.strip_prefix(ns.as_str())
-            .unwrap_or(local_name(iri))
-            .to_string()
-    };
-    let mut state = State::default();
+    let info = mission_info(kb)?;
+    let id_of = id_in(&info.namespace);
+    let read = scan_rows(kb, &id_of)?;
+    assemble(kb, &info, read)
+}
+
+fn mission_info(kb: &KnowledgeBase) -> Result<super::MissionInfo, HtnError> {
+    kb.mission()
+        .cloned()
+        .ok_or_else(|| HtnError::Problem("no mission is loaded in the KB".into()))
+}
+
+/// A mission IRI's id: the IRI without the mission's namespace (else its local name).
+fn id_in(ns: &str) -> impl Fn(&str) -> String + '_ {
+    move |iri: &str| iri.strip_prefix(ns).unwrap_or(local_name(iri)).to_string()
+}
+
+/// The [`FactRows`] by scanning the store's quads (a sort in Rust where the order
+/// matters), as SPARQL over the union graph would give them.
+fn scan_rows(kb: &KnowledgeBase, id_of: &dyn Fn(&str) -> String) -> Result<FactRows, HtnError> {
+    let mut categories = Vec::new();
     // the mission's parts (subjects of asm:partId) and their categories: classes at or
-    // below asm:Part (`?p asm:partId ?id ; a ?c . ?c rdfs:subClassOf* asm:Part`)
+    // below asm:Part
     let subjects = |p: &str| -> Result<Vec<NamedOrBlankNode>, HtnError> {
         let p = NamedNode::new_unchecked(asm(p));
         let mut seen = HashSet::new();
@@ -683,10 +710,7 @@ pub fn task_facts(kb: &KnowledgeBase) -> Result<TaskFacts, HtnError> {
             let q = q.map_err(store_err)?;
             if q.predicate == rdf_type {
                 if part_classes.contains(&q.object) {
-                    state.add(atom(
-                        &format!("is-{}", kebab(local_name(&term_text(&q.object)))),
-                        &[&pid],
-                    ));
+                    categories.push((pid.clone(), q.object));
                 }
             } else if q.predicate == has_feature {
                 feats.push(q.object);
@@ -694,21 +718,15 @@ pub fn task_facts(kb: &KnowledgeBase) -> Result<TaskFacts, HtnError> {
         }
         part_nodes.push((pid, feats));
     }
-    let mut parts: BTreeMap<String, PartFacts> = BTreeMap::new();
-    for (id, _) in &info.parts {
-        state.add(atom("part", &[id]));
-        parts.insert(
-            id.clone(),
-            PartFacts {
-                feats: Vec::new(),
-                placement: None,
-            },
-        );
-    }
+    let categories = categories
+        .into_iter()
+        .map(|(p, c)| (p, term_text(&c)))
+        .collect();
     // features with their poses, per part in SPARQL order of (feature, class): `?p
     // asm:partId ?id ; asm:hasFeature ?f . ?f a ?fc . ?fc rdfs:subClassOf* asm:Feature .
     // OPTIONAL { ?f asm:pose ?n . POSE(?n) }`
     let feature_classes = subclasses(kb, &asm("Feature"))?;
+    let mut features = Vec::new();
     // the classes of a feature (below asm:Feature), each with the feature's pose rows;
     // parts share their types' features, so each is read once
     let mut feature_info: HashMap<Term, FeatureRows> = HashMap::new();
@@ -726,21 +744,108 @@ pub fn task_facts(kb: &KnowledgeBase) -> Result<TaskFacts, HtnError> {
             }
         }
         found.sort_by(|a, b| term_cmp(a.0, b.0).then_with(|| term_cmp(a.1, b.1)));
-        for (f, fc, r) in found {
-            state.add(atom(
-                &format!("has-{}", kebab(local_name(&term_text(fc)))),
-                &[pid],
-            ));
-            if let Some(pf) = parts.get_mut(pid) {
-                let pose = pose_of(r).unwrap_or_else(Isometry3::identity);
-                let e = (
-                    local_name(&term_text(f)).to_string(),
-                    local_name(&term_text(fc)).to_string(),
-                    pose,
-                );
-                if !pf.feats.contains(&e) {
-                    pf.feats.push(e);
-                }
+        features.extend(
+            found
+                .into_iter()
+                .map(|(f, fc, r)| (pid.clone(), term_text(f), term_text(fc), r.clone())),
+        );
+    }
+    // `?a asm:attachmentId ?id ; ?p ?o . VALUES ?p { ... }`, in SPARQL order of
+    // (?a, ?p, ?o), a row for each asm:attachmentId of ?a: one scan of each
+    // attachment's triples
+    let mut att_ids: Vec<(NamedOrBlankNode, usize)> = Vec::new();
+    let mut at: HashMap<NamedOrBlankNode, usize> = HashMap::new();
+    let aid = NamedNode::new_unchecked(asm("attachmentId"));
+    for q in kb
+        .store
+        .quads_for_pattern(None, Some(aid.as_ref()), None, None)
+    {
+        let s = q.map_err(store_err)?.subject;
+        match at.get(&s) {
+            Some(&i) => att_ids[i].1 += 1,
+            None => {
+                at.insert(s.clone(), att_ids.len());
+                att_ids.push((s, 1));
+            }
+        }
+    }
+    drop(at);
+    // as `term_cmp`: blank nodes first, each kind by its string
+    let node_key = |s: &NamedOrBlankNode| match s {
+        NamedOrBlankNode::BlankNode(b) => (0, b.as_str().to_string()),
+        NamedOrBlankNode::NamedNode(n) => (1, n.as_str().to_string()),
+    };
+    att_ids.sort_by_cached_key(|x| node_key(&x.0));
+    let mut preds: Vec<NamedNode> = [
+        "applicableSkill",
+        "assignedArm",
+        "attachmentType",
+        "movingPart",
+        "involves",
+    ]
+    .iter()
+    .map(|l| NamedNode::new_unchecked(asm(l)))
+    .collect();
+    preds.sort_by(|a, b| a.as_str().cmp(b.as_str()));
+    let mut attachments: Vec<(String, String, String)> = Vec::new();
+    let mut rows_of: Vec<(usize, Term)> = Vec::new();
+    for (s, n) in &att_ids {
+        rows_of.clear();
+        for q in kb
+            .store
+            .quads_for_pattern(Some(s.as_ref()), None, None, None)
+        {
+            let q = q.map_err(store_err)?;
+            if let Some(k) = preds.iter().position(|p| *p == q.predicate) {
+                rows_of.push((k, q.object));
+            }
+        }
+        rows_of.sort_by(|x, y| x.0.cmp(&y.0).then_with(|| term_cmp(&x.1, &y.1)));
+        let a = term_text(&s.clone().into());
+        for (k, o) in &rows_of {
+            let (p, o) = (local_name(preds[*k].as_str()).to_string(), term_text(o));
+            for _ in 0..*n {
+                attachments.push((a.clone(), p.clone(), o.clone()));
+            }
+        }
+    }
+    Ok(FactRows {
+        categories,
+        features,
+        attachments,
+    })
+}
+
+/// [`TaskFacts`] from the KB's mission, its [`FactRows`] (`read`) and the small queries
+/// (placements, fits, arms, stability groups).
+fn assemble(
+    kb: &KnowledgeBase,
+    info: &super::MissionInfo,
+    read: FactRows,
+) -> Result<TaskFacts, HtnError> {
+    let id_of = id_in(&info.namespace);
+    let mut state = State::default();
+    for (p, c) in &read.categories {
+        state.add(atom(&format!("is-{}", kebab(local_name(c))), &[p]));
+    }
+    let mut parts: BTreeMap<String, PartFacts> = BTreeMap::new();
+    for (id, _) in &info.parts {
+        state.add(atom("part", &[id]));
+        parts.insert(
+            id.clone(),
+            PartFacts {
+                feats: Vec::new(),
+                placement: None,
+            },
+        );
+    }
+    for (p, f, fc, r) in &read.features {
+        state.add(atom(&format!("has-{}", kebab(local_name(fc))), &[p]));
+        if let Some(pf) = parts.get_mut(p) {
+            let pose = pose_of(r).unwrap_or_else(Isometry3::identity);
+            let e = (local_name(f).to_string(), local_name(fc).to_string(), pose);
+            if !pf.feats.contains(&e) {
+                pf.feats.push(e);
             }
         }
     }
@@ -799,90 +904,31 @@ pub fn task_facts(kb: &KnowledgeBase) -> Result<TaskFacts, HtnError> {
             },
         );
     }
-    // `?a asm:attachmentId ?id ; ?p ?o . VALUES ?p { ... }`, in SPARQL order of
-    // (?a, ?p, ?o), a row for each asm:attachmentId of ?a: one scan of each
-    // attachment's triples
-    let mut att_ids: Vec<(NamedOrBlankNode, usize)> = Vec::new();
-    let mut at: HashMap<NamedOrBlankNode, usize> = HashMap::new();
-    let aid = NamedNode::new_unchecked(asm("attachmentId"));
-    for q in kb
-        .store
-        .quads_for_pattern(None, Some(aid.as_ref()), None, None)
-    {
-        let s = q.map_err(store_err)?.subject;
-        match at.get(&s) {
-            Some(&i) => att_ids[i].1 += 1,
-            None => {
-                at.insert(s.clone(), att_ids.len());
-                att_ids.push((s, 1));
-            }
-        }
-    }
-    drop(at);
-    // as `term_cmp`: blank nodes first, each kind by its string
-    let node_key = |s: &NamedOrBlankNode| match s {
-        NamedOrBlankNode::BlankNode(b) => (0, b.as_str().to_string()),
-        NamedOrBlankNode::NamedNode(n) => (1, n.as_str().to_string()),
-    };
-    att_ids.sort_by_cached_key(|x| node_key(&x.0));
-    let mut preds: Vec<NamedNode> = [
-        "applicableSkill",
-        "assignedArm",
-        "attachmentType",
-        "movingPart",
-        "involves",
-    ]
-    .iter()
-    .map(|l| NamedNode::new_unchecked(asm(l)))
-    .collect();
-    preds.sort_by(|a, b| a.as_str().cmp(b.as_str()));
-    let mut att_rows: Vec<(String, usize, Term)> = Vec::new();
-    let mut rows_of: Vec<(usize, Term)> = Vec::new();
-    for (s, n) in &att_ids {
-        rows_of.clear();
-        for q in kb
-            .store
-            .quads_for_pattern(Some(s.as_ref()), None, None, None)
-        {
-            let q = q.map_err(store_err)?;
-            if let Some(k) = preds.iter().position(|p| *p == q.predicate) {
-                rows_of.push((k, q.object));
-            }
-        }
-        rows_of.sort_by(|x, y| x.0.cmp(&y.0).then_with(|| term_cmp(&x.1, &y.1)));
-        let a = term_text(&s.clone().into());
-        for (k, o) in &rows_of {
-            for _ in 0..*n {
-                att_rows.push((a.clone(), *k, o.clone()));
-            }
-        }
-    }
     let involves = NamedNode::new_unchecked(asm("involves"));
     let prov = kb.mission_provenance();
     let mut passive_loc: HashMap<(String, String), Option<Location>> = HashMap::new();
-    for (a_iri, k, o) in &att_rows {
+    for (a_iri, p, o) in &read.attachments {
         let a = id_of(a_iri);
         let Some(f) = atts.get_mut(&a) else { continue };
-        let o = term_text(o);
-        match local_name(preds[*k].as_str()) {
-            "applicableSkill" => state.add(atom("applicable", &[&a, local_name(&o)])),
+        match p.as_str() {
+            "applicableSkill" => state.add(atom("applicable", &[&a, local_name(o)])),
             "assignedArm" => {
-                let n = arm_name(&o);
+                let n = arm_name(o);
                 f.arm.get_or_insert(n);
             }
             "attachmentType" => {
-                state.add(atom("attachment-type", &[&a, local_name(&o)]));
-                f.kind.get_or_insert(local_name(&o).to_string());
+                state.add(atom("attachment-type", &[&a, local_name(o)]));
+                f.kind.get_or_insert(local_name(o).to_string());
             }
-            "movingPart" => f.moving = Some(id_of(&o)),
+            "movingPart" => f.moving = Some(id_of(o)),
             _ => {
-                f.passive.push(id_of(&o));
+                f.passive.push(id_of(o));
                 let t = Triple::new(
                     NamedNode::new_unchecked(a_iri.clone()),
                     involves.clone(),
                     NamedNode::new_unchecked(o.clone()),
                 );
-                passive_loc.insert((a.clone(), id_of(&o)), prov.get(&t).cloned());
+                passive_loc.insert((a.clone(), id_of(o)), prov.get(&t).cloned());
             }
         }
     }
@@ -1211,47 +1257,21 @@ mod tests {
     use crate::generate::{GenSpec, Shape, generate};
     use crate::mission_planner;
 
-    /// The SPARQL form of [`task_facts`] (its first implementation), the reference its
+    /// The SPARQL form of [`scan_rows`] (its first implementation), the reference the
     /// quad scans are checked against.
-    fn task_facts_by_sparql(kb: &KnowledgeBase) -> Result<TaskFacts, HtnError> {
-        let info = kb
-            .mission()
-            .ok_or_else(|| HtnError::Problem("no mission is loaded in the KB".into()))?
-            .clone();
-        let ns = info.namespace.clone();
-        let id_of = |iri: &str| {
-            iri.strip_prefix(ns.as_str())
-                .unwrap_or(local_name(iri))
-                .to_string()
-        };
-        let mut state = State::default();
-        // parts and their categories
-        let q = format!(
+    fn sparql_rows(kb: &KnowledgeBase) -> FactRows {
+        let all = |q: String| rows(kb, &q).expect("query");
+        let id_of = id_in(&kb.mission().expect("mission").namespace);
+        let categories = all(format!(
             "SELECT ?p ?c WHERE {{ ?p <{pid}> ?id ; a ?c . ?c <{sub}>* <{part}> }} ORDER BY ?p ?c",
             pid = asm("partId"),
             sub = vocab::RDFS_SUBCLASS_OF,
             part = asm("Part")
-        );
-        for r in rows(kb, &q)? {
-            let (Some(p), Some(c)) = (&r[0], &r[1]) else {
-                continue;
-            };
-            let p = id_of(p);
-            state.add(atom(&format!("is-{}", kebab(local_name(c))), &[&p]));
-        }
-        let mut parts: BTreeMap<String, PartFacts> = BTreeMap::new();
-        for (id, _) in &info.parts {
-            state.add(atom("part", &[id]));
-            parts.insert(
-                id.clone(),
-                PartFacts {
-                    feats: Vec::new(),
-                    placement: None,
-                },
-            );
-        }
-        // features (with their poses)
-        let q = format!(
+        ))
+        .into_iter()
+        .filter_map(|r| Some((id_of(r[0].as_ref()?), r[1].clone()?)))
+        .collect();
+        let features = all(format!(
             "SELECT ?x ?y ?z ?qx ?qy ?qz ?qw ?p ?f ?fc WHERE {{ ?p <{pid}> ?id ; <{hf}> ?f . ?f a ?fc . ?fc <{sub}>* <{feat}> . OPTIONAL {{ ?f <{pose}> ?n . {pat} }} }} ORDER BY ?p ?f ?fc",
             pid = asm("partId"),
             hf = asm("hasFeature"),
@@ -1259,77 +1279,18 @@ mod tests {
             feat = asm("Feature"),
             pose = asm("pose"),
             pat = pose_pattern("?n")
-        );
-        for r in rows(kb, &q)? {
-            let (Some(p), Some(f), Some(fc)) = (&r[7], &r[8], &r[9]) else {
-                continue;
-            };
-            let p = id_of(p);
-            state.add(atom(&format!("has-{}", kebab(local_name(fc))), &[&p]));
-            if let Some(pf) = parts.get_mut(&p) {
-                let pose = pose_of(&r[0..7]).unwrap_or_else(Isometry3::identity);
-                let e = (local_name(f).to_string(), local_name(fc).to_string(), pose);
-                if !pf.feats.contains(&e) {
-                    pf.feats.push(e);
-                }
-            }
-        }
-        // placements
-        let q = format!(
-            "SELECT ?x ?y ?z ?qx ?qy ?qz ?qw ?p WHERE {{ ?p <{pid}> ?id ; <{pl}> ?n . {pat} }}",
-            pid = asm("partId"),
-            pl = asm("placement"),
-            pat = pose_pattern("?n")
-        );
-        for r in rows(kb, &q)? {
-            let Some(p) = &r[7] else { continue };
-            if let (Some(pf), Some(pose)) = (parts.get_mut(&id_of(p)), pose_of(&r[0..7])) {
-                pf.placement.get_or_insert(pose);
-            }
-        }
-        // fits-into
-        let q = format!(
-            "SELECT ?p ?q WHERE {{ ?p <{fi}> ?q . ?p <{pid}> ?a . ?q <{pid}> ?b }}",
-            fi = asm("fitsInto"),
-            pid = asm("partId")
-        );
-        for r in rows(kb, &q)? {
-            if let (Some(p), Some(q)) = (&r[0], &r[1]) {
-                state.add(atom("fits-into", &[&id_of(p), &id_of(q)]));
-            }
-        }
-        // arms
-        let q = format!("SELECT ?a WHERE {{ ?a a <{}> }} ORDER BY ?a", asm("Arm"));
-        let mut arms = Vec::new();
-        for r in rows(kb, &q)? {
-            if let Some(a) = &r[0] {
-                let l = local_name(a);
-                let name = l.strip_suffix("Arm").filter(|s| !s.is_empty()).unwrap_or(l);
-                arms.push((a.clone(), name.to_string()));
-                state.add(atom("arm", &[name]));
-                state.add(atom("gripper-empty", &[name]));
-            }
-        }
-        let arm_name = |iri: &str| {
-            arms.iter()
-                .find(|(a, _)| a == iri)
-                .map(|(_, n)| n.clone())
-                .unwrap_or_else(|| local_name(iri).to_string())
-        };
-        // attachments
-        let mut atts: BTreeMap<String, AttFacts> = BTreeMap::new();
-        for a in &info.attachments {
-            atts.insert(
-                a.clone(),
-                AttFacts {
-                    moving: None,
-                    passive: Vec::new(),
-                    kind: None,
-                    arm: None,
-                },
-            );
-        }
-        let q = format!(
+        ))
+        .into_iter()
+        .filter_map(|r| {
+            Some((
+                id_of(r[7].as_ref()?),
+                r[8].clone()?,
+                r[9].clone()?,
+                r[0..7].to_vec(),
+            ))
+        })
+        .collect();
+        let attachments = all(format!(
             "SELECT ?a ?p ?o WHERE {{ ?a <{aid}> ?id ; ?p ?o . VALUES ?p {{ <{sk}> <{arm}> <{ty}> <{mv}> <{inv}> }} }} ORDER BY ?a ?p ?o",
             aid = asm("attachmentId"),
             sk = asm("applicableSkill"),
@@ -1337,83 +1298,21 @@ mod tests {
             ty = asm("attachmentType"),
             mv = asm("movingPart"),
             inv = asm("involves")
-        );
-        let involves = NamedNode::new_unchecked(asm("involves"));
-        let prov = kb.mission_provenance();
-        let mut passive_loc: HashMap<(String, String), Option<Location>> = HashMap::new();
-        for r in rows(kb, &q)? {
-            let (Some(a_iri), Some(p), Some(o)) = (&r[0], &r[1], &r[2]) else {
-                continue;
-            };
-            let a = id_of(a_iri);
-            let Some(f) = atts.get_mut(&a) else { continue };
-            match local_name(p) {
-                "applicableSkill" => state.add(atom("applicable", &[&a, local_name(o)])),
-                "assignedArm" => {
-                    let n = arm_name(o);
-                    f.arm.get_or_insert(n);
-                }
-                "attachmentType" => {
-                    state.add(atom("attachment-type", &[&a, local_name(o)]));
-                    f.kind.get_or_insert(local_name(o).to_string());
-                }
-                "movingPart" => f.moving = Some(id_of(o)),
-                _ => {
-                    f.passive.push(id_of(o));
-                    let t = Triple::new(
-                        NamedNode::new_unchecked(a_iri.clone()),
-                        involves.clone(),
-                        NamedNode::new_unchecked(o.clone()),
-                    );
-                    passive_loc.insert((a.clone(), id_of(o)), prov.get(&t).cloned());
-                }
-            }
-        }
-        for (a, f) in atts.iter_mut() {
-            let m = f.moving.clone();
-            f.passive.retain(|p| Some(p) != m.as_ref());
-            // file order of the mission's part list of this attachment
-            f.passive.sort_by_key(|p| {
-                passive_loc
-                    .get(&(a.clone(), p.clone()))
-                    .cloned()
-                    .flatten()
-                    .map(|l| (l.line, l.column))
-                    .unwrap_or((usize::MAX, 0))
-            });
-        }
-        // stability groups
-        let q = format!(
-            "SELECT ?a WHERE {{ ?g a <{sg}> ; <{gm}> ?x . ?x <{aid}> ?id BIND(?x AS ?a) }}",
-            sg = asm("StabilityGroup"),
-            gm = asm("groupMember"),
-            aid = asm("attachmentId")
-        );
-        let mut stable = BTreeSet::new();
-        for r in rows(kb, &q)? {
-            if let Some(a) = &r[0] {
-                let a = id_of(a);
-                state.add(atom("stability-dependent", &[&a]));
-                stable.insert(a);
-            }
-        }
-        let mut stations = Vec::with_capacity(info.parts.len());
-        for (i, (id, _)) in info.parts.iter().enumerate() {
-            let st = format!("station-{id}");
-            stations.push((id.clone(), default_station_pose(i)));
-            // where a part is put back when an attachment of it is undone
-            state.add(atom("home-station", &[id, &st]));
-            state.add(atom("camera-aimed", &[&st]));
-        }
-        Ok(TaskFacts {
-            mission: info.name.clone(),
-            attachments: info.attachments.clone(),
-            base: state,
-            parts,
-            atts,
-            stable,
-            stations,
+        ))
+        .into_iter()
+        .filter_map(|r| {
+            Some((
+                r[0].clone()?,
+                local_name(r[1].as_ref()?).to_string(),
+                r[2].clone()?,
+            ))
         })
+        .collect();
+        FactRows {
+            categories,
+            features,
+            attachments,
+        }
     }
 
     /// The quad scans of [`task_facts`] give the task problems the SPARQL queries gave.
@@ -1451,7 +1350,8 @@ mod tests {
             let problem = r.kb.plan_problem(&r.model).unwrap();
             let plan = mission_planner::plan(&problem).unwrap();
             let new = task_facts(&r.kb).unwrap();
-            let old = task_facts_by_sparql(&r.kb).unwrap();
+            let info = mission_info(&r.kb).unwrap();
+            let old = assemble(&r.kb, &info, sparql_rows(&r.kb)).unwrap();
             assert_eq!(new.base, old.base, "{}", m.display());
             assert_eq!(
                 new.problem(&plan).unwrap(),
