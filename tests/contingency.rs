@@ -217,6 +217,42 @@ fn out_of_order_a2_is_undone_and_pi_resumed() {
     assert!(applied.contains("undo a2"), "{applied}");
 }
 
+/// a1 (B into C) done early leaves the motion of B half made: the state is consistent
+/// with pi, which goes on, and the task planner finishes a2 with B where it is (grasped
+/// in place, screwed on into D) instead of detecting it at a station it has left.
+#[test]
+fn out_of_order_a1_resumes_pi_finishing_the_screw_in_place() {
+    let p = build("paper-example.yaml");
+    let r = check(
+        &p,
+        &Want {
+            fault: "out-of-order@a1",
+            level: "mission",
+            order: Some("first"),
+            axis: None,
+            repair: "undoAndResume",
+            outcome: "recovered",
+        },
+    );
+    assert!(r.success(), "{}", r.to_text(true));
+    assert_eq!(r.attachments_done.len(), 3, "{:?}", r.attachments_done);
+    let applied = r.contingencies[0].applied.clone().unwrap_or_default();
+    let prims = applied.split("primitives: ").nth(1).unwrap_or_default();
+    let prims: Vec<&str> = prims.split(',').collect();
+    // B: regrasped in place and screwed once (a2); only A is detected at its station
+    assert_eq!(prims.first(), Some(&"regraspInPlace"), "{applied}");
+    assert_eq!(
+        prims.iter().filter(|p| **p == "screw").count(),
+        1,
+        "{applied}"
+    );
+    assert_eq!(
+        prims.iter().filter(|p| **p == "detectObject").count(),
+        1,
+        "{applied}"
+    );
+}
+
 #[test]
 fn out_of_order_a0_plans_pi_hat() {
     let p = build("paper-example.yaml");

@@ -1013,7 +1013,10 @@ impl TaskFacts {
         let mut station_pose = HashMap::with_capacity(self.stations.len());
         for (id, pose) in &self.stations {
             station_pose.insert(id.as_str(), *pose);
-            if !used.contains(id) {
+            if used.contains(id) {
+                // what a motion left partly done is grasped where it is
+                state.add(atom("in-assembly", &[id]));
+            } else {
                 state.add(atom("at-station", &[id, &format!("station-{id}")]));
             }
         }
