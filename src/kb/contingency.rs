@@ -38,7 +38,8 @@ const READS: &[&str] = &[
 #[derive(Clone)]
 pub struct Reasoner {
     program: Program,
-    base: Vec<(Pred, Vec<Term>, Origin)>,
+    /// The base facts, interned once; each decision adds its record to a copy.
+    base: Database,
     /// fault name -> kind IRI
     kinds: HashMap<String, String>,
     mission_ns: String,
@@ -57,30 +58,34 @@ impl Reasoner {
         let text = String::from_utf8_lossy(&text).into_owned();
         let program = Program::parse(&[Source::new(shown, text)])
             .map_err(|es| es.iter().map(Diagnostic::from).collect::<Vec<_>>())?;
-        let mut base = Vec::new();
-        let origin_of = |p: &Pred, args: &[Term]| {
-            model.origin(p, args).cloned().unwrap_or(Origin {
-                file: "<derived>".into(),
-                line: None,
-            })
+        let mut base = Database::new();
+        let mut origins: HashMap<Origin, rules::OriginId> = HashMap::new();
+        let mut add = |p: &Pred, row: &[Term], o: Origin| {
+            let id = *origins
+                .entry(o)
+                .or_insert_with_key(|o| base.add_origin(o.clone()));
+            base.add(p, row, id);
         };
         for local in READS {
             let p = Pred::iri(&vocab::asm(local));
             for row in model.facts(&p) {
-                let o = origin_of(&p, &row);
-                base.push((p.clone(), row, o));
+                let o = model.origin(&p, &row).cloned().unwrap_or(Origin {
+                    file: "<derived>".into(),
+                    line: None,
+                });
+                add(&p, &row, o);
             }
         }
         let rev = Pred::name("reversible");
         for row in model.facts(&rev) {
-            base.push((
-                rev.clone(),
-                row,
+            add(
+                &rev,
+                &row,
                 Origin {
                     file: "rules/precedence.dl".into(),
                     line: None,
                 },
-            ));
+            );
         }
         let mut kinds = HashMap::new();
         for row in model.facts(&Pred::iri(&vocab::asm("faultName"))) {
@@ -127,14 +132,7 @@ impl Reasoner {
         })?;
         self.counter += 1;
         let rec = Term::iri(&format!("{}contingency-{}", self.mission_ns, self.counter));
-        let mut db = Database::new();
-        let mut origins: HashMap<Origin, rules::OriginId> = HashMap::new();
-        for (p, args, o) in &self.base {
-            let id = *origins
-                .entry(o.clone())
-                .or_insert_with(|| db.add_origin(o.clone()));
-            db.add(p, args, id);
-        }
+        let mut db = self.base.clone();
         let observed = db.add_origin(Origin {
             file: "<observation>".into(),
             line: None,

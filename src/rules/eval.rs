@@ -53,18 +53,19 @@ pub struct OriginId(pub(crate) u32);
 
 pub(crate) const NO_ORIGIN: u32 = u32::MAX;
 
+#[derive(Clone)]
 pub(crate) struct BaseRel {
     pub arity: usize,
-    pub rows: HashMap<Row, u32>,
+    pub rows: FxMap<Row, u32>,
 }
 
 /// The base facts given to [`evaluate`]: triples of the store and facts of internal
 /// relations, each with its origin.
-#[derive(Default)]
+#[derive(Default, Clone)]
 pub struct Database {
     pub(crate) interner: Interner,
     pub(crate) origins: Vec<Origin>,
-    pub(crate) preds: HashMap<Pred, BaseRel>,
+    pub(crate) preds: FxMap<Pred, BaseRel>,
     pub(crate) mismatch: Option<EvalError>,
     len: usize,
 }
@@ -86,7 +87,7 @@ impl Database {
         let row = Row::build(args.len(), |i| self.interner.intern(&args[i]));
         let rel = self.preds.entry(pred.clone()).or_insert_with(|| BaseRel {
             arity: args.len(),
-            rows: HashMap::new(),
+            rows: FxMap::default(),
         });
         if rel.arity != args.len() {
             if self.mismatch.is_none() {

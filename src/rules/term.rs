@@ -5,7 +5,6 @@
 //! `xsd:decimal`): `6` and `6.0` are different terms (they do not join), but comparisons
 //! and arithmetic treat them as the same number.
 
-use std::collections::HashMap;
 use std::fmt;
 use std::hash::{Hash, Hasher};
 use std::sync::Arc;
@@ -609,7 +608,7 @@ impl fmt::Debug for Row {
 #[derive(Clone, Default, Debug)]
 pub(crate) struct Interner {
     terms: Vec<Term>,
-    ids: HashMap<Term, u32>,
+    ids: FxMap<Term, u32>,
 }
 
 impl Interner {
