@@ -511,3 +511,34 @@ fn overlapping_same_motion_groups_do_not_swallow_an_order() {
     };
     assert!(step("a0") < step("a2"), "{}", plan.to_text());
 }
+
+/// The streamed JSON (`MissionPlan::json`, what the CLI prints) writes its keys in the
+/// order a `serde_json::Value` prints them, so both are the same bytes; with a
+/// contingency, an undo step, a partly done step and a replaced contingency object.
+#[test]
+fn streamed_json_and_text_are_the_value_forms() {
+    let p = paper();
+    let plans = [
+        plan(&p).unwrap(),
+        replan(&p, &[2]).unwrap(),
+        replan(&p, &[1]).unwrap(),
+        replan(&p, &[0]).unwrap(),
+    ];
+    let mut partial = false;
+    for pl in &plans {
+        partial |= pl.steps.iter().any(|s| !s.done_attachments.is_empty());
+        let value = serde_json::to_string_pretty(&pl.to_json()).unwrap();
+        let streamed = serde_json::to_string_pretty(&pl.json(None)).unwrap();
+        assert_eq!(streamed, value);
+        assert_eq!(pl.text().to_string(), pl.to_text());
+        let class = json!({"level": "mission", "order": "first"});
+        let mut replaced = pl.to_json();
+        replaced["contingency"] = class.clone();
+        assert_eq!(
+            serde_json::to_string_pretty(&pl.json(Some(&class))).unwrap(),
+            serde_json::to_string_pretty(&replaced).unwrap()
+        );
+    }
+    assert!(partial, "one plan has a partly done step");
+    assert!(plans.iter().any(|p| p.contingency.is_some()));
+}

@@ -6,14 +6,15 @@
 
 use std::path::{Path, PathBuf};
 
-use serde_json::json;
+use serde::ser::{Serialize, SerializeMap, Serializer};
+use serde_json::{Value, json};
 
 use super::{Failure, KbArgs, Reasoned, RuleArgs, reason, write_atomically};
 use crate::bt::{self, BehaviorTreeDoc, RepairPolicy, SimWorld, Status, Tree};
 use crate::diag::Diagnostic;
 use crate::htn::{self, TaskPlan};
 use crate::kb::{domain, policy};
-use crate::mission_planner::{self, MissionPlan};
+use crate::mission_planner::{self, MissionPlan, PlanJson};
 
 /// Everything the pipeline produced for one mission.
 pub struct Pipeline {
@@ -115,19 +116,58 @@ pub fn pipeline(
     })
 }
 
+/// A value of a JSON object written by [`print_tasks`].
+enum Entry<'a> {
+    Value(&'a Value),
+    Plan(&'a PlanJson<'a>),
+}
+
+/// A JSON object of [`Entry`]s, in the given order.
+struct Entries<'a>(Vec<(&'a str, Entry<'a>)>);
+
+impl Serialize for Entries<'_> {
+    fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        let mut m = s.serialize_map(Some(self.0.len()))?;
+        for (k, v) in &self.0 {
+            match v {
+                Entry::Value(v) => m.serialize_entry(k, v)?,
+                Entry::Plan(p) => m.serialize_entry(k, p)?,
+            }
+        }
+        m.end()
+    }
+}
+
 /// `asmkb plan MISSION --tasks`.
-pub fn print_tasks(p: &Pipeline, json: bool) {
+pub fn print_tasks(p: &Pipeline, json: bool) -> Result<(), Failure> {
     if json {
-        let mut v = p.task_plan.to_json();
-        v["mission_plan"] = p.mission_plan.to_json();
-        v["valid"] = json!(true);
-        println!("{}", serde_json::to_string_pretty(&v).unwrap_or_default());
+        // the task plan's keys with `mission_plan` and `valid`, in sorted order as a
+        // `Value` prints them; the mission plan is serialized as it is written
+        let tasks = p.task_plan.to_json();
+        let plan = p.mission_plan.json(None);
+        let valid = json!(true);
+        let mut entries: Vec<(&str, Entry)> = vec![
+            ("mission_plan", Entry::Plan(&plan)),
+            ("valid", Entry::Value(&valid)),
+        ];
+        if let Value::Object(m) = &tasks {
+            entries.extend(
+                m.iter()
+                    .filter(|(k, _)| !matches!(k.as_str(), "mission_plan" | "valid"))
+                    .map(|(k, v)| (k.as_str(), Entry::Value(v))),
+            );
+        }
+        entries.sort_by_key(|(k, _)| *k);
+        super::json_to_stdout(&Entries(entries))
     } else {
-        println!("{}", p.mission_plan.to_text());
-        print!("{}", p.task_plan.to_text());
-        println!(
-            "plan valid: every precondition held before its primitive, every postcondition after it, and the goal at the end"
-        );
+        super::to_stdout(|w| {
+            writeln!(w, "{}", p.mission_plan.text())?;
+            write!(w, "{}", p.task_plan.text())?;
+            writeln!(
+                w,
+                "plan valid: every precondition held before its primitive, every postcondition after it, and the goal at the end"
+            )
+        })
     }
 }
 

@@ -718,8 +718,7 @@ fn execute(cmd: Command) -> Result<(), Failure> {
             let done = plan::done_list(done.as_deref(), state.as_deref())?;
             if tasks {
                 let p = execute::pipeline(&kb, &rules, &mission, &done)?;
-                execute::print_tasks(&p, json);
-                return Ok(());
+                return execute::print_tasks(&p, json);
             }
             plan::cmd_plan(
                 &kb,
@@ -930,6 +929,29 @@ fn cmd_check(
     let (_, s) = result?;
     print!("{}", summary_text(&s));
     Ok(())
+}
+
+/// Writes to standard output through one buffer, as the output is formatted (a large
+/// plan is never built as one string); a closed pipe (`| head`) ends the output quietly.
+pub(crate) fn to_stdout(
+    f: impl FnOnce(&mut dyn Write) -> std::io::Result<()>,
+) -> Result<(), Failure> {
+    let mut w = std::io::BufWriter::with_capacity(1 << 16, std::io::stdout().lock());
+    match f(&mut w).and_then(|()| w.flush()) {
+        Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => Err(Failure::Internal(format!(
+            "cannot write to standard output: {e}"
+        ))),
+        _ => Ok(()),
+    }
+}
+
+/// `value` as pretty-printed JSON and a newline on standard output, written as it is
+/// serialized (see [`to_stdout`]).
+pub(crate) fn json_to_stdout(value: &impl serde::Serialize) -> Result<(), Failure> {
+    to_stdout(|w| {
+        serde_json::to_writer_pretty(&mut *w, value)?;
+        writeln!(w)
+    })
 }
 
 /// Writes a file through a temporary file in the same folder and a rename, so a crash

@@ -156,47 +156,39 @@ pub fn cmd_plan(kb: &KbArgs, rules: &RuleArgs, s: &PlanSettings) -> Result<(), F
         return Ok(());
     }
     if s.json {
-        let mut v = plan.to_json();
-        if let Some((c, _)) = &class {
-            v["contingency"] = c.clone();
-        }
-        println!("{}", serde_json::to_string_pretty(&v).unwrap_or_default());
-        return Ok(());
+        return super::json_to_stdout(&plan.json(class.as_ref().map(|(c, _)| c)));
     }
-    print_text(&plan, class.as_ref(), s.explain);
-    Ok(())
+    print_text(&plan, class.as_ref(), s.explain)
 }
 
 fn print_text(
     plan: &MissionPlan,
     class: Option<&(Value, Option<crate::rules::Proof>)>,
     explain: bool,
-) {
-    println!("{}", plan.to_text());
-    if let Some((c, proof)) = class {
-        println!(
-            "contingency: {} level, {} order, {} axis: {}",
-            c["level"].as_str().unwrap_or("?"),
-            c["order"].as_str().unwrap_or("?"),
-            c["axis"].as_str().unwrap_or("?"),
-            c["reason"].as_str().unwrap_or("")
-        );
-        if explain && let Some(p) = proof {
-            print!("{p}");
+) -> Result<(), Failure> {
+    super::to_stdout(|w| {
+        writeln!(w, "{}", plan.text())?;
+        if let Some((c, proof)) = class {
+            writeln!(
+                w,
+                "contingency: {} level, {} order, {} axis: {}",
+                c["level"].as_str().unwrap_or("?"),
+                c["order"].as_str().unwrap_or("?"),
+                c["axis"].as_str().unwrap_or("?"),
+                c["reason"].as_str().unwrap_or("")
+            )?;
+            if explain && let Some(p) = proof {
+                write!(w, "{p}")?;
+            }
         }
-    }
-    let levels: Vec<String> = plan
-        .levels
-        .iter()
-        .map(|l| {
-            format!(
-                "[{}]",
-                l.iter()
-                    .map(|i| i.to_string())
-                    .collect::<Vec<_>>()
-                    .join(" ")
-            )
-        })
-        .collect();
-    println!("levels: {}", levels.join(" "));
+        write!(w, "levels: ")?;
+        for (g, l) in plan.levels.iter().enumerate() {
+            write!(w, "{}[", if g > 0 { " " } else { "" })?;
+            for (k, i) in l.iter().enumerate() {
+                write!(w, "{}{i}", if k > 0 { " " } else { "" })?;
+            }
+            write!(w, "]")?;
+        }
+        writeln!(w)
+    })
 }

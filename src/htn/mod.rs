@@ -21,5 +21,6 @@ pub use domain::{
 };
 pub use error::{Failure, HtnError, HtnLimits, LimitKind, MethodFailure};
 pub use plan::{PlannedPrimitive, SkillUse, Task, TaskPlan};
+pub use render::TaskPlanText;
 pub use search::{ATTACHMENT_VAR, plan_tasks};
 pub use validate::{ValidationError, validate};

@@ -1,6 +1,6 @@
 //! Text and JSON renderings of a task plan (hand-built JSON, stable shape).
 
-use std::fmt::Write;
+use std::fmt::{self, Write};
 
 use nalgebra::Isometry3;
 use serde_json::{Value, json};
@@ -36,43 +36,12 @@ impl TaskPlan {
     /// The task network (steps > skills > primitives, with arm and parameters), then the
     /// primitive sequence with its pre- and postconditions.
     pub fn to_text(&self) -> String {
-        let mut s = String::new();
-        let _ = writeln!(
-            s,
-            "task plan for {}: {} steps, {} primitives",
-            self.mission,
-            self.tasks.len(),
-            self.primitives.len()
-        );
-        for t in &self.tasks {
-            let _ = writeln!(s, "step {} {}: {}", t.step, t.kind, t.label);
-            for sk in &t.skills {
-                let _ = writeln!(s, "  {} [{}]", sk.skill, sk.method);
-                for &i in &sk.primitives {
-                    if let Some(p) = self.primitives.get(i) {
-                        let _ =
-                            writeln!(s, "    #{i} {}({}) arm {}", p.name, params_text(p), p.arm);
-                    }
-                }
-            }
-        }
-        let _ = writeln!(s, "primitive sequence:");
-        for p in &self.primitives {
-            let _ = writeln!(
-                s,
-                "#{} {}({}) arm {}",
-                p.index,
-                p.name,
-                params_text(p),
-                p.arm
-            );
-            let _ = writeln!(s, "    pre  {}", p.pre);
-            let _ = writeln!(s, "    post {}", p.post);
-            for (k, pose) in &p.poses {
-                let _ = writeln!(s, "    pose {k} {}", pose_text(pose));
-            }
-        }
-        s
+        self.text().to_string()
+    }
+
+    /// [`TaskPlan::to_text`] written as it is formatted (print a large plan with this).
+    pub fn text(&self) -> TaskPlanText<'_> {
+        TaskPlanText(self)
     }
 
     /// `{"mission", "tasks": [{"step","kind","label","attachments","skills":[{"skill","method","primitives"}]}],
@@ -114,5 +83,49 @@ impl TaskPlan {
             "initial": atoms(&mut self.initial.0.iter()),
             "goal": atoms(&mut self.goal.iter()),
         })
+    }
+}
+
+/// A task plan's text (see [`TaskPlan::text`]).
+pub struct TaskPlanText<'a>(&'a TaskPlan);
+
+impl fmt::Display for TaskPlanText<'_> {
+    fn fmt(&self, s: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let plan = self.0;
+        writeln!(
+            s,
+            "task plan for {}: {} steps, {} primitives",
+            plan.mission,
+            plan.tasks.len(),
+            plan.primitives.len()
+        )?;
+        for t in &plan.tasks {
+            writeln!(s, "step {} {}: {}", t.step, t.kind, t.label)?;
+            for sk in &t.skills {
+                writeln!(s, "  {} [{}]", sk.skill, sk.method)?;
+                for &i in &sk.primitives {
+                    if let Some(p) = plan.primitives.get(i) {
+                        writeln!(s, "    #{i} {}({}) arm {}", p.name, params_text(p), p.arm)?;
+                    }
+                }
+            }
+        }
+        writeln!(s, "primitive sequence:")?;
+        for p in &plan.primitives {
+            writeln!(
+                s,
+                "#{} {}({}) arm {}",
+                p.index,
+                p.name,
+                params_text(p),
+                p.arm
+            )?;
+            writeln!(s, "    pre  {}", p.pre)?;
+            writeln!(s, "    post {}", p.post)?;
+            for (k, pose) in &p.poses {
+                writeln!(s, "    pose {k} {}", pose_text(pose))?;
+            }
+        }
+        Ok(())
     }
 }

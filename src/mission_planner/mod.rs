@@ -73,7 +73,7 @@ use crate::diag::Location;
 use crate::mission::Direction;
 
 pub use error::{CycleLink, CycleReason, PlanError};
-pub use render::REDUCE_LIMIT;
+pub use render::{PlanJson, PlanText, REDUCE_LIMIT};
 pub use replan::replan;
 pub use subassembly::Subassembly;
 

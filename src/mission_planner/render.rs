@@ -4,8 +4,10 @@ use std::fmt::Write as _;
 
 use petgraph::algo::tred::{dag_to_toposorted_adjacency_list, dag_transitive_reduction_closure};
 use petgraph::graph::{DiGraph, NodeIndex};
+use serde::ser::{Serialize, SerializeMap, Serializer};
 use serde_json::{Value, json};
 use std::collections::HashSet;
+use std::fmt;
 
 use super::error::PlanError;
 use super::{
@@ -16,28 +18,128 @@ use super::{
 /// The largest plan whose drawing leaves out implied links.
 pub const REDUCE_LIMIT: usize = 2_000;
 
+/// A step's text, formatted as it is written.
+struct StepText<'a>(&'a Step);
+
+impl fmt::Display for StepText<'_> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let step = self.0;
+        if step.kind == StepKind::Undo {
+            return write!(f, "undo {}", step.attachments.join(","));
+        }
+        for (i, p) in step.subassembly.iter().enumerate() {
+            if i > 0 {
+                f.write_str("+")?;
+            }
+            f.write_str(p)?;
+        }
+        Ok(())
+    }
+}
+
+/// A plan's text (see [`MissionPlan::text`]).
+pub struct PlanText<'a>(&'a MissionPlan);
+
+impl fmt::Display for PlanText<'_> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        for (i, step) in self.0.steps.iter().enumerate() {
+            if i > 0 {
+                f.write_str(" -> ")?;
+            }
+            write!(f, "{}", StepText(step))?;
+        }
+        Ok(())
+    }
+}
+
+/// A plan's JSON (see [`MissionPlan::json`]). Keys are written in sorted order, as a
+/// `serde_json::Value` would print them, so both forms are the same bytes.
+pub struct PlanJson<'a> {
+    plan: &'a MissionPlan,
+    contingency: Option<&'a Value>,
+}
+
+/// The items of an iterator as a JSON array, serialized one by one.
+struct Seq<F>(F);
+
+impl<F, I> Serialize for Seq<F>
+where
+    F: Fn() -> I,
+    I: Iterator,
+    I::Item: Serialize,
+{
+    fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.collect_seq((self.0)())
+    }
+}
+
+/// A `Display` value as a JSON string, escaped as it is formatted.
+struct Collected<T>(T);
+
+impl<T: fmt::Display> Serialize for Collected<T> {
+    fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.collect_str(&self.0)
+    }
+}
+
+impl Serialize for PlanJson<'_> {
+    fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        let p = self.plan;
+        let mut m = s.serialize_map(Some(6))?;
+        match self.contingency {
+            Some(c) => m.serialize_entry("contingency", c)?,
+            None => m.serialize_entry(
+                "contingency",
+                &p.contingency.as_ref().map(Contingency::to_json),
+            )?,
+        }
+        m.serialize_entry("edges", &Seq(|| p.edges.iter().map(edge_json)))?;
+        m.serialize_entry("levels", &p.levels)?;
+        m.serialize_entry("mission", &p.mission)?;
+        m.serialize_entry("steps", &Seq(|| p.steps.iter().map(StepJson)))?;
+        m.serialize_entry("text", &Collected(p.text()))?;
+        m.end()
+    }
+}
+
+struct StepJson<'a>(&'a Step);
+
+impl Serialize for StepJson<'_> {
+    fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        let st = self.0;
+        let partial = !st.done_attachments.is_empty();
+        let mut m = s.serialize_map(Some(6 + usize::from(partial)))?;
+        m.serialize_entry("attachments", &st.attachments)?;
+        m.serialize_entry("done", &st.done)?;
+        if partial {
+            m.serialize_entry("done_attachments", &st.done_attachments)?;
+        }
+        m.serialize_entry("index", &st.index)?;
+        m.serialize_entry("kind", st.kind.name())?;
+        m.serialize_entry("parts", &st.parts)?;
+        m.serialize_entry("subassembly", &Seq(|| st.subassembly.iter()))?;
+        m.end()
+    }
+}
+
+fn edge_json(e: &StepEdge) -> Value {
+    json!({
+        "from": e.from,
+        "to": e.to,
+        "reasons": e.reasons.iter().map(EdgeReason::to_json).collect::<Vec<_>>(),
+    })
+}
+
 impl Step {
     /// `pB+pC+pD` for attach and place steps, `undo a2` for undo steps.
     pub fn text(&self) -> String {
-        match self.kind {
-            StepKind::Undo => format!("undo {}", self.attachments.join(",")),
-            _ => self.subassembly.join("+"),
-        }
+        StepText(self).to_string()
     }
 
+    /// `{"attachments", "done", "done_attachments" (when some are), "index", "kind",
+    /// "parts", "subassembly"}`.
     pub fn to_json(&self) -> Value {
-        let mut v = json!({
-            "index": self.index,
-            "kind": self.kind.name(),
-            "attachments": self.attachments,
-            "parts": self.parts,
-            "subassembly": self.subassembly.iter().collect::<Vec<_>>(),
-            "done": self.done,
-        });
-        if !self.done_attachments.is_empty() {
-            v["done_attachments"] = json!(self.done_attachments);
-        }
-        v
+        serde_json::to_value(StepJson(self)).unwrap_or(Value::Null)
     }
 
     fn dot_label(&self) -> String {
@@ -113,31 +215,29 @@ impl Contingency {
 impl MissionPlan {
     /// The steps joined by ` -> `, e.g. `pC+pD -> pB+pC+pD -> pA+pB+pC+pD`.
     pub fn to_text(&self) -> String {
-        let steps: Vec<String> = self.steps.iter().map(Step::text).collect();
-        steps.join(" -> ")
+        self.text().to_string()
+    }
+
+    /// [`MissionPlan::to_text`] written as it is formatted. Every step lists its whole
+    /// subassembly, so the text of a one-product plan grows with the square of its size
+    /// (350 MB at 10,000 parts): print it with this, not with a `String`.
+    pub fn text(&self) -> PlanText<'_> {
+        PlanText(self)
     }
 
     /// `{"mission", "steps", "levels", "contingency", "edges", "text"}`.
     pub fn to_json(&self) -> Value {
-        let edges: Vec<Value> = self
-            .edges
-            .iter()
-            .map(|e| {
-                json!({
-                    "from": e.from,
-                    "to": e.to,
-                    "reasons": e.reasons.iter().map(EdgeReason::to_json).collect::<Vec<_>>(),
-                })
-            })
-            .collect();
-        json!({
-            "mission": self.mission,
-            "steps": self.steps.iter().map(Step::to_json).collect::<Vec<_>>(),
-            "levels": self.levels,
-            "contingency": self.contingency.as_ref().map(Contingency::to_json),
-            "edges": edges,
-            "text": self.to_text(),
-        })
+        serde_json::to_value(self.json(None)).unwrap_or(Value::Null)
+    }
+
+    /// [`MissionPlan::to_json`] as a serde value serialized as it is written (no
+    /// document in memory; see [`MissionPlan::text`]), with `contingency` replaced by
+    /// `contingency` when given.
+    pub fn json<'a>(&'a self, contingency: Option<&'a Value>) -> PlanJson<'a> {
+        PlanJson {
+            plan: self,
+            contingency,
+        }
     }
 
     /// The precedence graph between steps in DOT: one box per step (labelled with its
