@@ -5,6 +5,12 @@
 //! leaves with port bindings resolved to blackboard slots. Ticking allocates nothing
 //! (unless the trace is on). Leaves call a [`World`].
 //!
+//! Building resolves each node's ID and each SubTree's tree through maps made once per
+//! build (not scans of the document's lists), and keeps every label, leaf ID, port name
+//! and literal value once in the shape's string table: a 10,000-part mission inlines its
+//! skill trees into ~10^6 nodes, which would otherwise cost an allocation per label and
+//! per port.
+//!
 //! Control flow follows BT.CPP 4.x (`sequence_node.cpp`, `reactive_sequence.cpp`,
 //! `sequence_with_memory_node.cpp`, `fallback_node.cpp`, `reactive_fallback.cpp`,
 //! `parallel_node.cpp`, `inverter_node.cpp`, `force_*_node.cpp`, `retry_node.cpp`,
@@ -15,12 +21,13 @@
 //! child can never hang a tick; and a leaf that returns IDLE counts as FAILURE (BT.CPP
 //! throws).
 
-use std::collections::HashMap;
 use std::sync::Arc;
 
+use crate::fxhash::FxHashMap;
+
 use super::error::BtError;
-use super::manifest::{Builtin, NodeKind};
-use super::model::{BehaviorTreeDoc, Node, Resolved, blackboard_ref, is_reserved_attr};
+use super::manifest::{Builtin, NodeKind, NodeManifest};
+use super::model::{BehaviorTreeDoc, Node, Resolved, TreeDef, blackboard_ref, is_reserved_attr};
 
 /// BehaviorTree.CPP's `NodeStatus`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -52,13 +59,15 @@ pub type NodeId = u32;
 
 #[derive(Debug, Clone)]
 enum PortValue {
-    Literal(Box<str>),
+    /// Into the shape's string table.
+    Literal(u32),
     Slot(u32),
 }
 
 #[derive(Debug, Clone)]
 struct PortBinding {
-    name: Box<str>,
+    /// Into the shape's string table.
+    name: u32,
     value: PortValue,
 }
 
@@ -66,15 +75,16 @@ struct PortBinding {
 pub struct Ports<'a> {
     bindings: &'a [PortBinding],
     values: &'a mut [Option<String>],
+    strs: &'a [Box<str>],
 }
 
 impl<'a> Ports<'a> {
     /// The value of an input port: its literal, or the blackboard entry it names
     /// (`None` if the entry is unset or the node has no such port).
     pub fn get(&self, name: &str) -> Option<&str> {
-        let b = self.bindings.iter().find(|b| &*b.name == name)?;
+        let b = self.binding(name)?;
         match &b.value {
-            PortValue::Literal(s) => Some(s),
+            PortValue::Literal(s) => Some(&self.strs[*s as usize]),
             PortValue::Slot(i) => self.values[*i as usize].as_deref(),
         }
     }
@@ -82,7 +92,7 @@ impl<'a> Ports<'a> {
     /// Writes an output port (one bound to a `{blackboard}` entry). False if the port is
     /// missing or bound to a literal.
     pub fn set(&mut self, name: &str, value: &str) -> bool {
-        let Some(b) = self.bindings.iter().find(|b| &*b.name == name) else {
+        let Some(b) = self.binding(name) else {
             return false;
         };
         match &b.value {
@@ -101,13 +111,20 @@ impl<'a> Ports<'a> {
         }
     }
 
+    fn binding(&self, name: &str) -> Option<&'a PortBinding> {
+        let strs = self.strs;
+        self.bindings
+            .iter()
+            .find(|b| &*strs[b.name as usize] == name)
+    }
+
     /// `(port, value)` in attribute order.
     pub fn iter(&self) -> impl Iterator<Item = (&str, Option<&str>)> + '_ {
         self.bindings.iter().map(|b| {
             (
-                &*b.name,
+                &*self.strs[b.name as usize],
                 match &b.value {
-                    PortValue::Literal(s) => Some(&**s),
+                    PortValue::Literal(s) => Some(&*self.strs[*s as usize]),
                     PortValue::Slot(i) => self.values[*i as usize].as_deref(),
                 },
             )
@@ -181,7 +198,8 @@ struct Def {
     op: Op,
     kids: (u32, u32),
     parent: u32,
-    label: Box<str>,
+    /// Into the shape's string table.
+    label: u32,
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -197,7 +215,8 @@ struct NodeState {
 
 #[derive(Debug, Clone)]
 struct Leaf {
-    id: Box<str>,
+    /// Into the shape's string table.
+    id: u32,
     ports: (u32, u32),
 }
 
@@ -223,17 +242,27 @@ struct Shape {
     kids: Vec<u32>,
     leaves: Vec<Leaf>,
     bindings: Vec<PortBinding>,
-    root_scope: HashMap<String, u32>,
+    /// Labels, leaf IDs, port names and literal port values, each once.
+    strs: Vec<Box<str>>,
+    root_scope: FxHashMap<String, u32>,
 }
 
 struct Scope {
-    map: HashMap<String, u32>,
+    map: FxHashMap<String, u32>,
     parent: Option<usize>,
     autoremap: bool,
 }
 
 struct Builder<'d> {
-    doc: &'d BehaviorTreeDoc,
+    /// The document's trees by ID (the first of an ID, as [`BehaviorTreeDoc::tree`]).
+    trees: FxHashMap<&'d str, &'d TreeDef>,
+    /// Its custom node manifests by ID (as [`BehaviorTreeDoc::resolve`]).
+    customs: FxHashMap<&'d str, &'d NodeManifest>,
+    /// The string table being built, and where each string is in it.
+    strs: Vec<Box<str>>,
+    interned: FxHashMap<&'d str, u32>,
+    /// By string-table index: what that node ID resolves to, once asked.
+    resolved: Vec<Option<Option<Resolved<'d>>>>,
     defs: Vec<Def>,
     kids: Vec<u32>,
     leaves: Vec<Leaf>,
@@ -244,6 +273,63 @@ struct Builder<'d> {
 }
 
 impl<'d> Builder<'d> {
+    fn new(doc: &'d BehaviorTreeDoc) -> Builder<'d> {
+        let mut trees = FxHashMap::default();
+        for t in &doc.trees {
+            trees.entry(t.id.as_str()).or_insert(t);
+        }
+        let mut customs = FxHashMap::default();
+        for m in &doc.models {
+            if m.kind != NodeKind::SubTree {
+                customs.entry(m.id.as_str()).or_insert(m);
+            }
+        }
+        let nodes = doc.node_count();
+        Builder {
+            trees,
+            customs,
+            strs: Vec::new(),
+            interned: FxHashMap::default(),
+            resolved: Vec::new(),
+            defs: Vec::with_capacity(nodes),
+            kids: Vec::with_capacity(nodes),
+            leaves: Vec::new(),
+            bindings: Vec::new(),
+            values: Vec::new(),
+            scopes: vec![Scope {
+                map: FxHashMap::default(),
+                parent: None,
+                autoremap: false,
+            }],
+            errs: Vec::new(),
+        }
+    }
+
+    /// `s` in the string table.
+    fn intern(&mut self, s: &'d str) -> u32 {
+        *self.interned.entry(s).or_insert_with(|| {
+            self.strs.push(s.into());
+            (self.strs.len() - 1) as u32
+        })
+    }
+
+    /// What `id` resolves to: [`BehaviorTreeDoc::resolve`] through the map, once per ID.
+    fn resolve(&mut self, id: &'d str) -> Option<Resolved<'d>> {
+        let x = self.intern(id) as usize;
+        if self.resolved.len() <= x {
+            self.resolved.resize(self.strs.len(), None);
+        }
+        if let Some(r) = self.resolved[x] {
+            return r;
+        }
+        let r = match Builtin::from_id(id) {
+            Some(b) => Some(Resolved::Builtin(b)),
+            None => self.customs.get(id).map(|&m| Resolved::Custom(m)),
+        };
+        self.resolved[x] = Some(r);
+        r
+    }
+
     fn slot(&mut self, scope: usize, key: &str) -> u32 {
         if let Some(&s) = self.scopes[scope].map.get(key) {
             return s;
@@ -286,7 +372,7 @@ impl<'d> Builder<'d> {
     }
 
     /// Appends `n` (and its subtree) to the arena; returns its index.
-    fn add(&mut self, n: &Node, scope: usize, parent: u32, depth: usize) -> u32 {
+    fn add(&mut self, n: &'d Node, scope: usize, parent: u32, depth: usize) -> u32 {
         let me = self.defs.len() as u32;
         if depth > MAX_BUILD_DEPTH {
             self.errs.push(BtError::TooDeep {
@@ -295,22 +381,22 @@ impl<'d> Builder<'d> {
             });
             return me;
         }
-        let label: Box<str> = n
+        let label = n
             .name()
             .or(if n.id == "SubTree" {
                 n.attr("ID")
             } else {
                 None
             })
-            .unwrap_or(&n.id)
-            .into();
+            .unwrap_or(&n.id);
+        let label = self.intern(label);
         self.defs.push(Def {
             op: Op::AlwaysFailure,
             kids: (0, 0),
             parent,
             label,
         });
-        let op = match self.doc.resolve(&n.id) {
+        let op = match self.resolve(&n.id) {
             Some(Resolved::Builtin(b)) => match b {
                 Builtin::Sequence => Op::Sequence,
                 Builtin::ReactiveSequence => Op::ReactiveSequence,
@@ -344,11 +430,11 @@ impl<'d> Builder<'d> {
                 Builtin::AlwaysSuccess => Op::AlwaysSuccess,
                 Builtin::AlwaysFailure => Op::AlwaysFailure,
                 Builtin::SubTree => {
-                    let Some(tree) = n.attr("ID").and_then(|id| self.doc.tree(id)) else {
+                    let Some(tree) = n.attr("ID").and_then(|id| self.trees.get(id).copied()) else {
                         return me; // reported by the validator
                     };
                     let autoremap = n.attr("_autoremap") == Some("true");
-                    let mut map = HashMap::new();
+                    let mut map = FxHashMap::default();
                     for (k, v) in &n.attrs {
                         if k == "ID" || k == "_autoremap" || is_reserved_attr(k) {
                             continue;
@@ -384,12 +470,10 @@ impl<'d> Builder<'d> {
                     }
                     let value = match blackboard_ref(v) {
                         Some(r) => PortValue::Slot(self.slot(scope, if r == "=" { k } else { r })),
-                        None => PortValue::Literal(v.as_str().into()),
+                        None => PortValue::Literal(self.intern(v)),
                     };
-                    self.bindings.push(PortBinding {
-                        name: k.as_str().into(),
-                        value,
-                    });
+                    let name = self.intern(k);
+                    self.bindings.push(PortBinding { name, value });
                 }
                 // ports with defaults that the node omits
                 for p in &m.ports {
@@ -400,17 +484,16 @@ impl<'d> Builder<'d> {
                             Some(r) => PortValue::Slot(
                                 self.slot(scope, if r == "=" { &p.name } else { r }),
                             ),
-                            None => PortValue::Literal(d.as_str().into()),
+                            None => PortValue::Literal(self.intern(d)),
                         };
-                        self.bindings.push(PortBinding {
-                            name: p.name.as_str().into(),
-                            value,
-                        });
+                        let name = self.intern(&p.name);
+                        self.bindings.push(PortBinding { name, value });
                     }
                 }
                 let end = self.bindings.len() as u32;
+                let id = self.intern(&n.id);
                 self.leaves.push(Leaf {
-                    id: n.id.as_str().into(),
+                    id,
                     ports: (start, end),
                 });
                 let l = (self.leaves.len() - 1) as u32;
@@ -454,20 +537,7 @@ impl Tree {
                 at: None,
             }]);
         };
-        let mut b = Builder {
-            doc,
-            defs: Vec::with_capacity(doc.node_count()),
-            kids: Vec::with_capacity(doc.node_count()),
-            leaves: Vec::new(),
-            bindings: Vec::new(),
-            values: Vec::new(),
-            scopes: vec![Scope {
-                map: HashMap::new(),
-                parent: None,
-                autoremap: false,
-            }],
-            errs: Vec::new(),
-        };
+        let mut b = Builder::new(doc);
         b.add(&main.root, 0, NONE, 0);
         if !b.errs.is_empty() {
             return Err(b.errs);
@@ -479,6 +549,7 @@ impl Tree {
                 kids: b.kids,
                 leaves: b.leaves,
                 bindings: b.bindings,
+                strs: b.strs,
                 root_scope: std::mem::take(&mut b.scopes[0].map),
             }),
             state: vec![
@@ -514,13 +585,15 @@ impl Tree {
 
     /// The node's `name`, its SubTree ID, or its registration ID.
     pub fn label(&self, n: NodeId) -> &str {
-        &self.shape.defs[n as usize].label
+        &self.shape.strs[self.shape.defs[n as usize].label as usize]
     }
 
     /// The registration ID of a leaf (`DetectObject`), `None` for other nodes.
     pub fn leaf_id(&self, n: NodeId) -> Option<&str> {
         match self.shape.defs[n as usize].op {
-            Op::Action(l) | Op::Condition(l) => Some(&self.shape.leaves[l as usize].id),
+            Op::Action(l) | Op::Condition(l) => {
+                Some(&self.shape.strs[self.shape.leaves[l as usize].id as usize])
+            }
             _ => None,
         }
     }
@@ -540,9 +613,11 @@ impl Tree {
                     .iter()
                     .map(|b| {
                         (
-                            b.name.to_string(),
+                            self.shape.strs[b.name as usize].to_string(),
                             match &b.value {
-                                PortValue::Literal(v) => Some(v.to_string()),
+                                PortValue::Literal(v) => {
+                                    Some(self.shape.strs[*v as usize].to_string())
+                                }
                                 PortValue::Slot(i) => self.values[*i as usize].clone(),
                             },
                         )
@@ -570,9 +645,10 @@ impl Tree {
         let mut cur = n;
         loop {
             let d = &self.shape.defs[cur as usize];
+            let label = &self.shape.strs[d.label as usize];
             match self.parent(cur) {
                 None => {
-                    segs.push(d.label.to_string());
+                    segs.push(label.to_string());
                     break;
                 }
                 Some(p) => {
@@ -583,9 +659,9 @@ impl Tree {
                         .count();
                     if same > 1 {
                         let k = sib.iter().position(|&s| s == cur).unwrap_or(0);
-                        segs.push(format!("{}#{k}", d.label));
+                        segs.push(format!("{label}#{k}"));
                     } else {
-                        segs.push(d.label.to_string());
+                        segs.push(label.to_string());
                     }
                     cur = p;
                 }
@@ -638,6 +714,7 @@ impl Tree {
             kids: &self.shape.kids,
             leaves: &self.shape.leaves,
             bindings: &self.shape.bindings,
+            strs: &self.shape.strs,
             st: &mut self.state,
             values: &mut self.values,
             world,
@@ -675,6 +752,7 @@ impl Tree {
             kids: &self.shape.kids,
             leaves: &self.shape.leaves,
             bindings: &self.shape.bindings,
+            strs: &self.shape.strs,
             st: &mut self.state,
             values: &mut self.values,
             world,
@@ -690,6 +768,7 @@ struct Exec<'t, W: World + ?Sized> {
     kids: &'t [u32],
     leaves: &'t [Leaf],
     bindings: &'t [PortBinding],
+    strs: &'t [Box<str>],
     st: &'t mut [NodeState],
     values: &'t mut [Option<String>],
     world: &'t mut W,
@@ -751,8 +830,9 @@ impl<W: World + ?Sized> Exec<'_, W> {
                 let ports = Ports {
                     bindings: &self.bindings[s as usize..e as usize],
                     values: self.values,
+                    strs: self.strs,
                 };
-                self.world.halt(&leaf.id, &ports);
+                self.world.halt(&self.strs[leaf.id as usize], &ports);
             }
             Op::Condition(_) | Op::AlwaysSuccess | Op::AlwaysFailure => {}
             Op::SequenceWithMemory => {
@@ -777,8 +857,12 @@ impl<W: World + ?Sized> Exec<'_, W> {
                 let mut ports = Ports {
                     bindings: &self.bindings[s as usize..e as usize],
                     values: self.values,
+                    strs: self.strs,
                 };
-                match self.world.tick_action(&leaf.id, &mut ports) {
+                match self
+                    .world
+                    .tick_action(&self.strs[leaf.id as usize], &mut ports)
+                {
                     Status::Idle => Status::Failure,
                     s => s,
                 }
@@ -789,8 +873,12 @@ impl<W: World + ?Sized> Exec<'_, W> {
                 let ports = Ports {
                     bindings: &self.bindings[s as usize..e as usize],
                     values: self.values,
+                    strs: self.strs,
                 };
-                if self.world.check_condition(&leaf.id, &ports) {
+                if self
+                    .world
+                    .check_condition(&self.strs[leaf.id as usize], &ports)
+                {
                     Status::Success
                 } else {
                     Status::Failure
@@ -1076,5 +1164,95 @@ impl<W: World + ?Sized> Exec<'_, W> {
         } else {
             Status::Running
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::bt::manifest::PortManifest;
+
+    /// A document with IDs that resolve in every way: built-ins, a custom node listed
+    /// twice (the first wins), a SubTree interface sharing a custom node's ID (ignored
+    /// by resolution), two trees of one ID (the first wins), and an unknown ID.
+    fn doc() -> BehaviorTreeDoc {
+        let leaf = |id: &str| Node::leaf(id, [("key".to_string(), "v".to_string())]);
+        let tree = |id: &str, root: Node| TreeDef {
+            id: id.to_string(),
+            root,
+            at: None,
+        };
+        BehaviorTreeDoc {
+            main_tree: "Main".into(),
+            trees: vec![
+                tree("Main", Node::sequence(vec![leaf("A"), leaf("C")])),
+                tree("Main", Node::sequence(vec![leaf("B")])),
+                tree("Sub", leaf("A")),
+            ],
+            models: vec![
+                NodeManifest::new(
+                    "A",
+                    NodeKind::Action,
+                    vec![PortManifest::input("key", "std::string", "")],
+                ),
+                NodeManifest::new("A", NodeKind::Condition, vec![]),
+                NodeManifest::new("Sub", NodeKind::SubTree, vec![]),
+                NodeManifest::new("C", NodeKind::Condition, vec![]),
+                NodeManifest::new("Sub", NodeKind::Action, vec![]),
+            ],
+        }
+    }
+
+    fn describe(r: Option<Resolved<'_>>) -> String {
+        match r {
+            None => "none".into(),
+            Some(Resolved::Builtin(b)) => format!("builtin {}", b.id()),
+            Some(Resolved::Custom(m)) => format!("custom {} {:?} {:?}", m.id, m.kind, m.ports),
+        }
+    }
+
+    /// The builder's maps answer what the document's scans answer.
+    #[test]
+    fn builder_maps_agree_with_the_document_lookups() {
+        let d = doc();
+        let mut b = Builder::new(&d);
+        let ids = [
+            "A", "C", "Sub", "Sequence", "Fallback", "SubTree", "Nope", "Main",
+        ];
+        for _ in 0..2 {
+            // twice: the second answers come from the memo
+            for id in ids {
+                assert_eq!(describe(b.resolve(id)), describe(d.resolve(id)), "{id}");
+            }
+        }
+        for id in ["Main", "Sub", "Nope"] {
+            assert_eq!(
+                b.trees.get(id).map(|t| &t.root),
+                d.tree(id).map(|t| &t.root),
+                "{id}"
+            );
+        }
+        // the string table holds each string once
+        let x = b.intern("A");
+        assert_eq!(b.intern("A"), x);
+        assert_eq!(&*b.strs[x as usize], "A");
+    }
+
+    /// Labels, leaf IDs and ports read back through the string table.
+    #[test]
+    fn built_tree_reads_its_strings_back() {
+        let d = doc();
+        let t = Tree::build_validated(&d).unwrap();
+        assert_eq!(t.label(0), "Sequence");
+        let kids = t.children(0).to_vec();
+        assert_eq!(kids.len(), 2);
+        assert_eq!(t.leaf_id(kids[0]), Some("A"));
+        assert_eq!(t.leaf_id(kids[1]), Some("C"));
+        assert!(t.is_condition(kids[1]));
+        assert_eq!(
+            t.leaf_ports(kids[0]),
+            vec![("key".to_string(), Some("v".to_string()))]
+        );
+        assert_eq!(t.path(kids[1]), "Sequence/C");
     }
 }

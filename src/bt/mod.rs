@@ -3,6 +3,7 @@
 //! This layer knows nothing of RDF: it takes a [`crate::htn::plan::TaskPlan`] and a typed
 //! repair policy, and returns a document that a BehaviorTree.CPP 4.x executor can load.
 
+mod arena;
 pub mod dot;
 pub mod engine;
 pub mod error;

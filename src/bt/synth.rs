@@ -20,12 +20,14 @@ use std::borrow::Cow;
 use std::collections::{BTreeMap, BTreeSet, HashMap};
 use std::rc::Rc;
 
-use crate::htn::plan::{PlannedPrimitive, TaskPlan};
-use crate::logic::{Arg, Atom, Bindings, Clause, Cnf, Literal, State};
+use crate::fxhash::FxHashMap;
+use crate::htn::plan::{PlannedPrimitive, SkillUse, TaskPlan};
+use crate::logic::{Arg, Atom, Bindings, Clause, Cnf, Literal};
 
+use super::arena::{Arena, AtomIndex, EMPTY, Interner, NodeRef, Sym};
 use super::error::BtError;
 use super::manifest::{
-    NodeKind, NodeManifest, PortManifest, Semantics, camel_id, port_name, types,
+    Builtin, NodeKind, NodeManifest, PortManifest, Semantics, camel_id, port_name, types,
 };
 use super::model::{BehaviorTreeDoc, Node, TreeDef};
 use super::pose::format_pose;
@@ -195,32 +197,146 @@ pub fn synthesize(plan: &TaskPlan, repairs: &RepairPolicy) -> Result<BehaviorTre
     Synth::new(plan, repairs)?.run()
 }
 
+/// Flags of a symbol used as a node ID: which kind of custom node it was registered as
+/// (the lifting rewrites the values of custom nodes only; the binder reads actions' and
+/// helpers').
+const ACTION: u8 = 1;
+const HELPER: u8 = 2;
+const CONDITION: u8 = 4;
+const VERIFIER: u8 = 8;
+
+/// The symbols synthesis writes itself.
+struct Known {
+    name: Sym,
+    id: Sym,
+    sequence: Sym,
+    fallback: Sym,
+    inverter: Sym,
+    force_success: Sym,
+    force_failure: Sym,
+    retry: Sym,
+    repeat: Sym,
+    subtree: Sym,
+    num_attempts: Sym,
+    num_cycles: Sym,
+    station: Sym,
+    part: Sym,
+    driver: Sym,
+}
+
+impl Known {
+    fn new(s: &mut Interner) -> Known {
+        Known {
+            name: s.intern("name"),
+            id: s.intern("ID"),
+            sequence: s.intern(Builtin::Sequence.id()),
+            fallback: s.intern(Builtin::Fallback.id()),
+            inverter: s.intern(Builtin::Inverter.id()),
+            force_success: s.intern(Builtin::ForceSuccess.id()),
+            force_failure: s.intern(Builtin::ForceFailure.id()),
+            retry: s.intern(Builtin::RetryUntilSuccessful.id()),
+            repeat: s.intern(Builtin::Repeat.id()),
+            subtree: s.intern(Builtin::SubTree.id()),
+            num_attempts: s.intern("num_attempts"),
+            num_cycles: s.intern("num_cycles"),
+            station: s.intern("station"),
+            part: s.intern("part"),
+            driver: s.intern("driver"),
+        }
+    }
+}
+
+/// A custom Action's ports over its uses: `(port, type, uses with the port)`.
 struct ActionModel {
-    /// port -> (type, occurrences)
-    ports: BTreeMap<String, (&'static str, usize)>,
+    ports: Vec<(Sym, &'static str, usize)>,
     uses: usize,
 }
 
-/// A lifted skill tree's identity: skill, its port kinds, and its body.
-type LiftKey = (String, Vec<(String, &'static str)>, Node);
+impl ActionModel {
+    fn count(&mut self, port: Sym, ty: &'static str) {
+        match self.ports.iter_mut().find(|(p, _, _)| *p == port) {
+            Some(e) => e.2 += 1,
+            None => self.ports.push((port, ty, 1)),
+        }
+    }
+}
+
+/// What synthesis reads of one primitive, interned once: its name, Action ID and
+/// [`primitive_ports`].
+struct PrimInfo {
+    name: Sym,
+    action: Sym,
+    params: Vec<(Sym, Sym)>,
+    poses: Vec<(Sym, Sym)>,
+}
+
+/// The type of a lifted port, as written in the code of a lifting.
+fn type_code(ty: &'static str) -> u32 {
+    if ty == types::POSE { 1 } else { 0 }
+}
+
+/// One argument of a condition leaf: a constant, or a variable (written `{v}`).
+#[derive(Clone, Copy)]
+enum ArgStr<'x> {
+    Const(&'x str),
+    Var(&'x str),
+}
+
+impl<'x> ArgStr<'x> {
+    fn of(a: &'x Arg) -> Self {
+        match a {
+            Arg::Const(c) => ArgStr::Const(c),
+            Arg::Var(v) => ArgStr::Var(v),
+        }
+    }
+    fn text(self) -> &'x str {
+        match self {
+            ArgStr::Const(c) | ArgStr::Var(c) => c,
+        }
+    }
+}
 
 struct Synth<'a> {
     plan: &'a TaskPlan,
     policy: &'a RepairPolicy,
-    adders: HashMap<&'a Atom, Vec<usize>>,
-    deleters: HashMap<&'a Atom, Vec<usize>>,
-    /// (predicate, arity) -> (condition ID, port names)
-    cond_ports: HashMap<(String, usize), (String, Vec<String>)>,
+    s: Interner,
+    k: Known,
+    /// The current task's nodes (cleared per task; its tree is copied out as a [`Node`]).
+    a: Arena,
+    /// Per symbol, the [`ACTION`] ... [`VERIFIER`] kinds it was registered as.
+    flags: Vec<u8>,
+    /// The atoms of the plan's effects (the only ones the plan prefix changes).
+    atoms: AtomIndex<'a>,
+    /// By atom id: the primitives adding (deleting) it, ascending.
+    adders: Vec<Vec<usize>>,
+    deleters: Vec<Vec<usize>>,
+    /// By primitive: its delete and add effects as atom ids.
+    effects: Vec<(Vec<u32>, Vec<u32>)>,
+    /// The plan prefix's state, by atom id (an atom no effect names holds as initially).
+    state: Vec<bool>,
+    /// (predicate, arity) -> index into `cond_shapes`.
+    cond_ports: FxHashMap<(Sym, usize), usize>,
+    /// (condition ID, port names).
+    cond_shapes: Vec<(Sym, Vec<Sym>)>,
     cond_models: BTreeMap<String, NodeManifest>,
-    action_models: BTreeMap<String, ActionModel>,
-    verifier_models: BTreeMap<String, BTreeSet<String>>,
+    action_models: FxHashMap<Sym, ActionModel>,
+    verifier_models: FxHashMap<Sym, Vec<Sym>>,
     helpers: BTreeSet<&'static str>,
     trees: Vec<TreeDef>,
     ifaces: Vec<NodeManifest>,
-    lifted: HashMap<LiftKey, String>,
+    /// The code of a lifting (base name, port signature, tree; see [`Synth::skill_tree`])
+    /// -> its tree's ID.
+    lifted: FxHashMap<Vec<u32>, Sym>,
     used_ids: HashMap<String, usize>,
-    /// `primitive_ports` of the plan's primitives, by index (formatting poses is dear).
-    ports: Vec<Option<Rc<(PortList, PortList)>>>,
+    /// Port -> its `{port}` reference.
+    refs: FxHashMap<Sym, Sym>,
+    /// The plan's primitives' [`PrimInfo`], by index, made on first use.
+    prims: Vec<Option<Rc<PrimInfo>>>,
+    /// A param key -> its port name (`port_name`), and `<port>_pose` of a pose key.
+    param_ports: FxHashMap<Sym, Sym>,
+    pose_ports: FxHashMap<Sym, Sym>,
+    /// A pose's seven numbers (bits) -> its `format_pose` text.
+    pose_texts: FxHashMap<[u64; 7], Sym>,
 }
 
 /// Whether a repair's scope is the skill `skill` (without building a scope to compare).
@@ -236,38 +352,40 @@ fn scoped_to_primitive(r: &PrecompiledRepair, name: &str) -> bool {
 /// Value -> port of one skill instance.
 #[derive(Default)]
 struct Binder {
-    by_value: HashMap<String, String>,
-    ports: Vec<(String, &'static str, String)>,
+    /// value -> port, then (after [`Binder::finish`]) value -> `{port}`.
+    by_value: FxHashMap<Sym, Sym>,
+    ports: Vec<(Sym, &'static str, Sym)>,
 }
 
 impl Binder {
-    fn bind(&mut self, port: &str, ty: &'static str, value: &str) {
-        if value.is_empty() || self.by_value.contains_key(value) {
+    fn bind(&mut self, s: &mut Interner, port: Sym, ty: &'static str, value: Sym) {
+        if value == EMPTY || self.by_value.contains_key(&value) {
             return;
         }
-        let mut name = port.to_string();
+        let mut name = port;
         let mut k = 2;
         while self.ports.iter().any(|(p, _, _)| *p == name) {
-            name = format!("{port}_{k}");
+            let text = format!("{}_{k}", s.str(port));
+            name = s.intern(&text);
             k += 1;
         }
-        self.by_value.insert(value.to_string(), name.clone());
-        self.ports.push((name, ty, value.to_string()));
+        self.by_value.insert(value, name);
+        self.ports.push((name, ty, value));
+    }
+
+    /// Turns the value -> port map into value -> `{port}` (the lifting's rewrite).
+    fn finish(&mut self, s: &mut Interner, refs: &mut FxHashMap<Sym, Sym>) {
+        for p in self.by_value.values_mut() {
+            *p = *refs.entry(*p).or_insert_with(|| {
+                let text = format!("{{{}}}", s.str(*p));
+                s.intern(&text)
+            });
+        }
     }
 }
 
 impl<'a> Synth<'a> {
     fn new(plan: &'a TaskPlan, policy: &'a RepairPolicy) -> Result<Self, BtError> {
-        let mut adders: HashMap<&Atom, Vec<usize>> = HashMap::new();
-        let mut deleters: HashMap<&Atom, Vec<usize>> = HashMap::new();
-        for (i, p) in plan.primitives.iter().enumerate() {
-            for a in &p.add {
-                adders.entry(a).or_default().push(i);
-            }
-            for a in &p.del {
-                deleters.entry(a).or_default().push(i);
-            }
-        }
         for t in &plan.tasks {
             for s in &t.skills {
                 if let Some(&bad) = s.primitives.iter().find(|&&i| i >= plan.primitives.len()) {
@@ -282,138 +400,191 @@ impl<'a> Synth<'a> {
                 }
             }
         }
-        Ok(Synth {
+        let mut s = Interner::default();
+        let k = Known::new(&mut s);
+        let mut me = Synth {
             plan,
             policy,
-            adders,
-            deleters,
-            cond_ports: HashMap::new(),
+            s,
+            k,
+            a: Arena::default(),
+            flags: Vec::new(),
+            atoms: AtomIndex::default(),
+            adders: Vec::new(),
+            deleters: Vec::new(),
+            effects: Vec::with_capacity(plan.primitives.len()),
+            state: Vec::new(),
+            cond_ports: FxHashMap::default(),
+            cond_shapes: Vec::new(),
             cond_models: BTreeMap::new(),
-            action_models: BTreeMap::new(),
-            verifier_models: BTreeMap::new(),
+            action_models: FxHashMap::default(),
+            verifier_models: FxHashMap::default(),
             helpers: BTreeSet::new(),
             trees: Vec::new(),
             ifaces: Vec::new(),
-            lifted: HashMap::new(),
+            lifted: FxHashMap::default(),
             used_ids: HashMap::new(),
-            ports: vec![None; plan.primitives.len()],
-        })
+            refs: FxHashMap::default(),
+            prims: vec![None; plan.primitives.len()],
+            param_ports: FxHashMap::default(),
+            pose_ports: FxHashMap::default(),
+            pose_texts: FxHashMap::default(),
+        };
+        for (i, p) in plan.primitives.iter().enumerate() {
+            let del: Vec<u32> = p.del.iter().map(|a| me.atom_id(a)).collect();
+            let add: Vec<u32> = p.add.iter().map(|a| me.atom_id(a)).collect();
+            for &a in &add {
+                me.adders[a as usize].push(i);
+            }
+            for &a in &del {
+                me.deleters[a as usize].push(i);
+            }
+            me.effects.push((del, add));
+        }
+        Ok(me)
     }
 
-    /// The ports of `p`, the plan's primitive `at` when given (then cached).
-    fn ports_of(&mut self, p: &PlannedPrimitive, at: Option<usize>) -> Rc<(PortList, PortList)> {
-        match at {
-            Some(i) if i < self.ports.len() => self.ports[i]
-                .get_or_insert_with(|| Rc::new(primitive_ports(p)))
-                .clone(),
-            _ => Rc::new(primitive_ports(p)),
+    /// The id of an effect atom (made on first sight, holding as in the initial state).
+    fn atom_id(&mut self, a: &'a Atom) -> u32 {
+        let (id, new) = self.atoms.insert(a);
+        if new {
+            self.state.push(self.plan.initial.holds(a));
+            self.adders.push(Vec::new());
+            self.deleters.push(Vec::new());
         }
+        id
+    }
+
+    /// The effect atom a literal names: `None` if it is not ground, `Some(None)` if no
+    /// effect names it (so the plan never changes it and no primitive achieves it).
+    fn literal_atom(&self, l: &Literal) -> Option<Option<u32>> {
+        if l.args.iter().any(|a| matches!(a, Arg::Var(_))) {
+            return None;
+        }
+        let args = l.args.iter().map(|a| match a {
+            Arg::Const(c) | Arg::Var(c) => c.as_str(),
+        });
+        Some(self.atoms.find(&l.name, args))
+    }
+
+    /// Whether the state guarantees a ground clause (as `State::clause == Some(true)`:
+    /// a literal that is not ground before any that holds makes it unknown).
+    fn guaranteed(&self, c: &Clause) -> bool {
+        for l in &c.0 {
+            let Some(atom) = self.literal_atom(l) else {
+                return false;
+            };
+            let holds = match atom {
+                Some(i) => self.state[i as usize],
+                // ground: `literal` answers, negation applied
+                None => self.plan.initial.literal(l).is_some_and(|v| v != l.negated),
+            };
+            if holds != l.negated {
+                return true;
+            }
+        }
+        false
+    }
+
+    fn flag(&mut self, x: Sym, f: u8) {
+        if self.flags.len() <= x as usize {
+            self.flags.resize(self.s.len().max(x as usize + 1), 0);
+        }
+        self.flags[x as usize] |= f;
+    }
+
+    fn has(flags: &[u8], x: Sym, mask: u8) -> bool {
+        flags.get(x as usize).is_some_and(|f| f & mask != 0)
+    }
+
+    /// The [`PrimInfo`] of `p`, the plan's primitive `at` when given (then cached).
+    fn info(&mut self, p: &PlannedPrimitive, at: Option<usize>) -> Rc<PrimInfo> {
+        if let Some(Some(info)) = at.and_then(|i| self.prims.get(i)) {
+            return info.clone();
+        }
+        // `primitive_ports`, with each port name and pose text made once per synthesis
+        let mut params: Vec<(Sym, Sym)> = Vec::with_capacity(p.params.len() + 1);
+        for (k, v) in &p.params {
+            let k = self.s.intern(k);
+            let port = match self.param_ports.get(&k) {
+                Some(&x) => x,
+                None => {
+                    let text = port_name(self.s.str(k));
+                    let x = self.s.intern(&text);
+                    *self.param_ports.entry(k).or_insert(x)
+                }
+            };
+            params.push((port, self.s.intern(v)));
+        }
+        if !p.params.contains_key("arm") && !p.arm.is_empty() {
+            let arm = self.s.intern("arm");
+            params.push((arm, self.s.intern(&p.arm)));
+            let s = &self.s;
+            params.sort_by(|a, b| (s.str(a.0), s.str(a.1)).cmp(&(s.str(b.0), s.str(b.1))));
+        }
+        let mut poses: Vec<(Sym, Sym)> = Vec::with_capacity(p.poses.len());
+        for (k, v) in &p.poses {
+            let k = self.s.intern(k);
+            let port = match self.pose_ports.get(&k) {
+                Some(&x) => x,
+                None => {
+                    let text = format!("{}_pose", port_name(self.s.str(k)));
+                    let x = self.s.intern(&text);
+                    *self.pose_ports.entry(k).or_insert(x)
+                }
+            };
+            let t = v.translation.vector;
+            let q = v.rotation.quaternion().coords;
+            let bits = [t.x, t.y, t.z, q[0], q[1], q[2], q[3]].map(f64::to_bits);
+            let text = match self.pose_texts.get(&bits) {
+                Some(&x) => x,
+                None => {
+                    let x = self.s.intern(&format_pose(v));
+                    *self.pose_texts.entry(bits).or_insert(x)
+                }
+            };
+            poses.push((port, text));
+        }
+        let info = Rc::new(PrimInfo {
+            name: self.s.intern(&p.name),
+            action: self.s.intern(&action_id(&p.name)),
+            params,
+            poses,
+        });
+        if let Some(slot) = at.and_then(|i| self.prims.get_mut(i)) {
+            *slot = Some(info.clone());
+        }
+        info
     }
 
     fn run(mut self) -> Result<BehaviorTreeDoc, BtError> {
         let plan = self.plan;
-        let mut state = plan.initial.clone();
-        let mut task_nodes = Vec::new();
+        let mut task_nodes = Vec::with_capacity(plan.tasks.len());
         // goal atoms by the constants they mention (a task's goal is the goal atoms that
         // mention one of its attachments), so that no task scans the whole goal
-        let mut goal_by_arg: HashMap<&str, Vec<usize>> = HashMap::new();
+        let mut goal_by_arg: FxHashMap<&str, Vec<usize>> = FxHashMap::default();
         for (i, a) in plan.goal.iter().enumerate() {
             for x in &a.args {
                 goal_by_arg.entry(x.as_str()).or_default().push(i);
             }
         }
+        let k_name = self.k.name;
         for task in &plan.tasks {
+            self.a.clear();
             let mut instances = Vec::new();
             for su in &task.skills {
                 if su.primitives.is_empty() {
                     continue;
                 }
-                let prims: Vec<&PlannedPrimitive> =
-                    su.primitives.iter().map(|&i| &plan.primitives[i]).collect();
-                let skill_scoped: Vec<&PrecompiledRepair> = self
-                    .policy
-                    .repairs
-                    .iter()
-                    .filter(|r| {
-                        scoped_to_skill(r, &su.skill)
-                            && prims.iter().any(|p| params_match(&r.when, p))
-                    })
-                    .collect();
-                let mut body = Vec::new();
-                for &i in &su.primitives {
-                    let p = &plan.primitives[i];
-                    let in_scope =
-                        !skill_scoped.is_empty()
-                            || self.policy.repairs.iter().any(|r| {
-                                scoped_to_primitive(r, &p.name) && params_match(&r.when, p)
-                            });
-                    let mut visiting = vec![Some(i)];
-                    let node = self.ppa(p, Some(i), &state, 0, in_scope, true, &mut visiting)?;
-                    body.push(node);
-                    for a in &p.del {
-                        state.remove(a);
-                    }
-                    for a in &p.add {
-                        state.add(a.clone());
-                    }
+                if let Some(inst) = self.skill_instance(su)? {
+                    instances.push(inst);
                 }
-                // lift the skill body over its parameter values
-                let mut binder = Binder::default();
-                for (&i, p) in su.primitives.iter().zip(&prims) {
-                    let ports = self.ports_of(p, Some(i));
-                    for (k, v) in &ports.0 {
-                        binder.bind(k, types::STRING, v);
-                    }
-                    for (k, v) in &ports.1 {
-                        binder.bind(k, types::POSE, v);
-                    }
-                }
-                // values the backchained achievers and repairs bring in become ports too
-                for n in &body {
-                    n.walk(&mut |n| {
-                        if self.action_models.contains_key(&n.id)
-                            || self.helpers.iter().any(|h| *h == n.id)
-                        {
-                            for (k, v) in &n.attrs {
-                                if k == "name" {
-                                    continue;
-                                }
-                                let ty = if k.ends_with("_pose") {
-                                    types::POSE
-                                } else {
-                                    types::STRING
-                                };
-                                binder.bind(k, ty, v);
-                            }
-                        }
-                    });
-                }
-                let root = if body.len() == 1 {
-                    body.pop().unwrap_or_default()
-                } else {
-                    Node::sequence(body)
-                };
-                let lifted = self.lift(root, &binder);
-                let base = camel_id(if su.method.is_empty() {
-                    &su.skill
-                } else {
-                    &su.method
-                });
-                let tree_id = self.skill_tree(&base, lifted, &binder);
-                let mut inst = Node::subtree(
-                    &tree_id,
-                    binder.ports.iter().map(|(p, _, v)| (p.clone(), v.clone())),
-                );
-                for r in skill_scoped {
-                    let ctx = Ctx::of(&prims);
-                    inst = self.wrap(r, inst, &ctx, true)?;
-                }
-                instances.push(inst);
             }
             if instances.is_empty() {
                 continue;
             }
-            let body = Node::sequence(instances).named(&task.label);
+            let label = self.s.intern(&task.label);
+            let body = self.a.node(self.k.sequence, [(k_name, label)], &instances);
             // An attach task is skipped when its attachments already hold; an undo task
             // exists precisely because they hold, so it is never guarded by them.
             let mut goal_ix: Vec<usize> = if task.kind == "undo" {
@@ -428,29 +599,30 @@ impl<'a> Synth<'a> {
             };
             goal_ix.sort_unstable();
             goal_ix.dedup();
-            let goal: Vec<&Atom> = goal_ix.iter().map(|&i| &plan.goal[i]).collect();
-            let node = if goal.is_empty() {
+            let node = if goal_ix.is_empty() {
                 body
             } else {
-                let mut conds: Vec<Node> = goal
+                let conds: Vec<NodeRef> = goal_ix
                     .iter()
-                    .map(|a| {
-                        let lit = Literal {
-                            negated: false,
-                            name: a.name.clone(),
-                            args: a.args.iter().map(|x| Arg::Const(x.clone())).collect(),
-                        };
-                        self.literal_node(&lit, None)
+                    .map(|&i| {
+                        let a = &plan.goal[i];
+                        self.cond_leaf(
+                            false,
+                            &a.name,
+                            a.args.len(),
+                            |j| ArgStr::Const(&a.args[j]),
+                            None,
+                        )
                     })
                     .collect();
                 let g = if conds.len() == 1 {
-                    conds.pop().unwrap_or_default()
+                    conds[0]
                 } else {
-                    Node::sequence(conds)
+                    self.a.node(self.k.sequence, [], &conds)
                 };
-                Node::fallback(vec![g, body]).named(&task.label)
+                self.a.node(self.k.fallback, [(k_name, label)], &[g, body])
             };
-            task_nodes.push(node);
+            task_nodes.push(self.a.to_node(node, &self.s, &|_, v| v));
         }
         let main_root = if task_nodes.is_empty() {
             Node::new("AlwaysSuccess")
@@ -470,17 +642,117 @@ impl<'a> Synth<'a> {
         })
     }
 
+    /// One skill use: the PPA subtrees of its primitives (advancing the state), lifted
+    /// into a skill tree, instantiated by a `SubTree` wrapped in the skill's repairs.
+    fn skill_instance(&mut self, su: &'a SkillUse) -> Result<Option<NodeRef>, BtError> {
+        let plan = self.plan;
+        let prims: Vec<&'a PlannedPrimitive> =
+            su.primitives.iter().map(|&i| &plan.primitives[i]).collect();
+        let skill_scoped: Vec<&'a PrecompiledRepair> = self
+            .policy
+            .repairs
+            .iter()
+            .filter(|r| {
+                scoped_to_skill(r, &su.skill) && prims.iter().any(|p| params_match(&r.when, p))
+            })
+            .collect();
+        let mut body = Vec::with_capacity(prims.len());
+        for (&i, p) in su.primitives.iter().zip(&prims) {
+            let in_scope = !skill_scoped.is_empty()
+                || self
+                    .policy
+                    .repairs
+                    .iter()
+                    .any(|r| scoped_to_primitive(r, &p.name) && params_match(&r.when, p));
+            let mut visiting = vec![Some(i)];
+            body.push(self.ppa(p, Some(i), 0, in_scope, true, &mut visiting)?);
+            let (del, add) = &self.effects[i];
+            for &a in del {
+                self.state[a as usize] = false;
+            }
+            for &a in add {
+                self.state[a as usize] = true;
+            }
+        }
+        // lift the skill body over its parameter values
+        let mut binder = Binder::default();
+        for (&i, p) in su.primitives.iter().zip(&prims) {
+            let info = self.info(p, Some(i));
+            for &(k, v) in &info.params {
+                binder.bind(&mut self.s, k, types::STRING, v);
+            }
+            for &(k, v) in &info.poses {
+                binder.bind(&mut self.s, k, types::POSE, v);
+            }
+        }
+        // values the backchained achievers and repairs bring in become ports too
+        let mut found = Vec::new();
+        for &n in &body {
+            self.a.walk(n, &mut |n| {
+                if Self::has(&self.flags, self.a.id(n), ACTION | HELPER) {
+                    found.extend(self.a.attrs(n).iter().filter(|(k, _)| *k != self.k.name));
+                }
+            });
+        }
+        for (k, v) in found {
+            let ty = if self.s.str(k).ends_with("_pose") {
+                types::POSE
+            } else {
+                types::STRING
+            };
+            binder.bind(&mut self.s, k, ty, v);
+        }
+        binder.finish(&mut self.s, &mut self.refs);
+        let root = if body.len() == 1 {
+            body[0]
+        } else {
+            self.a.node(self.k.sequence, [], &body)
+        };
+        let base = camel_id(if su.method.is_empty() {
+            &su.skill
+        } else {
+            &su.method
+        });
+        let tree_id = self.skill_tree(&base, root, &binder);
+        let mut inst = self.a.node(
+            self.k.subtree,
+            std::iter::once((self.k.id, tree_id))
+                .chain(binder.ports.iter().map(|&(p, _, v)| (p, v))),
+            &[],
+        );
+        if !skill_scoped.is_empty() {
+            let ctx = Ctx::of(&prims);
+            for r in skill_scoped {
+                inst = self.wrap(r, inst, &ctx)?;
+            }
+        }
+        Ok(Some(inst))
+    }
+
     fn models(&mut self) -> Vec<NodeManifest> {
         let mut out = Vec::new();
-        for (id, m) in &self.action_models {
+        let s = &self.s;
+        let mut actions: Vec<(&str, &ActionModel)> = self
+            .action_models
+            .iter()
+            .map(|(&id, m)| (s.str(id), m))
+            .collect();
+        actions.sort_by(|a, b| a.0.cmp(b.0));
+        for (id, m) in actions {
+            let mut ports: Vec<(&str, &'static str, usize)> = m
+                .ports
+                .iter()
+                .map(|&(p, ty, n)| (s.str(p), ty, n))
+                .collect();
+            ports.sort_by(|a, b| a.0.cmp(b.0));
             out.push(NodeManifest::new(
                 id,
                 NodeKind::Action,
-                m.ports
-                    .iter()
-                    .map(|(p, (ty, n))| {
+                ports
+                    .into_iter()
+                    .map(|(p, ty, n)| {
                         let pm = PortManifest::input(p, ty, "");
-                        if *n < m.uses { pm.with_default("") } else { pm }
+                        if n < m.uses { pm.with_default("") } else { pm }
                     })
                     .collect(),
             ));
@@ -499,7 +771,18 @@ impl<'a> Synth<'a> {
         }
         out.sort_by(|a, b| a.id.cmp(&b.id));
         let mut conds: Vec<NodeManifest> = self.cond_models.values().cloned().collect();
-        for (id, ports) in &self.verifier_models {
+        let mut verifiers: Vec<(&str, Vec<&str>)> = self
+            .verifier_models
+            .iter()
+            .map(|(&id, ports)| {
+                let mut ports: Vec<&str> = ports.iter().map(|&p| s.str(p)).collect();
+                ports.sort_unstable();
+                ports.dedup();
+                (s.str(id), ports)
+            })
+            .collect();
+        verifiers.sort_by(|a, b| a.0.cmp(b.0));
+        for (id, ports) in verifiers {
             let mut m = NodeManifest::new(
                 id,
                 NodeKind::Condition,
@@ -517,15 +800,28 @@ impl<'a> Synth<'a> {
         out
     }
 
-    fn skill_tree(&mut self, base: &str, lifted: Node, binder: &Binder) -> String {
-        let sig: Vec<(String, &'static str)> = binder
-            .ports
-            .iter()
-            .map(|(p, t, _)| (p.clone(), *t))
-            .collect();
-        let key = (base.to_string(), sig, lifted);
-        if let Some(id) = self.lifted.get(&key) {
-            return id.clone();
+    /// The ID of the skill tree that `root` lifted by `binder` is: an existing one if an
+    /// equal lifting (same base name, port signature and body) was made before, else a
+    /// new tree (and its interface).
+    fn skill_tree(&mut self, base: &str, root: NodeRef, binder: &Binder) -> Sym {
+        let flags = &self.flags;
+        let lift = |id: Sym, v: Sym| {
+            if Self::has(flags, id, ACTION | CONDITION | VERIFIER | HELPER) {
+                binder.by_value.get(&v).copied().unwrap_or(v)
+            } else {
+                v
+            }
+        };
+        let mut code = Vec::with_capacity(64);
+        code.push(self.s.intern(base));
+        code.push(binder.ports.len() as u32);
+        for &(p, t, _) in &binder.ports {
+            code.push(p);
+            code.push(type_code(t));
+        }
+        self.a.encode(root, &lift, &mut code);
+        if let Some(&id) = self.lifted.get(&code) {
+            return id;
         }
         let n = self.used_ids.entry(base.to_string()).or_insert(0);
         *n += 1;
@@ -539,7 +835,7 @@ impl<'a> Synth<'a> {
         }
         self.trees.push(TreeDef {
             id: id.clone(),
-            root: key.2.clone(),
+            root: self.a.to_node(root, &self.s, &lift),
             at: None,
         });
         self.ifaces.push(NodeManifest::new(
@@ -548,142 +844,154 @@ impl<'a> Synth<'a> {
             binder
                 .ports
                 .iter()
-                .map(|(p, t, _)| PortManifest::input(p, t, ""))
+                .map(|&(p, t, _)| PortManifest::input(self.s.str(p), t, ""))
                 .collect(),
         ));
-        self.lifted.insert(key, id.clone());
-        id
+        let sym = self.s.intern(&id);
+        self.lifted.insert(code, sym);
+        sym
     }
 
-    /// Replaces the skill's parameter values in custom leaves by `{port}` references.
-    fn lift(&self, mut n: Node, b: &Binder) -> Node {
-        let custom = self.action_models.contains_key(&n.id)
-            || self.cond_models.contains_key(&n.id)
-            || self.verifier_models.contains_key(&n.id)
-            || self.helpers.iter().any(|h| *h == n.id);
-        if custom {
-            for (_, v) in n.attrs.iter_mut() {
-                if let Some(p) = b.by_value.get(v.as_str()) {
-                    *v = format!("{{{p}}}");
-                }
-            }
+    /// Port names for a predicate's positions, fixed by its first use; the index of its
+    /// shape in `cond_shapes`.
+    fn cond_shape<'x>(
+        &mut self,
+        name: &str,
+        arity: usize,
+        arg: &impl Fn(usize) -> ArgStr<'x>,
+        p: Option<&PrimInfo>,
+    ) -> usize {
+        let name_sym = self.s.intern(name);
+        if let Some(&i) = self.cond_ports.get(&(name_sym, arity)) {
+            return i;
         }
-        n.children = std::mem::take(&mut n.children)
-            .into_iter()
-            .map(|c| self.lift(c, b))
-            .collect();
-        n
-    }
-
-    /// Port names for a predicate's positions, fixed by its first use.
-    fn cond_shape(&mut self, lit: &Literal, p: Option<&PlannedPrimitive>) -> (String, Vec<String>) {
-        let key = (lit.name.clone(), lit.args.len());
-        if let Some(s) = self.cond_ports.get(&key) {
-            return s.clone();
-        }
-        let params = p.map(|p| primitive_ports(p).0).unwrap_or_default();
-        let mut names: Vec<String> = Vec::new();
-        for (j, a) in lit.args.iter().enumerate() {
-            let v = match a {
-                Arg::Const(c) => c.as_str(),
-                Arg::Var(v) => v.as_str(),
-            };
-            let mut name = params
-                .iter()
-                .find(|(_, pv)| pv == v)
-                .map(|(k, _)| k.clone())
-                .unwrap_or_else(|| format!("arg{}", j + 1));
-            let base = name.clone();
+        let mut names: Vec<Sym> = Vec::with_capacity(arity);
+        for j in 0..arity {
+            let v = self.s.get(arg(j).text());
+            let mut port = p
+                .and_then(|p| p.params.iter().find(|(_, pv)| Some(*pv) == v))
+                .map(|&(k, _)| k)
+                .unwrap_or_else(|| self.s.intern(&format!("arg{}", j + 1)));
+            let base = port;
             let mut k = 2;
-            while names.contains(&name) {
-                name = format!("{base}_{k}");
+            while names.contains(&port) {
+                let text = format!("{}_{k}", self.s.str(base));
+                port = self.s.intern(&text);
                 k += 1;
             }
-            names.push(name);
+            names.push(port);
         }
-        let mut id = condition_id(&lit.name);
+        let mut id = condition_id(name);
         if self
             .cond_ports
-            .iter()
-            .any(|((n, ar), _)| *n == lit.name && *ar != lit.args.len())
+            .keys()
+            .any(|&(n, ar)| n == name_sym && ar != arity)
         {
-            id = format!("{id}_{}", lit.args.len());
+            id = format!("{id}_{arity}");
         }
         let sem = Literal {
             negated: false,
-            name: lit.name.clone(),
-            args: names.iter().map(|n| Arg::Var(n.clone())).collect(),
+            name: name.to_string(),
+            args: names
+                .iter()
+                .map(|&n| Arg::Var(self.s.str(n).to_string()))
+                .collect(),
         };
         let mut m = NodeManifest::new(
             &id,
             NodeKind::Condition,
             names
                 .iter()
-                .map(|n| PortManifest::input(n, types::STRING, ""))
+                .map(|&n| PortManifest::input(self.s.str(n), types::STRING, ""))
                 .collect(),
         );
         m.semantics = Some(Semantics::Cnf(Cnf(vec![Clause(vec![sem])])));
-        self.cond_models.insert(id.clone(), m);
-        self.cond_ports.insert(key, (id.clone(), names.clone()));
-        (id, names)
+        let id_sym = self.s.intern(&id);
+        self.flag(id_sym, CONDITION);
+        self.cond_models.insert(id, m);
+        self.cond_shapes.push((id_sym, names));
+        let i = self.cond_shapes.len() - 1;
+        self.cond_ports.insert((name_sym, arity), i);
+        i
     }
 
-    fn literal_node(&mut self, lit: &Literal, p: Option<&PlannedPrimitive>) -> Node {
-        let (id, names) = self.cond_shape(lit, p);
-        let n = Node::leaf(
-            &id,
-            names.into_iter().zip(lit.args.iter().map(|a| match a {
-                Arg::Const(c) => c.clone(),
-                Arg::Var(v) => format!("{{{v}}}"),
-            })),
-        );
-        if lit.negated { Node::inverter(n) } else { n }
+    /// A condition leaf `name(args)` (under an Inverter when negated).
+    fn cond_leaf<'x>(
+        &mut self,
+        negated: bool,
+        name: &str,
+        arity: usize,
+        arg: impl Fn(usize) -> ArgStr<'x>,
+        p: Option<&PrimInfo>,
+    ) -> NodeRef {
+        let shape = self.cond_shape(name, arity, &arg, p);
+        let mut attrs = Vec::with_capacity(arity);
+        for j in 0..arity {
+            let v = match arg(j) {
+                ArgStr::Const(c) => self.s.intern(c),
+                ArgStr::Var(v) => self.s.intern(&format!("{{{v}}}")),
+            };
+            attrs.push((self.cond_shapes[shape].1[j], v));
+        }
+        let n = self.a.node(self.cond_shapes[shape].0, attrs, &[]);
+        if negated {
+            self.a.node(self.k.inverter, [], &[n])
+        } else {
+            n
+        }
     }
 
-    fn clause_node(&mut self, c: &Clause, p: Option<&PlannedPrimitive>) -> Node {
+    fn literal_node(&mut self, lit: &Literal, p: Option<&PrimInfo>) -> NodeRef {
+        self.cond_leaf(
+            lit.negated,
+            &lit.name,
+            lit.args.len(),
+            |j| ArgStr::of(&lit.args[j]),
+            p,
+        )
+    }
+
+    fn clause_node(&mut self, c: &Clause, p: Option<&PrimInfo>) -> NodeRef {
         if c.0.len() == 1 {
             self.literal_node(&c.0[0], p)
         } else {
-            Node::fallback(c.0.iter().map(|l| self.literal_node(l, p)).collect())
+            let kids: Vec<NodeRef> = c.0.iter().map(|l| self.literal_node(l, p)).collect();
+            self.a.node(self.k.fallback, [], &kids)
         }
     }
 
-    fn cnf_node(&mut self, cnf: &Cnf, p: Option<&PlannedPrimitive>) -> Option<Node> {
+    fn cnf_node(&mut self, cnf: &Cnf, p: Option<&PrimInfo>) -> Option<NodeRef> {
         match cnf.0.len() {
             0 => None,
             1 => Some(self.clause_node(&cnf.0[0], p)),
-            _ => Some(Node::sequence(
-                cnf.0.iter().map(|c| self.clause_node(c, p)).collect(),
-            )),
+            _ => {
+                let kids: Vec<NodeRef> = cnf.0.iter().map(|c| self.clause_node(c, p)).collect();
+                Some(self.a.node(self.k.sequence, [], &kids))
+            }
         }
     }
 
-    fn action_node(&mut self, p: &PlannedPrimitive, at: Option<usize>) -> Node {
-        let id = action_id(&p.name);
-        let ports = self.ports_of(p, at);
-        let (params, poses) = &*ports;
-        let m = self.action_models.entry(id.clone()).or_insert(ActionModel {
-            ports: BTreeMap::new(),
-            uses: 0,
-        });
+    fn action_node(&mut self, info: &PrimInfo) -> NodeRef {
+        let m = self
+            .action_models
+            .entry(info.action)
+            .or_insert(ActionModel {
+                ports: Vec::new(),
+                uses: 0,
+            });
         m.uses += 1;
-        for (k, _) in params {
-            match m.ports.get_mut(k) {
-                Some(e) => e.1 += 1,
-                None => {
-                    m.ports.insert(k.clone(), (types::STRING, 1));
-                }
-            }
+        for &(k, _) in &info.params {
+            m.count(k, types::STRING);
         }
-        for (k, _) in poses {
-            match m.ports.get_mut(k) {
-                Some(e) => e.1 += 1,
-                None => {
-                    m.ports.insert(k.clone(), (types::POSE, 1));
-                }
-            }
+        for &(k, _) in &info.poses {
+            m.count(k, types::POSE);
         }
-        Node::leaf(&id, params.iter().chain(poses).cloned())
+        self.flag(info.action, ACTION);
+        self.a.node(
+            info.action,
+            info.params.iter().chain(&info.poses).copied(),
+            &[],
+        )
     }
 
     /// An achiever for one literal of a clause that the state does not guarantee.
@@ -694,13 +1002,13 @@ impl<'a> Synth<'a> {
         at: Option<usize>,
         visiting: &[Option<usize>],
     ) -> Option<(Cow<'a, PlannedPrimitive>, Option<usize>)> {
-        let atom = lit.atom()?;
+        let atom = self.literal_atom(lit)?;
         let index = if lit.negated {
             &self.deleters
         } else {
             &self.adders
         };
-        if let Some(cands) = index.get(&atom) {
+        if let Some(cands) = atom.map(|a| &index[a as usize]) {
             // `cands` is ascending (indices pushed in plan order): search from where `at`
             // would go, so that an atom many primitives add costs no scan
             let ok = |j: &&usize| !visiting.contains(&Some(**j));
@@ -722,12 +1030,16 @@ impl<'a> Synth<'a> {
                 break;
             }
             for a in &t.add {
-                if a.negated || a.name != atom.name || a.args.len() != atom.args.len() {
+                if a.negated || a.name != lit.name || a.args.len() != lit.args.len() {
                     continue;
                 }
                 let mut b = Bindings::new();
                 let mut ok = true;
-                for (x, v) in a.args.iter().zip(&atom.args) {
+                for (x, v) in a.args.iter().zip(&lit.args) {
+                    // `lit` is ground (`literal_atom` said so)
+                    let Arg::Const(v) = v else {
+                        return None;
+                    };
                     match x {
                         Arg::Const(c) => ok &= c == v,
                         Arg::Var(name) => {
@@ -755,131 +1067,138 @@ impl<'a> Synth<'a> {
         None
     }
 
+    /// The primitive-scoped repairs of `p` that are (or, with `retries == false`, are
+    /// not) retries of the whole PPA subtree.
+    fn primitive_repairs(&self, p: &PlannedPrimitive, retries: bool) -> Vec<&'a PrecompiledRepair> {
+        self.policy
+            .repairs
+            .iter()
+            .filter(|r| scoped_to_primitive(r, &p.name) && params_match(&r.when, p))
+            .filter(|r| {
+                matches!(
+                    r.kind,
+                    RepairKind::Retry { .. } | RepairKind::RetryPickUpSegment { .. }
+                ) == retries
+            })
+            .collect()
+    }
+
     #[allow(clippy::too_many_arguments)]
     fn ppa(
         &mut self,
         p: &PlannedPrimitive,
         at: Option<usize>,
-        state: &State,
         depth: usize,
         in_scope: bool,
         top: bool,
         visiting: &mut Vec<Option<usize>>,
-    ) -> Result<Node, BtError> {
-        let mut seq = Vec::new();
+    ) -> Result<NodeRef, BtError> {
+        let info = self.info(p, at);
+        let mut seq = Vec::with_capacity(p.pre.0.len() + 2);
         for c in &p.pre.0 {
-            let base = self.clause_node(c, Some(p));
-            let guaranteed = state.clause(c, &Bindings::new()) == Some(true);
+            let base = self.clause_node(c, Some(&info));
             let perceived = c.0.iter().any(|l| self.policy.perceived.contains(&l.name));
             // an achiever's own preconditions are judged in a state we do not know (the
             // one where its effect is missing), so below the first level only decision
             // points are expanded
-            let want = perceived || (depth == 0 && (!guaranteed || in_scope));
+            let want = perceived || (depth == 0 && (in_scope || !self.guaranteed(c)));
             let mut node = base;
             if want && depth < MAX_BACKCHAIN {
                 let found = c.0.iter().find_map(|l| self.achiever(l, p, at, visiting));
                 if let Some((ach, j)) = found {
                     visiting.push(j);
-                    let sub = self.ppa(&ach, j, state, depth + 1, false, false, visiting)?;
+                    let sub = self.ppa(&ach, j, depth + 1, false, false, visiting)?;
                     visiting.pop();
                     // the achiever's PPA already starts by checking the clause
-                    node = if sub.id == "Fallback" && sub.children.first() == Some(&node) {
+                    let merged = self.a.id(sub) == self.k.fallback
+                        && self
+                            .a
+                            .kids(sub)
+                            .first()
+                            .is_some_and(|&f| self.a.same(f, node));
+                    node = if merged {
                         sub
                     } else {
-                        Node::fallback(vec![node, sub])
+                        self.a.node(self.k.fallback, [], &[node, sub])
                     };
                 }
             }
             seq.push(node);
         }
-        let mut act = self.action_node(p, at);
+        let mut act = self.action_node(&info);
         if top {
-            let reps: Vec<PrecompiledRepair> = self
-                .policy
-                .repairs
-                .iter()
-                .filter(|r| scoped_to_primitive(r, &p.name) && params_match(&r.when, p))
-                .filter(|r| {
-                    !matches!(
-                        r.kind,
-                        RepairKind::Retry { .. } | RepairKind::RetryPickUpSegment { .. }
-                    )
-                })
-                .cloned()
-                .collect();
-            let ctx = Ctx::of(&[p]);
-            for r in &reps {
-                act = self.wrap(r, act, &ctx, false)?;
+            let reps = self.primitive_repairs(p, false);
+            if !reps.is_empty() {
+                let ctx = Ctx::of(&[p]);
+                for r in reps {
+                    act = self.wrap(r, act, &ctx)?;
+                }
             }
         }
         seq.push(act);
         if let Some(v) = self.policy.verifiers.iter().find(|v| v.primitive == p.name)
             && !p.post.0.is_empty()
         {
-            let id = camel_id(&v.condition);
-            let ports_of = self.ports_of(p, at);
-            let params = &ports_of.0;
-            let mut ports: Vec<(String, String)> = Vec::new();
+            let id = self.s.intern(&camel_id(&v.condition));
+            let mut ports: Vec<(Sym, Sym)> = Vec::new();
             for c in &p.post.0 {
                 for l in &c.0 {
                     for a in &l.args {
                         if let Arg::Const(x) = a
-                            && let Some((k, _)) = params.iter().find(|(_, pv)| pv == x)
-                            && !ports.iter().any(|(pk, _)| pk == k)
+                            && let Some(x) = self.s.get(x)
+                            && let Some(&(k, _)) = info.params.iter().find(|(_, pv)| *pv == x)
+                            && !ports.iter().any(|(pk, _)| *pk == k)
                         {
-                            ports.push((k.clone(), x.clone()));
+                            ports.push((k, x));
                         }
                     }
                 }
             }
-            ports.sort();
+            let s = &self.s;
+            ports.sort_by(|a, b| (s.str(a.0), s.str(a.1)).cmp(&(s.str(b.0), s.str(b.1))));
             self.verifier_models
-                .entry(id.clone())
+                .entry(id)
                 .or_default()
-                .extend(ports.iter().map(|(k, _)| k.clone()));
-            seq.push(Node::leaf(&id, ports));
+                .extend(ports.iter().map(|&(k, _)| k));
+            self.flag(id, VERIFIER);
+            seq.push(self.a.node(id, ports, &[]));
         }
-        let body = Node::sequence(seq);
-        let mut node = match self.cnf_node(&p.post, Some(p)) {
-            Some(post) => Node::fallback(vec![post, body]),
-            None => body,
-        }
-        .named(&p.name);
+        let named = [(self.k.name, info.name)];
+        let mut node = match self.cnf_node(&p.post, Some(&info)) {
+            Some(post) => {
+                let body = self.a.node(self.k.sequence, [], &seq);
+                self.a.node(self.k.fallback, named, &[post, body])
+            }
+            None => self.a.node(self.k.sequence, named, &seq),
+        };
         if top {
-            let reps: Vec<PrecompiledRepair> = self
-                .policy
-                .repairs
-                .iter()
-                .filter(|r| scoped_to_primitive(r, &p.name) && params_match(&r.when, p))
-                .filter(|r| {
-                    matches!(
-                        r.kind,
-                        RepairKind::Retry { .. } | RepairKind::RetryPickUpSegment { .. }
-                    )
-                })
-                .cloned()
-                .collect();
-            let ctx = Ctx::of(&[p]);
-            for r in &reps {
-                node = self.wrap(r, node, &ctx, false)?;
+            let reps = self.primitive_repairs(p, true);
+            if !reps.is_empty() {
+                let ctx = Ctx::of(&[p]);
+                for r in reps {
+                    node = self.wrap(r, node, &ctx)?;
+                }
             }
         }
         Ok(node)
     }
 
-    fn wrap(
-        &mut self,
-        r: &PrecompiledRepair,
-        x: Node,
-        ctx: &Ctx,
-        skill: bool,
-    ) -> Result<Node, BtError> {
+    /// A custom helper leaf with one port (registers the helper).
+    fn helper(&mut self, id: &'static str, port: Sym, value: &str) -> NodeRef {
+        self.helpers.insert(id);
+        let id = self.s.intern(id);
+        self.flag(id, HELPER);
+        let value = self.s.intern(value);
+        self.a.node(id, [(port, value)], &[])
+    }
+
+    fn wrap(&mut self, r: &PrecompiledRepair, x: NodeRef, ctx: &Ctx) -> Result<NodeRef, BtError> {
         let where_ = || match &r.scope {
             RepairScope::Skill(s) => format!("skill `{s}`"),
             RepairScope::Primitive(p) => format!("primitive `{p}`"),
         };
-        let need = |v: &Option<String>, what: &str| {
-            v.clone().ok_or_else(|| BtError::Synthesis {
+        let need = |v: Option<&str>, what: &str| {
+            v.map(str::to_string).ok_or_else(|| BtError::Synthesis {
                 message: format!(
                     "repair `{}` on {} needs a `{what}` parameter",
                     r.label,
@@ -887,70 +1206,68 @@ impl<'a> Synth<'a> {
                 ),
             })
         };
-        let _ = skill;
+        let k = &self.k;
+        let (name, num_attempts, num_cycles) = (k.name, k.num_attempts, k.num_cycles);
+        let label = self.s.intern(&r.label);
+        let count = |s: &mut Interner, n: u32| s.intern(&(n as i64).to_string());
         Ok(match r.kind {
             RepairKind::Retry { attempts } | RepairKind::RetryPickUpSegment { attempts } => {
-                Node::retry(attempts as i64, x).named(&r.label)
+                let n = count(&mut self.s, attempts);
+                self.a
+                    .node(self.k.retry, [(name, label), (num_attempts, n)], &[x])
             }
             RepairKind::MoveCameraAndRetry { attempts } => {
-                let station = need(&ctx.station.clone().or(ctx.part.clone()), "station")?;
-                self.helpers.insert(MOVE_CAMERA);
-                let again = Node::sequence(vec![
-                    Node::leaf(MOVE_CAMERA, [("station".to_string(), station)]),
-                    x.clone(),
-                ]);
-                Node::fallback(vec![x, Node::retry(attempts as i64, again)]).named(&r.label)
+                let station = need(ctx.station.or(ctx.part), "station")?;
+                let cam = self.helper(MOVE_CAMERA, self.k.station, &station);
+                let again = self.a.node(self.k.sequence, [], &[cam, x]);
+                let n = count(&mut self.s, attempts);
+                let retry = self.a.node(self.k.retry, [(num_attempts, n)], &[again]);
+                self.a.node(self.k.fallback, [(name, label)], &[x, retry])
             }
             RepairKind::DetectNTimes { n } => {
-                let part = need(&ctx.part, "part")?;
-                self.helpers.insert(RECORD_DETECTION);
-                self.helpers.insert(KEEP_LEAST_ERROR);
-                let once = Node::force_success(Node::sequence(vec![
-                    x,
-                    Node::leaf(RECORD_DETECTION, [("part".to_string(), part.clone())]),
-                ]));
-                Node::sequence(vec![
-                    Node::repeat(n as i64, once),
-                    Node::leaf(KEEP_LEAST_ERROR, [("part".to_string(), part)]),
-                ])
-                .named(&r.label)
+                let part = need(ctx.part, "part")?;
+                let record = self.helper(RECORD_DETECTION, self.k.part, &part);
+                let keep = self.helper(KEEP_LEAST_ERROR, self.k.part, &part);
+                let seq = self.a.node(self.k.sequence, [], &[x, record]);
+                let once = self.a.node(self.k.force_success, [], &[seq]);
+                let n = count(&mut self.s, n);
+                let rep = self.a.node(self.k.repeat, [(num_cycles, n)], &[once]);
+                self.a.node(self.k.sequence, [(name, label)], &[rep, keep])
             }
             RepairKind::ResetDriverAndRetry { attempts } => {
-                let arm = need(&ctx.arm, "arm")?;
-                self.helpers.insert(RESET_DRIVER);
-                Node::retry(
-                    attempts as i64,
-                    Node::fallback(vec![
-                        x,
-                        Node::force_failure(Node::leaf(
-                            RESET_DRIVER,
-                            [("driver".to_string(), arm)],
-                        )),
-                    ]),
-                )
-                .named(&r.label)
+                let arm = need(ctx.arm, "arm")?;
+                let reset = self.helper(RESET_DRIVER, self.k.driver, &arm);
+                let ff = self.a.node(self.k.force_failure, [], &[reset]);
+                let fb = self.a.node(self.k.fallback, [], &[x, ff]);
+                let n = count(&mut self.s, attempts);
+                self.a
+                    .node(self.k.retry, [(name, label), (num_attempts, n)], &[fb])
             }
         })
     }
 }
 
 /// The parameter values a repair wrapper needs.
-struct Ctx {
-    station: Option<String>,
-    part: Option<String>,
-    arm: Option<String>,
+struct Ctx<'p> {
+    station: Option<&'p str>,
+    part: Option<&'p str>,
+    arm: Option<&'p str>,
 }
 
-impl Ctx {
-    fn of(prims: &[&PlannedPrimitive]) -> Ctx {
-        let find = |k: &str| prims.iter().find_map(|p| p.params.get(k).cloned());
+impl<'p> Ctx<'p> {
+    fn of(prims: &[&'p PlannedPrimitive]) -> Ctx<'p> {
+        let find = |k: &str| {
+            prims
+                .iter()
+                .find_map(|p| p.params.get(k).map(String::as_str))
+        };
         Ctx {
             station: find("station"),
             part: find("part"),
             arm: find("arm").or_else(|| {
                 prims
                     .first()
-                    .map(|p| p.arm.clone())
+                    .map(|p| p.arm.as_str())
                     .filter(|a| !a.is_empty())
             }),
         }
@@ -960,4 +1277,133 @@ impl Ctx {
 fn params_match(when: &BTreeMap<String, String>, p: &PlannedPrimitive) -> bool {
     when.iter()
         .all(|(k, v)| p.params.get(k) == Some(v) || (k == "arm" && p.arm == *v))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::logic::{State, parse_clause};
+
+    fn atom(name: &str, args: &[&str]) -> Atom {
+        Atom {
+            name: name.into(),
+            args: args.iter().map(|a| a.to_string()).collect(),
+        }
+    }
+
+    fn prim(i: usize, add: Vec<Atom>, del: Vec<Atom>) -> PlannedPrimitive {
+        PlannedPrimitive {
+            index: i,
+            step: 0,
+            skill: "pickUp".into(),
+            name: "grasp".into(),
+            arm: "left".into(),
+            params: [("part".to_string(), format!("p{i}"))].into(),
+            poses: [("grasp".to_string(), nalgebra::Isometry3::identity())].into(),
+            pre: Cnf::default(),
+            post: Cnf::default(),
+            add,
+            del,
+        }
+    }
+
+    fn plan() -> TaskPlan {
+        TaskPlan {
+            mission: "m".into(),
+            tasks: Vec::new(),
+            primitives: vec![
+                prim(
+                    0,
+                    vec![atom("in-hand", &["p0", "left"])],
+                    vec![atom("free", &["left"])],
+                ),
+                prim(
+                    1,
+                    vec![atom("free", &["left"])],
+                    vec![atom("in-hand", &["p0", "left"])],
+                ),
+                prim(2, vec![atom("at", &["p0", "t"])], vec![]),
+            ],
+            initial: State([atom("free", &["left"]), atom("at", &["p1", "s"])].into()),
+            goal: Vec::new(),
+        }
+    }
+
+    /// The atom-id state answers every clause as `State::clause` does on the plain state,
+    /// before and after each primitive's effects.
+    #[test]
+    fn interned_state_agrees_with_the_plain_state() {
+        let plan = plan();
+        let policy = RepairPolicy::default();
+        let mut s = Synth::new(&plan, &policy).unwrap();
+        let clauses: Vec<Clause> = [
+            "free(left)",
+            "!free(left)",
+            "in-hand(p0, left)",
+            "!in-hand(p0, left) | at(p0, t)",
+            "at(p1, s)",
+            "at(p1, nowhere)",
+            "!unknown(x)",
+            "unknown(x) | free(left)",
+            "at(?p, s) | free(left)",
+            "free(left) | at(?p, s)",
+        ]
+        .iter()
+        .map(|c| parse_clause(c).unwrap())
+        .collect();
+        let mut state = plan.initial.clone();
+        for i in 0..=plan.primitives.len() {
+            for c in &clauses {
+                assert_eq!(
+                    s.guaranteed(c),
+                    state.clause(c, &Bindings::new()) == Some(true),
+                    "{c} before primitive {i}"
+                );
+            }
+            let Some(p) = plan.primitives.get(i) else {
+                break;
+            };
+            let (del, add) = s.effects[i].clone();
+            for a in del {
+                s.state[a as usize] = false;
+            }
+            for a in add {
+                s.state[a as usize] = true;
+            }
+            for a in &p.del {
+                state.remove(a);
+            }
+            for a in &p.add {
+                state.add(a.clone());
+            }
+        }
+        // adders and deleters index the plan's effects
+        let added = s.literal_atom(&parse_clause("free(left)").unwrap().0[0]);
+        let free = added.flatten().unwrap() as usize;
+        assert_eq!(s.adders[free], vec![1]);
+        assert_eq!(s.deleters[free], vec![0]);
+    }
+
+    /// The cached primitive info is `primitive_ports`, interned.
+    #[test]
+    fn primitive_info_is_primitive_ports() {
+        let plan = plan();
+        let policy = RepairPolicy::default();
+        let mut s = Synth::new(&plan, &policy).unwrap();
+        for (i, p) in plan.primitives.iter().enumerate() {
+            for _ in 0..2 {
+                let info = s.info(p, Some(i));
+                let (params, poses) = primitive_ports(p);
+                let text = |l: &[(Sym, Sym)]| -> PortList {
+                    l.iter()
+                        .map(|&(k, v)| (s.s.str(k).to_string(), s.s.str(v).to_string()))
+                        .collect()
+                };
+                assert_eq!(text(&info.params), params);
+                assert_eq!(text(&info.poses), poses);
+                assert_eq!(s.s.str(info.action), action_id(&p.name));
+                assert_eq!(s.s.str(info.name), p.name);
+            }
+        }
+    }
 }
