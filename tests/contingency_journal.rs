@@ -270,10 +270,38 @@ struct Tally {
     finished: usize,
 }
 
+/// How long one whole journaled run of `name` takes here, in ms (at least 50): the
+/// window of the time-triggered kills, so that they land mid-run however fast the
+/// machine and the pipeline are (a fixed window let most of them land after the end
+/// once synthesis got faster).
+fn journaled_run_ms(name: &str, dir: &Path) -> usize {
+    let path = dir.join(format!("{name}-calibration.journal"));
+    let t0 = Instant::now();
+    let out = Command::new(env!("CARGO_BIN_EXE_asmkb"))
+        .arg("run")
+        .arg(root().join("examples").join(name))
+        .arg("--home")
+        .arg(home())
+        .arg("--journal")
+        .arg(&path)
+        .env("ASMKB_STEP_DELAY_MS", "2")
+        .output()
+        .expect("calibration run");
+    assert!(out.status.success(), "calibration run of {name}");
+    (t0.elapsed().as_millis() as usize).max(50)
+}
+
 /// A chain of kills on one run: start (`--journal`), kill at a random point, resume
 /// (`--resume`), kill again, ... `kills` times, then a last resume to the end. Checks
-/// the journal after every kill and at the end.
-fn kill_chain(name: &str, chain: u64, kills: usize, span: usize, dir: &Path) -> Tally {
+/// the journal after every kill and at the end. Time triggers fall within `run_ms`, how
+/// long one whole journaled run takes (see [`journaled_run_ms`]).
+fn kill_chain(
+    name: &str,
+    chain: u64,
+    kills: usize,
+    (span, run_ms): (usize, usize),
+    dir: &Path,
+) -> Tally {
     let bin = env!("CARGO_BIN_EXE_asmkb");
     let mission = root().join("examples").join(name);
     let p = build(name);
@@ -305,8 +333,8 @@ fn kill_chain(name: &str, chain: u64, kills: usize, span: usize, dir: &Path) -> 
         let what = format!("{name} chain {chain} kill {k}");
         let len0 = journal_lines(&path);
         let trigger = match rng.below(4) {
-            0 => Trigger::AfterStart(rng.below(800) as u64),
-            1 => Trigger::AfterFirstLine(rng.below(150) as u64),
+            0 => Trigger::AfterStart(rng.below(run_ms) as u64),
+            1 => Trigger::AfterFirstLine(rng.below(run_ms / 4 + 1) as u64),
             _ => Trigger::AtLength(len0 + 1 + rng.below(span)),
         };
         let mut child = command(&path)
@@ -392,6 +420,8 @@ fn sigkill_at_a_hundred_points_then_resume_through_the_binary() {
         (0..18).map(|c| ("paper-example.yaml", c, 12)).collect();
     jobs.extend((0..2).map(|c| ("wrs2020-belt-drive.yaml", 100 + c, 150)));
     let jobs = std::sync::Mutex::new(jobs);
+    let paper_ms = journaled_run_ms("paper-example.yaml", dir.path());
+    let wrs_ms = journaled_run_ms("wrs2020-belt-drive.yaml", dir.path());
     let tallies = std::sync::Mutex::new(Vec::new());
     std::thread::scope(|s| {
         for _ in 0..4 {
@@ -400,7 +430,12 @@ fn sigkill_at_a_hundred_points_then_resume_through_the_binary() {
                     let Some((name, chain, span)) = jobs.lock().unwrap().pop() else {
                         break;
                     };
-                    let t = kill_chain(name, chain, 5, span, dir.path());
+                    let run_ms = if name.starts_with("paper") {
+                        paper_ms
+                    } else {
+                        wrs_ms
+                    };
+                    let t = kill_chain(name, chain, 5, (span, run_ms), dir.path());
                     tallies.lock().unwrap().push(t);
                 }
             });
