@@ -6,10 +6,9 @@ use std::collections::BTreeMap;
 
 use asmkb::bt::{
     BehaviorTreeDoc, Builtin, Fault, FaultHook, Node, NodeKind, PrecompiledRepair, RepairKind,
-    RepairPolicy, RepairScope, SimWorld, Status, Tree, read_xml, synthesize, to_dot, tree_to_svg,
-    write_xml,
+    RepairPolicy, RepairScope, SimState, SimWorld, Status, Tree, read_xml, synthesize, to_dot,
+    tree_to_svg, write_xml,
 };
-use asmkb::logic::State;
 use bt_common::{atom, chain_plan, paper_plan, paper_policy, plan_is_sound};
 
 fn run(
@@ -264,7 +263,7 @@ struct FailFirst {
 }
 
 impl FaultHook for FailFirst {
-    fn before_action(&mut self, action: &str, ports: &[(String, String)], _: &State) -> Fault {
+    fn before_action(&mut self, action: &str, ports: &[(String, String)], _: &SimState) -> Fault {
         let part_ok = self
             .part
             .is_none_or(|p| ports.iter().any(|(k, v)| k == "part" && v == p));
@@ -343,7 +342,12 @@ fn grasp_that_closes_on_nothing_is_repaired_by_retrying_the_pickup_segment() {
     // the grasp "succeeds" without effect and leaves the gripper closed: VerifyGrasp fails
     struct EmptyGrasp(usize);
     impl FaultHook for EmptyGrasp {
-        fn before_action(&mut self, action: &str, ports: &[(String, String)], _: &State) -> Fault {
+        fn before_action(
+            &mut self,
+            action: &str,
+            ports: &[(String, String)],
+            _: &SimState,
+        ) -> Fault {
             if action == "Grasp" && self.0 > 0 {
                 self.0 -= 1;
                 let arm = ports

@@ -11,6 +11,7 @@ pub mod manifest;
 pub mod model;
 pub mod pose;
 pub mod sim;
+pub mod simstate;
 pub mod synth;
 pub mod xml;
 
@@ -19,7 +20,7 @@ pub use engine::{NodeId, Ports, Status, TraceEvent, Tree, World};
 pub use error::{BtError, Pos};
 pub use manifest::{Builtin, NodeKind, NodeManifest, PortDirection, PortManifest, Semantics};
 pub use model::{BehaviorTreeDoc, Node, TreeDef};
-pub use sim::{Fault, FaultHook, SimEvent, SimWorld};
+pub use sim::{Fault, FaultHook, SimEvent, SimState, SimWorld};
 pub use synth::{
     ActionTemplate, PrecompiledRepair, RepairKind, RepairPolicy, RepairScope, Verifier, synthesize,
 };

@@ -1,18 +1,25 @@
-//! A nominal simulated world: a symbolic [`State`] on which actions apply their
-//! primitive's add and delete effects when their preconditions hold (and fail otherwise),
-//! and conditions read the state. Deterministic. Faults are injected through
-//! [`FaultHook`]s consulted before each action and after each condition.
+//! A nominal simulated world: a symbolic state on which actions apply their primitive's
+//! add and delete effects when their preconditions hold (and fail otherwise), and
+//! conditions read the state. Deterministic. Faults are injected through [`FaultHook`]s
+//! consulted before each action and after each condition.
+//!
+//! Built for many runs of one plan (Monte Carlo): a [`SimModel`] compiles the plan's
+//! primitives and the conditions' semantics once over an interned numbering
+//! ([`super::simstate`]), so a tick tests and flips bits of a [`SimState`] and reuses
+//! its port buffer instead of searching and cloning string atoms.
 
-use std::borrow::Cow;
 use std::collections::{BTreeMap, HashMap};
 use std::sync::Arc;
 
+use crate::fxhash::FxHashMap;
 use crate::htn::plan::{PlannedPrimitive, TaskPlan};
-use crate::logic::{Atom, Bindings, Cnf, State};
+use crate::logic::{Atom, Bindings, State};
 
 use super::engine::{Ports, Status, World};
 use super::manifest::{NodeKind, Semantics, port_name};
 use super::model::BehaviorTreeDoc;
+pub use super::simstate::SimState;
+use super::simstate::{CCnf, Interner};
 use super::synth::{
     ActionTemplate, KEEP_LEAST_ERROR, MOVE_CAMERA, RECORD_DETECTION, RESET_DRIVER, RepairPolicy,
     action_id, primitive_ports,
@@ -42,7 +49,12 @@ pub enum Fault {
 /// A fault-injection hook (the contingency engine's entry point).
 pub trait FaultHook {
     /// Called before each action with its resolved ports.
-    fn before_action(&mut self, action: &str, ports: &[(String, String)], state: &State) -> Fault {
+    fn before_action(
+        &mut self,
+        action: &str,
+        ports: &[(String, String)],
+        state: &SimState,
+    ) -> Fault {
         let _ = (action, ports, state);
         Fault::None
     }
@@ -76,7 +88,7 @@ pub struct SimEvent {
 
 /// The nominal world.
 pub struct SimWorld {
-    pub state: State,
+    pub state: SimState,
     /// Every leaf ticked, in order.
     pub log: Vec<SimEvent>,
     /// Conditions are logged only when this is on (they are many).
@@ -92,70 +104,129 @@ pub struct SimWorld {
     detections: BTreeMap<String, u32>,
     /// Times each helper (MoveCamera, ResetDriver, ...) ran.
     pub helper_runs: BTreeMap<String, u32>,
+    /// The current leaf's resolved ports (`ports[..len]`; the strings are reused).
+    ports: Vec<(String, String)>,
+    /// The key of the current action's primitive lookup (reused).
+    key: String,
 }
 
 /// The postcondition the last action promised (what `VerifyGrasp`-style nodes check).
 enum LastPost {
     Primitive(usize),
-    Owned(Cnf),
+    Owned(CCnf),
 }
 
 /// The key port names of an action ID, and the primitives each key value selects.
 /// (Key values are joined by `KEY_SEP` into one string.)
-type ActionIndex = (Vec<String>, HashMap<String, Vec<usize>>);
+type ActionIndex = (Vec<String>, FxHashMap<String, Vec<usize>>);
 
 const KEY_SEP: char = '\u{1f}';
 
-fn join_key<'a>(values: impl Iterator<Item = &'a str>) -> String {
-    let mut k = String::new();
+fn join_key<'a>(k: &mut String, values: impl Iterator<Item = &'a str>) {
+    k.clear();
     for (i, v) in values.enumerate() {
         if i > 0 {
             k.push(KEY_SEP);
         }
         k.push_str(v);
     }
-    k
+}
+
+fn port<'a>(ports: &'a [(String, String)], k: &str) -> Option<&'a str> {
+    ports
+        .iter()
+        .find(|(pk, _)| pk == k)
+        .map(|(_, v)| v.as_str())
+}
+
+/// No variables: primitives are ground.
+fn unbound(_: &str) -> Option<&'static str> {
+    None
+}
+
+/// A primitive compiled over the plan's numbering.
+struct Compiled {
+    pre: CCnf,
+    post: CCnf,
+    add: Vec<u32>,
+    del: Vec<u32>,
+}
+
+/// A condition's compiled semantics.
+enum Condition {
+    Cnf(CCnf),
+    PostOfLastAction,
+}
+
+/// What an action ID with its ports acts as.
+enum Found {
+    /// A plan primitive; `holds`: its precondition holds (else it is the first candidate,
+    /// whose precondition fails).
+    Primitive { index: usize, holds: bool },
+    /// An achiever template grounded by the ports.
+    Template(Box<PlannedPrimitive>),
 }
 
 /// What a simulated world acts as, built once per plan and shared by every world (and
 /// every Monte Carlo trial) that runs it: the plan's primitives indexed by action ID and
-/// key ports, the policy's achiever templates, and the conditions' semantics.
+/// key ports and compiled over the plan's numbering, the policy's achiever templates,
+/// the conditions' compiled semantics, and the initial state's atoms.
 pub struct SimModel {
     primitives: Vec<PlannedPrimitive>,
+    compiled: Vec<Compiled>,
     /// action ID -> (key port names, key -> primitive indices)
-    actions: HashMap<String, ActionIndex>,
+    actions: FxHashMap<String, ActionIndex>,
     templates: HashMap<String, ActionTemplate>,
-    conditions: HashMap<String, Semantics>,
+    conditions: FxHashMap<String, Condition>,
+    interner: Arc<Interner>,
+    initial: Vec<u32>,
 }
 
 impl SimModel {
     pub fn new(plan: &TaskPlan, doc: &BehaviorTreeDoc, policy: &RepairPolicy) -> SimModel {
-        let mut actions: HashMap<String, ActionIndex> = HashMap::new();
+        let mut actions: FxHashMap<String, ActionIndex> = FxHashMap::default();
+        let mut key = String::new();
         for (i, p) in plan.primitives.iter().enumerate() {
             let (params, _) = primitive_ports(p);
             let e = actions.entry(action_id(&p.name)).or_insert_with(|| {
                 (
                     params.iter().map(|(k, _)| k.clone()).collect(),
-                    HashMap::new(),
+                    FxHashMap::default(),
                 )
             });
-            let key = join_key(e.0.iter().map(|k| {
-                params
-                    .iter()
-                    .find(|(pk, _)| pk == k)
-                    .map(|(_, v)| v.as_str())
-                    .unwrap_or_default()
-            }));
-            e.1.entry(key).or_default().push(i);
+            join_key(
+                &mut key,
+                e.0.iter().map(|k| port(&params, k).unwrap_or_default()),
+            );
+            e.1.entry(key.clone()).or_default().push(i);
         }
+        let mut interner = Interner::new();
+        let initial = plan.initial.0.iter().map(|a| interner.atom(a)).collect();
+        let compiled = plan
+            .primitives
+            .iter()
+            .map(|p| Compiled {
+                pre: interner.compile(&p.pre),
+                post: interner.compile(&p.post),
+                add: p.add.iter().map(|a| interner.atom(a)).collect(),
+                del: p.del.iter().map(|a| interner.atom(a)).collect(),
+            })
+            .collect();
         let conditions = doc
             .models
             .iter()
             .filter(|m| m.kind == NodeKind::Condition)
-            .filter_map(|m| Some((m.id.clone(), m.semantics.clone()?)))
+            .filter_map(|m| {
+                let c = match m.semantics.as_ref()? {
+                    Semantics::Cnf(cnf) => Condition::Cnf(interner.compile(cnf)),
+                    Semantics::PostOfLastAction => Condition::PostOfLastAction,
+                };
+                Some((m.id.clone(), c))
+            })
             .collect();
         SimModel {
             primitives: plan.primitives.clone(),
+            compiled,
             actions,
             templates: policy
                 .achievers
@@ -163,45 +234,43 @@ impl SimModel {
                 .map(|t| (action_id(&t.name), t.clone()))
                 .collect(),
             conditions,
+            interner: Arc::new(interner),
+            initial,
         }
     }
 
-    fn find_primitive(
+    /// What action `id` with `ports` acts as: the first primitive of its key whose
+    /// precondition holds in `state` (else the key's first), or an achiever template.
+    /// `key` is a reused buffer.
+    fn find(
         &self,
-        state: &State,
+        state: &SimState,
         id: &str,
         ports: &[(String, String)],
-    ) -> Option<(Cow<'_, PlannedPrimitive>, Option<usize>, bool)> {
-        let get = |k: &str| {
-            ports
-                .iter()
-                .find(|(pk, _)| pk == k)
-                .map(|(_, v)| v.as_str())
-        };
+        key: &mut String,
+    ) -> Option<Found> {
         if let Some((keys, map)) = self.actions.get(id) {
-            let key = join_key(keys.iter().map(|k| get(k).unwrap_or_default()));
-            if let Some(cands) = map.get(&key) {
-                // the first candidate whose precondition holds, else the first (it fails)
+            join_key(key, keys.iter().map(|k| port(ports, k).unwrap_or_default()));
+            if let Some(cands) = map.get(key.as_str()) {
                 let holds = cands
                     .iter()
-                    .find(|&&i| state.cnf(&self.primitives[i].pre, &Bindings::new()) == Some(true));
-                let pick = holds.or(cands.first())?;
-                return Some((
-                    Cow::Borrowed(&self.primitives[*pick]),
-                    Some(*pick),
-                    holds.is_some(),
-                ));
+                    .find(|&&i| state.cnf_holds(&self.compiled[i].pre, &unbound));
+                let index = *holds.or(cands.first())?;
+                return Some(Found::Primitive {
+                    index,
+                    holds: holds.is_some(),
+                });
             }
         }
         let t = self.templates.get(id)?;
         let mut b = Bindings::new();
         for p in &t.params {
-            if let Some(v) = get(&port_name(p)) {
+            if let Some(v) = port(ports, &port_name(p)) {
                 b.insert(p.clone(), v.to_string());
             }
         }
         let arm = b.get("arm").cloned().unwrap_or_default();
-        Some((Cow::Owned(t.ground(&b, &arm)), None, false))
+        Some(Found::Template(Box::new(t.ground(&b, &arm))))
     }
 }
 
@@ -209,14 +278,23 @@ impl SimWorld {
     /// The world at the plan's initial state, acting as the plan's primitives (and the
     /// policy's achiever templates), with the conditions of `doc`'s manifests.
     pub fn new(plan: &TaskPlan, doc: &BehaviorTreeDoc, policy: &RepairPolicy) -> SimWorld {
-        SimWorld::with_model(
-            Arc::new(SimModel::new(plan, doc, policy)),
-            plan.initial.clone(),
-        )
+        SimWorld::at_start(Arc::new(SimModel::new(plan, doc, policy)))
     }
 
-    /// A world over a shared model, starting in `state` (cheap: nothing is rebuilt).
-    pub fn with_model(model: Arc<SimModel>, state: State) -> SimWorld {
+    /// A world over a shared model, starting in `state`.
+    pub fn with_model(model: Arc<SimModel>, state: &State) -> SimWorld {
+        let state = SimState::from_state(model.interner.clone(), state);
+        SimWorld::starting(model, state)
+    }
+
+    /// A world over a shared model, at its plan's initial state (cheap: nothing is
+    /// rebuilt or looked up).
+    pub fn at_start(model: Arc<SimModel>) -> SimWorld {
+        let state = SimState::with_atoms(model.interner.clone(), &model.initial);
+        SimWorld::starting(model, state)
+    }
+
+    fn starting(model: Arc<SimModel>, state: SimState) -> SimWorld {
         SimWorld {
             state,
             log: Vec::new(),
@@ -228,6 +306,8 @@ impl SimWorld {
             last_post: None,
             detections: BTreeMap::new(),
             helper_runs: BTreeMap::new(),
+            ports: Vec::new(),
+            key: String::new(),
         }
     }
 
@@ -238,6 +318,18 @@ impl SimWorld {
     /// Whether every atom holds.
     pub fn all_hold(&self, atoms: &[Atom]) -> bool {
         atoms.iter().all(|a| self.state.holds(a))
+    }
+
+    /// The attachments done (the `attached` atoms that hold), sorted.
+    pub fn attachments_done(&self) -> Vec<String> {
+        let mut done: Vec<String> = self
+            .state
+            .atoms_named("attached")
+            .into_iter()
+            .filter_map(|a| a.args.into_iter().next())
+            .collect();
+        done.sort();
+        done
     }
 
     /// The actions that succeeded, in order (`DetectObject`, ...).
@@ -253,19 +345,36 @@ impl SimWorld {
         self.model.actions.contains_key(id) || self.model.templates.contains_key(id)
     }
 
-    fn resolve(ports: &Ports<'_>) -> Vec<(String, String)> {
-        let mut v: Vec<(String, String)> = ports
-            .iter()
-            .filter_map(|(k, v)| Some((k.to_string(), v?.to_string())))
-            .collect();
-        v.sort();
-        v
+    /// Resolves the set ports into the reused buffer, sorted; returns it (taken out of
+    /// the world, to be given back by [`SimWorld::give_back`]) and its length.
+    fn take_ports(&mut self, ports: &Ports<'_>) -> (Vec<(String, String)>, usize) {
+        let mut buf = std::mem::take(&mut self.ports);
+        let mut n = 0;
+        for (k, v) in ports.iter() {
+            let Some(v) = v else { continue };
+            match buf.get_mut(n) {
+                Some((bk, bv)) => {
+                    bk.clear();
+                    bk.push_str(k);
+                    bv.clear();
+                    bv.push_str(v);
+                }
+                None => buf.push((k.to_string(), v.to_string())),
+            }
+            n += 1;
+        }
+        buf[..n].sort_unstable();
+        (buf, n)
+    }
+
+    fn give_back(&mut self, buf: Vec<(String, String)>) {
+        self.ports = buf;
     }
 
     fn record(
         &mut self,
         node: &str,
-        ports: Vec<(String, String)>,
+        ports: &[(String, String)],
         status: Status,
         reason: Option<String>,
     ) {
@@ -273,7 +382,7 @@ impl SimWorld {
         if self.keep_log {
             self.log.push(SimEvent {
                 node: node.to_string(),
-                ports,
+                ports: ports.to_vec(),
                 status,
                 reason,
             });
@@ -281,11 +390,11 @@ impl SimWorld {
     }
 
     fn helper(&mut self, id: &str, ports: &[(String, String)]) -> Option<Status> {
-        let get = |k: &str| ports.iter().find(|(pk, _)| pk == k).map(|(_, v)| v.clone());
+        let get = |k: &str| port(ports, k).map(str::to_string);
         let s = match id {
             MOVE_CAMERA => {
                 if let Some(st) = get("station") {
-                    self.state.add(Atom {
+                    self.state.add(&Atom {
                         name: "camera-aimed".into(),
                         args: vec![st],
                     });
@@ -303,7 +412,7 @@ impl SimWorld {
             KEEP_LEAST_ERROR => {
                 if self
                     .detections
-                    .remove(&get("part").unwrap_or_default())
+                    .remove(port(ports, "part").unwrap_or_default())
                     .unwrap_or(0)
                     > 0
                 {
@@ -317,14 +426,12 @@ impl SimWorld {
         *self.helper_runs.entry(id.to_string()).or_default() += 1;
         Some(s)
     }
-}
 
-impl World for SimWorld {
-    fn tick_action(&mut self, id: &str, ports: &mut Ports<'_>) -> Status {
-        let resolved = Self::resolve(ports);
+    /// Ticks action `id` with its resolved ports.
+    fn act(&mut self, id: &str, ports: &[(String, String)]) -> Status {
         let mut fault = Fault::None;
         for h in &mut self.hooks {
-            fault = h.before_action(id, &resolved, &self.state);
+            fault = h.before_action(id, ports, &self.state);
             if fault != Fault::None {
                 break;
             }
@@ -333,11 +440,11 @@ impl World for SimWorld {
         match fault {
             Fault::None => {}
             Fault::Fail => {
-                self.record(id, resolved, Status::Failure, Some("injected fault".into()));
+                self.record(id, ports, Status::Failure, Some("injected fault".into()));
                 return Status::Failure;
             }
             Fault::Running => {
-                self.record(id, resolved, Status::Running, None);
+                self.record(id, ports, Status::Running, None);
                 return Status::Running;
             }
             Fault::Perturb {
@@ -349,80 +456,114 @@ impl World for SimWorld {
                 for a in &del {
                     self.state.remove(a);
                 }
-                for a in add {
+                for a in &add {
                     self.state.add(a);
                 }
                 if fail {
-                    self.record(id, resolved, Status::Failure, Some("injected fault".into()));
+                    self.record(id, ports, Status::Failure, Some("injected fault".into()));
                     return Status::Failure;
                 }
                 skip_effects = skip;
             }
         }
-        if let Some(s) = self.helper(id, &resolved) {
-            self.record(id, resolved, s, None);
+        if let Some(s) = self.helper(id, ports) {
+            self.record(id, ports, s, None);
             return s;
         }
-        let model = self.model.clone();
-        let Some((p, index, known_to_hold)) = model.find_primitive(&self.state, id, &resolved)
-        else {
-            self.record(id, resolved, Status::Failure, Some("unknown action".into()));
-            return Status::Failure;
+        let failed = match self.model.find(&self.state, id, ports, &mut self.key) {
+            None => Some("unknown action".to_string()),
+            Some(Found::Primitive { index, holds }) => {
+                let model = &*self.model;
+                let c = &model.compiled[index];
+                if holds {
+                    if !skip_effects {
+                        for &a in &c.del {
+                            self.state.set(a, false);
+                        }
+                        for &a in &c.add {
+                            self.state.set(a, true);
+                        }
+                    }
+                    self.last_post = Some(LastPost::Primitive(index));
+                    None
+                } else {
+                    let k = self.state.first_failing(&c.pre, &unbound);
+                    Some(precondition(&model.primitives[index].pre, k))
+                }
+            }
+            Some(Found::Template(p)) => {
+                let pre = self.state.compile(&p.pre);
+                if self.state.cnf_holds(&pre, &unbound) {
+                    if !skip_effects {
+                        for a in &p.del {
+                            self.state.remove(a);
+                        }
+                        for a in &p.add {
+                            self.state.add(a);
+                        }
+                    }
+                    self.last_post = Some(LastPost::Owned(self.state.compile(&p.post)));
+                    None
+                } else {
+                    let k = self.state.first_failing(&pre, &unbound);
+                    Some(precondition(&p.pre, k))
+                }
+            }
         };
-        if !known_to_hold && self.state.cnf(&p.pre, &Bindings::new()) != Some(true) {
-            let failed = p
-                .pre
-                .0
-                .iter()
-                .find(|c| self.state.clause(c, &Bindings::new()) != Some(true))
-                .map(|c| c.to_string())
-                .unwrap_or_default();
-            self.record(
-                id,
-                resolved,
-                Status::Failure,
-                Some(format!("precondition {failed}")),
-            );
-            return Status::Failure;
-        }
-        if !skip_effects {
-            for a in &p.del {
-                self.state.remove(a);
+        match failed {
+            Some(reason) => {
+                self.record(id, ports, Status::Failure, Some(reason));
+                Status::Failure
             }
-            for a in &p.add {
-                self.state.add(a.clone());
+            None => {
+                self.record(id, ports, Status::Success, None);
+                Status::Success
             }
         }
-        self.last_post = Some(match (index, p) {
-            (Some(i), _) => LastPost::Primitive(i),
-            (None, p) => LastPost::Owned(p.into_owned().post),
-        });
-        self.record(id, resolved, Status::Success, None);
-        Status::Success
+    }
+}
+
+/// `precondition CLAUSE`: why an action failed (clause `k` of `pre` does not hold).
+fn precondition(pre: &crate::logic::Cnf, k: Option<usize>) -> String {
+    let failed = k
+        .and_then(|k| pre.0.get(k))
+        .map(|c| c.to_string())
+        .unwrap_or_default();
+    format!("precondition {failed}")
+}
+
+impl World for SimWorld {
+    fn tick_action(&mut self, id: &str, ports: &mut Ports<'_>) -> Status {
+        let (buf, n) = self.take_ports(ports);
+        let s = self.act(id, &buf[..n]);
+        self.give_back(buf);
+        s
     }
 
     fn check_condition(&mut self, id: &str, ports: &Ports<'_>) -> bool {
-        let mut value = match self.model.conditions.get(id) {
-            Some(Semantics::Cnf(cnf)) => {
+        let model = &*self.model;
+        let mut value = match model.conditions.get(id) {
+            Some(Condition::Cnf(cnf)) => {
                 let lookup = |k: &str| ports.get(k);
-                self.state.cnf_with(cnf, &lookup) == Some(true)
+                self.state.cnf_holds(cnf, &lookup)
             }
-            Some(Semantics::PostOfLastAction) => {
+            Some(Condition::PostOfLastAction) => {
                 let post = match &self.last_post {
-                    Some(LastPost::Primitive(i)) => Some(&self.model.primitives[*i].post),
+                    Some(LastPost::Primitive(i)) => Some(&model.compiled[*i].post),
                     Some(LastPost::Owned(c)) => Some(c),
                     None => None,
                 };
-                post.is_some_and(|c| self.state.cnf(c, &Bindings::new()) == Some(true))
+                post.is_some_and(|c| self.state.cnf_holds(c, &unbound))
             }
             None => false,
         };
         let watched = self.hooks.iter().any(|h| h.watches_condition(id, value));
         if watched || self.log_conditions {
-            let resolved = Self::resolve(ports);
+            let (buf, n) = self.take_ports(ports);
+            let resolved = &buf[..n];
             for h in &mut self.hooks {
                 if h.watches_condition(id, value) {
-                    value = h.observe_condition(id, &resolved, value);
+                    value = h.observe_condition(id, resolved, value);
                 }
             }
             if self.log_conditions {
@@ -433,12 +574,14 @@ impl World for SimWorld {
                 };
                 self.record(id, resolved, s, None);
             }
+            self.give_back(buf);
         }
         value
     }
 
     fn halt(&mut self, id: &str, ports: &Ports<'_>) {
-        let resolved = Self::resolve(ports);
-        self.record(id, resolved, Status::Idle, Some("halted".into()));
+        let (buf, n) = self.take_ports(ports);
+        self.record(id, &buf[..n], Status::Idle, Some("halted".into()));
+        self.give_back(buf);
     }
 }

@@ -235,14 +235,7 @@ pub fn run_tree(
         ticks += 1;
     }
     let goal_reached = world.all_hold(&plan.goal);
-    let mut attachments_done: Vec<String> = world
-        .state
-        .0
-        .iter()
-        .filter(|a| a.name == "attached")
-        .filter_map(|a| a.args.first().cloned())
-        .collect();
-    attachments_done.sort();
+    let attachments_done = world.attachments_done();
     let actions = world.log.len();
     Ok((
         RunReport {

@@ -30,12 +30,14 @@ use serde_json::{Value, json};
 use super::faults::{FaultSpec, Fired, Injector, SharedInjector};
 use super::model::{Decide, Decision, Observation, Symptom};
 use crate::bt::sim::SimModel;
-use crate::bt::{self, BehaviorTreeDoc, Ports, RepairPolicy, SimWorld, Status, Tree, World};
+use crate::bt::{
+    self, BehaviorTreeDoc, Ports, RepairPolicy, SimState, SimWorld, Status, Tree, World,
+};
 use crate::cli::Pipeline;
 use crate::diag::Diagnostic;
 use crate::htn::{self, HtnLimits, TaskPlan};
 use crate::kb::domain;
-use crate::logic::{Atom, Key, State};
+use crate::logic::{Atom, Key};
 use crate::mission_planner::{self, MissionPlan};
 
 /// Rebuilds the pipeline with a part's type changed (`part`, `new type`, attachments
@@ -783,7 +785,7 @@ impl World for Monitor<'_> {
         self.calls += 1;
         let journaling = self.journal.is_some();
         let before = if journaling {
-            Some(self.sim.state.clone())
+            Some(self.sim.state.to_state())
         } else {
             None
         };
@@ -805,8 +807,9 @@ impl World for Monitor<'_> {
             let r = resolve(ports);
             let replaying = !self.replay.is_empty();
             {
-                let add: Vec<Atom> = self.sim.state.0.difference(&before.0).cloned().collect();
-                let del: Vec<Atom> = before.0.difference(&self.sim.state.0).cloned().collect();
+                let now = self.sim.state.to_state();
+                let add: Vec<Atom> = now.0.difference(&before.0).cloned().collect();
+                let del: Vec<Atom> = before.0.difference(&now.0).cloned().collect();
                 let entry = JournalEntry::Primitive {
                     id: id.to_string(),
                     ports: r.clone(),
@@ -1031,7 +1034,7 @@ impl<'p> Engine<'p> {
             Some((j, r, o)) => (Some(j), r, o.crash_after, o.step_delay),
             None => (None, Vec::new(), None, None),
         };
-        let mut sim = SimWorld::with_model(cur.sim.clone(), cur.plan.initial.clone());
+        let mut sim = SimWorld::at_start(cur.sim.clone());
         sim.keep_log = false;
         sim.add_hook(Box::new(inj.clone()));
         let mut mon = Monitor {
@@ -1294,8 +1297,7 @@ impl<'p> Engine<'p> {
                         report.contingencies[e].outcome = "recovered".into();
                         cur = p;
                         cur.tree.set_trace(true);
-                        let mut sim =
-                            SimWorld::with_model(cur.sim.clone(), cur.plan.initial.clone());
+                        let mut sim = SimWorld::at_start(cur.sim.clone());
                         sim.keep_log = false;
                         sim.add_hook(Box::new(inj.clone()));
                         let old = std::mem::replace(&mut mon.sim, sim);
@@ -1327,16 +1329,7 @@ impl<'p> Engine<'p> {
             report.status = "FAILURE".into();
             report.stop_reason = Some("the tree succeeded but the goal does not hold".into());
         }
-        let mut done: Vec<String> = mon
-            .sim
-            .state
-            .0
-            .iter()
-            .filter(|a| a.name == "attached")
-            .filter_map(|a| a.args.first().cloned())
-            .collect();
-        done.sort();
-        report.attachments_done = done;
+        report.attachments_done = mon.sim.attachments_done();
         for c in &mut report.contingencies {
             if c.outcome == "pending" {
                 c.outcome = if report.status == "SUCCESS" {
@@ -1451,7 +1444,7 @@ fn describe(
     s
 }
 
-fn observation(f: &Fired, node: Option<u32>, tree: &Tree, state: &State) -> Observation {
+fn observation(f: &Fired, node: Option<u32>, tree: &Tree, state: &SimState) -> Observation {
     let step = f
         .ports
         .iter()
@@ -1459,13 +1452,7 @@ fn observation(f: &Fired, node: Option<u32>, tree: &Tree, state: &State) -> Obse
         .and_then(|(_, v)| v.strip_prefix('s')?.parse().ok());
     let mut facts: Vec<Atom> = Vec::new();
     if let Some(part) = &f.part {
-        facts.extend(
-            state
-                .0
-                .iter()
-                .filter(|a| a.args.iter().any(|x| x == part))
-                .cloned(),
-        );
+        facts = state.atoms_mentioning(part);
     }
     for a in &f.attachments {
         if state.holds_key(&Key::new("attached", &[a.as_str()])) {

@@ -25,8 +25,8 @@ use std::cell::RefCell;
 use std::collections::BTreeMap;
 use std::rc::Rc;
 
-use crate::bt::{Fault, FaultHook, Status};
-use crate::logic::{Atom, State};
+use crate::bt::{Fault, FaultHook, SimState, Status};
+use crate::logic::Atom;
 
 use super::model::Symptom;
 
@@ -461,7 +461,12 @@ impl SharedInjector {
 }
 
 impl FaultHook for SharedInjector {
-    fn before_action(&mut self, action: &str, ports: &[(String, String)], state: &State) -> Fault {
+    fn before_action(
+        &mut self,
+        action: &str,
+        ports: &[(String, String)],
+        state: &SimState,
+    ) -> Fault {
         let mut inj = self.0.borrow_mut();
         let _ = state;
         let call = inj.calls;
@@ -509,7 +514,7 @@ impl FaultHook for SharedInjector {
                 };
             }
         }
-        let part = port(ports, "part").map(str::to_string);
+        let part = port(ports, "part");
         for i in 0..inj.armed.len() {
             let a = &inj.armed[i];
             if a.remaining == 0 || a.waiting.is_some() {
@@ -522,7 +527,7 @@ impl FaultHook for SharedInjector {
                 continue;
             }
             if let Some(t) = &a.spec.target
-                && part.as_deref() != Some(t.as_str())
+                && part != Some(t.as_str())
             {
                 continue;
             }
@@ -530,25 +535,24 @@ impl FaultHook for SharedInjector {
             let instance = a.instance;
             inj.armed[i].remaining -= 1;
             if matches!(name.as_str(), "part-not-in-hand" | "alignment-failed") {
-                inj.armed[i].waiting = part.clone();
+                inj.armed[i].waiting = part.map(str::to_string);
             }
             return inj.action_fault(&name, action, ports, instance);
         }
         if inj.rate > 0.0 {
-            let cands: Vec<&str> = RANDOM
-                .iter()
-                .filter(|(_, a)| *a == action)
-                .map(|(n, _)| *n)
-                .collect();
-            if !cands.is_empty() && inj.rng.next_f64() < inj.rate {
-                let k = inj.rng.below(cands.len());
-                let name = cands[k];
+            let mut cands = RANDOM.iter().filter(|(_, a)| *a == action).map(|(n, _)| *n);
+            let n = cands.clone().count();
+            if n > 0 && inj.rng.next_f64() < inj.rate {
+                let k = inj.rng.below(n);
+                let Some(name) = cands.nth(k) else {
+                    return Fault::None;
+                };
                 let instance = inj.next_instance;
                 inj.next_instance += 1;
                 if matches!(name, "part-not-in-hand" | "alignment-failed") {
                     inj.random_waiting.push((
                         name.to_string(),
-                        part.clone().unwrap_or_default(),
+                        part.unwrap_or_default().to_string(),
                         instance,
                     ));
                 }
@@ -575,7 +579,7 @@ impl FaultHook for SharedInjector {
     ) -> bool {
         let mut inj = self.0.borrow_mut();
         let call = inj.calls;
-        let part = port(ports, "part").map(str::to_string);
+        let part = port(ports, "part");
         // verifiers of perturbed actions
         if !value && (condition == "VerifyGrasp" || condition == "VerifyPose") {
             let want = if condition == "VerifyGrasp" {
@@ -586,7 +590,7 @@ impl FaultHook for SharedInjector {
             for i in 0..inj.armed.len() {
                 if inj.armed[i].spec.name == want
                     && inj.armed[i].waiting.is_some()
-                    && inj.armed[i].waiting == part
+                    && inj.armed[i].waiting.as_deref() == part
                 {
                     inj.armed[i].waiting = None;
                     let instance = inj.armed[i].instance;
@@ -599,7 +603,7 @@ impl FaultHook for SharedInjector {
             if let Some(k) = inj
                 .random_waiting
                 .iter()
-                .position(|(n, p, _)| n == want && Some(p) == part.as_ref())
+                .position(|(n, p, _)| n == want && Some(p.as_str()) == part)
             {
                 let (_, _, instance) = inj.random_waiting.remove(k);
                 let mut f = inj.fired_at(instance, want, condition, ports, None, Vec::new());
@@ -614,7 +618,7 @@ impl FaultHook for SharedInjector {
                 if a.spec.name != "station-moved" || a.remaining == 0 {
                     continue;
                 }
-                if a.spec.target.is_some() && a.spec.target != part {
+                if a.spec.target.is_some() && a.spec.target.as_deref() != part {
                     continue;
                 }
                 inj.armed[i].remaining -= 1;
@@ -633,15 +637,19 @@ impl FaultHook for SharedInjector {
             }
         }
         if value && condition == "IsAligned" {
-            let target = port(ports, "target").map(str::to_string);
+            let target = port(ports, "target");
             for i in 0..inj.armed.len() {
                 let a = &inj.armed[i];
                 if a.remaining == 0 {
                     continue;
                 }
                 let hit = match a.spec.name.as_str() {
-                    "wrong-configuration" => a.spec.target.is_none() || a.spec.target == target,
-                    "part-substituted" => a.spec.target.is_none() || a.spec.target == part,
+                    "wrong-configuration" => {
+                        a.spec.target.is_none() || a.spec.target.as_deref() == target
+                    }
+                    "part-substituted" => {
+                        a.spec.target.is_none() || a.spec.target.as_deref() == part
+                    }
                     _ => false,
                 };
                 if !hit {
@@ -654,7 +662,7 @@ impl FaultHook for SharedInjector {
                 let mut f = inj.fired_at(instance, &name, condition, ports, ty, Vec::new());
                 f.call = call;
                 if name == "wrong-configuration" {
-                    f.part = target.clone();
+                    f.part = target.map(str::to_string);
                 }
                 inj.fire(f);
                 return false;

@@ -1,0 +1,642 @@
+//! The simulated world's state, interned: every symbol (predicate name or constant) and
+//! every ground atom is numbered, and the state is a bit set over atom numbers.
+//!
+//! Why: a Monte Carlo evaluation ticks millions of leaves, and each tests preconditions,
+//! applies effects and reads conditions. On [`logic::State`] (a sorted set of string
+//! atoms) each test is a tree search of string comparisons and each effect clones
+//! strings; here a ground literal of the plan is a bit test and an effect a bit flip.
+//!
+//! The numbering of the plan ([`Interner`]: its initial state, its primitives'
+//! conditions and effects, the conditions' constants) is built once per plan and shared
+//! by every world ([`Arc`]); what a world meets beyond it (a fault's atoms, an achiever's
+//! ports) is numbered in the world's own table, after the shared numbers, so an atom has
+//! one number whichever table holds it. [`SimState`] converts to and from
+//! [`logic::State`] at the boundaries (journal, reports, tests) and answers the same
+//! queries ([`SimState::holds`], [`SimState::holds_key`]); conditions are compiled
+//! ([`CCnf`]) and evaluated with the semantics of [`logic::State::cnf_with`].
+//!
+//! [`logic::State`]: crate::logic::State
+//! [`logic::State::cnf_with`]: crate::logic::State::cnf_with
+
+use std::fmt;
+use std::sync::Arc;
+
+use crate::fxhash::FxHashMap;
+use crate::logic::{Arg, Atom, AtomKey, Cnf, State};
+
+/// Symbols and atoms numbered from an offset (0 for a plan's [`Interner`]; a world's own
+/// table continues after the shared one).
+#[derive(Debug, Clone, Default)]
+struct Table {
+    sym_base: u32,
+    atom_base: u32,
+    syms: FxHashMap<Box<str>, u32>,
+    names: Vec<Box<str>>,
+    /// `[name, args...]` -> atom number.
+    atoms: FxHashMap<Box<[u32]>, u32>,
+    keys: Vec<Box<[u32]>>,
+    /// Symbol -> the atoms named by it, and the atoms with it among their arguments
+    /// (what an observation and a report ask for, without a scan of the state).
+    named: FxHashMap<u32, Vec<u32>>,
+    mentioning: FxHashMap<u32, Vec<u32>>,
+}
+
+impl Table {
+    fn after(base: &Table) -> Table {
+        Table {
+            sym_base: base.sym_base + base.names.len() as u32,
+            atom_base: base.atom_base + base.keys.len() as u32,
+            ..Table::default()
+        }
+    }
+
+    fn sym(&self, s: &str) -> Option<u32> {
+        self.syms.get(s).copied()
+    }
+
+    fn add_sym(&mut self, s: &str) -> u32 {
+        let id = self.sym_base + self.names.len() as u32;
+        self.names.push(s.into());
+        self.syms.insert(s.into(), id);
+        id
+    }
+
+    fn atom(&self, key: &[u32]) -> Option<u32> {
+        self.atoms.get(key).copied()
+    }
+
+    fn add_atom(&mut self, key: &[u32]) -> u32 {
+        let id = self.atom_base + self.keys.len() as u32;
+        self.keys.push(key.into());
+        self.atoms.insert(key.into(), id);
+        self.named.entry(key[0]).or_default().push(id);
+        for &a in &key[1..] {
+            let m = self.mentioning.entry(a).or_default();
+            if m.last() != Some(&id) {
+                m.push(id);
+            }
+        }
+        id
+    }
+}
+
+/// An atom's key `[name, args...]` built for a lookup: on the stack up to seven arguments.
+struct KeyBuf {
+    inline: [u32; 8],
+    len: usize,
+    heap: Vec<u32>,
+}
+
+impl KeyBuf {
+    fn new() -> KeyBuf {
+        KeyBuf {
+            inline: [0; 8],
+            len: 0,
+            heap: Vec::new(),
+        }
+    }
+
+    fn push(&mut self, x: u32) {
+        if self.len < self.inline.len() {
+            self.inline[self.len] = x;
+        } else {
+            if self.heap.is_empty() {
+                self.heap.extend_from_slice(&self.inline);
+            }
+            self.heap.push(x);
+        }
+        self.len += 1;
+    }
+
+    fn as_slice(&self) -> &[u32] {
+        if self.len <= self.inline.len() {
+            &self.inline[..self.len]
+        } else {
+            &self.heap
+        }
+    }
+}
+
+/// A compiled argument: a symbol, or a variable resolved when evaluated.
+#[derive(Debug, Clone)]
+pub enum CArg {
+    Sym(u32),
+    Var(Box<str>),
+}
+
+/// A compiled literal. `atom` is its number when it is ground and numbered in a plan's
+/// shared [`Interner`] (then evaluating it is a bit test).
+#[derive(Debug, Clone)]
+pub struct CLit {
+    negated: bool,
+    atom: Option<u32>,
+    name: u32,
+    args: Box<[CArg]>,
+}
+
+/// A compiled CNF: clauses of [`CLit`]s, in the source's order.
+#[derive(Debug, Clone, Default)]
+pub struct CCnf(Vec<Vec<CLit>>);
+
+/// The numbering of one plan, shared by every world that runs it.
+#[derive(Debug, Default)]
+pub struct Interner {
+    table: Table,
+}
+
+impl Interner {
+    pub fn new() -> Interner {
+        Interner::default()
+    }
+
+    pub fn sym(&mut self, s: &str) -> u32 {
+        match self.table.sym(s) {
+            Some(id) => id,
+            None => self.table.add_sym(s),
+        }
+    }
+
+    /// The atom's number, numbering it if new.
+    pub fn atom(&mut self, a: &Atom) -> u32 {
+        let mut key = KeyBuf::new();
+        key.push(self.sym(&a.name));
+        for x in &a.args {
+            key.push(self.sym(x));
+        }
+        match self.table.atom(key.as_slice()) {
+            Some(id) => id,
+            None => self.table.add_atom(key.as_slice()),
+        }
+    }
+
+    /// Compiles `cnf`, numbering its symbols and its ground atoms.
+    pub fn compile(&mut self, cnf: &Cnf) -> CCnf {
+        compile(cnf, self)
+    }
+}
+
+/// Where [`compile`] numbers symbols and finds (or numbers) ground atoms.
+trait Numbering {
+    fn number_sym(&mut self, s: &str) -> u32;
+    /// The number a literal of this ground atom is compiled with, if any.
+    fn ground(&mut self, key: &[u32]) -> Option<u32>;
+}
+
+impl Numbering for Interner {
+    fn number_sym(&mut self, s: &str) -> u32 {
+        Interner::sym(self, s)
+    }
+    fn ground(&mut self, key: &[u32]) -> Option<u32> {
+        Some(match self.table.atom(key) {
+            Some(id) => id,
+            None => self.table.add_atom(key),
+        })
+    }
+}
+
+fn compile(cnf: &Cnf, n: &mut dyn Numbering) -> CCnf {
+    let mut out = Vec::with_capacity(cnf.0.len());
+    for clause in &cnf.0 {
+        let mut lits = Vec::with_capacity(clause.0.len());
+        for l in &clause.0 {
+            let name = n.number_sym(&l.name);
+            let args: Box<[CArg]> = l
+                .args
+                .iter()
+                .map(|a| match a {
+                    Arg::Const(c) => CArg::Sym(n.number_sym(c)),
+                    Arg::Var(v) => CArg::Var(v.as_str().into()),
+                })
+                .collect();
+            let mut key = KeyBuf::new();
+            key.push(name);
+            let mut ground = true;
+            for a in &args {
+                match a {
+                    CArg::Sym(s) => key.push(*s),
+                    CArg::Var(_) => ground = false,
+                }
+            }
+            lits.push(CLit {
+                negated: l.negated,
+                atom: if ground {
+                    n.ground(key.as_slice())
+                } else {
+                    None
+                },
+                name,
+                args,
+            });
+        }
+        out.push(lits);
+    }
+    CCnf(out)
+}
+
+/// A set of ground atoms under the closed-world assumption, over a plan's shared
+/// numbering and the world's own.
+#[derive(Clone)]
+pub struct SimState {
+    shared: Arc<Interner>,
+    own: Table,
+    bits: Vec<u64>,
+}
+
+impl fmt::Debug for SimState {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        self.to_state().fmt(f)
+    }
+}
+
+impl SimState {
+    /// The empty state over `shared`'s numbering.
+    pub fn empty(shared: Arc<Interner>) -> SimState {
+        let own = Table::after(&shared.table);
+        SimState {
+            shared,
+            own,
+            bits: Vec::new(),
+        }
+    }
+
+    /// The atoms numbered `ids` (in `shared`) hold.
+    pub fn with_atoms(shared: Arc<Interner>, ids: &[u32]) -> SimState {
+        let mut s = SimState::empty(shared);
+        for &id in ids {
+            s.set(id, true);
+        }
+        s
+    }
+
+    /// `state`'s atoms.
+    pub fn from_state(shared: Arc<Interner>, state: &State) -> SimState {
+        let mut s = SimState::empty(shared);
+        for a in &state.0 {
+            s.add(a);
+        }
+        s
+    }
+
+    /// The same atoms as a [`State`].
+    pub fn to_state(&self) -> State {
+        State(self.ids().map(|id| self.atom_of(id)).collect())
+    }
+
+    fn sym(&self, s: &str) -> Option<u32> {
+        self.shared.table.sym(s).or_else(|| self.own.sym(s))
+    }
+
+    fn sym_or_add(&mut self, s: &str) -> u32 {
+        match self.sym(s) {
+            Some(id) => id,
+            None => self.own.add_sym(s),
+        }
+    }
+
+    fn name(&self, id: u32) -> &str {
+        let shared = &self.shared.table.names;
+        match shared.get(id as usize) {
+            Some(n) => n,
+            None => &self.own.names[id as usize - shared.len()],
+        }
+    }
+
+    fn atom_id(&self, key: &[u32]) -> Option<u32> {
+        self.shared.table.atom(key).or_else(|| self.own.atom(key))
+    }
+
+    fn key(&self, id: u32) -> &[u32] {
+        let shared = &self.shared.table.keys;
+        match shared.get(id as usize) {
+            Some(k) => k,
+            None => &self.own.keys[id as usize - shared.len()],
+        }
+    }
+
+    fn atom_of(&self, id: u32) -> Atom {
+        let k = self.key(id);
+        Atom {
+            name: self.name(k[0]).to_string(),
+            args: k[1..].iter().map(|&x| self.name(x).to_string()).collect(),
+        }
+    }
+
+    /// The number of an atom given by view, if it has one.
+    fn find(&self, a: &dyn AtomKey) -> Option<u32> {
+        let mut key = KeyBuf::new();
+        key.push(self.sym(a.name())?);
+        for i in 0..a.arity() {
+            key.push(self.sym(a.arg(i))?);
+        }
+        self.atom_id(key.as_slice())
+    }
+
+    fn number(&mut self, a: &Atom) -> u32 {
+        let mut key = KeyBuf::new();
+        key.push(self.sym_or_add(&a.name));
+        for x in &a.args {
+            let s = self.sym_or_add(x);
+            key.push(s);
+        }
+        match self.atom_id(key.as_slice()) {
+            Some(id) => id,
+            None => self.own.add_atom(key.as_slice()),
+        }
+    }
+
+    /// Whether the atom numbered `id` holds.
+    #[inline]
+    pub fn has(&self, id: u32) -> bool {
+        self.bits
+            .get(id as usize / 64)
+            .is_some_and(|w| w >> (id % 64) & 1 == 1)
+    }
+
+    /// Makes the atom numbered `id` hold (`on`) or not.
+    #[inline]
+    pub fn set(&mut self, id: u32, on: bool) {
+        let w = id as usize / 64;
+        if w >= self.bits.len() {
+            if !on {
+                return;
+            }
+            self.bits.resize(w + 1, 0);
+        }
+        if on {
+            self.bits[w] |= 1 << (id % 64);
+        } else {
+            self.bits[w] &= !(1 << (id % 64));
+        }
+    }
+
+    /// The numbers of the atoms that hold, ascending.
+    fn ids(&self) -> impl Iterator<Item = u32> + '_ {
+        self.bits.iter().enumerate().flat_map(|(w, &bits)| {
+            let mut b = bits;
+            std::iter::from_fn(move || {
+                (b != 0).then(|| {
+                    let i = b.trailing_zeros();
+                    b &= b - 1;
+                    w as u32 * 64 + i
+                })
+            })
+        })
+    }
+
+    pub fn holds(&self, a: &Atom) -> bool {
+        self.holds_key(a)
+    }
+
+    /// Whether an atom given by view holds.
+    pub fn holds_key(&self, a: &dyn AtomKey) -> bool {
+        self.find(a).is_some_and(|id| self.has(id))
+    }
+
+    pub fn add(&mut self, a: &Atom) {
+        let id = self.number(a);
+        self.set(id, true);
+    }
+
+    pub fn remove(&mut self, a: &Atom) {
+        if let Some(id) = self.find(a) {
+            self.set(id, false);
+        }
+    }
+
+    /// The atoms that hold with `c` among their arguments, in [`Atom`] order (the order
+    /// a [`State`] iterates them in).
+    pub fn atoms_mentioning(&self, c: &str) -> Vec<Atom> {
+        self.indexed(c, |t| &t.mentioning)
+    }
+
+    /// The atoms named `name` that hold, in [`Atom`] order.
+    pub fn atoms_named(&self, name: &str) -> Vec<Atom> {
+        self.indexed(name, |t| &t.named)
+    }
+
+    /// The atoms that hold among those a table's `index` lists under symbol `s`.
+    fn indexed(&self, s: &str, index: impl Fn(&Table) -> &FxHashMap<u32, Vec<u32>>) -> Vec<Atom> {
+        let Some(s) = self.sym(s) else {
+            return Vec::new();
+        };
+        let shared = index(&self.shared.table).get(&s);
+        let own = index(&self.own).get(&s);
+        let mut v: Vec<Atom> = shared
+            .into_iter()
+            .chain(own)
+            .flatten()
+            .filter(|&&id| self.has(id))
+            .map(|&id| self.atom_of(id))
+            .collect();
+        v.sort();
+        v
+    }
+
+    /// Compiles `cnf` over this state's numbering (new symbols are numbered in the
+    /// world's own table; atoms are not numbered, so a literal outside the shared
+    /// numbering is looked up when evaluated).
+    pub fn compile(&mut self, cnf: &Cnf) -> CCnf {
+        compile(cnf, self)
+    }
+
+    /// Whether a literal holds with its variables resolved by `lookup`; `None` if one is
+    /// unbound (as [`State::literal_with`]).
+    fn literal<'a>(&self, l: &CLit, lookup: &dyn Fn(&str) -> Option<&'a str>) -> Option<bool> {
+        if let Some(id) = l.atom {
+            return Some(self.has(id) != l.negated);
+        }
+        let mut key = KeyBuf::new();
+        key.push(l.name);
+        // a value without a number is in no atom: the literal's atom does not hold
+        let mut numbered = true;
+        for a in l.args.iter() {
+            match a {
+                CArg::Sym(s) => key.push(*s),
+                CArg::Var(v) => match self.sym(lookup(v)?) {
+                    Some(s) => key.push(s),
+                    None => numbered = false,
+                },
+            }
+        }
+        let holds = numbered && self.atom_id(key.as_slice()).is_some_and(|id| self.has(id));
+        Some(holds != l.negated)
+    }
+
+    /// Whether a clause holds (`None` from an unbound literal counts as not).
+    fn clause<'a>(&self, clause: &[CLit], lookup: &dyn Fn(&str) -> Option<&'a str>) -> bool {
+        for l in clause {
+            match self.literal(l, lookup) {
+                Some(true) => return true,
+                Some(false) => {}
+                None => return false,
+            }
+        }
+        false
+    }
+
+    /// Whether `cnf` holds with its variables resolved by `lookup`: true exactly when
+    /// [`State::cnf_with`] on the same atoms gives `Some(true)`.
+    pub fn cnf_holds<'a>(&self, cnf: &CCnf, lookup: &dyn Fn(&str) -> Option<&'a str>) -> bool {
+        cnf.0.iter().all(|c| self.clause(c, lookup))
+    }
+
+    /// The index of the first clause of `cnf` that does not hold (as [`State::clause`]
+    /// giving other than `Some(true)`).
+    pub fn first_failing<'a>(
+        &self,
+        cnf: &CCnf,
+        lookup: &dyn Fn(&str) -> Option<&'a str>,
+    ) -> Option<usize> {
+        cnf.0.iter().position(|c| !self.clause(c, lookup))
+    }
+}
+
+impl Numbering for SimState {
+    fn number_sym(&mut self, s: &str) -> u32 {
+        self.sym_or_add(s)
+    }
+    fn ground(&mut self, key: &[u32]) -> Option<u32> {
+        self.shared.table.atom(key)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::contingency::faults::Rng;
+    use crate::logic::{Bindings, Clause, Key, Literal};
+
+    const NAMES: &[&str] = &["in-hand", "at", "attached", "a", "ab"];
+    const CONSTS: &[&str] = &["pB", "pC", "left", "right", "s0", "x"];
+
+    fn random_atom(r: &mut Rng, consts: &[&str]) -> Atom {
+        let arity = r.below(4);
+        Atom {
+            name: NAMES[r.below(NAMES.len())].to_string(),
+            args: (0..arity)
+                .map(|_| consts[r.below(consts.len())].to_string())
+                .collect(),
+        }
+    }
+
+    fn random_literal(r: &mut Rng) -> Literal {
+        let arity = r.below(4);
+        Literal {
+            negated: r.below(2) == 0,
+            name: NAMES[r.below(NAMES.len())].to_string(),
+            args: (0..arity)
+                .map(|i| match r.below(3) {
+                    0 => Arg::Var(format!("v{i}")),
+                    // "new" is numbered nowhere
+                    1 if r.below(4) == 0 => Arg::Const("new".into()),
+                    _ => Arg::Const(CONSTS[r.below(CONSTS.len())].to_string()),
+                })
+                .collect(),
+        }
+    }
+
+    fn random_cnf(r: &mut Rng) -> Cnf {
+        Cnf((0..r.below(4))
+            .map(|_| Clause((0..1 + r.below(3)).map(|_| random_literal(r)).collect()))
+            .collect())
+    }
+
+    /// The interned state agrees with `logic::State` on random sequences of adds and
+    /// removes (of atoms numbered in the shared table or not), on membership, on
+    /// conversion, on the filtered atom lists and on compiled CNFs under bindings.
+    #[test]
+    fn agrees_with_the_plain_state_on_random_sequences() {
+        for seed in 0..40 {
+            let mut r = Rng::new(seed);
+            // the plan numbers some atoms and some CNFs; the rest is met at run time
+            let mut interner = Interner::new();
+            let mut plain = State::default();
+            let mut ids = Vec::new();
+            for _ in 0..r.below(12) {
+                let a = random_atom(&mut r, &CONSTS[..4]);
+                ids.push(interner.atom(&a));
+                plain.add(a);
+            }
+            let plan_cnfs: Vec<Cnf> = (0..4).map(|_| random_cnf(&mut r)).collect();
+            let plan_compiled: Vec<CCnf> = plan_cnfs.iter().map(|c| interner.compile(c)).collect();
+            let shared = Arc::new(interner);
+            let mut s = SimState::with_atoms(shared.clone(), &ids);
+            assert_eq!(s.to_state(), plain);
+            let mut more = CONSTS.to_vec();
+            more.push("elsewhere");
+            for _ in 0..200 {
+                let a = random_atom(&mut r, &more);
+                if r.below(3) == 0 {
+                    plain.remove(&a);
+                    s.remove(&a);
+                } else {
+                    s.add(&a);
+                    plain.add(a);
+                }
+                let probe = random_atom(&mut r, &more);
+                assert_eq!(s.holds(&probe), plain.holds(&probe), "{probe}");
+                let args: Vec<&str> = probe.args.iter().map(String::as_str).collect();
+                let key = Key::new(&probe.name, &args);
+                assert_eq!(s.holds_key(&key), plain.holds_key(&key));
+                // CNFs compiled by the plan and at run time, under random bindings
+                let mut b = Bindings::new();
+                for i in 0..3 {
+                    if r.below(4) > 0 {
+                        b.insert(format!("v{i}"), more[r.below(more.len())].to_string());
+                    }
+                }
+                let lookup = |v: &str| b.get(v).map(String::as_str);
+                let fresh = random_cnf(&mut r);
+                let compiled = s.compile(&fresh);
+                for (cnf, c) in plan_cnfs
+                    .iter()
+                    .zip(&plan_compiled)
+                    .chain([(&fresh, &compiled)])
+                {
+                    let want = plain.cnf(cnf, &b) == Some(true);
+                    assert_eq!(s.cnf_holds(c, &lookup), want, "{cnf} under {b:?}");
+                    let failing = cnf
+                        .0
+                        .iter()
+                        .position(|cl| plain.clause(cl, &b) != Some(true));
+                    assert_eq!(s.first_failing(c, &lookup), failing, "{cnf}");
+                }
+            }
+            assert_eq!(s.to_state(), plain);
+            for c in &more {
+                let want: Vec<Atom> = plain
+                    .0
+                    .iter()
+                    .filter(|a| a.args.iter().any(|x| x == c))
+                    .cloned()
+                    .collect();
+                assert_eq!(s.atoms_mentioning(c), want);
+            }
+            for n in NAMES {
+                let want: Vec<Atom> = plain.0.iter().filter(|a| a.name == *n).cloned().collect();
+                assert_eq!(s.atoms_named(n), want);
+            }
+            let back = SimState::from_state(shared, &plain);
+            assert_eq!(back.to_state(), plain);
+        }
+    }
+
+    #[test]
+    fn keys_of_many_arguments_spill_to_the_heap() {
+        let a = Atom {
+            name: "wide".into(),
+            args: (0..12).map(|i| format!("c{i}")).collect(),
+        };
+        let mut interner = Interner::new();
+        let id = interner.atom(&a);
+        let mut s = SimState::with_atoms(Arc::new(interner), &[id]);
+        assert!(s.holds(&a));
+        let mut b = a.clone();
+        b.args[11] = "other".into();
+        assert!(!s.holds(&b));
+        s.add(&b);
+        s.remove(&a);
+        assert!(s.holds(&b) && !s.holds(&a));
+        assert_eq!(s.to_state().0.into_iter().collect::<Vec<_>>(), vec![b]);
+    }
+}
