@@ -13,7 +13,7 @@ use std::sync::Arc;
 
 use crate::fxhash::FxHashMap;
 use crate::htn::plan::{PlannedPrimitive, TaskPlan};
-use crate::logic::{Atom, Bindings, State};
+use crate::logic::{Atom, Bindings, Cnf, State};
 
 use super::engine::{Ports, Status, World};
 use super::manifest::{NodeKind, Semantics, port_name};
@@ -22,7 +22,7 @@ pub use super::simstate::SimState;
 use super::simstate::{CCnf, Interner};
 use super::synth::{
     ActionTemplate, KEEP_LEAST_ERROR, MOVE_CAMERA, RECORD_DETECTION, RESET_DRIVER, RepairPolicy,
-    action_id, primitive_ports,
+    action_id, primitive_params,
 };
 
 /// What a fault hook does to an action about to run.
@@ -172,7 +172,8 @@ enum Found {
 /// key ports and compiled over the plan's numbering, the policy's achiever templates,
 /// the conditions' compiled semantics, and the initial state's atoms.
 pub struct SimModel {
-    primitives: Vec<PlannedPrimitive>,
+    /// Each primitive's precondition as written, for failure reasons.
+    pres: Vec<Cnf>,
     compiled: Vec<Compiled>,
     /// action ID -> (key port names, key -> primitive indices)
     actions: FxHashMap<String, ActionIndex>,
@@ -187,7 +188,7 @@ impl SimModel {
         let mut actions: FxHashMap<String, ActionIndex> = FxHashMap::default();
         let mut key = String::new();
         for (i, p) in plan.primitives.iter().enumerate() {
-            let (params, _) = primitive_ports(p);
+            let params = primitive_params(p);
             let e = actions.entry(action_id(&p.name)).or_insert_with(|| {
                 (
                     params.iter().map(|(k, _)| k.clone()).collect(),
@@ -225,7 +226,7 @@ impl SimModel {
             })
             .collect();
         SimModel {
-            primitives: plan.primitives.clone(),
+            pres: plan.primitives.iter().map(|p| p.pre.clone()).collect(),
             compiled,
             actions,
             templates: policy
@@ -488,7 +489,7 @@ impl SimWorld {
                     None
                 } else {
                     let k = self.state.first_failing(&c.pre, &unbound);
-                    Some(precondition(&model.primitives[index].pre, k))
+                    Some(precondition(&model.pres[index], k))
                 }
             }
             Some(Found::Template(p)) => {

@@ -175,6 +175,16 @@ pub type PortList = Vec<(String, String)>;
 /// The parameters of a primitive as `(port, value)` pairs (sorted; `arm` added when the
 /// parameters lack it), and its poses as `(<name>_pose, x;y;z;qx;qy;qz;qw)`.
 pub fn primitive_ports(p: &PlannedPrimitive) -> (PortList, PortList) {
+    let poses = p
+        .poses
+        .iter()
+        .map(|(k, v)| (format!("{}_pose", port_name(k)), format_pose(v)))
+        .collect();
+    (primitive_params(p), poses)
+}
+
+/// The first half of [`primitive_ports`]: the parameters alone (no pose formatted).
+pub fn primitive_params(p: &PlannedPrimitive) -> PortList {
     let mut params: Vec<(String, String)> = p
         .params
         .iter()
@@ -184,12 +194,7 @@ pub fn primitive_ports(p: &PlannedPrimitive) -> (PortList, PortList) {
         params.push(("arm".into(), p.arm.clone()));
         params.sort();
     }
-    let poses = p
-        .poses
-        .iter()
-        .map(|(k, v)| (format!("{}_pose", port_name(k)), format_pose(v)))
-        .collect();
-    (params, poses)
+    params
 }
 
 /// Builds the behavior tree of a plan.
