@@ -277,18 +277,27 @@ struct Tally {
 fn journaled_run_ms(name: &str, dir: &Path) -> usize {
     let path = dir.join(format!("{name}-calibration.journal"));
     let t0 = Instant::now();
-    let out = Command::new(env!("CARGO_BIN_EXE_asmkb"))
-        .arg("run")
+    let out = run_command(name, &path).output().expect("calibration run");
+    assert!(out.status.success(), "calibration run of {name}");
+    (t0.elapsed().as_millis() as usize).max(50)
+}
+
+/// `asmkb run` of the example `name` journaled to `path` (resumed from it when it
+/// exists: a run killed before it created its journal starts afresh), 2 ms per step.
+fn run_command(name: &str, path: &Path) -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_asmkb"));
+    c.arg("run")
         .arg(root().join("examples").join(name))
         .arg("--home")
         .arg(home())
-        .arg("--journal")
-        .arg(&path)
-        .env("ASMKB_STEP_DELAY_MS", "2")
-        .output()
-        .expect("calibration run");
-    assert!(out.status.success(), "calibration run of {name}");
-    (t0.elapsed().as_millis() as usize).max(50)
+        .arg(if path.exists() {
+            "--resume"
+        } else {
+            "--journal"
+        })
+        .arg(path)
+        .env("ASMKB_STEP_DELAY_MS", "2");
+    c
 }
 
 /// A chain of kills on one run: start (`--journal`), kill at a random point, resume
@@ -302,8 +311,6 @@ fn kill_chain(
     (span, run_ms): (usize, usize),
     dir: &Path,
 ) -> Tally {
-    let bin = env!("CARGO_BIN_EXE_asmkb");
-    let mission = root().join("examples").join(name);
     let p = build(name);
     let attaching = attaching_actions(&p);
     let all: BTreeSet<String> = p
@@ -316,19 +323,7 @@ fn kill_chain(
     let path = dir.join(format!("{name}-{chain}.journal"));
     let mut rng = Rng::new(0x5eed_0000 + chain);
     let mut tally = Tally::default();
-    let command = |path: &Path| {
-        let mut c = Command::new(bin);
-        c.arg("run").arg(&mission).arg("--home").arg(home());
-        // a run killed before it created its journal starts afresh
-        c.arg(if path.exists() {
-            "--resume"
-        } else {
-            "--journal"
-        })
-        .arg(path)
-        .env("ASMKB_STEP_DELAY_MS", "2");
-        c
-    };
+    let command = |path: &Path| run_command(name, path);
     for k in 0..kills {
         let what = format!("{name} chain {chain} kill {k}");
         let len0 = journal_lines(&path);

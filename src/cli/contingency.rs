@@ -150,14 +150,12 @@ pub fn cmd_run_faults(
 
 /// Prints to stdout, ignoring a closed pipe (`| head`).
 fn out(text: &str) {
-    use std::io::Write;
-    let mut o = std::io::stdout().lock();
-    let _ = o.write_all(text.as_bytes()).and_then(|_| o.flush());
+    let _ = super::to_stdout(|w| w.write_all(text.as_bytes()));
 }
 
 fn print_report(r: &RunReport, explain: bool, json: bool) {
     if json {
-        out(&(serde_json::to_string_pretty(&r.to_json()).unwrap_or_default() + "\n"));
+        let _ = super::json_to_stdout(&r.to_json());
     } else {
         let mut s = r.to_text(explain);
         if r.replayed > 0 || r.journaled > 0 {
@@ -221,7 +219,7 @@ pub fn cmd_eval(
     };
     let report = eval::eval(&p, &mut decide, &opts).map_err(Failure::Internal)?;
     if json {
-        out(&(serde_json::to_string_pretty(&report.to_json()).unwrap_or_default() + "\n"));
+        let _ = super::json_to_stdout(&report.to_json());
     } else {
         out(&report.to_text());
         eprintln!("{} trials per arm in {:.2?}", trials, report.elapsed);

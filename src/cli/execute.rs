@@ -151,11 +151,7 @@ pub fn print_tasks(p: &Pipeline, json: bool) -> Result<(), Failure> {
             ("valid", Entry::Value(&valid)),
         ];
         if let Value::Object(m) = &tasks {
-            entries.extend(
-                m.iter()
-                    .filter(|(k, _)| !matches!(k.as_str(), "mission_plan" | "valid"))
-                    .map(|(k, v)| (k.as_str(), Entry::Value(v))),
-            );
+            entries.extend(m.iter().map(|(k, v)| (k.as_str(), Entry::Value(v))));
         }
         entries.sort_by_key(|(k, _)| *k);
         super::json_to_stdout(&Entries(entries))

@@ -226,18 +226,8 @@ impl<'a> Compiled<'a> {
             by_name,
             t: vars,
         };
-        let op_index: FxHashMap<&'a str, u32> = domain
-            .operators
-            .keys()
-            .enumerate()
-            .map(|(i, k)| (k.as_str(), i as u32))
-            .collect();
-        let task_index: FxHashMap<&'a str, u32> = domain
-            .tasks
-            .keys()
-            .enumerate()
-            .map(|(i, k)| (k.as_str(), i as u32))
-            .collect();
+        let op_index = key_index(domain.operators.keys());
+        let task_index = key_index(domain.tasks.keys());
         let mut c = Compiled {
             syms,
             vars,
@@ -1392,4 +1382,12 @@ pub fn plan_tasks(
         initial: problem.initial.clone(),
         goal: problem.goal.clone(),
     })
+}
+
+/// Each name's position among `names` (a sorted map's keys), by name.
+fn key_index<'a>(names: impl Iterator<Item = &'a String>) -> FxHashMap<&'a str, u32> {
+    names
+        .enumerate()
+        .map(|(i, k)| (k.as_str(), i as u32))
+        .collect()
 }

@@ -136,12 +136,6 @@ impl Step {
         StepText(self).to_string()
     }
 
-    /// `{"attachments", "done", "done_attachments" (when some are), "index", "kind",
-    /// "parts", "subassembly"}`.
-    pub fn to_json(&self) -> Value {
-        serde_json::to_value(StepJson(self)).unwrap_or(Value::Null)
-    }
-
     fn dot_label(&self) -> String {
         let what = match self.kind {
             StepKind::Place => format!("place {}", self.parts.join("+")),
