@@ -217,6 +217,8 @@ fn stage(
 }
 
 fn scale(c: &mut Criterion) {
+    // as the binary does: freed memory stays in the process (src/allocator.rs)
+    asmkb::allocator::keep_freed_memory();
     let dir = tempfile::tempdir().expect("a temporary folder");
     let program = program();
     let limits = RuleArgs::default().limits().expect("default rule limits");

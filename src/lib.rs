@@ -5,6 +5,7 @@
 //! The pipeline stages are modules that take and return typed values; see
 //! ARCHITECTURE.md for the map and the invariants.
 
+pub mod allocator;
 pub mod bt;
 pub mod cli;
 pub mod contingency;

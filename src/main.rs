@@ -4,5 +4,6 @@
 static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 fn main() -> std::process::ExitCode {
+    asmkb::allocator::keep_freed_memory();
     asmkb::cli::run()
 }
