@@ -279,8 +279,17 @@ impl IndexSpec {
         ))
     }
     fn project_all<'a>(&self, rows: impl Iterator<Item = &'a Row>) -> Relation<(Row, Row)> {
-        Relation::from_vec(rows.filter_map(|r| self.project(r)).collect())
+        relation(rows.filter_map(|r| self.project(r)).collect())
     }
+}
+
+/// A datafrog relation of `v`: sorted and deduplicated like `Relation::from_vec`, but
+/// with an unstable sort (the order of equal pairs is immaterial: they are merged), which
+/// is about twice as fast on the large index projections.
+fn relation(mut v: Vec<(Row, Row)>) -> Relation<(Row, Row)> {
+    v.sort_unstable();
+    v.dedup();
+    Relation { elements: v }
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -1353,7 +1362,7 @@ pub fn evaluate(program: &Program, mut db: Database, limits: &Limits) -> Result<
             }
             for (i, buf) in bufs.iter_mut().enumerate() {
                 if !buf.is_empty() {
-                    inter_vars[i].insert(Relation::from_vec(std::mem::take(buf)));
+                    inter_vars[i].insert(relation(std::mem::take(buf)));
                 }
             }
         }
