@@ -488,15 +488,19 @@ impl CmpOp {
 // ---------------------------------------------------------------------------------------
 // Rows and interning
 
-const INLINE: usize = 3;
+const INLINE: usize = 5;
 
 /// A tuple of interned ids.
 ///
-/// Tuples of up to three ids are stored inline (no allocation, 16 bytes, cheap to
-/// clone), zero-padded, longer ones behind a thin shared pointer (also 16 bytes). The order is the lexicographic order of
-/// the id slices (what the prefix lookups of the model rely on); two inline rows
-/// compare as one `u128` each (zero padding keeps that lexicographic, the length breaks
-/// ties), which is what makes datafrog's sorting, merging and galloping fast.
+/// Tuples of up to five ids are stored inline (no allocation, 24 bytes, cheap to
+/// clone), zero-padded, longer ones behind a shared pointer. Five, not three: the
+/// intermediate bindings of three-atom rules are four or five ids wide, and at 10,000
+/// parts hundreds of thousands of them are sorted per evaluation, which behind a
+/// pointer cost an allocation each and a pointer chase per comparison. The order is
+/// the lexicographic order of the id slices (what the prefix lookups of the model rely
+/// on); two inline rows compare as a `u128` and a `u32` each (zero padding keeps that
+/// lexicographic, the length breaks ties), which is what makes datafrog's sorting,
+/// merging and galloping fast.
 #[derive(Clone, PartialEq, Eq)]
 pub(crate) enum Row {
     Inline { len: u8, ids: [u32; INLINE] },
@@ -555,8 +559,14 @@ impl Row {
 }
 
 #[inline]
-fn wide(ids: &[u32; INLINE]) -> u128 {
-    (u128::from(ids[0]) << 64) | (u128::from(ids[1]) << 32) | u128::from(ids[2])
+fn wide(ids: &[u32; INLINE]) -> (u128, u32) {
+    (
+        (u128::from(ids[0]) << 96)
+            | (u128::from(ids[1]) << 64)
+            | (u128::from(ids[2]) << 32)
+            | u128::from(ids[3]),
+        ids[4],
+    )
 }
 
 impl Ord for Row {
@@ -577,7 +587,8 @@ impl Hash for Row {
         match self {
             Row::Inline { len, ids } => {
                 state.write_u64(u64::from(ids[0]) | (u64::from(ids[1]) << 32));
-                state.write_u64(u64::from(ids[2]) | (u64::from(*len) << 32));
+                state.write_u64(u64::from(ids[2]) | (u64::from(ids[3]) << 32));
+                state.write_u64(u64::from(ids[4]) | (u64::from(*len) << 32));
             }
             Row::Heap(h) => {
                 for &x in h.iter() {
@@ -701,7 +712,7 @@ mod tests {
 
     #[test]
     fn rows() {
-        assert_eq!(std::mem::size_of::<Row>(), 16);
+        assert_eq!(std::mem::size_of::<Row>(), 24);
         let r = Row::from_slice(&[1, 2]);
         assert_eq!(r.as_slice(), &[1, 2]);
         let big = Row::from_slice(&[1, 2, 3, 4, 5]);
