@@ -1,7 +1,7 @@
 //! Reading RDF files into quads, with every syntax error located and every file its
 //! own named graph (so a fact's graph says which file it came from).
 
-use std::collections::{HashMap, HashSet};
+use std::collections::HashSet;
 use std::path::{Path, PathBuf};
 
 use oxigraph::io::{RdfFormat, RdfParser};
@@ -10,6 +10,7 @@ use oxigraph::store::Store;
 
 use super::{DEFAULT_MAX_FILE_SIZE, KnowledgeBase, SourceInfo};
 use crate::diag::{Diagnostic, Location};
+use crate::fxhash::FxHashMap;
 use crate::vocab;
 
 /// The role a file plays; the term check treats all alike, the summary counts them.
@@ -287,7 +288,7 @@ impl Preloaded {
             store,
             sources,
             mission: None,
-            provenance: HashMap::new(),
+            provenance: FxHashMap::default(),
             prefixes,
             home: self.home.clone(),
         };

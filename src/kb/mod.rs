@@ -15,7 +15,7 @@ pub mod problem;
 pub mod query;
 pub mod reason;
 
-use std::collections::{HashMap, HashSet};
+use std::collections::HashSet;
 use std::path::{Path, PathBuf};
 
 use oxigraph::model::{GraphNameRef, NamedNode, Quad, Term, Triple};
@@ -23,6 +23,7 @@ use oxigraph::store::Store;
 use thiserror::Error;
 
 use crate::diag::{Diagnostic, Location};
+use crate::fxhash::FxHashMap;
 use crate::mission::{Mission, closest};
 use crate::vocab;
 pub use load::Role;
@@ -135,7 +136,7 @@ pub struct KnowledgeBase {
     sources: Vec<SourceInfo>,
     mission: Option<MissionInfo>,
     /// Source locations of the triples we generated ourselves (missions).
-    provenance: HashMap<Triple, Location>,
+    provenance: FxHashMap<Triple, Location>,
     /// Prefixes the loaded files declare (first declaration of a name wins).
     prefixes: Vec<(String, String)>,
     /// The folder holding ontology/, kb/ and rules/.
@@ -261,7 +262,7 @@ impl KnowledgeBase {
                 store,
                 sources: infos,
                 mission: None,
-                provenance: HashMap::new(),
+                provenance: FxHashMap::default(),
                 prefixes,
                 home: sources.home.clone(),
             },
@@ -471,7 +472,7 @@ impl KnowledgeBase {
     }
 
     /// Mission-triple source locations (for proofs that cite a mission line).
-    pub fn mission_provenance(&self) -> &HashMap<Triple, Location> {
+    pub(crate) fn mission_provenance(&self) -> &FxHashMap<Triple, Location> {
         &self.provenance
     }
 

@@ -9,6 +9,7 @@ use oxigraph::model::{BlankNode, Literal, NamedNode, NamedOrBlankNode, Term, Tri
 
 use super::{KbError, KnowledgeBase};
 use crate::diag::{Diagnostic, Location};
+use crate::fxhash::FxHashMap;
 use crate::rules::{self, Database, Limits, Model, Origin, OriginId, Program, Source};
 use crate::vocab;
 
@@ -129,9 +130,9 @@ fn to_subject(t: &rules::Term) -> Option<NamedOrBlankNode> {
 
 impl KnowledgeBase {
     /// Every triple of the store as a base fact of the engine, with its origin.
-    pub fn to_database(&self) -> Database {
+    pub fn to_database<'a>(&'a self) -> Database {
         let mut db = Database::new();
-        let mut origins: HashMap<(String, usize), OriginId> = HashMap::new();
+        let mut origins: FxHashMap<(&str, usize), OriginId> = FxHashMap::default();
         let provenance = self.mission_provenance();
         let inferred = NamedNode::new_unchecked(vocab::INFERRED_GRAPH);
         let by_graph: HashMap<&str, &str> = self
@@ -139,8 +140,8 @@ impl KnowledgeBase {
             .iter()
             .map(|s| (s.graph.as_str(), s.display.as_str()))
             .collect();
-        let mut origin_of = |file: &str, line: usize, db: &mut Database| -> OriginId {
-            *origins.entry((file.to_string(), line)).or_insert_with(|| {
+        let mut origin_of = |file: &'a str, line: usize, db: &mut Database| -> OriginId {
+            *origins.entry((file, line)).or_insert_with(|| {
                 db.add_origin(Origin {
                     file: file.to_string(),
                     line: (line > 0).then_some(line),
