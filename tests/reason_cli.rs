@@ -78,21 +78,26 @@ fn paper_example_a1_a2_are_screwing_and_a0_gluing() {
 
 #[test]
 fn explain_names_rules_and_cites_the_mission_lines() {
+    // a1's type is inferred (the mission does not declare it), and only by the screw
+    // match of its parts' features, so its proof must go through that rule
     let o = asmkb(&[
         "explain",
-        "asm:applicableSkill(m:a1, asm:screw)",
+        "asm:attachmentType(m:a1, asm:screwing)",
         "--mission",
         "examples/paper-example.yaml",
         "--json",
     ]);
     let proof = json(&o);
-    assert_eq!(proof["fact"], "asm:applicableSkill(m:a1, asm:screw)");
+    assert_eq!(proof["fact"], "asm:attachmentType(m:a1, asm:screwing)");
     let mut rules = Vec::new();
     rules_in(&proof, &mut rules);
-    assert!(
-        rules.contains(&"thread-into-threaded-hole".to_string()),
-        "{rules:?}"
-    );
+    for r in [
+        "inferred-type",
+        "infer-screwing",
+        "thread-into-threaded-hole",
+    ] {
+        assert!(rules.contains(&r.to_string()), "{r} not in {rules:?}");
+    }
     let mut origins = Vec::new();
     origins_in(&proof, &mut origins);
     assert!(

@@ -64,6 +64,9 @@ pub(crate) struct Rule {
     /// Variable names without `?` (`_` for anonymous ones).
     pub var_names: Vec<String>,
     pub stratum: usize,
+    /// The strongly connected component of the head predicate, numbered dependencies
+    /// first: the evaluation order (finer than the strata, which only count negation).
+    pub component: usize,
 }
 
 /// A fact stated in a rule file.
@@ -83,6 +86,9 @@ pub(crate) struct Checked {
     /// Stratum of every predicate that is the head of a rule.
     pub strata: HashMap<Pred, usize>,
     pub n_strata: usize,
+    /// Component of every predicate that is the head of a rule (see [`Rule::component`]).
+    pub components: HashMap<Pred, usize>,
+    pub n_components: usize,
 }
 
 struct Arities {
@@ -420,6 +426,7 @@ fn convert_rule(
                 body: lits.clone(),
                 var_names: vars.names.clone(),
                 stratum: 0,
+                component: 0,
             })
             .collect(),
     )
@@ -573,10 +580,13 @@ fn stratify(
         stratum[c] = s;
     }
     for r in &mut out.rules {
-        r.stratum = stratum[comp_of[ids[&r.head.pred]]];
+        r.component = comp_of[ids[&r.head.pred]];
+        r.stratum = stratum[r.component];
         out.strata.insert(r.head.pred.clone(), r.stratum);
+        out.components.insert(r.head.pred.clone(), r.component);
     }
     out.n_strata = out.rules.iter().map(|r| r.stratum + 1).max().unwrap_or(0);
+    out.n_components = comps.len();
 }
 
 fn negation_location(files: &[(String, Vec<AstRule>)], r: &Rule, pred: &Pred) -> Option<Location> {

@@ -313,8 +313,24 @@ enum Filter {
 
 #[derive(Debug)]
 enum Out {
-    Next { var: usize, key: Vec<usize> },
-    Head { pred: usize, slots: Vec<Slot> },
+    Next {
+        var: usize,
+        key: Vec<usize>,
+    },
+    Head {
+        pred: usize,
+        slots: Vec<Slot>,
+    },
+    /// Looks the binding's `key` up in the complete static relation `rel` and runs
+    /// `next` on the binding extended by each match: the next join, done as an index
+    /// nested-loop join instead of materializing (and sorting) the bindings as a
+    /// variable for a merge join. Only for a static right side: it never changes, so
+    /// the join of a new binding with it is complete at once.
+    Probe {
+        rel: usize,
+        key: Vec<usize>,
+        next: Box<Stage>,
+    },
 }
 
 #[derive(Debug)]
@@ -724,12 +740,50 @@ fn plan_rule(rule: &XRule, in_stratum: &[bool], sizes: &[usize], reg: &mut Regis
         pl.applied.iter().all(|&a| a),
         "a filter was never applicable"
     );
+    let mut pre = pre;
+    fold_static_joins(&mut pre, &mut joins);
     RulePlan {
         source,
         pre,
         joins,
         pos_of: pl.pos_of,
     }
+}
+
+/// Turns every join of bindings with a static relation into a probe of the stage that
+/// makes the bindings (see [`Out::Probe`]), from the last join back, so chains of
+/// static joins become nested probes. The intermediate variables they fed stay empty.
+fn fold_static_joins(pre: &mut Option<Stage>, joins: &mut Vec<Join>) {
+    let folds = |out: &Out, j: &Join| match (out, j.left, j.right) {
+        (Out::Next { var, .. }, Left::Inter(v), Right::Static(rel)) if *var == v => Some(rel),
+        _ => None,
+    };
+    let mut i = joins.len();
+    while i > 1 {
+        i -= 1;
+        if let Some(rel) = folds(&joins[i - 1].stage.out, &joins[i]) {
+            let next = joins.remove(i);
+            probe_into(&mut joins[i - 1].stage, rel, next.stage);
+        }
+    }
+    if let (Some(stage), Some(first)) = (pre.as_mut(), joins.first())
+        && let Some(rel) = folds(&stage.out, first)
+    {
+        let next = joins.remove(0);
+        probe_into(stage, rel, next.stage);
+    }
+}
+
+fn probe_into(stage: &mut Stage, rel: usize, next: Stage) {
+    let Out::Next { key, .. } = &mut stage.out else {
+        unreachable!("only a stage that feeds bindings folds")
+    };
+    let key = std::mem::take(key);
+    stage.out = Out::Probe {
+        rel,
+        key,
+        next: Box::new(next),
+    };
 }
 
 // ---------------------------------------------------------------------------------------
@@ -926,6 +980,8 @@ pub struct Model {
 struct Ctx<'a> {
     interner: &'a mut Interner,
     negs: &'a [Vec<Row>],
+    /// The stratum's complete static relations, for [`Out::Probe`].
+    statics: &'a [Relation<(Row, Row)>],
     bufs: &'a mut [Vec<(Row, Row)>],
     sinks: &'a mut [Vec<Row>],
     scratch: Vec<u32>,
@@ -998,6 +1054,25 @@ impl Ctx<'_> {
         }
         let s = &self.scratch;
         match &stage.out {
+            Out::Probe { rel, key, next } => {
+                let k = Row::build(key.len(), |i| s[key[i]]);
+                let statics = self.statics;
+                let rows = &statics[*rel].elements;
+                let from = rows.partition_point(|e| e.0 < k);
+                let len = self.scratch.len();
+                for (rk, v) in &rows[from..] {
+                    if *rk != k {
+                        break;
+                    }
+                    self.scratch.extend_from_slice(v.as_slice());
+                    let ok = self.run(next, pos_of);
+                    self.scratch.truncate(len);
+                    if !ok {
+                        return false;
+                    }
+                }
+                return true;
+            }
             Out::Next { var, key } => {
                 self.bufs[*var].push((Row::build(key.len(), |i| s[key[i]]), Row::from_slice(s)));
             }
@@ -1145,9 +1220,13 @@ pub fn evaluate(program: &Program, mut db: Database, limits: &Limits) -> Result<
     for (i, r) in rules.iter().enumerate() {
         rules_by_head[r.head.pred].push(i);
     }
+    // Evaluated one strongly connected component of the predicate graph at a time,
+    // dependencies first: a rule's atoms of lower components are complete (static), so
+    // its joins with them are probes (`Out::Probe`) rather than semi-naive joins of
+    // variables. (Below, "stratum" is such a component.)
     let stratum_of: Vec<Option<usize>> = preds
         .iter()
-        .map(|p| checked.strata.get(p).copied())
+        .map(|p| checked.components.get(p).copied())
         .collect();
 
     // Tables of predicates without rules are complete from the start.
@@ -1161,17 +1240,18 @@ pub fn evaluate(program: &Program, mut db: Database, limits: &Limits) -> Result<
     let base_facts = db.len();
     let mut total = base_facts;
     let mut round: u32 = 0;
-    let mut strata_run = 0;
+    let mut strata_run = std::collections::HashSet::new();
     let name = |p: usize| preds[p].display(&prefixes).to_string();
 
-    for s in 0..checked.n_strata {
-        let stratum_rules: Vec<usize> = (0..rules.len())
-            .filter(|&i| checked.rules[i].stratum == s)
-            .collect();
+    let mut rules_of: Vec<Vec<usize>> = vec![Vec::new(); checked.n_components];
+    for (i, r) in checked.rules.iter().enumerate() {
+        rules_of[r.component].push(i);
+        strata_run.insert(r.stratum);
+    }
+    for (s, stratum_rules) in rules_of.into_iter().enumerate() {
         if stratum_rules.is_empty() {
             continue;
         }
-        strata_run += 1;
         let in_stratum: Vec<bool> = stratum_of.iter().map(|&x| x == Some(s)).collect();
         let sizes: Vec<usize> = tables
             .iter()
@@ -1297,6 +1377,7 @@ pub fn evaluate(program: &Program, mut db: Database, limits: &Limits) -> Result<
             let mut ctx = Ctx {
                 interner: &mut interner,
                 negs: &negs,
+                statics: &static_rels,
                 bufs: &mut bufs,
                 sinks: &mut sinks,
                 scratch: Vec::new(),
@@ -1395,7 +1476,7 @@ pub fn evaluate(program: &Program, mut db: Database, limits: &Limits) -> Result<
         base_facts,
         derived_facts: all - base_facts,
         rounds: round as usize,
-        strata: strata_run,
+        strata: strata_run.len(),
         rules: rules.len(),
         elapsed: start.elapsed(),
     };

@@ -396,3 +396,29 @@ fn several_heads_and_redeclared_prefixes() {
     assert_eq!(m.count(&Pred::name("b")), 1);
     assert_eq!(m.count(&Pred::iri("http://other/c")), 1);
 }
+
+#[test]
+fn chains_of_joins_with_complete_relations_are_probed_exactly() {
+    // `q` and `r` are derived in components below `out`'s, so `out`'s joins with them
+    // are probes of complete relations; the five-id bindings (wider than the old
+    // inline rows) and the anonymous variable (e(1,2) and e(7,2) give one binding) must give
+    // exactly the join, and a recursive rule over the result must still close.
+    let m = run(
+        "e(1,2). e(7,2). e(2,3). e(3,4). e(4,6). e(1,5). w(2,7). w(3,8). w(5,9).\n\
+                 q(?x,?y) :- e(?x,?y).\n\
+                 r(?y,?z) :- w(?y,?z).\n\
+                 out(?a,?b,?c,?d,?z) :- q(?a,?b), q(?b,?c), r(?b,?z), e(?c,?d), e(_,?a).\n\
+                 reach(?a,?d) :- out(?a,_,_,?d,_).\n\
+                 reach(?a,?d) :- reach(?a,?b), out(?b,_,_,?d,_).",
+    );
+    assert_eq!(ints(&m, "out"), vec![vec![2, 3, 4, 6, 8]]);
+    assert_eq!(ints(&m, "reach"), vec![vec![2, 6]]);
+    // every derived fact has a proof whose premises are lower
+    for f in m.facts(&Pred::name("out")) {
+        let p = m.explain(&Pred::name("out"), &f).unwrap();
+        let h = m.height(&p.pred, &p.args).unwrap();
+        for q in &p.premises {
+            assert!(m.height(&q.pred, &q.args).unwrap() < h);
+        }
+    }
+}
