@@ -247,8 +247,9 @@ struct Shape {
     root_scope: FxHashMap<String, u32>,
 }
 
-struct Scope {
-    map: FxHashMap<String, u32>,
+struct Scope<'d> {
+    /// Port or key name (borrowed from the document) -> slot.
+    map: FxHashMap<&'d str, u32>,
     parent: Option<usize>,
     autoremap: bool,
 }
@@ -268,7 +269,9 @@ struct Builder<'d> {
     leaves: Vec<Leaf>,
     bindings: Vec<PortBinding>,
     values: Vec<Option<String>>,
-    scopes: Vec<Scope>,
+    scopes: Vec<Scope<'d>>,
+    /// Children's indices being collected (a stack shared by the recursion).
+    scratch: Vec<u32>,
     errs: Vec<BtError>,
 }
 
@@ -301,6 +304,7 @@ impl<'d> Builder<'d> {
                 parent: None,
                 autoremap: false,
             }],
+            scratch: Vec::new(),
             errs: Vec::new(),
         }
     }
@@ -330,7 +334,7 @@ impl<'d> Builder<'d> {
         r
     }
 
-    fn slot(&mut self, scope: usize, key: &str) -> u32 {
+    fn slot(&mut self, scope: usize, key: &'d str) -> u32 {
         if let Some(&s) = self.scopes[scope].map.get(key) {
             return s;
         }
@@ -341,11 +345,17 @@ impl<'d> Builder<'d> {
                 (self.values.len() - 1) as u32
             }
         };
-        self.scopes[scope].map.insert(key.to_string(), s);
+        self.scopes[scope].map.insert(key, s);
         s
     }
 
-    fn int_port(&mut self, n: &Node, scope: usize, port: &str, default: Option<i32>) -> i32 {
+    fn int_port(
+        &mut self,
+        n: &'d Node,
+        scope: usize,
+        port: &'static str,
+        default: Option<i32>,
+    ) -> i32 {
         let Some(v) = n.attr(port) else {
             return default.unwrap_or(0);
         };
@@ -446,7 +456,7 @@ impl<'d> Builder<'d> {
                                 (self.values.len() - 1) as u32
                             }
                         };
-                        map.insert(k.clone(), s);
+                        map.insert(k.as_str(), s);
                     }
                     self.scopes.push(Scope {
                         map,
@@ -506,13 +516,13 @@ impl<'d> Builder<'d> {
         };
         self.defs[me as usize].op = op;
         if !n.children.is_empty() {
-            let mine: Vec<u32> = n
-                .children
-                .iter()
-                .map(|c| self.add(c, scope, me, depth + 1))
-                .collect();
+            let mark = self.scratch.len();
+            for c in &n.children {
+                let x = self.add(c, scope, me, depth + 1);
+                self.scratch.push(x);
+            }
             let at = self.kids.len() as u32;
-            self.kids.extend(mine);
+            self.kids.extend(self.scratch.drain(mark..));
             self.defs[me as usize].kids = (at, self.kids.len() as u32);
         }
         me
@@ -550,7 +560,11 @@ impl Tree {
                 leaves: b.leaves,
                 bindings: b.bindings,
                 strs: b.strs,
-                root_scope: std::mem::take(&mut b.scopes[0].map),
+                root_scope: b.scopes[0]
+                    .map
+                    .iter()
+                    .map(|(k, &v)| (k.to_string(), v))
+                    .collect(),
             }),
             state: vec![
                 NodeState {

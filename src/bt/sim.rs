@@ -13,7 +13,7 @@ use std::sync::Arc;
 
 use crate::fxhash::FxHashMap;
 use crate::htn::plan::{PlannedPrimitive, TaskPlan};
-use crate::logic::{Atom, Bindings, Cnf, State};
+use crate::logic::{Atom, Bindings, State};
 
 use super::engine::{Ports, Status, World};
 use super::manifest::{NodeKind, Semantics, port_name};
@@ -172,8 +172,8 @@ enum Found {
 /// key ports and compiled over the plan's numbering, the policy's achiever templates,
 /// the conditions' compiled semantics, and the initial state's atoms.
 pub struct SimModel {
-    /// Each primitive's precondition as written, for failure reasons.
-    pres: Vec<Cnf>,
+    /// The plan, for each primitive's precondition as written (failure reasons).
+    plan: Arc<TaskPlan>,
     compiled: Vec<Compiled>,
     /// action ID -> (key port names, key -> primitive indices)
     actions: FxHashMap<String, ActionIndex>,
@@ -185,21 +185,39 @@ pub struct SimModel {
 
 impl SimModel {
     pub fn new(plan: &TaskPlan, doc: &BehaviorTreeDoc, policy: &RepairPolicy) -> SimModel {
+        SimModel::shared(Arc::new(plan.clone()), doc, policy)
+    }
+
+    /// [`SimModel::new`] over a plan already shared (kept, not copied).
+    pub fn shared(plan: Arc<TaskPlan>, doc: &BehaviorTreeDoc, policy: &RepairPolicy) -> SimModel {
         let mut actions: FxHashMap<String, ActionIndex> = FxHashMap::default();
+        // primitive name -> its action ID (made once per name)
+        let mut ids: FxHashMap<&str, String> = FxHashMap::default();
         let mut key = String::new();
         for (i, p) in plan.primitives.iter().enumerate() {
             let params = primitive_params(p);
-            let e = actions.entry(action_id(&p.name)).or_insert_with(|| {
-                (
-                    params.iter().map(|(k, _)| k.clone()).collect(),
-                    FxHashMap::default(),
-                )
-            });
+            let id = ids
+                .entry(p.name.as_str())
+                .or_insert_with(|| action_id(&p.name));
+            let e = match actions.get_mut(id.as_str()) {
+                Some(e) => e,
+                None => actions.entry(id.clone()).or_insert_with(|| {
+                    (
+                        params.iter().map(|(k, _)| k.clone()).collect(),
+                        FxHashMap::default(),
+                    )
+                }),
+            };
             join_key(
                 &mut key,
                 e.0.iter().map(|k| port(&params, k).unwrap_or_default()),
             );
-            e.1.entry(key.clone()).or_default().push(i);
+            match e.1.get_mut(key.as_str()) {
+                Some(v) => v.push(i),
+                None => {
+                    e.1.insert(key.clone(), vec![i]);
+                }
+            }
         }
         let mut interner = Interner::new();
         let initial = plan.initial.0.iter().map(|a| interner.atom(a)).collect();
@@ -226,7 +244,6 @@ impl SimModel {
             })
             .collect();
         SimModel {
-            pres: plan.primitives.iter().map(|p| p.pre.clone()).collect(),
             compiled,
             actions,
             templates: policy
@@ -237,6 +254,7 @@ impl SimModel {
             conditions,
             interner: Arc::new(interner),
             initial,
+            plan,
         }
     }
 
@@ -489,7 +507,7 @@ impl SimWorld {
                     None
                 } else {
                     let k = self.state.first_failing(&c.pre, &unbound);
-                    Some(precondition(&model.pres[index], k))
+                    Some(precondition(&model.plan.primitives[index].pre, k))
                 }
             }
             Some(Found::Template(p)) => {

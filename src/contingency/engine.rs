@@ -343,9 +343,10 @@ pub fn prepare(
                 .join("; ")
         )
     })?;
-    let sim = Arc::new(SimModel::new(&plan, &doc, policy));
+    let plan = Arc::new(plan);
+    let sim = Arc::new(SimModel::shared(plan.clone(), &doc, policy));
     Ok(Prepared {
-        plan: Arc::new(plan),
+        plan,
         doc: Arc::new(doc),
         tree,
         mission_plan: mission_plan.map(Arc::new),
