@@ -2,7 +2,6 @@
 //! engine's base facts (each with the file, and for missions the line, it came from);
 //! derived IRI-predicate facts go back into the store's inferred graph.
 
-use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
 use oxigraph::model::{BlankNode, Literal, NamedNode, NamedOrBlankNode, Term, Triple};
@@ -95,6 +94,16 @@ pub fn to_rule_term(t: &Term) -> rules::Term {
     }
 }
 
+/// The engine term of an IRI, shared through `cache`.
+fn iri_term(cache: &mut FxHashMap<String, rules::Term>, iri: &str) -> rules::Term {
+    if let Some(t) = cache.get(iri) {
+        return t.clone();
+    }
+    let t = rules::Term::iri(iri);
+    cache.insert(iri.to_string(), t.clone());
+    t
+}
+
 /// Engine term -> store term.
 pub fn to_store_term(t: &rules::Term) -> Term {
     match t {
@@ -133,9 +142,13 @@ impl KnowledgeBase {
     pub fn to_database<'a>(&'a self) -> Database {
         let mut db = Database::new();
         let mut origins: FxHashMap<(&str, usize), OriginId> = FxHashMap::default();
+        // one engine term per IRI and one predicate per predicate IRI (shared, not
+        // allocated again for every triple that mentions them)
+        let mut iris: FxHashMap<String, rules::Term> = FxHashMap::default();
+        let mut preds: FxHashMap<String, rules::Pred> = FxHashMap::default();
         let provenance = self.mission_provenance();
         let inferred = NamedNode::new_unchecked(vocab::INFERRED_GRAPH);
-        let by_graph: HashMap<&str, &str> = self
+        let by_graph: FxHashMap<&str, &str> = self
             .sources()
             .iter()
             .map(|s| (s.graph.as_str(), s.display.as_str()))
@@ -161,12 +174,23 @@ impl KnowledgeBase {
                 Some(loc) => origin_of(&loc.file, loc.line, &mut db),
                 None => origin_of(file, 0, &mut db),
             };
-            db.add_triple(
-                to_rule_term(&triple.subject.clone().into()),
-                triple.predicate.as_str(),
-                to_rule_term(&triple.object),
-                origin,
-            );
+            let s = match &triple.subject {
+                NamedOrBlankNode::NamedNode(n) => iri_term(&mut iris, n.as_str()),
+                NamedOrBlankNode::BlankNode(b) => rules::Term::Blank(b.as_str().into()),
+            };
+            let o = match &triple.object {
+                Term::NamedNode(n) => iri_term(&mut iris, n.as_str()),
+                other => to_rule_term(other),
+            };
+            let p = match preds.get(triple.predicate.as_str()) {
+                Some(p) => p.clone(),
+                None => {
+                    let p = rules::Pred::iri(triple.predicate.as_str());
+                    preds.insert(triple.predicate.into_string(), p.clone());
+                    p
+                }
+            };
+            db.add(&p, &[s, o], origin);
         }
         db
     }
