@@ -50,7 +50,9 @@
 //! `asm:placement` sits at the assembly origin; a feature without a pose at its part's origin.
 
 use std::cmp::Ordering;
-use std::collections::{BTreeMap, BTreeSet, HashMap, HashSet};
+use std::collections::{BTreeMap, BTreeSet};
+
+use crate::fxhash::{FxHashMap, FxHashSet};
 
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
 use oxigraph::model::{NamedNode, NamedOrBlankNode, Term, Triple};
@@ -120,10 +122,10 @@ fn subject_of(t: &Term) -> Option<NamedOrBlankNode> {
 }
 
 /// `?c rdfs:subClassOf* <root>`: the root and every class below it.
-fn subclasses(kb: &KnowledgeBase, root: &str) -> Result<HashSet<Term>, HtnError> {
+fn subclasses(kb: &KnowledgeBase, root: &str) -> Result<FxHashSet<Term>, HtnError> {
     let sub = NamedNode::new_unchecked(vocab::RDFS_SUBCLASS_OF);
     let root: Term = NamedNode::new_unchecked(root).into();
-    let mut seen = HashSet::from([root.clone()]);
+    let mut seen = FxHashSet::from_iter([root.clone()]);
     let mut todo = vec![root];
     while let Some(c) = todo.pop() {
         for q in kb
@@ -152,7 +154,7 @@ type FeatureRows = Vec<(Term, Vec<PoseRow>)>;
 fn feature_rows(
     kb: &KnowledgeBase,
     f: &Term,
-    classes: &HashSet<Term>,
+    classes: &FxHashSet<Term>,
 ) -> Result<FeatureRows, HtnError> {
     let Some(fs) = subject_of(f) else {
         return Ok(Vec::new());
@@ -682,7 +684,7 @@ fn scan_rows(kb: &KnowledgeBase, id_of: &dyn Fn(&str) -> String) -> Result<FactR
     // below asm:Part
     let subjects = |p: &str| -> Result<Vec<NamedOrBlankNode>, HtnError> {
         let p = NamedNode::new_unchecked(asm(p));
-        let mut seen = HashSet::new();
+        let mut seen = FxHashSet::default();
         let mut out = Vec::new();
         for q in kb
             .store
@@ -729,7 +731,7 @@ fn scan_rows(kb: &KnowledgeBase, id_of: &dyn Fn(&str) -> String) -> Result<FactR
     let mut features = Vec::new();
     // the classes of a feature (below asm:Feature), each with the feature's pose rows;
     // parts share their types' features, so each is read once
-    let mut feature_info: HashMap<Term, FeatureRows> = HashMap::new();
+    let mut feature_info: FxHashMap<Term, FeatureRows> = FxHashMap::default();
     for (pid, feats) in &part_nodes {
         let mut found: Vec<(&Term, &Term, &PoseRow)> = Vec::new();
         for f in feats {
@@ -754,7 +756,7 @@ fn scan_rows(kb: &KnowledgeBase, id_of: &dyn Fn(&str) -> String) -> Result<FactR
     // (?a, ?p, ?o), a row for each asm:attachmentId of ?a: one scan of each
     // attachment's triples
     let mut att_ids: Vec<(NamedOrBlankNode, usize)> = Vec::new();
-    let mut at: HashMap<NamedOrBlankNode, usize> = HashMap::new();
+    let mut at: FxHashMap<NamedOrBlankNode, usize> = FxHashMap::default();
     let aid = NamedNode::new_unchecked(asm("attachmentId"));
     for q in kb
         .store
@@ -906,7 +908,7 @@ fn assemble(
     }
     let involves = NamedNode::new_unchecked(asm("involves"));
     let prov = kb.mission_provenance();
-    let mut passive_loc: HashMap<(String, String), Option<Location>> = HashMap::new();
+    let mut passive_loc: FxHashMap<(String, String), Option<Location>> = FxHashMap::default();
     for (a_iri, p, o) in &read.attachments {
         let a = id_of(a_iri);
         let Some(f) = atts.get_mut(&a) else { continue };
@@ -1010,7 +1012,8 @@ impl TaskFacts {
                 used.extend(st.parts.iter().cloned());
             }
         }
-        let mut station_pose = HashMap::with_capacity(self.stations.len());
+        let mut station_pose =
+            FxHashMap::with_capacity_and_hasher(self.stations.len(), Default::default());
         for (id, pose) in &self.stations {
             station_pose.insert(id.as_str(), *pose);
             if used.contains(id) {
@@ -1022,7 +1025,7 @@ impl TaskFacts {
         }
         // the precedence links into each step, and each step's placement successor
         let mut after_of: Vec<Vec<usize>> = vec![Vec::new(); plan.steps.len()];
-        let mut placement_next: HashMap<usize, usize> = HashMap::new();
+        let mut placement_next: FxHashMap<usize, usize> = FxHashMap::default();
         for e in &plan.edges {
             if let Some(v) = after_of.get_mut(e.to) {
                 v.push(e.from);
