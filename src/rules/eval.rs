@@ -981,7 +981,7 @@ struct Ctx<'a> {
     interner: &'a mut Interner,
     negs: &'a [Vec<Row>],
     /// The stratum's complete static relations, for [`Out::Probe`].
-    statics: &'a [Relation<(Row, Row)>],
+    statics: &'a [&'a Relation<(Row, Row)>],
     bufs: &'a mut [Vec<(Row, Row)>],
     sinks: &'a mut [Vec<Row>],
     scratch: Vec<u32>,
@@ -1230,6 +1230,7 @@ pub fn evaluate(program: &Program, mut db: Database, limits: &Limits) -> Result<
         .collect();
 
     // Tables of predicates without rules are complete from the start.
+    let mut projections: FxMap<IndexSpec, Relation<(Row, Row)>> = FxMap::default();
     let mut tables: Vec<Option<Table>> = (0..preds.len())
         .map(|i| {
             stratum_of[i]
@@ -1287,19 +1288,28 @@ pub fn evaluate(program: &Program, mut db: Database, limits: &Limits) -> Result<
             dyn_by_pred.entry(spec.pred).or_default().push(i);
         }
         let table = |p: usize| tables[p].as_ref().expect("lower strata are complete");
+        // indexes of complete relations are made once and kept for later components
+        for spec in reg.static_var_specs.iter().chain(&reg.static_rel_specs) {
+            if !projections.contains_key(spec) {
+                let rel = spec.project_all(table(spec.pred).rows.iter());
+                projections.insert(spec.clone(), rel);
+            }
+        }
         let static_vars: Vec<Variable<(Row, Row)>> = reg
             .static_var_specs
             .iter()
             .map(|spec| {
                 let v = it.variable("static");
-                v.insert(spec.project_all(table(spec.pred).rows.iter()));
+                v.insert(Relation {
+                    elements: projections[spec].elements.clone(),
+                });
                 v
             })
             .collect();
-        let static_rels: Vec<Relation<(Row, Row)>> = reg
+        let static_rels: Vec<&Relation<(Row, Row)>> = reg
             .static_rel_specs
             .iter()
-            .map(|spec| spec.project_all(table(spec.pred).rows.iter()))
+            .map(|spec| &projections[spec])
             .collect();
         let negs: Vec<Vec<Row>> = reg
             .neg_specs
@@ -1420,7 +1430,7 @@ pub fn evaluate(program: &Program, mut db: Database, limits: &Limits) -> Result<
                     };
                     ok = match j.right {
                         Right::Dyn(i) => join_flat(left, &dyn_vars[i], &mut f),
-                        Right::Static(i) => join_flat(left, &static_rels[i], &mut f),
+                        Right::Static(i) => join_flat(left, static_rels[i], &mut f),
                     };
                 }
                 if let Some(timeout) = ctx.abort {
