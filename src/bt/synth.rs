@@ -446,14 +446,21 @@ impl<'a> Synth<'a> {
             }
             me.effects.push((del, add));
         }
+        // the initial state, read once (a lookup in its ordered set per effect atom was
+        // most of this constructor)
+        me.state = vec![false; me.adders.len()];
+        for a in &plan.initial.0 {
+            if let Some(i) = me.atoms.find(&a.name, a.args.iter().map(String::as_str)) {
+                me.state[i as usize] = true;
+            }
+        }
         Ok(me)
     }
 
-    /// The id of an effect atom (made on first sight, holding as in the initial state).
+    /// The id of an effect atom (made on first sight; [`Synth::new`] then sets `state`).
     fn atom_id(&mut self, a: &'a Atom) -> u32 {
         let (id, new) = self.atoms.insert(a);
         if new {
-            self.state.push(self.plan.initial.holds(a));
             self.adders.push(Vec::new());
             self.deleters.push(Vec::new());
         }
