@@ -342,6 +342,15 @@ struct Synth<'a> {
     pose_ports: FxHashMap<Sym, Sym>,
     /// A pose's seven numbers (bits) -> its `format_pose` text.
     pose_texts: FxHashMap<[u64; 7], Sym>,
+    /// A primitive name -> its Action ID; a skill (method) name -> its tree's base name;
+    /// by verifier, its condition ID.
+    action_ids: FxHashMap<Sym, Sym>,
+    base_ids: FxHashMap<&'a str, Sym>,
+    verifier_ids: Vec<Option<Sym>>,
+    /// `(port, k)` -> `port_k` (a port name a skill instance repeats).
+    suffixed: FxHashMap<(Sym, u32), Sym>,
+    /// The [`Binder`]'s value table, kept between skill instances (all [`EMPTY`] there).
+    bound: Vec<Sym>,
 }
 
 /// Whether a repair's scope is the skill `skill` (without building a scope to compare).
@@ -355,37 +364,79 @@ fn scoped_to_primitive(r: &PrecompiledRepair, name: &str) -> bool {
 }
 
 /// Value -> port of one skill instance.
-#[derive(Default)]
 struct Binder {
-    /// value -> port, then (after [`Binder::finish`]) value -> `{port}`.
-    by_value: FxHashMap<Sym, Sym>,
+    /// By value symbol: its port ([`EMPTY`]: unbound), then (after [`Binder::finish`])
+    /// its `{port}`. A dense table reused across instances ([`Binder::release`]).
+    by_value: Vec<Sym>,
+    /// `(port, type, value)` in binding order (the values bound are exactly these).
     ports: Vec<(Sym, &'static str, Sym)>,
 }
 
 impl Binder {
-    fn bind(&mut self, s: &mut Interner, port: Sym, ty: &'static str, value: Sym) {
-        if value == EMPTY || self.by_value.contains_key(&value) {
+    /// A binder over `table` (all [`EMPTY`]).
+    fn new(table: Vec<Sym>) -> Self {
+        Binder {
+            by_value: table,
+            ports: Vec::new(),
+        }
+    }
+
+    /// What `value` is bound to, if it is.
+    fn get(&self, value: Sym) -> Option<Sym> {
+        self.by_value
+            .get(value as usize)
+            .copied()
+            .filter(|&p| p != EMPTY)
+    }
+
+    fn bind(
+        &mut self,
+        s: &mut Interner,
+        suffixed: &mut FxHashMap<(Sym, u32), Sym>,
+        port: Sym,
+        ty: &'static str,
+        value: Sym,
+    ) {
+        if value == EMPTY || self.get(value).is_some() {
             return;
         }
         let mut name = port;
         let mut k = 2;
         while self.ports.iter().any(|(p, _, _)| *p == name) {
-            let text = format!("{}_{k}", s.str(port));
-            name = s.intern(&text);
+            name = match suffixed.get(&(port, k)) {
+                Some(&x) => x,
+                None => {
+                    let text = format!("{}_{k}", s.str(port));
+                    let x = s.intern(&text);
+                    suffixed.insert((port, k), x);
+                    x
+                }
+            };
             k += 1;
         }
-        self.by_value.insert(value, name);
+        if self.by_value.len() <= value as usize {
+            self.by_value.resize(s.len().max(value as usize + 1), EMPTY);
+        }
+        self.by_value[value as usize] = name;
         self.ports.push((name, ty, value));
     }
 
     /// Turns the value -> port map into value -> `{port}` (the lifting's rewrite).
     fn finish(&mut self, s: &mut Interner, refs: &mut FxHashMap<Sym, Sym>) {
-        for p in self.by_value.values_mut() {
-            *p = *refs.entry(*p).or_insert_with(|| {
-                let text = format!("{{{}}}", s.str(*p));
+        for &(p, _, v) in &self.ports {
+            self.by_value[v as usize] = *refs.entry(p).or_insert_with(|| {
+                let text = format!("{{{}}}", s.str(p));
                 s.intern(&text)
             });
         }
+    }
+
+    /// The value table, all [`EMPTY`] again.
+    fn release(mut self) -> Vec<Sym> {
+        for &(_, _, v) in &self.ports {
+            self.by_value[v as usize] = EMPTY;
+        }
+        self.by_value
     }
 }
 
@@ -434,6 +485,11 @@ impl<'a> Synth<'a> {
             param_ports: FxHashMap::default(),
             pose_ports: FxHashMap::default(),
             pose_texts: FxHashMap::default(),
+            action_ids: FxHashMap::default(),
+            base_ids: FxHashMap::default(),
+            verifier_ids: vec![None; policy.verifiers.len()],
+            suffixed: FxHashMap::default(),
+            bound: Vec::new(),
         };
         for (i, p) in plan.primitives.iter().enumerate() {
             let del: Vec<u32> = p.del.iter().map(|a| me.atom_id(a)).collect();
@@ -557,9 +613,18 @@ impl<'a> Synth<'a> {
             };
             poses.push((port, text));
         }
+        let name = self.s.intern(&p.name);
+        let action = match self.action_ids.get(&name) {
+            Some(&x) => x,
+            None => {
+                let x = self.s.intern(&action_id(&p.name));
+                self.action_ids.insert(name, x);
+                x
+            }
+        };
         let info = Rc::new(PrimInfo {
-            name: self.s.intern(&p.name),
-            action: self.s.intern(&action_id(&p.name)),
+            name,
+            action,
             params,
             poses,
         });
@@ -687,14 +752,14 @@ impl<'a> Synth<'a> {
             }
         }
         // lift the skill body over its parameter values
-        let mut binder = Binder::default();
+        let mut binder = Binder::new(std::mem::take(&mut self.bound));
         for (&i, p) in su.primitives.iter().zip(&prims) {
             let info = self.info(p, Some(i));
             for &(k, v) in &info.params {
-                binder.bind(&mut self.s, k, types::STRING, v);
+                binder.bind(&mut self.s, &mut self.suffixed, k, types::STRING, v);
             }
             for &(k, v) in &info.poses {
-                binder.bind(&mut self.s, k, types::POSE, v);
+                binder.bind(&mut self.s, &mut self.suffixed, k, types::POSE, v);
             }
         }
         // values the backchained achievers and repairs bring in become ports too
@@ -712,7 +777,7 @@ impl<'a> Synth<'a> {
             } else {
                 types::STRING
             };
-            binder.bind(&mut self.s, k, ty, v);
+            binder.bind(&mut self.s, &mut self.suffixed, k, ty, v);
         }
         binder.finish(&mut self.s, &mut self.refs);
         let root = if body.len() == 1 {
@@ -720,18 +785,27 @@ impl<'a> Synth<'a> {
         } else {
             self.a.node(self.k.sequence, [], &body)
         };
-        let base = camel_id(if su.method.is_empty() {
+        let base_name: &'a str = if su.method.is_empty() {
             &su.skill
         } else {
             &su.method
-        });
-        let tree_id = self.skill_tree(&base, root, &binder);
+        };
+        let base = match self.base_ids.get(base_name) {
+            Some(&x) => x,
+            None => {
+                let x = self.s.intern(&camel_id(base_name));
+                self.base_ids.insert(base_name, x);
+                x
+            }
+        };
+        let tree_id = self.skill_tree(base, root, &binder);
         let mut inst = self.a.node(
             self.k.subtree,
             std::iter::once((self.k.id, tree_id))
                 .chain(binder.ports.iter().map(|&(p, _, v)| (p, v))),
             &[],
         );
+        self.bound = binder.release();
         if !skill_scoped.is_empty() {
             let ctx = Ctx::of(&prims);
             for r in skill_scoped {
@@ -815,17 +889,17 @@ impl<'a> Synth<'a> {
     /// The ID of the skill tree that `root` lifted by `binder` is: an existing one if an
     /// equal lifting (same base name, port signature and body) was made before, else a
     /// new tree (and its interface).
-    fn skill_tree(&mut self, base: &str, root: NodeRef, binder: &Binder) -> Sym {
+    fn skill_tree(&mut self, base: Sym, root: NodeRef, binder: &Binder) -> Sym {
         let flags = &self.flags;
         let lift = |id: Sym, v: Sym| {
             if Self::has(flags, id, ACTION | CONDITION | VERIFIER | HELPER) {
-                binder.by_value.get(&v).copied().unwrap_or(v)
+                binder.get(v).unwrap_or(v)
             } else {
                 v
             }
         };
         let mut code = Vec::with_capacity(64);
-        code.push(self.s.intern(base));
+        code.push(base);
         code.push(binder.ports.len() as u32);
         for &(p, t, _) in &binder.ports {
             code.push(p);
@@ -835,7 +909,8 @@ impl<'a> Synth<'a> {
         if let Some(&id) = self.lifted.get(&code) {
             return id;
         }
-        let n = self.used_ids.entry(base.to_string()).or_insert(0);
+        let base = self.s.str(base).to_string();
+        let n = self.used_ids.entry(base.clone()).or_insert(0);
         *n += 1;
         let mut id = if *n == 1 {
             base.to_string()
@@ -1148,10 +1223,23 @@ impl<'a> Synth<'a> {
             }
         }
         seq.push(act);
-        if let Some(v) = self.policy.verifiers.iter().find(|v| v.primitive == p.name)
+        if let Some(vi) = self
+            .policy
+            .verifiers
+            .iter()
+            .position(|v| v.primitive == p.name)
             && !p.post.0.is_empty()
         {
-            let id = self.s.intern(&camel_id(&v.condition));
+            let id = match self.verifier_ids[vi] {
+                Some(x) => x,
+                None => {
+                    let x = self
+                        .s
+                        .intern(&camel_id(&self.policy.verifiers[vi].condition));
+                    self.verifier_ids[vi] = Some(x);
+                    x
+                }
+            };
             let mut ports: Vec<(Sym, Sym)> = Vec::new();
             for c in &p.post.0 {
                 for l in &c.0 {
