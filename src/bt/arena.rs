@@ -119,6 +119,11 @@ impl Arena {
         (self.nodes.len() - 1) as NodeRef
     }
 
+    /// Number of nodes (made in order: all are below it).
+    pub(crate) fn len(&self) -> NodeRef {
+        self.nodes.len() as NodeRef
+    }
+
     pub(crate) fn id(&self, n: NodeRef) -> Sym {
         self.nodes[n as usize].id
     }
@@ -147,6 +152,7 @@ impl Arena {
     }
 
     /// Pre-order visit (the order of [`Node::walk`]).
+    #[cfg(test)]
     pub(crate) fn walk(&self, root: NodeRef, f: &mut impl FnMut(NodeRef)) {
         let mut stack = vec![root];
         while let Some(n) = stack.pop() {

@@ -734,6 +734,7 @@ impl<'a> Synth<'a> {
             })
             .collect();
         let mut body = Vec::with_capacity(prims.len());
+        let first = self.a.len();
         for (&i, p) in su.primitives.iter().zip(&prims) {
             let in_scope = !skill_scoped.is_empty()
                 || self
@@ -762,14 +763,15 @@ impl<'a> Synth<'a> {
                 binder.bind(&mut self.s, &mut self.suffixed, k, types::POSE, v);
             }
         }
-        // values the backchained achievers and repairs bring in become ports too
+        // values the backchained achievers and repairs bring in become ports too: the
+        // body's action and helper leaves, read in the order they were made (the order
+        // they first occur in a walk of the body: every node is made after its children,
+        // children left to right, and the leaves made but left out are conditions)
         let mut found = Vec::new();
-        for &n in &body {
-            self.a.walk(n, &mut |n| {
-                if Self::has(&self.flags, self.a.id(n), ACTION | HELPER) {
-                    found.extend(self.a.attrs(n).iter().filter(|(k, _)| *k != self.k.name));
-                }
-            });
+        for n in first..self.a.len() {
+            if Self::has(&self.flags, self.a.id(n), ACTION | HELPER) {
+                found.extend(self.a.attrs(n).iter().filter(|(k, _)| *k != self.k.name));
+            }
         }
         for (k, v) in found {
             let ty = if self.s.str(k).ends_with("_pose") {
@@ -1012,15 +1014,16 @@ impl<'a> Synth<'a> {
         p: Option<&PrimInfo>,
     ) -> NodeRef {
         let shape = self.cond_shape(name, arity, &arg, p);
-        let mut attrs = Vec::with_capacity(arity);
-        for j in 0..arity {
+        let (id, ports) = &self.cond_shapes[shape];
+        let s = &mut self.s;
+        let attrs = ports.iter().enumerate().map(|(j, &port)| {
             let v = match arg(j) {
-                ArgStr::Const(c) => self.s.intern(c),
-                ArgStr::Var(v) => self.s.intern(&format!("{{{v}}}")),
+                ArgStr::Const(c) => s.intern(c),
+                ArgStr::Var(v) => s.intern(&format!("{{{v}}}")),
             };
-            attrs.push((self.cond_shapes[shape].1[j], v));
-        }
-        let n = self.a.node(self.cond_shapes[shape].0, attrs, &[]);
+            (port, v)
+        });
+        let n = self.a.node(*id, attrs, &[]);
         if negated {
             self.a.node(self.k.inverter, [], &[n])
         } else {
