@@ -351,6 +351,10 @@ struct Synth<'a> {
     suffixed: FxHashMap<(Sym, u32), Sym>,
     /// The [`Binder`]'s value table, kept between skill instances (all [`EMPTY`] there).
     bound: Vec<Sym>,
+    /// The code of the current lifting (a buffer reused across skill instances).
+    code: Vec<u32>,
+    /// A repair's count -> its text.
+    counts: FxHashMap<u32, Sym>,
 }
 
 /// Whether a repair's scope is the skill `skill` (without building a scope to compare).
@@ -490,6 +494,8 @@ impl<'a> Synth<'a> {
             verifier_ids: vec![None; policy.verifiers.len()],
             suffixed: FxHashMap::default(),
             bound: Vec::new(),
+            code: Vec::new(),
+            counts: FxHashMap::default(),
         };
         for (i, p) in plan.primitives.iter().enumerate() {
             let del: Vec<u32> = p.del.iter().map(|a| me.atom_id(a)).collect();
@@ -900,7 +906,8 @@ impl<'a> Synth<'a> {
                 v
             }
         };
-        let mut code = Vec::with_capacity(64);
+        let mut code = std::mem::take(&mut self.code);
+        code.clear();
         code.push(base);
         code.push(binder.ports.len() as u32);
         for &(p, t, _) in &binder.ports {
@@ -908,7 +915,8 @@ impl<'a> Synth<'a> {
             code.push(type_code(t));
         }
         self.a.encode(root, &lift, &mut code);
-        if let Some(&id) = self.lifted.get(&code) {
+        if let Some(&id) = self.lifted.get(code.as_slice()) {
+            self.code = code;
             return id;
         }
         let base = self.s.str(base).to_string();
@@ -937,7 +945,8 @@ impl<'a> Synth<'a> {
                 .collect(),
         ));
         let sym = self.s.intern(&id);
-        self.lifted.insert(code, sym);
+        self.lifted.insert(code.clone(), sym);
+        self.code = code;
         sym
     }
 
@@ -1295,6 +1304,18 @@ impl<'a> Synth<'a> {
         self.a.node(id, [(port, value)], &[])
     }
 
+    /// The text of a repair's count.
+    fn count(&mut self, n: u32) -> Sym {
+        match self.counts.get(&n) {
+            Some(&x) => x,
+            None => {
+                let x = self.s.intern(&(n as i64).to_string());
+                self.counts.insert(n, x);
+                x
+            }
+        }
+    }
+
     fn wrap(&mut self, r: &PrecompiledRepair, x: NodeRef, ctx: &Ctx) -> Result<NodeRef, BtError> {
         let where_ = || match &r.scope {
             RepairScope::Skill(s) => format!("skill `{s}`"),
@@ -1312,10 +1333,9 @@ impl<'a> Synth<'a> {
         let k = &self.k;
         let (name, num_attempts, num_cycles) = (k.name, k.num_attempts, k.num_cycles);
         let label = self.s.intern(&r.label);
-        let count = |s: &mut Interner, n: u32| s.intern(&(n as i64).to_string());
         Ok(match r.kind {
             RepairKind::Retry { attempts } | RepairKind::RetryPickUpSegment { attempts } => {
-                let n = count(&mut self.s, attempts);
+                let n = self.count(attempts);
                 self.a
                     .node(self.k.retry, [(name, label), (num_attempts, n)], &[x])
             }
@@ -1323,7 +1343,7 @@ impl<'a> Synth<'a> {
                 let station = need(ctx.station.or(ctx.part), "station")?;
                 let cam = self.helper(MOVE_CAMERA, self.k.station, &station);
                 let again = self.a.node(self.k.sequence, [], &[cam, x]);
-                let n = count(&mut self.s, attempts);
+                let n = self.count(attempts);
                 let retry = self.a.node(self.k.retry, [(num_attempts, n)], &[again]);
                 self.a.node(self.k.fallback, [(name, label)], &[x, retry])
             }
@@ -1333,7 +1353,7 @@ impl<'a> Synth<'a> {
                 let keep = self.helper(KEEP_LEAST_ERROR, self.k.part, &part);
                 let seq = self.a.node(self.k.sequence, [], &[x, record]);
                 let once = self.a.node(self.k.force_success, [], &[seq]);
-                let n = count(&mut self.s, n);
+                let n = self.count(n);
                 let rep = self.a.node(self.k.repeat, [(num_cycles, n)], &[once]);
                 self.a.node(self.k.sequence, [(name, label)], &[rep, keep])
             }
@@ -1342,7 +1362,7 @@ impl<'a> Synth<'a> {
                 let reset = self.helper(RESET_DRIVER, self.k.driver, &arm);
                 let ff = self.a.node(self.k.force_failure, [], &[reset]);
                 let fb = self.a.node(self.k.fallback, [], &[x, ff]);
-                let n = count(&mut self.s, attempts);
+                let n = self.count(attempts);
                 self.a
                     .node(self.k.retry, [(name, label), (num_attempts, n)], &[fb])
             }
