@@ -13,7 +13,7 @@ use std::sync::Arc;
 
 use crate::fxhash::FxHashMap;
 use crate::htn::plan::{PlannedPrimitive, TaskPlan};
-use crate::logic::{Atom, Bindings, State};
+use crate::logic::{Atom, Bindings, Cnf, State};
 
 use super::engine::{Ports, Status, World};
 use super::manifest::{NodeKind, Semantics, port_name};
@@ -167,13 +167,30 @@ enum Found {
     Template(Box<PlannedPrimitive>),
 }
 
+/// Where a model reads the preconditions it quotes: a shared plan, or its own copy
+/// (for a caller holding the plan by reference, a copy of the preconditions is much
+/// less than a copy of the plan).
+enum Pres {
+    Shared(Arc<TaskPlan>),
+    Copied(Vec<Cnf>),
+}
+
+impl Pres {
+    fn get(&self, i: usize) -> &Cnf {
+        match self {
+            Pres::Shared(plan) => &plan.primitives[i].pre,
+            Pres::Copied(v) => &v[i],
+        }
+    }
+}
+
 /// What a simulated world acts as, built once per plan and shared by every world (and
 /// every Monte Carlo trial) that runs it: the plan's primitives indexed by action ID and
 /// key ports and compiled over the plan's numbering, the policy's achiever templates,
 /// the conditions' compiled semantics, and the initial state's atoms.
 pub struct SimModel {
-    /// The plan, for each primitive's precondition as written (failure reasons).
-    plan: Arc<TaskPlan>,
+    /// Each primitive's precondition as written, for failure reasons.
+    pres: Pres,
     compiled: Vec<Compiled>,
     /// action ID -> (key port names, key -> primitive indices)
     actions: FxHashMap<String, ActionIndex>,
@@ -184,12 +201,25 @@ pub struct SimModel {
 }
 
 impl SimModel {
+    /// The model of `plan`, keeping a copy of its preconditions.
     pub fn new(plan: &TaskPlan, doc: &BehaviorTreeDoc, policy: &RepairPolicy) -> SimModel {
-        SimModel::shared(Arc::new(plan.clone()), doc, policy)
+        let pres = Pres::Copied(plan.primitives.iter().map(|p| p.pre.clone()).collect());
+        SimModel::build(plan, pres, doc, policy)
     }
 
-    /// [`SimModel::new`] over a plan already shared (kept, not copied).
+    /// [`SimModel::new`] over a plan already shared: kept for its preconditions instead
+    /// of copying them.
     pub fn shared(plan: Arc<TaskPlan>, doc: &BehaviorTreeDoc, policy: &RepairPolicy) -> SimModel {
+        let pres = Pres::Shared(plan.clone());
+        SimModel::build(&plan, pres, doc, policy)
+    }
+
+    fn build(
+        plan: &TaskPlan,
+        pres: Pres,
+        doc: &BehaviorTreeDoc,
+        policy: &RepairPolicy,
+    ) -> SimModel {
         let mut actions: FxHashMap<String, ActionIndex> = FxHashMap::default();
         // primitive name -> its action ID (made once per name)
         let mut ids: FxHashMap<&str, String> = FxHashMap::default();
@@ -254,7 +284,7 @@ impl SimModel {
             conditions,
             interner: Arc::new(interner),
             initial,
-            plan,
+            pres,
         }
     }
 
@@ -507,7 +537,7 @@ impl SimWorld {
                     None
                 } else {
                     let k = self.state.first_failing(&c.pre, &unbound);
-                    Some(precondition(&model.plan.primitives[index].pre, k))
+                    Some(precondition(model.pres.get(index), k))
                 }
             }
             Some(Found::Template(p)) => {

@@ -83,8 +83,6 @@ pub(crate) struct Checked {
     pub rules: Vec<Rule>,
     pub facts: Vec<Fact>,
     pub arities: HashMap<Pred, usize>,
-    /// Stratum of every predicate that is the head of a rule.
-    pub strata: HashMap<Pred, usize>,
     pub n_strata: usize,
     /// Component of every predicate that is the head of a rule (see [`Rule::component`]).
     pub components: HashMap<Pred, usize>,
@@ -582,7 +580,6 @@ fn stratify(
     for r in &mut out.rules {
         r.component = comp_of[ids[&r.head.pred]];
         r.stratum = stratum[r.component];
-        out.strata.insert(r.head.pred.clone(), r.stratum);
         out.components.insert(r.head.pred.clone(), r.component);
     }
     out.n_strata = out.rules.iter().map(|r| r.stratum + 1).max().unwrap_or(0);
@@ -649,8 +646,15 @@ mod tests {
     fn strata_and_cycles() {
         let (c, e) = run("a(?x) :- b(?x), ~c(?x) .\nc(?x) :- d(?x) .\nb(?x) :- a(?x) .");
         assert!(e.is_empty(), "{e:?}");
-        assert_eq!(c.strata[&Pred::name("c")], 0);
-        assert_eq!(c.strata[&Pred::name("a")], 1);
+        let stratum = |p: &str| {
+            c.rules
+                .iter()
+                .find(|r| r.head.pred == Pred::name(p))
+                .unwrap()
+                .stratum
+        };
+        assert_eq!(stratum("c"), 0);
+        assert_eq!(stratum("a"), 1);
         assert_eq!(c.n_strata, 2);
         let (_, e) = run("p(?x) :- d(?x), ~q(?x) .\nq(?x) :- r(?x) .\nr(?x) :- p(?x) .");
         assert_eq!(e.len(), 1);

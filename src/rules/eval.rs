@@ -651,7 +651,7 @@ fn plan_rule(rule: &XRule, in_stratum: &[bool], sizes: &[usize], reg: &mut Regis
 
     let mut next = pick(&pl, &remaining);
     let mut key = pl.key_of(atoms[next]);
-    let (source, pre, mut left) = if filters1.is_empty() {
+    let (source, mut pre, mut left) = if filters1.is_empty() {
         // The first atom's index is keyed directly for the first join.
         let key_pos: Vec<usize> = key
             .iter()
@@ -740,7 +740,6 @@ fn plan_rule(rule: &XRule, in_stratum: &[bool], sizes: &[usize], reg: &mut Regis
         pl.applied.iter().all(|&a| a),
         "a filter was never applicable"
     );
-    let mut pre = pre;
     fold_static_joins(&mut pre, &mut joins);
     RulePlan {
         source,
