@@ -402,17 +402,25 @@ fn chains_of_joins_with_complete_relations_are_probed_exactly() {
     // `q` and `r` are derived in components below `out`'s, so `out`'s joins with them
     // are probes of complete relations; the five-id bindings (wider than the old
     // inline rows) and the anonymous variable (e(1,2) and e(7,2) give one binding) must give
-    // exactly the join, and a recursive rule over the result must still close.
+    // exactly the join, and a recursive rule that probes a complete relation must reach its fixpoint.
     let m = run(
-        "e(1,2). e(7,2). e(2,3). e(3,4). e(4,6). e(1,5). w(2,7). w(3,8). w(5,9).\n\
+        "e(1,2). e(7,2). e(2,3). e(3,4). e(4,6). e(6,1). e(1,5). w(2,7). w(3,8). w(5,9).\n\
                  q(?x,?y) :- e(?x,?y).\n\
                  r(?y,?z) :- w(?y,?z).\n\
                  out(?a,?b,?c,?d,?z) :- q(?a,?b), q(?b,?c), r(?b,?z), e(?c,?d), e(_,?a).\n\
                  reach(?a,?d) :- out(?a,_,_,?d,_).\n\
-                 reach(?a,?d) :- reach(?a,?b), out(?b,_,_,?d,_).",
+                 reach(?a,?d) :- reach(?a,?b), q(?b,?d).",
     );
-    assert_eq!(ints(&m, "out"), vec![vec![2, 3, 4, 6, 8]]);
-    assert_eq!(ints(&m, "reach"), vec![vec![2, 6]]);
+    assert_eq!(
+        ints(&m, "out"),
+        vec![vec![1, 2, 3, 4, 7], vec![2, 3, 4, 6, 8]]
+    );
+    // from 4 and from 6 the cycle 1 2 3 4 6 (and 5 off 1) reaches every node
+    let all: Vec<Vec<i64>> = [1, 2]
+        .iter()
+        .flat_map(|&a| (1..=6).map(move |d| vec![a, d]))
+        .collect();
+    assert_eq!(ints(&m, "reach"), all);
     // every derived fact has a proof whose premises are lower
     for f in m.facts(&Pred::name("out")) {
         let p = m.explain(&Pred::name("out"), &f).unwrap();
