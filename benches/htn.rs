@@ -96,7 +96,7 @@ fn from_kb(mission: &str) -> (Domain, TaskProblem) {
     let path = home().join(mission);
     let r = reason(&args, &RuleArgs::default(), Some(&path)).unwrap_or_else(|_| panic!("reason"));
     let d = load_domain(&r.kb).unwrap();
-    let p = task_problem(&r.kb, &mission_plan(&path)).unwrap();
+    let p = task_problem(&r.kb, &r.model, &mission_plan(&path)).unwrap();
     (d, p)
 }
 
@@ -244,7 +244,12 @@ fn bench(c: &mut Criterion) {
     let mut g = c.benchmark_group("htn/kb");
     g.sample_size(20);
     g.bench_function("task-problem-1000-parts", |b| {
-        b.iter(|| task_facts(black_box(&r.kb)).unwrap().problem(&mp).unwrap())
+        b.iter(|| {
+            task_facts(black_box(&r.kb), &r.model)
+                .unwrap()
+                .problem(&mp)
+                .unwrap()
+        })
     });
     g.finish();
 }

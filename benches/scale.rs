@@ -41,7 +41,7 @@ use asmkb::htn::{self, HtnLimits, TaskPlan};
 use asmkb::kb::reason::{RuleSources, load_rules};
 use asmkb::kb::{KnowledgeBase, domain, policy};
 use asmkb::mission_planner::{self, MissionPlan, PlanProblem};
-use asmkb::rules::{Limits, Program};
+use asmkb::rules::{Limits, Model, Program};
 use criterion::{
     BenchmarkGroup, BenchmarkId, Criterion, SamplingMode, criterion_group, criterion_main,
     measurement::WallTime,
@@ -109,6 +109,7 @@ struct Prepared {
     parts: usize,
     mission: PathBuf,
     kb: KnowledgeBase,
+    model: Model,
     problem: PlanProblem,
     done: Vec<usize>,
     mission_plan: MissionPlan,
@@ -151,7 +152,7 @@ fn prepare(dir: &Path, parts: usize, program: &Program, limits: &Limits) -> Prep
         "a prefix of pi is a consistent state"
     );
     let dom = domain::load_domain(&kb).expect("domain");
-    let tp = domain::task_problem(&kb, &mission_plan).expect("task problem");
+    let tp = domain::task_problem(&kb, &model, &mission_plan).expect("task problem");
     let task_plan = htn::plan_tasks(&tp, &dom, &HtnLimits::default()).expect("task plan");
     let policy = policy::repair_policy(&model).expect("repair policy");
     let doc = bt::synthesize(&task_plan, &policy).expect("synthesize");
@@ -169,6 +170,7 @@ fn prepare(dir: &Path, parts: usize, program: &Program, limits: &Limits) -> Prep
         parts,
         mission,
         kb,
+        model,
         problem,
         done,
         mission_plan,
@@ -248,7 +250,7 @@ fn scale(c: &mut Criterion) {
     stage(c, "tasks", &mut prepared, |b, p| {
         b.iter(|| {
             let dom = domain::load_domain(&p.kb).expect("domain");
-            let tp = domain::task_problem(&p.kb, &p.mission_plan).expect("task problem");
+            let tp = domain::task_problem(&p.kb, &p.model, &p.mission_plan).expect("task problem");
             htn::plan_tasks(&tp, &dom, &HtnLimits::default()).expect("task plan")
         })
     });

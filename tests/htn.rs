@@ -91,7 +91,7 @@ fn plan_for(mission: &str, extra: &[&str]) -> Result<TaskPlan, HtnError> {
     let r = reason(&kb_args(extra), &RuleArgs::default(), Some(&path))
         .unwrap_or_else(|_| panic!("reasoning over {mission} failed"));
     let domain = load_domain(&r.kb).unwrap_or_else(|e| panic!("domain: {e:?}"));
-    let problem = task_problem(&r.kb, &mission_plan(&path)).unwrap();
+    let problem = task_problem(&r.kb, &r.model, &mission_plan(&path)).unwrap();
     plan_tasks(&problem, &domain, &HtnLimits::default())
 }
 
@@ -386,7 +386,7 @@ fn limits_end_the_search() {
     let path = home().join("examples/wrs2020-belt-drive.yaml");
     let r = reason(&kb_args(&[]), &RuleArgs::default(), Some(&path)).unwrap_or_else(|_| panic!());
     let domain = load_domain(&r.kb).unwrap();
-    let problem = task_problem(&r.kb, &mission_plan(&path)).unwrap();
+    let problem = task_problem(&r.kb, &r.model, &mission_plan(&path)).unwrap();
     let limits = HtnLimits {
         max_expansions: 50,
         ..HtnLimits::default()

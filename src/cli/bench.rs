@@ -63,7 +63,8 @@ pub fn measure(kb: &KbArgs, parts: usize, seed: u64, reps: usize) -> Result<Row,
         let s = Instant::now();
         let dom = domain::load_domain(&k)
             .map_err(|es| Failure::Invalid(es.iter().map(Into::into).collect()))?;
-        let tp = domain::task_problem(&k, &mp).map_err(|e| Failure::Invalid(vec![(&e).into()]))?;
+        let tp = domain::task_problem(&k, &model, &mp)
+            .map_err(|e| Failure::Invalid(vec![(&e).into()]))?;
         let plan = htn::plan_tasks(&tp, &dom, &HtnLimits::default())
             .map_err(|e| Failure::Invalid(vec![(&e).into()]))?;
         t[3].push(s.elapsed());

@@ -79,7 +79,8 @@ pub fn pipeline(
     .map_err(|e| invalid(&e))?;
     let dom = domain::load_domain(&r.kb)
         .map_err(|es| Failure::Invalid(es.iter().map(Diagnostic::from).collect()))?;
-    let task_problem = domain::task_problem(&r.kb, &mission_plan).map_err(|e| invalid(&e))?;
+    let task_problem =
+        domain::task_problem(&r.kb, &r.model, &mission_plan).map_err(|e| invalid(&e))?;
     let limits = rules.plan.htn_limits()?;
     let task_plan = htn::plan_tasks(&task_problem, &dom, &limits).map_err(|e| {
         let mut d: Diagnostic = (&e).into();

@@ -392,7 +392,8 @@ impl Replanner {
                 .collect::<Vec<_>>()
                 .join("; ")
         })?;
-        let facts = domain::task_facts(kb).map_err(|e| Diagnostic::from(&e).to_string())?;
+        let facts = domain::task_facts(kb, &p.reasoned.model)
+            .map_err(|e| Diagnostic::from(&e).to_string())?;
         Ok(Replanner {
             problem,
             index,

@@ -55,7 +55,7 @@ use std::collections::{BTreeMap, BTreeSet};
 use crate::fxhash::{FxHashMap, FxHashSet};
 
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
-use oxigraph::model::{NamedNode, NamedOrBlankNode, Term, Triple};
+use oxigraph::model::{NamedNode, Term, Triple};
 
 use super::{KnowledgeBase, local_name};
 use crate::diag::Location;
@@ -64,6 +64,7 @@ use crate::htn::{
 };
 use crate::logic::{Arg, Atom, Bindings, Clause, Cnf, Literal, State, parse_clause};
 use crate::mission_planner::{EdgeReason, MissionPlan, StepKind};
+use crate::rules::{self, Model, Pairs, TermId};
 use crate::vocab;
 
 fn asm(l: &str) -> String {
@@ -79,129 +80,46 @@ fn text(t: &Option<Term>) -> Option<String> {
     }
 }
 
-/// A term as [`text`] gives it.
-fn term_text(t: &Term) -> String {
+/// An engine term as [`text`] gives the store term it came from (numbers in their
+/// shortest form, which parses back to the same value).
+fn rule_text(t: &rules::Term) -> String {
     match t {
-        Term::NamedNode(n) => n.as_str().to_string(),
-        Term::Literal(l) => l.value().to_string(),
-        Term::BlankNode(b) => format!("_:{}", b.as_str()),
+        rules::Term::Iri(i) => i.to_string(),
+        rules::Term::Blank(b) => format!("_:{b}"),
+        rules::Term::Str(s) => s.to_string(),
+        rules::Term::Int(i) => i.to_string(),
+        rules::Term::Dec(d) => d.get().to_string(),
+        rules::Term::Bool(b) => b.to_string(),
+        rules::Term::Typed { lexical, .. } => lexical.to_string(),
+        rules::Term::LangStr { text, .. } => text.to_string(),
     }
 }
 
-/// SPARQL's ORDER BY order of terms: blank nodes, then IRIs, then literals; IRIs and
-/// blank nodes by their strings, literals by value, datatype and language (SPARQL
-/// compares numeric and date literals by value: these keys are IRIs in the KB).
-fn term_cmp(a: &Term, b: &Term) -> Ordering {
-    fn rank(t: &Term) -> u8 {
+/// SPARQL's ORDER BY order of the terms the task facts sort (features, attachments and
+/// the objects of their facts): blank nodes, then IRIs, then literals, each kind by its
+/// string.
+fn rule_order(a: &rules::Term, b: &rules::Term) -> Ordering {
+    fn key(t: &rules::Term) -> (u8, std::borrow::Cow<'_, str>) {
         match t {
-            Term::BlankNode(_) => 0,
-            Term::NamedNode(_) => 1,
-            Term::Literal(_) => 2,
+            rules::Term::Blank(b) => (0, std::borrow::Cow::Borrowed(&**b)),
+            rules::Term::Iri(i) => (1, std::borrow::Cow::Borrowed(&**i)),
+            other => (2, std::borrow::Cow::Owned(rule_text(other))),
         }
     }
-    match (a, b) {
-        (Term::BlankNode(x), Term::BlankNode(y)) => x.as_str().cmp(y.as_str()),
-        (Term::NamedNode(x), Term::NamedNode(y)) => x.as_str().cmp(y.as_str()),
-        (Term::Literal(x), Term::Literal(y)) => {
-            (x.value(), x.datatype(), x.language()).cmp(&(y.value(), y.datatype(), y.language()))
-        }
-        _ => rank(a).cmp(&rank(b)),
-    }
+    key(a).cmp(&key(b))
 }
 
-fn store_err(e: impl std::fmt::Display) -> HtnError {
-    HtnError::Problem(e.to_string())
-}
-
-fn subject_of(t: &Term) -> Option<NamedOrBlankNode> {
-    match t {
-        Term::NamedNode(n) => Some(n.clone().into()),
-        Term::BlankNode(b) => Some(b.clone().into()),
-        Term::Literal(_) => None,
-    }
-}
-
-/// `?c rdfs:subClassOf* <root>`: the root and every class below it.
-fn subclasses(kb: &KnowledgeBase, root: &str) -> Result<FxHashSet<Term>, HtnError> {
-    let sub = NamedNode::new_unchecked(vocab::RDFS_SUBCLASS_OF);
-    let root: Term = NamedNode::new_unchecked(root).into();
-    let mut seen = FxHashSet::from_iter([root.clone()]);
-    let mut todo = vec![root];
-    while let Some(c) = todo.pop() {
-        for q in kb
-            .store
-            .quads_for_pattern(None, Some(sub.as_ref()), Some(c.as_ref()), None)
-        {
-            let x: Term = q.map_err(store_err)?.subject.into();
-            if seen.insert(x.clone()) {
-                todo.push(x);
-            }
-        }
-    }
-    Ok(seen)
-}
-
-/// `[x, y, z, qx, qy, qz, qw]` of one solution of [`pose_pattern`], as [`text`] gives
-/// them.
+/// `[x, y, z, qx, qy, qz, qw]` of one solution of `POSE(?n)`, the pattern `?n asm:x ?x ;
+/// asm:y ?y ; asm:z ?z` with `asm:qx` .. `asm:qw` optional, as [`text`] gives them.
 type PoseRow = Vec<Option<String>>;
 
-/// A feature's classes, each with the feature's pose rows.
-type FeatureRows = Vec<(Term, Vec<PoseRow>)>;
+/// The pose components a pose node has, `[x, y, z, qx, qy, qz, qw]`.
+const POSE_KEYS: [&str; 7] = ["x", "y", "z", "qx", "qy", "qz", "qw"];
 
-/// A feature's classes at or below asm:Feature (one per `?f a ?fc` quad), each with the
-/// rows of `OPTIONAL { ?f asm:pose ?n . POSE(?n) }` (one row of unbound values when
-/// there is none).
-fn feature_rows(
-    kb: &KnowledgeBase,
-    f: &Term,
-    classes: &FxHashSet<Term>,
-) -> Result<FeatureRows, HtnError> {
-    let Some(fs) = subject_of(f) else {
-        return Ok(Vec::new());
-    };
-    let (rdf_type, pose) = (vocab::RDF_TYPE, asm("pose"));
-    let mut types = Vec::new();
-    let mut poses = Vec::new();
-    for q in kb
-        .store
-        .quads_for_pattern(Some(fs.as_ref()), None, None, None)
-    {
-        let q = q.map_err(store_err)?;
-        if q.predicate.as_str() == rdf_type {
-            if classes.contains(&q.object) {
-                types.push(q.object);
-            }
-        } else if q.predicate.as_str() == pose
-            && let Some(n) = subject_of(&q.object)
-        {
-            poses.extend(pose_rows(kb, &n)?);
-        }
-    }
-    if poses.is_empty() {
-        poses.push(vec![None; 7]);
-    }
-    Ok(types.into_iter().map(|t| (t, poses.clone())).collect())
-}
-
-/// The solutions of [`pose_pattern`] for one node: `[x, y, z, qx, qy, qz, qw]` as
-/// [`text`] gives them (the rotation's components optional).
-fn pose_rows(kb: &KnowledgeBase, n: &NamedOrBlankNode) -> Result<Vec<PoseRow>, HtnError> {
-    const KEYS: [&str; 7] = ["x", "y", "z", "qx", "qy", "qz", "qw"];
-    let mut vals: [Vec<Option<String>>; 7] = Default::default();
-    for q in kb
-        .store
-        .quads_for_pattern(Some(n.as_ref()), None, None, None)
-    {
-        let q = q.map_err(store_err)?;
-        if let Some(i) = q
-            .predicate
-            .as_str()
-            .strip_prefix(vocab::ASM)
-            .and_then(|l| KEYS.iter().position(|k| *k == l))
-        {
-            vals[i].push(Some(term_text(&q.object)));
-        }
-    }
+/// The solutions of `POSE(?n)` for one node whose components have the values
+/// `vals` (in [`POSE_KEYS`] order): one row per combination; none without x, y and z;
+/// the rotation's components optional.
+fn pose_rows(mut vals: [Vec<Option<String>>; 7]) -> Vec<PoseRow> {
     let mut rows: Vec<PoseRow> = vec![Vec::new()];
     for (i, v) in vals.iter_mut().enumerate() {
         if v.is_empty() && i >= 3 {
@@ -218,7 +136,7 @@ fn pose_rows(kb: &KnowledgeBase, n: &NamedOrBlankNode) -> Result<Vec<PoseRow>, H
             })
             .collect();
     }
-    Ok(rows)
+    rows
 }
 
 fn rows(kb: &KnowledgeBase, q: &str) -> Result<Vec<Vec<Option<String>>>, HtnError> {
@@ -556,19 +474,6 @@ fn pose_of(r: &[Option<String>]) -> Option<Isometry3<f64>> {
     Some(Isometry3::from_parts(Translation3::new(x, y, z), rot))
 }
 
-fn pose_pattern(node: &str) -> String {
-    format!(
-        "{node} <{x}> ?x ; <{y}> ?y ; <{z}> ?z . OPTIONAL {{ {node} <{qx}> ?qx }} OPTIONAL {{ {node} <{qy}> ?qy }} OPTIONAL {{ {node} <{qz}> ?qz }} OPTIONAL {{ {node} <{qw}> ?qw }}",
-        x = asm("x"),
-        y = asm("y"),
-        z = asm("z"),
-        qx = asm("qx"),
-        qy = asm("qy"),
-        qz = asm("qz"),
-        qw = asm("qw")
-    )
-}
-
 /// The default tray of the `i`-th part of the mission (see the module docs).
 pub fn default_station_pose(i: usize) -> Isometry3<f64> {
     Isometry3::translation(100.0 * (i % 6) as f64, -400.0 - 100.0 * (i / 6) as f64, 0.0)
@@ -606,12 +511,15 @@ struct AttFacts {
     arm: Option<String>,
 }
 
-/// Builds the planning problem for `plan` from the KB's mission facts (the KB must have
-/// the mission loaded and the rules materialized: asm:applicableSkill, asm:assignedArm,
-/// asm:attachmentType, asm:fitsInto, rdf:type closure). Equal to
-/// `task_facts(kb)?.problem(plan)`.
-pub fn task_problem(kb: &KnowledgeBase, plan: &MissionPlan) -> Result<TaskProblem, HtnError> {
-    task_facts(kb)?.problem(plan)
+/// Builds the planning problem for `plan` from the KB's mission and the rules' `model`
+/// of it (asm:applicableSkill, asm:assignedArm, asm:attachmentType, asm:fitsInto,
+/// rdf:type closure). Equal to `task_facts(kb, model)?.problem(plan)`.
+pub fn task_problem(
+    kb: &KnowledgeBase,
+    model: &Model,
+    plan: &MissionPlan,
+) -> Result<TaskProblem, HtnError> {
+    task_facts(kb, model)?.problem(plan)
 }
 
 /// What the task problem needs from the KB, read once: the facts that do not depend on
@@ -619,13 +527,12 @@ pub fn task_problem(kb: &KnowledgeBase, plan: &MissionPlan) -> Result<TaskProble
 /// passive parts, types and arms. [`TaskFacts::problem`] then builds the task problem of
 /// any mission plan (a replan) without touching the KB.
 ///
-/// The parts' categories and features and the attachments' facts (one triple each per
-/// part or attachment: most of the reading at scale) are read by scanning the store's
-/// quads, as SPARQL over the union graph would give them (a row per quad, in the order
-/// of its ORDER BY where the order matters); placements, fits, arms and stability groups
-/// by SPARQL queries. The scans were queries once (sorting 65,000 rows by decoded terms
-/// took most of the 2 s of this function at 10,000 parts); a unit test checks that both
-/// give the same task problems.
+/// The facts are read from the rules' model (base and derived facts, as the union of
+/// the store's graphs holds them once the model is materialized), by term id: the rows
+/// its SPARQL form would give (see [`FactRows`]), in the order of that form's ORDER BY
+/// where the order matters. Reading them with SPARQL, and later by scanning the store's
+/// quads, took most of the task stage at 10,000 parts; a unit test checks that the
+/// model and the SPARQL form give the same task problems.
 #[derive(Clone)]
 pub struct TaskFacts {
     mission: String,
@@ -640,12 +547,12 @@ pub struct TaskFacts {
     stations: Vec<(String, Isometry3<f64>)>,
 }
 
-/// The rows [`task_facts`] reads per part and per attachment. Features and attachment
-/// facts come in the order of their SPARQL form's ORDER BY within each part or
-/// attachment (the assembly of [`TaskFacts`] depends on it); categories in any order.
+/// The rows [`task_facts`] reads, as its SPARQL form gives them (IRIs as strings,
+/// literals by value). Features and attachment facts come in the order of their
+/// ORDER BY within each part or attachment (the assembly of [`TaskFacts`] depends on
+/// it); the rest in any order.
 struct FactRows {
-    /// `?p asm:partId ?id ; a ?c . ?c rdfs:subClassOf* asm:Part` ORDER BY ?p ?c: (part
-    /// id, class IRI).
+    /// `?p asm:partId ?id ; a ?c . ?c rdfs:subClassOf* asm:Part`: (part id, class IRI).
     categories: Vec<(String, String)>,
     /// `?p asm:partId ?id ; asm:hasFeature ?f . ?f a ?fc . ?fc rdfs:subClassOf*
     /// asm:Feature . OPTIONAL { ?f asm:pose ?n . POSE(?n) }` ORDER BY ?p ?f ?fc: (part
@@ -655,13 +562,21 @@ struct FactRows {
     /// attachmentType movingPart involves }` ORDER BY ?a ?p ?o: (attachment IRI,
     /// predicate's local name, object).
     attachments: Vec<(String, String, String)>,
+    /// `?p asm:partId ?id ; asm:placement ?n . POSE(?n)`: (part IRI, pose row).
+    placements: Vec<(String, PoseRow)>,
+    /// `?p asm:fitsInto ?q . ?p asm:partId ?a . ?q asm:partId ?b`: (p, q) IRIs.
+    fits: Vec<(String, String)>,
+    /// `?a a asm:Arm` ORDER BY ?a.
+    arms: Vec<String>,
+    /// `?g a asm:StabilityGroup ; asm:groupMember ?a . ?a asm:attachmentId ?id`: ?a.
+    stable: Vec<String>,
 }
 
-/// Reads the [`TaskFacts`] of the KB's mission.
-pub fn task_facts(kb: &KnowledgeBase) -> Result<TaskFacts, HtnError> {
+/// Reads the [`TaskFacts`] of the KB's mission from the rules' `model` of it.
+pub fn task_facts(kb: &KnowledgeBase, model: &Model) -> Result<TaskFacts, HtnError> {
     let info = mission_info(kb)?;
     let id_of = id_in(&info.namespace);
-    let read = scan_rows(kb, &id_of)?;
+    let read = model_rows(model, &id_of);
     assemble(kb, &info, read)
 }
 
@@ -676,109 +591,95 @@ fn id_in(ns: &str) -> impl Fn(&str) -> String + '_ {
     move |iri: &str| iri.strip_prefix(ns).unwrap_or(local_name(iri)).to_string()
 }
 
-/// The [`FactRows`] by scanning the store's quads (a sort in Rust where the order
-/// matters), as SPARQL over the union graph would give them.
-fn scan_rows(kb: &KnowledgeBase, id_of: &dyn Fn(&str) -> String) -> Result<FactRows, HtnError> {
-    let mut categories = Vec::new();
-    // the mission's parts (subjects of asm:partId) and their categories: classes at or
-    // below asm:Part
-    let subjects = |p: &str| -> Result<Vec<NamedOrBlankNode>, HtnError> {
-        let p = NamedNode::new_unchecked(asm(p));
-        let mut seen = FxHashSet::default();
-        let mut out = Vec::new();
-        for q in kb
-            .store
-            .quads_for_pattern(None, Some(p.as_ref()), None, None)
-        {
-            let q = q.map_err(store_err)?;
-            if seen.insert(q.subject.clone()) {
-                out.push(q.subject);
-            }
-        }
-        Ok(out)
-    };
-    let rdf_type = NamedNode::new_unchecked(vocab::RDF_TYPE);
-    let has_feature = NamedNode::new_unchecked(asm("hasFeature"));
-    let part_classes = subclasses(kb, &asm("Part"))?;
-    // each part's types and features, one scan of its triples
-    let mut part_nodes: Vec<(String, Vec<Term>)> = Vec::new();
-    for p in subjects("partId")? {
-        let pid = id_of(&term_text(&p.clone().into()));
-        let mut feats = Vec::new();
-        for q in kb
-            .store
-            .quads_for_pattern(Some(p.as_ref()), None, None, None)
-        {
-            let q = q.map_err(store_err)?;
-            if q.predicate == rdf_type {
-                if part_classes.contains(&q.object) {
-                    categories.push((pid.clone(), q.object));
+/// The [`FactRows`] from the model's facts, by term id (binary searches in the sorted
+/// facts of each predicate), as SPARQL over the union graph would give them.
+fn model_rows(model: &Model, id_of: &dyn Fn(&str) -> String) -> FactRows {
+    let pairs = |iri: &str| model.pairs(&rules::Pred::iri(iri));
+    let asm_pairs = |l: &str| pairs(&asm(l));
+    let id = |iri: &str| model.term_id(&rules::Term::iri(iri));
+    let term = |t: TermId| model.term_of(t);
+    let text = |t: TermId| rule_text(model.term_of(t));
+    let (rdf_type, sub) = (pairs(vocab::RDF_TYPE), pairs(vocab::RDFS_SUBCLASS_OF));
+    let (part_id, att_id) = (asm_pairs("partId"), asm_pairs("attachmentId"));
+    // `?c rdfs:subClassOf* <root>`: the root and every class below it
+    let below = |root: &str| -> FxHashSet<TermId> {
+        let Some(root) = id(&asm(root)) else {
+            return FxHashSet::default();
+        };
+        let mut seen = FxHashSet::from_iter([root]);
+        let mut todo = vec![root];
+        while let Some(c) = todo.pop() {
+            for x in sub.subjects(c) {
+                if seen.insert(x) {
+                    todo.push(x);
                 }
-            } else if q.predicate == has_feature {
-                feats.push(q.object);
             }
         }
-        part_nodes.push((pid, feats));
-    }
-    let categories = categories
-        .into_iter()
-        .map(|(p, c)| (p, term_text(&c)))
-        .collect();
-    // features with their poses, per part in SPARQL order of (feature, class): `?p
-    // asm:partId ?id ; asm:hasFeature ?f . ?f a ?fc . ?fc rdfs:subClassOf* asm:Feature .
-    // OPTIONAL { ?f asm:pose ?n . POSE(?n) }`
-    let feature_classes = subclasses(kb, &asm("Feature"))?;
+        seen
+    };
+    let pose_parts: Vec<Pairs> = POSE_KEYS.iter().map(|k| asm_pairs(k)).collect();
+    let poses_of = |n: TermId| {
+        pose_rows(std::array::from_fn(|i| {
+            pose_parts[i].objects(n).map(|v| Some(text(v))).collect()
+        }))
+    };
+    // subjects of a predicate, each once (the facts are sorted by subject)
+    let subjects = |p: Pairs<'_>| {
+        let mut v: Vec<(TermId, usize)> = Vec::new();
+        for (s, _) in p.iter() {
+            match v.last_mut() {
+                Some((last, n)) if *last == s => *n += 1,
+                _ => v.push((s, 1)),
+            }
+        }
+        v
+    };
+    let parts = subjects(part_id);
+    let part_classes = below("Part");
+    let feature_classes = below("Feature");
+    let (has_feature, pose) = (asm_pairs("hasFeature"), asm_pairs("pose"));
+    let mut categories = Vec::new();
     let mut features = Vec::new();
     // the classes of a feature (below asm:Feature), each with the feature's pose rows;
     // parts share their types' features, so each is read once
-    let mut feature_info: FxHashMap<Term, FeatureRows> = FxHashMap::default();
-    for (pid, feats) in &part_nodes {
-        let mut found: Vec<(&Term, &Term, &PoseRow)> = Vec::new();
-        for f in feats {
-            if !feature_info.contains_key(f) {
-                let info = feature_rows(kb, f, &feature_classes)?;
-                feature_info.insert(f.clone(), info);
+    let mut feature_info: FxHashMap<TermId, Vec<(TermId, Vec<PoseRow>)>> = FxHashMap::default();
+    for &(p, _) in &parts {
+        let pid = id_of(&text(p));
+        for c in rdf_type.objects(p).filter(|c| part_classes.contains(c)) {
+            categories.push((pid.clone(), text(c)));
+        }
+        for f in has_feature.objects(p) {
+            feature_info.entry(f).or_insert_with(|| {
+                let mut rows: Vec<PoseRow> = pose.objects(f).flat_map(poses_of).collect();
+                if rows.is_empty() {
+                    rows.push(vec![None; 7]);
+                }
+                rdf_type
+                    .objects(f)
+                    .filter(|c| feature_classes.contains(c))
+                    .map(|c| (c, rows.clone()))
+                    .collect()
+            });
+        }
+        let mut found: Vec<(TermId, TermId, &PoseRow)> = Vec::new();
+        for f in has_feature.objects(p) {
+            for (fc, rows) in &feature_info[&f] {
+                found.extend(rows.iter().map(|r| (f, *fc, r)));
             }
         }
-        for f in feats {
-            for (fc, poses) in &feature_info[f] {
-                found.extend(poses.iter().map(|r| (f, fc, r)));
-            }
-        }
-        found.sort_by(|a, b| term_cmp(a.0, b.0).then_with(|| term_cmp(a.1, b.1)));
+        found.sort_by(|a, b| {
+            rule_order(term(a.0), term(b.0)).then_with(|| rule_order(term(a.1), term(b.1)))
+        });
         features.extend(
             found
                 .into_iter()
-                .map(|(f, fc, r)| (pid.clone(), term_text(f), term_text(fc), r.clone())),
+                .map(|(f, fc, r)| (pid.clone(), text(f), text(fc), r.clone())),
         );
     }
-    // `?a asm:attachmentId ?id ; ?p ?o . VALUES ?p { ... }`, in SPARQL order of
-    // (?a, ?p, ?o), a row for each asm:attachmentId of ?a: one scan of each
-    // attachment's triples
-    let mut att_ids: Vec<(NamedOrBlankNode, usize)> = Vec::new();
-    let mut at: FxHashMap<NamedOrBlankNode, usize> = FxHashMap::default();
-    let aid = NamedNode::new_unchecked(asm("attachmentId"));
-    for q in kb
-        .store
-        .quads_for_pattern(None, Some(aid.as_ref()), None, None)
-    {
-        let s = q.map_err(store_err)?.subject;
-        match at.get(&s) {
-            Some(&i) => att_ids[i].1 += 1,
-            None => {
-                at.insert(s.clone(), att_ids.len());
-                att_ids.push((s, 1));
-            }
-        }
-    }
-    drop(at);
-    // as `term_cmp`: blank nodes first, each kind by its string
-    let node_key = |s: &NamedOrBlankNode| match s {
-        NamedOrBlankNode::BlankNode(b) => (0, b.as_str().to_string()),
-        NamedOrBlankNode::NamedNode(n) => (1, n.as_str().to_string()),
-    };
-    att_ids.sort_by_cached_key(|x| node_key(&x.0));
-    let mut preds: Vec<NamedNode> = [
+    // a row per asm:attachmentId of each attachment, in SPARQL order of (?a, ?p, ?o)
+    let mut atts = subjects(att_id);
+    atts.sort_by(|a, b| rule_order(term(a.0), term(b.0)));
+    let mut preds: Vec<String> = [
         "applicableSkill",
         "assignedArm",
         "attachmentType",
@@ -786,40 +687,70 @@ fn scan_rows(kb: &KnowledgeBase, id_of: &dyn Fn(&str) -> String) -> Result<FactR
         "involves",
     ]
     .iter()
-    .map(|l| NamedNode::new_unchecked(asm(l)))
+    .map(|l| asm(l))
     .collect();
-    preds.sort_by(|a, b| a.as_str().cmp(b.as_str()));
-    let mut attachments: Vec<(String, String, String)> = Vec::new();
-    let mut rows_of: Vec<(usize, Term)> = Vec::new();
-    for (s, n) in &att_ids {
-        rows_of.clear();
-        for q in kb
-            .store
-            .quads_for_pattern(Some(s.as_ref()), None, None, None)
-        {
-            let q = q.map_err(store_err)?;
-            if let Some(k) = preds.iter().position(|p| *p == q.predicate) {
-                rows_of.push((k, q.object));
-            }
-        }
-        rows_of.sort_by(|x, y| x.0.cmp(&y.0).then_with(|| term_cmp(&x.1, &y.1)));
-        let a = term_text(&s.clone().into());
-        for (k, o) in &rows_of {
-            let (p, o) = (local_name(preds[*k].as_str()).to_string(), term_text(o));
-            for _ in 0..*n {
-                attachments.push((a.clone(), p.clone(), o.clone()));
+    preds.sort();
+    let preds: Vec<(String, Pairs)> = preds
+        .iter()
+        .map(|p| (local_name(p).to_string(), pairs(p)))
+        .collect();
+    let mut attachments = Vec::new();
+    let mut objects: Vec<TermId> = Vec::new();
+    for &(a, n) in &atts {
+        let a_text = text(a);
+        for (local, facts) in &preds {
+            objects.clear();
+            objects.extend(facts.objects(a));
+            objects.sort_by(|x, y| rule_order(term(*x), term(*y)));
+            for &o in &objects {
+                let o = text(o);
+                for _ in 0..n {
+                    attachments.push((a_text.clone(), local.clone(), o.clone()));
+                }
             }
         }
     }
-    Ok(FactRows {
+    let placement = asm_pairs("placement");
+    let mut placements = Vec::new();
+    for &(p, n) in &parts {
+        for node in placement.objects(p) {
+            for row in poses_of(node) {
+                for _ in 0..n {
+                    placements.push((text(p), row.clone()));
+                }
+            }
+        }
+    }
+    let has_part_id = |x: TermId| part_id.objects(x).next().is_some();
+    let fits = asm_pairs("fitsInto")
+        .iter()
+        .filter(|&(p, q)| has_part_id(p) && has_part_id(q))
+        .map(|(p, q)| (text(p), text(q)))
+        .collect();
+    let of_type = |class: &str| -> Vec<TermId> {
+        id(&asm(class)).map_or_else(Vec::new, |c| rdf_type.subjects(c).collect())
+    };
+    let mut arms: Vec<String> = of_type("Arm").into_iter().map(text).collect();
+    arms.sort();
+    let member = asm_pairs("groupMember");
+    let mut stable = Vec::new();
+    for g in of_type("StabilityGroup") {
+        for x in member.objects(g) {
+            stable.extend(att_id.objects(x).map(|_| text(x)));
+        }
+    }
+    FactRows {
         categories,
         features,
         attachments,
-    })
+        placements,
+        fits,
+        arms,
+        stable,
+    }
 }
 
-/// [`TaskFacts`] from the KB's mission, its [`FactRows`] (`read`) and the small queries
-/// (placements, fits, arms, stability groups).
+/// [`TaskFacts`] from the KB's mission and its [`FactRows`] (`read`).
 fn assemble(
     kb: &KnowledgeBase,
     info: &super::MissionInfo,
@@ -851,41 +782,21 @@ fn assemble(
             }
         }
     }
-    // placements
-    let q = format!(
-        "SELECT ?x ?y ?z ?qx ?qy ?qz ?qw ?p WHERE {{ ?p <{pid}> ?id ; <{pl}> ?n . {pat} }}",
-        pid = asm("partId"),
-        pl = asm("placement"),
-        pat = pose_pattern("?n")
-    );
-    for r in rows(kb, &q)? {
-        let Some(p) = &r[7] else { continue };
-        if let (Some(pf), Some(pose)) = (parts.get_mut(&id_of(p)), pose_of(&r[0..7])) {
+    for (p, r) in &read.placements {
+        if let (Some(pf), Some(pose)) = (parts.get_mut(&id_of(p)), pose_of(r)) {
             pf.placement.get_or_insert(pose);
         }
     }
-    // fits-into
-    let q = format!(
-        "SELECT ?p ?q WHERE {{ ?p <{fi}> ?q . ?p <{pid}> ?a . ?q <{pid}> ?b }}",
-        fi = asm("fitsInto"),
-        pid = asm("partId")
-    );
-    for r in rows(kb, &q)? {
-        if let (Some(p), Some(q)) = (&r[0], &r[1]) {
-            state.add(atom("fits-into", &[&id_of(p), &id_of(q)]));
-        }
+    for (p, q) in &read.fits {
+        state.add(atom("fits-into", &[&id_of(p), &id_of(q)]));
     }
-    // arms
-    let q = format!("SELECT ?a WHERE {{ ?a a <{}> }} ORDER BY ?a", asm("Arm"));
     let mut arms = Vec::new();
-    for r in rows(kb, &q)? {
-        if let Some(a) = &r[0] {
-            let l = local_name(a);
-            let name = l.strip_suffix("Arm").filter(|s| !s.is_empty()).unwrap_or(l);
-            arms.push((a.clone(), name.to_string()));
-            state.add(atom("arm", &[name]));
-            state.add(atom("gripper-empty", &[name]));
-        }
+    for a in &read.arms {
+        let l = local_name(a);
+        let name = l.strip_suffix("Arm").filter(|s| !s.is_empty()).unwrap_or(l);
+        arms.push((a.clone(), name.to_string()));
+        state.add(atom("arm", &[name]));
+        state.add(atom("gripper-empty", &[name]));
     }
     let arm_name = |iri: &str| {
         arms.iter()
@@ -947,20 +858,11 @@ fn assemble(
                 .unwrap_or((usize::MAX, 0))
         });
     }
-    // stability groups
-    let q = format!(
-        "SELECT ?a WHERE {{ ?g a <{sg}> ; <{gm}> ?x . ?x <{aid}> ?id BIND(?x AS ?a) }}",
-        sg = asm("StabilityGroup"),
-        gm = asm("groupMember"),
-        aid = asm("attachmentId")
-    );
     let mut stable = BTreeSet::new();
-    for r in rows(kb, &q)? {
-        if let Some(a) = &r[0] {
-            let a = id_of(a);
-            state.add(atom("stability-dependent", &[&a]));
-            stable.insert(a);
-        }
+    for a in &read.stable {
+        let a = id_of(a);
+        state.add(atom("stability-dependent", &[&a]));
+        stable.insert(a);
     }
     let mut stations = Vec::with_capacity(info.parts.len());
     for (i, (id, _)) in info.parts.iter().enumerate() {
@@ -1263,8 +1165,22 @@ mod tests {
     use crate::generate::{GenSpec, Shape, generate};
     use crate::mission_planner;
 
-    /// The SPARQL form of [`scan_rows`] (its first implementation), the reference the
-    /// quad scans are checked against.
+    /// The SPARQL pattern of a pose node's components (x, y and z required).
+    fn pose_pattern(node: &str) -> String {
+        format!(
+            "{node} <{x}> ?x ; <{y}> ?y ; <{z}> ?z . OPTIONAL {{ {node} <{qx}> ?qx }} OPTIONAL {{ {node} <{qy}> ?qy }} OPTIONAL {{ {node} <{qz}> ?qz }} OPTIONAL {{ {node} <{qw}> ?qw }}",
+            x = asm("x"),
+            y = asm("y"),
+            z = asm("z"),
+            qx = asm("qx"),
+            qy = asm("qy"),
+            qz = asm("qz"),
+            qw = asm("qw")
+        )
+    }
+
+    /// The SPARQL form of [`model_rows`] (its first implementation), the reference the
+    /// reading of the model is checked against.
     fn sparql_rows(kb: &KnowledgeBase) -> FactRows {
         let all = |q: String| rows(kb, &q).expect("query");
         let id_of = id_in(&kb.mission().expect("mission").namespace);
@@ -1314,14 +1230,52 @@ mod tests {
             ))
         })
         .collect();
+        let placements = all(format!(
+            "SELECT ?x ?y ?z ?qx ?qy ?qz ?qw ?p WHERE {{ ?p <{pid}> ?id ; <{pl}> ?n . {pat} }}",
+            pid = asm("partId"),
+            pl = asm("placement"),
+            pat = pose_pattern("?n")
+        ))
+        .into_iter()
+        .filter_map(|r| Some((r[7].clone()?, r[0..7].to_vec())))
+        .collect();
+        let fits = all(format!(
+            "SELECT ?p ?q WHERE {{ ?p <{fi}> ?q . ?p <{pid}> ?a . ?q <{pid}> ?b }}",
+            fi = asm("fitsInto"),
+            pid = asm("partId")
+        ))
+        .into_iter()
+        .filter_map(|r| Some((r[0].clone()?, r[1].clone()?)))
+        .collect();
+        let arms = all(format!(
+            "SELECT ?a WHERE {{ ?a a <{}> }} ORDER BY ?a",
+            asm("Arm")
+        ))
+        .into_iter()
+        .filter_map(|r| r[0].clone())
+        .collect();
+        let stable = all(format!(
+            "SELECT ?a WHERE {{ ?g a <{sg}> ; <{gm}> ?x . ?x <{aid}> ?id BIND(?x AS ?a) }}",
+            sg = asm("StabilityGroup"),
+            gm = asm("groupMember"),
+            aid = asm("attachmentId")
+        ))
+        .into_iter()
+        .filter_map(|r| r[0].clone())
+        .collect();
         FactRows {
             categories,
             features,
             attachments,
+            placements,
+            fits,
+            arms,
+            stable,
         }
     }
 
-    /// The quad scans of [`task_facts`] give the task problems the SPARQL queries gave.
+    /// The model's facts, read by [`task_facts`], give the task problems the SPARQL
+    /// queries over the store give.
     #[test]
     fn task_facts_agree_with_their_sparql_form() {
         let home = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"));
@@ -1355,7 +1309,7 @@ mod tests {
             };
             let problem = r.kb.plan_problem(&r.model).unwrap();
             let plan = mission_planner::plan(&problem).unwrap();
-            let new = task_facts(&r.kb).unwrap();
+            let new = task_facts(&r.kb, &r.model).unwrap();
             let info = mission_info(&r.kb).unwrap();
             let old = assemble(&r.kb, &info, sparql_rows(&r.kb)).unwrap();
             assert_eq!(new.base, old.base, "{}", m.display());

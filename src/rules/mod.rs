@@ -46,6 +46,7 @@ mod eval;
 mod proof;
 mod syntax;
 mod term;
+mod view;
 
 pub use error::{EvalError, RuleError};
 pub use eval::{Database, EvalStats, Model, OriginId, evaluate};
@@ -55,6 +56,7 @@ pub use term::{
     ASM, BinOp, CmpOp, Decimal, KB, Num, OWL, Pred, PredDisplay, Prefixes, RDF, RDFS, Term,
     TermDisplay, XSD, format_fact,
 };
+pub use view::{Pairs, TermId};
 
 use std::sync::Arc;
 use std::time::Duration;

@@ -1,0 +1,81 @@
+//! Reading a [`Model`]'s binary facts (triples) by term id, for callers that walk many
+//! facts at once (the KB's task facts): no [`Term`] is cloned and no fact is turned
+//! into a `Vec`, as [`Model::facts`] does.
+//!
+//! A [`TermId`] is only meaningful for the model that gave it; ids order terms by
+//! first appearance, not by value.
+
+use super::eval::Model;
+use super::term::{Pred, Row, Term};
+
+/// A term of one [`Model`], by its interned id.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub struct TermId(u32);
+
+/// The facts of one binary predicate of a [`Model`] (base and derived), sorted by
+/// (subject id, object id).
+#[derive(Clone, Copy)]
+pub struct Pairs<'m> {
+    rows: &'m [Row],
+}
+
+impl<'m> Pairs<'m> {
+    /// Every `(subject, object)`, by subject id then object id.
+    pub fn iter(&self) -> impl Iterator<Item = (TermId, TermId)> + 'm {
+        self.rows
+            .iter()
+            .map(|r| (TermId(r.get(0)), TermId(r.get(1))))
+    }
+
+    /// The objects of `s`, by id (a binary search).
+    pub fn objects(&self, s: TermId) -> impl Iterator<Item = TermId> + 'm {
+        let lo = self.rows.partition_point(|r| r.get(0) < s.0);
+        let hi = lo + self.rows[lo..].partition_point(|r| r.get(0) == s.0);
+        self.rows[lo..hi].iter().map(|r| TermId(r.get(1)))
+    }
+
+    /// The subjects that have `o` as an object (a scan of every fact).
+    pub fn subjects(&self, o: TermId) -> impl Iterator<Item = TermId> + 'm {
+        self.rows
+            .iter()
+            .filter(move |r| r.get(1) == o.0)
+            .map(|r| TermId(r.get(0)))
+    }
+
+    /// Whether `(s, o)` is a fact.
+    pub fn contains(&self, s: TermId, o: TermId) -> bool {
+        self.rows
+            .binary_search_by(|r| (r.get(0), r.get(1)).cmp(&(s.0, o.0)))
+            .is_ok()
+    }
+
+    pub fn len(&self) -> usize {
+        self.rows.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.rows.is_empty()
+    }
+}
+
+impl Model {
+    /// The facts of the binary predicate `pred`; empty when the model has none (or
+    /// `pred` is not binary).
+    pub fn pairs(&self, pred: &Pred) -> Pairs<'_> {
+        let rows = match self.pred_id(pred) {
+            Some(p) if self.tables[p].arity == 2 => &self.tables[p].rows[..],
+            _ => &[],
+        };
+        Pairs { rows }
+    }
+
+    /// The id of `t`, if the model has it.
+    pub fn term_id(&self, t: &Term) -> Option<TermId> {
+        self.interner.get(t).map(TermId)
+    }
+
+    /// The term of an id this model gave.
+    pub fn term_of(&self, id: TermId) -> &Term {
+        self.interner.term(id.0)
+    }
+}
