@@ -95,7 +95,7 @@ fn from_kb(mission: &str) -> (Domain, TaskProblem) {
     let args = KbArgs::shipped(home());
     let path = home().join(mission);
     let r = reason(&args, &RuleArgs::default(), Some(&path)).unwrap_or_else(|_| panic!("reason"));
-    let d = load_domain(&r.kb).unwrap();
+    let d = load_domain(&r.kb, &r.model).unwrap();
     let p = task_problem(&r.kb, &r.model, &mission_plan(&path)).unwrap();
     (d, p)
 }

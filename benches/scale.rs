@@ -151,7 +151,7 @@ fn prepare(dir: &Path, parts: usize, program: &Program, limits: &Limits) -> Prep
         replanned.contingency.is_none(),
         "a prefix of pi is a consistent state"
     );
-    let dom = domain::load_domain(&kb).expect("domain");
+    let dom = domain::load_domain(&kb, &model).expect("domain");
     let tp = domain::task_problem(&kb, &model, &mission_plan).expect("task problem");
     let task_plan = htn::plan_tasks(&tp, &dom, &HtnLimits::default()).expect("task plan");
     let policy = policy::repair_policy(&model).expect("repair policy");
@@ -249,7 +249,7 @@ fn scale(c: &mut Criterion) {
     });
     stage(c, "tasks", &mut prepared, |b, p| {
         b.iter(|| {
-            let dom = domain::load_domain(&p.kb).expect("domain");
+            let dom = domain::load_domain(&p.kb, &p.model).expect("domain");
             let tp = domain::task_problem(&p.kb, &p.model, &p.mission_plan).expect("task problem");
             htn::plan_tasks(&tp, &dom, &HtnLimits::default()).expect("task plan")
         })

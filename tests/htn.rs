@@ -90,7 +90,7 @@ fn plan_for(mission: &str, extra: &[&str]) -> Result<TaskPlan, HtnError> {
     let path = home().join(mission);
     let r = reason(&kb_args(extra), &RuleArgs::default(), Some(&path))
         .unwrap_or_else(|_| panic!("reasoning over {mission} failed"));
-    let domain = load_domain(&r.kb).unwrap_or_else(|e| panic!("domain: {e:?}"));
+    let domain = load_domain(&r.kb, &r.model).unwrap_or_else(|e| panic!("domain: {e:?}"));
     let problem = task_problem(&r.kb, &r.model, &mission_plan(&path)).unwrap();
     plan_tasks(&problem, &domain, &HtnLimits::default())
 }
@@ -323,7 +323,7 @@ fn a_malformed_condition_is_a_located_bad_condition() {
         Some(&path),
     )
     .unwrap_or_else(|_| panic!("reasoning failed"));
-    let errs = load_domain(&r.kb).unwrap_err();
+    let errs = load_domain(&r.kb, &r.model).unwrap_err();
     assert_eq!(errs.len(), 1);
     let d = Diagnostic::from(&errs[0]);
     assert_eq!(d.code, "bad-condition");
@@ -385,7 +385,7 @@ fn the_validator_rejects_a_removed_or_reordered_primitive() {
 fn limits_end_the_search() {
     let path = home().join("examples/wrs2020-belt-drive.yaml");
     let r = reason(&kb_args(&[]), &RuleArgs::default(), Some(&path)).unwrap_or_else(|_| panic!());
-    let domain = load_domain(&r.kb).unwrap();
+    let domain = load_domain(&r.kb, &r.model).unwrap();
     let problem = task_problem(&r.kb, &r.model, &mission_plan(&path)).unwrap();
     let limits = HtnLimits {
         max_expansions: 50,

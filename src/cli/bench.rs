@@ -61,7 +61,7 @@ pub fn measure(kb: &KbArgs, parts: usize, seed: u64, reps: usize) -> Result<Row,
             mission_planner::plan(&problem).map_err(|e| Failure::Invalid(vec![(&e).into()]))?;
         t[2].push(s.elapsed());
         let s = Instant::now();
-        let dom = domain::load_domain(&k)
+        let dom = domain::load_domain(&k, &model)
             .map_err(|es| Failure::Invalid(es.iter().map(Into::into).collect()))?;
         let tp = domain::task_problem(&k, &model, &mp)
             .map_err(|e| Failure::Invalid(vec![(&e).into()]))?;

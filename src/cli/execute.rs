@@ -77,7 +77,7 @@ pub fn pipeline(
         mission_planner::replan(&problem, &idx)
     }
     .map_err(|e| invalid(&e))?;
-    let dom = domain::load_domain(&r.kb)
+    let dom = domain::load_domain(&r.kb, &r.model)
         .map_err(|es| Failure::Invalid(es.iter().map(Diagnostic::from).collect()))?;
     let task_problem =
         domain::task_problem(&r.kb, &r.model, &mission_plan).map_err(|e| invalid(&e))?;

@@ -386,7 +386,7 @@ impl Replanner {
             .enumerate()
             .map(|(i, a)| (a.id.clone(), i))
             .collect();
-        let domain = domain::load_domain(kb).map_err(|es| {
+        let domain = domain::load_domain(kb, &p.reasoned.model).map_err(|es| {
             es.iter()
                 .map(|e| Diagnostic::from(e).to_string())
                 .collect::<Vec<_>>()

@@ -1,6 +1,9 @@
 //! Compiles the HTN task planner's [`Domain`] (skill primitives, skills, step tasks and
 //! their methods: RDF in ontology/skills.ttl or any --kb file) and a mission's
-//! [`TaskProblem`] (the mission plan's steps, grounded with the KB's facts) from the store.
+//! [`TaskProblem`] (the mission plan's steps, grounded with the KB's facts) from the
+//! rules' model of the KB: its base and derived facts, read by term id ([`Pairs`]), as
+//! the union of the store's graphs holds them once the model is materialized. Unit tests
+//! check both against their SPARQL forms over the store.
 //!
 //! # The domain in RDF
 //!
@@ -55,7 +58,7 @@ use std::collections::{BTreeMap, BTreeSet};
 use crate::fxhash::{FxHashMap, FxHashSet};
 
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
-use oxigraph::model::{NamedNode, Term, Triple};
+use oxigraph::model::{NamedNode, Triple};
 
 use super::{KnowledgeBase, local_name};
 use crate::diag::Location;
@@ -71,17 +74,9 @@ fn asm(l: &str) -> String {
     vocab::asm(l)
 }
 
-fn text(t: &Option<Term>) -> Option<String> {
-    match t {
-        Some(Term::NamedNode(n)) => Some(n.as_str().to_string()),
-        Some(Term::Literal(l)) => Some(l.value().to_string()),
-        Some(Term::BlankNode(b)) => Some(format!("_:{}", b.as_str())),
-        _ => None,
-    }
-}
-
-/// An engine term as [`text`] gives the store term it came from (numbers in their
-/// shortest form, which parses back to the same value).
+/// An engine term as text, as SPARQL gives the store term it came from: IRIs and blank
+/// nodes (`_:b`) as strings, literals by value (numbers in their shortest form, which
+/// parses back to the same value).
 fn rule_text(t: &rules::Term) -> String {
     match t {
         rules::Term::Iri(i) => i.to_string(),
@@ -110,7 +105,8 @@ fn rule_order(a: &rules::Term, b: &rules::Term) -> Ordering {
 }
 
 /// `[x, y, z, qx, qy, qz, qw]` of one solution of `POSE(?n)`, the pattern `?n asm:x ?x ;
-/// asm:y ?y ; asm:z ?z` with `asm:qx` .. `asm:qw` optional, as [`text`] gives them.
+/// asm:y ?y ; asm:z ?z` with `asm:qx` .. `asm:qw` optional, as [`rule_text`] gives
+/// them.
 type PoseRow = Vec<Option<String>>;
 
 /// The pose components a pose node has, `[x, y, z, qx, qy, qz, qw]`.
@@ -139,11 +135,6 @@ fn pose_rows(mut vals: [Vec<Option<String>>; 7]) -> Vec<PoseRow> {
     rows
 }
 
-fn rows(kb: &KnowledgeBase, q: &str) -> Result<Vec<Vec<Option<String>>>, HtnError> {
-    let r = kb.select(q).map_err(|e| HtnError::Problem(e.to_string()))?;
-    Ok(r.iter().map(|row| row.iter().map(text).collect()).collect())
-}
-
 /// Kebab case of a local name: `ElasticPart` -> `elastic-part`.
 pub fn kebab(name: &str) -> String {
     let mut s = String::new();
@@ -163,15 +154,16 @@ pub fn kebab(name: &str) -> String {
     s
 }
 
-/// Where a literal was written: the file of its graph, and the line and column of its
-/// first occurrence in that file when the file can be read.
-fn locate(kb: &KnowledgeBase, graph: Option<&str>, literal: &str) -> Option<Location> {
+/// Where a literal was written: its file (as the KB's sources show it), and the line
+/// and column of its first occurrence in that file when the file can be read.
+fn locate(kb: &KnowledgeBase, file: Option<&str>, literal: &str) -> Option<Location> {
     let src = kb
         .sources()
         .iter()
-        .find(|s| Some(s.graph.as_str()) == graph)?;
-    let path = graph
-        .and_then(|g| g.strip_prefix("file://"))
+        .find(|s| Some(s.display.as_str()) == file)?;
+    let path = src
+        .graph
+        .strip_prefix("file://")
         .map(std::path::PathBuf::from)
         .filter(|p| p.exists())
         .unwrap_or_else(|| std::path::PathBuf::from(&src.display));
@@ -246,29 +238,116 @@ struct Conds {
     add: Vec<Literal>,
     del: Vec<Literal>,
     subtasks: Option<Vec<Subtask>>,
-    graph: Option<String>,
+    /// The file that wrote the subject's first condition (as the KB's sources show it).
+    file: Option<String>,
 }
 
-/// Compiles the planning domain from the KB; reports every malformed condition.
-pub fn load_domain(kb: &KnowledgeBase) -> Result<Domain, Vec<HtnError>> {
+/// A condition, effect or subtask list: (subject IRI, predicate IRI, text, the file
+/// that wrote it).
+type CondRow = (String, String, String, Option<String>);
+
+/// The rows [`load_domain`] reads, as their SPARQL form gives them (IRIs as strings,
+/// literals by value).
+struct DomainRows {
+    /// `GRAPH ?g { ?s ?p ?o } VALUES ?p { asm:precondition asm:postcondition
+    /// asm:addEffect asm:deleteEffect asm:subtasks }` ORDER BY ?s ?p ?o, with ?g's file.
+    conds: Vec<CondRow>,
+    /// `?p a asm:SkillPrimitive . OPTIONAL { ?p asm:primitiveOf ?skill }` ORDER BY ?p
+    /// ?skill.
+    primitives: Vec<(String, Option<String>)>,
+    /// `{ ?t a asm:Skill BIND(true AS ?k) } UNION { ?t a asm:StepTask BIND(false AS ?k) }`
+    /// ORDER BY ?t: (task, whether it is a skill).
+    tasks: Vec<(String, bool)>,
+    /// `?m a asm:SkillMethod ; asm:methodOf ?t . OPTIONAL { ?m asm:methodPriority ?prio }
+    /// OPTIONAL { ?m asm:usesPrimitive ?prim }` ORDER BY ?m ?t ?prio ?prim.
+    methods: Vec<(String, String, Option<String>, Option<String>)>,
+}
+
+/// The [`DomainRows`] from the rules' model (base and derived facts, as the union of
+/// the store's graphs holds them once the model is materialized).
+fn model_domain_rows(model: &Model) -> DomainRows {
+    let pairs = |l: &str| model.pairs(&rules::Pred::iri(&asm(l)));
+    let text = |t: TermId| rule_text(model.term_of(t));
+    let order = |a: &TermId, b: &TermId| rule_order(model.term_of(*a), model.term_of(*b));
+    let rdf_type = model.pairs(&rules::Pred::iri(vocab::RDF_TYPE));
+    let of_type = |class: &str| -> Vec<TermId> {
+        let mut v: Vec<TermId> = model
+            .term_id(&rules::Term::iri(&asm(class)))
+            .map_or_else(Vec::new, |c| rdf_type.subjects(c).collect());
+        v.sort_by(order);
+        v
+    };
+    // the least object of `s` in SPARQL order (`None`, unbound, when it has none)
+    let least = |facts: &Pairs, s: TermId| facts.objects(s).min_by(order).map(text);
+    let mut conds = Vec::new();
+    for p in [
+        "precondition",
+        "postcondition",
+        "addEffect",
+        "deleteEffect",
+        "subtasks",
+    ] {
+        let facts = pairs(p);
+        let iri = asm(p);
+        conds.extend(facts.iter().map(|(s, o)| {
+            let file = facts.origin(s, o).map(|o| o.file.clone());
+            (text(s), iri.clone(), text(o), file)
+        }));
+    }
+    conds.sort_by(|a, b| (&a.0, &a.1, &a.2).cmp(&(&b.0, &b.1, &b.2)));
+    let primitive_of = pairs("primitiveOf");
+    let primitives = of_type("SkillPrimitive")
+        .into_iter()
+        .map(|p| (text(p), least(&primitive_of, p)))
+        .collect();
+    let mut tasks: Vec<(String, bool)> = of_type("Skill")
+        .into_iter()
+        .map(|t| (text(t), true))
+        .chain(of_type("StepTask").into_iter().map(|t| (text(t), false)))
+        .collect();
+    tasks.sort();
+    let (method_of, prim) = (pairs("methodOf"), pairs("usesPrimitive"));
+    let priority = pairs("methodPriority");
+    let mut methods = Vec::new();
+    for m in of_type("SkillMethod") {
+        // SPARQL orders numbers by value
+        let prio = priority
+            .objects(m)
+            .min_by(|a, b| match (model.term_of(*a), model.term_of(*b)) {
+                (rules::Term::Int(x), rules::Term::Int(y)) => x.cmp(y),
+                _ => order(a, b),
+            })
+            .map(text);
+        let mut ts: Vec<TermId> = method_of.objects(m).collect();
+        ts.sort_by(order);
+        for t in ts {
+            methods.push((text(m), text(t), prio.clone(), least(&prim, m)));
+        }
+    }
+    DomainRows {
+        conds,
+        primitives,
+        tasks,
+        methods,
+    }
+}
+
+/// Compiles the planning domain from the KB's rules' `model` (skill primitives,
+/// skills, step tasks and methods with their conditions, as the union of the KB's
+/// graphs holds them); reports every malformed condition.
+pub fn load_domain(kb: &KnowledgeBase, model: &Model) -> Result<Domain, Vec<HtnError>> {
+    compile_domain(kb, model_domain_rows(model))
+}
+
+/// The [`Domain`] of the [`DomainRows`] `read` (`kb` locates the malformed ones).
+fn compile_domain(kb: &KnowledgeBase, read: DomainRows) -> Result<Domain, Vec<HtnError>> {
     let mut errors = Vec::new();
-    let q = format!(
-        "SELECT ?s ?p ?o ?g WHERE {{ GRAPH ?g {{ ?s ?p ?o }} VALUES ?p {{ <{}> <{}> <{}> <{}> <{}> }} }} ORDER BY ?s ?p ?o",
-        asm("precondition"),
-        asm("postcondition"),
-        asm("addEffect"),
-        asm("deleteEffect"),
-        asm("subtasks")
-    );
     let mut conds: BTreeMap<String, Conds> = BTreeMap::new();
-    let all = rows(kb, &q).map_err(|e| vec![e])?;
-    for r in &all {
-        let (Some(s), Some(p), Some(o)) = (&r[0], &r[1], &r[2]) else {
-            continue;
-        };
+    let all = &read.conds;
+    for (s, p, o, file) in all {
         let c = conds.entry(s.clone()).or_default();
-        if c.graph.is_none() {
-            c.graph = r[3].clone();
+        if c.file.is_none() {
+            c.file = file.clone();
         }
         let what = local_name(p).to_string();
         let bad = |message: String| HtnError::BadCondition {
@@ -276,7 +355,7 @@ pub fn load_domain(kb: &KnowledgeBase) -> Result<Domain, Vec<HtnError>> {
             what: what.clone(),
             text: o.clone(),
             message,
-            location: locate(kb, r[3].as_deref(), o).map(Box::new),
+            location: locate(kb, file.as_deref(), o).map(Box::new),
         };
         match what.as_str() {
             "subtasks" => {
@@ -304,13 +383,12 @@ pub fn load_domain(kb: &KnowledgeBase) -> Result<Domain, Vec<HtnError>> {
         }
     }
     let mut domain = Domain::default();
-    let q = format!(
-        "SELECT ?p ?skill WHERE {{ ?p a <{}> . OPTIONAL {{ ?p <{}> ?skill }} }} ORDER BY ?p ?skill",
-        asm("SkillPrimitive"),
-        asm("primitiveOf")
-    );
-    for r in rows(kb, &q).map_err(|e| vec![e])? {
-        let Some(p) = &r[0] else { continue };
+    let source = |c: Option<&Conds>| {
+        c.and_then(|c| c.file.as_deref())
+            .and_then(|f| kb.sources().iter().find(|s| s.display == f))
+            .map(|s| Location::file_only(&s.display))
+    };
+    for (p, skill) in &read.primitives {
         let name = local_name(p).to_string();
         if domain.operators.contains_key(&name) {
             continue;
@@ -320,27 +398,17 @@ pub fn load_domain(kb: &KnowledgeBase) -> Result<Domain, Vec<HtnError>> {
             name.clone(),
             Operator {
                 name,
-                skill: r[1].as_deref().map(local_name).unwrap_or("").to_string(),
+                skill: skill.as_deref().map(local_name).unwrap_or("").to_string(),
                 pre: Cnf(c.map(|c| c.pre.clone()).unwrap_or_default()),
                 post: Cnf(c.map(|c| c.post.clone()).unwrap_or_default()),
                 add: c.map(|c| c.add.clone()).unwrap_or_default(),
                 del: c.map(|c| c.del.clone()).unwrap_or_default(),
-                source: c
-                    .and_then(|c| c.graph.as_deref())
-                    .and_then(|g| kb.sources().iter().find(|s| s.graph == g))
-                    .map(|s| Location::file_only(&s.display)),
+                source: source(c),
             },
         );
     }
-    let q = format!(
-        "SELECT ?t ?k WHERE {{ {{ ?t a <{}> BIND(1 AS ?k) }} UNION {{ ?t a <{}> BIND(0 AS ?k) }} }} ORDER BY ?t",
-        asm("Skill"),
-        asm("StepTask")
-    );
-    for r in rows(kb, &q).map_err(|e| vec![e])? {
-        let Some(t) = &r[0] else { continue };
-        let name = local_name(t).to_string();
-        let is_skill = r[1].as_deref() == Some("1");
+    for (t, is_skill) in &read.tasks {
+        let (name, is_skill) = (local_name(t).to_string(), *is_skill);
         let e = domain.tasks.entry(name.clone()).or_insert(CompoundTask {
             name,
             is_skill,
@@ -348,25 +416,15 @@ pub fn load_domain(kb: &KnowledgeBase) -> Result<Domain, Vec<HtnError>> {
         });
         e.is_skill |= is_skill;
     }
-    let q = format!(
-        "SELECT ?m ?t ?prio ?prim WHERE {{ ?m a <{}> ; <{}> ?t . OPTIONAL {{ ?m <{}> ?prio }} OPTIONAL {{ ?m <{}> ?prim }} }} ORDER BY ?m",
-        asm("SkillMethod"),
-        asm("methodOf"),
-        asm("methodPriority"),
-        asm("usesPrimitive")
-    );
     let mut seen = BTreeSet::new();
-    for r in rows(kb, &q).map_err(|e| vec![e])? {
-        let (Some(m), Some(t)) = (&r[0], &r[1]) else {
-            continue;
-        };
+    for (m, t, prio, prim) in &read.methods {
         if !seen.insert((m.clone(), t.clone())) {
             continue;
         }
         let c = conds.get(m);
         let subtasks = match c.and_then(|c| c.subtasks.clone()) {
             Some(s) => s,
-            None => r[3]
+            None => prim
                 .as_deref()
                 .map(|p| {
                     vec![Subtask {
@@ -380,17 +438,14 @@ pub fn load_domain(kb: &KnowledgeBase) -> Result<Domain, Vec<HtnError>> {
         let method = Method {
             name: local_name(m).to_string(),
             task: task.clone(),
-            priority: r[2]
+            priority: prio
                 .as_deref()
                 .and_then(|p| p.parse().ok())
                 .unwrap_or(i64::MAX),
             pre: Cnf(c.map(|c| c.pre.clone()).unwrap_or_default()),
             subtasks,
             post: Cnf(c.map(|c| c.post.clone()).unwrap_or_default()),
-            source: c
-                .and_then(|c| c.graph.as_deref())
-                .and_then(|g| kb.sources().iter().find(|s| s.graph == g))
-                .map(|s| Location::file_only(&s.display)),
+            source: source(c),
         };
         domain
             .tasks
@@ -415,13 +470,11 @@ pub fn load_domain(kb: &KnowledgeBase) -> Result<Domain, Vec<HtnError>> {
                         .cloned()
                         .unwrap_or_else(|| m.name.clone());
                     let c = conds.get(&iri);
+                    let subtasks = asm("subtasks");
                     let text = all
                         .iter()
-                        .find(|r| {
-                            r[0].as_deref() == Some(iri.as_str())
-                                && r[1].as_deref() == Some(asm("subtasks").as_str())
-                        })
-                        .and_then(|r| r[2].clone())
+                        .find(|(s, p, _, _)| *s == iri && *p == subtasks)
+                        .map(|(_, _, o, _)| o.clone())
                         .unwrap_or_else(|| st.name.clone());
                     errors.push(HtnError::BadCondition {
                         subject: vocab::compact(&iri, None),
@@ -431,7 +484,7 @@ pub fn load_domain(kb: &KnowledgeBase) -> Result<Domain, Vec<HtnError>> {
                             "`{}` is neither a skill primitive nor a compound task (asm:Skill, asm:StepTask)",
                             st.name
                         ),
-                        location: locate(kb, c.and_then(|c| c.graph.as_deref()), &text)
+                        location: locate(kb, c.and_then(|c| c.file.as_deref()), &text)
                             .or_else(|| m.source.clone())
                             .map(Box::new),
                     });
@@ -1162,8 +1215,26 @@ impl TaskFacts {
 mod tests {
     use super::*;
     use crate::cli::{KbArgs, RuleArgs, reason};
+    use crate::diag::Diagnostic;
     use crate::generate::{GenSpec, Shape, generate};
     use crate::mission_planner;
+    use oxigraph::model::Term;
+
+    /// A SPARQL solution's value as text: IRIs and blank nodes (`_:b`) as strings,
+    /// literals by value.
+    fn text(t: &Option<Term>) -> Option<String> {
+        match t {
+            Some(Term::NamedNode(n)) => Some(n.as_str().to_string()),
+            Some(Term::Literal(l)) => Some(l.value().to_string()),
+            Some(Term::BlankNode(b)) => Some(format!("_:{}", b.as_str())),
+            _ => None,
+        }
+    }
+
+    fn rows(kb: &KnowledgeBase, q: &str) -> Result<Vec<Vec<Option<String>>>, HtnError> {
+        let r = kb.select(q).map_err(|e| HtnError::Problem(e.to_string()))?;
+        Ok(r.iter().map(|row| row.iter().map(text).collect()).collect())
+    }
 
     /// The SPARQL pattern of a pose node's components (x, y and z required).
     fn pose_pattern(node: &str) -> String {
@@ -1319,6 +1390,116 @@ mod tests {
                 "{}",
                 m.display()
             );
+        }
+    }
+
+    /// The SPARQL form of [`model_domain_rows`] (its first implementation).
+    fn sparql_domain_rows(kb: &KnowledgeBase) -> DomainRows {
+        let all = |q: String| rows(kb, &q).expect("query");
+        let file_of = |g: &Option<String>| {
+            kb.sources()
+                .iter()
+                .find(|s| Some(&s.graph) == g.as_ref())
+                .map(|s| s.display.clone())
+        };
+        let conds = all(format!(
+            "SELECT ?s ?p ?o ?g WHERE {{ GRAPH ?g {{ ?s ?p ?o }} VALUES ?p {{ <{}> <{}> <{}> <{}> <{}> }} }} ORDER BY ?s ?p ?o",
+            asm("precondition"),
+            asm("postcondition"),
+            asm("addEffect"),
+            asm("deleteEffect"),
+            asm("subtasks")
+        ))
+        .into_iter()
+        .filter_map(|r| Some((r[0].clone()?, r[1].clone()?, r[2].clone()?, file_of(&r[3]))))
+        .collect();
+        let primitives = all(format!(
+            "SELECT ?p ?skill WHERE {{ ?p a <{}> . OPTIONAL {{ ?p <{}> ?skill }} }} ORDER BY ?p ?skill",
+            asm("SkillPrimitive"),
+            asm("primitiveOf")
+        ))
+        .into_iter()
+        .filter_map(|r| Some((r[0].clone()?, r[1].clone())))
+        .collect();
+        let tasks = all(format!(
+            "SELECT ?t ?k WHERE {{ {{ ?t a <{}> BIND(1 AS ?k) }} UNION {{ ?t a <{}> BIND(0 AS ?k) }} }} ORDER BY ?t",
+            asm("Skill"),
+            asm("StepTask")
+        ))
+        .into_iter()
+        .filter_map(|r| Some((r[0].clone()?, r[1].as_deref() == Some("1"))))
+        .collect();
+        let methods = all(format!(
+            "SELECT ?m ?t ?prio ?prim WHERE {{ ?m a <{}> ; <{}> ?t . OPTIONAL {{ ?m <{}> ?prio }} OPTIONAL {{ ?m <{}> ?prim }} }} ORDER BY ?m ?t ?prio ?prim",
+            asm("SkillMethod"),
+            asm("methodOf"),
+            asm("methodPriority"),
+            asm("usesPrimitive")
+        ))
+        .into_iter()
+        .filter_map(|r| Some((r[0].clone()?, r[1].clone()?, r[2].clone(), r[3].clone())))
+        .collect();
+        DomainRows {
+            conds,
+            primitives,
+            tasks,
+            methods,
+        }
+    }
+
+    /// The model's facts, read by [`load_domain`], give the domain (and the same
+    /// located errors) that the SPARQL queries over the store give: the shipped KB, and
+    /// a KB file that adds a skill with a malformed condition and a method whose
+    /// subtask names nothing.
+    #[test]
+    fn the_domain_agrees_with_its_sparql_form() {
+        let home = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+        let dir = tempfile::tempdir().unwrap();
+        let extra = dir.path().join("extra.ttl");
+        std::fs::write(
+            &extra,
+            "@prefix asm: <https://w3id.org/asmkb/ontology#> .\n\
+             @prefix kb: <https://w3id.org/asmkb/kb#> .\n\
+             kb:wiggle a asm:SkillPrimitive ; asm:primitiveOf kb:wiggling ;\n\
+               asm:precondition \"holding(?arm, ?part\" .\n\
+             kb:wiggling a asm:Skill .\n\
+             kb:wiggleOnce a asm:SkillMethod ; asm:methodOf kb:wiggling ;\n\
+               asm:methodPriority 2 ; asm:subtasks \"wiggle ; shake\" .\n",
+        )
+        .unwrap();
+        let mission = home.join("examples/wrs2020-belt-drive.yaml");
+        for (kb, malformed) in [
+            (KbArgs::shipped(home.clone()), false),
+            (
+                KbArgs {
+                    kb: vec![extra.clone()],
+                    ..KbArgs::shipped(home.clone())
+                },
+                true,
+            ),
+        ] {
+            let Ok(r) = reason(&kb, &RuleArgs::default(), Some(&mission)) else {
+                panic!("reasoning failed");
+            };
+            let new = compile_domain(&r.kb, model_domain_rows(&r.model));
+            let old = compile_domain(&r.kb, sparql_domain_rows(&r.kb));
+            assert_eq!(new.is_err(), malformed);
+            match (&new, &old) {
+                (Ok(a), Ok(b)) => {
+                    assert_eq!(a, b);
+                    assert!(a.operators.len() > 10 && a.tasks.len() > 5);
+                }
+                (Err(a), Err(b)) => {
+                    let shown = |es: &[HtnError]| -> Vec<String> {
+                        es.iter()
+                            .map(|e| format!("{:?}", Diagnostic::from(e)))
+                            .collect()
+                    };
+                    assert_eq!(shown(a), shown(b));
+                    assert_eq!(a.len(), 2, "{:?}", shown(a));
+                }
+                _ => panic!("one form failed and the other did not"),
+            }
         }
     }
 }

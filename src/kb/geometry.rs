@@ -144,11 +144,28 @@ fn subject_of(t: &Term) -> Option<NamedOrBlankNode> {
 }
 
 impl KnowledgeBase {
+    /// The objects of `(s, p)` (none when the store cannot be read, as for a failed
+    /// read of its quads).
     fn objects_of(&self, s: &NamedOrBlankNode, p: &NamedNode) -> Vec<Term> {
-        self.store
+        let Ok(store) = self.store_for_subject(s, p.as_str()) else {
+            return Vec::new();
+        };
+        store
             .quads_for_pattern(Some(s.as_ref()), Some(p.as_ref()), None, None)
             .flatten()
             .map(|q| q.object)
+            .collect()
+    }
+
+    /// The quads of predicate `p` (none when the store cannot be read, as for a failed
+    /// read of its quads).
+    fn quads_of(&self, p: &NamedNode) -> Vec<Quad> {
+        let Ok(store) = self.store_for(p.as_str()) else {
+            return Vec::new();
+        };
+        store
+            .quads_for_pattern(None, Some(p.as_ref()), None, None)
+            .flatten()
             .collect()
     }
 
@@ -240,11 +257,7 @@ impl KnowledgeBase {
     pub fn shapes(&self) -> Vec<ShapeRecord> {
         let shape = asm("shape");
         let mut out = Vec::new();
-        let quads: Vec<Quad> = self
-            .store
-            .quads_for_pattern(None, Some(shape.as_ref()), None, None)
-            .flatten()
-            .collect();
+        let quads = self.quads_of(&shape);
         for q in quads {
             let part_type = match &q.subject {
                 NamedOrBlankNode::NamedNode(n) => n.as_str().to_string(),
@@ -374,11 +387,7 @@ impl KnowledgeBase {
         let mut out = HashMap::new();
         let mut texts: HashMap<String, Option<String>> = HashMap::new();
         let pred = asm("placement");
-        for q in self
-            .store
-            .quads_for_pattern(None, Some(pred.as_ref()), None, None)
-            .flatten()
-        {
+        for q in self.quads_of(&pred) {
             let NamedOrBlankNode::NamedNode(p) = &q.subject else {
                 continue;
             };
@@ -407,11 +416,7 @@ impl KnowledgeBase {
     fn placements(&self) -> (HashMap<String, Pose>, Vec<BadPlacement>) {
         let mut ok = HashMap::new();
         let mut bad = Vec::new();
-        let quads: Vec<Quad> = self
-            .store
-            .quads_for_pattern(None, Some(asm("placement").as_ref()), None, None)
-            .flatten()
-            .collect();
+        let quads = self.quads_of(&asm("placement"));
         for q in quads {
             let NamedOrBlankNode::NamedNode(p) = &q.subject else {
                 continue;

@@ -286,6 +286,7 @@ impl Preloaded {
         }
         let kb = KnowledgeBase {
             store,
+            deferred: Default::default(),
             sources,
             mission: None,
             provenance: FxHashMap::default(),

@@ -6,6 +6,7 @@
 //! typed facts to the stages above it (they never see oxigraph types).
 
 pub mod contingency;
+mod deferred;
 pub mod domain;
 pub mod geometry;
 pub mod load;
@@ -18,7 +19,7 @@ pub mod reason;
 use std::collections::HashSet;
 use std::path::{Path, PathBuf};
 
-use oxigraph::model::{GraphNameRef, NamedNode, Quad, Term, Triple};
+use oxigraph::model::{NamedNode, Quad, Term, Triple};
 use oxigraph::store::Store;
 use thiserror::Error;
 
@@ -132,7 +133,12 @@ pub struct SourceInfo {
 
 /// The knowledge base: one in-memory store plus what we know about where each fact came from.
 pub struct KnowledgeBase {
+    /// The loaded files' graphs, and what of the rest a reader needed there (see
+    /// [`deferred`]: read it through `store()` or `store_for()`).
     store: Store,
+    /// The mission's triples and the inferred graph, until a reader needs them in
+    /// `store`.
+    deferred: deferred::DeferredCell,
     sources: Vec<SourceInfo>,
     mission: Option<MissionInfo>,
     /// Source locations of the triples we generated ourselves (missions).
@@ -260,6 +266,7 @@ impl KnowledgeBase {
         Ok((
             KnowledgeBase {
                 store,
+                deferred: Default::default(),
                 sources: infos,
                 mission: None,
                 provenance: FxHashMap::default(),
@@ -288,9 +295,11 @@ impl KnowledgeBase {
         self.mission.as_ref()
     }
 
-    /// Number of quads in the store (all graphs).
+    /// Number of quads in the store (all graphs), the held ones included.
     pub fn len(&self) -> usize {
-        self.store.len().unwrap_or(0)
+        self.store()
+            .and_then(|s| s.len().map_err(store_err))
+            .unwrap_or(0)
     }
 
     pub fn is_empty(&self) -> bool {
@@ -362,11 +371,7 @@ impl KnowledgeBase {
             .map_err(|e| vec![Diagnostic::from(&e)])?;
         let (info, triples) = mission::to_triples(m, &part_types, &att_types)?;
         let graph = NamedNode::new_unchecked(info.graph.clone());
-        let quads: Vec<Quad> = triples
-            .iter()
-            .map(|(t, _)| t.clone().in_graph(graph.clone()))
-            .collect();
-        bulk_insert(&self.store, quads).map_err(|e| vec![Diagnostic::from(&e)])?;
+        self.defer_graph(graph, triples.iter().map(|(t, _)| t.clone()).collect());
         self.provenance.extend(triples);
         self.sources.push(SourceInfo {
             display: m.file.clone(),
@@ -384,8 +389,8 @@ impl KnowledgeBase {
         if let Some(l) = self.provenance.get(t) {
             return Some(l.clone());
         }
-        for q in self
-            .store
+        let store = self.store_for(t.predicate.as_str()).ok()?;
+        for q in store
             .quads_for_pattern(
                 Some(t.subject.as_ref()),
                 Some(t.predicate.as_ref()),
@@ -408,7 +413,7 @@ impl KnowledgeBase {
 
     /// Runs a SELECT and returns rows of optional terms (internal helper).
     fn select(&self, q: &str) -> Result<Vec<Vec<Option<Term>>>, KbError> {
-        match query::run(&self.store, q, None)? {
+        match query::run(self.store()?, q, None)? {
             QueryAnswer::Solutions { rows, .. } => Ok(rows),
             _ => Ok(Vec::new()),
         }
@@ -417,7 +422,7 @@ impl KnowledgeBase {
     /// Runs a SPARQL 1.1 query (SELECT, ASK, CONSTRUCT, DESCRIBE) over the union of all graphs.
     pub fn query(&self, q: &str) -> Result<QueryAnswer, KbError> {
         let ns = self.mission.as_ref().map(|m| m.namespace.as_str());
-        query::run(&self.store, q, ns)
+        query::run(self.store()?, q, ns)
     }
 
     /// Formats an answer for output.
@@ -511,18 +516,12 @@ impl KnowledgeBase {
         Ok(record.as_str().to_string())
     }
 
-    /// Replaces the inferred graph's content with `triples`.
-    pub fn set_inferred(&mut self, triples: Vec<Triple>) -> Result<usize, KbError> {
-        let g = NamedNode::new_unchecked(vocab::INFERRED_GRAPH);
-        self.store
-            .clear_graph(GraphNameRef::NamedNode(g.as_ref()))
-            .map_err(store_err)?;
+    /// Replaces the inferred graph's content with `triples` (held until a reader needs
+    /// them in the store).
+    pub fn set_inferred(&mut self, triples: Vec<Triple>) -> usize {
         let n = triples.len();
-        bulk_insert(
-            &self.store,
-            triples.into_iter().map(|t| t.in_graph(g.clone())),
-        )?;
-        Ok(n)
+        self.defer_inferred(triples);
+        n
     }
 }
 

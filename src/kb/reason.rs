@@ -161,18 +161,10 @@ impl KnowledgeBase {
                 })
             })
         };
-        for q in self.store.iter().flatten() {
-            let file = match &q.graph_name {
-                oxigraph::model::GraphName::NamedNode(g) if *g == inferred => continue,
-                oxigraph::model::GraphName::NamedNode(g) => {
-                    by_graph.get(g.as_str()).copied().unwrap_or("<store>")
-                }
-                _ => "<store>",
-            };
-            let triple = Triple::new(q.subject, q.predicate, q.object);
-            let origin = match provenance.get(&triple) {
-                Some(loc) => origin_of(&loc.file, loc.line, &mut db),
-                None => origin_of(file, 0, &mut db),
+        let mut add = |db: &mut Database, file: &'a str, triple: &Triple| {
+            let origin = match provenance.get(triple) {
+                Some(loc) => origin_of(&loc.file, loc.line, db),
+                None => origin_of(file, 0, db),
             };
             let s = match &triple.subject {
                 NamedOrBlankNode::NamedNode(n) => iri_term(&mut iris, n.as_str()),
@@ -186,12 +178,28 @@ impl KnowledgeBase {
                 Some(p) => p.clone(),
                 None => {
                     let p = rules::Pred::iri(triple.predicate.as_str());
-                    preds.insert(triple.predicate.into_string(), p.clone());
+                    preds.insert(triple.predicate.as_str().to_string(), p.clone());
                     p
                 }
             };
             db.add(&p, &[s, o], origin);
+        };
+        let file_of = |g: &NamedNode| by_graph.get(g.as_str()).copied().unwrap_or("<store>");
+        // what the store holds (not its inferred graph), then what it does not hold yet
+        // (the mission's triples, until a reader needs them there)
+        for q in self.store.iter().flatten() {
+            let file = match &q.graph_name {
+                oxigraph::model::GraphName::NamedNode(g) if *g == inferred => continue,
+                oxigraph::model::GraphName::NamedNode(g) => file_of(g),
+                _ => "<store>",
+            };
+            add(
+                &mut db,
+                file,
+                &Triple::new(q.subject, q.predicate, q.object),
+            );
         }
+        self.for_each_deferred(|g, t| add(&mut db, file_of(g), t));
         db
     }
 
@@ -214,7 +222,7 @@ impl KnowledgeBase {
                 ))
             })
             .collect();
-        self.set_inferred(triples).map_err(ReasonError::Kb)?;
+        self.set_inferred(triples);
         Ok(model)
     }
 }

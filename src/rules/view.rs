@@ -5,7 +5,8 @@
 //! A [`TermId`] is only meaningful for the model that gave it; ids order terms by
 //! first appearance, not by value.
 
-use super::eval::Model;
+use super::Origin;
+use super::eval::{Model, NO_ORIGIN};
 use super::term::{Pred, Row, Term};
 
 /// A term of one [`Model`], by its interned id.
@@ -17,6 +18,9 @@ pub struct TermId(u32);
 #[derive(Clone, Copy)]
 pub struct Pairs<'m> {
     rows: &'m [Row],
+    /// The origin of each row (an index into `all_origins`, or `NO_ORIGIN`).
+    origins: &'m [u32],
+    all_origins: &'m [Origin],
 }
 
 impl<'m> Pairs<'m> {
@@ -49,6 +53,19 @@ impl<'m> Pairs<'m> {
             .is_ok()
     }
 
+    /// Where the base fact `(s, o)` was written; `None` for a derived fact (or one the
+    /// model does not have).
+    pub fn origin(&self, s: TermId, o: TermId) -> Option<&'m Origin> {
+        let i = self
+            .rows
+            .binary_search_by(|r| (r.get(0), r.get(1)).cmp(&(s.0, o.0)))
+            .ok()?;
+        match self.origins[i] {
+            NO_ORIGIN => None,
+            k => self.all_origins.get(k as usize),
+        }
+    }
+
     pub fn len(&self) -> usize {
         self.rows.len()
     }
@@ -62,11 +79,17 @@ impl Model {
     /// The facts of the binary predicate `pred`; empty when the model has none (or
     /// `pred` is not binary).
     pub fn pairs(&self, pred: &Pred) -> Pairs<'_> {
-        let rows = match self.pred_id(pred) {
-            Some(p) if self.tables[p].arity == 2 => &self.tables[p].rows[..],
-            _ => &[],
+        let (rows, origins) = match self.pred_id(pred) {
+            Some(p) if self.tables[p].arity == 2 => {
+                (&self.tables[p].rows[..], &self.tables[p].origins[..])
+            }
+            _ => (&[][..], &[][..]),
         };
-        Pairs { rows }
+        Pairs {
+            rows,
+            origins,
+            all_origins: &self.origins,
+        }
     }
 
     /// The id of `t`, if the model has it.

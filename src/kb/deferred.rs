@@ -1,0 +1,278 @@
+//! Deferred inserts: the mission's triples and the inferred graph are held in the KB
+//! and put into the store only when a reader needs them there.
+//!
+//! At 10,000 parts, inserting the mission (250,000 triples) and the inferred graph
+//! (270,000) into oxigraph took a fifth of the whole pipeline, and the pipeline's stages
+//! do not read them from the store: the rules get the mission's triples from here, and
+//! the later stages read the rules' model. So an insert waits until a SPARQL query, a
+//! read of a predicate (or of a subject and predicate) that held triples have, or a
+//! count of the store needs it.
+//!
+//! Invariant: the store and the deferred triples together are the KB's content (the
+//! deferred inferred triples replacing the store's inferred graph), so every read that
+//! goes through [`KnowledgeBase::store`], [`KnowledgeBase::store_for`] or
+//! [`KnowledgeBase::store_for_subject`] sees exactly
+//! what an eager insert would have given.
+
+use std::hash::{Hash, Hasher};
+use std::sync::{Mutex, MutexGuard};
+
+use oxigraph::model::{GraphNameRef, NamedNode, NamedOrBlankNode, Triple};
+use oxigraph::store::Store;
+
+use super::{KbError, KnowledgeBase, bulk_insert, store_err};
+use crate::fxhash::{FxHashSet, FxHasher};
+use crate::vocab;
+
+/// Triples held back from the store.
+#[derive(Default)]
+pub(super) struct Deferred {
+    /// Graphs (the mission's) and their triples, not yet inserted.
+    graphs: Vec<(NamedNode, Vec<Triple>)>,
+    /// The inferred graph's new content, not yet inserted; it replaces what the store's
+    /// inferred graph holds.
+    inferred: Option<Vec<Triple>>,
+    /// Whether the store's inferred graph may hold triples (stale while `inferred` is
+    /// set).
+    inferred_in_store: bool,
+    /// The predicates of the held triples.
+    predicates: FxHashSet<NamedNode>,
+    /// Hashes of the held triples' subjects, made on the first read of one subject's
+    /// triples (a collision only makes that read insert the held triples).
+    subjects: Option<FxHashSet<u64>>,
+}
+
+/// The hash of a subject for [`Deferred::subjects`].
+fn subject_key(s: &NamedOrBlankNode) -> u64 {
+    let mut h = FxHasher::default();
+    match s {
+        NamedOrBlankNode::NamedNode(n) => (0u8, n.as_str()).hash(&mut h),
+        NamedOrBlankNode::BlankNode(b) => (1u8, b.as_str()).hash(&mut h),
+    }
+    h.finish()
+}
+
+impl Deferred {
+    fn is_empty(&self) -> bool {
+        self.graphs.is_empty() && self.inferred.is_none()
+    }
+
+    /// Whether a read of `pred`'s triples needs the held triples in the store.
+    fn holds(&self, pred: &str) -> bool {
+        // a stale inferred graph in the store answers wrongly for any predicate
+        (self.inferred.is_some() && self.inferred_in_store)
+            || self
+                .predicates
+                .contains(&NamedNode::new_unchecked(pred.to_string()))
+    }
+
+    /// Whether a read of `(s, pred)`'s triples needs the held triples in the store.
+    fn holds_subject(&mut self, s: &NamedOrBlankNode, pred: &str) -> bool {
+        if !self.holds(pred) {
+            return false;
+        }
+        if self.inferred.is_some() && self.inferred_in_store {
+            return true;
+        }
+        let Deferred {
+            graphs,
+            inferred,
+            subjects,
+            ..
+        } = self;
+        let held = graphs
+            .iter()
+            .flat_map(|(_, ts)| ts)
+            .chain(inferred.iter().flatten());
+        subjects
+            .get_or_insert_with(|| held.map(|t| subject_key(&t.subject)).collect())
+            .contains(&subject_key(s))
+    }
+
+    /// Inserts everything held; what fails to insert stays held.
+    fn flush(&mut self, store: &Store) -> Result<(), KbError> {
+        if let Some(triples) = &self.inferred {
+            let g = NamedNode::new_unchecked(vocab::INFERRED_GRAPH);
+            if self.inferred_in_store {
+                store
+                    .clear_graph(GraphNameRef::NamedNode(g.as_ref()))
+                    .map_err(store_err)?;
+            }
+            bulk_insert(store, triples.iter().map(|t| t.clone().in_graph(g.clone())))?;
+            self.inferred_in_store = !triples.is_empty();
+            self.inferred = None;
+        }
+        while let Some((g, triples)) = self.graphs.first() {
+            bulk_insert(store, triples.iter().map(|t| t.clone().in_graph(g.clone())))?;
+            self.graphs.remove(0);
+        }
+        self.predicates.clear();
+        self.subjects = None;
+        Ok(())
+    }
+
+    fn note_predicates<'t>(&mut self, triples: impl IntoIterator<Item = &'t Triple>) {
+        self.subjects = None;
+        for t in triples {
+            if !self.predicates.contains(&t.predicate) {
+                self.predicates.insert(t.predicate.clone());
+            }
+        }
+    }
+}
+
+impl KnowledgeBase {
+    fn deferred(&self) -> MutexGuard<'_, Deferred> {
+        // a panic while the lock was held leaves the held triples as they were
+        self.deferred.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    /// The store with every held triple inserted: for SPARQL and any read that is not
+    /// of one predicate.
+    pub(crate) fn store(&self) -> Result<&Store, KbError> {
+        let mut d = self.deferred();
+        if !d.is_empty() {
+            d.flush(&self.store)?;
+        }
+        Ok(&self.store)
+    }
+
+    /// The store for a read of the triples of predicate `pred` (the held triples are
+    /// inserted only when some of them have it).
+    pub(crate) fn store_for(&self, pred: &str) -> Result<&Store, KbError> {
+        let mut d = self.deferred();
+        if d.holds(pred) {
+            d.flush(&self.store)?;
+        }
+        Ok(&self.store)
+    }
+
+    /// The store for a read of the triples of subject `s` and predicate `pred` (the
+    /// held triples are inserted only when some of them have both).
+    pub(crate) fn store_for_subject(
+        &self,
+        s: &NamedOrBlankNode,
+        pred: &str,
+    ) -> Result<&Store, KbError> {
+        let mut d = self.deferred();
+        if d.holds_subject(s, pred) {
+            d.flush(&self.store)?;
+        }
+        Ok(&self.store)
+    }
+
+    /// Holds `triples` for `graph` (inserted when a reader needs them).
+    pub(super) fn defer_graph(&self, graph: NamedNode, triples: Vec<Triple>) {
+        let mut d = self.deferred();
+        d.note_predicates(&triples);
+        d.graphs.push((graph, triples));
+    }
+
+    /// Holds `triples` as the inferred graph's new content.
+    pub(super) fn defer_inferred(&self, triples: Vec<Triple>) {
+        let mut d = self.deferred();
+        d.note_predicates(&triples);
+        d.inferred = Some(triples);
+    }
+
+    /// Calls `f` with each held graph triple (not the inferred ones), in the order they
+    /// were held.
+    pub(super) fn for_each_deferred(&self, mut f: impl FnMut(&NamedNode, &Triple)) {
+        let d = self.deferred();
+        for (g, triples) in &d.graphs {
+            for t in triples {
+                f(g, t);
+            }
+        }
+    }
+
+    /// How many triples are held back from the store (mission and inferred).
+    pub fn deferred_triples(&self) -> usize {
+        let d = self.deferred();
+        d.graphs.iter().map(|(_, t)| t.len()).sum::<usize>()
+            + d.inferred.as_ref().map_or(0, Vec::len)
+    }
+}
+
+/// The lock holding a KB's [`Deferred`] triples.
+pub(super) type DeferredCell = Mutex<Deferred>;
+
+#[cfg(test)]
+mod tests {
+    use super::super::query::QueryAnswer;
+    use crate::cli::{KbArgs, RuleArgs, reason};
+    use crate::generate::{GenSpec, Shape, generate};
+    use crate::kb::{domain, policy};
+    use crate::mission_planner;
+    use crate::rules::Limits;
+    use oxigraph::model::{NamedNode, Term};
+
+    fn count(kb: &super::KnowledgeBase, graph: &str) -> usize {
+        let q = format!("SELECT (COUNT(*) AS ?n) WHERE {{ GRAPH <{graph}> {{ ?s ?p ?o }} }}");
+        match kb.query(&q).expect("query") {
+            QueryAnswer::Solutions { rows, .. } => match &rows[0][0] {
+                Some(Term::Literal(l)) => l.value().parse().expect("a count"),
+                other => panic!("not a count: {other:?}"),
+            },
+            _ => panic!("not solutions"),
+        }
+    }
+
+    /// On a mission without placements (which geometry reads from the store), the
+    /// pipeline's stages (geometry, rules, plan problem, mission plan, domain, task
+    /// problem, repair policy) read no held triple from the store; a SPARQL query then
+    /// sees the mission and the inferred graph whole; after the rules run again (a
+    /// contingency record asserted), the inferred graph the store holds is the new one.
+    #[test]
+    fn the_pipeline_leaves_the_held_triples_out_of_the_store_and_queries_see_them() {
+        let home = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+        let dir = tempfile::tempdir().unwrap();
+        let mission = dir.path().join("m.yaml");
+        let spec = GenSpec {
+            parts: 40,
+            seed: 3,
+            shape: Shape::Layered,
+            fasteners: 1,
+        };
+        std::fs::write(&mission, generate(&spec)).unwrap();
+        let Ok(mut r) = reason(&KbArgs::shipped(home), &RuleArgs::default(), Some(&mission)) else {
+            panic!("reasoning failed");
+        };
+        let held = r.kb.deferred_triples();
+        let mission_triples = r.kb.mission().expect("a mission").triples;
+        let derived = r.model.derived_triples().count();
+        assert_eq!(held, mission_triples + derived);
+        let plan = mission_planner::plan(&r.kb.plan_problem(&r.model).unwrap()).unwrap();
+        domain::load_domain(&r.kb, &r.model).unwrap();
+        domain::task_problem(&r.kb, &r.model, &plan).unwrap();
+        policy::repair_policy(&r.model).unwrap();
+        assert_eq!(r.kb.deferred_triples(), held, "a stage read the store");
+        // reads that no held triple answers leave them held: a predicate none has, a
+        // subject none has with a predicate some have
+        r.kb.store_for(&crate::vocab::asm("shape")).unwrap();
+        let nothing = NamedNode::new_unchecked("urn:asmkb:nothing").into();
+        r.kb.store_for_subject(&nothing, crate::vocab::RDF_TYPE)
+            .unwrap();
+        assert_eq!(r.kb.deferred_triples(), held);
+        // a mission part's types are held
+        let ns = r.kb.mission().unwrap().namespace.clone();
+        let part = NamedNode::new_unchecked(format!("{ns}t0")).into();
+        r.kb.store_for_subject(&part, crate::vocab::RDF_TYPE)
+            .unwrap();
+        assert_eq!(r.kb.deferred_triples(), 0);
+        let graph = r.kb.mission().unwrap().graph.clone();
+        assert_eq!(count(&r.kb, &graph), mission_triples);
+        assert_eq!(count(&r.kb, crate::vocab::INFERRED_GRAPH), derived);
+        assert_eq!(r.kb.deferred_triples(), 0);
+        // the rules again, over one more fact: the store's inferred graph is replaced
+        let record =
+            r.kb.assert_contingency_record("held-test", &[("a1".into(), "a2".into(), "p1".into())])
+                .unwrap();
+        assert!(record.ends_with("held-test"));
+        let model = r.kb.materialize(&r.program, &Limits::default()).unwrap();
+        let derived_again = model.derived_triples().count();
+        assert!(r.kb.deferred_triples() == derived_again && derived_again > 0);
+        assert_eq!(count(&r.kb, &graph), mission_triples + 4);
+        assert_eq!(count(&r.kb, crate::vocab::INFERRED_GRAPH), derived_again);
+    }
+}
