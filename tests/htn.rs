@@ -5,7 +5,9 @@ use std::path::{Path, PathBuf};
 
 use asmkb::cli::{KbArgs, RuleArgs, reason};
 use asmkb::diag::Diagnostic;
-use asmkb::htn::{self, HtnError, HtnLimits, TaskPlan, ValidationError, plan_tasks, validate};
+use asmkb::htn::{
+    self, HtnError, HtnLimits, TaskPlan, ValidationError, plan_tasks, plan_tasks_owned, validate,
+};
 use asmkb::kb::domain::{load_domain, task_problem};
 use asmkb::mission::parse_mission;
 use asmkb::mission_planner::{self, Attachment, Group, MissionPlan, PlanProblem, Precedence};
@@ -92,7 +94,11 @@ fn plan_for(mission: &str, extra: &[&str]) -> Result<TaskPlan, HtnError> {
         .unwrap_or_else(|_| panic!("reasoning over {mission} failed"));
     let domain = load_domain(&r.kb, &r.model).unwrap_or_else(|e| panic!("domain: {e:?}"));
     let problem = task_problem(&r.kb, &r.model, &mission_plan(&path)).unwrap();
-    plan_tasks(&problem, &domain, &HtnLimits::default())
+    let plan = plan_tasks(&problem, &domain, &HtnLimits::default());
+    // consuming the problem plans the same (or fails the same way)
+    let owned = plan_tasks_owned(problem, &domain, &HtnLimits::default());
+    assert_eq!(format!("{plan:?}"), format!("{owned:?}"), "{mission}");
+    plan
 }
 
 fn names(plan: &TaskPlan, step: usize) -> Vec<String> {

@@ -11,6 +11,16 @@
 //! skill trees into ~10^6 nodes, which would otherwise cost an allocation per label and
 //! per port.
 //!
+//! A SubTree's tree is inlined once per instance, and the skill trees of a plan are
+//! instantiated hundreds of times: the first instance of a tree is built from the
+//! document and recorded as a [`Template`] (its nodes, leaves and bindings relative to
+//! where they start, the blackboard keys its ports name in the order they are first
+//! met), and every later instance copies the template, offsetting its indices and
+//! resolving its keys in the instance's scope. That reads no string and hashes only the
+//! keys, and builds exactly what building from the document builds (a body that reads
+//! the blackboard while building, or inlines SubTrees itself, is always built from the
+//! document).
+//!
 //! Control flow follows BT.CPP 4.x (`sequence_node.cpp`, `reactive_sequence.cpp`,
 //! `sequence_with_memory_node.cpp`, `fallback_node.cpp`, `reactive_fallback.cpp`,
 //! `parallel_node.cpp`, `inverter_node.cpp`, `force_*_node.cpp`, `retry_node.cpp`,
@@ -21,6 +31,7 @@
 //! child can never hang a tick; and a leaf that returns IDLE counts as FAILURE (BT.CPP
 //! throws).
 
+use std::rc::Rc;
 use std::sync::Arc;
 
 use crate::fxhash::FxHashMap;
@@ -57,14 +68,14 @@ impl Status {
 /// Index of a node in a built [`Tree`].
 pub type NodeId = u32;
 
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, PartialEq, Eq)]
 enum PortValue {
     /// Into the shape's string table.
     Literal(u32),
     Slot(u32),
 }
 
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, PartialEq, Eq)]
 struct PortBinding {
     /// Into the shape's string table.
     name: u32,
@@ -173,7 +184,7 @@ pub struct TraceEvent {
     pub status: Status,
 }
 
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Op {
     Sequence,
     ReactiveSequence,
@@ -193,7 +204,7 @@ enum Op {
     AlwaysFailure,
 }
 
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, PartialEq, Eq)]
 struct Def {
     op: Op,
     kids: (u32, u32),
@@ -213,7 +224,7 @@ struct NodeState {
     b: u32,
 }
 
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, PartialEq, Eq)]
 struct Leaf {
     /// Into the shape's string table.
     id: u32,
@@ -254,6 +265,22 @@ struct Scope<'d> {
     autoremap: bool,
 }
 
+/// A SubTree body as its tree's first instance built it, for the later instances
+/// ([`Builder::replay`]). Node indices are relative to the body's root (the root's
+/// `parent` is [`NONE`]), child ranges to the body's first child entry, leaf and binding
+/// indices to the body's first; a [`PortValue::Slot`] is an index into `keys`.
+struct Template<'d> {
+    defs: Vec<Def>,
+    kids: Vec<u32>,
+    leaves: Vec<Leaf>,
+    bindings: Vec<PortBinding>,
+    /// The blackboard keys the body's ports name, in the order the build first met them
+    /// (resolving them in this order makes the slots the build makes).
+    keys: Vec<&'d str>,
+    /// The depth of the body's deepest node below its root.
+    height: usize,
+}
+
 struct Builder<'d> {
     /// The document's trees by ID (the first of an ID, as [`BehaviorTreeDoc::tree`]).
     trees: FxHashMap<&'d str, &'d TreeDef>,
@@ -273,10 +300,20 @@ struct Builder<'d> {
     /// Children's indices being collected (a stack shared by the recursion).
     scratch: Vec<u32>,
     errs: Vec<BtError>,
+    /// Whether SubTree bodies are replayed from [`Template`]s (else each instance is
+    /// built from the document).
+    reuse: bool,
+    /// By tree ID: its template, or `None` if its body cannot be replayed.
+    templates: FxHashMap<&'d str, Option<Rc<Template<'d>>>>,
+    /// `(binding index, key)` of every binding to a blackboard slot, in binding order.
+    slot_keys: Vec<(u32, &'d str)>,
+    /// How many times the build read the blackboard or inlined a SubTree (what a
+    /// [`Template`] cannot replay).
+    dynamic: u32,
 }
 
 impl<'d> Builder<'d> {
-    fn new(doc: &'d BehaviorTreeDoc) -> Builder<'d> {
+    fn new(doc: &'d BehaviorTreeDoc, reuse: bool) -> Builder<'d> {
         let mut trees = FxHashMap::default();
         for t in &doc.trees {
             trees.entry(t.id.as_str()).or_insert(t);
@@ -306,7 +343,175 @@ impl<'d> Builder<'d> {
             }],
             scratch: Vec::new(),
             errs: Vec::new(),
+            reuse,
+            templates: FxHashMap::default(),
+            slot_keys: Vec::new(),
+            dynamic: 0,
         }
+    }
+
+    /// The slot of a binding to the key `key` (logged for a [`Template`]).
+    fn bound_slot(&mut self, scope: usize, key: &'d str) -> PortValue {
+        self.slot_keys.push((self.bindings.len() as u32, key));
+        PortValue::Slot(self.slot(scope, key))
+    }
+
+    /// Builds the body of an instance of `tree` (the SubTree node `me`, whose scope is
+    /// `scope`): replayed from its template, else built from the document (and, for its
+    /// first instance, recorded as its template).
+    fn body(&mut self, tree: &'d TreeDef, scope: usize, me: u32, depth: usize) -> u32 {
+        if !self.reuse {
+            return self.add(&tree.root, scope, me, depth);
+        }
+        match self.templates.get(tree.id.as_str()) {
+            Some(Some(t)) if depth + t.height <= MAX_BUILD_DEPTH => {
+                let t = t.clone();
+                self.replay(&t, scope, me)
+            }
+            Some(_) => self.add(&tree.root, scope, me, depth),
+            None => {
+                let (root, t) = self.record(tree, scope, me, depth);
+                self.templates.insert(&tree.id, t.map(Rc::new));
+                root
+            }
+        }
+    }
+
+    /// Builds the body of `tree` from the document, and its [`Template`] if it can be
+    /// replayed: nothing in it read the blackboard or inlined a SubTree, and no error.
+    fn record(
+        &mut self,
+        tree: &'d TreeDef,
+        scope: usize,
+        me: u32,
+        depth: usize,
+    ) -> (u32, Option<Template<'d>>) {
+        let (d0, k0, l0, b0) = (
+            self.defs.len() as u32,
+            self.kids.len() as u32,
+            self.leaves.len() as u32,
+            self.bindings.len() as u32,
+        );
+        let (errs, dynamic) = (self.errs.len(), self.dynamic);
+        let root = self.add(&tree.root, scope, me, depth);
+        if self.errs.len() != errs || self.dynamic != dynamic || root != d0 {
+            return (root, None);
+        }
+        let mut heights = Vec::with_capacity(self.defs.len() - d0 as usize);
+        let defs = self.defs[d0 as usize..]
+            .iter()
+            .map(|d| {
+                let parent = if d.parent == me { NONE } else { d.parent - d0 };
+                heights.push(if parent == NONE {
+                    0
+                } else {
+                    heights[parent as usize] + 1
+                });
+                Def {
+                    op: match d.op {
+                        Op::Action(l) => Op::Action(l - l0),
+                        Op::Condition(l) => Op::Condition(l - l0),
+                        op => op,
+                    },
+                    kids: if d.kids.0 == d.kids.1 {
+                        d.kids
+                    } else {
+                        (d.kids.0 - k0, d.kids.1 - k0)
+                    },
+                    parent,
+                    label: d.label,
+                }
+            })
+            .collect();
+        let kids = self.kids[k0 as usize..].iter().map(|&k| k - d0).collect();
+        let leaves = self.leaves[l0 as usize..]
+            .iter()
+            .map(|l| Leaf {
+                id: l.id,
+                ports: (l.ports.0 - b0, l.ports.1 - b0),
+            })
+            .collect();
+        let logged = &self.slot_keys[self.slot_keys.partition_point(|&(b, _)| b < b0)..];
+        let mut keys: Vec<&'d str> = Vec::new();
+        let mut logged = logged.iter();
+        let bindings = self.bindings[b0 as usize..]
+            .iter()
+            .map(|b| PortBinding {
+                name: b.name,
+                value: match b.value {
+                    PortValue::Literal(x) => PortValue::Literal(x),
+                    PortValue::Slot(_) => {
+                        let &(_, key) = logged.next().expect("every slot binding is logged");
+                        let j = match keys.iter().position(|&k| k == key) {
+                            Some(j) => j,
+                            None => {
+                                keys.push(key);
+                                keys.len() - 1
+                            }
+                        };
+                        PortValue::Slot(j as u32)
+                    }
+                },
+            })
+            .collect();
+        let height = heights.into_iter().max().unwrap_or(0);
+        let t = Template {
+            defs,
+            kids,
+            leaves,
+            bindings,
+            keys,
+            height,
+        };
+        (root, Some(t))
+    }
+
+    /// Appends a body built from `t` under the SubTree node `me` (its scope `scope`);
+    /// returns its root's index.
+    fn replay(&mut self, t: &Template<'d>, scope: usize, me: u32) -> u32 {
+        let (d0, k0, l0, b0) = (
+            self.defs.len() as u32,
+            self.kids.len() as u32,
+            self.leaves.len() as u32,
+            self.bindings.len() as u32,
+        );
+        let mark = self.scratch.len();
+        for &k in &t.keys {
+            let s = self.slot(scope, k);
+            self.scratch.push(s);
+        }
+        self.defs.extend(t.defs.iter().map(|d| Def {
+            op: match d.op {
+                Op::Action(l) => Op::Action(l + l0),
+                Op::Condition(l) => Op::Condition(l + l0),
+                op => op,
+            },
+            kids: if d.kids.0 == d.kids.1 {
+                d.kids
+            } else {
+                (d.kids.0 + k0, d.kids.1 + k0)
+            },
+            parent: if d.parent == NONE { me } else { d.parent + d0 },
+            label: d.label,
+        }));
+        self.kids.extend(t.kids.iter().map(|&k| k + d0));
+        self.leaves.extend(t.leaves.iter().map(|l| Leaf {
+            id: l.id,
+            ports: (l.ports.0 + b0, l.ports.1 + b0),
+        }));
+        let slots = &self.scratch[mark..];
+        for b in &t.bindings {
+            let value = match b.value {
+                PortValue::Literal(x) => PortValue::Literal(x),
+                PortValue::Slot(j) => PortValue::Slot(slots[j as usize]),
+            };
+            self.bindings.push(PortBinding {
+                name: b.name,
+                value,
+            });
+        }
+        self.scratch.truncate(mark);
+        d0
     }
 
     /// `s` in the string table.
@@ -361,6 +566,7 @@ impl<'d> Builder<'d> {
         };
         let text = match blackboard_ref(v) {
             Some(k) => {
+                self.dynamic += 1;
                 let key = if k == "=" { port } else { k };
                 let s = self.slot(scope, key);
                 self.values[s as usize].clone()
@@ -440,6 +646,7 @@ impl<'d> Builder<'d> {
                 Builtin::AlwaysSuccess => Op::AlwaysSuccess,
                 Builtin::AlwaysFailure => Op::AlwaysFailure,
                 Builtin::SubTree => {
+                    self.dynamic += 1;
                     let Some(tree) = n.attr("ID").and_then(|id| self.trees.get(id).copied()) else {
                         return me; // reported by the validator
                     };
@@ -464,7 +671,7 @@ impl<'d> Builder<'d> {
                         autoremap,
                     });
                     let inner = self.scopes.len() - 1;
-                    let c = self.add(&tree.root, inner, me, depth + 1);
+                    let c = self.body(tree, inner, me, depth + 1);
                     let at = self.kids.len() as u32;
                     self.kids.push(c);
                     self.defs[me as usize].kids = (at, at + 1);
@@ -479,7 +686,7 @@ impl<'d> Builder<'d> {
                         continue;
                     }
                     let value = match blackboard_ref(v) {
-                        Some(r) => PortValue::Slot(self.slot(scope, if r == "=" { k } else { r })),
+                        Some(r) => self.bound_slot(scope, if r == "=" { k } else { r }),
                         None => PortValue::Literal(self.intern(v)),
                     };
                     let name = self.intern(k);
@@ -491,9 +698,7 @@ impl<'d> Builder<'d> {
                         && let Some(d) = &p.default
                     {
                         let value = match blackboard_ref(d) {
-                            Some(r) => PortValue::Slot(
-                                self.slot(scope, if r == "=" { &p.name } else { r }),
-                            ),
+                            Some(r) => self.bound_slot(scope, if r == "=" { &p.name } else { r }),
                             None => PortValue::Literal(self.intern(d)),
                         };
                         let name = self.intern(&p.name);
@@ -541,13 +746,19 @@ impl Tree {
 
     /// Builds a document already known to be valid (skips [`BehaviorTreeDoc::validate`]).
     pub fn build_validated(doc: &BehaviorTreeDoc) -> Result<Tree, Vec<BtError>> {
+        Tree::build_with(doc, true)
+    }
+
+    /// [`Tree::build_validated`], replaying SubTree bodies from templates or not (the
+    /// tests compare the two).
+    fn build_with(doc: &BehaviorTreeDoc, reuse: bool) -> Result<Tree, Vec<BtError>> {
         let Some(main) = doc.tree(&doc.main_tree) else {
             return Err(vec![BtError::UnknownTree {
                 id: doc.main_tree.clone(),
                 at: None,
             }]);
         };
-        let mut b = Builder::new(doc);
+        let mut b = Builder::new(doc, reuse);
         b.add(&main.root, 0, NONE, 0);
         if !b.errs.is_empty() {
             return Err(b.errs);
@@ -1229,7 +1440,7 @@ mod tests {
     #[test]
     fn builder_maps_agree_with_the_document_lookups() {
         let d = doc();
-        let mut b = Builder::new(&d);
+        let mut b = Builder::new(&d, true);
         let ids = [
             "A", "C", "Sub", "Sequence", "Fallback", "SubTree", "Nope", "Main",
         ];
@@ -1250,6 +1461,98 @@ mod tests {
         let x = b.intern("A");
         assert_eq!(b.intern("A"), x);
         assert_eq!(&*b.strs[x as usize], "A");
+    }
+
+    /// A SubTree body replayed from its template builds what building it from the
+    /// document builds: instances remapping ports to literals, to parent keys, leaving
+    /// them unset, autoremapped; a port default naming a key; and bodies that cannot be
+    /// replayed (a SubTree inside, a count read from the blackboard).
+    #[test]
+    fn replayed_subtrees_build_what_the_document_builds() {
+        let kv = |k: &str, v: &str| (k.to_string(), v.to_string());
+        let act = |ports: &[(&str, &str)]| Node::leaf("Act", ports.iter().map(|(k, v)| kv(k, v)));
+        let skill = Node::fallback(vec![
+            Node::leaf("Cond", [kv("part", "{part}")]),
+            Node::sequence(vec![
+                act(&[("part", "{part}"), ("arm", "{arm}"), ("lit", "v")]),
+                act(&[("part", "{=}")]).named("defaulted"),
+                Node::retry(2, act(&[("lit", "{other}"), ("part", "w")])),
+            ]),
+        ])
+        .named("skill");
+        let sub = |id: &str, remap: &[(&str, &str)]| {
+            Node::subtree(id, remap.iter().map(|(k, v)| kv(k, v)))
+        };
+        let main = Node::sequence(vec![
+            sub("Skill", &[("part", "pA"), ("arm", "{arm}")]),
+            sub("Skill", &[("part", "pB")]),
+            sub("Outer", &[("x", "pC")]),
+            sub("Skill", &[("_autoremap", "true")]),
+            sub("Counted", &[("n", "3")]),
+            sub(
+                "Skill",
+                &[("part", "{arm}"), ("arm", "{part}"), ("other", "o")],
+            ),
+            sub("Counted", &[("n", "2")]),
+        ]);
+        let tree = |id: &str, root: Node| TreeDef {
+            id: id.to_string(),
+            root,
+            at: None,
+        };
+        let d = BehaviorTreeDoc {
+            main_tree: "Main".into(),
+            trees: vec![
+                tree("Main", main),
+                tree("Skill", skill),
+                tree(
+                    "Outer",
+                    Node::sequence(vec![sub("Skill", &[("part", "{x}")])]),
+                ),
+                // reads its cycle count from the blackboard
+                tree(
+                    "Counted",
+                    Node::builtin(Builtin::Repeat, vec![act(&[("part", "c")])])
+                        .with_attr("num_cycles", "{n}"),
+                ),
+            ],
+            models: vec![
+                NodeManifest::new(
+                    "Act",
+                    NodeKind::Action,
+                    vec![
+                        PortManifest::input("part", "std::string", ""),
+                        PortManifest::input("arm", "std::string", "").with_default("{arm}"),
+                        PortManifest::input("lit", "std::string", "").with_default("d"),
+                    ],
+                ),
+                NodeManifest::new(
+                    "Cond",
+                    NodeKind::Condition,
+                    vec![PortManifest::input("part", "std::string", "")],
+                ),
+            ],
+        };
+        assert!(d.validate().is_empty(), "{:?}", d.validate());
+        let fast = Tree::build_with(&d, true).unwrap();
+        let slow = Tree::build_with(&d, false).unwrap();
+        let (f, s) = (&*fast.shape, &*slow.shape);
+        assert_eq!(f.defs, s.defs);
+        assert_eq!(f.kids, s.kids);
+        assert_eq!(f.leaves, s.leaves);
+        assert_eq!(f.bindings, s.bindings);
+        assert_eq!(f.strs, s.strs);
+        assert_eq!(f.root_scope, s.root_scope);
+        assert_eq!(fast.values, slow.values);
+        assert!(fast.node_count() > 30);
+        // Skill was replayed; Outer (a SubTree inside) and Counted (a count read from the
+        // blackboard) were built from the document each time
+        let mut b = Builder::new(&d, true);
+        b.add(&d.trees[0].root, 0, NONE, 0);
+        assert!(b.errs.is_empty());
+        assert!(matches!(b.templates.get("Skill"), Some(Some(_))));
+        assert!(matches!(b.templates.get("Outer"), Some(None)));
+        assert!(matches!(b.templates.get("Counted"), Some(None)));
     }
 
     /// Labels, leaf IDs and ports read back through the string table.

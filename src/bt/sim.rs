@@ -22,7 +22,7 @@ pub use super::simstate::SimState;
 use super::simstate::{CCnf, Interner};
 use super::synth::{
     ActionTemplate, KEEP_LEAST_ERROR, MOVE_CAMERA, RECORD_DETECTION, RESET_DRIVER, RepairPolicy,
-    action_id, primitive_params,
+    action_id,
 };
 
 /// What a fault hook does to an action about to run.
@@ -223,9 +223,27 @@ impl SimModel {
         let mut actions: FxHashMap<String, ActionIndex> = FxHashMap::default();
         // primitive name -> its action ID (made once per name)
         let mut ids: FxHashMap<&str, String> = FxHashMap::default();
+        // param key -> its port name (made once per key)
+        let mut port_names: FxHashMap<&str, String> = FxHashMap::default();
+        for p in &plan.primitives {
+            for k in p.params.keys() {
+                port_names.entry(k).or_insert_with(|| port_name(k));
+            }
+        }
         let mut key = String::new();
+        // `primitive_params(p)`, borrowed
+        let mut params: Vec<(&str, &str)> = Vec::new();
         for (i, p) in plan.primitives.iter().enumerate() {
-            let params = primitive_params(p);
+            params.clear();
+            params.extend(
+                p.params
+                    .iter()
+                    .map(|(k, v)| (port_names[k.as_str()].as_str(), v.as_str())),
+            );
+            if !p.params.contains_key("arm") && !p.arm.is_empty() {
+                params.push(("arm", &p.arm));
+                params.sort_unstable();
+            }
             let id = ids
                 .entry(p.name.as_str())
                 .or_insert_with(|| action_id(&p.name));
@@ -233,14 +251,15 @@ impl SimModel {
                 Some(e) => e,
                 None => actions.entry(id.clone()).or_insert_with(|| {
                     (
-                        params.iter().map(|(k, _)| k.clone()).collect(),
+                        params.iter().map(|(k, _)| k.to_string()).collect(),
                         FxHashMap::default(),
                     )
                 }),
             };
             join_key(
                 &mut key,
-                e.0.iter().map(|k| port(&params, k).unwrap_or_default()),
+                e.0.iter()
+                    .map(|k| params.iter().find(|(pk, _)| pk == k).map_or("", |(_, v)| v)),
             );
             match e.1.get_mut(key.as_str()) {
                 Some(v) => v.push(i),

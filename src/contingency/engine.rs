@@ -423,7 +423,7 @@ impl Replanner {
             .facts
             .problem(&mp)
             .map_err(|e| Diagnostic::from(&e).to_string())?;
-        let plan = htn::plan_tasks(&tp, &self.domain, &HtnLimits::default())
+        let plan = htn::plan_tasks_owned(tp, &self.domain, &HtnLimits::default())
             .map_err(|e| Diagnostic::from(&e).to_string())?;
         prepare(plan, policy, Some(mp))
     }

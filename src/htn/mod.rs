@@ -2,7 +2,7 @@
 //!
 //! - [`domain`]: the typed [`Domain`] (operators, compound tasks, methods) and
 //!   [`TaskProblem`] the KB layer (`kb::domain`) compiles from RDF and a mission plan.
-//! - `search`: [`plan_tasks`], depth-first decomposition with backtracking over methods
+//! - `search`: [`plan_tasks`] (and [`plan_tasks_owned`]), depth-first decomposition with backtracking over methods
 //!   and bindings; every search ends in a plan, [`HtnError::NoPlan`] (with the deepest
 //!   failure) or [`HtnError::Limit`].
 //! - [`validate`]: replays a plan's primitives and checks every pre/postcondition and the goal.
@@ -22,5 +22,5 @@ pub use domain::{
 pub use error::{Failure, HtnError, HtnLimits, LimitKind, MethodFailure};
 pub use plan::{PlannedPrimitive, SkillUse, Task, TaskPlan};
 pub use render::TaskPlanText;
-pub use search::{ATTACHMENT_VAR, plan_tasks};
+pub use search::{ATTACHMENT_VAR, plan_tasks, plan_tasks_owned};
 pub use validate::{ValidationError, validate};

@@ -1214,6 +1214,39 @@ pub fn plan_tasks(
     domain: &Domain,
     limits: &HtnLimits,
 ) -> Result<TaskPlan, HtnError> {
+    let (tasks, primitives) = search(problem, domain, limits)?;
+    Ok(TaskPlan {
+        mission: problem.mission.clone(),
+        tasks,
+        primitives,
+        initial: problem.initial.clone(),
+        goal: problem.goal.clone(),
+    })
+}
+
+/// [`plan_tasks`] consuming the problem: the plan takes the problem's initial state and
+/// goal instead of copies of them (a replan's problem is made for one search).
+pub fn plan_tasks_owned(
+    problem: TaskProblem,
+    domain: &Domain,
+    limits: &HtnLimits,
+) -> Result<TaskPlan, HtnError> {
+    let (tasks, primitives) = search(&problem, domain, limits)?;
+    Ok(TaskPlan {
+        mission: problem.mission,
+        tasks,
+        primitives,
+        initial: problem.initial,
+        goal: problem.goal,
+    })
+}
+
+/// The search of [`plan_tasks`]: the plan's tasks and primitives.
+fn search(
+    problem: &TaskProblem,
+    domain: &Domain,
+    limits: &HtnLimits,
+) -> Result<(Vec<Task>, Vec<PlannedPrimitive>), HtnError> {
     let start = Instant::now();
     let (c, initial) = Compiled::new(domain, problem);
     let state = IState::new(initial);
@@ -1375,13 +1408,7 @@ pub fn plan_tasks(
             }),
         });
     }
-    Ok(TaskPlan {
-        mission: problem.mission.clone(),
-        tasks,
-        primitives,
-        initial: problem.initial.clone(),
-        goal: problem.goal.clone(),
-    })
+    Ok((tasks, primitives))
 }
 
 /// Each name's position among `names` (a sorted map's keys), by name.
