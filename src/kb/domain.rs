@@ -810,13 +810,14 @@ fn assemble(
     read: FactRows,
 ) -> Result<TaskFacts, HtnError> {
     let id_of = id_in(&info.namespace);
-    let mut state = State::default();
+    // the initial facts, collected and then built into the sorted set at once
+    let mut state: Vec<Atom> = Vec::new();
     for (p, c) in &read.categories {
-        state.add(atom(&format!("is-{}", kebab(local_name(c))), &[p]));
+        state.push(atom(&format!("is-{}", kebab(local_name(c))), &[p]));
     }
     let mut parts: BTreeMap<String, PartFacts> = BTreeMap::new();
     for (id, _) in &info.parts {
-        state.add(atom("part", &[id]));
+        state.push(atom("part", &[id]));
         parts.insert(
             id.clone(),
             PartFacts {
@@ -826,7 +827,7 @@ fn assemble(
         );
     }
     for (p, f, fc, r) in &read.features {
-        state.add(atom(&format!("has-{}", kebab(local_name(fc))), &[p]));
+        state.push(atom(&format!("has-{}", kebab(local_name(fc))), &[p]));
         if let Some(pf) = parts.get_mut(p) {
             let pose = pose_of(r).unwrap_or_else(Isometry3::identity);
             let e = (local_name(f).to_string(), local_name(fc).to_string(), pose);
@@ -841,15 +842,15 @@ fn assemble(
         }
     }
     for (p, q) in &read.fits {
-        state.add(atom("fits-into", &[&id_of(p), &id_of(q)]));
+        state.push(atom("fits-into", &[&id_of(p), &id_of(q)]));
     }
     let mut arms = Vec::new();
     for a in &read.arms {
         let l = local_name(a);
         let name = l.strip_suffix("Arm").filter(|s| !s.is_empty()).unwrap_or(l);
         arms.push((a.clone(), name.to_string()));
-        state.add(atom("arm", &[name]));
-        state.add(atom("gripper-empty", &[name]));
+        state.push(atom("arm", &[name]));
+        state.push(atom("gripper-empty", &[name]));
     }
     let arm_name = |iri: &str| {
         arms.iter()
@@ -877,13 +878,13 @@ fn assemble(
         let a = id_of(a_iri);
         let Some(f) = atts.get_mut(&a) else { continue };
         match p.as_str() {
-            "applicableSkill" => state.add(atom("applicable", &[&a, local_name(o)])),
+            "applicableSkill" => state.push(atom("applicable", &[&a, local_name(o)])),
             "assignedArm" => {
                 let n = arm_name(o);
                 f.arm.get_or_insert(n);
             }
             "attachmentType" => {
-                state.add(atom("attachment-type", &[&a, local_name(o)]));
+                state.push(atom("attachment-type", &[&a, local_name(o)]));
                 f.kind.get_or_insert(local_name(o).to_string());
             }
             "movingPart" => f.moving = Some(id_of(o)),
@@ -914,7 +915,7 @@ fn assemble(
     let mut stable = BTreeSet::new();
     for a in &read.stable {
         let a = id_of(a);
-        state.add(atom("stability-dependent", &[&a]));
+        state.push(atom("stability-dependent", &[&a]));
         stable.insert(a);
     }
     let mut stations = Vec::with_capacity(info.parts.len());
@@ -922,13 +923,13 @@ fn assemble(
         let st = format!("station-{id}");
         stations.push((id.clone(), default_station_pose(i)));
         // where a part is put back when an attachment of it is undone
-        state.add(atom("home-station", &[id, &st]));
-        state.add(atom("camera-aimed", &[&st]));
+        state.push(atom("home-station", &[id, &st]));
+        state.push(atom("camera-aimed", &[&st]));
     }
     Ok(TaskFacts {
         mission: info.name.clone(),
         attachments: info.attachments.clone(),
-        base: state,
+        base: State(state.into_iter().collect()),
         parts,
         atts,
         stable,
