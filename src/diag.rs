@@ -8,32 +8,31 @@
 
 use std::fmt;
 use std::path::Path;
+use std::sync::Arc;
 
 /// A position in a source file (1-based line and column, in characters).
 #[derive(Debug, Clone, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub struct Location {
-    /// The file as the user named it (not canonicalized), or a pseudo-name such as `<query>`.
-    pub file: String,
+    /// The file as the user named it (not canonicalized), or a pseudo-name such as
+    /// `<query>`; shared, since every triple of a mission carries its file.
+    pub file: Arc<str>,
     pub line: usize,
     pub column: usize,
 }
 
 impl Location {
-    pub fn new(file: impl Into<String>, line: usize, column: usize) -> Self {
-        Location {
-            file: file.into(),
-            line,
-            column,
-        }
+    pub fn new(file: impl AsRef<str>, line: usize, column: usize) -> Self {
+        Location::shared(Arc::from(file.as_ref()), line, column)
+    }
+
+    /// A location in `file`, shared with other locations (no copy of the name).
+    pub fn shared(file: Arc<str>, line: usize, column: usize) -> Self {
+        Location { file, line, column }
     }
 
     /// A location that names only a file (line and column unknown, printed as `file`).
-    pub fn file_only(file: impl Into<String>) -> Self {
-        Location {
-            file: file.into(),
-            line: 0,
-            column: 0,
-        }
+    pub fn file_only(file: impl AsRef<str>) -> Self {
+        Location::shared(Arc::from(file.as_ref()), 0, 0)
     }
 
     pub fn from_path(path: &Path, line: usize, column: usize) -> Self {

@@ -99,7 +99,7 @@ fn geometry_paper_example_placed_in_its_file_derives_listing_1() {
     let problem = r.kb.plan_problem(&r.model).unwrap();
     assert_eq!(problem.must_precede.len(), 2);
     for pr in &problem.must_precede {
-        assert_eq!(pr.loc.file, file);
+        assert_eq!(&*pr.loc.file, file);
         assert_eq!(
             pr.loc.line,
             line_of(&format!("{}: pA", problem.attachments[pr.before].id))
@@ -356,7 +356,7 @@ fn geometry_bad_shapes_are_located() {
     );
     let loc = neg.location.as_ref().unwrap();
     assert_eq!(
-        (loc.file.as_str(), loc.line),
+        (&*loc.file, loc.line),
         (shown.as_str(), at("asm:radius -1.5"))
     );
     let missing = diags
@@ -370,7 +370,7 @@ fn geometry_bad_shapes_are_located() {
     );
     let loc = missing.location.as_ref().unwrap();
     assert_eq!(
-        (loc.file.as_str(), loc.line),
+        (&*loc.file, loc.line),
         (shown.as_str(), at("asm:width 10.0"))
     );
     // the shipped shapes are all fine

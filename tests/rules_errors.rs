@@ -27,7 +27,7 @@ fn single(name: &str, code: &str, line: usize, column: usize) -> Diagnostic {
     let d = Diagnostic::from(&errors[0]);
     assert_eq!(d.code, code);
     let loc = d.location.clone().unwrap();
-    assert_eq!(loc.file, format!("tests/fixtures/rules/{name}"));
+    assert_eq!(&*loc.file, format!("tests/fixtures/rules/{name}"));
     assert_eq!((loc.line, loc.column), (line, column));
     assert!(d.hint.as_deref().is_some_and(|h| !h.is_empty()));
     d
@@ -88,7 +88,7 @@ fn arity_clash_across_files() {
     ])
     .unwrap_err();
     assert_eq!(summary(&e), vec![("arity-clash", 1, 10)]);
-    assert_eq!(e[0].location().file, "b.dl");
+    assert_eq!(&*e[0].location().file, "b.dl");
     assert!(e[0].to_string().contains("a.dl:1:10"), "{}", e[0]);
 }
 

@@ -1043,7 +1043,7 @@ pub fn diag_json(d: &Diagnostic) -> serde_json::Value {
         "severity": d.severity.to_string(),
         "code": d.code,
         "message": d.message,
-        "file": d.location.as_ref().map(|l| l.file.clone()),
+        "file": d.location.as_ref().map(|l| &*l.file),
         "line": d.location.as_ref().and_then(|l| (l.line > 0).then_some(l.line)),
         "column": d.location.as_ref().and_then(|l| (l.column > 0).then_some(l.column)),
         "hint": d.hint,

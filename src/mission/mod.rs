@@ -399,7 +399,7 @@ pub fn parse_mission_with(
     limits: MissionLimits,
 ) -> Result<Mission, Vec<MissionError>> {
     let mut p = MissionParser {
-        file,
+        file: file.into(),
         errors: Vec::new(),
         limits,
     };
@@ -445,8 +445,9 @@ impl Known {
     }
 }
 
-struct MissionParser<'a> {
-    file: &'a str,
+struct MissionParser {
+    /// The file's name, shared by every location in it.
+    file: std::sync::Arc<str>,
     errors: Vec<MissionError>,
     limits: MissionLimits,
 }
@@ -457,9 +458,9 @@ const ATTACHMENT_KEYS: &[&str] = &["parts", "type", "approach"];
 const PART_KEYS: &[&str] = &["type", "placement"];
 const PLACEMENT_HINT: &str = "a placement is a map such as `{x: 0, y: 0, z: 10, qx: 0, qy: 0, qz: 0, qw: 1}` (mm and a unit quaternion; omitted components are 0, qw 1)";
 
-impl<'a> MissionParser<'a> {
+impl MissionParser {
     fn loc(&self, pos: Pos) -> Location {
-        Location::new(self.file, pos.line, pos.column)
+        Location::shared(self.file.clone(), pos.line, pos.column)
     }
 
     fn shape(&mut self, node: &Node, message: String, hint: &str) {
@@ -592,7 +593,7 @@ impl<'a> MissionParser<'a> {
 
     fn mission(&mut self, root: &Node) -> Mission {
         let mut mission = Mission {
-            name: default_name(self.file),
+            name: default_name(&self.file),
             file: self.file.to_string(),
             parts: Vec::new(),
             attachments: Vec::new(),
