@@ -35,8 +35,8 @@ pub(super) struct Deferred {
     /// Whether the store's inferred graph may hold triples (stale while `inferred` is
     /// set).
     inferred_in_store: bool,
-    /// The predicates of the held triples.
-    predicates: FxHashSet<NamedNode>,
+    /// The predicates' IRIs of the held triples.
+    predicates: FxHashSet<String>,
     /// Hashes of the held triples' subjects, made on the first read of one subject's
     /// triples (a collision only makes that read insert the held triples).
     subjects: Option<FxHashSet<u64>>,
@@ -60,10 +60,7 @@ impl Deferred {
     /// Whether a read of `pred`'s triples needs the held triples in the store.
     fn holds(&self, pred: &str) -> bool {
         // a stale inferred graph in the store answers wrongly for any predicate
-        (self.inferred.is_some() && self.inferred_in_store)
-            || self
-                .predicates
-                .contains(&NamedNode::new_unchecked(pred.to_string()))
+        (self.inferred.is_some() && self.inferred_in_store) || self.predicates.contains(pred)
     }
 
     /// Whether a read of `(s, pred)`'s triples needs the held triples in the store.
@@ -114,8 +111,8 @@ impl Deferred {
     fn note_predicates<'t>(&mut self, triples: impl IntoIterator<Item = &'t Triple>) {
         self.subjects = None;
         for t in triples {
-            if !self.predicates.contains(&t.predicate) {
-                self.predicates.insert(t.predicate.clone());
+            if !self.predicates.contains(t.predicate.as_str()) {
+                self.predicates.insert(t.predicate.as_str().to_string());
             }
         }
     }

@@ -46,13 +46,6 @@ impl<'m> Pairs<'m> {
             .map(|r| TermId(r.get(0)))
     }
 
-    /// Whether `(s, o)` is a fact.
-    pub fn contains(&self, s: TermId, o: TermId) -> bool {
-        self.rows
-            .binary_search_by(|r| (r.get(0), r.get(1)).cmp(&(s.0, o.0)))
-            .is_ok()
-    }
-
     /// Where the base fact `(s, o)` was written; `None` for a derived fact (or one the
     /// model does not have).
     pub fn origin(&self, s: TermId, o: TermId) -> Option<&'m Origin> {
@@ -64,14 +57,6 @@ impl<'m> Pairs<'m> {
             NO_ORIGIN => None,
             k => self.all_origins.get(k as usize),
         }
-    }
-
-    pub fn len(&self) -> usize {
-        self.rows.len()
-    }
-
-    pub fn is_empty(&self) -> bool {
-        self.rows.is_empty()
     }
 }
 
