@@ -140,6 +140,7 @@ fn latency_sample(p: &Pipeline) {
     // time (50 ms, far less than a real motion), then the failure
     let steps = p.mission_plan.steps.len();
     let mut anticipated = Vec::new();
+    let mut deciding = Vec::new();
     for i in (0..1000).filter(|i| i % 5 == 4).take(100) {
         let done = done_after(p, i % steps);
         let mut engine = Engine::new(p, true).expect("engine");
@@ -153,17 +154,21 @@ fn latency_sample(p: &Pipeline) {
         if !matches!(d.rung, Some(2 | 3)) {
             continue;
         }
+        deciding.push(t.elapsed());
         let tree = engine.repaired_tree(&done).expect("replan");
         anticipated.push(t.elapsed());
         std::hint::black_box(&tree);
     }
     anticipated.sort();
+    deciding.sort();
     println!(
-        "  anticipated (engine with --anticipate, {} replans): p50 {:.2?}  p99 {:.2?}  max {:.2?}",
+        "  anticipated (engine with --anticipate, {} replans): p50 {:.2?}  p99 {:.2?}  max {:.2?}; the decision alone: p50 {:.2?}  p99 {:.2?}",
         anticipated.len(),
         pct(&anticipated, 0.5),
         pct(&anticipated, 0.99),
-        anticipated[anticipated.len() - 1]
+        anticipated[anticipated.len() - 1],
+        pct(&deciding, 0.5),
+        pct(&deciding, 0.99),
     );
     // warm (memoized) decisions
     let obs = observation(0);

@@ -10,13 +10,14 @@
 //! deterministic, so they are memoized by observation.
 
 use std::collections::HashMap;
+use std::sync::Arc;
 
 use serde_json::Value;
 
 use super::{KnowledgeBase, local_name};
 use crate::contingency::{Decide, Decision, Observation};
 use crate::diag::Diagnostic;
-use crate::rules::{self, Database, Limits, Model, Origin, Pred, Program, Source, Term};
+use crate::rules::{self, Database, Limits, Model, Origin, Pred, Prepared, Program, Source, Term};
 use crate::vocab;
 
 /// The IRI predicates whose facts the contingency rules read.
@@ -37,9 +38,9 @@ const READS: &[&str] = &[
 /// Classification and repair choice over a fixed KB.
 #[derive(Clone)]
 pub struct Reasoner {
-    program: Program,
-    /// The base facts, interned once; each decision adds its record to a copy.
-    base: Database,
+    /// The contingency rules compiled over the base facts once; each decision adds its
+    /// record's facts and evaluates.
+    prepared: Arc<Prepared>,
     /// fault name -> kind IRI
     kinds: HashMap<String, String>,
     mission_ns: String,
@@ -101,9 +102,12 @@ impl Reasoner {
         if !mission_ns.is_empty() {
             prefixes.push(("m".into(), mission_ns.clone()));
         }
+        // the record's type is a fact of the model, though no rule reads it
+        let typed = [(Pred::iri(vocab::RDF_TYPE), 2)];
+        let prepared =
+            Prepared::new(&program, base, &typed).map_err(|e| vec![Diagnostic::from(&e)])?;
         Ok(Reasoner {
-            program,
-            base,
+            prepared: Arc::new(prepared),
             kinds,
             mission_ns,
             prefixes,
@@ -132,7 +136,7 @@ impl Reasoner {
         })?;
         self.counter += 1;
         let rec = Term::iri(&format!("{}contingency-{}", self.mission_ns, self.counter));
-        let mut db = self.base.clone();
+        let mut db = self.prepared.with();
         let observed = db.add_origin(Origin {
             file: "<observation>".into(),
             line: None,
@@ -175,8 +179,7 @@ impl Reasoner {
                 observed,
             );
         }
-        let mut model =
-            rules::evaluate(&self.program, db, &Limits::default()).map_err(|e| e.to_string())?;
+        let mut model = db.evaluate(&Limits::default()).map_err(|e| e.to_string())?;
         for (p, ns) in &self.prefixes {
             if model.prefixes().get(p).is_none() {
                 model.prefixes_mut().insert(p, ns);

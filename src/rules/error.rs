@@ -145,6 +145,10 @@ pub enum EvalError {
         arity: usize,
         expected: usize,
     },
+    #[error(
+        "`{pred}` is not a predicate of the prepared program (neither in its rules, its base facts nor its declared predicates)"
+    )]
+    UnknownPredicate { pred: String },
 }
 
 impl EvalError {
@@ -153,6 +157,7 @@ impl EvalError {
             EvalError::TooManyFacts { .. } => "fact-limit",
             EvalError::Timeout { .. } => "timeout",
             EvalError::ArityMismatch { .. } => "arity-mismatch",
+            EvalError::UnknownPredicate { .. } => "unknown-predicate",
         }
     }
     pub fn hint(&self) -> &'static str {
@@ -166,6 +171,10 @@ impl EvalError {
             }
             EvalError::ArityMismatch { .. } => {
                 "the data and the rules must agree on the number of arguments"
+            }
+            EvalError::UnknownPredicate { .. } => {
+                "a prepared program takes more facts only of the predicates it was prepared \
+                 with; declare the predicate when preparing the program"
             }
         }
     }

@@ -932,6 +932,7 @@ impl Seen {
 }
 
 /// A complete relation: sorted rows with their heights and origins.
+#[derive(Clone)]
 pub(crate) struct Table {
     pub arity: usize,
     pub rows: Vec<Row>,
@@ -964,14 +965,14 @@ pub struct EvalStats {
 /// The result of [`evaluate`]: base and derived facts, with what is needed to explain
 /// them.
 pub struct Model {
-    pub(crate) pred_ids: HashMap<Pred, usize>,
-    pub(crate) preds: Vec<Pred>,
+    pub(crate) pred_ids: Arc<FxMap<Pred, usize>>,
+    pub(crate) preds: Arc<Vec<Pred>>,
     pub(crate) tables: Vec<Table>,
     pub(crate) interner: Interner,
     pub(crate) origins: Vec<Origin>,
     pub(crate) prefixes: Prefixes,
-    pub(crate) rules: Vec<XRule>,
-    pub(crate) rules_by_head: Vec<Vec<usize>>,
+    pub(crate) rules: Arc<Vec<XRule>>,
+    pub(crate) rules_by_head: Arc<Vec<Vec<usize>>>,
     pub(crate) stats: EvalStats,
     pub(crate) indexes: RwLock<HashMap<(usize, u64), LazyIndex>>,
 }
@@ -1091,7 +1092,7 @@ impl Ctx<'_> {
     }
 }
 
-fn compile_rule(r: &Rule, pred_id: &HashMap<Pred, usize>, interner: &mut Interner) -> XRule {
+fn compile_rule(r: &Rule, pred_id: &FxMap<Pred, usize>, interner: &mut Interner) -> XRule {
     let atom = |a: &super::check::Atom, interner: &mut Interner| XAtom {
         pred: pred_id[&a.pred],
         args: a
@@ -1155,9 +1156,62 @@ fn base_table(arity: usize, base: Option<&BaseRel>) -> Table {
     }
 }
 
-/// Evaluates `program` over the base facts of `db` to its least (stratified) model.
-pub fn evaluate(program: &Program, mut db: Database, limits: &Limits) -> Result<Model, EvalError> {
-    let start = Instant::now();
+/// What evaluation knows of a program and its predicates before any stratum runs; the
+/// same for every evaluation of a [`Prepared`] program, and shared with its models.
+struct Compiled {
+    preds: Arc<Vec<Pred>>,
+    pred_ids: Arc<FxMap<Pred, usize>>,
+    arity: Vec<usize>,
+    rules: Arc<Vec<XRule>>,
+    rules_by_head: Arc<Vec<Vec<usize>>>,
+    /// The component (below: "stratum") of each predicate with rules.
+    stratum_of: Vec<Option<usize>>,
+    /// The rules of each component, by rule number.
+    rules_of: Vec<Vec<usize>>,
+    /// How many strata of the checked program have rules (for [`EvalStats::strata`]).
+    strata_run: usize,
+    prefixes: Prefixes,
+}
+
+/// The facts one evaluation starts from.
+#[derive(Clone)]
+struct Start {
+    interner: Interner,
+    origins: Vec<Origin>,
+    /// Complete from the start: the tables of the predicates without rules.
+    tables: Vec<Option<Table>>,
+    /// The base facts of the predicates with rules, with their origins.
+    seeds: Vec<Option<FxMap<Row, u32>>>,
+    base_facts: usize,
+}
+
+/// The plan of one stratum: its rules' plans and the indexes they use.
+struct StratumPlan {
+    plans: Vec<RulePlan>,
+    reg: Registry,
+}
+
+fn plan_stratum(c: &Compiled, s: usize, tables: &[Option<Table>]) -> StratumPlan {
+    let in_stratum: Vec<bool> = c.stratum_of.iter().map(|&x| x == Some(s)).collect();
+    let sizes: Vec<usize> = tables
+        .iter()
+        .map(|t| t.as_ref().map_or(0, |t| t.rows.len()))
+        .collect();
+    let mut reg = Registry::default();
+    let plans = c.rules_of[s]
+        .iter()
+        .map(|&i| plan_rule(&c.rules[i], &in_stratum, &sizes, &mut reg))
+        .collect();
+    StratumPlan { plans, reg }
+}
+
+/// Checks `db` against `program`, adds the rule files' facts, numbers the predicates
+/// and compiles the rules.
+fn compile(
+    program: &Program,
+    mut db: Database,
+    more: &[(Pred, usize)],
+) -> Result<(Compiled, Start), EvalError> {
     let checked = &program.checked;
     if let Some(e) = db.mismatch.take() {
         return Err(e);
@@ -1176,13 +1230,14 @@ pub fn evaluate(program: &Program, mut db: Database, limits: &Limits) -> Result<
     let prefixes = program.prefixes.clone();
     // Predicates.
     let mut preds: Vec<Pred> = checked.arities.keys().cloned().collect();
-    for p in db.preds.keys() {
+    for p in db.preds.keys().chain(more.iter().map(|(p, _)| p)) {
         if !checked.arities.contains_key(p) {
             preds.push(p.clone());
         }
     }
     preds.sort();
-    let pred_ids: HashMap<Pred, usize> = preds
+    preds.dedup();
+    let pred_ids: FxMap<Pred, usize> = preds
         .iter()
         .cloned()
         .enumerate()
@@ -1195,17 +1250,25 @@ pub fn evaluate(program: &Program, mut db: Database, limits: &Limits) -> Result<
                 .arities
                 .get(p)
                 .copied()
-                .unwrap_or_else(|| db.preds[p].arity)
+                .or_else(|| db.preds.get(p).map(|r| r.arity))
+                .or_else(|| more.iter().find(|m| &m.0 == p).map(|m| m.1))
+                .expect("a predicate of the rules, the data or `more`")
         })
         .collect();
-    for (p, rel) in &db.preds {
-        if let Some(&a) = checked.arities.get(p)
-            && a != rel.arity
+    let declared = more.iter().map(|(p, a)| (p, *a));
+    for (p, a) in db.preds.iter().map(|(p, r)| (p, r.arity)).chain(declared) {
+        let expected = checked
+            .arities
+            .get(p)
+            .copied()
+            .or_else(|| db.preds.get(p).map(|r| r.arity));
+        if let Some(e) = expected
+            && e != a
         {
             return Err(EvalError::ArityMismatch {
                 pred: p.display(&prefixes).to_string(),
-                arity: rel.arity,
-                expected: a,
+                arity: a,
+                expected: e,
             });
         }
     }
@@ -1227,53 +1290,265 @@ pub fn evaluate(program: &Program, mut db: Database, limits: &Limits) -> Result<
         .iter()
         .map(|p| checked.components.get(p).copied())
         .collect();
-
-    // Tables of predicates without rules are complete from the start.
-    let mut projections: FxMap<IndexSpec, Relation<(Row, Row)>> = FxMap::default();
-    let mut tables: Vec<Option<Table>> = (0..preds.len())
-        .map(|i| {
-            stratum_of[i]
-                .is_none()
-                .then(|| base_table(arity[i], db.preds.get(&preds[i])))
-        })
-        .collect();
-    let base_facts = db.len();
-    let mut total = base_facts;
-    let mut round: u32 = 0;
-    let mut strata_run = std::collections::HashSet::new();
-    let name = |p: usize| preds[p].display(&prefixes).to_string();
-
     let mut rules_of: Vec<Vec<usize>> = vec![Vec::new(); checked.n_components];
+    let mut strata = std::collections::BTreeSet::new();
     for (i, r) in checked.rules.iter().enumerate() {
         rules_of[r.component].push(i);
-        strata_run.insert(r.stratum);
+        strata.insert(r.stratum);
     }
-    for (s, stratum_rules) in rules_of.into_iter().enumerate() {
+    // Tables of predicates without rules are complete from the start.
+    let base_facts = db.len();
+    let mut tables = Vec::with_capacity(preds.len());
+    let mut seeds = Vec::with_capacity(preds.len());
+    for (i, p) in preds.iter().enumerate() {
+        let rel = db.preds.remove(p);
+        if stratum_of[i].is_none() {
+            tables.push(Some(base_table(arity[i], rel.as_ref())));
+            seeds.push(None);
+        } else {
+            tables.push(None);
+            seeds.push(rel.map(|r| r.rows));
+        }
+    }
+    Ok((
+        Compiled {
+            preds: Arc::new(preds),
+            pred_ids: Arc::new(pred_ids),
+            arity,
+            rules: Arc::new(rules),
+            rules_by_head: Arc::new(rules_by_head),
+            stratum_of,
+            rules_of,
+            strata_run: strata.len(),
+            prefixes,
+        },
+        Start {
+            interner,
+            origins: db.origins,
+            tables,
+            seeds,
+            base_facts,
+        },
+    ))
+}
+
+/// Evaluates `program` over the base facts of `db` to its least (stratified) model.
+pub fn evaluate(program: &Program, db: Database, limits: &Limits) -> Result<Model, EvalError> {
+    let start = Instant::now();
+    let (c, s) = compile(program, db, &[])?;
+    run(&c, s, None, limits, start)
+}
+
+/// A program compiled against fixed base facts, for evaluating it many times over those
+/// facts plus a few more ([`Prepared::with`]): the checks, the numbering of predicates,
+/// the compiled rules, the sorted tables of the base and (after the first evaluation)
+/// the stratum plans are made once. The contingency reasoner evaluates its rules this
+/// way once per observed contingency, with the record's facts added.
+///
+/// The plans are made with the relation sizes of the first evaluation; sizes only
+/// order a rule's joins, so later evaluations get the same model either way.
+pub struct Prepared {
+    compiled: Compiled,
+    start: Start,
+    plans: Vec<std::sync::OnceLock<StratumPlan>>,
+}
+
+impl Prepared {
+    /// Compiles `program` over the base facts of `db` (the errors of [`evaluate`]).
+    /// The facts added later may use the predicates of the program and of `db`, and
+    /// those of `more` (with their arities).
+    pub fn new(
+        program: &Program,
+        db: Database,
+        more: &[(Pred, usize)],
+    ) -> Result<Prepared, EvalError> {
+        let (compiled, start) = compile(program, db, more)?;
+        let plans = (0..compiled.rules_of.len())
+            .map(|_| std::sync::OnceLock::new())
+            .collect();
+        Ok(Prepared {
+            compiled,
+            start,
+            plans,
+        })
+    }
+
+    /// Starts an evaluation over the base facts plus the ones added to the returned
+    /// [`Extra`].
+    pub fn with(&self) -> Extra<'_> {
+        Extra {
+            prepared: self,
+            interner: self.start.interner.clone(),
+            origins: self.start.origins.clone(),
+            facts: Vec::new(),
+            error: None,
+        }
+    }
+}
+
+/// Facts added to a [`Prepared`] program's base for one evaluation.
+pub struct Extra<'p> {
+    prepared: &'p Prepared,
+    interner: Interner,
+    origins: Vec<Origin>,
+    /// (predicate id, row, origin)
+    facts: Vec<(usize, Row, u32)>,
+    error: Option<EvalError>,
+}
+
+impl Extra<'_> {
+    /// Registers where facts come from (as [`Database::add_origin`]).
+    pub fn add_origin(&mut self, o: Origin) -> OriginId {
+        self.origins.push(o);
+        OriginId((self.origins.len() - 1) as u32)
+    }
+
+    /// Adds a fact. Its predicate must be one the program or the base facts have, with
+    /// the same arity; otherwise [`Extra::evaluate`] reports it.
+    pub fn add(&mut self, pred: &Pred, args: &[Term], origin: OriginId) {
+        let c = &self.prepared.compiled;
+        let Some(&p) = c.pred_ids.get(pred) else {
+            self.error
+                .get_or_insert_with(|| EvalError::UnknownPredicate {
+                    pred: pred.display(&c.prefixes).to_string(),
+                });
+            return;
+        };
+        if c.arity[p] != args.len() {
+            self.error.get_or_insert_with(|| EvalError::ArityMismatch {
+                pred: pred.display(&c.prefixes).to_string(),
+                arity: args.len(),
+                expected: c.arity[p],
+            });
+            return;
+        }
+        let row = Row::build(args.len(), |i| self.interner.intern(&args[i]));
+        self.facts.push((p, row, origin.0));
+    }
+
+    /// Adds the triple `s p o` (`p` a full IRI).
+    pub fn add_triple(&mut self, s: Term, p: &str, o: Term, origin: OriginId) {
+        self.add(&Pred::iri(p), &[s, o], origin);
+    }
+
+    /// Evaluates the program over the base and the added facts.
+    pub fn evaluate(self, limits: &Limits) -> Result<Model, EvalError> {
+        let begin = Instant::now();
+        if let Some(e) = self.error {
+            return Err(e);
+        }
+        let prepared = self.prepared;
+        let mut start = Start {
+            interner: self.interner,
+            origins: self.origins,
+            tables: prepared.start.tables.clone(),
+            seeds: prepared.start.seeds.clone(),
+            base_facts: prepared.start.base_facts,
+        };
+        // (predicate, row, origin) of the predicates without rules, by predicate
+        let mut added: Vec<(usize, Row, u32)> = Vec::new();
+        for (p, row, origin) in self.facts {
+            if start.tables[p].is_some() {
+                added.push((p, row, origin));
+            } else {
+                let seeds = start.seeds[p].get_or_insert_with(FxMap::default);
+                if let std::collections::hash_map::Entry::Vacant(e) = seeds.entry(row) {
+                    e.insert(origin);
+                    start.base_facts += 1;
+                }
+            }
+        }
+        // stable: a duplicate keeps its first origin
+        added.sort_by(|a, b| (a.0, &a.1).cmp(&(b.0, &b.1)));
+        added.dedup_by(|b, a| a.0 == b.0 && a.1 == b.1);
+        for group in added.chunk_by(|a, b| a.0 == b.0) {
+            let t = start.tables[group[0].0].as_mut().expect("a complete table");
+            let new: Vec<&(usize, Row, u32)> = group
+                .iter()
+                .filter(|(_, r, _)| t.find(r).is_none())
+                .collect();
+            if new.is_empty() {
+                continue;
+            }
+            start.base_facts += new.len();
+            // merge two sorted runs
+            let (rows, origins) = (std::mem::take(&mut t.rows), std::mem::take(&mut t.origins));
+            let n = rows.len() + new.len();
+            let (mut i, mut j) = (0, 0);
+            while i < rows.len() || j < new.len() {
+                if j == new.len() || (i < rows.len() && rows[i] < new[j].1) {
+                    t.rows.push(rows[i].clone());
+                    t.origins.push(origins[i]);
+                    i += 1;
+                } else {
+                    t.rows.push(new[j].1.clone());
+                    t.origins.push(new[j].2);
+                    j += 1;
+                }
+            }
+            t.heights = vec![0; n];
+        }
+        run(
+            &prepared.compiled,
+            start,
+            Some(&prepared.plans),
+            limits,
+            begin,
+        )
+    }
+}
+
+/// Runs the strata of `c` from `s` (planning each with the sizes at hand, or taking
+/// the plans cached in `cached`).
+fn run(
+    c: &Compiled,
+    s: Start,
+    cached: Option<&[std::sync::OnceLock<StratumPlan>]>,
+    limits: &Limits,
+    start: Instant,
+) -> Result<Model, EvalError> {
+    let Start {
+        mut interner,
+        origins,
+        mut tables,
+        mut seeds,
+        base_facts,
+    } = s;
+    let preds = &c.preds;
+    let arity = &c.arity;
+    let rules = &c.rules;
+    let prefixes = &c.prefixes;
+    let mut projections: FxMap<IndexSpec, Relation<(Row, Row)>> = FxMap::default();
+    let mut total = base_facts;
+    let mut round: u32 = 0;
+    let name = |p: usize| preds[p].display(prefixes).to_string();
+
+    for (s, stratum_rules) in c.rules_of.iter().enumerate() {
         if stratum_rules.is_empty() {
             continue;
         }
-        let in_stratum: Vec<bool> = stratum_of.iter().map(|&x| x == Some(s)).collect();
-        let sizes: Vec<usize> = tables
-            .iter()
-            .map(|t| t.as_ref().map_or(0, |t| t.rows.len()))
-            .collect();
-        let mut reg = Registry::default();
-        let plans: Vec<RulePlan> = stratum_rules
-            .iter()
-            .map(|&i| plan_rule(&rules[i], &in_stratum, &sizes, &mut reg))
-            .collect();
+        let fresh_plan;
+        let StratumPlan { plans, reg } = match cached {
+            Some(cache) => cache[s].get_or_init(|| plan_stratum(c, s, &tables)),
+            None => {
+                fresh_plan = plan_stratum(c, s, &tables);
+                &fresh_plan
+            }
+        };
 
         let mut it = Iteration::new();
-        let stratum_preds: Vec<usize> = (0..preds.len()).filter(|&p| in_stratum[p]).collect();
+        let stratum_preds: Vec<usize> = (0..preds.len())
+            .filter(|&p| c.stratum_of[p] == Some(s))
+            .collect();
         // The facts of each predicate of the stratum with their heights. A predicate's
         // facts are never a join input (its indexes are), so they need no datafrog
         // variable: new facts are found with this map instead of by merging batches.
-        let mut seen: HashMap<usize, Seen> = HashMap::new();
+        let mut seen: FxMap<usize, Seen> = FxMap::default();
         let mut fresh: Vec<Vec<Row>> = vec![Vec::new(); preds.len()];
         for &p in &stratum_preds {
             let mut m = Seen::new(arity[p]);
-            if let Some(b) = db.preds.get(&preds[p]) {
-                for r in b.rows.keys() {
+            if let Some(b) = &seeds[p] {
+                for r in b.keys() {
                     m.insert(r, 0);
                     fresh[p].push(r.clone());
                 }
@@ -1282,7 +1557,7 @@ pub fn evaluate(program: &Program, mut db: Database, limits: &Limits) -> Result<
         }
         let dyn_vars: Vec<Variable<(Row, Row)>> =
             reg.dyn_specs.iter().map(|_| it.variable("index")).collect();
-        let mut dyn_by_pred: HashMap<usize, Vec<usize>> = HashMap::new();
+        let mut dyn_by_pred: FxMap<usize, Vec<usize>> = FxMap::default();
         for (i, spec) in reg.dyn_specs.iter().enumerate() {
             dyn_by_pred.entry(spec.pred).or_default().push(i);
         }
@@ -1396,7 +1671,7 @@ pub fn evaluate(program: &Program, mut db: Database, limits: &Limits) -> Result<
                 limits,
                 abort: None,
             };
-            for (plan, &ri) in plans.iter().zip(&stratum_rules) {
+            for (plan, &ri) in plans.iter().zip(stratum_rules) {
                 let source = match plan.source {
                     Source::Dyn(i) => &dyn_vars[i],
                     Source::Static(i) => &static_vars[i],
@@ -1458,12 +1733,13 @@ pub fn evaluate(program: &Program, mut db: Database, limits: &Limits) -> Result<
         }
         // Complete tables of this stratum.
         for &p in &stratum_preds {
-            let base = db.preds.get(&preds[p]);
+            let base = seeds[p].take();
             let entries = seen.remove(&p).expect("a map per predicate").into_sorted();
             let origins = entries
                 .iter()
                 .map(|(r, _)| {
-                    base.and_then(|b| b.rows.get(r).copied())
+                    base.as_ref()
+                        .and_then(|b| b.get(r).copied())
                         .unwrap_or(NO_ORIGIN)
                 })
                 .collect();
@@ -1478,26 +1754,34 @@ pub fn evaluate(program: &Program, mut db: Database, limits: &Limits) -> Result<
     let tables: Vec<Table> = tables
         .into_iter()
         .enumerate()
-        .map(|(i, t)| t.unwrap_or_else(|| base_table(arity[i], db.preds.get(&preds[i]))))
+        .map(|(i, t)| {
+            t.unwrap_or_else(|| {
+                let base = seeds[i].take().map(|rows| BaseRel {
+                    arity: arity[i],
+                    rows,
+                });
+                base_table(arity[i], base.as_ref())
+            })
+        })
         .collect();
     let all: usize = tables.iter().map(|t| t.rows.len()).sum();
     let stats = EvalStats {
         base_facts,
         derived_facts: all - base_facts,
         rounds: round as usize,
-        strata: strata_run.len(),
+        strata: c.strata_run,
         rules: rules.len(),
         elapsed: start.elapsed(),
     };
     Ok(Model {
-        pred_ids,
-        preds,
+        pred_ids: c.pred_ids.clone(),
+        preds: c.preds.clone(),
         tables,
         interner,
-        origins: db.origins,
-        prefixes,
-        rules,
-        rules_by_head,
+        origins,
+        prefixes: prefixes.clone(),
+        rules: c.rules.clone(),
+        rules_by_head: c.rules_by_head.clone(),
         stats,
         indexes: RwLock::new(HashMap::new()),
     })

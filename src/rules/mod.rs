@@ -49,7 +49,7 @@ mod term;
 mod view;
 
 pub use error::{EvalError, RuleError};
-pub use eval::{Database, EvalStats, Model, OriginId, evaluate};
+pub use eval::{Database, EvalStats, Extra, Model, OriginId, Prepared, evaluate};
 pub use proof::{MAX_PROOF_DEPTH, Proof};
 pub use syntax::MAX_EXPR_DEPTH;
 pub use term::{

@@ -430,3 +430,163 @@ fn chains_of_joins_with_complete_relations_are_probed_exactly() {
         }
     }
 }
+
+/// Every fact of `m` as printed text, sorted, with its height and origin file.
+fn dump(m: &Model) -> Vec<String> {
+    let mut out = Vec::new();
+    for p in m.predicates() {
+        for f in m.facts(p) {
+            let origin = m.origin(p, &f).map(|o| o.file.to_string());
+            out.push(format!(
+                "{} h={:?} o={origin:?}",
+                format_fact(p, &f, m.prefixes()),
+                m.height(p, &f)
+            ));
+        }
+    }
+    out.sort();
+    out
+}
+
+const LADDER: &str = "rung(\"r1\", 1). rung(\"r2\", 2). rung(\"r3\", 2).\n\
+    applies(\"r1\", \"k\"). applies(\"r2\", \"k\"). applies(\"r3\", \"k\"). applies(\"r3\", \"j\").\n\
+    cand(?c, ?r, ?g) :- kind(?c, ?k), applies(?r, ?k), rung(?r, ?g), ~spent(?c, ?r).\n\
+    beaten(?c, ?r) :- cand(?c, ?r, ?g), cand(?c, ?r2, ?g2), ?g2 < ?g.\n\
+    chosen(?c, ?r) :- cand(?c, ?r, ?g), ~beaten(?c, ?r).\n\
+    reach(?x, ?y) :- link(?x, ?y).\n\
+    reach(?x, ?z) :- reach(?x, ?y), link(?y, ?z).";
+
+/// The base: facts of `link` (a predicate with rules reads them too) and of `spent`.
+fn ladder_base(db: &mut Database) {
+    let o = db.add_origin(Origin {
+        file: "base".into(),
+        line: None,
+    });
+    for (a, b) in [(1, 2), (2, 3)] {
+        db.add(&Pred::name("link"), &[Term::Int(a), Term::Int(b)], o);
+    }
+    db.add(
+        &Pred::name("spent"),
+        &[Term::string("c0"), Term::string("r1")],
+        o,
+    );
+}
+
+/// (predicate, arguments) of one evaluation's extra facts.
+type Facts = Vec<(&'static str, Vec<Term>)>;
+
+fn ladder_extras() -> Vec<Facts> {
+    let c = |s: &str| Term::string(s);
+    vec![
+        vec![("kind", vec![c("c1"), c("k")])],
+        vec![
+            ("kind", vec![c("c2"), c("k")]),
+            ("spent", vec![c("c2"), c("r1")]),
+            // a duplicate of a base fact keeps the base's origin
+            ("spent", vec![c("c0"), c("r1")]),
+            ("link", vec![Term::Int(3), Term::Int(4)]),
+            // a base fact of a predicate with rules
+            ("reach", vec![Term::Int(4), Term::Int(9)]),
+        ],
+        vec![
+            ("kind", vec![c("c3"), c("j")]),
+            ("kind", vec![c("c3"), c("k")]),
+            ("kind", vec![c("c3"), c("k")]),
+            ("link", vec![Term::Int(2), Term::Int(3)]),
+        ],
+        vec![],
+    ]
+}
+
+#[test]
+fn a_prepared_program_gives_the_model_of_a_whole_evaluation_each_time() {
+    let prog = program(LADDER);
+    let mut base = Database::new();
+    ladder_base(&mut base);
+    let prepared = Prepared::new(&prog, base, &[]).unwrap();
+    // twice over: the second round runs on the plans the first one cached
+    for round in 0..2 {
+        for facts in ladder_extras() {
+            let mut whole = Database::new();
+            ladder_base(&mut whole);
+            let ow = whole.add_origin(Origin {
+                file: "extra".into(),
+                line: None,
+            });
+            let mut extra = prepared.with();
+            let oe = extra.add_origin(Origin {
+                file: "extra".into(),
+                line: None,
+            });
+            for (p, args) in &facts {
+                whole.add(&Pred::name(p), args, ow);
+                extra.add(&Pred::name(p), args, oe);
+            }
+            let expected = evaluate(&prog, whole, &Limits::default()).unwrap();
+            let got = extra.evaluate(&Limits::default()).unwrap();
+            assert_eq!(
+                dump(&got),
+                dump(&expected),
+                "round {round}, extra {facts:?}"
+            );
+            assert_eq!(got.stats().base_facts, expected.stats().base_facts);
+            assert_eq!(got.stats().derived_facts, expected.stats().derived_facts);
+        }
+    }
+    // the extra facts of one evaluation do not stay for the next
+    let m = prepared.with().evaluate(&Limits::default()).unwrap();
+    assert!(m.facts(&Pred::name("chosen")).is_empty());
+    assert_eq!(m.facts(&Pred::name("reach")).len(), 3);
+    // and a proof of a prepared model names the rule and the extra fact
+    let mut extra = prepared.with();
+    let o = extra.add_origin(Origin {
+        file: "observation".into(),
+        line: None,
+    });
+    extra.add(
+        &Pred::name("kind"),
+        &[Term::string("c9"), Term::string("k")],
+        o,
+    );
+    let m = extra.evaluate(&Limits::default()).unwrap();
+    let proof = m
+        .explain(
+            &Pred::name("chosen"),
+            &[Term::string("c9"), Term::string("r1")],
+        )
+        .expect("chosen(c9, r1) is derived");
+    let text = proof.to_json().to_string();
+    assert!(text.contains("observation"), "{text}");
+    assert!(text.contains("t.dl"), "{text}");
+}
+
+#[test]
+fn a_prepared_program_rejects_facts_it_cannot_hold() {
+    let prog = program(LADDER);
+    let more = [(Pred::name("note"), 1)];
+    let prepared = Prepared::new(&prog, Database::new(), &more).unwrap();
+    let o = OriginId(0);
+    // an undeclared predicate
+    let mut extra = prepared.with();
+    extra.add(&Pred::name("nowhere"), &[Term::Int(1)], o);
+    let e = extra.evaluate(&Limits::default()).err().expect("an error");
+    assert_eq!(e.code(), "unknown-predicate");
+    assert!(e.to_string().contains("nowhere"), "{e}");
+    // a known predicate with another arity
+    let mut extra = prepared.with();
+    extra.add(&Pred::name("kind"), &[Term::Int(1)], o);
+    let e = extra.evaluate(&Limits::default()).err().expect("an error");
+    assert_eq!(e.code(), "arity-mismatch");
+    assert!(e.to_string().contains("kind"), "{e}");
+    // a declared predicate is a table of the model
+    let mut extra = prepared.with();
+    extra.add(&Pred::name("note"), &[Term::Int(7)], o);
+    let m = extra.evaluate(&Limits::default()).unwrap();
+    assert!(m.contains(&Pred::name("note"), &[Term::Int(7)]));
+    // declaring a predicate of the rules with another arity is an error at once
+    let bad = [(Pred::name("kind"), 3)];
+    let e = Prepared::new(&prog, Database::new(), &bad)
+        .err()
+        .expect("an error");
+    assert_eq!(e.code(), "arity-mismatch");
+}
