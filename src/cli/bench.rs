@@ -65,7 +65,7 @@ pub fn measure(kb: &KbArgs, parts: usize, seed: u64, reps: usize) -> Result<Row,
             .map_err(|es| Failure::Invalid(es.iter().map(Into::into).collect()))?;
         let tp = domain::task_problem(&k, &model, &mp)
             .map_err(|e| Failure::Invalid(vec![(&e).into()]))?;
-        let plan = htn::plan_tasks(&tp, &dom, &HtnLimits::default())
+        let plan = htn::plan_tasks_owned(tp, &dom, &HtnLimits::default())
             .map_err(|e| Failure::Invalid(vec![(&e).into()]))?;
         t[3].push(s.elapsed());
         let pol = policy::repair_policy(&model)?;

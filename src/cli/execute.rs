@@ -82,7 +82,7 @@ pub fn pipeline(
     let task_problem =
         domain::task_problem(&r.kb, &r.model, &mission_plan).map_err(|e| invalid(&e))?;
     let limits = rules.plan.htn_limits()?;
-    let task_plan = htn::plan_tasks(&task_problem, &dom, &limits).map_err(|e| {
+    let task_plan = htn::plan_tasks_owned(task_problem, &dom, &limits).map_err(|e| {
         let mut d: Diagnostic = (&e).into();
         if let htn::HtnError::Limit { kind, .. } = &e {
             d.hint = Some(
