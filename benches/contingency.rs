@@ -220,6 +220,9 @@ fn monte_carlo(p: &Pipeline) {
 }
 
 fn benches(c: &mut Criterion) {
+    // as the binary does: freed memory stays in the process (src/allocator.rs), so a
+    // decision after an idle spell does not fault in pages the allocator gave back
+    asmkb::allocator::keep_freed_memory();
     let p = build();
     if std::env::var_os("ASMKB_BENCH_NO_SAMPLES").is_none() {
         latency_sample(&p);
