@@ -46,6 +46,8 @@ fn mixed_xml(nodes: usize) -> String {
 }
 
 fn bench(c: &mut Criterion) {
+    // as the binary does: freed memory stays in the process (src/allocator.rs)
+    asmkb::allocator::keep_freed_memory();
     let doc = read_xml(&flat_xml(1000)).unwrap();
     let mut tree = Tree::build(&doc).unwrap();
     let mut w = Nop(0);

@@ -69,6 +69,8 @@ fn derive(bodies: &[(asmkb::geometry::Solid, Pose)], queries: &[ApproachQuery]) 
 }
 
 fn bench(c: &mut Criterion) {
+    // as the binary does: freed memory stays in the process (src/allocator.rs)
+    asmkb::allocator::keep_freed_memory();
     let (bodies, queries) = assembly();
     assert_eq!(bodies.len(), 1000);
     let t = Instant::now();

@@ -192,6 +192,8 @@ fn synthetic(n: usize) -> TaskProblem {
 }
 
 fn bench(c: &mut Criterion) {
+    // as the binary does: freed memory stays in the process (src/allocator.rs)
+    asmkb::allocator::keep_freed_memory();
     let limits = HtnLimits::default();
     for (name, file) in [
         ("paper", "examples/paper-example.yaml"),

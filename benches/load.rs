@@ -35,6 +35,8 @@ fn generate(n: usize) -> String {
 }
 
 fn bench_load(c: &mut Criterion) {
+    // as the binary does: freed memory stays in the process (src/allocator.rs)
+    asmkb::allocator::keep_freed_memory();
     let n = 1_000_002; // 6 triples per generated entity
     let dir = tempfile::tempdir().expect("temp dir");
     let file = dir.path().join("generated.ttl");

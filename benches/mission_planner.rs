@@ -254,6 +254,8 @@ fn cpu_report() {
 }
 
 fn main() {
+    // as the binary does: freed memory stays in the process (src/allocator.rs)
+    asmkb::allocator::keep_freed_memory();
     if std::env::var_os("MISSION_PLANNER_CPU").is_some() {
         cpu_report();
         return;

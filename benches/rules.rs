@@ -53,6 +53,8 @@ fn closure(program: &Program, edges: &[(i64, i64)]) -> Model {
 }
 
 fn bench(c: &mut Criterion) {
+    // as the binary does: freed memory stays in the process (src/allocator.rs)
+    asmkb::allocator::keep_freed_memory();
     let program = Program::parse(&[Source::new("tc.dl", TC)]).unwrap();
     let path = Pred::name("path");
     let chain = chain();
