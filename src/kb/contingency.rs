@@ -5,9 +5,10 @@
 //! To answer within a control cycle, the reasoner does not re-materialize the whole
 //! KB per contingency: at construction it copies the facts the contingency rules read
 //! (catalog, repair library, reversibility of the mission's attachments) out of the
-//! materialized model into a small base; each decision adds the record's facts to a
-//! copy of that base and evaluates only the contingency rules. Decisions are
-//! deterministic, so they are memoized by observation.
+//! materialized model into a small base and compiles the contingency rules over it
+//! once ([`rules::Prepared`]: predicate numbering, compiled rules, sorted base tables,
+//! stratum plans); each decision adds only the record's facts and evaluates. Decisions
+//! are deterministic, so they are memoized by observation.
 
 use std::collections::HashMap;
 use std::sync::Arc;
