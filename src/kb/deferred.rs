@@ -15,14 +15,27 @@
 //! what an eager insert would have given.
 
 use std::hash::{Hash, Hasher};
-use std::sync::{Mutex, MutexGuard};
+use std::sync::{Arc, Mutex, MutexGuard};
 
 use oxigraph::model::{GraphNameRef, NamedNode, NamedOrBlankNode, Triple};
 use oxigraph::store::Store;
 
+use super::reason::{to_store_term, to_subject};
 use super::{KbError, KnowledgeBase, bulk_insert, store_err};
 use crate::fxhash::{FxHashSet, FxHasher};
+use crate::rules;
 use crate::vocab;
+
+/// An inferred triple as the rules derived it: subject, predicate IRI, object. It
+/// becomes an oxigraph [`Triple`] only when inserted; most runs never insert the
+/// inferred graph, and converting its 270,000 triples at 10,000 parts cost three
+/// string allocations each.
+pub type Derived = (rules::Term, Arc<str>, rules::Term);
+
+/// Whether `t` can be the subject of a triple (an IRI or a blank node).
+fn is_subject(t: &rules::Term) -> bool {
+    matches!(t, rules::Term::Iri(_) | rules::Term::Blank(_))
+}
 
 /// Triples held back from the store.
 #[derive(Default)]
@@ -30,8 +43,8 @@ pub(super) struct Deferred {
     /// Graphs (the mission's) and their triples, not yet inserted.
     graphs: Vec<(NamedNode, Vec<Triple>)>,
     /// The inferred graph's new content, not yet inserted; it replaces what the store's
-    /// inferred graph holds.
-    inferred: Option<Vec<Triple>>,
+    /// inferred graph holds. Only triples with an IRI or blank subject.
+    inferred: Option<Vec<Derived>>,
     /// Whether the store's inferred graph may hold triples (stale while `inferred` is
     /// set).
     inferred_in_store: bool,
@@ -44,11 +57,24 @@ pub(super) struct Deferred {
 
 /// The hash of a subject for [`Deferred::subjects`].
 fn subject_key(s: &NamedOrBlankNode) -> u64 {
-    let mut h = FxHasher::default();
     match s {
-        NamedOrBlankNode::NamedNode(n) => (0u8, n.as_str()).hash(&mut h),
-        NamedOrBlankNode::BlankNode(b) => (1u8, b.as_str()).hash(&mut h),
+        NamedOrBlankNode::NamedNode(n) => key_of(0, n.as_str()),
+        NamedOrBlankNode::BlankNode(b) => key_of(1, b.as_str()),
     }
+}
+
+/// [`subject_key`] of a derived triple's subject (the same value for the same node).
+fn derived_subject_key(t: &rules::Term) -> Option<u64> {
+    match t {
+        rules::Term::Iri(i) => Some(key_of(0, i)),
+        rules::Term::Blank(b) => Some(key_of(1, b)),
+        _ => None,
+    }
+}
+
+fn key_of(kind: u8, text: &str) -> u64 {
+    let mut h = FxHasher::default();
+    (kind, text).hash(&mut h);
     h.finish()
 }
 
@@ -77,12 +103,14 @@ impl Deferred {
             subjects,
             ..
         } = self;
-        let held = graphs
-            .iter()
-            .flat_map(|(_, ts)| ts)
-            .chain(inferred.iter().flatten());
         subjects
-            .get_or_insert_with(|| held.map(|t| subject_key(&t.subject)).collect())
+            .get_or_insert_with(|| {
+                let held = graphs.iter().flat_map(|(_, ts)| ts);
+                let derived = inferred.iter().flatten();
+                held.map(|t| subject_key(&t.subject))
+                    .chain(derived.filter_map(|t| derived_subject_key(&t.0)))
+                    .collect()
+            })
             .contains(&subject_key(s))
     }
 
@@ -95,7 +123,15 @@ impl Deferred {
                     .clear_graph(GraphNameRef::NamedNode(g.as_ref()))
                     .map_err(store_err)?;
             }
-            bulk_insert(store, triples.iter().map(|t| t.clone().in_graph(g.clone())))?;
+            let quads = triples.iter().filter_map(|(s, p, o)| {
+                let t = Triple::new(
+                    to_subject(s)?,
+                    NamedNode::new_unchecked(p.to_string()),
+                    to_store_term(o),
+                );
+                Some(t.in_graph(g.clone()))
+            });
+            bulk_insert(store, quads)?;
             self.inferred_in_store = !triples.is_empty();
             self.inferred = None;
         }
@@ -108,11 +144,11 @@ impl Deferred {
         Ok(())
     }
 
-    fn note_predicates<'t>(&mut self, triples: impl IntoIterator<Item = &'t Triple>) {
+    fn note_predicates<'t>(&mut self, predicates: impl IntoIterator<Item = &'t str>) {
         self.subjects = None;
-        for t in triples {
-            if !self.predicates.contains(t.predicate.as_str()) {
-                self.predicates.insert(t.predicate.as_str().to_string());
+        for p in predicates {
+            if !self.predicates.contains(p) {
+                self.predicates.insert(p.to_string());
             }
         }
     }
@@ -161,15 +197,25 @@ impl KnowledgeBase {
     /// Holds `triples` for `graph` (inserted when a reader needs them).
     pub(super) fn defer_graph(&self, graph: NamedNode, triples: Vec<Triple>) {
         let mut d = self.deferred();
-        d.note_predicates(&triples);
+        d.note_predicates(triples.iter().map(|t| t.predicate.as_str()));
         d.graphs.push((graph, triples));
     }
 
     /// Holds `triples` as the inferred graph's new content.
-    pub(super) fn defer_inferred(&self, triples: Vec<Triple>) {
+    pub(super) fn defer_inferred(&self, triples: impl IntoIterator<Item = Derived>) -> usize {
+        let triples: Vec<Derived> = triples.into_iter().filter(|t| is_subject(&t.0)).collect();
         let mut d = self.deferred();
-        d.note_predicates(&triples);
+        let mut last: Option<&Arc<str>> = None;
+        // the derived triples come predicate by predicate: note each once
+        let preds = triples.iter().filter_map(|t| {
+            let new = last.is_none_or(|l| !Arc::ptr_eq(l, &t.1));
+            last = Some(&t.1);
+            new.then_some(&*t.1)
+        });
+        d.note_predicates(preds);
+        let n = triples.len();
         d.inferred = Some(triples);
+        n
     }
 
     /// Calls `f` with each held graph triple (not the inferred ones), in the order they
@@ -271,5 +317,43 @@ mod tests {
         assert!(r.kb.deferred_triples() == derived_again && derived_again > 0);
         assert_eq!(count(&r.kb, &graph), mission_triples + 4);
         assert_eq!(count(&r.kb, crate::vocab::INFERRED_GRAPH), derived_again);
+    }
+
+    /// The inferred triples are held as the rules gave them and become oxigraph triples
+    /// at insert: a literal subject (no RDF triple) is left out, and a read of an IRI
+    /// or blank subject's triples finds the held ones.
+    #[test]
+    fn held_inferred_triples_become_store_triples_on_insert() {
+        use crate::rules::Term as R;
+        use std::sync::Arc;
+        let home = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+        let Ok(mut kb) = crate::cli::load_all(&KbArgs::shipped(home), None) else {
+            panic!("the shipped KB loads");
+        };
+        let p: Arc<str> = Arc::from("urn:asmkb:test#p");
+        let kept = kb.set_inferred(vec![
+            (R::iri("urn:asmkb:test#s"), p.clone(), R::Int(1)),
+            (R::Blank("b0".into()), p.clone(), R::iri("urn:asmkb:test#o")),
+            (R::string("not a subject"), p.clone(), R::Int(2)),
+        ]);
+        assert_eq!(kept, 2);
+        assert_eq!(kb.deferred_triples(), 2);
+        // a subject none of them has leaves them held; the IRI subject inserts them
+        let other = NamedNode::new_unchecked("urn:asmkb:test#other").into();
+        kb.store_for_subject(&other, &p).unwrap();
+        assert_eq!(kb.deferred_triples(), 2);
+        let s = NamedNode::new_unchecked("urn:asmkb:test#s").into();
+        kb.store_for_subject(&s, &p).unwrap();
+        assert_eq!(kb.deferred_triples(), 0);
+        assert_eq!(count(&kb, crate::vocab::INFERRED_GRAPH), 2);
+        let q = "SELECT ?o WHERE { GRAPH <urn:asmkb:inferred> { <urn:asmkb:test#s> <urn:asmkb:test#p> ?o } }";
+        let q = q.replace("urn:asmkb:inferred", crate::vocab::INFERRED_GRAPH);
+        match kb.query(&q).expect("query") {
+            QueryAnswer::Solutions { rows, .. } => {
+                assert_eq!(rows.len(), 1);
+                assert!(matches!(&rows[0][0], Some(Term::Literal(l)) if l.value() == "1"));
+            }
+            _ => panic!("not solutions"),
+        }
     }
 }

@@ -517,11 +517,13 @@ impl KnowledgeBase {
     }
 
     /// Replaces the inferred graph's content with `triples` (held until a reader needs
-    /// them in the store).
-    pub fn set_inferred(&mut self, triples: Vec<Triple>) -> usize {
-        let n = triples.len();
-        self.defer_inferred(triples);
-        n
+    /// them in the store); triples whose subject is a literal are left out. Returns how
+    /// many are kept.
+    pub fn set_inferred(
+        &mut self,
+        triples: impl IntoIterator<Item = (crate::rules::Term, std::sync::Arc<str>, crate::rules::Term)>,
+    ) -> usize {
+        self.defer_inferred(triples)
     }
 }
 

@@ -129,7 +129,7 @@ pub fn to_store_term(t: &rules::Term) -> Term {
     }
 }
 
-fn to_subject(t: &rules::Term) -> Option<NamedOrBlankNode> {
+pub(super) fn to_subject(t: &rules::Term) -> Option<NamedOrBlankNode> {
     match to_store_term(t) {
         Term::NamedNode(n) => Some(n.into()),
         Term::BlankNode(b) => Some(b.into()),
@@ -212,17 +212,7 @@ impl KnowledgeBase {
     ) -> Result<Model, ReasonError> {
         let db = self.to_database();
         let model = rules::evaluate(program, db, limits).map_err(ReasonError::Eval)?;
-        let triples: Vec<Triple> = model
-            .derived_triples()
-            .filter_map(|(s, p, o)| {
-                Some(Triple::new(
-                    to_subject(&s)?,
-                    NamedNode::new_unchecked(p.to_string()),
-                    to_store_term(&o),
-                ))
-            })
-            .collect();
-        self.set_inferred(triples);
+        self.set_inferred(model.derived_triples());
         Ok(model)
     }
 }
