@@ -7,6 +7,7 @@
 
 pub mod contingency;
 mod deferred;
+pub use deferred::Derived;
 pub mod domain;
 pub mod geometry;
 pub mod load;
@@ -519,10 +520,7 @@ impl KnowledgeBase {
     /// Replaces the inferred graph's content with `triples` (held until a reader needs
     /// them in the store); triples whose subject is a literal are left out. Returns how
     /// many are kept.
-    pub fn set_inferred(
-        &mut self,
-        triples: impl IntoIterator<Item = (crate::rules::Term, std::sync::Arc<str>, crate::rules::Term)>,
-    ) -> usize {
+    pub fn set_inferred(&mut self, triples: impl IntoIterator<Item = Derived>) -> usize {
         self.defer_inferred(triples)
     }
 }

@@ -1143,9 +1143,10 @@ fn compile_rule(r: &Rule, pred_id: &FxMap<Pred, usize>, interner: &mut Interner)
     }
 }
 
-fn base_table(arity: usize, base: Option<&BaseRel>) -> Table {
+/// The sorted table of base facts `base` (row -> origin).
+fn base_table(arity: usize, base: Option<&FxMap<Row, u32>>) -> Table {
     let mut rows: Vec<(Row, u32)> = base
-        .map(|b| b.rows.iter().map(|(r, o)| (r.clone(), *o)).collect())
+        .map(|b| b.iter().map(|(r, o)| (r.clone(), *o)).collect())
         .unwrap_or_default();
     rows.sort_unstable_by(|a, b| a.0.cmp(&b.0));
     Table {
@@ -1174,7 +1175,6 @@ struct Compiled {
 }
 
 /// The facts one evaluation starts from.
-#[derive(Clone)]
 struct Start {
     interner: Interner,
     origins: Vec<Origin>,
@@ -1255,13 +1255,20 @@ fn compile(
                 .expect("a predicate of the rules, the data or `more`")
         })
         .collect();
-    let declared = more.iter().map(|(p, a)| (p, *a));
-    for (p, a) in db.preds.iter().map(|(p, r)| (p, r.arity)).chain(declared) {
-        let expected = checked
+    // the data's and the declared predicates against the rules' arities (and a
+    // declared one against the data's)
+    let data = db
+        .preds
+        .iter()
+        .map(|(p, r)| (p, r.arity, checked.arities.get(p).copied()));
+    let declared = more.iter().map(|(p, a)| {
+        let known = checked
             .arities
             .get(p)
-            .copied()
-            .or_else(|| db.preds.get(p).map(|r| r.arity));
+            .or_else(|| db.preds.get(p).map(|r| &r.arity));
+        (p, *a, known.copied())
+    });
+    for (p, a, expected) in data.chain(declared) {
         if let Some(e) = expected
             && e != a
         {
@@ -1301,13 +1308,13 @@ fn compile(
     let mut tables = Vec::with_capacity(preds.len());
     let mut seeds = Vec::with_capacity(preds.len());
     for (i, p) in preds.iter().enumerate() {
-        let rel = db.preds.remove(p);
+        let rows = db.preds.remove(p).map(|r| r.rows);
         if stratum_of[i].is_none() {
-            tables.push(Some(base_table(arity[i], rel.as_ref())));
+            tables.push(Some(base_table(arity[i], rows.as_ref())));
             seeds.push(None);
         } else {
             tables.push(None);
-            seeds.push(rel.map(|r| r.rows));
+            seeds.push(rows);
         }
     }
     Ok((
@@ -1754,15 +1761,7 @@ fn run(
     let tables: Vec<Table> = tables
         .into_iter()
         .enumerate()
-        .map(|(i, t)| {
-            t.unwrap_or_else(|| {
-                let base = seeds[i].take().map(|rows| BaseRel {
-                    arity: arity[i],
-                    rows,
-                });
-                base_table(arity[i], base.as_ref())
-            })
-        })
+        .map(|(i, t)| t.unwrap_or_else(|| base_table(arity[i], seeds[i].as_ref())))
         .collect();
     let all: usize = tables.iter().map(|t| t.rows.len()).sum();
     let stats = EvalStats {

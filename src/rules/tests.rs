@@ -565,24 +565,32 @@ fn a_prepared_program_rejects_facts_it_cannot_hold() {
     let prog = program(LADDER);
     let more = [(Pred::name("note"), 1)];
     let prepared = Prepared::new(&prog, Database::new(), &more).unwrap();
-    let o = OriginId(0);
+    let origin = Origin {
+        file: "extra".into(),
+        line: None,
+    };
     // an undeclared predicate
     let mut extra = prepared.with();
+    let o = extra.add_origin(origin.clone());
     extra.add(&Pred::name("nowhere"), &[Term::Int(1)], o);
     let e = extra.evaluate(&Limits::default()).err().expect("an error");
     assert_eq!(e.code(), "unknown-predicate");
     assert!(e.to_string().contains("nowhere"), "{e}");
     // a known predicate with another arity
     let mut extra = prepared.with();
+    let o = extra.add_origin(origin.clone());
     extra.add(&Pred::name("kind"), &[Term::Int(1)], o);
     let e = extra.evaluate(&Limits::default()).err().expect("an error");
     assert_eq!(e.code(), "arity-mismatch");
     assert!(e.to_string().contains("kind"), "{e}");
-    // a declared predicate is a table of the model
+    // a declared predicate is a table of the model, its fact with its origin
     let mut extra = prepared.with();
+    let o = extra.add_origin(origin);
     extra.add(&Pred::name("note"), &[Term::Int(7)], o);
     let m = extra.evaluate(&Limits::default()).unwrap();
-    assert!(m.contains(&Pred::name("note"), &[Term::Int(7)]));
+    let note = Pred::name("note");
+    assert!(m.contains(&note, &[Term::Int(7)]));
+    assert_eq!(&*m.origin(&note, &[Term::Int(7)]).unwrap().file, "extra");
     // declaring a predicate of the rules with another arity is an error at once
     let bad = [(Pred::name("kind"), 3)];
     let e = Prepared::new(&prog, Database::new(), &bad)
