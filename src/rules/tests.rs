@@ -565,29 +565,24 @@ fn a_prepared_program_rejects_facts_it_cannot_hold() {
     let prog = program(LADDER);
     let more = [(Pred::name("note"), 1)];
     let prepared = Prepared::new(&prog, Database::new(), &more).unwrap();
-    let origin = Origin {
-        file: "extra".into(),
-        line: None,
+    // one evaluation with the fact `pred(args)`, from the file `extra`
+    let with = |pred: &str, args: &[Term]| {
+        let mut extra = prepared.with();
+        let o = extra.add_origin(Origin {
+            file: "extra".into(),
+            line: None,
+        });
+        extra.add(&Pred::name(pred), args, o);
+        extra.evaluate(&Limits::default())
     };
-    // an undeclared predicate
-    let mut extra = prepared.with();
-    let o = extra.add_origin(origin.clone());
-    extra.add(&Pred::name("nowhere"), &[Term::Int(1)], o);
-    let e = extra.evaluate(&Limits::default()).err().expect("an error");
-    assert_eq!(e.code(), "unknown-predicate");
-    assert!(e.to_string().contains("nowhere"), "{e}");
-    // a known predicate with another arity
-    let mut extra = prepared.with();
-    let o = extra.add_origin(origin.clone());
-    extra.add(&Pred::name("kind"), &[Term::Int(1)], o);
-    let e = extra.evaluate(&Limits::default()).err().expect("an error");
-    assert_eq!(e.code(), "arity-mismatch");
-    assert!(e.to_string().contains("kind"), "{e}");
+    // an undeclared predicate, and a known one with another arity
+    for (pred, code) in [("nowhere", "unknown-predicate"), ("kind", "arity-mismatch")] {
+        let e = with(pred, &[Term::Int(1)]).err().expect("an error");
+        assert_eq!(e.code(), code);
+        assert!(e.to_string().contains(pred), "{e}");
+    }
     // a declared predicate is a table of the model, its fact with its origin
-    let mut extra = prepared.with();
-    let o = extra.add_origin(origin);
-    extra.add(&Pred::name("note"), &[Term::Int(7)], o);
-    let m = extra.evaluate(&Limits::default()).unwrap();
+    let m = with("note", &[Term::Int(7)]).unwrap();
     let note = Pred::name("note");
     assert!(m.contains(&note, &[Term::Int(7)]));
     assert_eq!(&*m.origin(&note, &[Term::Int(7)]).unwrap().file, "extra");
