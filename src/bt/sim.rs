@@ -22,7 +22,7 @@ pub use super::simstate::SimState;
 use super::simstate::{CCnf, Interner};
 use super::synth::{
     ActionTemplate, KEEP_LEAST_ERROR, MOVE_CAMERA, RECORD_DETECTION, RESET_DRIVER, RepairPolicy,
-    action_id,
+    action_id, add_arm_port,
 };
 
 /// What a fault hook does to an action about to run.
@@ -240,10 +240,7 @@ impl SimModel {
                     .iter()
                     .map(|(k, v)| (port_names[k.as_str()].as_str(), v.as_str())),
             );
-            if !p.params.contains_key("arm") && !p.arm.is_empty() {
-                params.push(("arm", &p.arm));
-                params.sort_unstable();
-            }
+            add_arm_port(p, &mut params);
             let id = ids
                 .entry(p.name.as_str())
                 .or_insert_with(|| action_id(&p.name));

@@ -190,11 +190,21 @@ pub fn primitive_params(p: &PlannedPrimitive) -> PortList {
         .iter()
         .map(|(k, v)| (port_name(k), v.clone()))
         .collect();
-    if !p.params.contains_key("arm") && !p.arm.is_empty() {
-        params.push(("arm".into(), p.arm.clone()));
-        params.sort();
-    }
+    add_arm_port(p, &mut params);
     params
+}
+
+/// Adds `p`'s arm as its `arm` port, unless a parameter already names one, to its
+/// parameter ports (keeping them sorted by name): for owned ports
+/// ([`primitive_params`]) and borrowed ones (the simulated world's index).
+pub(crate) fn add_arm_port<'a, S: From<&'a str> + Ord>(
+    p: &'a PlannedPrimitive,
+    ports: &mut Vec<(S, S)>,
+) {
+    if !p.params.contains_key("arm") && !p.arm.is_empty() {
+        ports.push((S::from("arm"), S::from(p.arm.as_str())));
+        ports.sort();
+    }
 }
 
 /// Builds the behavior tree of a plan.
