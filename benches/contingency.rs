@@ -23,8 +23,9 @@ use std::time::{Duration, Instant};
 use asmkb::cli::{KbArgs, Pipeline, RuleArgs, pipeline};
 use asmkb::contingency::engine::{Engine, Replanner};
 use asmkb::contingency::eval::{EvalOptions, eval};
-use asmkb::contingency::{CATALOG, Decide, Observation};
+use asmkb::contingency::{CATALOG, Decide, Observation, Symptom};
 use asmkb::kb::contingency::Reasoner;
+use asmkb::logic::Atom;
 use criterion::{Criterion, criterion_group, criterion_main};
 
 fn build() -> Pipeline {
@@ -76,6 +77,30 @@ fn observation(i: usize) -> Observation {
         part: None,
         observed_type: None,
         facts: Vec::new(),
+        attempts,
+    }
+}
+
+/// The observation of attachment `x` found done at the first action (`i` varies the
+/// record so that the decision is cold).
+fn early_observation(x: &str, i: usize) -> Observation {
+    let mut attempts = BTreeMap::new();
+    attempts.insert(format!("benchProbe{i}"), 1);
+    Observation {
+        fault: "out-of-order".into(),
+        node: String::new(),
+        node_id: String::new(),
+        symptom: Symptom::StateDeviation,
+        skill: None,
+        primitive: None,
+        step: None,
+        attachments: vec![x.to_string()],
+        part: None,
+        observed_type: None,
+        facts: vec![Atom {
+            name: "attached".into(),
+            args: vec![x.to_string()],
+        }],
         attempts,
     }
 }
@@ -169,6 +194,53 @@ fn latency_sample(p: &Pipeline) {
         anticipated[anticipated.len() - 1],
         pct(&deciding, 0.5),
         pct(&deciding, 0.99),
+    );
+    // out of order: an attachment found done at the first action (a cold decision, the
+    // replan from it). The engine starts the replans from each attachment done early
+    // when the mission starts; the first motion (200 ms here, seconds on a robot) gives
+    // the worker the time to finish them.
+    let early: Vec<String> = done_after(p, steps);
+    let mut out_of_order = Vec::new();
+    let mut cold = Vec::new();
+    for round in 0..4 {
+        let mut engine = Engine::new(p, true).expect("engine");
+        engine.set_anticipation(true);
+        engine.anticipate(&[]);
+        std::thread::sleep(Duration::from_millis(200));
+        for (i, x) in early.iter().enumerate() {
+            let obs = early_observation(x, round * 1000 + i);
+            let t = Instant::now();
+            let d = r.decide(&obs).expect("decide");
+            assert_eq!(d.rung, Some(3), "an attachment done early is replanned");
+            let tree = engine
+                .repaired_tree(std::slice::from_ref(x))
+                .expect("replan");
+            out_of_order.push(t.elapsed());
+            std::hint::black_box(&tree);
+        }
+        // the same, with nothing anticipated
+        let mut engine = Engine::new(p, true).expect("engine");
+        for (i, x) in early.iter().enumerate() {
+            let obs = early_observation(x, round * 1000 + 500 + i);
+            let t = Instant::now();
+            std::hint::black_box(r.decide(&obs).expect("decide"));
+            let tree = engine
+                .repaired_tree(std::slice::from_ref(x))
+                .expect("replan");
+            cold.push(t.elapsed());
+            std::hint::black_box(&tree);
+        }
+    }
+    out_of_order.sort();
+    cold.sort();
+    println!(
+        "  out of order at the first action ({} cases), anticipated with the mission's start: p50 {:.2?}  p99 {:.2?}  max {:.2?}; not anticipated: p50 {:.2?}  p99 {:.2?}",
+        out_of_order.len(),
+        pct(&out_of_order, 0.5),
+        pct(&out_of_order, 0.99),
+        out_of_order[out_of_order.len() - 1],
+        pct(&cold, 0.5),
+        pct(&cold, 0.99),
     );
     // warm (memoized) decisions
     let obs = observation(0);

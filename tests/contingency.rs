@@ -339,6 +339,12 @@ fn anticipated_replans_give_the_same_report_as_replans_computed_on_failure() {
         ("wrs2020-belt-drive.yaml", vec![], 0.3, 7),
         ("wrs2020-belt-drive.yaml", vec![], 0.3, 11),
         ("wrs2020-belt-drive.yaml", vec!["grasp-failed:9"], 0.0, 1),
+        (
+            "wrs2020-belt-drive.yaml",
+            vec!["out-of-order@motor_screw3"],
+            0.0,
+            1,
+        ),
     ] {
         let p = build(name);
         let opts = RunOptions {
@@ -390,6 +396,26 @@ fn an_anticipated_repaired_tree_equals_the_one_computed_on_failure() {
         let now = replanner.replan(&p.policy, d).expect("replan");
         assert_eq!(write_xml(&ahead.doc), write_xml(&now.doc), "done {d:?}");
         assert_eq!(ahead.plan, now.plan);
+    }
+    // speculation: each attachment done early, from the latest set done; the tree
+    // taken (ready, waited for, or withdrawn and computed) is the one computed now
+    let early: Vec<String> = p.mission_plan.steps[4..]
+        .iter()
+        .flat_map(|s| s.attachments.iter().cloned())
+        .take(3)
+        .collect();
+    assert_eq!(
+        early.len(),
+        3,
+        "the WRS plan has attachments after its fourth step"
+    );
+    for x in &early {
+        let mut d = done.clone();
+        d.push(x.clone());
+        let ahead = engine.repaired_tree(&d).expect("speculated");
+        let now = replanner.replan(&p.policy, &d).expect("replan");
+        assert_eq!(write_xml(&ahead.doc), write_xml(&now.doc), "done {d:?}");
+        assert_eq!(ahead.mission_plan, now.mission_plan);
     }
     match engine.repaired_tree(&["no-such-attachment".to_string()]) {
         Err(err) => assert!(err.contains("no-such-attachment"), "{err}"),

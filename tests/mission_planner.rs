@@ -90,7 +90,7 @@ fn paper_edges_carry_blocked_by_reasons() {
     let plan = plan(&paper()).unwrap();
     assert_eq!(plan.edges.len(), 2);
     assert_eq!((plan.edges[0].from, plan.edges[0].to), (0, 1));
-    assert_eq!(plan.edges[0].reasons, vec![EdgeReason::Placement]);
+    assert_eq!(plan.edges[0].reasons.as_slice(), [EdgeReason::Placement]);
     assert_eq!((plan.edges[1].from, plan.edges[1].to), (1, 2));
     let texts: Vec<String> = plan.edges[1].reasons.iter().map(|r| r.text()).collect();
     assert_eq!(texts, ["a1 blocked-by pA", "a2 blocked-by pA"]);

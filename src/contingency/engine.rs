@@ -20,10 +20,10 @@
 //! initial state (the attachments done carry over; the robot is modelled as putting
 //! back what it holds and re-observing), checked to agree on every `attached` fact.
 
-use std::collections::{BTreeMap, HashMap, HashSet};
+use std::collections::{BTreeMap, HashMap, HashSet, VecDeque};
 use std::io::Write;
 use std::path::Path;
-use std::sync::{Arc, mpsc};
+use std::sync::{Arc, Condvar, Mutex, mpsc};
 
 use serde_json::{Value, json};
 
@@ -430,110 +430,160 @@ impl Replanner {
 }
 
 /// Replans computed ahead of need on a worker thread. Whenever an attachment is done,
-/// the engine asks for the replan from the new set of attachments done; the robot's next
-/// motions take seconds, the replan milliseconds, so when a failure then climbs to a
-/// replan (rung 2 or 3) its tree is ready and the control loop does not wait. A replan
-/// from a set nobody anticipated (an out-of-order attachment, a changed part type) is
-/// computed when it is needed. Replans are deterministic, so a run's report is the
-/// same with or without anticipation; only the latency differs.
-/// A set of attachments done and its replan (None: skipped for a newer request).
-type Anticipated = (Vec<String>, Option<Result<Prepared, String>>);
-
+/// the engine asks for the replan from the new set of attachments done, and then,
+/// speculatively, for the replans from that set with one more attachment done behind
+/// the plan's back (the next [`SPECULATE_AHEAD`] attachments of the plan not yet done:
+/// an out-of-order contingency). The robot's next motions take seconds, a replan a few
+/// milliseconds, so when a failure then climbs to a replan (rung 2 or 3), or an
+/// attachment turns out to be done early, its tree is ready and the control loop does
+/// not wait. A replan from a set nobody anticipated (two attachments done early, a
+/// changed part type) is computed when it is needed. Replans are deterministic, so a
+/// run's report is the same with or without anticipation; only the latency differs.
 struct Anticipator {
-    requests: Option<mpsc::Sender<Vec<String>>>,
-    /// A replan from a set of attachments done, or None when it was skipped for a newer
-    /// request (the worker computes only the latest one, so it never falls behind).
-    results: mpsc::Receiver<Anticipated>,
+    shared: Arc<(Mutex<Queue>, Condvar)>,
+    results: mpsc::Receiver<(Vec<String>, Result<Prepared, String>)>,
+    /// Asked for and neither received nor withdrawn: waiting or being computed.
     pending: HashSet<Vec<String>>,
-    stop: Arc<std::sync::atomic::AtomicBool>,
+    /// Received and not yet taken. Kept only while the request that asked for it is
+    /// current: a newer request drops the rest, so speculation does not pile up.
+    ready: HashMap<Vec<String>, Result<Prepared, String>>,
     worker: Option<std::thread::JoinHandle<()>>,
+}
+
+/// How many attachments done early a request speculates on: the first ones not done in
+/// the plan's order (the likeliest to be done early). On the WRS example (30
+/// attachments) that is every one, about 80 ms of a worker's time per attachment done.
+pub const SPECULATE_AHEAD: usize = 32;
+
+/// The worker's queue, shared with the engine.
+#[derive(Default)]
+struct Queue {
+    /// Sets of attachments done to replan from, the most urgent first.
+    waiting: VecDeque<Vec<String>>,
+    /// The set being replanned now.
+    running: Option<Vec<String>>,
+    stop: bool,
 }
 
 impl Anticipator {
     fn new(replanner: Arc<Replanner>, policy: RepairPolicy) -> Anticipator {
-        use std::sync::atomic::Ordering;
-        let (req_tx, req_rx) = mpsc::channel::<Vec<String>>();
+        let shared = Arc::new((Mutex::new(Queue::default()), Condvar::new()));
         let (res_tx, res_rx) = mpsc::channel();
-        let stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
-        let stopped = stop.clone();
+        let theirs = shared.clone();
         let worker = std::thread::Builder::new()
             .name("asmkb-anticipate".into())
             .spawn(move || {
-                while let Ok(mut done) = req_rx.recv() {
-                    // keep only the latest request
-                    while let Ok(newer) = req_rx.try_recv() {
-                        let old = std::mem::replace(&mut done, newer);
-                        if res_tx.send((old, None)).is_err() {
-                            return;
+                let (queue, wake) = &*theirs;
+                loop {
+                    let done = {
+                        let mut q = queue.lock().unwrap_or_else(|e| e.into_inner());
+                        loop {
+                            if q.stop {
+                                return;
+                            }
+                            if let Some(d) = q.waiting.pop_front() {
+                                q.running = Some(d.clone());
+                                break d;
+                            }
+                            q = wake.wait(q).unwrap_or_else(|e| e.into_inner());
                         }
-                    }
-                    if stopped.load(Ordering::Relaxed) {
-                        return;
-                    }
+                    };
                     let r = replanner.replan(&policy, &done);
-                    if res_tx.send((done, Some(r))).is_err() {
+                    // sent before `running` is cleared, so an engine that saw it running
+                    // finds it in the channel
+                    let sent = res_tx.send((done, r));
+                    queue.lock().unwrap_or_else(|e| e.into_inner()).running = None;
+                    if sent.is_err() {
                         return;
                     }
                 }
             })
             .ok();
         Anticipator {
-            requests: worker.as_ref().map(|_| req_tx),
+            shared,
             results: res_rx,
             pending: HashSet::new(),
-            stop,
+            ready: HashMap::new(),
             worker,
         }
     }
 
-    /// Asks for the replan from `done` (unless it is cached or already asked for).
-    fn request(&mut self, done: &[String], cache: &HashMap<Vec<String>, Prepared>) {
-        if cache.contains_key(done) || self.pending.contains(done) {
+    /// Replaces what is asked for with `wanted` (most urgent first), leaving out what
+    /// `cache` holds. Earlier requests still waiting are withdrawn, and replans received
+    /// for them and not taken are dropped.
+    fn request(&mut self, wanted: Vec<Vec<String>>, cache: &HashMap<Vec<String>, Prepared>) {
+        if self.worker.is_none() {
             return;
         }
-        if let Some(tx) = &self.requests
-            && tx.send(done.to_vec()).is_ok()
-        {
-            self.pending.insert(done.to_vec());
+        self.receive();
+        let keep: HashSet<&Vec<String>> = wanted.iter().collect();
+        self.ready.retain(|k, _| keep.contains(k));
+        let (queue, wake) = &*self.shared;
+        let mut q = queue.lock().unwrap_or_else(|e| e.into_inner());
+        for old in q.waiting.drain(..) {
+            self.pending.remove(&old);
+        }
+        for d in wanted {
+            if !cache.contains_key(&d)
+                && !self.ready.contains_key(&d)
+                && self.pending.insert(d.clone())
+            {
+                q.waiting.push_back(d);
+            }
+        }
+        drop(q);
+        wake.notify_one();
+    }
+
+    /// Moves the replans the worker has finished into `ready`.
+    fn receive(&mut self) {
+        while let Ok((done, r)) = self.results.try_recv() {
+            self.pending.remove(&done);
+            self.ready.insert(done, r);
         }
     }
 
-    /// Moves the finished replans into `cache`; with `wait`, blocks until the one from
-    /// `wait` has arrived (if it was asked for) and returns it; None when it was not
-    /// asked for or was skipped.
-    fn collect(
-        &mut self,
-        cache: &mut HashMap<Vec<String>, Prepared>,
-        wait: Option<&[String]>,
-    ) -> Option<Result<Prepared, String>> {
-        let mut wanted = wait.filter(|w| self.pending.contains(*w));
-        let mut found = None;
-        loop {
-            let next = if wanted.is_some() {
-                self.results.recv().ok()
-            } else {
-                self.results.try_recv().ok()
-            };
-            let Some((done, r)) = next else { break };
-            self.pending.remove(&done);
-            let hit = wanted.is_some_and(|w| w == done.as_slice());
-            if let Some(Ok(p)) = &r {
-                cache.insert(done, p.clone());
-            }
-            if hit {
-                found = r;
-                wanted = None;
+    /// The replan from `done` if it was asked for: taken when ready, waited for when
+    /// the worker is computing it, and withdrawn (None: the caller computes it) when
+    /// the worker has not started it.
+    fn take(&mut self, done: &[String]) -> Option<Result<Prepared, String>> {
+        self.receive();
+        if let Some(r) = self.ready.remove(done) {
+            return Some(r);
+        }
+        if !self.pending.contains(done) {
+            return None;
+        }
+        {
+            let mut q = self.shared.0.lock().unwrap_or_else(|e| e.into_inner());
+            if let Some(k) = q.waiting.iter().position(|w| w.as_slice() == done) {
+                q.waiting.remove(k);
+                self.pending.remove(done);
+                return None;
             }
         }
-        found
+        // being computed (or sent already): wait for it
+        while let Ok((d, r)) = self.results.recv() {
+            self.pending.remove(&d);
+            if d.as_slice() == done {
+                return Some(r);
+            }
+            self.ready.insert(d, r);
+        }
+        None
     }
 }
 
 impl Drop for Anticipator {
     fn drop(&mut self) {
-        // the queued requests are dropped; the worker finishes the replan it is on
-        self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
-        self.requests = None;
+        // the waiting requests are dropped; the worker finishes the replan it is on
+        let (queue, wake) = &*self.shared;
+        {
+            let mut q = queue.lock().unwrap_or_else(|e| e.into_inner());
+            q.stop = true;
+            q.waiting.clear();
+        }
+        wake.notify_all();
         if let Some(w) = self.worker.take() {
             let _ = w.join();
         }
@@ -975,11 +1025,36 @@ impl<'p> Engine<'p> {
         };
     }
 
-    /// Asks for the replan from `done` ahead of need (a no-op without anticipation).
+    /// Asks for the replan from `done` ahead of need, and for the replans from `done`
+    /// with one more attachment done early (see [`Anticipator`]), taking the candidates
+    /// in the order of the engine's initial plan. A no-op without anticipation.
     pub fn anticipate(&mut self, done: &[String]) {
-        if let Some(a) = self.anticipator.as_mut() {
-            a.request(done, &self.cache);
+        let plan = self.initial.mission_plan.clone();
+        self.anticipate_along(done, plan.as_deref());
+    }
+
+    /// [`Engine::anticipate`] with the candidates for an early attachment taken along
+    /// `plan` (the plan being executed).
+    fn anticipate_along(&mut self, done: &[String], plan: Option<&MissionPlan>) {
+        let Some(a) = self.anticipator.as_mut() else {
+            return;
+        };
+        let mut wanted = vec![done.to_vec()];
+        if let Some(plan) = plan {
+            let early = plan
+                .steps
+                .iter()
+                .filter(|s| !s.done && s.kind == mission_planner::StepKind::Attach)
+                .flat_map(|s| &s.attachments)
+                .filter(|x| !done.contains(x))
+                .take(SPECULATE_AHEAD);
+            wanted.extend(early.map(|x| {
+                let mut d = done.to_vec();
+                d.push(x.clone());
+                d
+            }));
         }
+        a.request(wanted, &self.cache);
     }
 
     /// The repaired tree of a rung-2/3 repair: the replan from the attachments `done`
@@ -1000,20 +1075,21 @@ impl<'p> Engine<'p> {
         if let Some(p) = self.cache.get(done) {
             return Ok(p.clone());
         }
-        if let Some(a) = self.anticipator.as_mut()
-            && let Some(r) = a.collect(&mut self.cache, Some(done))
-        {
-            return r;
-        }
-        let r = match &self.replanner {
-            Some(r) => r.clone(),
+        let ahead = self.anticipator.as_mut().and_then(|a| a.take(done));
+        let p = match ahead {
+            Some(r) => r?,
             None => {
-                let r = Arc::new(Replanner::new(self.base)?);
-                self.replanner = Some(r.clone());
-                r
+                let r = match &self.replanner {
+                    Some(r) => r.clone(),
+                    None => {
+                        let r = Arc::new(Replanner::new(self.base)?);
+                        self.replanner = Some(r.clone());
+                        r
+                    }
+                };
+                r.replan(&self.policy, done)?
             }
         };
-        let p = r.replan(&self.policy, done)?;
         self.cache.insert(done.to_vec(), p.clone());
         Ok(p)
     }
@@ -1088,7 +1164,8 @@ impl<'p> Engine<'p> {
             {
                 anticipated = Some(mon.done_order.len());
                 let done = mon.done_now();
-                self.anticipate(&done);
+                let plan = cur.mission_plan.clone();
+                self.anticipate_along(&done, plan.as_deref());
             }
             let base_call = mon.calls;
             let status = cur.tree.tick_once(&mut mon);

@@ -69,6 +69,9 @@ mod subassembly;
 #[cfg(test)]
 mod tests;
 
+use smallvec::SmallVec;
+use smol_str::SmolStr;
+
 use crate::diag::Location;
 use crate::mission::Direction;
 
@@ -191,7 +194,10 @@ pub struct Step {
 pub struct StepEdge {
     pub from: usize,
     pub to: usize,
-    pub reasons: Vec<EdgeReason>,
+    /// Almost always one reason, held inline: a plan has about four edges per step, so
+    /// a heap list (and a heap string per name) for each would be most of the plan's
+    /// allocations.
+    pub reasons: SmallVec<[EdgeReason; 1]>,
 }
 
 /// Why one step precedes another.
@@ -199,8 +205,8 @@ pub struct StepEdge {
 pub enum EdgeReason {
     /// `blocked` is blocked by `part` (written at `loc`).
     BlockedBy {
-        blocked: String,
-        part: String,
+        blocked: SmolStr,
+        part: SmolStr,
         loc: Location,
     },
     /// A placement before the attach step it prepares.

@@ -1,6 +1,8 @@
 //! Least-commitment levels, the total order, and the steps with their subassemblies.
 
 use petgraph::graph::{DiGraph, NodeIndex};
+use smallvec::{SmallVec, smallvec};
+use smol_str::SmolStr;
 
 use super::build::{Ctx, Edge, Node, StepGraph, Why};
 use super::subassembly::{Components, Subassembly};
@@ -210,12 +212,12 @@ pub(crate) fn to_plan(ctx: &Ctx, laid: Laid, contingency: Option<Contingency>) -
     }
 }
 
-fn reasons(ctx: &Ctx, why: Why, precs: &[usize]) -> Vec<EdgeReason> {
+fn reasons(ctx: &Ctx, why: Why, precs: &[usize]) -> SmallVec<[EdgeReason; 1]> {
     let blocked_by = |i: &usize| {
         let e = &ctx.p.must_precede[*i];
         EdgeReason::BlockedBy {
-            blocked: ctx.p.attachments[e.blocked].id.clone(),
-            part: e.part.clone(),
+            blocked: SmolStr::new(&ctx.p.attachments[e.blocked].id),
+            part: SmolStr::new(&e.part),
             loc: e.loc.clone(),
         }
     };
@@ -224,9 +226,9 @@ fn reasons(ctx: &Ctx, why: Why, precs: &[usize]) -> Vec<EdgeReason> {
             .iter()
             .map(blocked_by)
             .collect(),
-        Why::Placement => vec![EdgeReason::Placement],
-        Why::Executed => vec![EdgeReason::Executed],
-        Why::Undo => vec![EdgeReason::Undo],
+        Why::Placement => smallvec![EdgeReason::Placement],
+        Why::Executed => smallvec![EdgeReason::Executed],
+        Why::Undo => smallvec![EdgeReason::Undo],
     }
 }
 
