@@ -117,7 +117,7 @@ fn done_after(p: &Pipeline, k: usize) -> Vec<String> {
         .steps
         .iter()
         .take(k)
-        .flat_map(|s| s.attachments.clone())
+        .flat_map(|s| s.attachments.iter().map(|a| a.to_string()))
         .collect()
 }
 

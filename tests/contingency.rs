@@ -386,7 +386,7 @@ fn an_anticipated_repaired_tree_equals_the_one_computed_on_failure() {
     engine.set_anticipation(true);
     let mut done: Vec<String> = Vec::new();
     for step in p.mission_plan.steps.iter().take(4) {
-        done.extend(step.attachments.iter().cloned());
+        done.extend(step.attachments.iter().map(|a| a.to_string()));
         engine.anticipate(&done);
     }
     // the latest request is computed (the earlier ones may be skipped as superseded)
@@ -401,7 +401,7 @@ fn an_anticipated_repaired_tree_equals_the_one_computed_on_failure() {
     // taken (ready, waited for, or withdrawn and computed) is the one computed now
     let early: Vec<String> = p.mission_plan.steps[4..]
         .iter()
-        .flat_map(|s| s.attachments.iter().cloned())
+        .flat_map(|s| s.attachments.iter().map(|a| a.to_string()))
         .take(3)
         .collect();
     assert_eq!(

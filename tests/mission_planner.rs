@@ -331,7 +331,11 @@ fn ordered_same_motion_group_is_split() {
     let mut p = paper();
     p.must_precede.push(precede(1, 2, "pC", 19));
     let plan = plan(&p).unwrap();
-    let atts: Vec<Vec<String>> = plan.steps.iter().map(|s| s.attachments.clone()).collect();
+    let atts: Vec<Vec<String>> = plan
+        .steps
+        .iter()
+        .map(|s| s.attachments.iter().map(|a| a.to_string()).collect())
+        .collect();
     assert_eq!(atts, [vec!["a1"], vec!["a2"], vec!["a0"]]);
     assert!(plan.steps.iter().all(|s| s.kind == StepKind::Attach));
 }

@@ -134,7 +134,10 @@ fn step_of_attachment(plan: &MissionPlan) -> HashMap<String, usize> {
     let mut of = HashMap::new();
     for s in &plan.steps {
         for a in &s.attachments {
-            assert!(of.insert(a.clone(), s.index).is_none(), "{a} appears twice");
+            assert!(
+                of.insert(a.to_string(), s.index).is_none(),
+                "{a} appears twice"
+            );
         }
     }
     of
@@ -237,7 +240,7 @@ proptest! {
                 let of = step_of_attachment_pending(&plan);
                 for (i, a) in p.attachments.iter().enumerate() {
                     let pending = of.get(a.id.as_str()).copied().unwrap_or(0);
-                    let undone = plan.steps.iter().any(|s| s.kind == StepKind::Undo && s.attachments.contains(&a.id));
+                    let undone = plan.steps.iter().any(|s| s.kind == StepKind::Undo && s.attachments.iter().any(|x| *x == a.id));
                     let expected = usize::from(!done.contains(&i) || undone);
                     prop_assert_eq!(pending, expected, "{} pending {} times", a.id, pending);
                 }

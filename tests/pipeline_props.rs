@@ -174,7 +174,7 @@ fn step_of(plan: &MissionPlan) -> Result<HashMap<String, usize>, TestCaseError> 
         }
         for a in &s.attachments {
             prop_assert!(
-                of.insert(a.clone(), s.index).is_none(),
+                of.insert(a.to_string(), s.index).is_none(),
                 "{} in two steps",
                 a
             );
@@ -295,7 +295,7 @@ proptest! {
             .mission_plan
             .steps
             .iter()
-            .flat_map(|s| s.attachments.iter().cloned())
+            .flat_map(|s| s.attachments.iter().map(|a| a.to_string()))
             .collect();
         let k = cut % (order.len() + 1);
         let re = asmkb::contingency::engine::replan(&b.p, &b.p.policy, &order[..k])

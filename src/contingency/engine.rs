@@ -1046,11 +1046,11 @@ impl<'p> Engine<'p> {
                 .iter()
                 .filter(|s| !s.done && s.kind == mission_planner::StepKind::Attach)
                 .flat_map(|s| &s.attachments)
-                .filter(|x| !done.contains(x))
+                .filter(|x| !done.iter().any(|d| d == *x))
                 .take(SPECULATE_AHEAD);
             wanted.extend(early.map(|x| {
                 let mut d = done.to_vec();
-                d.push(x.clone());
+                d.push(x.to_string());
                 d
             }));
         }

@@ -69,6 +69,7 @@ use crate::logic::{Arg, Atom, Bindings, Clause, Cnf, Literal, State, parse_claus
 use crate::mission_planner::{EdgeReason, MissionPlan, StepKind};
 use crate::rules::{self, Model, Pairs, TermId};
 use crate::vocab;
+use smol_str::SmolStr;
 
 fn asm(l: &str) -> String {
     vocab::asm(l)
@@ -951,7 +952,7 @@ impl TaskFacts {
         // which parts the done steps used
         let mut used = BTreeSet::new();
         for st in plan.steps.iter() {
-            let done_atts: Vec<&String> = if st.done {
+            let done_atts: Vec<&SmolStr> = if st.done {
                 st.attachments.iter().collect()
             } else {
                 st.done_attachments.iter().collect()
@@ -960,12 +961,12 @@ impl TaskFacts {
                 if st.kind != StepKind::Undo {
                     state.add(atom("attached", &[a]));
                 }
-                if let Some(m) = atts.get(a).and_then(|f| f.moving.clone()) {
+                if let Some(m) = atts.get(a.as_str()).and_then(|f| f.moving.clone()) {
                     used.insert(m);
                 }
             }
             if st.done && st.kind == StepKind::Place {
-                used.extend(st.parts.iter().cloned());
+                used.extend(st.parts.iter().map(|p| p.to_string()));
             }
         }
         let mut station_pose =
@@ -1066,10 +1067,10 @@ impl TaskFacts {
                 .attachments
                 .iter()
                 .filter(|a| !st.done_attachments.contains(a))
-                .cloned()
+                .map(|a| a.to_string())
                 .collect();
             for a in &st.attachments {
-                if !atts.contains_key(a) {
+                if !atts.contains_key(a.as_str()) {
                     return Err(HtnError::Problem(format!(
                         "step {} names attachment `{a}`, which the KB's mission `{}` does not have",
                         st.index, self.mission
@@ -1086,9 +1087,9 @@ impl TaskFacts {
                     let mut order: Vec<String> = Vec::new();
                     if let Some(n) = next {
                         for a in &n.attachments {
-                            if let Some(f) = atts.get(a) {
+                            if let Some(f) = atts.get(a.as_str()) {
                                 for p in &f.passive {
-                                    if st.parts.contains(p) && !order.contains(p) {
+                                    if st.parts.iter().any(|q| q == p) && !order.contains(p) {
                                         order.push(p.clone());
                                     }
                                 }
@@ -1096,13 +1097,13 @@ impl TaskFacts {
                         }
                     }
                     for p in &st.parts {
-                        if !order.contains(p) {
-                            order.push(p.clone());
+                        if !order.iter().any(|q| q == p) {
+                            order.push(p.to_string());
                         }
                     }
                     let arm = next
                         .and_then(|n| n.attachments.first())
-                        .and_then(|a| atts.get(a))
+                        .and_then(|a| atts.get(a.as_str()))
                         .and_then(|f| f.arm.clone());
                     let mut labels = Vec::new();
                     for k in (0..order.len().saturating_sub(1)).rev() {
@@ -1141,7 +1142,7 @@ impl TaskFacts {
                     }
                     let stability = st.kind == StepKind::Attach
                         && st.attachments.len() > 1
-                        && st.attachments.iter().all(|a| stable.contains(a));
+                        && st.attachments.iter().all(|a| stable.contains(a.as_str()));
                     for (k, (part, group)) in groups.iter().enumerate() {
                         let f = &atts[&group[0]];
                         let target = f.passive.first().cloned();
@@ -1181,7 +1182,7 @@ impl TaskFacts {
                 task: "finishStep".into(),
                 bindings: fb,
                 attachments: if st.kind == StepKind::Attach {
-                    st.attachments.clone()
+                    names(&st.attachments)
                 } else {
                     Vec::new()
                 },
@@ -1191,7 +1192,7 @@ impl TaskFacts {
                 index: st.index,
                 kind: st.kind.name().to_string(),
                 label,
-                attachments: st.attachments.clone(),
+                attachments: names(&st.attachments),
                 done: st.done,
                 after,
                 motions,
@@ -1210,6 +1211,11 @@ impl TaskFacts {
             steps,
         })
     }
+}
+
+/// Owned copies of a step's names (the task problem keeps its own strings).
+fn names(v: &[SmolStr]) -> Vec<String> {
+    v.iter().map(|a| a.to_string()).collect()
 }
 
 #[cfg(test)]

@@ -169,11 +169,15 @@ pub(crate) struct Edge {
 }
 
 /// A step before ordering.
+/// A step's attachment indices: almost always one or two, held inline (a heap list
+/// per step was a fifth of the plan's allocations).
+pub(crate) type Atts = smallvec::SmallVec<[usize; 2]>;
+
 #[derive(Debug, Clone)]
 pub(crate) struct Node {
     pub kind: StepKind,
     /// Attachment indices in file order.
-    pub atts: Vec<usize>,
+    pub atts: Atts,
     /// For placements: the passive parts.
     pub parts: Vec<u32>,
     /// Tie-break key: the earliest attachment (of the prepared step for a placement).
@@ -683,7 +687,7 @@ fn complex_nodes(act: &[usize], stab_of: &[u32], merged_of: &[u32], n: usize) ->
     let mut nodes: Vec<Node> = (0..n)
         .map(|_| Node {
             kind: StepKind::Attach,
-            atts: Vec::new(),
+            atts: Atts::new(),
             parts: Vec::new(),
             key: usize::MAX,
         })
@@ -726,7 +730,7 @@ fn with_placements(
         let key = nodes[s].key;
         nodes.push(Node {
             kind: StepKind::Place,
-            atts: Vec::new(),
+            atts: Atts::new(),
             parts,
             key,
         });

@@ -177,16 +177,16 @@ pub struct Step {
     pub index: usize,
     pub kind: StepKind,
     /// Attachment ids, in file order (empty for placements).
-    pub attachments: Vec<String>,
+    pub attachments: Vec<SmolStr>,
     /// The parts the step touches, sorted.
-    pub parts: Vec<String>,
+    pub parts: Vec<SmolStr>,
     /// The sorted part set of the subassembly those parts belong to after the step (for
     /// an undo step: the subassembly the undone attachments' other parts stay in).
     pub subassembly: Subassembly,
     /// Already executed (replanning).
     pub done: bool,
     /// For a partially executed complex step: the attachments already done.
-    pub done_attachments: Vec<String>,
+    pub done_attachments: Vec<SmolStr>,
 }
 
 /// A link of the precedence graph between two steps.

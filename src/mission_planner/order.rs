@@ -4,7 +4,7 @@ use petgraph::graph::{DiGraph, NodeIndex};
 use smallvec::{SmallVec, smallvec};
 use smol_str::SmolStr;
 
-use super::build::{Ctx, Edge, Node, StepGraph, Why};
+use super::build::{Atts, Ctx, Edge, Node, StepGraph, Why};
 use super::subassembly::{Components, Subassembly};
 use super::{Contingency, EdgeReason, MissionPlan, Step, StepEdge, StepKind};
 
@@ -95,7 +95,7 @@ pub(crate) fn total_order(nodes: &[Node], level: &[usize]) -> Vec<usize> {
 #[derive(Debug, Clone)]
 pub(crate) struct Spec {
     pub kind: StepKind,
-    pub atts: Vec<usize>,
+    pub atts: Atts,
     /// Placements: the parts placed.
     pub parts: Vec<u32>,
     pub done: bool,
@@ -166,7 +166,7 @@ pub(crate) fn ordering(laid: Laid) -> super::Ordering {
             .into_iter()
             .map(|s| super::OrderedStep {
                 kind: s.kind,
-                attachments: s.atts,
+                attachments: s.atts.into_vec(),
                 parts: s.parts.into_iter().map(|p| p as usize).collect(),
             })
             .collect(),
@@ -295,9 +295,9 @@ impl<'c> Assembly<'c> {
     }
 
     fn step(&self, index: usize, s: &Spec, parts: &[u32], subassembly: Subassembly) -> Step {
-        let names = |v: &[usize]| -> Vec<String> {
+        let names = |v: &[usize]| -> Vec<SmolStr> {
             v.iter()
-                .map(|&a| self.ctx.p.attachments[a].id.clone())
+                .map(|&a| SmolStr::new(&self.ctx.p.attachments[a].id))
                 .collect()
         };
         Step {
@@ -306,7 +306,7 @@ impl<'c> Assembly<'c> {
             attachments: names(&s.atts),
             parts: parts
                 .iter()
-                .map(|&p| self.ctx.p.parts[p as usize].clone())
+                .map(|&p| SmolStr::new(&self.ctx.p.parts[p as usize]))
                 .collect(),
             subassembly,
             done: s.done,

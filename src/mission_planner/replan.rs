@@ -322,7 +322,7 @@ fn repaired(
     let mut pre = history(pi, done);
     pre.extend(repair.undo.iter().map(|&a| Spec {
         kind: StepKind::Undo,
-        atts: vec![a],
+        atts: smallvec::smallvec![a],
         parts: Vec::new(),
         done: false,
         done_atts: Vec::new(),
@@ -351,7 +351,7 @@ fn history(pi: &StepGraph, done: &[usize]) -> Vec<Spec> {
                 node,
                 Spec {
                     kind: StepKind::Attach,
-                    atts: vec![a],
+                    atts: smallvec::smallvec![a],
                     parts: Vec::new(),
                     done: true,
                     done_atts: Vec::new(),

@@ -153,16 +153,16 @@ fn naive_subassemblies(p: &PlanProblem, plan: &MissionPlan) -> Vec<Vec<String>> 
     for step in &plan.steps {
         let around: Vec<String> = match step.kind {
             StepKind::Attach => {
-                made.extend(step.attachments.iter().cloned());
-                step.parts.clone()
+                made.extend(step.attachments.iter().map(|a| a.to_string()));
+                names(&step.parts)
             }
             StepKind::Place => {
-                placed.push(step.parts.clone());
-                step.parts.clone()
+                placed.push(names(&step.parts));
+                names(&step.parts)
             }
             StepKind::Undo => {
                 step.attachments.iter().for_each(|a| {
-                    made.remove(a);
+                    made.remove(a.as_str());
                 });
                 let rest = step.attachments.iter();
                 rest.flat_map(|a| att(a).parts[1..].to_vec()).collect()
@@ -338,4 +338,8 @@ fn a_long_chain_of_pieces_drops_and_lists_without_recursion() {
     assert_eq!(last.iter().count(), n);
     drop(c);
     drop(last);
+}
+
+fn names(v: &[smol_str::SmolStr]) -> Vec<String> {
+    v.iter().map(|a| a.to_string()).collect()
 }
