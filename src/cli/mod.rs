@@ -340,8 +340,9 @@ pub enum Command {
         #[arg(long, value_name = "N", default_value_t = DEFAULT_MAX_TICKS)]
         max_ticks: usize,
         /// Compute the replan from each new set of attachments done ahead of need, on a
-        /// worker thread, so a repair that replans finds its tree ready (as a robot
-        /// would run); the report is the same.
+        /// worker thread, and speculatively the replans from that set plus one of the
+        /// next attachments done early (an out-of-order contingency), so a repair that
+        /// replans finds its tree ready (as a robot would run); the report is the same.
         #[arg(long, conflicts_with = "tree")]
         anticipate: bool,
     },

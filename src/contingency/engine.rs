@@ -57,8 +57,9 @@ pub struct RunOptions {
     pub max_ticks: usize,
     /// Decisions per contingency before giving up.
     pub max_decisions: usize,
-    /// Compute the replan from each new set of attachments done ahead of need, on a
-    /// worker thread (see [`Engine::set_anticipation`]); the report is the same.
+    /// Compute the replan from each new set of attachments done ahead of need, and the
+    /// replans from it with one more attachment done early, on a worker thread (see
+    /// [`Engine::set_anticipation`]); the report is the same.
     pub anticipate: bool,
 }
 
@@ -1011,7 +1012,8 @@ impl<'p> Engine<'p> {
     }
 
     /// Turns anticipation on or off (see [`Anticipator`]): with it on, each attachment
-    /// done starts the replan from the new set of attachments done on a worker thread.
+    /// done starts, on a worker thread, the replan from the new set of attachments done
+    /// and the replans from it with one of the next attachments done early.
     /// Off by default (a Monte Carlo trial gains nothing from it: its replans are cached
     /// across trials). Without repairs there is nothing to anticipate.
     pub fn set_anticipation(&mut self, on: bool) {
