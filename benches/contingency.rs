@@ -81,6 +81,36 @@ fn observation(i: usize) -> Observation {
     }
 }
 
+/// From a fresh engine (anticipating from the mission's start, then given a first
+/// motion's 200 ms, or not), the time from each attachment of `early` found done at
+/// the first action to its classified contingency and repaired tree.
+fn time_early(
+    p: &Pipeline,
+    r: &mut Reasoner,
+    early: &[String],
+    anticipate: bool,
+    seed: usize,
+) -> Vec<Duration> {
+    let mut engine = Engine::new(p, true).expect("engine");
+    if anticipate {
+        engine.set_anticipation(true);
+        engine.anticipate(&[]);
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    let mut times = Vec::new();
+    for (i, x) in early.iter().enumerate() {
+        let t = Instant::now();
+        let d = r.decide(&early_observation(x, seed + i)).expect("decide");
+        assert_eq!(d.rung, Some(3), "an attachment done early is replanned");
+        let tree = engine
+            .repaired_tree(std::slice::from_ref(x))
+            .expect("replan");
+        times.push(t.elapsed());
+        std::hint::black_box(&tree);
+    }
+    times
+}
+
 /// The observation of attachment `x` found done at the first action (`i` varies the
 /// record so that the decision is cold).
 fn early_observation(x: &str, i: usize) -> Observation {
@@ -103,6 +133,17 @@ fn early_observation(x: &str, i: usize) -> Observation {
         }],
         attempts,
     }
+}
+
+/// `p50 ..  p99 ..  max ..` of `times` (sorted in place).
+fn spread(times: &mut [Duration]) -> String {
+    times.sort();
+    format!(
+        "p50 {:.2?}  p99 {:.2?}  max {:.2?}",
+        pct(times, 0.5),
+        pct(times, 0.99),
+        times[times.len() - 1]
+    )
 }
 
 fn pct(sorted: &[Duration], q: f64) -> Duration {
@@ -184,16 +225,11 @@ fn latency_sample(p: &Pipeline) {
         anticipated.push(t.elapsed());
         std::hint::black_box(&tree);
     }
-    anticipated.sort();
-    deciding.sort();
     println!(
-        "  anticipated (engine with --anticipate, {} replans): p50 {:.2?}  p99 {:.2?}  max {:.2?}; the decision alone: p50 {:.2?}  p99 {:.2?}",
+        "  anticipated (engine with --anticipate, {} replans): {}; the decision alone: {}",
         anticipated.len(),
-        pct(&anticipated, 0.5),
-        pct(&anticipated, 0.99),
-        anticipated[anticipated.len() - 1],
-        pct(&deciding, 0.5),
-        pct(&deciding, 0.99),
+        spread(&mut anticipated),
+        spread(&mut deciding),
     );
     // out of order: an attachment found done at the first action (a cold decision, the
     // replan from it). The engine starts the replans from each attachment done early
@@ -203,44 +239,14 @@ fn latency_sample(p: &Pipeline) {
     let mut out_of_order = Vec::new();
     let mut cold = Vec::new();
     for round in 0..4 {
-        let mut engine = Engine::new(p, true).expect("engine");
-        engine.set_anticipation(true);
-        engine.anticipate(&[]);
-        std::thread::sleep(Duration::from_millis(200));
-        for (i, x) in early.iter().enumerate() {
-            let obs = early_observation(x, round * 1000 + i);
-            let t = Instant::now();
-            let d = r.decide(&obs).expect("decide");
-            assert_eq!(d.rung, Some(3), "an attachment done early is replanned");
-            let tree = engine
-                .repaired_tree(std::slice::from_ref(x))
-                .expect("replan");
-            out_of_order.push(t.elapsed());
-            std::hint::black_box(&tree);
-        }
-        // the same, with nothing anticipated
-        let mut engine = Engine::new(p, true).expect("engine");
-        for (i, x) in early.iter().enumerate() {
-            let obs = early_observation(x, round * 1000 + 500 + i);
-            let t = Instant::now();
-            std::hint::black_box(r.decide(&obs).expect("decide"));
-            let tree = engine
-                .repaired_tree(std::slice::from_ref(x))
-                .expect("replan");
-            cold.push(t.elapsed());
-            std::hint::black_box(&tree);
-        }
+        out_of_order.extend(time_early(p, &mut r, &early, true, round * 1000));
+        cold.extend(time_early(p, &mut r, &early, false, round * 1000 + 500));
     }
-    out_of_order.sort();
-    cold.sort();
     println!(
-        "  out of order at the first action ({} cases), anticipated with the mission's start: p50 {:.2?}  p99 {:.2?}  max {:.2?}; not anticipated: p50 {:.2?}  p99 {:.2?}",
+        "  out of order at the first action ({} cases), anticipated with the mission's start: {}; not anticipated: {}",
         out_of_order.len(),
-        pct(&out_of_order, 0.5),
-        pct(&out_of_order, 0.99),
-        out_of_order[out_of_order.len() - 1],
-        pct(&cold, 0.5),
-        pct(&cold, 0.99),
+        spread(&mut out_of_order),
+        spread(&mut cold),
     );
     // warm (memoized) decisions
     let obs = observation(0);
