@@ -312,6 +312,62 @@ struct Builder<'d> {
     dynamic: u32,
 }
 
+/// How big the built tree will be: nodes, leaves and attributes of the main tree with
+/// every SubTree expanded (each tree counted once, then reused), so the builder's
+/// vectors are allocated once instead of regrowing (on a 3,500-node repaired tree the
+/// regrowth copies were a seventh of the build).
+#[derive(Clone, Copy, Default)]
+struct Size {
+    nodes: usize,
+    leaves: usize,
+    attrs: usize,
+}
+
+impl std::ops::AddAssign for Size {
+    fn add_assign(&mut self, o: Size) {
+        self.nodes += o.nodes;
+        self.leaves += o.leaves;
+        self.attrs += o.attrs;
+    }
+}
+
+/// A SubTree reference to a tree being counted (a recursion, which the validator
+/// reports) counts nothing, so the walk visits each tree once.
+fn expanded_size<'d>(doc: &'d BehaviorTreeDoc, trees: &FxHashMap<&'d str, &'d TreeDef>) -> Size {
+    fn of<'d>(
+        n: &'d Node,
+        trees: &FxHashMap<&'d str, &'d TreeDef>,
+        memo: &mut FxHashMap<&'d str, Size>,
+    ) -> Size {
+        let mut size = Size {
+            nodes: 1,
+            leaves: usize::from(n.children.is_empty()),
+            attrs: n.attrs.len(),
+        };
+        if n.id == "SubTree"
+            && let Some(t) = n.attr("ID").and_then(|id| trees.get(id).copied())
+        {
+            size += match memo.get(t.id.as_str()) {
+                Some(&s) => s,
+                None => {
+                    memo.insert(&t.id, Size::default());
+                    let s = of(&t.root, trees, memo);
+                    memo.insert(&t.id, s);
+                    s
+                }
+            };
+        }
+        for k in &n.children {
+            size += of(k, trees, memo);
+        }
+        size
+    }
+    let mut memo = FxHashMap::default();
+    doc.tree(&doc.main_tree)
+        .map(|m| of(&m.root, trees, &mut memo))
+        .unwrap_or_default()
+}
+
 impl<'d> Builder<'d> {
     fn new(doc: &'d BehaviorTreeDoc, reuse: bool) -> Builder<'d> {
         let mut trees = FxHashMap::default();
@@ -324,18 +380,18 @@ impl<'d> Builder<'d> {
                 customs.entry(m.id.as_str()).or_insert(m);
             }
         }
-        let nodes = doc.node_count();
+        let size = expanded_size(doc, &trees);
         Builder {
             trees,
             customs,
             strs: Vec::new(),
             interned: FxHashMap::default(),
             resolved: Vec::new(),
-            defs: Vec::with_capacity(nodes),
-            kids: Vec::with_capacity(nodes),
-            leaves: Vec::new(),
-            bindings: Vec::new(),
-            values: Vec::new(),
+            defs: Vec::with_capacity(size.nodes),
+            kids: Vec::with_capacity(size.nodes),
+            leaves: Vec::with_capacity(size.leaves),
+            bindings: Vec::with_capacity(size.attrs),
+            values: Vec::with_capacity(size.attrs),
             scopes: vec![Scope {
                 map: FxHashMap::default(),
                 parent: None,
@@ -651,7 +707,8 @@ impl<'d> Builder<'d> {
                         return me; // reported by the validator
                     };
                     let autoremap = n.attr("_autoremap") == Some("true");
-                    let mut map = FxHashMap::default();
+                    let mut map =
+                        FxHashMap::with_capacity_and_hasher(n.attrs.len(), Default::default());
                     for (k, v) in &n.attrs {
                         if k == "ID" || k == "_autoremap" || is_reserved_attr(k) {
                             continue;
@@ -1396,6 +1453,49 @@ impl<W: World + ?Sized> Exec<'_, W> {
 mod tests {
     use super::*;
     use crate::bt::manifest::PortManifest;
+
+    #[test]
+    fn the_builder_is_sized_for_the_tree_with_its_subtrees_expanded() {
+        let leaf = |id: &str| Node::leaf(id, [("key".to_string(), "v".to_string())]);
+        let sub = |id: &str| Node::leaf("SubTree", [("ID".to_string(), id.to_string())]);
+        let tree = |id: &str, root: Node| TreeDef {
+            id: id.to_string(),
+            root,
+            at: None,
+        };
+        let doc = BehaviorTreeDoc {
+            main_tree: "Main".into(),
+            trees: vec![
+                tree(
+                    "Main",
+                    Node::sequence(vec![sub("Pick"), leaf("A"), sub("Pick")]),
+                ),
+                tree("Pick", Node::sequence(vec![leaf("B"), leaf("C")])),
+            ],
+            models: Vec::new(),
+        };
+        let mut trees = FxHashMap::default();
+        for t in &doc.trees {
+            trees.insert(t.id.as_str(), t);
+        }
+        let size = expanded_size(&doc, &trees);
+        let built = Tree::build_validated(&doc).expect("builds");
+        assert_eq!(size.nodes, built.node_count());
+        assert!(size.leaves >= built.leaf_count());
+        // Main's Sequence, A, two SubTree nodes and two copies of Pick (3 nodes each);
+        // childless nodes are counted as leaves, SubTree nodes included
+        assert_eq!((size.nodes, size.leaves, size.attrs), (10, 7, 7));
+        // a recursion (references to the tree being counted) expands it once: Main's 3
+        // nodes, each SubTree node with one copy of Main inside (whose own references
+        // count nothing)
+        let doc = BehaviorTreeDoc {
+            trees: vec![tree("Main", Node::sequence(vec![sub("Main"), sub("Main")]))],
+            ..doc
+        };
+        let mut trees = FxHashMap::default();
+        trees.insert("Main", &doc.trees[0]);
+        assert_eq!(expanded_size(&doc, &trees).nodes, 1 + 2 * (1 + 3));
+    }
 
     /// A document with IDs that resolve in every way: built-ins, a custom node listed
     /// twice (the first wins), a SubTree interface sharing a custom node's ID (ignored
