@@ -81,21 +81,23 @@ fn observation(i: usize) -> Observation {
     }
 }
 
-/// From a fresh engine (anticipating from the mission's start, then given a first
-/// motion's 200 ms, or not), the time from each attachment of `early` found done at
-/// the first action to its classified contingency and repaired tree.
+/// From a fresh engine (anticipating from the mission's start and given the time the
+/// worker needs, which `ahead` gets, or not), the time from each attachment of `early`
+/// found done at the first action to its classified contingency and repaired tree.
 fn time_early(
     p: &Pipeline,
     r: &mut Reasoner,
     early: &[String],
-    anticipate: bool,
+    ahead: Option<&mut Vec<Duration>>,
     seed: usize,
 ) -> Vec<Duration> {
     let mut engine = Engine::new(p, true).expect("engine");
-    if anticipate {
+    if let Some(ahead) = ahead {
+        let t = Instant::now();
         engine.set_anticipation(true);
         engine.anticipate(&[]);
-        std::thread::sleep(Duration::from_millis(200));
+        engine.wait_for_anticipation();
+        ahead.push(t.elapsed());
     }
     let mut times = Vec::new();
     for (i, x) in early.iter().enumerate() {
@@ -201,9 +203,10 @@ fn latency_sample(p: &Pipeline) {
             pct(&replans, 0.99)
         );
     }
-    // anticipated: a fresh engine per sample (so nothing is cached), the replan from the
-    // attachments done asked for when the last one was done, a robot motion's worth of
-    // time (50 ms, far less than a real motion), then the failure
+    // anticipated: a fresh engine per sample (so nothing is cached), the replans from
+    // the attachments done asked for when the last one was done (with the speculative
+    // ones), the time the worker needs for them (a robot's next motion takes seconds),
+    // then the failure
     let steps = p.mission_plan.steps.len();
     let mut anticipated = Vec::new();
     let mut deciding = Vec::new();
@@ -212,7 +215,7 @@ fn latency_sample(p: &Pipeline) {
         let mut engine = Engine::new(p, true).expect("engine");
         engine.set_anticipation(true);
         engine.anticipate(&done);
-        std::thread::sleep(Duration::from_millis(50));
+        engine.wait_for_anticipation();
         // not seen before, so the decision is cold too
         let obs = observation(i + 1000);
         let t = Instant::now();
@@ -233,20 +236,29 @@ fn latency_sample(p: &Pipeline) {
     );
     // out of order: an attachment found done at the first action (a cold decision, the
     // replan from it). The engine starts the replans from each attachment done early
-    // when the mission starts; the first motion (200 ms here, seconds on a robot) gives
-    // the worker the time to finish them.
+    // when the mission starts; the robot's first motion (seconds) gives the worker the
+    // time to finish them, which is measured too.
     let early: Vec<String> = done_after(p, steps);
     let mut out_of_order = Vec::new();
     let mut cold = Vec::new();
+    let mut worker = Vec::new();
     for round in 0..4 {
-        out_of_order.extend(time_early(p, &mut r, &early, true, round * 1000));
-        cold.extend(time_early(p, &mut r, &early, false, round * 1000 + 500));
+        out_of_order.extend(time_early(
+            p,
+            &mut r,
+            &early,
+            Some(&mut worker),
+            round * 1000,
+        ));
+        cold.extend(time_early(p, &mut r, &early, None, round * 1000 + 500));
     }
     println!(
-        "  out of order at the first action ({} cases), anticipated with the mission's start: {}; not anticipated: {}",
+        "  out of order at the first action ({} cases), anticipated with the mission's start: {}; not anticipated: {}; the worker's time from the start until all {} are ready: {}",
         out_of_order.len(),
         spread(&mut out_of_order),
         spread(&mut cold),
+        early.len() + 1,
+        spread(&mut worker),
     );
     // warm (memoized) decisions
     let obs = observation(0);

@@ -379,7 +379,7 @@ fn anticipated_replans_give_the_same_report_as_replans_computed_on_failure() {
 #[test]
 fn an_anticipated_repaired_tree_equals_the_one_computed_on_failure() {
     use asmkb::bt::write_xml;
-    use asmkb::contingency::engine::{Engine, Replanner};
+    use asmkb::contingency::engine::{Engine, Replanner, SPECULATE_AHEAD};
     let p = build("wrs2020-belt-drive.yaml");
     let replanner = Replanner::new(&p).expect("replanner");
     let mut engine = Engine::new(&p, true).expect("engine");
@@ -397,22 +397,33 @@ fn an_anticipated_repaired_tree_equals_the_one_computed_on_failure() {
         assert_eq!(write_xml(&ahead.doc), write_xml(&now.doc), "done {d:?}");
         assert_eq!(ahead.plan, now.plan);
     }
-    // speculation: each attachment done early, from the latest set done; the tree
-    // taken (ready, waited for, or withdrawn and computed) is the one computed now
-    let early: Vec<String> = p.mission_plan.steps[4..]
+    // speculation: given the time, the worker computes the replan from the attachments
+    // done and from them plus each attachment of the plan not done, and those are the
+    // trees a failure takes; two attachments done early are not speculated on
+    let mut engine = Engine::new(&p, true).expect("engine");
+    engine.set_anticipation(true);
+    engine.anticipate(&done);
+    engine.wait_for_anticipation();
+    assert!(engine.is_anticipated(&done));
+    let early: Vec<String> = p
+        .mission_plan
+        .steps
         .iter()
         .flat_map(|s| s.attachments.iter().map(|a| a.to_string()))
-        .take(3)
+        .filter(|a| !done.contains(a))
         .collect();
-    assert_eq!(
-        early.len(),
-        3,
-        "the WRS plan has attachments after its fourth step"
+    assert!(
+        early.len() > 20 && early.len() <= SPECULATE_AHEAD,
+        "{}",
+        early.len()
     );
+    let two = [done.clone(), early[..2].to_vec()].concat();
+    assert!(!engine.is_anticipated(&two));
     for x in &early {
-        let mut d = done.clone();
-        d.push(x.clone());
+        let d = [done.clone(), vec![x.clone()]].concat();
+        assert!(engine.is_anticipated(&d), "done {d:?} was speculated on");
         let ahead = engine.repaired_tree(&d).expect("speculated");
+        assert!(!engine.is_anticipated(&d), "taken");
         let now = replanner.replan(&p.policy, &d).expect("replan");
         assert_eq!(write_xml(&ahead.doc), write_xml(&now.doc), "done {d:?}");
         assert_eq!(ahead.mission_plan, now.mission_plan);

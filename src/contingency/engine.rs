@@ -443,26 +443,33 @@ impl Replanner {
 struct Anticipator {
     shared: Arc<(Mutex<Queue>, Condvar)>,
     results: mpsc::Receiver<(Vec<String>, Result<Prepared, String>)>,
-    /// Asked for and neither received nor withdrawn: waiting or being computed.
-    pending: HashSet<Vec<String>>,
-    /// Received and not yet taken. Kept only while the request that asked for it is
-    /// current: a newer request drops the rest, so speculation does not pile up.
+    /// The attachments done of the current request: every replan asked for is from
+    /// them, or from them plus one more (a key is `base` and an optional extra, so a
+    /// request does not copy the done list once per speculation).
+    base: Arc<[String]>,
+    /// The extras asked for and neither received nor withdrawn: waiting or being
+    /// computed (`None`: the replan from `base` itself).
+    pending: HashSet<Option<String>>,
+    /// Received and not yet taken, all of the current request (results of an older one
+    /// go to the worker to drop).
     ready: HashMap<Vec<String>, Result<Prepared, String>>,
-    worker: Option<std::thread::JoinHandle<()>>,
+    worker: bool,
 }
 
 /// How many attachments done early a request speculates on: the first ones not done in
-/// the plan's order (the likeliest to be done early). On the WRS example (30
-/// attachments) that is every one, about 80 ms of a worker's time per attachment done.
+/// the plan's order (the likeliest to be done early). On the WRS example (31
+/// attachments) that is every one: 100–130 ms of a worker's time from the mission's
+/// start on session 8's machine, against the seconds of a robot's first motion.
 pub const SPECULATE_AHEAD: usize = 32;
 
 /// The worker's queue, shared with the engine.
 #[derive(Default)]
 struct Queue {
-    /// Sets of attachments done to replan from, the most urgent first.
-    waiting: VecDeque<Vec<String>>,
-    /// The set being replanned now.
-    running: Option<Vec<String>>,
+    /// The replans to compute, the most urgent first: from `base`, or `base` plus one.
+    waiting: VecDeque<(Arc<[String]>, Option<String>)>,
+    /// Replans nobody will take, for the worker to drop (dropping a tree and its plan
+    /// costs about a millisecond, which the control loop should not pay 30 times).
+    trash: Vec<Result<Prepared, String>>,
     stop: bool,
 }
 
@@ -476,72 +483,141 @@ impl Anticipator {
             .spawn(move || {
                 let (queue, wake) = &*theirs;
                 loop {
-                    let done = {
+                    let (next, trash) = {
                         let mut q = queue.lock().unwrap_or_else(|e| e.into_inner());
                         loop {
                             if q.stop {
                                 return;
                             }
-                            if let Some(d) = q.waiting.pop_front() {
-                                q.running = Some(d.clone());
-                                break d;
+                            if !q.trash.is_empty() || !q.waiting.is_empty() {
+                                break (q.waiting.pop_front(), std::mem::take(&mut q.trash));
                             }
                             q = wake.wait(q).unwrap_or_else(|e| e.into_inner());
                         }
                     };
+                    drop(trash);
+                    let Some((base, extra)) = next else { continue };
+                    let mut done = base.to_vec();
+                    done.extend(extra);
                     let r = replanner.replan(&policy, &done);
-                    // sent before `running` is cleared, so an engine that saw it running
-                    // finds it in the channel
-                    let sent = res_tx.send((done, r));
-                    queue.lock().unwrap_or_else(|e| e.into_inner()).running = None;
-                    if sent.is_err() {
+                    if res_tx.send((done, r)).is_err() {
                         return;
                     }
                 }
             })
-            .ok();
+            .is_ok();
         Anticipator {
             shared,
             results: res_rx,
+            base: Arc::from(Vec::new()),
             pending: HashSet::new(),
             ready: HashMap::new(),
             worker,
         }
     }
 
-    /// Replaces what is asked for with `wanted` (most urgent first), leaving out what
-    /// `cache` holds. Earlier requests still waiting are withdrawn, and replans received
-    /// for them and not taken are dropped.
-    fn request(&mut self, wanted: Vec<Vec<String>>, cache: &HashMap<Vec<String>, Prepared>) {
-        if self.worker.is_none() {
+    /// Asks for the replan from `done` and from `done` plus each of `early`, leaving
+    /// out what `cache` holds. Earlier requests still waiting are withdrawn, and
+    /// replans received for them and not taken go to the worker to drop.
+    fn request(
+        &mut self,
+        done: &[String],
+        early: Vec<String>,
+        cache: &HashMap<Vec<String>, Prepared>,
+    ) {
+        if !self.worker {
             return;
         }
         self.receive();
-        let keep: HashSet<&Vec<String>> = wanted.iter().collect();
-        self.ready.retain(|k, _| keep.contains(k));
         let (queue, wake) = &*self.shared;
         let mut q = queue.lock().unwrap_or_else(|e| e.into_inner());
-        for old in q.waiting.drain(..) {
-            self.pending.remove(&old);
+        for (_, extra) in q.waiting.drain(..) {
+            self.pending.remove(&extra);
         }
-        for d in wanted {
-            if !cache.contains_key(&d)
-                && !self.ready.contains_key(&d)
-                && self.pending.insert(d.clone())
+        // what is still pending is being computed
+        if *self.base != *done {
+            self.base = Arc::from(done);
+            self.pending.clear();
+            q.trash.extend(self.ready.drain().map(|(_, r)| r));
+        }
+        let mut key = done.to_vec();
+        for extra in std::iter::once(None).chain(early.into_iter().map(Some)) {
+            key.truncate(done.len());
+            key.extend(extra.iter().cloned());
+            if cache.contains_key(&key)
+                || self.ready.contains_key(&key)
+                || self.pending.contains(&extra)
             {
-                q.waiting.push_back(d);
+                continue;
             }
+            self.pending.insert(extra.clone());
+            q.waiting.push_back((self.base.clone(), extra));
         }
         drop(q);
         wake.notify_one();
     }
 
-    /// Moves the replans the worker has finished into `ready`.
-    fn receive(&mut self) {
-        while let Ok((done, r)) = self.results.try_recv() {
-            self.pending.remove(&done);
-            self.ready.insert(done, r);
+    /// The extra attachment that makes `done` a key of the current request: `Some(None)`
+    /// for the base itself, `Some(Some(x))` for the base plus `x`, `None` otherwise.
+    fn extra_of(&self, done: &[String]) -> Option<Option<String>> {
+        let n = self.base.len();
+        match done.len() {
+            l if l == n && *done == *self.base => Some(None),
+            l if l == n + 1 && done[..n] == *self.base => Some(Some(done[n].clone())),
+            _ => None,
         }
+    }
+
+    /// Moves the replans the worker has finished into `ready` (those of an older
+    /// request to the trash).
+    fn receive(&mut self) {
+        let mut stale = Vec::new();
+        loop {
+            match self.results.try_recv() {
+                Ok((done, r)) => self.keep(done, r, &mut stale),
+                Err(mpsc::TryRecvError::Empty) => break,
+                Err(mpsc::TryRecvError::Disconnected) => {
+                    // the worker is gone (it panicked): nothing more will come
+                    self.worker = false;
+                    self.pending.clear();
+                    break;
+                }
+            }
+        }
+        self.discard(stale);
+    }
+
+    fn keep(
+        &mut self,
+        done: Vec<String>,
+        r: Result<Prepared, String>,
+        stale: &mut Vec<Result<Prepared, String>>,
+    ) {
+        match self.extra_of(&done) {
+            Some(extra) => {
+                self.pending.remove(&extra);
+                self.ready.insert(done, r);
+            }
+            None => stale.push(r),
+        }
+    }
+
+    fn discard(&self, stale: Vec<Result<Prepared, String>>) {
+        if !stale.is_empty() {
+            let (queue, wake) = &*self.shared;
+            queue
+                .lock()
+                .unwrap_or_else(|e| e.into_inner())
+                .trash
+                .extend(stale);
+            wake.notify_one();
+        }
+    }
+
+    /// Whether every replan asked for has been received.
+    fn idle(&mut self) -> bool {
+        self.receive();
+        self.pending.is_empty()
     }
 
     /// The replan from `done` if it was asked for: taken when ready, waited for when
@@ -552,42 +628,47 @@ impl Anticipator {
         if let Some(r) = self.ready.remove(done) {
             return Some(r);
         }
-        if !self.pending.contains(done) {
+        let extra = self.extra_of(done)?;
+        if !self.pending.contains(&extra) {
             return None;
         }
         {
             let mut q = self.shared.0.lock().unwrap_or_else(|e| e.into_inner());
-            if let Some(k) = q.waiting.iter().position(|w| w.as_slice() == done) {
+            if let Some(k) = q.waiting.iter().position(|(_, x)| *x == extra) {
                 q.waiting.remove(k);
-                self.pending.remove(done);
+                self.pending.remove(&extra);
                 return None;
             }
         }
-        // being computed (or sent already): wait for it
+        // picked up by the worker, so it comes: wait for it
+        let mut stale = Vec::new();
+        let mut found = None;
         while let Ok((d, r)) = self.results.recv() {
-            self.pending.remove(&d);
             if d.as_slice() == done {
-                return Some(r);
+                self.pending.remove(&extra);
+                found = Some(r);
+                break;
             }
-            self.ready.insert(d, r);
+            self.keep(d, r, &mut stale);
         }
-        None
+        self.discard(stale);
+        found
     }
 }
 
 impl Drop for Anticipator {
     fn drop(&mut self) {
-        // the waiting requests are dropped; the worker finishes the replan it is on
+        // the waiting requests are dropped, the replans not taken go to the worker, and
+        // the worker is not waited for: it stops after the replan it is on (it holds
+        // only shared, read-only inputs), so dropping an engine never blocks on it
         let (queue, wake) = &*self.shared;
         {
             let mut q = queue.lock().unwrap_or_else(|e| e.into_inner());
-            q.stop = true;
             q.waiting.clear();
+            q.trash.extend(self.ready.drain().map(|(_, r)| r));
+            q.stop = true;
         }
         wake.notify_all();
-        if let Some(w) = self.worker.take() {
-            let _ = w.join();
-        }
     }
 }
 
@@ -1041,22 +1122,39 @@ impl<'p> Engine<'p> {
         let Some(a) = self.anticipator.as_mut() else {
             return;
         };
-        let mut wanted = vec![done.to_vec()];
+        let mut early = Vec::new();
         if let Some(plan) = plan {
-            let early = plan
-                .steps
-                .iter()
-                .filter(|s| !s.done && s.kind == mission_planner::StepKind::Attach)
-                .flat_map(|s| &s.attachments)
-                .filter(|x| !done.iter().any(|d| d == *x))
-                .take(SPECULATE_AHEAD);
-            wanted.extend(early.map(|x| {
-                let mut d = done.to_vec();
-                d.push(x.to_string());
-                d
-            }));
+            let done: HashSet<&str> = done.iter().map(String::as_str).collect();
+            early.extend(
+                plan.steps
+                    .iter()
+                    .filter(|s| !s.done && s.kind == mission_planner::StepKind::Attach)
+                    .flat_map(|s| &s.attachments)
+                    .filter(|x| !done.contains(x.as_str()))
+                    .take(SPECULATE_AHEAD)
+                    .map(|x| x.to_string()),
+            );
         }
-        a.request(wanted, &self.cache);
+        a.request(done, early, &self.cache);
+    }
+
+    /// Blocks until every replan asked for ahead of need has been computed (a no-op
+    /// without anticipation): what a robot's motions give the worker time for, which a
+    /// simulated run does not.
+    pub fn wait_for_anticipation(&mut self) {
+        if let Some(a) = self.anticipator.as_mut() {
+            while !a.idle() {
+                std::thread::sleep(std::time::Duration::from_millis(1));
+            }
+        }
+    }
+
+    /// Whether the replan from `done` has been computed ahead of need and not taken.
+    pub fn is_anticipated(&mut self, done: &[String]) -> bool {
+        self.anticipator.as_mut().is_some_and(|a| {
+            a.receive();
+            a.ready.contains_key(done)
+        })
     }
 
     /// The repaired tree of a rung-2/3 repair: the replan from the attachments `done`

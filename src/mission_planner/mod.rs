@@ -69,8 +69,9 @@ mod subassembly;
 #[cfg(test)]
 mod tests;
 
-use smallvec::SmallVec;
-use smol_str::SmolStr;
+/// The plan's inline list and name types, re-exported so users need not depend on them.
+pub use smallvec::SmallVec;
+pub use smol_str::SmolStr;
 
 use crate::diag::Location;
 use crate::mission::Direction;
