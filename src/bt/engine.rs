@@ -1454,15 +1454,19 @@ mod tests {
     use super::*;
     use crate::bt::manifest::PortManifest;
 
+    /// A tree definition without a position.
+    fn tree(id: &str, root: Node) -> TreeDef {
+        TreeDef {
+            id: id.to_string(),
+            root,
+            at: None,
+        }
+    }
+
     #[test]
     fn the_builder_is_sized_for_the_tree_with_its_subtrees_expanded() {
         let leaf = |id: &str| Node::leaf(id, [("key".to_string(), "v".to_string())]);
         let sub = |id: &str| Node::leaf("SubTree", [("ID".to_string(), id.to_string())]);
-        let tree = |id: &str, root: Node| TreeDef {
-            id: id.to_string(),
-            root,
-            at: None,
-        };
         let doc = BehaviorTreeDoc {
             main_tree: "Main".into(),
             trees: vec![
@@ -1502,11 +1506,6 @@ mod tests {
     /// by resolution), two trees of one ID (the first wins), and an unknown ID.
     fn doc() -> BehaviorTreeDoc {
         let leaf = |id: &str| Node::leaf(id, [("key".to_string(), "v".to_string())]);
-        let tree = |id: &str, root: Node| TreeDef {
-            id: id.to_string(),
-            root,
-            at: None,
-        };
         BehaviorTreeDoc {
             main_tree: "Main".into(),
             trees: vec![
@@ -1595,11 +1594,6 @@ mod tests {
             ),
             sub("Counted", &[("n", "2")]),
         ]);
-        let tree = |id: &str, root: Node| TreeDef {
-            id: id.to_string(),
-            root,
-            at: None,
-        };
         let d = BehaviorTreeDoc {
             main_tree: "Main".into(),
             trees: vec![
