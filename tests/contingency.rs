@@ -336,6 +336,8 @@ fn anticipated_replans_give_the_same_report_as_replans_computed_on_failure() {
     for (name, faults, rate, seed) in [
         ("paper-example.yaml", vec!["grasp-failed@pB:12"], 0.0, 1),
         ("paper-example.yaml", vec!["out-of-order@a0"], 0.0, 1),
+        // undo and resume: an attachment undone, then done again
+        ("paper-example.yaml", vec!["out-of-order@a2"], 0.0, 1),
         ("wrs2020-belt-drive.yaml", vec![], 0.3, 7),
         ("wrs2020-belt-drive.yaml", vec![], 0.3, 11),
         ("wrs2020-belt-drive.yaml", vec!["grasp-failed:9"], 0.0, 1),

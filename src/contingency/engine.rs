@@ -851,6 +851,9 @@ struct Monitor<'a> {
     done_order: Vec<String>,
     /// The attachments seen to hold (done by the tree, or behind its back).
     held: HashSet<String>,
+    /// How many times the attachments done changed (done, undone, done behind the
+    /// tree's back, replaced by a replan): anticipation asks anew when it moves.
+    changes: u64,
     attachments_live: Vec<String>,
     journal: Option<&'a mut Journal>,
     replay: std::collections::VecDeque<JournalEntry>,
@@ -894,8 +897,11 @@ impl Monitor<'_> {
             for a in atts.split('+').filter(|a| !a.is_empty()) {
                 let holds = self.sim.state.holds_key(&Key::new("attached", &[a]));
                 if !holds {
-                    self.held.remove(a);
+                    if self.held.remove(a) {
+                        self.changes += 1;
+                    }
                 } else if self.held.insert(a.to_string()) {
+                    self.changes += 1;
                     self.done_order.retain(|d| d != a);
                     self.done_order.push(a.to_string());
                     if live {
@@ -1224,6 +1230,7 @@ impl<'p> Engine<'p> {
             actions: 0,
             done_order: Vec::new(),
             held: HashSet::new(),
+            changes: 0,
             attachments_live: Vec::new(),
             journal,
             replay: replay.into(),
@@ -1255,14 +1262,11 @@ impl<'p> Engine<'p> {
         if opts.anticipate && self.repairs && self.anticipator.is_none() {
             self.set_anticipation(true);
         }
-        // how many attachments were done when the last replan was anticipated
-        let mut anticipated: Option<usize> = None;
+        // `mon.changes` when the last replan was anticipated
+        let mut anticipated: Option<u64> = None;
         while report.ticks < opts.max_ticks {
-            if self.anticipator.is_some()
-                && retyped.is_none()
-                && anticipated != Some(mon.done_order.len())
-            {
-                anticipated = Some(mon.done_order.len());
+            if self.anticipator.is_some() && retyped.is_none() && anticipated != Some(mon.changes) {
+                anticipated = Some(mon.changes);
                 let done = mon.done_now();
                 let plan = cur.mission_plan.clone();
                 self.anticipate_along(&done, plan.as_deref());
@@ -1294,6 +1298,7 @@ impl<'p> Engine<'p> {
                     // a state deviation: attachments done behind the plan's back
                     for a in &f.attachments {
                         if mon.held.insert(a.clone()) {
+                            mon.changes += 1;
                             mon.done_order.retain(|d| d != a);
                             mon.done_order.push(a.clone());
                         }
@@ -1483,6 +1488,7 @@ impl<'p> Engine<'p> {
                         report.actions += old.recorded;
                         mon.held = done.iter().cloned().collect();
                         mon.done_order = done;
+                        mon.changes += 1;
                     }
                 }
                 continue;
