@@ -5,7 +5,7 @@ use asmkb::diag::{Diagnostic, Location};
 use asmkb::mission::{Direction, parse_mission};
 use asmkb::mission_planner::{
     Attachment, BlockRelation, ContingencyOrder, EdgeReason, Group, KnowledgeAxis, MissionPlan,
-    PlanError, PlanProblem, Precedence, StepKind, plan, replan,
+    PlanError, PlanProblem, Precedence, StepKind, plan, replan, to_strings,
 };
 use serde_json::{Value, json};
 
@@ -334,7 +334,7 @@ fn ordered_same_motion_group_is_split() {
     let atts: Vec<Vec<String>> = plan
         .steps
         .iter()
-        .map(|s| s.attachments.iter().map(|a| a.to_string()).collect())
+        .map(|s| to_strings(&s.attachments))
         .collect();
     assert_eq!(atts, [vec!["a1"], vec!["a2"], vec!["a0"]]);
     assert!(plan.steps.iter().all(|s| s.kind == StepKind::Attach));

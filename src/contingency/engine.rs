@@ -442,19 +442,23 @@ impl Replanner {
 /// run's report is the same with or without anticipation; only the latency differs.
 struct Anticipator {
     shared: Arc<(Mutex<Queue>, Condvar)>,
-    results: mpsc::Receiver<(Vec<String>, Result<Prepared, String>)>,
+    results: mpsc::Receiver<(Request, Result<Prepared, String>)>,
     /// The attachments done of the current request: every replan asked for is from
-    /// them, or from them plus one more (a key is `base` and an optional extra, so a
-    /// request does not copy the done list once per speculation).
+    /// them, or from them plus one more, so a replan is named by its extra attachment
+    /// (`None`: the replan from `base` itself) and a request does not copy the done
+    /// list once per speculation.
     base: Arc<[String]>,
     /// The extras asked for and neither received nor withdrawn: waiting or being
-    /// computed (`None`: the replan from `base` itself).
+    /// computed.
     pending: HashSet<Option<String>>,
-    /// Received and not yet taken, all of the current request (results of an older one
-    /// go to the worker to drop).
-    ready: HashMap<Vec<String>, Result<Prepared, String>>,
+    /// Received and not yet taken, by extra (results of an older request go to the
+    /// worker to drop).
+    ready: HashMap<Option<String>, Result<Prepared, String>>,
     worker: bool,
 }
+
+/// A replan asked of the worker: from the request's attachments done, plus one.
+type Request = (Arc<[String]>, Option<String>);
 
 /// How many attachments done early a request speculates on: the first ones not done in
 /// the plan's order (the likeliest to be done early). On the WRS example (31
@@ -465,8 +469,8 @@ pub const SPECULATE_AHEAD: usize = 32;
 /// The worker's queue, shared with the engine.
 #[derive(Default)]
 struct Queue {
-    /// The replans to compute, the most urgent first: from `base`, or `base` plus one.
-    waiting: VecDeque<(Arc<[String]>, Option<String>)>,
+    /// The replans to compute, the most urgent first.
+    waiting: VecDeque<Request>,
     /// Replans nobody will take, for the worker to drop (dropping a tree and its plan
     /// costs about a millisecond, which the control loop should not pay 30 times).
     trash: Vec<Result<Prepared, String>>,
@@ -496,11 +500,11 @@ impl Anticipator {
                         }
                     };
                     drop(trash);
-                    let Some((base, extra)) = next else { continue };
-                    let mut done = base.to_vec();
-                    done.extend(extra);
+                    let Some(request) = next else { continue };
+                    let mut done = request.0.to_vec();
+                    done.extend(request.1.iter().cloned());
                     let r = replanner.replan(&policy, &done);
-                    if res_tx.send((done, r)).is_err() {
+                    if res_tx.send((request, r)).is_err() {
                         return;
                     }
                 }
@@ -542,12 +546,12 @@ impl Anticipator {
         }
         let mut key = done.to_vec();
         for extra in std::iter::once(None).chain(early.into_iter().map(Some)) {
+            if self.ready.contains_key(&extra) || self.pending.contains(&extra) {
+                continue;
+            }
             key.truncate(done.len());
             key.extend(extra.iter().cloned());
-            if cache.contains_key(&key)
-                || self.ready.contains_key(&key)
-                || self.pending.contains(&extra)
-            {
+            if cache.contains_key(&key) {
                 continue;
             }
             self.pending.insert(extra.clone());
@@ -569,12 +573,37 @@ impl Anticipator {
     }
 
     /// Moves the replans the worker has finished into `ready` (those of an older
-    /// request to the trash).
-    fn receive(&mut self) {
+    /// request to the trash); with `until`, first blocks until that one has come (if
+    /// it is pending) and returns it.
+    fn receive_until(
+        &mut self,
+        until: Option<&Option<String>>,
+    ) -> Option<Result<Prepared, String>> {
+        let mut until = until.filter(|x| self.pending.contains(*x));
+        let mut found = None;
         let mut stale = Vec::new();
         loop {
-            match self.results.try_recv() {
-                Ok((done, r)) => self.keep(done, r, &mut stale),
+            let next = match until {
+                Some(_) => self
+                    .results
+                    .recv()
+                    .map_err(|_| mpsc::TryRecvError::Disconnected),
+                None => self.results.try_recv(),
+            };
+            match next {
+                Ok(((base, extra), r)) => {
+                    if !Arc::ptr_eq(&base, &self.base) {
+                        stale.push(r);
+                        continue;
+                    }
+                    self.pending.remove(&extra);
+                    if until == Some(&extra) {
+                        found = Some(r);
+                        until = None;
+                    } else {
+                        self.ready.insert(extra, r);
+                    }
+                }
                 Err(mpsc::TryRecvError::Empty) => break,
                 Err(mpsc::TryRecvError::Disconnected) => {
                     // the worker is gone (it panicked): nothing more will come
@@ -585,21 +614,11 @@ impl Anticipator {
             }
         }
         self.discard(stale);
+        found
     }
 
-    fn keep(
-        &mut self,
-        done: Vec<String>,
-        r: Result<Prepared, String>,
-        stale: &mut Vec<Result<Prepared, String>>,
-    ) {
-        match self.extra_of(&done) {
-            Some(extra) => {
-                self.pending.remove(&extra);
-                self.ready.insert(done, r);
-            }
-            None => stale.push(r),
-        }
+    fn receive(&mut self) {
+        self.receive_until(None);
     }
 
     fn discard(&self, stale: Vec<Result<Prepared, String>>) {
@@ -614,21 +633,25 @@ impl Anticipator {
         }
     }
 
-    /// Whether every replan asked for has been received.
-    fn idle(&mut self) -> bool {
+    /// Blocks until every replan asked for has been received.
+    fn wait_idle(&mut self) {
         self.receive();
-        self.pending.is_empty()
+        while let Some(extra) = self.pending.iter().next().cloned() {
+            if let Some(r) = self.receive_until(Some(&extra)) {
+                self.ready.insert(extra, r);
+            }
+        }
     }
 
     /// The replan from `done` if it was asked for: taken when ready, waited for when
     /// the worker is computing it, and withdrawn (None: the caller computes it) when
     /// the worker has not started it.
     fn take(&mut self, done: &[String]) -> Option<Result<Prepared, String>> {
+        let extra = self.extra_of(done)?;
         self.receive();
-        if let Some(r) = self.ready.remove(done) {
+        if let Some(r) = self.ready.remove(&extra) {
             return Some(r);
         }
-        let extra = self.extra_of(done)?;
         if !self.pending.contains(&extra) {
             return None;
         }
@@ -641,18 +664,14 @@ impl Anticipator {
             }
         }
         // picked up by the worker, so it comes: wait for it
-        let mut stale = Vec::new();
-        let mut found = None;
-        while let Ok((d, r)) = self.results.recv() {
-            if d.as_slice() == done {
-                self.pending.remove(&extra);
-                found = Some(r);
-                break;
-            }
-            self.keep(d, r, &mut stale);
-        }
-        self.discard(stale);
-        found
+        self.receive_until(Some(&extra))
+    }
+
+    /// Whether the replan from `done` has been received and not taken.
+    fn is_ready(&mut self, done: &[String]) -> bool {
+        self.receive();
+        self.extra_of(done)
+            .is_some_and(|x| self.ready.contains_key(&x))
     }
 }
 
@@ -874,6 +893,18 @@ fn resolve(ports: &Ports<'_>) -> Vec<(String, String)> {
 }
 
 impl Monitor<'_> {
+    /// Notes `a` as done now (last in the done order) unless it already held; whether
+    /// it is new.
+    fn mark_done(&mut self, a: &str) -> bool {
+        if !self.held.insert(a.to_string()) {
+            return false;
+        }
+        self.changes += 1;
+        self.done_order.retain(|d| d != a);
+        self.done_order.push(a.to_string());
+        true
+    }
+
     /// The attachments done that still hold, in done order.
     fn done_now(&self) -> Vec<String> {
         self.done_order
@@ -900,10 +931,7 @@ impl Monitor<'_> {
                     if self.held.remove(a) {
                         self.changes += 1;
                     }
-                } else if self.held.insert(a.to_string()) {
-                    self.changes += 1;
-                    self.done_order.retain(|d| d != a);
-                    self.done_order.push(a.to_string());
+                } else if self.mark_done(a) {
                     if live {
                         self.attachments_live.push(a.to_string());
                     }
@@ -1149,18 +1177,13 @@ impl<'p> Engine<'p> {
     /// simulated run does not.
     pub fn wait_for_anticipation(&mut self) {
         if let Some(a) = self.anticipator.as_mut() {
-            while !a.idle() {
-                std::thread::sleep(std::time::Duration::from_millis(1));
-            }
+            a.wait_idle();
         }
     }
 
     /// Whether the replan from `done` has been computed ahead of need and not taken.
     pub fn is_anticipated(&mut self, done: &[String]) -> bool {
-        self.anticipator.as_mut().is_some_and(|a| {
-            a.receive();
-            a.ready.contains_key(done)
-        })
+        self.anticipator.as_mut().is_some_and(|a| a.is_ready(done))
     }
 
     /// The repaired tree of a rung-2/3 repair: the replan from the attachments `done`
@@ -1297,11 +1320,7 @@ impl<'p> Engine<'p> {
                 for f in fired {
                     // a state deviation: attachments done behind the plan's back
                     for a in &f.attachments {
-                        if mon.held.insert(a.clone()) {
-                            mon.changes += 1;
-                            mon.done_order.retain(|d| d != a);
-                            mon.done_order.push(a.clone());
-                        }
+                        mon.mark_done(a);
                     }
                     let node = f
                         .call

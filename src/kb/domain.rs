@@ -66,7 +66,7 @@ use crate::htn::{
     CompoundTask, Domain, HtnError, Method, Motion, Operator, ProblemStep, Subtask, TaskProblem,
 };
 use crate::logic::{Arg, Atom, Bindings, Clause, Cnf, Literal, State, parse_clause};
-use crate::mission_planner::{EdgeReason, MissionPlan, StepKind};
+use crate::mission_planner::{EdgeReason, MissionPlan, StepKind, to_strings};
 use crate::rules::{self, Model, Pairs, TermId};
 use crate::vocab;
 use smol_str::SmolStr;
@@ -1182,7 +1182,7 @@ impl TaskFacts {
                 task: "finishStep".into(),
                 bindings: fb,
                 attachments: if st.kind == StepKind::Attach {
-                    names(&st.attachments)
+                    to_strings(&st.attachments)
                 } else {
                     Vec::new()
                 },
@@ -1192,7 +1192,7 @@ impl TaskFacts {
                 index: st.index,
                 kind: st.kind.name().to_string(),
                 label,
-                attachments: names(&st.attachments),
+                attachments: to_strings(&st.attachments),
                 done: st.done,
                 after,
                 motions,
@@ -1211,11 +1211,6 @@ impl TaskFacts {
             steps,
         })
     }
-}
-
-/// Owned copies of a step's names (the task problem keeps its own strings).
-fn names(v: &[SmolStr]) -> Vec<String> {
-    v.iter().map(|a| a.to_string()).collect()
 }
 
 #[cfg(test)]

@@ -168,11 +168,11 @@ pub(crate) struct Edge {
     pub why: Why,
 }
 
-/// A step before ordering.
 /// A step's attachment indices: almost always one or two, held inline (a heap list
 /// per step was a fifth of the plan's allocations).
 pub(crate) type Atts = smallvec::SmallVec<[usize; 2]>;
 
+/// A step before ordering.
 #[derive(Debug, Clone)]
 pub(crate) struct Node {
     pub kind: StepKind,

@@ -347,6 +347,11 @@ pub struct OrderedStep {
     pub parts: Vec<usize>,
 }
 
+/// Owned copies of a plan's names, for callers that keep `String`s.
+pub fn to_strings(names: &[SmolStr]) -> Vec<String> {
+    names.iter().map(|n| n.to_string()).collect()
+}
+
 /// The short label of a direction (`+x` ... `-z`).
 pub fn direction_label(d: Direction) -> &'static str {
     Direction::WORDS

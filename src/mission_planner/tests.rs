@@ -7,6 +7,7 @@ use petgraph::unionfind::UnionFind;
 use super::subassembly::Components;
 use super::{
     Attachment, Group, MissionPlan, PlanProblem, Precedence, StepKind, Subassembly, plan, replan,
+    to_strings,
 };
 use crate::generate::{GenSpec, Shape, generate};
 use crate::mission::{Direction, parse_mission};
@@ -154,11 +155,11 @@ fn naive_subassemblies(p: &PlanProblem, plan: &MissionPlan) -> Vec<Vec<String>> 
         let around: Vec<String> = match step.kind {
             StepKind::Attach => {
                 made.extend(step.attachments.iter().map(|a| a.to_string()));
-                names(&step.parts)
+                to_strings(&step.parts)
             }
             StepKind::Place => {
-                placed.push(names(&step.parts));
-                names(&step.parts)
+                placed.push(to_strings(&step.parts));
+                to_strings(&step.parts)
             }
             StepKind::Undo => {
                 step.attachments.iter().for_each(|a| {
@@ -338,8 +339,4 @@ fn a_long_chain_of_pieces_drops_and_lists_without_recursion() {
     assert_eq!(last.iter().count(), n);
     drop(c);
     drop(last);
-}
-
-fn names(v: &[smol_str::SmolStr]) -> Vec<String> {
-    v.iter().map(|a| a.to_string()).collect()
 }
