@@ -23,24 +23,25 @@ use std::time::{Duration, Instant};
 use asmkb::cli::{KbArgs, Pipeline, RuleArgs, pipeline};
 use asmkb::contingency::engine::{Engine, Replanner};
 use asmkb::contingency::eval::{EvalOptions, eval};
+use asmkb::contingency::setup::retyper;
 use asmkb::contingency::{CATALOG, Decide, Observation, Symptom};
-use asmkb::kb::contingency::Reasoner;
+use asmkb::kb::contingency::{Reasoner, look_alike_types};
 use asmkb::logic::Atom;
 use criterion::{Criterion, criterion_group, criterion_main};
 
-fn build() -> Pipeline {
-    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+fn kb_args() -> KbArgs {
     let home = std::env::var_os("ASMKB_HOME")
         .map(PathBuf::from)
-        .unwrap_or_else(|| root.clone());
-    let kb = KbArgs::shipped(home);
-    pipeline(
-        &kb,
-        &RuleArgs::default(),
-        &root.join("examples/wrs2020-belt-drive.yaml"),
-        &[],
-    )
-    .expect("pipeline")
+        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")));
+    KbArgs::shipped(home)
+}
+
+fn wrs() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("examples/wrs2020-belt-drive.yaml")
+}
+
+fn build() -> Pipeline {
+    pipeline(&kb_args(), &RuleArgs::default(), &wrs(), &[]).expect("pipeline")
 }
 
 fn observation(i: usize) -> Observation {
@@ -269,6 +270,76 @@ fn latency_sample(p: &Pipeline) {
     println!("  memoized decision: {:.2?} each", t.elapsed() / 10_000);
 }
 
+/// Part substitution (`part-substituted`, rung 2: the pipeline rebuilt with the new
+/// type): for each step of the plan with a part that has look-alike types
+/// (`asm:mayTurnOutToBe`), and each such type, from the part found to be of it to the
+/// classified contingency and the repaired tree, rebuilt at need or anticipated while
+/// the step is in hand (the worker given the time it needs, which is measured too).
+fn substitution_sample(p: &Pipeline) {
+    let mut r = Reasoner::new(&p.reasoned.kb, &p.reasoned.model).unwrap();
+    let looks = look_alike_types(&p.reasoned.model);
+    let rt = retyper(&kb_args(), &RuleArgs::default(), &wrs());
+    let entry = CATALOG
+        .iter()
+        .find(|e| e.name == "part-substituted")
+        .expect("catalog");
+    let (mut cold, mut ahead, mut worker) = (Vec::new(), Vec::new(), Vec::new());
+    let mut i = 0;
+    for (k, step) in p.mission_plan.steps.iter().enumerate() {
+        let done = done_after(p, k);
+        for part in &step.parts {
+            for ty in looks.get(part.as_str()).into_iter().flatten() {
+                for anticipate in [false, true] {
+                    i += 1;
+                    let mut engine = Engine::new(p, true).expect("engine");
+                    engine.retype = Some(rt.clone());
+                    if anticipate {
+                        let t = Instant::now();
+                        engine.set_anticipation(true);
+                        engine.anticipate(&done);
+                        engine.wait_for_anticipation();
+                        worker.push(t.elapsed());
+                    }
+                    let mut attempts = BTreeMap::new();
+                    attempts.insert(format!("benchProbe{i}"), 1);
+                    let obs = Observation {
+                        fault: entry.name.into(),
+                        node: String::new(),
+                        node_id: entry.leaf.into(),
+                        symptom: entry.symptom,
+                        skill: Some(entry.skill.into()),
+                        primitive: None,
+                        step: None,
+                        attachments: Vec::new(),
+                        part: Some(part.to_string()),
+                        observed_type: Some(ty.clone()),
+                        facts: Vec::new(),
+                        attempts,
+                    };
+                    let t = Instant::now();
+                    let d = r.decide(&obs).expect("decide");
+                    assert_eq!(d.repair.as_deref(), Some("replanTaskWithNewType"));
+                    let tree = engine.retyped_tree(part, ty, &done);
+                    let dt = t.elapsed();
+                    std::hint::black_box(&tree);
+                    if anticipate {
+                        ahead.push(dt);
+                    } else {
+                        cold.push(dt);
+                    }
+                }
+            }
+        }
+    }
+    println!(
+        "  part substituted by a look-alike ({} cases), anticipated while the step is in hand: {}; rebuilt at need: {}; the worker's time until the step's replans and retypes are ready: {}",
+        ahead.len(),
+        spread(&mut ahead),
+        spread(&mut cold),
+        spread(&mut worker),
+    );
+}
+
 fn monte_carlo(p: &Pipeline) {
     let mut r = Reasoner::new(&p.reasoned.kb, &p.reasoned.model).unwrap();
     let opts = EvalOptions {
@@ -316,6 +387,7 @@ fn benches(c: &mut Criterion) {
     let p = build();
     if std::env::var_os("ASMKB_BENCH_NO_SAMPLES").is_none() {
         latency_sample(&p);
+        substitution_sample(&p);
         monte_carlo(&p);
     }
     let mut g = c.benchmark_group("contingency");

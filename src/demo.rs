@@ -173,10 +173,8 @@ fn execution(kb: &KbArgs, path: &Path, faults: bool) -> Result<(), Failure> {
             faults: vec![fault],
             ..Default::default()
         };
-        let rt = |part: &str, ty: &str, done: &[String]| {
-            crate::contingency::setup::retyped_pipeline(kb, &rules, path, part, ty, done)
-        };
-        let r = crate::contingency::engine::run_with_faults(&p, &opts, &mut decide, Some(&rt))
+        let rt = crate::contingency::setup::retyper(kb, &rules, path);
+        let r = crate::contingency::engine::run_with_faults(&p, &opts, &mut decide, Some(rt))
             .map_err(internal)?;
         println!("-- {what}: asmkb run --inject {spec}: {}", r.status);
         for c in &r.contingencies {

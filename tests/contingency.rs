@@ -347,6 +347,20 @@ fn anticipated_replans_give_the_same_report_as_replans_computed_on_failure() {
             0.0,
             1,
         ),
+        // a look-alike type (anticipated) and a type no look-alike names (not)
+        ("paper-example.yaml", vec!["part-substituted:dowel"], 0.0, 1),
+        (
+            "wrs2020-belt-drive.yaml",
+            vec!["part-substituted@screw_m1:screw-m4"],
+            0.0,
+            1,
+        ),
+        (
+            "wrs2020-belt-drive.yaml",
+            vec!["part-substituted@screw_m1:dowel"],
+            0.0,
+            1,
+        ),
     ] {
         let p = build(name);
         let opts = RunOptions {
@@ -433,5 +447,81 @@ fn an_anticipated_repaired_tree_equals_the_one_computed_on_failure() {
     match engine.repaired_tree(&["no-such-attachment".to_string()]) {
         Err(err) => assert!(err.contains("no-such-attachment"), "{err}"),
         Ok(_) => panic!("a replan from an unknown attachment must fail"),
+    }
+}
+
+#[test]
+fn an_anticipated_retype_equals_the_one_computed_on_failure() {
+    use asmkb::bt::write_xml;
+    use asmkb::contingency::engine::Engine;
+    use asmkb::contingency::setup::retyper;
+    use asmkb::kb::contingency::look_alike_types;
+    let name = "wrs2020-belt-drive.yaml";
+    let p = build(name);
+    // the catalog's look-alikes reach the mission's parts through the rules
+    let looks = look_alike_types(&p.reasoned.model);
+    assert_eq!(
+        looks.get("screw_m1").map(Vec::as_slice),
+        Some(&["screw-m4".to_string(), "set-screw-m3".to_string()][..])
+    );
+    assert!(
+        !looks.contains_key("motor"),
+        "no look-alike declared for a motor"
+    );
+    let rt = retyper(&kb_args(), &asmkb::cli::RuleArgs::default(), &mission(name));
+    // the step in hand after the first four: its parts' look-alikes are prepared
+    let done: Vec<String> = p
+        .mission_plan
+        .steps
+        .iter()
+        .take(4)
+        .flat_map(|s| s.attachments.iter().map(|a| a.to_string()))
+        .collect();
+    let step = &p.mission_plan.steps[4];
+    let retypes: Vec<(String, String)> = step
+        .parts
+        .iter()
+        .flat_map(|x| {
+            looks
+                .get(x.as_str())
+                .into_iter()
+                .flatten()
+                .map(move |t| (x.to_string(), t.clone()))
+        })
+        .collect();
+    assert!(
+        !retypes.is_empty(),
+        "step {:?} has a look-alike part",
+        step.parts
+    );
+    let mut engine = Engine::new(&p, true).expect("engine");
+    engine.retype = Some(rt.clone());
+    engine.set_anticipation(true);
+    engine.anticipate(&done);
+    engine.wait_for_anticipation();
+    let mut cold = Engine::new(&p, true).expect("engine");
+    cold.retype = Some(rt);
+    for (part, ty) in &retypes {
+        assert!(
+            engine.is_retype_anticipated(part, ty, &done),
+            "{part}: {ty}"
+        );
+        let (ahead, pa) = engine.retyped_tree(part, ty, &done).expect("anticipated");
+        assert!(!engine.is_retype_anticipated(part, ty, &done), "taken");
+        let (now, pn) = cold.retyped_tree(part, ty, &done).expect("computed");
+        assert_eq!(write_xml(&ahead.doc), write_xml(&now.doc), "{part}: {ty}");
+        assert_eq!(ahead.plan, now.plan);
+        assert_eq!(pa.mission_plan, pn.mission_plan);
+        // the new type changed the plan: the part's task is replanned
+        assert_ne!(now.plan.primitives, engine.initial.plan.primitives);
+    }
+    // a type that is not a look-alike is not prepared, and from other attachments
+    // done nothing is
+    assert!(!engine.is_retype_anticipated(&retypes[0].0, "dowel", &done));
+    assert!(!engine.is_retype_anticipated(&retypes[0].0, &retypes[0].1, &done[..1]));
+    // an unknown part is an error, not a panic
+    match cold.retyped_tree("no-such-part", "dowel", &done) {
+        Err(err) => assert!(err.contains("no-such-part"), "{err}"),
+        Ok(_) => panic!("a retype of an unknown part must fail"),
     }
 }

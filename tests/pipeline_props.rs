@@ -471,12 +471,9 @@ proptest! {
             std::thread::current().id()
         ));
         let mut decide = Reasoner::new(&b.p.reasoned.kb, &b.p.reasoned.model).expect("reasoner");
-        let mission = b.mission.clone();
-        let rt = move |part: &str, ty: &str, done: &[String]| {
-            asmkb::contingency::setup::retyped_pipeline(kb, rules, &mission, part, ty, done)
-        };
+        let rt = asmkb::contingency::setup::retyper(kb, rules, &b.mission);
         let j = JournalOptions { path: &journal, resume: false, crash_after: None, step_delay: None };
-        let report = run_journaled(&b.p, &opts, &mut decide, Some(&rt), &j)
+        let report = run_journaled(&b.p, &opts, &mut decide, Some(rt.clone()), &j)
             .map_err(TestCaseError::fail)?;
         let entries = read_journal(&journal).map_err(TestCaseError::fail)?;
         let _ = std::fs::remove_file(&journal);
@@ -488,7 +485,7 @@ proptest! {
         }
         // and without journaling, the same run ends the same way
         let mut decide = Reasoner::new(&b.p.reasoned.kb, &b.p.reasoned.model).expect("reasoner");
-        let plain = asmkb::contingency::engine::run_with_faults(&b.p, &opts, &mut decide, Some(&rt))
+        let plain = asmkb::contingency::engine::run_with_faults(&b.p, &opts, &mut decide, Some(rt))
             .map_err(TestCaseError::fail)?;
         prop_assert_eq!(&plain.status, &report.status);
         prop_assert_eq!(&plain.attachments_done, &report.attachments_done);

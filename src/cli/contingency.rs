@@ -22,7 +22,7 @@ use crate::contingency::engine::{
     JournalOptions, RunOptions, RunReport, run_journaled, run_with_faults,
 };
 use crate::contingency::eval::{self, EvalOptions};
-use crate::contingency::setup::retyped_pipeline;
+use crate::contingency::setup::retyper;
 use crate::diag::Diagnostic;
 use crate::kb::contingency::Reasoner;
 
@@ -104,11 +104,9 @@ pub fn cmd_run_faults(
         anticipate,
         ..RunOptions::default()
     };
-    let rt = |part: &str, ty: &str, done: &[String]| {
-        retyped_pipeline(kb, rules, mission, part, ty, done)
-    };
+    let rt = retyper(kb, rules, mission);
     let report = match resume.or(journal) {
-        None => run_with_faults(&p, &opts, &mut decide, Some(&rt)),
+        None => run_with_faults(&p, &opts, &mut decide, Some(rt)),
         Some(path) => {
             let step_delay = std::env::var("ASMKB_STEP_DELAY_MS")
                 .ok()
@@ -128,7 +126,7 @@ pub fn cmd_run_faults(
                 crash_after: None,
                 step_delay,
             };
-            run_journaled(&p, &opts, &mut decide, Some(&rt), &j)
+            run_journaled(&p, &opts, &mut decide, Some(rt), &j)
         }
     }
     .map_err(Failure::Internal)?;

@@ -9,7 +9,8 @@ use std::path::{Path, PathBuf};
 use serde::ser::{Serialize, SerializeMap, Serializer};
 use serde_json::{Value, json};
 
-use super::{Failure, KbArgs, Reasoned, RuleArgs, reason, write_atomically};
+use super::reason::reason_with_geometry;
+use super::{Failure, KbArgs, Reasoned, RuleArgs, write_atomically};
 use crate::bt::{self, BehaviorTreeDoc, RepairPolicy, SimWorld, Status, Tree};
 use crate::diag::Diagnostic;
 use crate::htn::{self, TaskPlan};
@@ -61,14 +62,30 @@ pub fn resolve_done(
         .collect()
 }
 
-/// KB + rules -> mission plan (replanned from `done`) -> validated task plan.
+/// KB + rules -> mission plan (replanned from `done`) -> validated task plan. The
+/// geometry's warnings are reported on stderr.
 pub fn pipeline(
     kb: &KbArgs,
     rules: &RuleArgs,
     mission: &Path,
     done: &[String],
 ) -> Result<Pipeline, Failure> {
-    let r = reason(kb, rules, Some(mission))?;
+    let (p, warnings) = pipeline_quiet(kb, rules, mission, done)?;
+    if !warnings.is_empty() {
+        super::report(&warnings);
+    }
+    Ok(p)
+}
+
+/// [`pipeline`], returning the geometry's warnings instead of reporting them (a
+/// pipeline rebuilt ahead of need, which nobody may use, must not print).
+pub fn pipeline_quiet(
+    kb: &KbArgs,
+    rules: &RuleArgs,
+    mission: &Path,
+    done: &[String],
+) -> Result<(Pipeline, Vec<Diagnostic>), Failure> {
+    let (r, geometry) = reason_with_geometry(kb, rules, Some(mission), true)?;
     let problem = r.kb.plan_problem(&r.model)?;
     let idx = resolve_done(&problem, done)?;
     let mission_plan = if idx.is_empty() {
@@ -109,12 +126,15 @@ pub fn pipeline(
         ))
     })?;
     let policy = policy::repair_policy(&r.model)?;
-    Ok(Pipeline {
-        reasoned: r,
-        mission_plan,
-        task_plan,
-        policy,
-    })
+    Ok((
+        Pipeline {
+            reasoned: r,
+            mission_plan,
+            task_plan,
+            policy,
+        },
+        geometry.warnings,
+    ))
 }
 
 /// A value of a JSON object written by [`print_tasks`].

@@ -21,7 +21,7 @@ mod execute;
 mod geometry;
 mod plan;
 mod reason;
-pub use execute::{Pipeline, RunReport, pipeline, run_tree};
+pub use execute::{Pipeline, RunReport, pipeline, pipeline_quiet, run_tree};
 pub use reason::{Reasoned, reason};
 
 /// asmkb: a knowledge base and reasoning engine that plans robotic assembly and
@@ -507,6 +507,22 @@ pub enum Failure {
     Limit(Diagnostic),
     /// Not the user's fault: exit 4.
     Internal(String),
+}
+
+impl std::fmt::Display for Failure {
+    /// One line: the diagnostics' messages (`; `-separated), the limit or the internal
+    /// error.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Failure::Invalid(ds) => {
+                let texts: Vec<String> = ds.iter().map(|d| d.to_string()).collect();
+                f.write_str(&texts.join("; "))
+            }
+            Failure::Reported(code) => write!(f, "already reported (exit {code})"),
+            Failure::Limit(d) => write!(f, "{d}"),
+            Failure::Internal(e) => write!(f, "internal error: {e}"),
+        }
+    }
 }
 
 impl From<Vec<Diagnostic>> for Failure {

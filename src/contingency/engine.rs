@@ -23,7 +23,7 @@
 use std::collections::{BTreeMap, HashMap, HashSet, VecDeque};
 use std::io::Write;
 use std::path::Path;
-use std::sync::{Arc, Condvar, Mutex, mpsc};
+use std::sync::{Arc, Condvar, Mutex, OnceLock, mpsc};
 
 use serde_json::{Value, json};
 
@@ -36,13 +36,28 @@ use crate::bt::{
 use crate::cli::Pipeline;
 use crate::diag::Diagnostic;
 use crate::htn::{self, HtnLimits, TaskPlan};
-use crate::kb::domain;
+use crate::kb::{self, domain};
 use crate::logic::{Atom, Key};
 use crate::mission_planner::{self, MissionPlan};
 
 /// Rebuilds the pipeline with a part's type changed (`part`, `new type`, attachments
-/// done); used by `replanTaskWithNewType`.
-pub type Retype<'a> = dyn Fn(&str, &str, &[String]) -> Result<Pipeline, String> + 'a;
+/// done); used by `replanTaskWithNewType`, on the control thread or, ahead of need, on
+/// the anticipation worker (hence `Send + Sync`).
+pub type Retype = dyn Fn(&str, &str, &[String]) -> Result<Pipeline, String> + Send + Sync;
+
+/// A retype and its replan: the rebuilt pipeline, and the plan prepared from it with
+/// `policy` (the engine's: the repairs a run has on or off).
+fn retype_now(
+    rt: &Retype,
+    policy: &RepairPolicy,
+    part: &str,
+    ty: &str,
+    done: &[String],
+) -> Result<(Prepared, Box<Pipeline>), String> {
+    let p = rt(part, ty, done)?;
+    let prepared = prepare(p.task_plan.clone(), policy, Some(p.mission_plan.clone()))?;
+    Ok((prepared, Box::new(p)))
+}
 
 /// Options of one run.
 #[derive(Clone, Debug)]
@@ -308,16 +323,31 @@ pub fn proof_text(v: &Value, depth: usize) -> String {
 // Replanning
 // ---------------------------------------------------------------------------
 
-/// A plan ready to run: task plan, tree document, built tree, and the simulated world's
-/// model of it. Cheap to clone: everything but the tree's run-time state is shared, so
-/// a Monte Carlo trial starts from a clone without rebuilding anything.
+/// A plan ready to run: task plan, tree document and built tree (and, once asked for,
+/// the simulated world's model of it). Cheap to clone: everything but the tree's
+/// run-time state is shared, so a Monte Carlo trial starts from a clone without
+/// rebuilding anything.
 #[derive(Clone)]
 pub struct Prepared {
     pub plan: Arc<TaskPlan>,
     pub doc: Arc<BehaviorTreeDoc>,
     pub tree: Tree,
     pub mission_plan: Option<Arc<MissionPlan>>,
-    pub sim: Arc<SimModel>,
+    /// The simulated world's model of the plan, made by [`Prepared::sim`] on first use
+    /// and shared by every clone. It is the simulator's, not the engine's: a robot
+    /// running the tree has no use for it, so a repaired tree is ready to tick without
+    /// it (the simulated world makes it when it starts on the plan).
+    sim: Arc<OnceLock<Arc<SimModel>>>,
+}
+
+impl Prepared {
+    /// The simulated world's model of this plan under `policy` (the policy the tree was
+    /// synthesized with), made on first use.
+    pub fn sim(&self, policy: &RepairPolicy) -> Arc<SimModel> {
+        self.sim
+            .get_or_init(|| Arc::new(SimModel::shared(self.plan.clone(), &self.doc, policy)))
+            .clone()
+    }
 }
 
 fn diags(ds: &[Diagnostic]) -> String {
@@ -344,14 +374,12 @@ pub fn prepare(
                 .join("; ")
         )
     })?;
-    let plan = Arc::new(plan);
-    let sim = Arc::new(SimModel::shared(plan.clone(), &doc, policy));
     Ok(Prepared {
-        plan,
+        plan: Arc::new(plan),
         doc: Arc::new(doc),
         tree,
         mission_plan: mission_plan.map(Arc::new),
-        sim,
+        sim: Arc::default(),
     })
 }
 
@@ -442,7 +470,7 @@ impl Replanner {
 /// run's report is the same with or without anticipation; only the latency differs.
 struct Anticipator {
     shared: Arc<(Mutex<Queue>, Condvar)>,
-    results: mpsc::Receiver<(Request, Result<Prepared, String>)>,
+    results: mpsc::Receiver<(Request, Outcome)>,
     /// The attachments done of the current request: every replan asked for is from
     /// them, or from them plus one more, so a replan is named by its extra attachment
     /// (`None`: the replan from `base` itself) and a request does not copy the done
@@ -450,15 +478,30 @@ struct Anticipator {
     base: Arc<[String]>,
     /// The extras asked for and neither received nor withdrawn: waiting or being
     /// computed.
-    pending: HashSet<Option<String>>,
+    pending: HashSet<Extra>,
     /// Received and not yet taken, by extra (results of an older request go to the
     /// worker to drop).
-    ready: HashMap<Option<String>, Result<Prepared, String>>,
+    ready: HashMap<Extra, Outcome>,
     worker: bool,
 }
 
-/// A replan asked of the worker: from the request's attachments done, plus one.
-type Request = (Arc<[String]>, Option<String>);
+/// What a replan asked of the worker adds to its request's attachments done.
+#[derive(Clone, Debug, PartialEq, Eq, Hash)]
+enum Extra {
+    /// Nothing: the replan from the attachments done.
+    Base,
+    /// One more attachment, done early (out-of-order).
+    Early(String),
+    /// A part of the step in hand found to be of a look-alike type (part-substituted):
+    /// the pipeline rebuilt with the type, replanned from the attachments done.
+    Retype { part: String, ty: String },
+}
+
+/// A replan asked of the worker: from the request's attachments done, plus an extra.
+type Request = (Arc<[String]>, Extra);
+
+/// What the worker computed: the prepared plan, and for a retype the rebuilt pipeline.
+type Outcome = Result<(Prepared, Option<Box<Pipeline>>), String>;
 
 /// How many attachments done early a request speculates on: the first ones not done in
 /// the plan's order (the likeliest to be done early). On the WRS example (31
@@ -473,12 +516,16 @@ struct Queue {
     waiting: VecDeque<Request>,
     /// Replans nobody will take, for the worker to drop (dropping a tree and its plan
     /// costs about a millisecond, which the control loop should not pay 30 times).
-    trash: Vec<Result<Prepared, String>>,
+    trash: Vec<Outcome>,
     stop: bool,
 }
 
 impl Anticipator {
-    fn new(replanner: Arc<Replanner>, policy: RepairPolicy) -> Anticipator {
+    fn new(
+        replanner: Arc<Replanner>,
+        policy: RepairPolicy,
+        retype: Option<Arc<Retype>>,
+    ) -> Anticipator {
         let shared = Arc::new((Mutex::new(Queue::default()), Condvar::new()));
         let (res_tx, res_rx) = mpsc::channel();
         let theirs = shared.clone();
@@ -501,9 +548,25 @@ impl Anticipator {
                     };
                     drop(trash);
                     let Some(request) = next else { continue };
-                    let mut done = request.0.to_vec();
-                    done.extend(request.1.iter().cloned());
-                    let r = replanner.replan(&policy, &done);
+                    let r: Outcome =
+                        match &request.1 {
+                            Extra::Base => replanner.replan(&policy, &request.0).map(|p| (p, None)),
+                            Extra::Early(x) => {
+                                let mut done = request.0.to_vec();
+                                done.push(x.clone());
+                                replanner.replan(&policy, &done).map(|p| (p, None))
+                            }
+                            Extra::Retype { part, ty } => match &retype {
+                                Some(rt) => retype_now(rt.as_ref(), &policy, part, ty, &request.0)
+                                    .map(|(p, pipeline)| (p, Some(pipeline))),
+                                None => Err("no way to rebuild the pipeline with a new part type"
+                                    .to_string()),
+                            },
+                        };
+                    // the simulated world's model too, while nobody waits
+                    if let Ok((p, _)) = &r {
+                        p.sim(&policy);
+                    }
                     if res_tx.send((request, r)).is_err() {
                         return;
                     }
@@ -520,13 +583,15 @@ impl Anticipator {
         }
     }
 
-    /// Asks for the replan from `done` and from `done` plus each of `early`, leaving
-    /// out what `cache` holds. Earlier requests still waiting are withdrawn, and
-    /// replans received for them and not taken go to the worker to drop.
+    /// Asks for the replan from `done`, from `done` plus each of `early`, and from
+    /// `done` with each of `retypes` (part, type), leaving out what `cache` holds.
+    /// Earlier requests still waiting are withdrawn, and replans received for them and
+    /// not taken go to the worker to drop.
     fn request(
         &mut self,
         done: &[String],
         early: Vec<String>,
+        retypes: Vec<(String, String)>,
         cache: &HashMap<Vec<String>, Prepared>,
     ) {
         if !self.worker {
@@ -545,13 +610,26 @@ impl Anticipator {
             q.trash.extend(self.ready.drain().map(|(_, r)| r));
         }
         let mut key = done.to_vec();
-        for extra in std::iter::once(None).chain(early.into_iter().map(Some)) {
+        // the replans before the retypes: a retype rebuilds the whole pipeline (tens of
+        // milliseconds against a few for a replan)
+        let extras = std::iter::once(Extra::Base)
+            .chain(early.into_iter().map(Extra::Early))
+            .chain(
+                retypes
+                    .into_iter()
+                    .map(|(part, ty)| Extra::Retype { part, ty }),
+            );
+        for extra in extras {
             if self.ready.contains_key(&extra) || self.pending.contains(&extra) {
                 continue;
             }
             key.truncate(done.len());
-            key.extend(extra.iter().cloned());
-            if cache.contains_key(&key) {
+            match &extra {
+                Extra::Base => {}
+                Extra::Early(x) => key.push(x.clone()),
+                Extra::Retype { .. } => {}
+            }
+            if !matches!(extra, Extra::Retype { .. }) && cache.contains_key(&key) {
                 continue;
             }
             self.pending.insert(extra.clone());
@@ -561,24 +639,29 @@ impl Anticipator {
         wake.notify_one();
     }
 
-    /// The extra attachment that makes `done` a key of the current request: `Some(None)`
-    /// for the base itself, `Some(Some(x))` for the base plus `x`, `None` otherwise.
-    fn extra_of(&self, done: &[String]) -> Option<Option<String>> {
+    /// The extra that makes `done` a replan's key in the current request: `Base` for
+    /// the base itself, `Early(x)` for the base plus `x`, `None` otherwise.
+    fn extra_of(&self, done: &[String]) -> Option<Extra> {
         let n = self.base.len();
         match done.len() {
-            l if l == n && *done == *self.base => Some(None),
-            l if l == n + 1 && done[..n] == *self.base => Some(Some(done[n].clone())),
+            l if l == n && *done == *self.base => Some(Extra::Base),
+            l if l == n + 1 && done[..n] == *self.base => Some(Extra::Early(done[n].clone())),
             _ => None,
         }
+    }
+
+    /// The key of the retype of `part` to `ty` from `done` in the current request.
+    fn retype_of(&self, done: &[String], part: &str, ty: &str) -> Option<Extra> {
+        (*done == *self.base).then(|| Extra::Retype {
+            part: part.to_string(),
+            ty: ty.to_string(),
+        })
     }
 
     /// Moves the replans the worker has finished into `ready` (those of an older
     /// request to the trash); with `until`, first blocks until that one has come (if
     /// it is pending) and returns it.
-    fn receive_until(
-        &mut self,
-        until: Option<&Option<String>>,
-    ) -> Option<Result<Prepared, String>> {
+    fn receive_until(&mut self, until: Option<&Extra>) -> Option<Outcome> {
         let mut until = until.filter(|x| self.pending.contains(*x));
         let mut found = None;
         let mut stale = Vec::new();
@@ -621,7 +704,7 @@ impl Anticipator {
         self.receive_until(None);
     }
 
-    fn discard(&self, stale: Vec<Result<Prepared, String>>) {
+    fn discard(&self, stale: Vec<Outcome>) {
         if !stale.is_empty() {
             let (queue, wake) = &*self.shared;
             queue
@@ -646,8 +729,13 @@ impl Anticipator {
     /// The replan from `done` if it was asked for: taken when ready, waited for when
     /// the worker is computing it, and withdrawn (None: the caller computes it) when
     /// the worker has not started it.
-    fn take(&mut self, done: &[String]) -> Option<Result<Prepared, String>> {
+    fn take(&mut self, done: &[String]) -> Option<Outcome> {
         let extra = self.extra_of(done)?;
+        self.take_extra(extra)
+    }
+
+    /// [`Anticipator::take`] by key.
+    fn take_extra(&mut self, extra: Extra) -> Option<Outcome> {
         self.receive();
         if let Some(r) = self.ready.remove(&extra) {
             return Some(r);
@@ -667,11 +755,11 @@ impl Anticipator {
         self.receive_until(Some(&extra))
     }
 
-    /// Whether the replan from `done` has been received and not taken.
-    fn is_ready(&mut self, done: &[String]) -> bool {
+    /// Whether the replan of `extra` (if it is one of the current request) has been
+    /// received and not taken.
+    fn is_ready(&mut self, extra: Option<Extra>) -> bool {
         self.receive();
-        self.extra_of(done)
-            .is_some_and(|x| self.ready.contains_key(&x))
+        extra.is_some_and(|x| self.ready.contains_key(&x))
     }
 }
 
@@ -1090,7 +1178,11 @@ pub struct Engine<'p> {
     replanner: Option<Arc<Replanner>>,
     /// Replans computed ahead, when anticipation is on.
     anticipator: Option<Anticipator>,
-    pub retype: Option<&'p Retype<'p>>,
+    /// How to rebuild the pipeline with a part's type changed (`part-substituted`).
+    pub retype: Option<Arc<Retype>>,
+    /// The look-alike types each part may turn out to be (`asm:mayTurnOutToBe`): the
+    /// retypes anticipated while the part's step is in hand.
+    look_alikes: BTreeMap<String, Vec<String>>,
     repairs: bool,
 }
 
@@ -1122,6 +1214,7 @@ impl<'p> Engine<'p> {
             },
             anticipator: None,
             retype: None,
+            look_alikes: kb::contingency::look_alike_types(&base.reasoned.model),
             repairs,
         })
     }
@@ -1133,11 +1226,9 @@ impl<'p> Engine<'p> {
     /// across trials). Without repairs there is nothing to anticipate.
     pub fn set_anticipation(&mut self, on: bool) {
         self.anticipator = match (&self.replanner, on) {
-            (Some(r), true) => Some(
-                self.anticipator
-                    .take()
-                    .unwrap_or_else(|| Anticipator::new(r.clone(), self.policy.clone())),
-            ),
+            (Some(r), true) => Some(self.anticipator.take().unwrap_or_else(|| {
+                Anticipator::new(r.clone(), self.policy.clone(), self.retype.clone())
+            })),
             _ => None,
         };
     }
@@ -1157,19 +1248,34 @@ impl<'p> Engine<'p> {
             return;
         };
         let mut early = Vec::new();
+        let mut retypes = Vec::new();
         if let Some(plan) = plan {
             let done: HashSet<&str> = done.iter().map(String::as_str).collect();
+            let mut pending = plan
+                .steps
+                .iter()
+                .filter(|s| !s.done && s.kind == mission_planner::StepKind::Attach)
+                .filter(|s| s.attachments.iter().any(|x| !done.contains(x.as_str())));
             early.extend(
-                plan.steps
-                    .iter()
-                    .filter(|s| !s.done && s.kind == mission_planner::StepKind::Attach)
+                pending
+                    .clone()
                     .flat_map(|s| &s.attachments)
                     .filter(|x| !done.contains(x.as_str()))
                     .take(SPECULATE_AHEAD)
                     .map(|x| x.to_string()),
             );
+            // the step in hand: a part of it may turn out to be of a look-alike type
+            if self.retype.is_some()
+                && let Some(step) = pending.next()
+            {
+                for part in &step.parts {
+                    for ty in self.look_alikes.get(part.as_str()).into_iter().flatten() {
+                        retypes.push((part.to_string(), ty.clone()));
+                    }
+                }
+            }
         }
-        a.request(done, early, &self.cache);
+        a.request(done, early, retypes, &self.cache);
     }
 
     /// Blocks until every replan asked for ahead of need has been computed (a no-op
@@ -1183,7 +1289,48 @@ impl<'p> Engine<'p> {
 
     /// Whether the replan from `done` has been computed ahead of need and not taken.
     pub fn is_anticipated(&mut self, done: &[String]) -> bool {
-        self.anticipator.as_mut().is_some_and(|a| a.is_ready(done))
+        self.anticipator.as_mut().is_some_and(|a| {
+            let x = a.extra_of(done);
+            a.is_ready(x)
+        })
+    }
+
+    /// Whether the retype of `part` to `ty` from `done` has been computed ahead of need
+    /// and not taken.
+    pub fn is_retype_anticipated(&mut self, part: &str, ty: &str, done: &[String]) -> bool {
+        self.anticipator.as_mut().is_some_and(|a| {
+            let x = a.retype_of(done, part, ty);
+            a.is_ready(x)
+        })
+    }
+
+    /// The repaired tree of `replanTaskWithNewType`: the pipeline rebuilt with `part`
+    /// of type `ty` and replanned from `done` (anticipated, waited for if still being
+    /// computed, or computed now), with the rebuilt pipeline (later replans start from
+    /// it).
+    pub fn retyped_tree(
+        &mut self,
+        part: &str,
+        ty: &str,
+        done: &[String],
+    ) -> Result<(Prepared, Pipeline), String> {
+        let ahead = self.anticipator.as_mut().and_then(|a| {
+            let x = a.retype_of(done, part, ty)?;
+            a.take_extra(x)
+        });
+        match ahead {
+            Some(r) => r.and_then(|(p, pipeline)| {
+                pipeline
+                    .map(|b| (p, *b))
+                    .ok_or_else(|| "a retype came back without its pipeline".to_string())
+            }),
+            None => match &self.retype {
+                None => Err("no way to rebuild the pipeline with a new part type".to_string()),
+                Some(rt) => {
+                    retype_now(rt.as_ref(), &self.policy, part, ty, done).map(|(p, b)| (p, *b))
+                }
+            },
+        }
     }
 
     /// The repaired tree of a rung-2/3 repair: the replan from the attachments `done`
@@ -1206,7 +1353,7 @@ impl<'p> Engine<'p> {
         }
         let ahead = self.anticipator.as_mut().and_then(|a| a.take(done));
         let p = match ahead {
-            Some(r) => r?,
+            Some(r) => r?.0,
             None => {
                 let r = match &self.replanner {
                     Some(r) => r.clone(),
@@ -1241,7 +1388,7 @@ impl<'p> Engine<'p> {
             Some((j, r, o)) => (Some(j), r, o.crash_after, o.step_delay),
             None => (None, Vec::new(), None, None),
         };
-        let mut sim = SimWorld::at_start(cur.sim.clone());
+        let mut sim = SimWorld::at_start(cur.sim(&self.policy));
         sim.keep_log = false;
         sim.add_hook(Box::new(inj.clone()));
         let mut mon = Monitor {
@@ -1464,20 +1611,10 @@ impl<'p> Engine<'p> {
                         ));
                         break;
                     };
-                    match self.retype {
-                        None => {
-                            Err("no way to rebuild the pipeline with a new part type".to_string())
-                        }
-                        Some(rt) => rt(&part, &ty, &done).and_then(|p| {
-                            let pr = prepare(
-                                p.task_plan.clone(),
-                                &self.policy,
-                                Some(p.mission_plan.clone()),
-                            );
-                            retyped = Some(p);
-                            pr
-                        }),
-                    }
+                    self.retyped_tree(&part, &ty, &done).map(|(pr, p)| {
+                        retyped = Some(p);
+                        pr
+                    })
                 } else {
                     self.replanned(retyped.as_ref(), &done)
                 };
@@ -1500,7 +1637,7 @@ impl<'p> Engine<'p> {
                         report.contingencies[e].outcome = "recovered".into();
                         cur = p;
                         cur.tree.set_trace(true);
-                        let mut sim = SimWorld::at_start(cur.sim.clone());
+                        let mut sim = SimWorld::at_start(cur.sim(&self.policy));
                         sim.keep_log = false;
                         sim.add_hook(Box::new(inj.clone()));
                         let old = std::mem::replace(&mut mon.sim, sim);
@@ -1700,21 +1837,11 @@ pub fn run_with_faults(
     p: &Pipeline,
     opts: &RunOptions,
     decide: &mut dyn Decide,
-    retype: Option<&Retype<'_>>,
+    retype: Option<Arc<Retype>>,
 ) -> Result<RunReport, String> {
     let mut e = Engine::new(p, opts.repairs)?;
-    // SAFETY of lifetimes: retype only lives for this call
-    let mut e2 = Engine {
-        retype,
-        base: e.base,
-        policy: std::mem::take(&mut e.policy),
-        initial: e.initial.clone(),
-        cache: HashMap::new(),
-        replanner: e.replanner.take(),
-        anticipator: None,
-        repairs: e.repairs,
-    };
-    Ok(e2.run(opts, decide))
+    e.retype = retype;
+    Ok(e.run(opts, decide))
 }
 
 /// Runs with a journal: every finished primitive and attachment is appended and synced
@@ -1725,7 +1852,7 @@ pub fn run_journaled(
     p: &Pipeline,
     opts: &RunOptions,
     decide: &mut dyn Decide,
-    retype: Option<&Retype<'_>>,
+    retype: Option<Arc<Retype>>,
     j: &JournalOptions<'_>,
 ) -> Result<RunReport, String> {
     if j.resume {
@@ -1755,8 +1882,8 @@ pub fn run_journaled(
         }
     }
     let mut journal = Journal { file, written: 0 };
-    let e = Engine::new(p, opts.repairs)?;
-    let mut e = Engine { retype, ..e };
+    let mut e = Engine::new(p, opts.repairs)?;
+    e.retype = retype;
     let n = replay.len();
     let r = e.run_inner(opts, decide, Some((&mut journal, replay, j)));
     if r.replayed == 0 && n > 0 && r.status != "CRASHED" {

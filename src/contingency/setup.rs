@@ -1,11 +1,23 @@
 //! Building the pipeline for the engine, and rebuilding it with a part's type changed
 //! (`part-substituted`: the mission file is rewritten with the new type into a
 //! temporary file, written atomically, and the whole pipeline (KB, rules, mission plan
-//! from the attachments done, HTN) is run again on it).
+//! from the attachments done, HTN) is run again on it, quietly: its geometry warnings
+//! are not printed).
 
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
-use crate::cli::{KbArgs, Pipeline, RuleArgs, pipeline};
+use super::engine::Retype;
+use crate::cli::{KbArgs, Pipeline, RuleArgs, pipeline_quiet};
+
+/// The engine's [`Retype`] for `mission`: [`retyped_pipeline`] over copies of the KB
+/// and rule settings (it may run on the anticipation worker).
+pub fn retyper(kb: &KbArgs, rules: &RuleArgs, mission: &Path) -> Arc<Retype> {
+    let (kb, rules, mission) = (kb.clone(), rules.clone(), mission.to_path_buf());
+    Arc::new(move |part: &str, ty: &str, done: &[String]| {
+        retyped_pipeline(&kb, &rules, &mission, part, ty, done)
+    })
+}
 
 /// The mission text with `part`'s type replaced by `ty` (the line `  part: type` under
 /// `parts:`).
@@ -68,10 +80,13 @@ pub fn retyped_pipeline(
     // never leaves half a mission behind.
     crate::cli::write_atomically(&path, new.as_bytes()).map_err(|f| match f {
         crate::cli::Failure::Invalid(ds) if !ds.is_empty() => ds[0].message.clone(),
-        other => format!("cannot write {}: {other:?}", path.display()),
+        other => format!("cannot write {}: {other}", path.display()),
     })?;
-    let r = pipeline(kb, rules, &path, done)
-        .map_err(|f| format!("replanning with {part}: {ty} failed: {f:?}"));
+    // the geometry's warnings name the temporary file and mostly repeat the mission's
+    // own; a retype computed ahead of need must not print them either
+    let r = pipeline_quiet(kb, rules, &path, done)
+        .map(|(p, _warnings)| p)
+        .map_err(|f| format!("replanning with {part}: {ty} failed: {f}"));
     let _ = std::fs::remove_file(&path);
     r
 }

@@ -10,7 +10,7 @@
 //! stratum plans); each decision adds only the record's facts and evaluates. Decisions
 //! are deterministic, so they are memoized by observation.
 
-use std::collections::HashMap;
+use std::collections::{BTreeMap, HashMap};
 use std::sync::Arc;
 
 use serde_json::Value;
@@ -35,6 +35,25 @@ const READS: &[&str] = &[
     "btPattern",
     "missingKnowledge",
 ];
+
+/// The types each mission part may turn out to be (`asm:mayTurnOutToBe`, derived by
+/// `rules/substitution.dl` from the catalog's look-alike types), by part id, each
+/// list in name order: the part substitutions the contingency engine prepares for.
+pub fn look_alike_types(model: &Model) -> BTreeMap<String, Vec<String>> {
+    let mut out: BTreeMap<String, Vec<String>> = BTreeMap::new();
+    for row in model.facts(&Pred::iri(&vocab::asm("mayTurnOutToBe"))) {
+        if let [Term::Iri(part), Term::Iri(ty)] = &row[..] {
+            out.entry(local_name(part).to_string())
+                .or_default()
+                .push(local_name(ty).to_string());
+        }
+    }
+    for types in out.values_mut() {
+        types.sort();
+        types.dedup();
+    }
+    out
+}
 
 /// Classification and repair choice over a fixed KB.
 #[derive(Clone)]

@@ -1,12 +1,12 @@
 //! Shared helpers of the contingency tests.
 #![allow(dead_code)]
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use asmkb::cli::{KbArgs, Pipeline, RuleArgs, pipeline};
 use asmkb::contingency::FaultSpec;
 use asmkb::contingency::engine::{RunOptions, RunReport, run_with_faults};
-use asmkb::contingency::setup::retyped_pipeline;
+use asmkb::contingency::setup::retyper;
 use asmkb::kb::contingency::Reasoner;
 
 pub fn root() -> PathBuf {
@@ -53,10 +53,6 @@ pub fn run_opts(p: &Pipeline, name: &str, opts: &RunOptions) -> RunReport {
     let opts = opts.clone();
     let mut r = reasoner(p);
     let path: PathBuf = mission(name);
-    let kb = kb_args();
-    let rules = RuleArgs::default();
-    let rt = move |part: &str, ty: &str, done: &[String]| {
-        retyped_pipeline(&kb, &rules, Path::new(&path), part, ty, done)
-    };
-    run_with_faults(p, &opts, &mut r, Some(&rt)).expect("run")
+    let rt = retyper(&kb_args(), &RuleArgs::default(), &path);
+    run_with_faults(p, &opts, &mut r, Some(rt)).expect("run")
 }
