@@ -319,7 +319,7 @@ fn substitution_sample(p: &Pipeline) {
                     let t = Instant::now();
                     let d = r.decide(&obs).expect("decide");
                     assert_eq!(d.repair.as_deref(), Some("replanTaskWithNewType"));
-                    let tree = engine.retyped_tree(part, ty, &done);
+                    let tree = engine.substitute(part, ty, &done);
                     let dt = t.elapsed();
                     std::hint::black_box(&tree);
                     if anticipate {

@@ -494,34 +494,95 @@ fn an_anticipated_retype_equals_the_one_computed_on_failure() {
         "step {:?} has a look-alike part",
         step.parts
     );
-    let mut engine = Engine::new(&p, true).expect("engine");
-    engine.retype = Some(rt.clone());
-    engine.set_anticipation(true);
-    engine.anticipate(&done);
-    engine.wait_for_anticipation();
-    let mut cold = Engine::new(&p, true).expect("engine");
-    cold.retype = Some(rt);
     for (part, ty) in &retypes {
+        let mut engine = Engine::new(&p, true).expect("engine");
+        engine.retype = Some(rt.clone());
+        engine.set_anticipation(true);
+        engine.anticipate(&done);
+        engine.wait_for_anticipation();
         assert!(
-            engine.is_retype_anticipated(part, ty, &done),
+            engine.is_substitution_anticipated(part, ty, &done),
             "{part}: {ty}"
         );
-        let (ahead, pa) = engine.retyped_tree(part, ty, &done).expect("anticipated");
-        assert!(!engine.is_retype_anticipated(part, ty, &done), "taken");
-        let (now, pn) = cold.retyped_tree(part, ty, &done).expect("computed");
+        // a type that is not a look-alike is not prepared, nor from other attachments
+        assert!(!engine.is_substitution_anticipated(part, "dowel", &done));
+        assert!(!engine.is_substitution_anticipated(part, ty, &done[..1]));
+        let ahead = engine.substitute(part, ty, &done).expect("anticipated");
+        let mut cold = Engine::new(&p, true).expect("engine");
+        cold.retype = Some(rt.clone());
+        let now = cold.substitute(part, ty, &done).expect("computed");
         assert_eq!(write_xml(&ahead.doc), write_xml(&now.doc), "{part}: {ty}");
         assert_eq!(ahead.plan, now.plan);
-        assert_eq!(pa.mission_plan, pn.mission_plan);
+        let (ra, rn) = (
+            engine.retyped().expect("switched"),
+            cold.retyped().expect("switched"),
+        );
+        assert_eq!(ra.pipeline.mission_plan, rn.pipeline.mission_plan);
+        assert_eq!(ra.substitutions, vec![(part.clone(), ty.clone())]);
         // the new type changed the plan: the part's task is replanned
         assert_ne!(now.plan.primitives, engine.initial.plan.primitives);
+        // and the next replan continues from the rebuilt pipeline, anticipated too
+        engine.anticipate(&done);
+        engine.wait_for_anticipation();
+        assert!(engine.is_anticipated(&done));
+        let next = engine.repaired_tree(&done).expect("replan");
+        let again = cold.repaired_tree(&done).expect("replan");
+        assert_eq!(write_xml(&next.doc), write_xml(&again.doc));
+        assert_eq!(next.plan, now.plan, "a replan from the same attachments");
     }
-    // a type that is not a look-alike is not prepared, and from other attachments
-    // done nothing is
-    assert!(!engine.is_retype_anticipated(&retypes[0].0, "dowel", &done));
-    assert!(!engine.is_retype_anticipated(&retypes[0].0, &retypes[0].1, &done[..1]));
     // an unknown part is an error, not a panic
-    match cold.retyped_tree("no-such-part", "dowel", &done) {
+    let mut cold = Engine::new(&p, true).expect("engine");
+    cold.retype = Some(rt);
+    match cold.substitute("no-such-part", "dowel", &done) {
         Err(err) => assert!(err.contains("no-such-part"), "{err}"),
         Ok(_) => panic!("a retype of an unknown part must fail"),
     }
+}
+
+#[test]
+fn a_second_substitution_keeps_the_first() {
+    use asmkb::contingency::engine::Engine;
+    use asmkb::contingency::setup::retyper;
+    use asmkb::rules::{Pred, Term};
+    let name = "wrs2020-belt-drive.yaml";
+    let p = build(name);
+    let mut engine = Engine::new(&p, true).expect("engine");
+    engine.retype = Some(retyper(
+        &kb_args(),
+        &asmkb::cli::RuleArgs::default(),
+        &mission(name),
+    ));
+    engine
+        .substitute("screw_m1", "screw-m4", &[])
+        .expect("first");
+    engine
+        .substitute("screw_m2", "set-screw-m3", &[])
+        .expect("second");
+    let r = engine.retyped().expect("retyped");
+    assert_eq!(
+        r.substitutions,
+        vec![
+            ("screw_m1".to_string(), "screw-m4".to_string()),
+            ("screw_m2".to_string(), "set-screw-m3".to_string())
+        ]
+    );
+    let model = &r.pipeline.reasoned.model;
+    let ns = asmkb::vocab::mission_ns("wrs2020-belt-drive");
+    let is = |part: &str, ty: &str| {
+        model.contains(
+            &Pred::iri(asmkb::vocab::RDF_TYPE),
+            &[
+                Term::iri(&format!("{ns}{part}")),
+                Term::iri(&format!("{}{ty}", asmkb::vocab::KB)),
+            ],
+        )
+    };
+    assert!(is("screw_m1", "screw-m4"), "the first substitution is kept");
+    assert!(is("screw_m2", "set-screw-m3"));
+    assert!(!is("screw_m1", "screw-m3"), "the old type is gone");
+    assert!(is("screw_m3", "screw-m3"), "other parts keep theirs");
+    // the rebuilt plan's locations name the user's mission, not a temporary copy
+    let text = format!("{:?}", r.pipeline.mission_plan.edges);
+    assert!(text.contains("wrs2020-belt-drive.yaml"), "{text}");
+    assert!(!text.contains("retyped"), "{text}");
 }

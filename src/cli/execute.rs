@@ -9,8 +9,8 @@ use std::path::{Path, PathBuf};
 use serde::ser::{Serialize, SerializeMap, Serializer};
 use serde_json::{Value, json};
 
-use super::reason::reason_with_geometry;
-use super::{Failure, KbArgs, Reasoned, RuleArgs, write_atomically};
+use super::reason::reason_from;
+use super::{Failure, KbArgs, MissionSource, Reasoned, RuleArgs, write_atomically};
 use crate::bt::{self, BehaviorTreeDoc, RepairPolicy, SimWorld, Status, Tree};
 use crate::diag::Diagnostic;
 use crate::htn::{self, TaskPlan};
@@ -70,22 +70,23 @@ pub fn pipeline(
     mission: &Path,
     done: &[String],
 ) -> Result<Pipeline, Failure> {
-    let (p, warnings) = pipeline_quiet(kb, rules, mission, done)?;
+    let (p, warnings) = pipeline_quiet(kb, rules, MissionSource::File(mission), done)?;
     if !warnings.is_empty() {
         super::report(&warnings);
     }
     Ok(p)
 }
 
-/// [`pipeline`], returning the geometry's warnings instead of reporting them (a
-/// pipeline rebuilt ahead of need, which nobody may use, must not print).
+/// [`pipeline`] with the mission from a [`MissionSource`], returning the geometry's
+/// warnings instead of reporting them (a pipeline rebuilt ahead of need, which nobody
+/// may use, must not print).
 pub fn pipeline_quiet(
     kb: &KbArgs,
     rules: &RuleArgs,
-    mission: &Path,
+    mission: MissionSource<'_>,
     done: &[String],
 ) -> Result<(Pipeline, Vec<Diagnostic>), Failure> {
-    let (r, geometry) = reason_with_geometry(kb, rules, Some(mission), true)?;
+    let (r, geometry) = reason_from(kb, rules, Some(mission), true)?;
     let problem = r.kb.plan_problem(&r.model)?;
     let idx = resolve_done(&problem, done)?;
     let mission_plan = if idx.is_empty() {

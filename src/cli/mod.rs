@@ -590,7 +590,37 @@ impl KbArgs {
 
 /// Reads a mission file (bounded, UTF-8 checked) and parses it.
 pub fn read_mission(path: &Path, max_bytes: u64) -> Result<mission::Mission, Vec<Diagnostic>> {
+    read_mission_from(MissionSource::File(path), max_bytes)
+}
+
+/// Where a mission comes from: its file, or text that stands for a file (a mission
+/// rewritten in memory, such as a part's type changed: its diagnostics and locations
+/// name the file it was made from, whose lines it keeps).
+#[derive(Clone, Copy, Debug)]
+pub enum MissionSource<'a> {
+    File(&'a Path),
+    Text { path: &'a Path, text: &'a str },
+}
+
+impl MissionSource<'_> {
+    fn path(&self) -> &Path {
+        match self {
+            MissionSource::File(p) | MissionSource::Text { path: p, .. } => p,
+        }
+    }
+}
+
+/// [`read_mission`] from a [`MissionSource`].
+pub fn read_mission_from(
+    source: MissionSource<'_>,
+    max_bytes: u64,
+) -> Result<mission::Mission, Vec<Diagnostic>> {
+    let path = source.path();
     let display = path.display().to_string();
+    if let MissionSource::Text { text, .. } = source {
+        return mission::parse_mission(&display, text)
+            .map_err(|errs| errs.iter().map(Diagnostic::from).collect());
+    }
     let bytes = crate::kb::load::read_bounded(path, &display, max_bytes).map_err(|d| vec![d])?;
     let text = match String::from_utf8(bytes) {
         Ok(t) => t,
@@ -615,9 +645,17 @@ pub fn read_mission(path: &Path, max_bytes: u64) -> Result<mission::Mission, Vec
 
 /// Loads the KB and, if given, a mission; collects the diagnostics of both.
 pub fn load_all(kb: &KbArgs, mission: Option<&Path>) -> Result<KnowledgeBase, Failure> {
+    load_all_from(kb, mission.map(MissionSource::File))
+}
+
+/// [`load_all`] with the mission from a [`MissionSource`].
+pub fn load_all_from(
+    kb: &KbArgs,
+    mission: Option<MissionSource<'_>>,
+) -> Result<KnowledgeBase, Failure> {
     let sources = kb.sources();
     let loaded = KnowledgeBase::load(&sources);
-    let parsed = mission.map(|m| read_mission(m, kb.max_file_size));
+    let parsed = mission.map(|m| read_mission_from(m, kb.max_file_size));
     match (loaded, parsed) {
         (Ok((mut kbase, warnings)), parsed) => {
             if !warnings.is_empty() {

@@ -5,7 +5,7 @@ use std::time::Duration;
 
 use serde_json::{Value, json};
 
-use super::{Failure, KbArgs, RuleArgs, load_all, resolve_home};
+use super::{Failure, KbArgs, MissionSource, RuleArgs, load_all_from, resolve_home};
 use crate::diag::Diagnostic;
 use crate::kb::KnowledgeBase;
 use crate::kb::geometry::{self, Grounding};
@@ -99,8 +99,18 @@ pub fn reason_with_geometry(
     mission: Option<&Path>,
     strict_shapes: bool,
 ) -> Result<(Reasoned, GeometryOutcome), Failure> {
+    reason_from(kb, rules, mission.map(MissionSource::File), strict_shapes)
+}
+
+/// [`reason_with_geometry`] with the mission from a [`MissionSource`].
+pub fn reason_from(
+    kb: &KbArgs,
+    rules: &RuleArgs,
+    mission: Option<MissionSource<'_>>,
+    strict_shapes: bool,
+) -> Result<(Reasoned, GeometryOutcome), Failure> {
     let limits = rules.limits()?;
-    let loaded = load_all(kb, mission);
+    let loaded = load_all_from(kb, mission);
     let program = program(kb, rules);
     let (mut kbase, program) = match (loaded, program) {
         (Ok(k), Ok(p)) => (k, p),

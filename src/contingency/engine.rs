@@ -40,23 +40,52 @@ use crate::kb::{self, domain};
 use crate::logic::{Atom, Key};
 use crate::mission_planner::{self, MissionPlan};
 
-/// Rebuilds the pipeline with a part's type changed (`part`, `new type`, attachments
-/// done); used by `replanTaskWithNewType`, on the control thread or, ahead of need, on
-/// the anticipation worker (hence `Send + Sync`).
-pub type Retype = dyn Fn(&str, &str, &[String]) -> Result<Pipeline, String> + Send + Sync;
+/// Rebuilds the pipeline with parts' types changed (the substitutions `(part, new
+/// type)` found so far, in order; the attachments done); used by
+/// `replanTaskWithNewType`, on the control thread or, ahead of need, on the
+/// anticipation worker (hence `Send + Sync`).
+pub type Retype = dyn Fn(&[(String, String)], &[String]) -> Result<Pipeline, String> + Send + Sync;
+
+/// A pipeline rebuilt with parts' types changed, which a run continues from: later
+/// replans start from it (with its own [`Replanner`], made once).
+pub struct Retyped {
+    pub pipeline: Pipeline,
+    /// The substitutions `(part, type)` in effect, in the order they were found.
+    pub substitutions: Vec<(String, String)>,
+    replanner: OnceLock<Arc<Replanner>>,
+}
+
+impl Retyped {
+    /// The replanner over the rebuilt pipeline, made on first use.
+    fn replanner(&self) -> Result<Arc<Replanner>, String> {
+        if let Some(r) = self.replanner.get() {
+            return Ok(r.clone());
+        }
+        let r = Arc::new(Replanner::new(&self.pipeline)?);
+        Ok(self.replanner.get_or_init(|| r).clone())
+    }
+}
+
+const NO_RETYPE: &str = "no way to rebuild the pipeline with a new part type";
 
 /// A retype and its replan: the rebuilt pipeline, and the plan prepared from it with
 /// `policy` (the engine's: the repairs a run has on or off).
 fn retype_now(
     rt: &Retype,
     policy: &RepairPolicy,
-    part: &str,
-    ty: &str,
+    substitutions: &[(String, String)],
     done: &[String],
-) -> Result<(Prepared, Box<Pipeline>), String> {
-    let p = rt(part, ty, done)?;
+) -> Result<(Prepared, Box<Retyped>), String> {
+    let p = rt(substitutions, done)?;
     let prepared = prepare(p.task_plan.clone(), policy, Some(p.mission_plan.clone()))?;
-    Ok((prepared, Box::new(p)))
+    Ok((
+        prepared,
+        Box::new(Retyped {
+            pipeline: p,
+            substitutions: substitutions.to_vec(),
+            replanner: OnceLock::new(),
+        }),
+    ))
 }
 
 /// Options of one run.
@@ -470,6 +499,8 @@ impl Replanner {
 /// run's report is the same with or without anticipation; only the latency differs.
 struct Anticipator {
     shared: Arc<(Mutex<Queue>, Condvar)>,
+    /// The replanner of the current request (the pipeline its replans continue).
+    replanner: Option<Arc<Replanner>>,
     results: mpsc::Receiver<(Request, Outcome)>,
     /// The attachments done of the current request: every replan asked for is from
     /// them, or from them plus one more, so a replan is named by its extra attachment
@@ -493,15 +524,16 @@ enum Extra {
     /// One more attachment, done early (out-of-order).
     Early(String),
     /// A part of the step in hand found to be of a look-alike type (part-substituted):
-    /// the pipeline rebuilt with the type, replanned from the attachments done.
-    Retype { part: String, ty: String },
+    /// the pipeline rebuilt with the substitutions in effect and that one (the last),
+    /// replanned from the attachments done.
+    Retype(Vec<(String, String)>),
 }
 
 /// A replan asked of the worker: from the request's attachments done, plus an extra.
 type Request = (Arc<[String]>, Extra);
 
 /// What the worker computed: the prepared plan, and for a retype the rebuilt pipeline.
-type Outcome = Result<(Prepared, Option<Box<Pipeline>>), String>;
+type Outcome = Result<(Prepared, Option<Box<Retyped>>), String>;
 
 /// How many attachments done early a request speculates on: the first ones not done in
 /// the plan's order (the likeliest to be done early). On the WRS example (31
@@ -512,8 +544,9 @@ pub const SPECULATE_AHEAD: usize = 32;
 /// The worker's queue, shared with the engine.
 #[derive(Default)]
 struct Queue {
-    /// The replans to compute, the most urgent first.
-    waiting: VecDeque<Request>,
+    /// The replans to compute, the most urgent first, each with the replanner of the
+    /// pipeline it continues (the engine's, or a retyped one).
+    waiting: VecDeque<(Arc<Replanner>, Request)>,
     /// Replans nobody will take, for the worker to drop (dropping a tree and its plan
     /// costs about a millisecond, which the control loop should not pay 30 times).
     trash: Vec<Outcome>,
@@ -521,11 +554,7 @@ struct Queue {
 }
 
 impl Anticipator {
-    fn new(
-        replanner: Arc<Replanner>,
-        policy: RepairPolicy,
-        retype: Option<Arc<Retype>>,
-    ) -> Anticipator {
+    fn new(policy: RepairPolicy, retype: Option<Arc<Retype>>) -> Anticipator {
         let shared = Arc::new((Mutex::new(Queue::default()), Condvar::new()));
         let (res_tx, res_rx) = mpsc::channel();
         let theirs = shared.clone();
@@ -547,22 +576,27 @@ impl Anticipator {
                         }
                     };
                     drop(trash);
-                    let Some(request) = next else { continue };
-                    let r: Outcome =
-                        match &request.1 {
-                            Extra::Base => replanner.replan(&policy, &request.0).map(|p| (p, None)),
-                            Extra::Early(x) => {
-                                let mut done = request.0.to_vec();
-                                done.push(x.clone());
-                                replanner.replan(&policy, &done).map(|p| (p, None))
+                    let Some((replanner, request)) = next else {
+                        continue;
+                    };
+                    let r: Outcome = match &request.1 {
+                        Extra::Base => replanner.replan(&policy, &request.0).map(|p| (p, None)),
+                        Extra::Early(x) => {
+                            let mut done = request.0.to_vec();
+                            done.push(x.clone());
+                            replanner.replan(&policy, &done).map(|p| (p, None))
+                        }
+                        Extra::Retype(subs) => match &retype {
+                            // later replans continue from it: its KB is read here too
+                            Some(rt) => {
+                                retype_now(rt.as_ref(), &policy, subs, &request.0).map(|(p, r)| {
+                                    let _ = r.replanner();
+                                    (p, Some(r))
+                                })
                             }
-                            Extra::Retype { part, ty } => match &retype {
-                                Some(rt) => retype_now(rt.as_ref(), &policy, part, ty, &request.0)
-                                    .map(|(p, pipeline)| (p, Some(pipeline))),
-                                None => Err("no way to rebuild the pipeline with a new part type"
-                                    .to_string()),
-                            },
-                        };
+                            None => Err(NO_RETYPE.to_string()),
+                        },
+                    };
                     // the simulated world's model too, while nobody waits
                     if let Ok((p, _)) = &r {
                         p.sim(&policy);
@@ -576,6 +610,7 @@ impl Anticipator {
         Anticipator {
             shared,
             results: res_rx,
+            replanner: None,
             base: Arc::from(Vec::new()),
             pending: HashSet::new(),
             ready: HashMap::new(),
@@ -583,15 +618,17 @@ impl Anticipator {
         }
     }
 
-    /// Asks for the replan from `done`, from `done` plus each of `early`, and from
-    /// `done` with each of `retypes` (part, type), leaving out what `cache` holds.
-    /// Earlier requests still waiting are withdrawn, and replans received for them and
-    /// not taken go to the worker to drop.
+    /// Asks for the replan from `done` with `replanner`, from `done` plus each of
+    /// `early`, and for each of `retypes` (the substitutions in effect plus one), leaving
+    /// out what `cache` holds. Earlier requests still waiting are withdrawn, and replans
+    /// received for them and not taken go to the worker to drop; so do all of them when
+    /// the replanner changes (a run continuing from a retyped pipeline).
     fn request(
         &mut self,
+        replanner: &Arc<Replanner>,
         done: &[String],
         early: Vec<String>,
-        retypes: Vec<(String, String)>,
+        retypes: Vec<Vec<(String, String)>>,
         cache: &HashMap<Vec<String>, Prepared>,
     ) {
         if !self.worker {
@@ -600,11 +637,17 @@ impl Anticipator {
         self.receive();
         let (queue, wake) = &*self.shared;
         let mut q = queue.lock().unwrap_or_else(|e| e.into_inner());
-        for (_, extra) in q.waiting.drain(..) {
+        for (_, (_, extra)) in q.waiting.drain(..) {
             self.pending.remove(&extra);
         }
-        // what is still pending is being computed
-        if *self.base != *done {
+        // what is still pending is being computed; a new list (a new pointer) tells
+        // its results from this request's
+        let same = self
+            .replanner
+            .as_ref()
+            .is_some_and(|r| Arc::ptr_eq(r, replanner));
+        if !same || *self.base != *done {
+            self.replanner = Some(replanner.clone());
             self.base = Arc::from(done);
             self.pending.clear();
             q.trash.extend(self.ready.drain().map(|(_, r)| r));
@@ -614,26 +657,26 @@ impl Anticipator {
         // milliseconds against a few for a replan)
         let extras = std::iter::once(Extra::Base)
             .chain(early.into_iter().map(Extra::Early))
-            .chain(
-                retypes
-                    .into_iter()
-                    .map(|(part, ty)| Extra::Retype { part, ty }),
-            );
+            .chain(retypes.into_iter().map(Extra::Retype));
         for extra in extras {
             if self.ready.contains_key(&extra) || self.pending.contains(&extra) {
                 continue;
             }
             key.truncate(done.len());
-            match &extra {
-                Extra::Base => {}
-                Extra::Early(x) => key.push(x.clone()),
-                Extra::Retype { .. } => {}
-            }
-            if !matches!(extra, Extra::Retype { .. }) && cache.contains_key(&key) {
+            let cached = match &extra {
+                Extra::Base => cache.contains_key(&key),
+                Extra::Early(x) => {
+                    key.push(x.clone());
+                    cache.contains_key(&key)
+                }
+                Extra::Retype(_) => false,
+            };
+            if cached {
                 continue;
             }
             self.pending.insert(extra.clone());
-            q.waiting.push_back((self.base.clone(), extra));
+            q.waiting
+                .push_back((replanner.clone(), (self.base.clone(), extra)));
         }
         drop(q);
         wake.notify_one();
@@ -641,7 +684,14 @@ impl Anticipator {
 
     /// The extra that makes `done` a replan's key in the current request: `Base` for
     /// the base itself, `Early(x)` for the base plus `x`, `None` otherwise.
-    fn extra_of(&self, done: &[String]) -> Option<Extra> {
+    fn extra_of(&self, replanner: &Arc<Replanner>, done: &[String]) -> Option<Extra> {
+        if !self
+            .replanner
+            .as_ref()
+            .is_some_and(|r| Arc::ptr_eq(r, replanner))
+        {
+            return None;
+        }
         let n = self.base.len();
         match done.len() {
             l if l == n && *done == *self.base => Some(Extra::Base),
@@ -650,12 +700,15 @@ impl Anticipator {
         }
     }
 
-    /// The key of the retype of `part` to `ty` from `done` in the current request.
-    fn retype_of(&self, done: &[String], part: &str, ty: &str) -> Option<Extra> {
-        (*done == *self.base).then(|| Extra::Retype {
-            part: part.to_string(),
-            ty: ty.to_string(),
-        })
+    /// The key of the retype with `substitutions` from `done` with `replanner`, if that
+    /// is the current request.
+    fn retype_of(
+        &self,
+        replanner: &Arc<Replanner>,
+        done: &[String],
+        substitutions: Vec<(String, String)>,
+    ) -> Option<Extra> {
+        (self.extra_of(replanner, done)? == Extra::Base).then_some(Extra::Retype(substitutions))
     }
 
     /// Moves the replans the worker has finished into `ready` (those of an older
@@ -729,8 +782,8 @@ impl Anticipator {
     /// The replan from `done` if it was asked for: taken when ready, waited for when
     /// the worker is computing it, and withdrawn (None: the caller computes it) when
     /// the worker has not started it.
-    fn take(&mut self, done: &[String]) -> Option<Outcome> {
-        let extra = self.extra_of(done)?;
+    fn take(&mut self, replanner: &Arc<Replanner>, done: &[String]) -> Option<Outcome> {
+        let extra = self.extra_of(replanner, done)?;
         self.take_extra(extra)
     }
 
@@ -745,7 +798,7 @@ impl Anticipator {
         }
         {
             let mut q = self.shared.0.lock().unwrap_or_else(|e| e.into_inner());
-            if let Some(k) = q.waiting.iter().position(|(_, x)| *x == extra) {
+            if let Some(k) = q.waiting.iter().position(|(_, (_, x))| *x == extra) {
                 q.waiting.remove(k);
                 self.pending.remove(&extra);
                 return None;
@@ -1183,6 +1236,8 @@ pub struct Engine<'p> {
     /// The look-alike types each part may turn out to be (`asm:mayTurnOutToBe`): the
     /// retypes anticipated while the part's step is in hand.
     look_alikes: BTreeMap<String, Vec<String>>,
+    /// The pipeline the run continues from after a part substitution (none: `base`).
+    retyped: Option<Retyped>,
     repairs: bool,
 }
 
@@ -1215,6 +1270,7 @@ impl<'p> Engine<'p> {
             anticipator: None,
             retype: None,
             look_alikes: kb::contingency::look_alike_types(&base.reasoned.model),
+            retyped: None,
             repairs,
         })
     }
@@ -1226,9 +1282,11 @@ impl<'p> Engine<'p> {
     /// across trials). Without repairs there is nothing to anticipate.
     pub fn set_anticipation(&mut self, on: bool) {
         self.anticipator = match (&self.replanner, on) {
-            (Some(r), true) => Some(self.anticipator.take().unwrap_or_else(|| {
-                Anticipator::new(r.clone(), self.policy.clone(), self.retype.clone())
-            })),
+            (Some(_), true) => Some(
+                self.anticipator
+                    .take()
+                    .unwrap_or_else(|| Anticipator::new(self.policy.clone(), self.retype.clone())),
+            ),
             _ => None,
         };
     }
@@ -1241,10 +1299,40 @@ impl<'p> Engine<'p> {
         self.anticipate_along(done, plan.as_deref());
     }
 
+    /// The replanner of the pipeline the run continues from: the base's (made on first
+    /// use when the engine has none), or the retyped pipeline's.
+    fn current_replanner(&mut self) -> Result<Arc<Replanner>, String> {
+        if let Some(r) = &self.retyped {
+            return r.replanner();
+        }
+        match &self.replanner {
+            Some(r) => Ok(r.clone()),
+            None => {
+                let r = Arc::new(Replanner::new(self.base)?);
+                self.replanner = Some(r.clone());
+                Ok(r)
+            }
+        }
+    }
+
+    /// The substitutions in effect plus `part` of type `ty`.
+    fn substitutions_with(&self, part: &str, ty: &str) -> Vec<(String, String)> {
+        let mut subs = self
+            .retyped
+            .as_ref()
+            .map(|r| r.substitutions.clone())
+            .unwrap_or_default();
+        subs.push((part.to_string(), ty.to_string()));
+        subs
+    }
+
     /// [`Engine::anticipate`] with the candidates for an early attachment taken along
     /// `plan` (the plan being executed).
     fn anticipate_along(&mut self, done: &[String], plan: Option<&MissionPlan>) {
-        let Some(a) = self.anticipator.as_mut() else {
+        if self.anticipator.is_none() {
+            return;
+        }
+        let Ok(replanner) = self.current_replanner() else {
             return;
         };
         let mut early = Vec::new();
@@ -1270,12 +1358,21 @@ impl<'p> Engine<'p> {
             {
                 for part in &step.parts {
                     for ty in self.look_alikes.get(part.as_str()).into_iter().flatten() {
-                        retypes.push((part.to_string(), ty.clone()));
+                        retypes.push(self.substitutions_with(part, ty));
                     }
                 }
             }
         }
-        a.request(done, early, retypes, &self.cache);
+        // the cache holds the base pipeline's replans
+        let none = HashMap::new();
+        let cache = if self.retyped.is_some() {
+            &none
+        } else {
+            &self.cache
+        };
+        if let Some(a) = self.anticipator.as_mut() {
+            a.request(&replanner, done, early, retypes, cache);
+        }
     }
 
     /// Blocks until every replan asked for ahead of need has been computed (a no-op
@@ -1289,84 +1386,87 @@ impl<'p> Engine<'p> {
 
     /// Whether the replan from `done` has been computed ahead of need and not taken.
     pub fn is_anticipated(&mut self, done: &[String]) -> bool {
+        let Ok(r) = self.current_replanner() else {
+            return false;
+        };
         self.anticipator.as_mut().is_some_and(|a| {
-            let x = a.extra_of(done);
+            let x = a.extra_of(&r, done);
             a.is_ready(x)
         })
     }
 
-    /// Whether the retype of `part` to `ty` from `done` has been computed ahead of need
-    /// and not taken.
-    pub fn is_retype_anticipated(&mut self, part: &str, ty: &str, done: &[String]) -> bool {
+    /// Whether the substitution of `part` by type `ty` (with those in effect) from
+    /// `done` has been computed ahead of need and not taken.
+    pub fn is_substitution_anticipated(&mut self, part: &str, ty: &str, done: &[String]) -> bool {
+        let Ok(r) = self.current_replanner() else {
+            return false;
+        };
+        let subs = self.substitutions_with(part, ty);
         self.anticipator.as_mut().is_some_and(|a| {
-            let x = a.retype_of(done, part, ty);
+            let x = a.retype_of(&r, done, subs);
             a.is_ready(x)
         })
+    }
+
+    /// The pipeline the run continues from after a part substitution, if one happened.
+    pub fn retyped(&self) -> Option<&Retyped> {
+        self.retyped.as_ref()
     }
 
     /// The repaired tree of `replanTaskWithNewType`: the pipeline rebuilt with `part`
-    /// of type `ty` and replanned from `done` (anticipated, waited for if still being
-    /// computed, or computed now), with the rebuilt pipeline (later replans start from
-    /// it).
-    pub fn retyped_tree(
+    /// of type `ty` (and the substitutions already in effect) and replanned from `done`
+    /// (anticipated, waited for if still being computed, or computed now). The engine
+    /// then continues from the rebuilt pipeline: later replans start from it.
+    pub fn substitute(
         &mut self,
         part: &str,
         ty: &str,
         done: &[String],
-    ) -> Result<(Prepared, Pipeline), String> {
-        let ahead = self.anticipator.as_mut().and_then(|a| {
-            let x = a.retype_of(done, part, ty)?;
-            a.take_extra(x)
-        });
-        match ahead {
-            Some(r) => r.and_then(|(p, pipeline)| {
-                pipeline
-                    .map(|b| (p, *b))
-                    .ok_or_else(|| "a retype came back without its pipeline".to_string())
-            }),
+    ) -> Result<Prepared, String> {
+        let subs = self.substitutions_with(part, ty);
+        let replanner = self.current_replanner().ok();
+        let ahead = match (self.anticipator.as_mut(), &replanner) {
+            (Some(a), Some(r)) => a
+                .retype_of(r, done, subs.clone())
+                .and_then(|x| a.take_extra(x)),
+            _ => None,
+        };
+        let (prepared, retyped) = match ahead {
+            Some(r) => {
+                let (p, retyped) = r?;
+                let retyped =
+                    retyped.ok_or_else(|| "a retype came back without its pipeline".to_string())?;
+                (p, retyped)
+            }
             None => match &self.retype {
-                None => Err("no way to rebuild the pipeline with a new part type".to_string()),
-                Some(rt) => {
-                    retype_now(rt.as_ref(), &self.policy, part, ty, done).map(|(p, b)| (p, *b))
-                }
+                None => return Err(NO_RETYPE.to_string()),
+                Some(rt) => retype_now(rt.as_ref(), &self.policy, &subs, done)?,
             },
-        }
+        };
+        self.retyped = Some(*retyped);
+        Ok(prepared)
     }
 
     /// The repaired tree of a rung-2/3 repair: the replan from the attachments `done`
-    /// (in done order): cached, anticipated (waited for if still being computed) or
-    /// computed now.
+    /// (in done order) of the pipeline the run continues from: cached, anticipated
+    /// (waited for if still being computed) or computed now.
     pub fn repaired_tree(&mut self, done: &[String]) -> Result<Prepared, String> {
-        self.replanned(None, done)
-    }
-
-    fn replanned(
-        &mut self,
-        retyped: Option<&Pipeline>,
-        done: &[String],
-    ) -> Result<Prepared, String> {
-        if let Some(p) = retyped {
-            return replan(p, &self.policy, done);
-        }
-        if let Some(p) = self.cache.get(done) {
+        let replanner = self.current_replanner()?;
+        let base = self.retyped.is_none();
+        if base && let Some(p) = self.cache.get(done) {
             return Ok(p.clone());
         }
-        let ahead = self.anticipator.as_mut().and_then(|a| a.take(done));
+        let ahead = self
+            .anticipator
+            .as_mut()
+            .and_then(|a| a.take(&replanner, done));
         let p = match ahead {
             Some(r) => r?.0,
-            None => {
-                let r = match &self.replanner {
-                    Some(r) => r.clone(),
-                    None => {
-                        let r = Arc::new(Replanner::new(self.base)?);
-                        self.replanner = Some(r.clone());
-                        r
-                    }
-                };
-                r.replan(&self.policy, done)?
-            }
+            None => replanner.replan(&self.policy, done)?,
         };
-        self.cache.insert(done.to_vec(), p.clone());
+        if base {
+            self.cache.insert(done.to_vec(), p.clone());
+        }
         Ok(p)
     }
 
@@ -1383,7 +1483,7 @@ impl<'p> Engine<'p> {
     ) -> RunReport {
         let inj = Injector::new(&opts.faults, opts.fault_rate, opts.seed).shared();
         let mut cur = self.initial.clone();
-        let mut retyped: Option<Pipeline> = None;
+        self.retyped = None;
         let (journal, replay, crash_after, step_delay) = match jopts {
             Some((j, r, o)) => (Some(j), r, o.crash_after, o.step_delay),
             None => (None, Vec::new(), None, None),
@@ -1435,7 +1535,7 @@ impl<'p> Engine<'p> {
         // `mon.changes` when the last replan was anticipated
         let mut anticipated: Option<u64> = None;
         while report.ticks < opts.max_ticks {
-            if self.anticipator.is_some() && retyped.is_none() && anticipated != Some(mon.changes) {
+            if self.anticipator.is_some() && anticipated != Some(mon.changes) {
                 anticipated = Some(mon.changes);
                 let done = mon.done_now();
                 let plan = cur.mission_plan.clone();
@@ -1611,12 +1711,9 @@ impl<'p> Engine<'p> {
                         ));
                         break;
                     };
-                    self.retyped_tree(&part, &ty, &done).map(|(pr, p)| {
-                        retyped = Some(p);
-                        pr
-                    })
+                    self.substitute(&part, &ty, &done)
                 } else {
-                    self.replanned(retyped.as_ref(), &done)
+                    self.repaired_tree(&done)
                 };
                 match next {
                     Err(err) => {

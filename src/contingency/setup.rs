@@ -1,21 +1,20 @@
 //! Building the pipeline for the engine, and rebuilding it with a part's type changed
-//! (`part-substituted`: the mission file is rewritten with the new type into a
-//! temporary file, written atomically, and the whole pipeline (KB, rules, mission plan
-//! from the attachments done, HTN) is run again on it, quietly: its geometry warnings
-//! are not printed).
+//! (`part-substituted`: the mission text is rewritten with the new types in memory,
+//! and the whole pipeline (KB, rules, mission plan from the attachments done, HTN) is
+//! run again on it, quietly: its geometry warnings are not printed).
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::sync::Arc;
 
 use super::engine::Retype;
-use crate::cli::{KbArgs, Pipeline, RuleArgs, pipeline_quiet};
+use crate::cli::{KbArgs, MissionSource, Pipeline, RuleArgs, pipeline_quiet};
 
 /// The engine's [`Retype`] for `mission`: [`retyped_pipeline`] over copies of the KB
 /// and rule settings (it may run on the anticipation worker).
 pub fn retyper(kb: &KbArgs, rules: &RuleArgs, mission: &Path) -> Arc<Retype> {
     let (kb, rules, mission) = (kb.clone(), rules.clone(), mission.to_path_buf());
-    Arc::new(move |part: &str, ty: &str, done: &[String]| {
-        retyped_pipeline(&kb, &rules, &mission, part, ty, done)
+    Arc::new(move |subs: &[(String, String)], done: &[String]| {
+        retyped_pipeline(&kb, &rules, &mission, subs, done)
     })
 }
 
@@ -55,38 +54,37 @@ pub fn retype_mission_text(text: &str, part: &str, ty: &str) -> Result<String, S
     }
 }
 
-/// Rebuilds the pipeline for `mission` with `part` of type `ty`, replanned from `done`.
+/// Rebuilds the pipeline for `mission` with each `(part, type)` of `substitutions`
+/// (applied in order), replanned from `done`. The rewritten mission is parsed from
+/// memory as the file it was made from (it keeps the file's lines), so locations in
+/// the rebuilt plan name the user's mission, and nothing is written.
 pub fn retyped_pipeline(
     kb: &KbArgs,
     rules: &RuleArgs,
     mission: &Path,
-    part: &str,
-    ty: &str,
+    substitutions: &[(String, String)],
     done: &[String],
 ) -> Result<Pipeline, String> {
-    let text = std::fs::read_to_string(mission)
-        .map_err(|e| format!("cannot read {}: {e}", mission.display()))?;
-    let new = retype_mission_text(&text, part, ty)?;
-    let dir = std::env::temp_dir();
-    let stem = mission
-        .file_stem()
-        .and_then(|s| s.to_str())
-        .unwrap_or("mission");
-    let path: PathBuf = dir.join(format!(
-        "asmkb-{stem}-{part}-{ty}-{}.yaml",
-        std::process::id()
-    ));
-    // Through a temporary file and a rename, like every file asmkb writes: a crash
-    // never leaves half a mission behind.
-    crate::cli::write_atomically(&path, new.as_bytes()).map_err(|f| match f {
-        crate::cli::Failure::Invalid(ds) if !ds.is_empty() => ds[0].message.clone(),
-        other => format!("cannot write {}: {other}", path.display()),
-    })?;
-    // the geometry's warnings name the temporary file and mostly repeat the mission's
-    // own; a retype computed ahead of need must not print them either
-    let r = pipeline_quiet(kb, rules, &path, done)
+    let shown = mission.display().to_string();
+    let bytes = crate::kb::load::read_bounded(mission, &shown, kb.max_file_size)
+        .map_err(|d| d.to_string())?;
+    let mut new = String::from_utf8(bytes)
+        .map_err(|_| format!("{shown}: the mission file is not valid UTF-8"))?;
+    for (part, ty) in substitutions {
+        new = retype_mission_text(&new, part, ty)?;
+    }
+    let what = substitutions
+        .iter()
+        .map(|(part, ty)| format!("{part}: {ty}"))
+        .collect::<Vec<_>>()
+        .join(", ");
+    let source = MissionSource::Text {
+        path: mission,
+        text: &new,
+    };
+    // the geometry's warnings mostly repeat the mission's own; a retype computed ahead
+    // of need must not print them either
+    pipeline_quiet(kb, rules, source, done)
         .map(|(p, _warnings)| p)
-        .map_err(|f| format!("replanning with {part}: {ty} failed: {f}"));
-    let _ = std::fs::remove_file(&path);
-    r
+        .map_err(|f| format!("replanning with {what} failed: {f}"))
 }
