@@ -21,7 +21,7 @@ use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use asmkb::cli::{KbArgs, Pipeline, RuleArgs, pipeline};
-use asmkb::contingency::engine::{Engine, Replanner};
+use asmkb::contingency::engine::{Engine, Replanner, RunOptions};
 use asmkb::contingency::eval::{EvalOptions, eval};
 use asmkb::contingency::setup::retyper;
 use asmkb::contingency::{CATALOG, Decide, Observation, Symptom};
@@ -340,6 +340,41 @@ fn substitution_sample(p: &Pipeline) {
     );
 }
 
+/// End to end, as the engine runs: random first-order faults at a per-action rate,
+/// 100 runs (seeds 1..=100), each with a fresh engine (no anticipation) and a fresh
+/// reasoner (so each run's first decision of a kind is cold, as in a new process);
+/// every decision's time from the failure to the tree ready to tick, as the run loop
+/// measures it (`RunReport::repair_latencies`).
+fn end_to_end_sample(p: &Pipeline) {
+    for rate in [0.1, 0.3] {
+        let mut times = Vec::new();
+        let mut replans = 0;
+        for seed in 1..=100 {
+            let mut r = Reasoner::new(&p.reasoned.kb, &p.reasoned.model).unwrap();
+            let mut engine = Engine::new(p, true).expect("engine");
+            let report = engine.run(
+                &RunOptions {
+                    fault_rate: rate,
+                    seed,
+                    ..RunOptions::default()
+                },
+                &mut r,
+            );
+            replans += report.replans;
+            times.extend(report.repair_latencies);
+        }
+        let over = times.iter().filter(|t| t.as_micros() > 1000).count();
+        println!(
+            "end to end, 100 runs at {:.0}% random first-order faults ({} decisions, {} replans, {} over 1 ms): {}",
+            rate * 100.0,
+            times.len(),
+            replans,
+            over,
+            spread(&mut times)
+        );
+    }
+}
+
 fn monte_carlo(p: &Pipeline) {
     let mut r = Reasoner::new(&p.reasoned.kb, &p.reasoned.model).unwrap();
     let opts = EvalOptions {
@@ -388,6 +423,7 @@ fn benches(c: &mut Criterion) {
     if std::env::var_os("ASMKB_BENCH_NO_SAMPLES").is_none() {
         latency_sample(&p);
         substitution_sample(&p);
+        end_to_end_sample(&p);
         monte_carlo(&p);
     }
     let mut g = c.benchmark_group("contingency");

@@ -249,3 +249,53 @@ fn run_with_anticipate_prints_the_same_report() {
     assert_eq!(out.status.code(), Some(2), "a usage error");
     assert!(String::from_utf8_lossy(&out.stderr).contains("--anticipate"));
 }
+
+#[test]
+fn run_with_timing_reports_each_decision_on_stderr_and_keeps_the_report() {
+    let args = [
+        "run",
+        "examples/wrs2020-belt-drive.yaml",
+        "--inject",
+        "grasp-failed:9",
+        "--json",
+    ];
+    let plain = asmkb(&args);
+    let mut with: Vec<&str> = args.to_vec();
+    with.push("--timing");
+    let timed = asmkb(&with);
+    assert!(
+        timed.status.success(),
+        "{}",
+        String::from_utf8_lossy(&timed.stderr)
+    );
+    assert_eq!(plain.stdout, timed.stdout, "stdout is the report alone");
+    let v: serde_json::Value = serde_json::from_slice(&timed.stdout).expect("json");
+    // one decision per firing observed (a contingency's entry counts its observations)
+    let decisions: u64 = v["contingencies"]
+        .as_array()
+        .expect("contingencies")
+        .iter()
+        .map(|c| c["observations"].as_u64().expect("observations"))
+        .sum();
+    assert!(decisions > 2, "{decisions}");
+    let err = String::from_utf8_lossy(&timed.stderr);
+    let lines: Vec<&str> = err
+        .lines()
+        .filter(|l| l.starts_with("timing: decision "))
+        .collect();
+    assert_eq!(
+        lines.len() as u64,
+        decisions,
+        "one line per decision:\n{err}"
+    );
+    assert!(
+        err.contains(&format!(
+            "timing: {decisions} decisions, failure -> classified and tree ready: p50 "
+        )),
+        "{err}"
+    );
+    // without faults there is nothing to time, and the run still succeeds
+    let out = asmkb(&["run", "examples/paper-example.yaml", "--timing"]);
+    assert!(out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("timing: no decisions"));
+}

@@ -76,7 +76,7 @@ pub fn cmd_run_faults(
     journal: Option<&Path>,
     resume: Option<&Path>,
     max_ticks: usize,
-    anticipate: bool,
+    how: Anticipation,
 ) -> Result<(), Failure> {
     let faults = parse_faults(inject)?;
     check_rate("--fault-rate", fault_rate)?;
@@ -101,7 +101,7 @@ pub fn cmd_run_faults(
         fault_rate,
         seed,
         max_ticks,
-        anticipate,
+        anticipate: how.on,
         ..RunOptions::default()
     };
     let rt = retyper(kb, rules, mission);
@@ -131,6 +131,9 @@ pub fn cmd_run_faults(
     }
     .map_err(Failure::Internal)?;
     print_report(&report, explain, json);
+    if how.timing {
+        print_timing(&report);
+    }
     if report.success() {
         Ok(())
     } else if report.status == "FAILURE"
@@ -144,6 +147,45 @@ pub fn cmd_run_faults(
     } else {
         Err(Failure::Reported(1))
     }
+}
+
+/// `asmkb run`'s anticipation and timing flags.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Anticipation {
+    /// `--anticipate`
+    pub on: bool,
+    /// `--timing`
+    pub timing: bool,
+}
+
+/// `--timing`: each decision's time from the failure to the tree ready, on stderr.
+fn print_timing(r: &RunReport) {
+    let mut s = String::new();
+    for (i, t) in r.repair_latencies.iter().enumerate() {
+        s += &format!(
+            "timing: decision {}: {:.1} us\n",
+            i + 1,
+            t.as_secs_f64() * 1e6
+        );
+    }
+    let mut sorted = r.repair_latencies.clone();
+    sorted.sort();
+    let pct = |q: f64| {
+        let k = ((sorted.len() as f64 * q).ceil() as usize).saturating_sub(1);
+        sorted[k.min(sorted.len() - 1)].as_secs_f64() * 1e6
+    };
+    if sorted.is_empty() {
+        s += "timing: no decisions\n";
+    } else {
+        s += &format!(
+            "timing: {} decisions, failure -> classified and tree ready: p50 {:.1} us, p99 {:.1} us, max {:.1} us\n",
+            sorted.len(),
+            pct(0.5),
+            pct(0.99),
+            pct(1.0)
+        );
+    }
+    eprint!("{s}");
 }
 
 /// Prints to stdout, ignoring a closed pipe (`| head`).

@@ -345,6 +345,12 @@ pub enum Command {
         /// replans finds its tree ready (as a robot would run); the report is the same.
         #[arg(long, conflicts_with = "tree")]
         anticipate: bool,
+        /// Print to stderr, for each decision, the wall-clock time from the failure to
+        /// the contingency classified and the tree ready to tick, and their p50/p99 (the
+        /// simulated actions take no time, so an anticipated replan may still be
+        /// computing when the failure comes: see BENCHMARKS.md for a robot's pace).
+        #[arg(long, conflicts_with = "tree")]
+        timing: bool,
     },
     /// Monte Carlo: run the mission many times with random faults at a per-action rate,
     /// with and without repairs side by side.
@@ -818,6 +824,7 @@ fn execute(cmd: Command) -> Result<(), Failure> {
             resume,
             max_ticks,
             anticipate,
+            timing,
         } => {
             let m = mission.or(mission_flag).ok_or_else(|| {
                 Failure::Invalid(vec![
@@ -830,6 +837,7 @@ fn execute(cmd: Command) -> Result<(), Failure> {
                 || journal.is_some()
                 || resume.is_some()
                 || anticipate
+                || timing
             {
                 return contingency::cmd_run_faults(
                     &kb,
@@ -843,7 +851,10 @@ fn execute(cmd: Command) -> Result<(), Failure> {
                     journal.as_deref(),
                     resume.as_deref(),
                     max_ticks,
-                    anticipate,
+                    contingency::Anticipation {
+                        on: anticipate,
+                        timing,
+                    },
                 );
             }
             execute::cmd_run(&kb, &rules, &m, tree.as_ref(), json, max_ticks)

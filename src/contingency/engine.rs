@@ -24,6 +24,7 @@ use std::collections::{BTreeMap, HashMap, HashSet, VecDeque};
 use std::io::Write;
 use std::path::Path;
 use std::sync::{Arc, Condvar, Mutex, OnceLock, mpsc};
+use std::time::{Duration, Instant};
 
 use serde_json::{Value, json};
 
@@ -192,6 +193,12 @@ pub struct RunReport {
     pub journaled: usize,
     /// Attachments completed live in this process (not replayed), in order.
     pub attachments_live: Vec<String>,
+    /// For each decision, in the order they were made: the wall-clock time from the
+    /// failure observed to the contingency classified and the tree ready to tick (for a
+    /// rung-1 repair, precompiled in the tree, the decision; for a replan, the decision,
+    /// the replan and the tree built or taken from anticipation). Not in the JSON
+    /// report, which is deterministic.
+    pub repair_latencies: Vec<Duration>,
 }
 
 impl RunReport {
@@ -1523,7 +1530,10 @@ impl<'p> Engine<'p> {
             replayed: 0,
             journaled: 0,
             attachments_live: Vec::new(),
+            repair_latencies: Vec::new(),
         };
+        // when the decision being applied (rung 2 and up) began
+        let mut applying: Option<Instant> = None;
         let mut open: HashMap<usize, Open> = HashMap::new();
         let mut last_open: Option<usize> = None;
         cur.tree.set_trace(true);
@@ -1595,7 +1605,9 @@ impl<'p> Engine<'p> {
                         ..obs
                     };
                     last_open = Some(f.instance);
-                    match self.decide_for(decide, &mut report, o, &f, opts.max_decisions) {
+                    let t = Instant::now();
+                    let decided = self.decide_for(decide, &mut report, o, &f, opts.max_decisions);
+                    match decided {
                         Err(e) => {
                             final_status = Some((
                                 "STOPPED",
@@ -1604,10 +1616,15 @@ impl<'p> Engine<'p> {
                             break;
                         }
                         Ok(d) => {
+                            let rung = d.rung.unwrap_or(4);
+                            if self.repairs && rung >= 2 && apply.is_none() {
+                                applying = Some(t);
+                            } else {
+                                report.repair_latencies.push(t.elapsed());
+                            }
                             if !self.repairs {
                                 continue;
                             }
-                            let rung = d.rung.unwrap_or(4);
                             if rung >= 2 && apply.is_none() {
                                 apply = Some((f.instance, d));
                             } else if rung == 1
@@ -1661,7 +1678,13 @@ impl<'p> Engine<'p> {
                 }
                 o.last.attempts = o.attempts.clone();
                 let f = fired_of(&prev);
-                match self.decide_for(decide, &mut report, o, &f, opts.max_decisions) {
+                let t = Instant::now();
+                let decided = self.decide_for(decide, &mut report, o, &f, opts.max_decisions);
+                match &decided {
+                    Ok(d) if d.rung.unwrap_or(4) >= 2 => applying = Some(t),
+                    _ => report.repair_latencies.push(t.elapsed()),
+                }
+                match decided {
                     Err(e) => {
                         final_status = Some((
                             "STOPPED",
@@ -1689,6 +1712,9 @@ impl<'p> Engine<'p> {
                 let rung = d.rung.unwrap_or(4);
                 let repair = d.repair.clone().unwrap_or_default();
                 if rung >= 4 || d.repair.is_none() {
+                    if let Some(t) = applying.take() {
+                        report.repair_latencies.push(t.elapsed());
+                    }
                     report.contingencies[e].outcome = "stopped".into();
                     report.contingencies[e].applied = Some(match &d.missing_knowledge {
                         Some(m) => format!("stopped safely; missing knowledge reported: {m}"),
@@ -1715,6 +1741,11 @@ impl<'p> Engine<'p> {
                 } else {
                     self.repaired_tree(&done)
                 };
+                if let Some(t) = applying.take() {
+                    // the tree is ready to tick (the simulated world's restart below is
+                    // the simulator's, not the robot's)
+                    report.repair_latencies.push(t.elapsed());
+                }
                 match next {
                     Err(err) => {
                         report.contingencies[e].outcome = "stopped".into();
