@@ -347,7 +347,9 @@ fn anticipated_replans_give_the_same_report_as_replans_computed_on_failure() {
             0.0,
             1,
         ),
-        // a look-alike type (anticipated) and a type no look-alike names (not)
+        // a look-alike type and a type no look-alike names (the simulated tick runs
+        // the whole step, so the retype asked for is still queued when the part turns
+        // out to be of the other type: the engine withdraws it and computes it)
         ("paper-example.yaml", vec!["part-substituted:dowel"], 0.0, 1),
         (
             "wrs2020-belt-drive.yaml",
@@ -453,8 +455,6 @@ fn an_anticipated_repaired_tree_equals_the_one_computed_on_failure() {
 #[test]
 fn an_anticipated_retype_equals_the_one_computed_on_failure() {
     use asmkb::bt::write_xml;
-    use asmkb::contingency::engine::Engine;
-    use asmkb::contingency::setup::retyper;
     use asmkb::kb::contingency::look_alike_types;
     let name = "wrs2020-belt-drive.yaml";
     let p = build(name);
@@ -468,15 +468,8 @@ fn an_anticipated_retype_equals_the_one_computed_on_failure() {
         !looks.contains_key("motor"),
         "no look-alike declared for a motor"
     );
-    let rt = retyper(&kb_args(), &asmkb::cli::RuleArgs::default(), &mission(name));
     // the step in hand after the first four: its parts' look-alikes are prepared
-    let done: Vec<String> = p
-        .mission_plan
-        .steps
-        .iter()
-        .take(4)
-        .flat_map(|s| s.attachments.iter().map(|a| a.to_string()))
-        .collect();
+    let done = done_after(&p, 4);
     let step = &p.mission_plan.steps[4];
     let retypes: Vec<(String, String)> = step
         .parts
@@ -495,8 +488,7 @@ fn an_anticipated_retype_equals_the_one_computed_on_failure() {
         step.parts
     );
     for (part, ty) in &retypes {
-        let mut engine = Engine::new(&p, true).expect("engine");
-        engine.retype = Some(rt.clone());
+        let mut engine = engine_with_retype(&p, name);
         engine.set_anticipation(true);
         engine.anticipate(&done);
         engine.wait_for_anticipation();
@@ -508,8 +500,7 @@ fn an_anticipated_retype_equals_the_one_computed_on_failure() {
         assert!(!engine.is_substitution_anticipated(part, "dowel", &done));
         assert!(!engine.is_substitution_anticipated(part, ty, &done[..1]));
         let ahead = engine.substitute(part, ty, &done).expect("anticipated");
-        let mut cold = Engine::new(&p, true).expect("engine");
-        cold.retype = Some(rt.clone());
+        let mut cold = engine_with_retype(&p, name);
         let now = cold.substitute(part, ty, &done).expect("computed");
         assert_eq!(write_xml(&ahead.doc), write_xml(&now.doc), "{part}: {ty}");
         assert_eq!(ahead.plan, now.plan);
@@ -531,8 +522,7 @@ fn an_anticipated_retype_equals_the_one_computed_on_failure() {
         assert_eq!(next.plan, now.plan, "a replan from the same attachments");
     }
     // an unknown part is an error, not a panic
-    let mut cold = Engine::new(&p, true).expect("engine");
-    cold.retype = Some(rt);
+    let mut cold = engine_with_retype(&p, name);
     match cold.substitute("no-such-part", "dowel", &done) {
         Err(err) => assert!(err.contains("no-such-part"), "{err}"),
         Ok(_) => panic!("a retype of an unknown part must fail"),
@@ -541,17 +531,10 @@ fn an_anticipated_retype_equals_the_one_computed_on_failure() {
 
 #[test]
 fn a_second_substitution_keeps_the_first() {
-    use asmkb::contingency::engine::Engine;
-    use asmkb::contingency::setup::retyper;
     use asmkb::rules::{Pred, Term};
     let name = "wrs2020-belt-drive.yaml";
     let p = build(name);
-    let mut engine = Engine::new(&p, true).expect("engine");
-    engine.retype = Some(retyper(
-        &kb_args(),
-        &asmkb::cli::RuleArgs::default(),
-        &mission(name),
-    ));
+    let mut engine = engine_with_retype(&p, name);
     engine
         .substitute("screw_m1", "screw-m4", &[])
         .expect("first");
@@ -585,4 +568,56 @@ fn a_second_substitution_keeps_the_first() {
     let text = format!("{:?}", r.pipeline.mission_plan.edges);
     assert!(text.contains("wrs2020-belt-drive.yaml"), "{text}");
     assert!(!text.contains("retyped"), "{text}");
+}
+
+#[test]
+fn anticipated_substitutions_follow_the_engine_s_retype_and_its_current_types() {
+    use asmkb::contingency::engine::Engine;
+    use asmkb::contingency::setup::retyper;
+    let name = "wrs2020-belt-drive.yaml";
+    let p = build(name);
+    let done = done_after(&p, 4);
+    assert!(
+        p.mission_plan.steps[4]
+            .parts
+            .iter()
+            .any(|x| x == "screw_bp1")
+    );
+    let mut engine = Engine::new(&p, true).expect("engine");
+    // anticipation on before the engine is given its retype: each request takes the
+    // retype the engine has when it asks
+    engine.set_anticipation(true);
+    engine.retype = Some(retyper(
+        &kb_args(),
+        &asmkb::cli::RuleArgs::default(),
+        &mission(name),
+    ));
+    engine.anticipate(&done);
+    engine.wait_for_anticipation();
+    assert!(engine.is_substitution_anticipated("screw_bp1", "screw-m3", &done));
+    engine
+        .substitute("screw_bp1", "screw-m3", &done)
+        .expect("anticipated substitution");
+    // screw_bp1 is a screw-m3 now: its look-alikes are those of a screw-m3, read from
+    // the rebuilt pipeline, and not the type it has
+    engine.anticipate(&done);
+    engine.wait_for_anticipation();
+    assert!(engine.is_substitution_anticipated("screw_bp1", "screw-m4", &done));
+    assert!(engine.is_substitution_anticipated("screw_bp1", "set-screw-m3", &done));
+    assert!(!engine.is_substitution_anticipated("screw_bp1", "screw-m3", &done));
+    engine
+        .substitute("screw_bp1", "screw-m4", &done)
+        .expect("back to its type");
+    assert_eq!(
+        engine.retyped().expect("retyped").substitutions,
+        vec![
+            ("screw_bp1".to_string(), "screw-m3".to_string()),
+            ("screw_bp1".to_string(), "screw-m4".to_string())
+        ]
+    );
+    // the plan back to the mission's type is the original one
+    let back = engine.repaired_tree(&done).expect("replan");
+    let mut plain = Engine::new(&p, true).expect("engine");
+    let orig = plain.repaired_tree(&done).expect("replan");
+    assert_eq!(back.plan, orig.plan);
 }

@@ -299,3 +299,26 @@ fn run_with_timing_reports_each_decision_on_stderr_and_keeps_the_report() {
     assert!(out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("timing: no decisions"));
 }
+
+#[test]
+fn a_substitution_by_an_unknown_type_stops_with_a_one_line_reason_at_the_mission() {
+    let out = asmkb(&[
+        "run",
+        "examples/wrs2020-belt-drive.yaml",
+        "--inject",
+        "part-substituted@screw_m1:nosuchtype",
+        "--json",
+    ]);
+    assert_eq!(out.status.code(), Some(1), "a stopped run");
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
+    assert_eq!(v["status"], "STOPPED");
+    let why = v["stop_reason"].as_str().expect("a reason");
+    assert!(!why.contains('\n'), "one line: {why}");
+    assert!(why.contains("unknown part type `nosuchtype`"), "{why}");
+    // the location is the user's mission file, the line of the part's declaration
+    assert!(
+        why.contains("examples/wrs2020-belt-drive.yaml:42:"),
+        "{why}"
+    );
+    assert!(why.contains("hint: known part types"), "{why}");
+}

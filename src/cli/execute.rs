@@ -79,7 +79,8 @@ pub fn pipeline(
 
 /// [`pipeline`] with the mission from a [`MissionSource`], returning the geometry's
 /// warnings instead of reporting them (a pipeline rebuilt ahead of need, which nobody
-/// may use, must not print).
+/// may use, should not print them; the KB's own load warnings, printed by
+/// [`super::load_all_from`], are the ones the first load printed).
 pub fn pipeline_quiet(
     kb: &KbArgs,
     rules: &RuleArgs,

@@ -341,8 +341,11 @@ pub enum Command {
         max_ticks: usize,
         /// Compute the replan from each new set of attachments done ahead of need, on a
         /// worker thread, and speculatively the replans from that set plus one of the
-        /// next attachments done early (an out-of-order contingency), so a repair that
-        /// replans finds its tree ready (as a robot would run); the report is the same.
+        /// next attachments done early (an out-of-order contingency) and the pipeline
+        /// rebuilt with each look-alike type of the step in hand's parts (a part
+        /// substitution), so a repair that replans finds its tree ready (as a robot
+        /// would run); the report is the same. Costs the worker about 0.1 s per
+        /// attachment done, and about 37 ms per look-alike, on the WRS example.
         #[arg(long, conflicts_with = "tree")]
         anticipate: bool,
         /// Print to stderr, for each decision, the wall-clock time from the failure to
@@ -516,16 +519,24 @@ pub enum Failure {
 }
 
 impl std::fmt::Display for Failure {
-    /// One line: the diagnostics' messages (`; `-separated), the limit or the internal
-    /// error.
+    /// One line: the diagnostics (with their hints, `; `-separated), the limit or the
+    /// internal error.
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let one_line = |d: &Diagnostic| {
+            d.to_string()
+                .lines()
+                .map(str::trim)
+                .filter(|l| !l.is_empty())
+                .collect::<Vec<_>>()
+                .join("; ")
+        };
         match self {
             Failure::Invalid(ds) => {
-                let texts: Vec<String> = ds.iter().map(|d| d.to_string()).collect();
+                let texts: Vec<String> = ds.iter().map(one_line).collect();
                 f.write_str(&texts.join("; "))
             }
             Failure::Reported(code) => write!(f, "already reported (exit {code})"),
-            Failure::Limit(d) => write!(f, "{d}"),
+            Failure::Limit(d) => f.write_str(&one_line(d)),
             Failure::Internal(e) => write!(f, "internal error: {e}"),
         }
     }

@@ -53,6 +53,8 @@ pub struct Retyped {
     pub pipeline: Pipeline,
     /// The substitutions `(part, type)` in effect, in the order they were found.
     pub substitutions: Vec<(String, String)>,
+    /// The look-alike types of its parts (`asm:mayTurnOutToBe` in the rebuilt model).
+    look_alikes: BTreeMap<String, Vec<String>>,
     replanner: OnceLock<Arc<Replanner>>,
 }
 
@@ -82,6 +84,7 @@ fn retype_now(
     Ok((
         prepared,
         Box::new(Retyped {
+            look_alikes: kb::contingency::look_alike_types(&p.reasoned.model),
             pipeline: p,
             substitutions: substitutions.to_vec(),
             replanner: OnceLock::new(),
@@ -378,7 +381,8 @@ pub struct Prepared {
 
 impl Prepared {
     /// The simulated world's model of this plan under `policy` (the policy the tree was
-    /// synthesized with), made on first use.
+    /// synthesized with), made on first use: later calls share it whatever policy they
+    /// pass.
     pub fn sim(&self, policy: &RepairPolicy) -> Arc<SimModel> {
         self.sim
             .get_or_init(|| Arc::new(SimModel::shared(self.plan.clone(), &self.doc, policy)))
@@ -498,21 +502,23 @@ impl Replanner {
 /// the engine asks for the replan from the new set of attachments done, and then,
 /// speculatively, for the replans from that set with one more attachment done behind
 /// the plan's back (the next [`SPECULATE_AHEAD`] attachments of the plan not yet done:
-/// an out-of-order contingency). The robot's next motions take seconds, a replan a few
-/// milliseconds, so when a failure then climbs to a replan (rung 2 or 3), or an
-/// attachment turns out to be done early, its tree is ready and the control loop does
-/// not wait. A replan from a set nobody anticipated (two attachments done early, a
-/// changed part type) is computed when it is needed. Replans are deterministic, so a
-/// run's report is the same with or without anticipation; only the latency differs.
+/// an out-of-order contingency), and the pipeline rebuilt with each look-alike type of
+/// the parts of the step in hand (`asm:mayTurnOutToBe`: a part-substituted
+/// contingency). The robot's next motions take seconds, a replan a few milliseconds
+/// (a rebuilt pipeline some tens), so when a failure then climbs to a replan (rung 2
+/// or 3), an attachment turns out to be done early or a part of another type, its
+/// tree is ready and the control loop does not wait. A replan nobody anticipated (two
+/// attachments done early, a type that is no look-alike) is computed when it is
+/// needed. Replans are deterministic, so a run's report is the same with or without
+/// anticipation; only the latency differs.
 struct Anticipator {
     shared: Arc<(Mutex<Queue>, Condvar)>,
     /// The replanner of the current request (the pipeline its replans continue).
     replanner: Option<Arc<Replanner>>,
     results: mpsc::Receiver<(Request, Outcome)>,
     /// The attachments done of the current request: every replan asked for is from
-    /// them, or from them plus one more, so a replan is named by its extra attachment
-    /// (`None`: the replan from `base` itself) and a request does not copy the done
-    /// list once per speculation.
+    /// them (with one more attachment, or with a substitution), so a replan is named
+    /// by its [`Extra`] and a request does not copy the done list once per speculation.
     base: Arc<[String]>,
     /// The extras asked for and neither received nor withdrawn: waiting or being
     /// computed.
@@ -539,6 +545,10 @@ enum Extra {
 /// A replan asked of the worker: from the request's attachments done, plus an extra.
 type Request = (Arc<[String]>, Extra);
 
+/// What a queued replan is computed with: the replanner of the pipeline it continues
+/// and, for a retype, how to rebuild the pipeline (the engine's when it asked).
+type Work = (Arc<Replanner>, Option<Arc<Retype>>);
+
 /// What the worker computed: the prepared plan, and for a retype the rebuilt pipeline.
 type Outcome = Result<(Prepared, Option<Box<Retyped>>), String>;
 
@@ -552,8 +562,8 @@ pub const SPECULATE_AHEAD: usize = 32;
 #[derive(Default)]
 struct Queue {
     /// The replans to compute, the most urgent first, each with the replanner of the
-    /// pipeline it continues (the engine's, or a retyped one).
-    waiting: VecDeque<(Arc<Replanner>, Request)>,
+    /// pipeline it continues (the engine's, or a retyped one) and the engine's retype.
+    waiting: VecDeque<(Work, Request)>,
     /// Replans nobody will take, for the worker to drop (dropping a tree and its plan
     /// costs about a millisecond, which the control loop should not pay 30 times).
     trash: Vec<Outcome>,
@@ -561,7 +571,7 @@ struct Queue {
 }
 
 impl Anticipator {
-    fn new(policy: RepairPolicy, retype: Option<Arc<Retype>>) -> Anticipator {
+    fn new(policy: RepairPolicy) -> Anticipator {
         let shared = Arc::new((Mutex::new(Queue::default()), Condvar::new()));
         let (res_tx, res_rx) = mpsc::channel();
         let theirs = shared.clone();
@@ -583,7 +593,7 @@ impl Anticipator {
                         }
                     };
                     drop(trash);
-                    let Some((replanner, request)) = next else {
+                    let Some(((replanner, retype), request)) = next else {
                         continue;
                     };
                     let r: Outcome = match &request.1 {
@@ -594,7 +604,8 @@ impl Anticipator {
                             replanner.replan(&policy, &done).map(|p| (p, None))
                         }
                         Extra::Retype(subs) => match &retype {
-                            // later replans continue from it: its KB is read here too
+                            // later replans continue from it: its KB is read here too (a
+                            // failure is met again, and reported, when one is needed)
                             Some(rt) => {
                                 retype_now(rt.as_ref(), &policy, subs, &request.0).map(|(p, r)| {
                                     let _ = r.replanner();
@@ -633,6 +644,7 @@ impl Anticipator {
     fn request(
         &mut self,
         replanner: &Arc<Replanner>,
+        retype: Option<&Arc<Retype>>,
         done: &[String],
         early: Vec<String>,
         retypes: Vec<Vec<(String, String)>>,
@@ -649,11 +661,7 @@ impl Anticipator {
         }
         // what is still pending is being computed; a new list (a new pointer) tells
         // its results from this request's
-        let same = self
-            .replanner
-            .as_ref()
-            .is_some_and(|r| Arc::ptr_eq(r, replanner));
-        if !same || *self.base != *done {
+        if !self.is_current(replanner) || *self.base != *done {
             self.replanner = Some(replanner.clone());
             self.base = Arc::from(done);
             self.pending.clear();
@@ -682,8 +690,8 @@ impl Anticipator {
                 continue;
             }
             self.pending.insert(extra.clone());
-            q.waiting
-                .push_back((replanner.clone(), (self.base.clone(), extra)));
+            let work = (replanner.clone(), retype.cloned());
+            q.waiting.push_back((work, (self.base.clone(), extra)));
         }
         drop(q);
         wake.notify_one();
@@ -692,11 +700,7 @@ impl Anticipator {
     /// The extra that makes `done` a replan's key in the current request: `Base` for
     /// the base itself, `Early(x)` for the base plus `x`, `None` otherwise.
     fn extra_of(&self, replanner: &Arc<Replanner>, done: &[String]) -> Option<Extra> {
-        if !self
-            .replanner
-            .as_ref()
-            .is_some_and(|r| Arc::ptr_eq(r, replanner))
-        {
+        if !self.is_current(replanner) {
             return None;
         }
         let n = self.base.len();
@@ -705,6 +709,13 @@ impl Anticipator {
             l if l == n + 1 && done[..n] == *self.base => Some(Extra::Early(done[n].clone())),
             _ => None,
         }
+    }
+
+    /// Whether the current request continues `replanner`'s pipeline.
+    fn is_current(&self, replanner: &Arc<Replanner>) -> bool {
+        self.replanner
+            .as_ref()
+            .is_some_and(|r| Arc::ptr_eq(r, replanner))
     }
 
     /// The key of the retype with `substitutions` from `done` with `replanner`, if that
@@ -1283,8 +1294,10 @@ impl<'p> Engine<'p> {
     }
 
     /// Turns anticipation on or off (see [`Anticipator`]): with it on, each attachment
-    /// done starts, on a worker thread, the replan from the new set of attachments done
-    /// and the replans from it with one of the next attachments done early.
+    /// done starts, on a worker thread, the replan from the new set of attachments done,
+    /// the replans from it with one of the next attachments done early and, when the
+    /// engine has a [`Engine::retype`], the pipeline rebuilt with each look-alike type
+    /// of the step in hand's parts (each request takes the retype the engine has then).
     /// Off by default (a Monte Carlo trial gains nothing from it: its replans are cached
     /// across trials). Without repairs there is nothing to anticipate.
     pub fn set_anticipation(&mut self, on: bool) {
@@ -1292,15 +1305,17 @@ impl<'p> Engine<'p> {
             (Some(_), true) => Some(
                 self.anticipator
                     .take()
-                    .unwrap_or_else(|| Anticipator::new(self.policy.clone(), self.retype.clone())),
+                    .unwrap_or_else(|| Anticipator::new(self.policy.clone())),
             ),
             _ => None,
         };
     }
 
-    /// Asks for the replan from `done` ahead of need, and for the replans from `done`
-    /// with one more attachment done early (see [`Anticipator`]), taking the candidates
-    /// in the order of the engine's initial plan. A no-op without anticipation.
+    /// Asks for the replan from `done` ahead of need, for the replans from `done` with
+    /// one more attachment done early and for the substitutions of the step in hand
+    /// (see [`Anticipator`]), taking the candidates and the step in the order of the
+    /// engine's initial plan (a run takes them along the plan it is executing). A no-op
+    /// without anticipation.
     pub fn anticipate(&mut self, done: &[String]) {
         let plan = self.initial.mission_plan.clone();
         self.anticipate_along(done, plan.as_deref());
@@ -1364,7 +1379,11 @@ impl<'p> Engine<'p> {
                 && let Some(step) = pending.next()
             {
                 for part in &step.parts {
-                    for ty in self.look_alikes.get(part.as_str()).into_iter().flatten() {
+                    let looks = match &self.retyped {
+                        Some(r) => &r.look_alikes,
+                        None => &self.look_alikes,
+                    };
+                    for ty in looks.get(part.as_str()).into_iter().flatten() {
                         retypes.push(self.substitutions_with(part, ty));
                     }
                 }
@@ -1378,7 +1397,14 @@ impl<'p> Engine<'p> {
             &self.cache
         };
         if let Some(a) = self.anticipator.as_mut() {
-            a.request(&replanner, done, early, retypes, cache);
+            a.request(
+                &replanner,
+                self.retype.as_ref(),
+                done,
+                early,
+                retypes,
+                cache,
+            );
         }
     }
 
@@ -1393,24 +1419,27 @@ impl<'p> Engine<'p> {
 
     /// Whether the replan from `done` has been computed ahead of need and not taken.
     pub fn is_anticipated(&mut self, done: &[String]) -> bool {
-        let Ok(r) = self.current_replanner() else {
-            return false;
-        };
-        self.anticipator.as_mut().is_some_and(|a| {
-            let x = a.extra_of(&r, done);
-            a.is_ready(x)
-        })
+        self.is_ready(|a, r| a.extra_of(r, done))
     }
 
     /// Whether the substitution of `part` by type `ty` (with those in effect) from
     /// `done` has been computed ahead of need and not taken.
     pub fn is_substitution_anticipated(&mut self, part: &str, ty: &str, done: &[String]) -> bool {
+        let subs = self.substitutions_with(part, ty);
+        self.is_ready(|a, r| a.retype_of(r, done, subs))
+    }
+
+    /// Whether the replan that `key` names in the current request (given the current
+    /// pipeline's replanner) is ready.
+    fn is_ready(
+        &mut self,
+        key: impl FnOnce(&Anticipator, &Arc<Replanner>) -> Option<Extra>,
+    ) -> bool {
         let Ok(r) = self.current_replanner() else {
             return false;
         };
-        let subs = self.substitutions_with(part, ty);
         self.anticipator.as_mut().is_some_and(|a| {
-            let x = a.retype_of(&r, done, subs);
+            let x = key(a, &r);
             a.is_ready(x)
         })
     }

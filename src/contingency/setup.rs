@@ -10,11 +10,20 @@ use super::engine::Retype;
 use crate::cli::{KbArgs, MissionSource, Pipeline, RuleArgs, pipeline_quiet};
 
 /// The engine's [`Retype`] for `mission`: [`retyped_pipeline`] over copies of the KB
-/// and rule settings (it may run on the anticipation worker).
+/// and rule settings and of the mission's text, read now, once (it may run on the
+/// anticipation worker, and a file edited during the run must not change a rebuild).
 pub fn retyper(kb: &KbArgs, rules: &RuleArgs, mission: &Path) -> Arc<Retype> {
-    let (kb, rules, mission) = (kb.clone(), rules.clone(), mission.to_path_buf());
+    let (kb, rules, path) = (kb.clone(), rules.clone(), mission.to_path_buf());
+    let shown = mission.display().to_string();
+    let text = crate::kb::load::read_bounded(mission, &shown, kb.max_file_size)
+        .map_err(|d| d.to_string())
+        .and_then(|b| {
+            String::from_utf8(b)
+                .map_err(|_| format!("{shown}: the mission file is not valid UTF-8"))
+        });
     Arc::new(move |subs: &[(String, String)], done: &[String]| {
-        retyped_pipeline(&kb, &rules, &mission, subs, done)
+        let text = text.as_deref().map_err(|e| e.clone())?;
+        retyped_pipeline(&kb, &rules, &path, text, subs, done)
     })
 }
 
@@ -54,22 +63,19 @@ pub fn retype_mission_text(text: &str, part: &str, ty: &str) -> Result<String, S
     }
 }
 
-/// Rebuilds the pipeline for `mission` with each `(part, type)` of `substitutions`
-/// (applied in order), replanned from `done`. The rewritten mission is parsed from
-/// memory as the file it was made from (it keeps the file's lines), so locations in
-/// the rebuilt plan name the user's mission, and nothing is written.
+/// Rebuilds the pipeline for `mission` (whose text is `text`) with each `(part, type)`
+/// of `substitutions` (applied in order), replanned from `done`. The rewritten mission
+/// is parsed from memory as the file it was made from (it keeps the file's lines), so
+/// locations in the rebuilt plan name the user's mission, and nothing is written.
 pub fn retyped_pipeline(
     kb: &KbArgs,
     rules: &RuleArgs,
     mission: &Path,
+    text: &str,
     substitutions: &[(String, String)],
     done: &[String],
 ) -> Result<Pipeline, String> {
-    let shown = mission.display().to_string();
-    let bytes = crate::kb::load::read_bounded(mission, &shown, kb.max_file_size)
-        .map_err(|d| d.to_string())?;
-    let mut new = String::from_utf8(bytes)
-        .map_err(|_| format!("{shown}: the mission file is not valid UTF-8"))?;
+    let mut new = text.to_string();
     for (part, ty) in substitutions {
         new = retype_mission_text(&new, part, ty)?;
     }

@@ -56,3 +56,23 @@ pub fn run_opts(p: &Pipeline, name: &str, opts: &RunOptions) -> RunReport {
     let rt = retyper(&kb_args(), &RuleArgs::default(), &path);
     run_with_faults(p, &opts, &mut r, Some(rt)).expect("run")
 }
+
+/// The attachments of `p`'s plan's first `k` steps, in plan order.
+pub fn done_after(p: &Pipeline, k: usize) -> Vec<String> {
+    p.mission_plan
+        .steps
+        .iter()
+        .take(k)
+        .flat_map(|s| s.attachments.iter().map(|a| a.to_string()))
+        .collect()
+}
+
+/// An engine with repairs over `name`'s pipeline `p`, able to re-type parts.
+pub fn engine_with_retype<'p>(
+    p: &'p Pipeline,
+    name: &str,
+) -> asmkb::contingency::engine::Engine<'p> {
+    let mut e = asmkb::contingency::engine::Engine::new(p, true).expect("engine");
+    e.retype = Some(retyper(&kb_args(), &RuleArgs::default(), &mission(name)));
+    e
+}
