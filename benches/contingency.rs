@@ -375,6 +375,62 @@ fn end_to_end_sample(p: &Pipeline) {
     }
 }
 
+/// End to end at a robot's pace: runs with `--anticipate` where the worker is given
+/// the time a robot's motions would (`worker_keeps_up`), each of the faults that climb
+/// to a replan (a task replan, an attachment done early, a look-alike substitution),
+/// then random faults; every decision's time from the failure to the tree ready.
+fn paced_sample(p: &Pipeline) {
+    let rt = retyper(&kb_args(), &RuleArgs::default(), &wrs());
+    let mut times = Vec::new();
+    let (mut replans, mut at_need) = (0, 0);
+    let mut runs: Vec<RunOptions> = [
+        "grasp-failed:9",
+        "out-of-order@motor_screw3",
+        "out-of-order@bearing_screw2",
+        "part-substituted@screw_m1:screw-m4",
+        "part-substituted@screw_bp1:screw-m3",
+        "part-substituted@set_screw:screw-m3",
+    ]
+    .iter()
+    .map(|f| RunOptions {
+        faults: vec![asmkb::contingency::FaultSpec::parse(f).expect("spec")],
+        ..RunOptions::default()
+    })
+    .collect();
+    runs.extend((1..=4).map(|seed| RunOptions {
+        fault_rate: 0.3,
+        seed,
+        ..RunOptions::default()
+    }));
+    let t = Instant::now();
+    for opts in &runs {
+        let mut r = Reasoner::new(&p.reasoned.kb, &p.reasoned.model).unwrap();
+        let mut engine = Engine::new(p, true).expect("engine");
+        engine.retype = Some(rt.clone());
+        let report = engine.run(
+            &RunOptions {
+                anticipate: true,
+                worker_keeps_up: true,
+                ..opts.clone()
+            },
+            &mut r,
+        );
+        assert!(report.success(), "{:?}", report.stop_reason);
+        replans += report.replans;
+        at_need += report.replans_at_need;
+        times.extend(report.repair_latencies);
+    }
+    println!(
+        "end to end at a robot's pace ({} runs in {:.1?}, {} decisions, {} replans, {} computed at need): {}",
+        runs.len(),
+        t.elapsed(),
+        times.len(),
+        replans,
+        at_need,
+        spread(&mut times)
+    );
+}
+
 fn monte_carlo(p: &Pipeline) {
     let mut r = Reasoner::new(&p.reasoned.kb, &p.reasoned.model).unwrap();
     let opts = EvalOptions {
@@ -424,6 +480,7 @@ fn benches(c: &mut Criterion) {
         latency_sample(&p);
         substitution_sample(&p);
         end_to_end_sample(&p);
+        paced_sample(&p);
         monte_carlo(&p);
     }
     let mut g = c.benchmark_group("contingency");

@@ -621,3 +621,58 @@ fn anticipated_substitutions_follow_the_engine_s_retype_and_its_current_types() 
     let orig = plain.repaired_tree(&done).expect("replan");
     assert_eq!(back.plan, orig.plan);
 }
+
+#[test]
+fn at_a_robot_s_pace_no_replan_waits_and_the_report_is_the_same() {
+    // the worker given the time a robot's motions would (worker_keeps_up): a task
+    // replan, an out-of-order attachment and a look-alike substitution each find their
+    // tree computed ahead; a type that is no look-alike is rebuilt at need
+    for (name, fault, ahead) in [
+        ("wrs2020-belt-drive.yaml", "grasp-failed:9", true),
+        ("wrs2020-belt-drive.yaml", "out-of-order@motor_screw3", true),
+        (
+            "wrs2020-belt-drive.yaml",
+            "part-substituted@screw_m1:screw-m4",
+            true,
+        ),
+        ("paper-example.yaml", "part-substituted:dowel", true),
+        (
+            "wrs2020-belt-drive.yaml",
+            "part-substituted@screw_m1:dowel",
+            false,
+        ),
+    ] {
+        let p = build(name);
+        let opts = RunOptions {
+            faults: vec![FaultSpec::parse(fault).expect("spec")],
+            ..RunOptions::default()
+        };
+        let plain = run_opts(&p, name, &opts);
+        let paced = run_opts(
+            &p,
+            name,
+            &RunOptions {
+                anticipate: true,
+                worker_keeps_up: true,
+                ..opts.clone()
+            },
+        );
+        assert_eq!(plain.to_json(), paced.to_json(), "{name} {fault}");
+        assert!(plain.success(), "{name} {fault}: {:?}", plain.stop_reason);
+        assert!(paced.replans >= 1, "{name} {fault}: the case replans");
+        assert!(
+            plain.replans_at_need >= 1,
+            "{name} {fault}: computed at need without it"
+        );
+        if ahead {
+            assert_eq!(
+                paced.replans_at_need, 0,
+                "{name} {fault}: the robot never waits"
+            );
+        } else {
+            assert_eq!(paced.replans_at_need, 1, "{name} {fault}: not a look-alike");
+        }
+        // one latency per decision, whatever the pace
+        assert_eq!(plain.repair_latencies.len(), paced.repair_latencies.len());
+    }
+}

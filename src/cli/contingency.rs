@@ -102,6 +102,7 @@ pub fn cmd_run_faults(
         seed,
         max_ticks,
         anticipate: how.on,
+        worker_keeps_up: how.wait_for_worker,
         ..RunOptions::default()
     };
     let rt = retyper(kb, rules, mission);
@@ -154,6 +155,8 @@ pub fn cmd_run_faults(
 pub struct Anticipation {
     /// `--anticipate`
     pub on: bool,
+    /// `--wait-for-worker`
+    pub wait_for_worker: bool,
     /// `--timing`
     pub timing: bool,
 }
@@ -174,6 +177,10 @@ fn print_timing(r: &RunReport) {
         let k = ((sorted.len() as f64 * q).ceil() as usize).saturating_sub(1);
         sorted[k.min(sorted.len() - 1)].as_secs_f64() * 1e6
     };
+    s += &format!(
+        "timing: {} replans, {} of them computed at need (the others cached or anticipated)\n",
+        r.replans, r.replans_at_need
+    );
     if sorted.is_empty() {
         s += "timing: no decisions\n";
     } else {

@@ -348,10 +348,14 @@ pub enum Command {
         /// attachment done, and about 37 ms per look-alike, on the WRS example.
         #[arg(long, conflicts_with = "tree")]
         anticipate: bool,
+        /// With --anticipate: whenever the attachments done change, wait until the worker
+        /// has computed what it was asked, as a robot's motions would let it (the
+        /// simulated actions take no time, so without this an anticipated replan may
+        /// still be computing when the failure comes); the report is the same.
+        #[arg(long, requires = "anticipate")]
+        wait_for_worker: bool,
         /// Print to stderr, for each decision, the wall-clock time from the failure to
-        /// the contingency classified and the tree ready to tick, and their p50/p99 (the
-        /// simulated actions take no time, so an anticipated replan may still be
-        /// computing when the failure comes: see BENCHMARKS.md for a robot's pace).
+        /// the contingency classified and the tree ready to tick, and their p50/p99.
         #[arg(long, conflicts_with = "tree")]
         timing: bool,
     },
@@ -835,6 +839,7 @@ fn execute(cmd: Command) -> Result<(), Failure> {
             resume,
             max_ticks,
             anticipate,
+            wait_for_worker,
             timing,
         } => {
             let m = mission.or(mission_flag).ok_or_else(|| {
@@ -864,6 +869,7 @@ fn execute(cmd: Command) -> Result<(), Failure> {
                     max_ticks,
                     contingency::Anticipation {
                         on: anticipate,
+                        wait_for_worker,
                         timing,
                     },
                 );

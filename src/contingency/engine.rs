@@ -54,7 +54,7 @@ pub struct Retyped {
     /// The substitutions `(part, type)` in effect, in the order they were found.
     pub substitutions: Vec<(String, String)>,
     /// The look-alike types of its parts (`asm:mayTurnOutToBe` in the rebuilt model).
-    look_alikes: BTreeMap<String, Vec<String>>,
+    look_alikes: Arc<LookAlikes>,
     replanner: OnceLock<Arc<Replanner>>,
 }
 
@@ -84,7 +84,7 @@ fn retype_now(
     Ok((
         prepared,
         Box::new(Retyped {
-            look_alikes: kb::contingency::look_alike_types(&p.reasoned.model),
+            look_alikes: Arc::new(kb::contingency::look_alike_types(&p.reasoned.model)),
             pipeline: p,
             substitutions: substitutions.to_vec(),
             replanner: OnceLock::new(),
@@ -109,6 +109,11 @@ pub struct RunOptions {
     /// replans from it with one more attachment done early, on a worker thread (see
     /// [`Engine::set_anticipation`]); the report is the same.
     pub anticipate: bool,
+    /// With `anticipate`: whenever the attachments done change, wait until the worker
+    /// has computed what it was asked, as a robot's motions (seconds each) would let
+    /// it, where the simulator's actions take no time. For measuring
+    /// [`RunReport::repair_latencies`] at a robot's pace; the report is the same.
+    pub worker_keeps_up: bool,
 }
 
 impl Default for RunOptions {
@@ -121,6 +126,7 @@ impl Default for RunOptions {
             max_ticks: 100_000,
             max_decisions: 64,
             anticipate: false,
+            worker_keeps_up: false,
         }
     }
 }
@@ -202,6 +208,10 @@ pub struct RunReport {
     /// the replan and the tree built or taken from anticipation). Not in the JSON
     /// report, which is deterministic.
     pub repair_latencies: Vec<Duration>,
+    /// Of `replans`, those computed when the failure needed them, on the control
+    /// thread (the others were cached, or computed ahead of need with `--anticipate`);
+    /// not in the JSON report, which is the same with or without anticipation.
+    pub replans_at_need: usize,
 }
 
 impl RunReport {
@@ -495,6 +505,92 @@ impl Replanner {
         let plan = htn::plan_tasks_owned(tp, &self.domain, &HtnLimits::default())
             .map_err(|e| Diagnostic::from(&e).to_string())?;
         prepare(plan, policy, Some(mp))
+    }
+}
+
+/// The look-alike types of each part, by part id (`asm:mayTurnOutToBe`).
+type LookAlikes = BTreeMap<String, Vec<String>>;
+
+/// What to ask the worker for from `done`, along `plan`: the attachments that may be
+/// done early (the next [`SPECULATE_AHEAD`] of the plan not done), and the
+/// substitutions of the step in hand's parts by their look-alike types (`looks`; none
+/// without a way to re-type), each with the substitutions in effect, `subs`, first.
+fn speculation(
+    plan: Option<&MissionPlan>,
+    done: &[String],
+    looks: Option<&LookAlikes>,
+    subs: &[(String, String)],
+) -> (Vec<String>, Vec<Vec<(String, String)>>) {
+    let (mut early, mut retypes) = (Vec::new(), Vec::new());
+    let Some(plan) = plan else {
+        return (early, retypes);
+    };
+    let done: HashSet<&str> = done.iter().map(String::as_str).collect();
+    let mut pending = plan
+        .steps
+        .iter()
+        .filter(|s| !s.done && s.kind == mission_planner::StepKind::Attach)
+        .filter(|s| s.attachments.iter().any(|x| !done.contains(x.as_str())));
+    early.extend(
+        pending
+            .clone()
+            .flat_map(|s| &s.attachments)
+            .filter(|x| !done.contains(x.as_str()))
+            .take(SPECULATE_AHEAD)
+            .map(|x| x.to_string()),
+    );
+    // the step in hand: a part of it may turn out to be of a look-alike type
+    if let (Some(looks), Some(step)) = (looks, pending.next()) {
+        for part in &step.parts {
+            for ty in looks.get(part.as_str()).into_iter().flatten() {
+                let mut s = subs.to_vec();
+                s.push((part.to_string(), ty.clone()));
+                retypes.push(s);
+            }
+        }
+    }
+    (early, retypes)
+}
+
+/// Anticipation from inside a tick. A simulated tick runs many actions (a robot's
+/// would run one step of one), so the engine lends the monitor its anticipator, with
+/// what a request needs, for the tick's length: an attachment done in the middle of the
+/// tick asks at once and, at a robot's pace (`wait`), the action that did it lasts
+/// until the worker has computed what it was asked, as the robot's next motions would
+/// let it. Neither changes what the tree does, so the report is the same.
+struct Ahead {
+    anticipator: Anticipator,
+    replanner: Arc<Replanner>,
+    retype: Option<Arc<Retype>>,
+    plan: Option<Arc<MissionPlan>>,
+    looks: Option<Arc<LookAlikes>>,
+    subs: Vec<(String, String)>,
+    wait: bool,
+    /// The monitor's `changes` when it last asked.
+    asked: u64,
+}
+
+impl Ahead {
+    fn ask(&mut self, done: &[String]) {
+        let (early, retypes) = speculation(
+            self.plan.as_deref(),
+            done,
+            self.looks.as_deref(),
+            &self.subs,
+        );
+        // the engine's cache is not lent: a replan it holds may be computed again
+        let none = HashMap::new();
+        self.anticipator.request(
+            &self.replanner,
+            self.retype.as_ref(),
+            done,
+            early,
+            retypes,
+            &none,
+        );
+        if self.wait {
+            self.anticipator.wait_idle();
+        }
     }
 }
 
@@ -1040,6 +1136,8 @@ struct Monitor<'a> {
     live_primitives: usize,
     step_delay: Option<std::time::Duration>,
     error: Option<String>,
+    /// The engine's anticipator, lent for the tick (see [`Ahead`]).
+    ahead: Option<Ahead>,
 }
 
 fn resolve(ports: &Ports<'_>) -> Vec<(String, String)> {
@@ -1102,8 +1200,46 @@ impl Monitor<'_> {
     }
 }
 
+impl Monitor<'_> {
+    /// Asks for anticipation if the attachments done changed since it last asked.
+    fn ask_ahead(&mut self) {
+        if self.ahead.as_ref().is_some_and(|a| a.asked != self.changes) {
+            let done = self.done_now();
+            let changes = self.changes;
+            if let Some(a) = self.ahead.as_mut() {
+                a.asked = changes;
+                a.ask(&done);
+            }
+        }
+    }
+}
+
 impl World for Monitor<'_> {
     fn tick_action(&mut self, id: &str, ports: &mut Ports<'_>) -> Status {
+        let s = self.act(id, ports);
+        self.ask_ahead();
+        s
+    }
+
+    fn check_condition(&mut self, id: &str, ports: &Ports<'_>) -> bool {
+        self.inj.0.borrow_mut().calls = self.calls;
+        self.calls += 1;
+        let v = self.sim.check_condition(id, ports);
+        if !self.inj.0.borrow().fired.is_empty() {
+            self.paused = true;
+        }
+        v
+    }
+
+    fn halt(&mut self, id: &str, ports: &Ports<'_>) {
+        self.sim.halt(id, ports)
+    }
+}
+
+impl Monitor<'_> {
+    /// An action ticked in the simulated world: injected faults, the attachments it
+    /// did, the journal.
+    fn act(&mut self, id: &str, ports: &mut Ports<'_>) -> Status {
         if self.paused || self.crashed || self.error.is_some() {
             self.calls += 1;
             return Status::Running;
@@ -1197,20 +1333,6 @@ impl World for Monitor<'_> {
         }
         s
     }
-
-    fn check_condition(&mut self, id: &str, ports: &Ports<'_>) -> bool {
-        self.inj.0.borrow_mut().calls = self.calls;
-        self.calls += 1;
-        let v = self.sim.check_condition(id, ports);
-        if !self.inj.0.borrow().fired.is_empty() {
-            self.paused = true;
-        }
-        v
-    }
-
-    fn halt(&mut self, id: &str, ports: &Ports<'_>) {
-        self.sim.halt(id, ports)
-    }
 }
 
 // ---------------------------------------------------------------------------
@@ -1253,9 +1375,11 @@ pub struct Engine<'p> {
     pub retype: Option<Arc<Retype>>,
     /// The look-alike types each part may turn out to be (`asm:mayTurnOutToBe`): the
     /// retypes anticipated while the part's step is in hand.
-    look_alikes: BTreeMap<String, Vec<String>>,
+    look_alikes: Arc<LookAlikes>,
     /// The pipeline the run continues from after a part substitution (none: `base`).
     retyped: Option<Retyped>,
+    /// Replans and retypes computed at need (not cached, not anticipated).
+    at_need: usize,
     repairs: bool,
 }
 
@@ -1287,8 +1411,9 @@ impl<'p> Engine<'p> {
             },
             anticipator: None,
             retype: None,
-            look_alikes: kb::contingency::look_alike_types(&base.reasoned.model),
+            look_alikes: Arc::new(kb::contingency::look_alike_types(&base.reasoned.model)),
             retyped: None,
+            at_need: 0,
             repairs,
         })
     }
@@ -1339,11 +1464,7 @@ impl<'p> Engine<'p> {
 
     /// The substitutions in effect plus `part` of type `ty`.
     fn substitutions_with(&self, part: &str, ty: &str) -> Vec<(String, String)> {
-        let mut subs = self
-            .retyped
-            .as_ref()
-            .map(|r| r.substitutions.clone())
-            .unwrap_or_default();
+        let mut subs = self.substitutions();
         subs.push((part.to_string(), ty.to_string()));
         subs
     }
@@ -1357,38 +1478,9 @@ impl<'p> Engine<'p> {
         let Ok(replanner) = self.current_replanner() else {
             return;
         };
-        let mut early = Vec::new();
-        let mut retypes = Vec::new();
-        if let Some(plan) = plan {
-            let done: HashSet<&str> = done.iter().map(String::as_str).collect();
-            let mut pending = plan
-                .steps
-                .iter()
-                .filter(|s| !s.done && s.kind == mission_planner::StepKind::Attach)
-                .filter(|s| s.attachments.iter().any(|x| !done.contains(x.as_str())));
-            early.extend(
-                pending
-                    .clone()
-                    .flat_map(|s| &s.attachments)
-                    .filter(|x| !done.contains(x.as_str()))
-                    .take(SPECULATE_AHEAD)
-                    .map(|x| x.to_string()),
-            );
-            // the step in hand: a part of it may turn out to be of a look-alike type
-            if self.retype.is_some()
-                && let Some(step) = pending.next()
-            {
-                for part in &step.parts {
-                    let looks = match &self.retyped {
-                        Some(r) => &r.look_alikes,
-                        None => &self.look_alikes,
-                    };
-                    for ty in looks.get(part.as_str()).into_iter().flatten() {
-                        retypes.push(self.substitutions_with(part, ty));
-                    }
-                }
-            }
-        }
+        let subs = self.substitutions();
+        let looks = self.retype.as_ref().map(|_| self.current_looks());
+        let (early, retypes) = speculation(plan, done, looks.as_deref(), &subs);
         // the cache holds the base pipeline's replans
         let none = HashMap::new();
         let cache = if self.retyped.is_some() {
@@ -1406,6 +1498,38 @@ impl<'p> Engine<'p> {
                 cache,
             );
         }
+    }
+
+    /// The look-alike types of the pipeline the run continues from.
+    fn current_looks(&self) -> Arc<LookAlikes> {
+        match &self.retyped {
+            Some(r) => r.look_alikes.clone(),
+            None => self.look_alikes.clone(),
+        }
+    }
+
+    /// The substitutions in effect.
+    fn substitutions(&self) -> Vec<(String, String)> {
+        self.retyped
+            .as_ref()
+            .map(|r| r.substitutions.clone())
+            .unwrap_or_default()
+    }
+
+    /// Lends the anticipator to the monitor for a tick (see [`Ahead`]).
+    fn lend(&mut self, plan: Option<Arc<MissionPlan>>, wait: bool, asked: u64) -> Option<Ahead> {
+        let replanner = self.current_replanner().ok()?;
+        let anticipator = self.anticipator.take()?;
+        Some(Ahead {
+            anticipator,
+            replanner,
+            retype: self.retype.clone(),
+            plan,
+            looks: self.retype.as_ref().map(|_| self.current_looks()),
+            subs: self.substitutions(),
+            wait,
+            asked,
+        })
     }
 
     /// Blocks until every replan asked for ahead of need has been computed (a no-op
@@ -1476,7 +1600,10 @@ impl<'p> Engine<'p> {
             }
             None => match &self.retype {
                 None => return Err(NO_RETYPE.to_string()),
-                Some(rt) => retype_now(rt.as_ref(), &self.policy, &subs, done)?,
+                Some(rt) => {
+                    self.at_need += 1;
+                    retype_now(rt.as_ref(), &self.policy, &subs, done)?
+                }
             },
         };
         self.retyped = Some(*retyped);
@@ -1498,7 +1625,10 @@ impl<'p> Engine<'p> {
             .and_then(|a| a.take(&replanner, done));
         let p = match ahead {
             Some(r) => r?.0,
-            None => replanner.replan(&self.policy, done)?,
+            None => {
+                self.at_need += 1;
+                replanner.replan(&self.policy, done)?
+            }
         };
         if base {
             self.cache.insert(done.to_vec(), p.clone());
@@ -1545,6 +1675,7 @@ impl<'p> Engine<'p> {
             live_primitives: 0,
             step_delay,
             error: None,
+            ahead: None,
         };
         let mut report = RunReport {
             mission: self.base.mission_plan.mission.clone(),
@@ -1560,7 +1691,9 @@ impl<'p> Engine<'p> {
             journaled: 0,
             attachments_live: Vec::new(),
             repair_latencies: Vec::new(),
+            replans_at_need: 0,
         };
+        let at_need_before = self.at_need;
         // when the decision being applied (rung 2 and up) began
         let mut applying: Option<Instant> = None;
         let mut open: HashMap<usize, Open> = HashMap::new();
@@ -1579,9 +1712,17 @@ impl<'p> Engine<'p> {
                 let done = mon.done_now();
                 let plan = cur.mission_plan.clone();
                 self.anticipate_along(&done, plan.as_deref());
+                if opts.worker_keeps_up {
+                    self.wait_for_anticipation();
+                }
             }
             let base_call = mon.calls;
+            mon.ahead = self.lend(cur.mission_plan.clone(), opts.worker_keeps_up, mon.changes);
             let status = cur.tree.tick_once(&mut mon);
+            if let Some(a) = mon.ahead.take() {
+                anticipated = Some(a.asked);
+                self.anticipator = Some(a.anticipator);
+            }
             report.ticks += 1;
             let trace = cur.tree.take_trace();
             if let Some(e) = mon.error.take() {
@@ -1821,6 +1962,7 @@ impl<'p> Engine<'p> {
         ));
         report.status = st.to_string();
         report.stop_reason = why;
+        report.replans_at_need = self.at_need - at_need_before;
         report.actions += mon.sim.recorded;
         report.goal_reached = mon.sim.all_hold(&goal);
         if report.status == "SUCCESS" && !report.goal_reached {
