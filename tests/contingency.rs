@@ -667,7 +667,7 @@ fn at_a_robot_s_pace_no_replan_waits_and_the_report_is_the_same() {
         if ahead {
             assert_eq!(
                 paced.replans_at_need, 0,
-                "{name} {fault}: the robot never waits"
+                "{name} {fault}: nothing computed at need"
             );
         } else {
             assert_eq!(paced.replans_at_need, 1, "{name} {fault}: not a look-alike");

@@ -546,3 +546,32 @@ fn a_killed_write_never_leaves_half_a_file() {
     }
     eprintln!("{olds} kills kept the old file, {news} found the new one whole");
 }
+
+#[test]
+fn a_resume_at_a_robot_s_pace_does_not_wait_for_the_replayed_attachments() {
+    // the replay redoes work finished before the crash: nothing to wait for, so the
+    // resumed run ends as the uninterrupted one and its report is the same with the
+    // worker paced or not
+    let p = build("wrs2020-belt-drive.yaml");
+    let dir = std::env::temp_dir().join(format!("asmkb-paced-resume-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("run.jsonl");
+    let opts = RunOptions {
+        faults: vec![asmkb::contingency::FaultSpec::parse("grasp-failed:9").unwrap()],
+        ..RunOptions::default()
+    };
+    let full = journaled(&p, &opts, &path, false, None);
+    assert!(full.success(), "{:?}", full.stop_reason);
+    let crashed = journaled(&p, &opts, &path, false, Some(300));
+    assert_eq!(crashed.status, "CRASHED");
+    let paced = RunOptions {
+        anticipate: true,
+        worker_keeps_up: true,
+        ..opts.clone()
+    };
+    let again = journaled(&p, &paced, &path, true, None);
+    assert_eq!(again.status, full.status);
+    assert_eq!(again.attachments_done, full.attachments_done);
+    assert!(again.replayed > 0, "the journal was replayed");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -348,10 +348,11 @@ pub enum Command {
         /// attachment done, and about 37 ms per look-alike, on the WRS example.
         #[arg(long, conflicts_with = "tree")]
         anticipate: bool,
-        /// With --anticipate: whenever the attachments done change, wait until the worker
-        /// has computed what it was asked, as a robot's motions would let it (the
-        /// simulated actions take no time, so without this an anticipated replan may
-        /// still be computing when the failure comes); the report is the same.
+        /// With --anticipate: whenever the attachments done change (not while --resume
+        /// replays), wait until the worker has computed what it was asked, as a robot's
+        /// motions would let it (the simulated actions take no time, so without this an
+        /// anticipated replan may still be computing when the failure comes); the report
+        /// is the same.
         #[arg(long, requires = "anticipate")]
         wait_for_worker: bool,
         /// Print to stderr, for each decision, the wall-clock time from the failure to

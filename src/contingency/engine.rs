@@ -109,9 +109,10 @@ pub struct RunOptions {
     /// replans from it with one more attachment done early, on a worker thread (see
     /// [`Engine::set_anticipation`]); the report is the same.
     pub anticipate: bool,
-    /// With `anticipate`: whenever the attachments done change, wait until the worker
-    /// has computed what it was asked, as a robot's motions (seconds each) would let
-    /// it, where the simulator's actions take no time. For measuring
+    /// With `anticipate`: whenever the attachments done change (live, not while a
+    /// journal is replayed), wait until the worker has computed what it was asked, as
+    /// a robot's motions (seconds each) would let it, where the simulator's actions
+    /// take no time. For measuring
     /// [`RunReport::repair_latencies`] at a robot's pace; the report is the same.
     pub worker_keeps_up: bool,
 }
@@ -209,7 +210,8 @@ pub struct RunReport {
     /// report, which is deterministic.
     pub repair_latencies: Vec<Duration>,
     /// Of `replans`, those computed when the failure needed them, on the control
-    /// thread (the others were cached, or computed ahead of need with `--anticipate`);
+    /// thread (the others were cached, or computed ahead of need with `--anticipate`:
+    /// taken ready, or waited for while the worker finished them);
     /// not in the JSON report, which is the same with or without anticipation.
     pub replans_at_need: usize,
 }
@@ -565,6 +567,8 @@ struct Ahead {
     plan: Option<Arc<MissionPlan>>,
     looks: Option<Arc<LookAlikes>>,
     subs: Vec<(String, String)>,
+    /// The done lists whose replans the engine's cache holds.
+    cached: HashSet<Vec<String>>,
     wait: bool,
     /// The monitor's `changes` when it last asked.
     asked: u64,
@@ -578,15 +582,14 @@ impl Ahead {
             self.looks.as_deref(),
             &self.subs,
         );
-        // the engine's cache is not lent: a replan it holds may be computed again
-        let none = HashMap::new();
+        let cached = &self.cached;
         self.anticipator.request(
             &self.replanner,
             self.retype.as_ref(),
             done,
             early,
             retypes,
-            &none,
+            &|d| cached.contains(d),
         );
         if self.wait {
             self.anticipator.wait_idle();
@@ -595,7 +598,8 @@ impl Ahead {
 }
 
 /// Replans computed ahead of need on a worker thread. Whenever an attachment is done,
-/// the engine asks for the replan from the new set of attachments done, and then,
+/// the engine (inside a tick, the monitor it lends the anticipator to: [`Ahead`]) asks
+/// for the replan from the new set of attachments done, and then,
 /// speculatively, for the replans from that set with one more attachment done behind
 /// the plan's back (the next [`SPECULATE_AHEAD`] attachments of the plan not yet done:
 /// an out-of-order contingency), and the pipeline rebuilt with each look-alike type of
@@ -744,7 +748,7 @@ impl Anticipator {
         done: &[String],
         early: Vec<String>,
         retypes: Vec<Vec<(String, String)>>,
-        cache: &HashMap<Vec<String>, Prepared>,
+        is_cached: &dyn Fn(&[String]) -> bool,
     ) {
         if !self.worker {
             return;
@@ -775,10 +779,10 @@ impl Anticipator {
             }
             key.truncate(done.len());
             let cached = match &extra {
-                Extra::Base => cache.contains_key(&key),
+                Extra::Base => is_cached(&key),
                 Extra::Early(x) => {
                     key.push(x.clone());
-                    cache.contains_key(&key)
+                    is_cached(&key)
                 }
                 Extra::Retype(_) => false,
             };
@@ -1203,6 +1207,11 @@ impl Monitor<'_> {
 impl Monitor<'_> {
     /// Asks for anticipation if the attachments done changed since it last asked.
     fn ask_ahead(&mut self) {
+        // a journal being replayed redoes what was done before the crash: no motion
+        // gives the worker time, and the request after the tick covers the state
+        if !self.replay.is_empty() {
+            return;
+        }
         if self.ahead.as_ref().is_some_and(|a| a.asked != self.changes) {
             let done = self.done_now();
             let changes = self.changes;
@@ -1482,12 +1491,8 @@ impl<'p> Engine<'p> {
         let looks = self.retype.as_ref().map(|_| self.current_looks());
         let (early, retypes) = speculation(plan, done, looks.as_deref(), &subs);
         // the cache holds the base pipeline's replans
-        let none = HashMap::new();
-        let cache = if self.retyped.is_some() {
-            &none
-        } else {
-            &self.cache
-        };
+        let base = self.retyped.is_none();
+        let cache = &self.cache;
         if let Some(a) = self.anticipator.as_mut() {
             a.request(
                 &replanner,
@@ -1495,7 +1500,7 @@ impl<'p> Engine<'p> {
                 done,
                 early,
                 retypes,
-                cache,
+                &|d| base && cache.contains_key(d),
             );
         }
     }
@@ -1518,11 +1523,19 @@ impl<'p> Engine<'p> {
 
     /// Lends the anticipator to the monitor for a tick (see [`Ahead`]).
     fn lend(&mut self, plan: Option<Arc<MissionPlan>>, wait: bool, asked: u64) -> Option<Ahead> {
+        self.anticipator.as_ref()?;
         let replanner = self.current_replanner().ok()?;
         let anticipator = self.anticipator.take()?;
+        // what the engine's cache holds is not asked for (the base pipeline's only)
+        let cached = if self.retyped.is_none() {
+            self.cache.keys().cloned().collect()
+        } else {
+            HashSet::new()
+        };
         Some(Ahead {
             anticipator,
             replanner,
+            cached,
             retype: self.retype.clone(),
             plan,
             looks: self.retype.as_ref().map(|_| self.current_looks()),
@@ -1601,8 +1614,9 @@ impl<'p> Engine<'p> {
             None => match &self.retype {
                 None => return Err(NO_RETYPE.to_string()),
                 Some(rt) => {
+                    let r = retype_now(rt.as_ref(), &self.policy, &subs, done)?;
                     self.at_need += 1;
-                    retype_now(rt.as_ref(), &self.policy, &subs, done)?
+                    r
                 }
             },
         };
@@ -1626,8 +1640,9 @@ impl<'p> Engine<'p> {
         let p = match ahead {
             Some(r) => r?.0,
             None => {
+                let p = replanner.replan(&self.policy, done)?;
                 self.at_need += 1;
-                replanner.replan(&self.policy, done)?
+                p
             }
         };
         if base {
