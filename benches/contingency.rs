@@ -157,12 +157,7 @@ fn pct(sorted: &[Duration], q: f64) -> Duration {
 
 /// The attachments of the plan's first `k` steps, in plan order.
 fn done_after(p: &Pipeline, k: usize) -> Vec<String> {
-    p.mission_plan
-        .steps
-        .iter()
-        .take(k)
-        .flat_map(|s| s.attachments.iter().map(|a| a.to_string()))
-        .collect()
+    p.mission_plan.attachments_of_first(k)
 }
 
 fn latency_sample(p: &Pipeline) {

@@ -207,6 +207,16 @@ impl Contingency {
 }
 
 impl MissionPlan {
+    /// The attachments of the first `k` steps, in plan order: the attachments done
+    /// once those steps are.
+    pub fn attachments_of_first(&self, k: usize) -> Vec<String> {
+        self.steps
+            .iter()
+            .take(k)
+            .flat_map(|s| s.attachments.iter().map(|a| a.to_string()))
+            .collect()
+    }
+
     /// The steps joined by ` -> `, e.g. `pC+pD -> pB+pC+pD -> pA+pB+pC+pD`.
     pub fn to_text(&self) -> String {
         self.text().to_string()

@@ -220,10 +220,32 @@ fn check(p: &PlanProblem, plan: &MissionPlan) {
 /// The attachments of the first `k` steps of `plan`, in order.
 fn prefix(p: &PlanProblem, plan: &MissionPlan, k: usize) -> Vec<usize> {
     let index = |id: &str| p.attachments.iter().position(|a| a.id == id).unwrap();
-    let steps = plan.steps[..k].iter();
-    steps
-        .flat_map(|s| s.attachments.iter().map(|a| index(a)))
+    plan.attachments_of_first(k)
+        .iter()
+        .map(|a| index(a))
         .collect()
+}
+
+#[test]
+fn the_attachments_of_the_first_steps_are_in_plan_order() {
+    let p = generated(Shape::Tree, 40, 1, |_, _| {});
+    let pi = plan(&p).unwrap();
+    assert!(pi.attachments_of_first(0).is_empty());
+    let all = pi.attachments_of_first(pi.steps.len());
+    assert_eq!(all.len(), p.attachments.len(), "every attachment once");
+    assert_eq!(
+        all,
+        pi.attachments_of_first(pi.steps.len() + 5),
+        "k past the end"
+    );
+    let two = pi.attachments_of_first(2);
+    let first = &pi.steps[0].attachments;
+    assert_eq!(two.len(), first.len() + pi.steps[1].attachments.len());
+    assert!(
+        two.iter().zip(first).all(|(a, b)| a == b.as_str()),
+        "step 0's first"
+    );
+    assert_eq!(all[..two.len()], two[..], "a prefix of the whole");
 }
 
 #[test]

@@ -59,12 +59,7 @@ pub fn run_opts(p: &Pipeline, name: &str, opts: &RunOptions) -> RunReport {
 
 /// The attachments of `p`'s plan's first `k` steps, in plan order.
 pub fn done_after(p: &Pipeline, k: usize) -> Vec<String> {
-    p.mission_plan
-        .steps
-        .iter()
-        .take(k)
-        .flat_map(|s| s.attachments.iter().map(|a| a.to_string()))
-        .collect()
+    p.mission_plan.attachments_of_first(k)
 }
 
 /// An engine with repairs over `name`'s pipeline `p`, able to re-type parts.
