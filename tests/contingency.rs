@@ -564,10 +564,27 @@ fn a_second_substitution_keeps_the_first() {
     assert!(is("screw_m2", "set-screw-m3"));
     assert!(!is("screw_m1", "screw-m3"), "the old type is gone");
     assert!(is("screw_m3", "screw-m3"), "other parts keep theirs");
-    // the rebuilt plan's locations name the user's mission, not a temporary copy
-    let text = format!("{:?}", r.pipeline.mission_plan.edges);
-    assert!(text.contains("wrs2020-belt-drive.yaml"), "{text}");
-    assert!(!text.contains("retyped"), "{text}");
+    // the rebuilt plan's locations name the user's mission, not a copy of it
+    let files: std::collections::BTreeSet<String> = r
+        .pipeline
+        .mission_plan
+        .edges
+        .iter()
+        .flat_map(|e| &e.reasons)
+        .filter_map(|x| match x {
+            asmkb::mission_planner::EdgeReason::BlockedBy { loc, .. } => Some(loc.file.to_string()),
+            _ => None,
+        })
+        .collect();
+    // (a relation derived by geometry names its cast instead, citing the mission too)
+    let path = mission(name).display().to_string();
+    assert!(files.contains(&path), "{files:?}");
+    assert!(
+        files
+            .iter()
+            .all(|f| *f == path || (f.starts_with("geometry:") && f.contains(&path))),
+        "{files:?}"
+    );
 }
 
 #[test]
@@ -675,4 +692,25 @@ fn at_a_robot_s_pace_no_replan_waits_and_the_report_is_the_same() {
         // one latency per decision, whatever the pace
         assert_eq!(plain.repair_latencies.len(), paced.repair_latencies.len());
     }
+}
+
+#[test]
+fn a_retype_of_a_mission_that_is_not_utf8_says_where() {
+    use asmkb::contingency::setup::retyper;
+    let dir = std::env::temp_dir().join(format!("asmkb-retype-utf8-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("bad.yaml");
+    std::fs::write(&path, b"name: bad\nparts:\n  p\xff: screw0\n").unwrap();
+    let rt = retyper(&kb_args(), &asmkb::cli::RuleArgs::default(), &path);
+    let err = match rt(&[("p".to_string(), "dowel".to_string())], &[]) {
+        Err(e) => e,
+        Ok(_) => panic!("a mission that is not UTF-8 must not rebuild"),
+    };
+    assert!(err.contains("invalid-utf8"), "{err}");
+    assert!(
+        err.contains("bad.yaml:3:4"),
+        "at its line and column: {err}"
+    );
+    assert!(!err.contains('\n'), "one line: {err}");
+    let _ = std::fs::remove_dir_all(&dir);
 }

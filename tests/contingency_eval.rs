@@ -294,6 +294,10 @@ fn run_with_timing_reports_each_decision_on_stderr_and_keeps_the_report() {
         )),
         "{err}"
     );
+    // waiting for a worker that is not asked for is a usage error, naming the flag
+    let out = asmkb(&["run", "examples/paper-example.yaml", "--wait-for-worker"]);
+    assert_eq!(out.status.code(), Some(2), "a usage error");
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--anticipate"));
     // without faults there is nothing to time, and the run still succeeds
     let out = asmkb(&["run", "examples/paper-example.yaml", "--timing"]);
     assert!(out.status.success());

@@ -637,15 +637,26 @@ pub fn read_mission_from(
     source: MissionSource<'_>,
     max_bytes: u64,
 ) -> Result<mission::Mission, Vec<Diagnostic>> {
-    let path = source.path();
+    let display = source.path().display().to_string();
+    let read;
+    let text = match source {
+        MissionSource::Text { text, .. } => text,
+        MissionSource::File(path) => {
+            read = read_mission_text(path, max_bytes)?;
+            read.as_str()
+        }
+    };
+    mission::parse_mission(&display, text)
+        .map_err(|errs| errs.iter().map(Diagnostic::from).collect())
+}
+
+/// A mission file's text: read bounded, UTF-8 checked (an invalid byte is reported at
+/// its line and column).
+pub fn read_mission_text(path: &Path, max_bytes: u64) -> Result<String, Vec<Diagnostic>> {
     let display = path.display().to_string();
-    if let MissionSource::Text { text, .. } = source {
-        return mission::parse_mission(&display, text)
-            .map_err(|errs| errs.iter().map(Diagnostic::from).collect());
-    }
     let bytes = crate::kb::load::read_bounded(path, &display, max_bytes).map_err(|d| vec![d])?;
-    let text = match String::from_utf8(bytes) {
-        Ok(t) => t,
+    match String::from_utf8(bytes) {
+        Ok(t) => Ok(t),
         Err(e) => {
             let valid = &e.as_bytes()[..e.utf8_error().valid_up_to()];
             let line = valid.iter().filter(|b| **b == b'\n').count() + 1;
@@ -654,15 +665,13 @@ pub fn read_mission_from(
                 .next()
                 .map(|l| l.chars().count() + 1)
                 .unwrap_or(1);
-            return Err(vec![
+            Err(vec![
                 Diagnostic::error("invalid-utf8", "the mission file is not valid UTF-8")
                     .at(crate::diag::Location::new(display, line, col))
                     .hint("save the file as UTF-8"),
-            ]);
+            ])
         }
-    };
-    mission::parse_mission(&display, &text)
-        .map_err(|errs| errs.iter().map(Diagnostic::from).collect())
+    }
 }
 
 /// Loads the KB and, if given, a mission; collects the diagnostics of both.

@@ -1452,7 +1452,7 @@ impl<'p> Engine<'p> {
     /// without anticipation.
     pub fn anticipate(&mut self, done: &[String]) {
         let plan = self.initial.mission_plan.clone();
-        self.anticipate_along(done, plan.as_deref());
+        self.anticipate_along(done, plan);
     }
 
     /// The replanner of the pipeline the run continues from: the base's (made on first
@@ -1480,28 +1480,11 @@ impl<'p> Engine<'p> {
 
     /// [`Engine::anticipate`] with the candidates for an early attachment taken along
     /// `plan` (the plan being executed).
-    fn anticipate_along(&mut self, done: &[String], plan: Option<&MissionPlan>) {
-        if self.anticipator.is_none() {
-            return;
-        }
-        let Ok(replanner) = self.current_replanner() else {
-            return;
-        };
-        let subs = self.substitutions();
-        let looks = self.retype.as_ref().map(|_| self.current_looks());
-        let (early, retypes) = speculation(plan, done, looks.as_deref(), &subs);
-        // the cache holds the base pipeline's replans
-        let base = self.retyped.is_none();
-        let cache = &self.cache;
-        if let Some(a) = self.anticipator.as_mut() {
-            a.request(
-                &replanner,
-                self.retype.as_ref(),
-                done,
-                early,
-                retypes,
-                &|d| base && cache.contains_key(d),
-            );
+    fn anticipate_along(&mut self, done: &[String], plan: Option<Arc<MissionPlan>>) {
+        // the same request the monitor makes inside a tick, made now
+        if let Some(mut ahead) = self.lend(plan, false, 0) {
+            ahead.ask(done);
+            self.anticipator = Some(ahead.anticipator);
         }
     }
 
@@ -1521,7 +1504,9 @@ impl<'p> Engine<'p> {
             .unwrap_or_default()
     }
 
-    /// Lends the anticipator to the monitor for a tick (see [`Ahead`]).
+    /// Lends the anticipator, with what a request needs, to the monitor for a tick
+    /// (see [`Ahead`]), or to [`Engine::anticipate_along`] for one request; `None`
+    /// without anticipation (or without a replanner).
     fn lend(&mut self, plan: Option<Arc<MissionPlan>>, wait: bool, asked: u64) -> Option<Ahead> {
         self.anticipator.as_ref()?;
         let replanner = self.current_replanner().ok()?;
@@ -1726,7 +1711,7 @@ impl<'p> Engine<'p> {
                 anticipated = Some(mon.changes);
                 let done = mon.done_now();
                 let plan = cur.mission_plan.clone();
-                self.anticipate_along(&done, plan.as_deref());
+                self.anticipate_along(&done, plan);
                 if opts.worker_keeps_up {
                     self.wait_for_anticipation();
                 }

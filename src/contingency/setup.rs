@@ -14,13 +14,8 @@ use crate::cli::{KbArgs, MissionSource, Pipeline, RuleArgs, pipeline_quiet};
 /// anticipation worker, and a file edited during the run must not change a rebuild).
 pub fn retyper(kb: &KbArgs, rules: &RuleArgs, mission: &Path) -> Arc<Retype> {
     let (kb, rules, path) = (kb.clone(), rules.clone(), mission.to_path_buf());
-    let shown = mission.display().to_string();
-    let text = crate::kb::load::read_bounded(mission, &shown, kb.max_file_size)
-        .map_err(|d| d.to_string())
-        .and_then(|b| {
-            String::from_utf8(b)
-                .map_err(|_| format!("{shown}: the mission file is not valid UTF-8"))
-        });
+    let text = crate::cli::read_mission_text(mission, kb.max_file_size)
+        .map_err(|ds| crate::cli::Failure::Invalid(ds).to_string());
     Arc::new(move |subs: &[(String, String)], done: &[String]| {
         let text = text.as_deref().map_err(|e| e.clone())?;
         retyped_pipeline(&kb, &rules, &path, text, subs, done)
