@@ -1,9 +1,13 @@
 //! Synthetic missions for benchmarks and property tests: `asmkb generate`.
 //!
-//! A generated mission stacks tiles (`tile-with-hole`) into a structure of the chosen
-//! shape and fastens each tile to the one below with `F` screws (`screw0`, each driven
-//! through the tile into the one below: one attachment with three parts). The ordering
-//! is expressed only through blocked-by relations, as the paper does:
+//! A generated mission stacks tiles (`stack-tile`, eight tapped M3 holes) into a
+//! structure of the chosen shape and fastens each tile to the one below with `F` screws
+//! (`screw0`, each driven through one of the tile's holes into one of the lower tile's:
+//! one attachment with three parts). A tile's holes take its own `F` screws and those of
+//! the tiles on it, so a tile carries at most `(8 - F) / F` tiles (`F` at most
+//! [`MAX_FASTENERS`]): a support that is full passes its tile to the next one with room
+//! (in its layer, then the closest earlier tile). The ordering is expressed only through
+//! blocked-by relations, as the paper does:
 //!
 //! - placing tile `i` on its support is blocked by every tile placed on `i` and by its
 //!   own screws (so it comes first), and each screw of tile `i` is blocked by the
@@ -15,6 +19,12 @@
 //! acyclic by construction. The output is deterministic per seed.
 
 use std::fmt::Write as _;
+
+/// Tapped holes of a `stack-tile` (kb/catalog.ttl).
+pub const TILE_HOLES: usize = 8;
+
+/// The most screws per tile: its own and one tile's on it fill its holes.
+pub const MAX_FASTENERS: usize = TILE_HOLES / 2;
 
 /// The structure of the stack.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -36,7 +46,7 @@ pub struct GenSpec {
     pub parts: usize,
     pub seed: u64,
     pub shape: Shape,
-    /// Screws per tile (0 or more).
+    /// Screws per tile (0 to [`MAX_FASTENERS`]).
     pub fasteners: usize,
 }
 
@@ -57,25 +67,39 @@ impl Rng {
     }
 }
 
-/// The support of each tile (`None` for the base tile 0).
-fn supports(tiles: usize, shape: Shape, rng: &mut Rng) -> Vec<Option<usize>> {
+/// The support of each tile (`None` for the base tile 0): the shape's choice, or, when
+/// that tile carries `max_children` already, the next one with room in the same range,
+/// else the closest earlier tile with room (there always is one: each tile has room for
+/// at least one).
+fn supports(tiles: usize, shape: Shape, max_children: usize, rng: &mut Rng) -> Vec<Option<usize>> {
     let mut out = vec![None; tiles];
-    match shape {
-        Shape::Chain => (1..tiles).for_each(|i| out[i] = Some(i - 1)),
-        Shape::Tree => (1..tiles).for_each(|i| out[i] = Some((i - 1) / 2)),
-        Shape::Random => (1..tiles).for_each(|i| out[i] = Some(rng.below(i))),
-        Shape::Layered => {
-            let width = (tiles as f64).sqrt().ceil().max(1.0) as usize;
-            for (i, slot) in out.iter_mut().enumerate().skip(1) {
+    let mut children = vec![0usize; tiles];
+    let width = (tiles as f64).sqrt().ceil().max(1.0) as usize;
+    for i in 1..tiles {
+        // the shape's range of supports for tile i, and its preferred one
+        let (lo, hi, pick) = match shape {
+            Shape::Chain => (i - 1, i, i - 1),
+            Shape::Tree => (0, i, (i - 1) / 2),
+            Shape::Random => (0, i, rng.below(i)),
+            Shape::Layered => {
                 let layer = i.div_ceil(width);
                 let (lo, hi) = if layer <= 1 {
                     (0, 1)
                 } else {
                     (1 + (layer - 2) * width, 1 + (layer - 1) * width)
                 };
-                *slot = Some(lo + rng.below(hi.min(i) - lo));
+                let hi = hi.min(i);
+                (lo, hi, lo + rng.below(hi - lo))
             }
-        }
+        };
+        let n = hi - lo;
+        let s = (0..n)
+            .map(|k| lo + (pick - lo + k) % n)
+            .chain((0..i).rev())
+            .find(|&t| children[t] < max_children)
+            .unwrap_or(i - 1);
+        children[s] += 1;
+        out[i] = Some(s);
     }
     out
 }
@@ -85,7 +109,11 @@ pub fn generate(spec: &GenSpec) -> String {
     let per_tile = spec.fasteners + 1;
     let tiles = (spec.parts / per_tile).max(2);
     let mut rng = Rng(spec.seed);
-    let support = supports(tiles, spec.shape, &mut rng);
+    let max_children = match spec.fasteners {
+        0 => usize::MAX,
+        f => ((TILE_HOLES.saturating_sub(f)) / f).max(1),
+    };
+    let support = supports(tiles, spec.shape, max_children, &mut rng);
     let mut on_top: Vec<Vec<usize>> = vec![Vec::new(); tiles];
     for (i, s) in support.iter().enumerate() {
         if let Some(s) = s {
@@ -102,7 +130,7 @@ pub fn generate(spec: &GenSpec) -> String {
     let _ = writeln!(y, "name: generated-{shape}-{}-{}", spec.parts, spec.seed);
     y.push_str("parts:\n");
     for t in 0..tiles {
-        let _ = writeln!(y, "  t{t}: tile-with-hole");
+        let _ = writeln!(y, "  t{t}: stack-tile");
         for f in 0..spec.fasteners {
             if t > 0 {
                 let _ = writeln!(y, "  s{t}_{f}: screw0");

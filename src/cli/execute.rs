@@ -88,6 +88,7 @@ pub fn pipeline_quiet(
     done: &[String],
 ) -> Result<(Pipeline, Vec<Diagnostic>), Failure> {
     let (r, geometry) = reason_from(kb, rules, Some(mission), true)?;
+    r.require_mates()?;
     let problem = r.kb.plan_problem(&r.model)?;
     let idx = resolve_done(&problem, done)?;
     let mission_plan = if idx.is_empty() {

@@ -19,6 +19,7 @@ mod bench_report;
 mod contingency;
 mod execute;
 mod geometry;
+mod mates;
 mod plan;
 mod reason;
 pub use execute::{Pipeline, RunReport, pipeline, pipeline_quiet, run_tree};
@@ -403,8 +404,10 @@ pub enum Command {
         seed: u64,
         #[arg(long, value_enum, default_value_t = crate::generate::Shape::Chain)]
         shape: crate::generate::Shape,
-        /// Screws per tile.
-        #[arg(long, value_name = "F", default_value_t = 1)]
+        /// Screws per tile, 0 to 4 (a stack-tile has eight tapped holes: its own
+        /// screws' and those of the tiles on it).
+        #[arg(long, value_name = "F", default_value_t = 1,
+              value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(0..=crate::generate::MAX_FASTENERS as u64))]
         fasteners: usize,
         /// The file to write (stdout otherwise).
         #[arg(short = 'o', long, value_name = "FILE")]
@@ -453,6 +456,21 @@ pub enum Command {
         group_prefix: String,
         /// JSON output: {"statistic", "fit_from", "stages": [{"stage", "points":
         /// [{"parts", "seconds"}], "exponent"}]}.
+        #[arg(long)]
+        json: bool,
+    },
+    /// List the mates of a mission's attachments: which feature of the moving part joins
+    /// which feature of each passive part, of what kind and fit, and why it was chosen;
+    /// exits 1 with the reasons when an attachment cannot be joined.
+    Mates {
+        #[command(flatten)]
+        kb: KbArgs,
+        #[command(flatten)]
+        rules: RuleArgs,
+        /// The mission file.
+        mission: PathBuf,
+        /// JSON output: {"mission", "ok", "attachments": [{"id", "type", "mates":
+        /// [{"moving", "passive", "kind", "fit", "why"}]}], "diagnostics"}.
         #[arg(long)]
         json: bool,
     },
@@ -559,7 +577,7 @@ impl From<Diagnostic> for Failure {
     }
 }
 
-fn report(diags: &[Diagnostic]) {
+pub(crate) fn report(diags: &[Diagnostic]) {
     let mut err = std::io::stderr().lock();
     let errors = diags.iter().filter(|d| d.is_error()).count();
     for d in diags {
@@ -967,6 +985,12 @@ fn execute(cmd: Command) -> Result<(), Failure> {
             mission,
             json,
         } => geometry::cmd_geometry(&kb, &rules, &mission, json),
+        Command::Mates {
+            kb,
+            rules,
+            mission,
+            json,
+        } => mates::cmd_mates(&kb, &rules, &mission, json),
         Command::Demo { kb } => crate::demo::run(&kb),
     }
 }
@@ -984,6 +1008,7 @@ fn cmd_check(
     json: bool,
 ) -> Result<(), Failure> {
     let result = reason(kb, rules, mission).and_then(|r| {
+        r.require_mates()?;
         let mut s =
             r.kb.summary()
                 .map_err(|e| Failure::Internal(e.to_string()))?;

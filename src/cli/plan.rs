@@ -71,6 +71,7 @@ pub fn done_list(done: Option<&str>, state: Option<&Path>) -> Result<Vec<String>
 
 pub fn cmd_plan(kb: &KbArgs, rules: &RuleArgs, s: &PlanSettings) -> Result<(), Failure> {
     let mut r = reason(kb, rules, Some(s.mission))?;
+    r.require_mates()?;
     let problem = r.kb.plan_problem(&r.model)?;
     let done = super::execute::resolve_done(&problem, &s.done)?;
     let result = if done.is_empty() {

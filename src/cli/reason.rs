@@ -9,6 +9,7 @@ use super::{Failure, KbArgs, MissionSource, RuleArgs, load_all_from, resolve_hom
 use crate::diag::Diagnostic;
 use crate::kb::KnowledgeBase;
 use crate::kb::geometry::{self, Grounding};
+use crate::kb::mates::{self, Mates};
 use crate::kb::reason::{ReasonError, RuleSources, load_rules};
 use crate::rules::{self, Limits, Model, Pred, Program, Term};
 use crate::vocab;
@@ -18,6 +19,20 @@ pub struct Reasoned {
     pub kb: KnowledgeBase,
     pub program: Program,
     pub model: Model,
+    /// The mission's mates (kb::mates), and what their checks found.
+    pub mates: Mates,
+    pub mate_diagnostics: Vec<Diagnostic>,
+}
+
+impl Reasoned {
+    /// Refuses a mission whose attachments cannot be built (no mate, a contradicted
+    /// type, a fit no primitive makes): what `check`, `plan`, `bt`, `run` and `eval` do.
+    pub fn require_mates(&self) -> Result<(), Failure> {
+        if self.mate_diagnostics.iter().any(Diagnostic::is_error) {
+            return Err(Failure::Invalid(self.mate_diagnostics.clone()));
+        }
+        Ok(())
+    }
 }
 
 impl Default for RuleArgs {
@@ -147,11 +162,14 @@ pub fn reason_from(
     if let Some(m) = kbase.mission() {
         model.prefixes_mut().insert("m", &m.namespace);
     }
+    let (mates, mate_diagnostics) = mates::assign(&kbase, &model);
     Ok((
         Reasoned {
             kb: kbase,
             program,
             model,
+            mates,
+            mate_diagnostics,
         },
         GeometryOutcome {
             features,

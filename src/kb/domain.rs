@@ -36,9 +36,10 @@
 //!
 //! A mission step becomes motions: an attach step one `attachMotion` per moving part (in
 //! the step's attachment order), with `?part` the moving part, `?target` its first
-//! passive part, `?feature` the target's feature that the attachment type uses (screwing:
-//! a threaded hole, then a through hole; insertion: bore, through hole, slot, threaded
-//! hole; mounting: groove; placing and gluing: the top planar face; otherwise first by IRI), `?station` the
+//! passive part, `?feature` the target's feature of the motion's mate (kb::mates: the
+//! passive feature the rules' candidates and the capacity matching give the attachment
+//! with that part; a placement targets the part's top face, `asm:topFace`, from the
+//! rules; no feature when there is none), `?station` the
 //! part's tray and `?attachment` the motion's attachments. A place step puts each of its
 //! parts onto the next in the motion order of the attach step it prepares (the last part
 //! is the base): C on D. The motion's arm is `asm:assignedArm` of its first attachment (a
@@ -533,28 +534,12 @@ pub fn default_station_pose(i: usize) -> Isometry3<f64> {
     Isometry3::translation(100.0 * (i % 6) as f64, -400.0 - 100.0 * (i / 6) as f64, 0.0)
 }
 
-/// Which feature classes of the target an attachment type uses, in preference order.
-fn feature_preference(kind: Option<&str>) -> &'static [&'static str] {
-    match kind {
-        Some("screwing") | Some("unscrewing") => &["ThreadedHole", "ThroughHole"],
-        Some("cylindricalInsertion") | Some("extraction") => &[
-            "Bore",
-            "ThroughHole",
-            "Slot",
-            "ThreadedHole",
-            "ShaftTip",
-            "CylindricalBody",
-            "Thread",
-        ],
-        Some("mounting") | Some("dismounting") => &["Groove"],
-        _ => &["PlanarFace"],
-    }
-}
-
 #[derive(Clone)]
 struct PartFacts {
     feats: Vec<(String, String, Isometry3<f64>)>,
     placement: Option<Isometry3<f64>>,
+    /// The part's top face (`asm:topFace`, the first by IRI), what a placement targets.
+    top_face: Option<String>,
 }
 
 #[derive(Clone)]
@@ -563,6 +548,52 @@ struct AttFacts {
     passive: Vec<String>,
     kind: Option<String>,
     arm: Option<String>,
+    /// (passive part, its feature's local name) of each mate (kb::mates).
+    mates: Vec<(String, String)>,
+}
+
+/// What grounding takes from the mates: each attachment's mates, and each part's top
+/// face (for placements), both by id and local name.
+#[derive(Clone, Default)]
+pub struct MateTargets {
+    mates: FxHashMap<String, Vec<(String, String)>>,
+    top_faces: FxHashMap<String, String>,
+}
+
+impl MateTargets {
+    /// From the mates kb::mates assigned and the model's `asm:topFace` facts.
+    pub fn new(kb: &KnowledgeBase, model: &Model, mates: &super::mates::Mates) -> MateTargets {
+        let mut t = MateTargets::default();
+        let Some(info) = kb.mission() else {
+            return t;
+        };
+        for a in &info.attachments {
+            let ms: Vec<(String, String)> = mates
+                .of(a)
+                .iter()
+                .map(|m| (m.passive_part.clone(), m.passive_feature.clone()))
+                .collect();
+            if !ms.is_empty() {
+                t.mates.insert(a.clone(), ms);
+            }
+        }
+        let id_of = id_in(&info.namespace);
+        let mut faces: Vec<(String, String)> = model
+            .pairs(&rules::Pred::iri(&asm("topFace")))
+            .iter()
+            .map(|(p, f)| {
+                (
+                    id_of(&rule_text(model.term_of(p))),
+                    local_name(&rule_text(model.term_of(f))).to_string(),
+                )
+            })
+            .collect();
+        faces.sort();
+        for (p, f) in faces {
+            t.top_faces.entry(p).or_insert(f);
+        }
+        t
+    }
 }
 
 /// Builds the planning problem for `plan` from the KB's mission and the rules' `model`
@@ -631,7 +662,8 @@ pub fn task_facts(kb: &KnowledgeBase, model: &Model) -> Result<TaskFacts, HtnErr
     let info = mission_info(kb)?;
     let id_of = id_in(&info.namespace);
     let read = model_rows(model, &id_of);
-    assemble(kb, &info, read)
+    let (mates, _) = super::mates::assign(kb, model);
+    assemble(kb, &info, read, &MateTargets::new(kb, model, &mates))
 }
 
 fn mission_info(kb: &KnowledgeBase) -> Result<super::MissionInfo, HtnError> {
@@ -809,6 +841,7 @@ fn assemble(
     kb: &KnowledgeBase,
     info: &super::MissionInfo,
     read: FactRows,
+    targets: &MateTargets,
 ) -> Result<TaskFacts, HtnError> {
     let id_of = id_in(&info.namespace);
     // the initial facts, collected and then built into the sorted set at once
@@ -824,6 +857,7 @@ fn assemble(
             PartFacts {
                 feats: Vec::new(),
                 placement: None,
+                top_face: targets.top_faces.get(id).cloned(),
             },
         );
     }
@@ -869,6 +903,7 @@ fn assemble(
                 passive: Vec::new(),
                 kind: None,
                 arm: None,
+                mates: targets.mates.get(a).cloned().unwrap_or_default(),
             },
         );
     }
@@ -1001,33 +1036,18 @@ impl TaskFacts {
                 None => base,
             }
         };
-        let pick_feature = |target: &str, kind: Option<&str>| {
+        // the target's feature a motion aims at, by its local name
+        let feature_named = |target: &str, name: Option<&str>| {
             let pf = parts.get(target)?;
-            // within a class, the first by IRI; planar faces: the top one (largest z)
-            feature_preference(kind).iter().find_map(|c| {
-                pf.feats
-                    .iter()
-                    .filter(|(_, fc, _)| fc == c)
-                    .fold(
-                        None::<&(String, String, Isometry3<f64>)>,
-                        |best, f| match best {
-                            Some(b)
-                                if c != &"PlanarFace" || b.2.translation.z >= f.2.translation.z =>
-                            {
-                                Some(b)
-                            }
-                            _ => Some(f),
-                        },
-                    )
-                    .cloned()
-            })
+            let name = name?;
+            pf.feats.iter().find(|(n, _, _)| n == name).cloned()
         };
         let make_motion = |task: &str,
                            step: usize,
                            k: usize,
                            part: &str,
                            target: Option<&str>,
-                           kind: Option<&str>,
+                           feature: Option<&str>,
                            attachments: Vec<String>|
          -> Motion {
             let mut b = Bindings::new();
@@ -1044,7 +1064,7 @@ impl TaskFacts {
             poses.insert("grasp".to_string(), ("part".to_string(), sp));
             if let Some(t) = target {
                 b.insert("target".into(), t.to_string());
-                let f = pick_feature(t, kind);
+                let f = feature_named(t, feature);
                 if let Some((name, _, _)) = &f {
                     b.insert("feature".into(), name.clone());
                 }
@@ -1108,13 +1128,14 @@ impl TaskFacts {
                     let mut labels = Vec::new();
                     for k in (0..order.len().saturating_sub(1)).rev() {
                         let (p, t) = (&order[k], &order[k + 1]);
+                        let top = parts.get(t.as_str()).and_then(|pf| pf.top_face.as_deref());
                         let m = make_motion(
                             "placeMotion",
                             st.index,
                             motions.len(),
                             p,
                             Some(t),
-                            None,
+                            top,
                             Vec::new(),
                         );
                         if let Some(arm) = &arm {
@@ -1146,13 +1167,19 @@ impl TaskFacts {
                     for (k, (part, group)) in groups.iter().enumerate() {
                         let f = &atts[&group[0]];
                         let target = f.passive.first().cloned();
+                        let feature = target.as_deref().and_then(|t| {
+                            f.mates
+                                .iter()
+                                .find(|(p, _)| p == t)
+                                .map(|(_, pf)| pf.as_str())
+                        });
                         let m = make_motion(
                             task,
                             st.index,
                             k,
                             part,
                             target.as_deref(),
-                            f.kind.as_deref(),
+                            feature,
                             group.clone(),
                         );
                         if let Some(arm) = &f.arm {
@@ -1384,7 +1411,8 @@ mod tests {
             let plan = mission_planner::plan(&problem).unwrap();
             let new = task_facts(&r.kb, &r.model).unwrap();
             let info = mission_info(&r.kb).unwrap();
-            let old = assemble(&r.kb, &info, sparql_rows(&r.kb)).unwrap();
+            let targets = MateTargets::new(&r.kb, &r.model, &r.mates);
+            let old = assemble(&r.kb, &info, sparql_rows(&r.kb), &targets).unwrap();
             assert_eq!(new.base, old.base, "{}", m.display());
             assert_eq!(
                 new.problem(&plan).unwrap(),

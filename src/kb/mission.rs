@@ -27,6 +27,8 @@ pub struct MissionInfo {
     pub attachment_parts: Vec<Vec<String>>,
     /// where each attachment was declared
     pub attachment_locs: Vec<Location>,
+    /// the mates each attachment's `mates:` names (in attachment order)
+    pub declared_mates: Vec<Vec<crate::mission::MateDecl>>,
     pub blocked_by: usize,
     pub stability_groups: usize,
     pub triples: usize,
@@ -178,6 +180,8 @@ pub(super) fn to_triples(
             push(&s, &asm("involves"), node(&p.value).into(), &p.loc);
             if i == 0 {
                 push(&s, &asm("movingPart"), node(&p.value).into(), &p.loc);
+            } else if i + 1 == a.parts.len() {
+                push(&s, &asm("lastPart"), node(&p.value).into(), &p.loc);
             }
         }
         if let Some(k) = &a.kind {
@@ -200,6 +204,25 @@ pub(super) fn to_triples(
                     .at(k.loc.clone())
                     .hint(suggest(&k.value, &type_names, "attachment types")),
                 ),
+            }
+        }
+        for (i, mate) in a.mates.iter().enumerate() {
+            let mn = node(&format!("{}-mate-{i}", a.id.value));
+            let loc = &mate.moving.loc;
+            push(&mn, &rdf_type, asm("Mate").into(), loc);
+            push(&mn, &asm("mateOf"), s.clone().into(), loc);
+            push(&s, &asm("declaredMate"), mn.clone().into(), loc);
+            for (part_p, name_p, r) in [
+                ("movingPartOfMate", "movingFeatureName", &mate.moving),
+                ("passivePartOfMate", "passiveFeatureName", &mate.passive),
+            ] {
+                push(&mn, &asm(part_p), node(&r.part).into(), &r.loc);
+                push(
+                    &mn,
+                    &asm(name_p),
+                    Literal::new_simple_literal(&r.feature).into(),
+                    &r.loc,
+                );
             }
         }
         if let Some(d) = &a.approach {
@@ -249,6 +272,7 @@ pub(super) fn to_triples(
             .map(|a| a.parts.iter().map(|p| p.value.clone()).collect())
             .collect(),
         attachment_locs: m.attachments.iter().map(|a| a.id.loc.clone()).collect(),
+        declared_mates: m.attachments.iter().map(|a| a.mates.clone()).collect(),
         blocked_by: m.blocked_by.len(),
         stability_groups: m.stability_groups.len(),
         triples: out.len(),

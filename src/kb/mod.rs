@@ -11,6 +11,7 @@ pub use deferred::Derived;
 pub mod domain;
 pub mod geometry;
 pub mod load;
+pub mod mates;
 mod mission;
 pub mod policy;
 pub mod problem;

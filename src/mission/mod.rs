@@ -107,6 +107,25 @@ pub struct AttachmentDecl {
     /// The attachment type as written (`screwing`, `cylindrical-insertion`, ...), if stated.
     pub kind: Option<Spanned<String>>,
     pub approach: Option<Spanned<Direction>>,
+    /// The mates the mission names (`mates: [[peg4/body, board/hole-4]]`): the moving
+    /// part's feature, then a passive part's; checked by the rules instead of chosen.
+    pub mates: Vec<MateDecl>,
+}
+
+/// One declared mate: `[moving-part/feature, passive-part/feature]`.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct MateDecl {
+    pub moving: FeatureRef,
+    pub passive: FeatureRef,
+}
+
+/// `part/feature` as written in a `mates:` pair; `feature` is the feature's local name,
+/// with or without its part type's name and a dash before it.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct FeatureRef {
+    pub part: String,
+    pub feature: String,
+    pub loc: Location,
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -454,7 +473,7 @@ struct MissionParser {
 
 const TOP_KEYS: &[&str] = &["name", "parts", "attachments", "relations", "placements"];
 const RELATION_KEYS: &[&str] = &["blocked-by", "stability-dependence"];
-const ATTACHMENT_KEYS: &[&str] = &["parts", "type", "approach"];
+const ATTACHMENT_KEYS: &[&str] = &["parts", "type", "approach", "mates"];
 const PART_KEYS: &[&str] = &["type", "placement"];
 const PLACEMENT_HINT: &str = "a placement is a map such as `{x: 0, y: 0, z: 10, qx: 0, qy: 0, qz: 0, qw: 1}` (mm and a unit quaternion; omitted components are 0, qw 1)";
 
@@ -884,6 +903,7 @@ impl MissionParser {
     ) -> Option<AttachmentDecl> {
         let mut kind = None;
         let mut approach = None;
+        let mut mate_nodes = None;
         let parts = match v {
             Node::Map { .. } => {
                 let e = self.entries(v, "an attachment");
@@ -893,6 +913,7 @@ impl MissionParser {
                     match k.value.as_str() {
                         "parts" => parts = Some(self.name_list(n, "a part")),
                         "type" => kind = self.scalar(n, "an attachment type such as `screwing`"),
+                        "mates" => mate_nodes = Some(*n),
                         "approach" => {
                             if let Some(w) = self.scalar(n, "an approach direction such as `-z`") {
                                 match Direction::parse(&w.value) {
@@ -961,12 +982,99 @@ impl MissionParser {
             });
             ok = false;
         }
+        let mates = match mate_nodes {
+            Some(n) => self.mates(n, &id.value, &parts),
+            None => Vec::new(),
+        };
         ok.then_some(AttachmentDecl {
             id,
             parts,
             kind,
             approach,
+            mates,
         })
+    }
+
+    /// `mates: [[moving/feature, passive/feature], ...]`: each pair names the moving part
+    /// (the attachment's first part) and another of its parts.
+    fn mates(&mut self, v: &Node, id: &str, parts: &[Spanned<String>]) -> Vec<MateDecl> {
+        const HINT: &str = "write `mates: [[peg/body, plate/hole-1]]`: the moving part's feature, then a passive part's, as part/feature";
+        let Node::Seq { items, .. } = v else {
+            self.shape(
+                v,
+                format!(
+                    "`mates` of attachment `{id}` must be a list of pairs, found {}",
+                    v.kind()
+                ),
+                HINT,
+            );
+            return Vec::new();
+        };
+        let mut out = Vec::new();
+        for item in items {
+            let pair = self.name_list(item, "a part/feature pair");
+            if pair.len() != 2 {
+                self.shape(
+                    item,
+                    format!(
+                        "a mate of attachment `{id}` names {} features; it needs two",
+                        pair.len()
+                    ),
+                    HINT,
+                );
+                continue;
+            }
+            let mut refs = Vec::new();
+            for (i, s) in pair.iter().enumerate() {
+                let Some((part, feature)) = s
+                    .value
+                    .split_once('/')
+                    .map(|(p, f)| (p.trim(), f.trim()))
+                    .filter(|(p, f)| !p.is_empty() && !f.is_empty())
+                else {
+                    self.errors.push(MissionError::Shape {
+                        loc: s.loc.clone(),
+                        message: format!("`{}` is not part/feature", s.value),
+                        hint: HINT.into(),
+                    });
+                    continue;
+                };
+                let position = parts.iter().position(|q| q.value == part);
+                let bad = match (i, position) {
+                    (_, None) => Some(format!(
+                        "mate `{}` names part `{part}`, which attachment `{id}` does not join",
+                        s.value
+                    )),
+                    (0, Some(p)) if p != 0 => Some(format!(
+                        "mate `{}` starts with `{part}`, but the moving part of `{id}` is `{}`",
+                        s.value, parts[0].value
+                    )),
+                    (1, Some(0)) => Some(format!(
+                        "mate `{}` ends with the moving part `{part}`; the second feature belongs to a passive part",
+                        s.value
+                    )),
+                    _ => None,
+                };
+                if let Some(message) = bad {
+                    let known: Vec<&str> = parts.iter().map(|p| p.value.as_str()).collect();
+                    self.errors.push(MissionError::Shape {
+                        loc: s.loc.clone(),
+                        message,
+                        hint: format!("{HINT}; the parts of `{id}`: {}", known.join(", ")),
+                    });
+                    continue;
+                }
+                refs.push(FeatureRef {
+                    part: part.to_string(),
+                    feature: feature.to_string(),
+                    loc: s.loc.clone(),
+                });
+            }
+            if let (Some(passive), Some(moving), true) = (refs.pop(), refs.pop(), refs.is_empty()) {
+                out.push(MateDecl { moving, passive });
+            }
+        }
+        out
     }
 
     fn groups(&mut self, v: &Node, att_ids: &Known) -> Vec<StabilityGroup> {
