@@ -487,6 +487,7 @@ fn an_anticipated_retype_equals_the_one_computed_on_failure() {
         "step {:?} has a look-alike part",
         step.parts
     );
+    let mut rebuilt = 0;
     for (part, ty) in &retypes {
         let mut engine = engine_with_retype(&p, name);
         engine.set_anticipation(true);
@@ -499,9 +500,27 @@ fn an_anticipated_retype_equals_the_one_computed_on_failure() {
         // a type that is not a look-alike is not prepared, nor from other attachments
         assert!(!engine.is_substitution_anticipated(part, "dowel", &done));
         assert!(!engine.is_substitution_anticipated(part, ty, &done[..1]));
-        let ahead = engine.substitute(part, ty, &done).expect("anticipated");
+        let ahead = engine.substitute(part, ty, &done);
         let mut cold = engine_with_retype(&p, name);
-        let now = cold.substitute(part, ty, &done).expect("computed");
+        let now = cold.substitute(part, ty, &done);
+        // a look-alike that no longer mates is refused the same way, ahead or not
+        let (ahead, now) = match (ahead, now) {
+            (Ok(a), Ok(n)) => (a, n),
+            (Err(a), Err(n)) => {
+                assert_eq!(a, n, "{part}: {ty}");
+                assert!(
+                    n.contains("error[no-mate]") || n.contains("error[mate-taken]"),
+                    "{n}"
+                );
+                continue;
+            }
+            (a, n) => panic!(
+                "{part}: {ty}: ahead {:?}, at need {:?}",
+                a.is_ok(),
+                n.is_ok()
+            ),
+        };
+        rebuilt += 1;
         assert_eq!(write_xml(&ahead.doc), write_xml(&now.doc), "{part}: {ty}");
         assert_eq!(ahead.plan, now.plan);
         let (ra, rn) = (
@@ -521,6 +540,7 @@ fn an_anticipated_retype_equals_the_one_computed_on_failure() {
         assert_eq!(write_xml(&next.doc), write_xml(&again.doc));
         assert_eq!(next.plan, now.plan, "a replan from the same attachments");
     }
+    assert!(rebuilt >= 1, "no look-alike of {retypes:?} mates");
     // an unknown part is an error, not a panic
     let mut cold = engine_with_retype(&p, name);
     match cold.substitute("no-such-part", "dowel", &done) {
@@ -536,7 +556,7 @@ fn a_second_substitution_keeps_the_first() {
     let p = build(name);
     let mut engine = engine_with_retype(&p, name);
     engine
-        .substitute("screw_m1", "screw-m4", &[])
+        .substitute("screw_m1", "set-screw-m3", &[])
         .expect("first");
     engine
         .substitute("screw_m2", "set-screw-m3", &[])
@@ -545,7 +565,7 @@ fn a_second_substitution_keeps_the_first() {
     assert_eq!(
         r.substitutions,
         vec![
-            ("screw_m1".to_string(), "screw-m4".to_string()),
+            ("screw_m1".to_string(), "set-screw-m3".to_string()),
             ("screw_m2".to_string(), "set-screw-m3".to_string())
         ]
     );
@@ -560,7 +580,10 @@ fn a_second_substitution_keeps_the_first() {
             ],
         )
     };
-    assert!(is("screw_m1", "screw-m4"), "the first substitution is kept");
+    assert!(
+        is("screw_m1", "set-screw-m3"),
+        "the first substitution is kept"
+    );
     assert!(is("screw_m2", "set-screw-m3"));
     assert!(!is("screw_m1", "screw-m3"), "the old type is gone");
     assert!(is("screw_m3", "screw-m3"), "other parts keep theirs");
@@ -612,23 +635,28 @@ fn anticipated_substitutions_follow_the_engine_s_retype_and_its_current_types() 
     engine.anticipate(&done);
     engine.wait_for_anticipation();
     assert!(engine.is_substitution_anticipated("screw_bp1", "screw-m3", &done));
+    assert!(engine.is_substitution_anticipated("screw_bp1", "screw-m4x16", &done));
+    // an M3 screw does not mate the M4 holes: refused with the mates' reason
+    match engine.substitute("screw_bp1", "screw-m3", &done) {
+        Err(e) => assert!(e.contains("error[no-mate]"), "{e}"),
+        Ok(_) => panic!("an M3 screw must not replace an M4 one"),
+    }
     engine
-        .substitute("screw_bp1", "screw-m3", &done)
+        .substitute("screw_bp1", "screw-m4x16", &done)
         .expect("anticipated substitution");
-    // screw_bp1 is a screw-m3 now: its look-alikes are those of a screw-m3, read from
-    // the rebuilt pipeline, and not the type it has
+    // screw_bp1 is a screw-m4x16 now: its look-alikes are those of a screw-m4x16, read
+    // from the rebuilt pipeline, and not the type it has
     engine.anticipate(&done);
     engine.wait_for_anticipation();
     assert!(engine.is_substitution_anticipated("screw_bp1", "screw-m4", &done));
-    assert!(engine.is_substitution_anticipated("screw_bp1", "set-screw-m3", &done));
-    assert!(!engine.is_substitution_anticipated("screw_bp1", "screw-m3", &done));
+    assert!(!engine.is_substitution_anticipated("screw_bp1", "screw-m4x16", &done));
     engine
         .substitute("screw_bp1", "screw-m4", &done)
         .expect("back to its type");
     assert_eq!(
         engine.retyped().expect("retyped").substitutions,
         vec![
-            ("screw_bp1".to_string(), "screw-m3".to_string()),
+            ("screw_bp1".to_string(), "screw-m4x16".to_string()),
             ("screw_bp1".to_string(), "screw-m4".to_string())
         ]
     );
@@ -649,15 +677,12 @@ fn at_a_robot_s_pace_no_replan_waits_and_the_report_is_the_same() {
         ("wrs2020-belt-drive.yaml", "out-of-order@motor_screw3", true),
         (
             "wrs2020-belt-drive.yaml",
-            "part-substituted@screw_m1:screw-m4",
+            "part-substituted@screw_m1:set-screw-m3",
             true,
         ),
         ("paper-example.yaml", "part-substituted:dowel", true),
-        (
-            "wrs2020-belt-drive.yaml",
-            "part-substituted@screw_m1:dowel",
-            false,
-        ),
+        // (a screw of another type with the same thread: no look-alike, but it mates)
+        ("paper-example.yaml", "part-substituted@pB:screw-m3", false),
     ] {
         let p = build(name);
         let opts = RunOptions {
@@ -713,4 +738,24 @@ fn a_retype_of_a_mission_that_is_not_utf8_says_where() {
     );
     assert!(!err.contains('\n'), "one line: {err}");
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_look_alike_that_no_longer_mates_ends_in_a_safe_stop_with_the_reason() {
+    // an M4 screw where an M3 one belongs: the rebuilt pipeline finds no mate for it, so
+    // the run stops safely instead of reporting the goal reached
+    let name = "wrs2020-belt-drive.yaml";
+    let p = build(name);
+    let opts = RunOptions {
+        faults: vec![FaultSpec::parse("part-substituted@screw_m1:screw-m4").expect("spec")],
+        ..RunOptions::default()
+    };
+    let report = run_opts(&p, name, &opts);
+    assert!(
+        !report.success(),
+        "goal reached with an M4 screw in an M3 hole"
+    );
+    let why = format!("{:?}", report.stop_reason);
+    assert!(why.contains("no-mate"), "{why}");
+    assert!(why.contains("M4x0.7") && why.contains("M3x0.5"), "{why}");
 }

@@ -409,3 +409,37 @@ fn the_examples_keep_their_mates_and_each_screw_its_own_holes() {
     let o = asmkb(&["mates", "--json", "examples/paper-example.yaml"]);
     assert!(o.status.success(), "{}", stderr(&o));
 }
+
+#[test]
+fn an_undone_part_is_detected_and_carried_again() {
+    // the motor pulley was put on out of order: the replan undoes it (extraction, put
+    // back at its station), and the later re-attachment detects and grasps it there
+    // instead of regrasping it in place
+    let o = asmkb(&[
+        "plan",
+        "examples/wrs2020-belt-drive.yaml",
+        "--done",
+        "motor_pulley_on_shaft",
+        "--tasks",
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: Value = serde_json::from_slice(&o.stdout).unwrap();
+    let prims = v["primitives"].as_array().unwrap();
+    let of_part = |name: &str| -> Vec<usize> {
+        prims
+            .iter()
+            .enumerate()
+            .filter(|(_, p)| p["name"] == name && p["params"]["part"] == "motor_pulley")
+            .map(|(i, _)| i)
+            .collect()
+    };
+    let put_back = of_part("putBack");
+    assert_eq!(put_back.len(), 1, "{put_back:?}");
+    let detects = of_part("detectObject");
+    assert!(
+        detects.iter().any(|&d| d > put_back[0]),
+        "no detection after the put-back: {detects:?}"
+    );
+    assert!(of_part("regraspInPlace").is_empty());
+}

@@ -78,8 +78,8 @@ fn paper_example_a1_a2_are_screwing_and_a0_gluing() {
 
 #[test]
 fn explain_names_rules_and_cites_the_mission_lines() {
-    // a1's type is inferred (the mission does not declare it), and only by the screw
-    // match of its parts' features, so its proof must go through that rule
+    // a1's type is inferred (the mission does not declare it), and only by the thread
+    // mate of its parts' features, so its proof must go through those rules
     let o = asmkb(&[
         "explain",
         "asm:attachmentType(m:a1, asm:screwing)",
@@ -93,8 +93,9 @@ fn explain_names_rules_and_cites_the_mission_lines() {
     rules_in(&proof, &mut rules);
     for r in [
         "inferred-type",
-        "infer-screwing",
-        "thread-into-threaded-hole",
+        "infer-type-from-mates",
+        "type-implied-by-mate",
+        "thread-matches",
     ] {
         assert!(rules.contains(&r.to_string()), "{r} not in {rules:?}");
     }

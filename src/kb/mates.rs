@@ -51,6 +51,9 @@ pub struct Mate {
     pub kind: String,
     /// The fit class's local name (`clearanceFit`, `threadFit`, ...).
     pub fit: String,
+    /// The kind's and the fit class's IRIs.
+    pub kind_iri: String,
+    pub fit_iri: String,
     /// Why this candidate was chosen.
     pub why: String,
 }
@@ -350,8 +353,8 @@ pub fn assign(kb: &KnowledgeBase, model: &Model) -> (Mates, Vec<Diagnostic>) {
             .push(Opt {
                 mf: mf.to_string(),
                 pf: pf.to_string(),
-                kind: local_name(k).to_string(),
-                fit: local_name(fit).to_string(),
+                kind: k.to_string(),
+                fit: fit.to_string(),
                 rank: rank.as_num().map_or(f64::MAX, |n| n.as_f64()),
             });
     }
@@ -787,8 +790,10 @@ pub fn assign(kb: &KnowledgeBase, model: &Model) -> (Mates, Vec<Diagnostic>) {
             moving_feature: local_name(&opt.mf).to_string(),
             passive_part: sl.passive.clone(),
             passive_feature: local_name(&opt.pf).to_string(),
-            kind: opt.kind.clone(),
-            fit: opt.fit.clone(),
+            kind: local_name(&opt.kind).to_string(),
+            fit: local_name(&opt.fit).to_string(),
+            kind_iri: opt.kind.clone(),
+            fit_iri: opt.fit.clone(),
             why: std::mem::take(&mut whys[s]),
         });
     }
@@ -806,12 +811,9 @@ pub fn assign(kb: &KnowledgeBase, model: &Model) -> (Mates, Vec<Diagnostic>) {
             // a missing mate is already reported
             continue;
         }
-        let fastens = mates.iter().any(|m| {
-            facts
-                .iris(&implies, &vocab::asm(&m.kind))
-                .iter()
-                .any(|x| x == t)
-        });
+        let fastens = mates
+            .iter()
+            .any(|m| facts.iris(&implies, &m.kind_iri).iter().any(|x| x == t));
         if !fastens {
             let list: Vec<String> = mates.iter().map(|m| m.to_string()).collect();
             diags.push(
@@ -832,10 +834,10 @@ pub fn assign(kb: &KnowledgeBase, model: &Model) -> (Mates, Vec<Diagnostic>) {
         }
         let prims = facts.iris(&applicable, &facts.iri(a));
         for m in mates {
-            let fit = vocab::asm(&m.fit);
+            let fit = &m.fit_iri;
             let made = prims.iter().any(|p| {
                 let h = facts.iris(&handles, p);
-                h.is_empty() || h.contains(&fit)
+                h.is_empty() || h.contains(fit)
             });
             if !made {
                 let names: Vec<String> = prims
@@ -853,8 +855,8 @@ pub fn assign(kb: &KnowledgeBase, model: &Model) -> (Mates, Vec<Diagnostic>) {
                     )
                     .at(info.attachment_locs[i].clone())
                     .hint(format!(
-                        "add a skill primitive with `asm:handlesFit asm:{}` that achieves {} (a force-controlled press insertion for an interference fit), or change the parts' tolerances",
-                        m.fit,
+                        "add a skill primitive with `asm:handlesFit <{}>` that achieves {} (a force-controlled press insertion for an interference fit), or change the parts' tolerances",
+                        m.fit_iri,
                         type_label(t)
                     )),
                 );
