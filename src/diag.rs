@@ -42,11 +42,61 @@ impl Location {
 
 impl fmt::Display for Location {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let file = Escaped(&self.file, false);
         match (self.line, self.column) {
-            (0, _) => write!(f, "{}", self.file),
-            (l, 0) => write!(f, "{}:{}", self.file, l),
-            (l, c) => write!(f, "{}:{}:{}", self.file, l, c),
+            (0, _) => write!(f, "{file}"),
+            (l, 0) => write!(f, "{file}:{l}"),
+            (l, c) => write!(f, "{file}:{l}:{c}"),
         }
+    }
+}
+
+/// `s` with its control characters escaped (`\e`, `\u{9b}`, `\n`...), so that text
+/// quoted from the input (a part type's name, a file name) cannot drive the terminal
+/// it is printed on (clear the screen, set the window title, move the cursor).
+pub fn escape(s: &str) -> String {
+    Escaped(s, false).to_string()
+}
+
+/// [`escape`], keeping line breaks and tabs (for multi-line messages).
+pub fn escape_lines(s: &str) -> String {
+    Escaped(s, true).to_string()
+}
+
+fn needs_escape(c: char, keep_lines: bool) -> bool {
+    match c {
+        '\n' | '\t' => !keep_lines,
+        // C0, DEL, C1 controls; the bidirectional overrides and isolates, which reorder
+        // what the terminal shows
+        c if c.is_control() => true,
+        '\u{202a}'..='\u{202e}' | '\u{2066}'..='\u{2069}' => true,
+        _ => false,
+    }
+}
+
+/// Displays a string with its control characters escaped (see [`escape`]).
+pub struct Escaped<'a>(pub &'a str, pub bool);
+
+impl fmt::Display for Escaped<'_> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let keep = self.1;
+        if !self.0.chars().any(|c| needs_escape(c, keep)) {
+            return f.write_str(self.0);
+        }
+        for c in self.0.chars() {
+            if !needs_escape(c, keep) {
+                write!(f, "{c}")?;
+                continue;
+            }
+            match c {
+                '\n' => f.write_str("\\n")?,
+                '\t' => f.write_str("\\t")?,
+                '\r' => f.write_str("\\r")?,
+                '\u{1b}' => f.write_str("\\e")?,
+                c => write!(f, "\\u{{{:x}}}", c as u32)?,
+            }
+        }
+        Ok(())
     }
 }
 
@@ -120,9 +170,16 @@ impl fmt::Display for Diagnostic {
         if let Some(loc) = &self.location {
             write!(f, "{loc}: ")?;
         }
-        write!(f, "{}[{}]: {}", self.severity, self.code, self.message)?;
+        // the message and hint quote the input: its control characters are escaped
+        write!(
+            f,
+            "{}[{}]: {}",
+            self.severity,
+            self.code,
+            Escaped(&self.message, true)
+        )?;
         if let Some(h) = &self.hint {
-            write!(f, "\n  hint: {h}")?;
+            write!(f, "\n  hint: {}", Escaped(h, true))?;
         }
         Ok(())
     }
@@ -131,4 +188,26 @@ impl fmt::Display for Diagnostic {
 /// Sort diagnostics by file, line, column so that output is stable.
 pub fn sort(diags: &mut [Diagnostic]) {
     diags.sort_by(|a, b| a.location.cmp(&b.location).then(a.code.cmp(b.code)));
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn control_characters_are_escaped() {
+        let d = Diagnostic::error(
+            "unknown-part-type",
+            "unknown part type `a\u{1b}[2Jb\u{9b}c`",
+        )
+        .at(Location::new("m\u{7}.yaml", 3, 4))
+        .hint("line one\nline two\u{202e}");
+        let s = d.to_string();
+        assert!(!s.chars().any(|c| c.is_control() && c != '\n'), "{s:?}");
+        assert!(s.contains("a\\e[2Jb\\u{9b}c"), "{s}");
+        assert!(s.contains("m\\u{7}.yaml:3:4"), "{s}");
+        assert!(s.contains("line one\n"), "{s}");
+        assert!(s.contains("\\u{202e}"), "{s}");
+        assert_eq!(escape("a\nb"), "a\\nb");
+    }
 }

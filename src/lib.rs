@@ -11,6 +11,7 @@ pub mod cli;
 pub mod contingency;
 pub mod demo;
 pub mod diag;
+pub mod fsio;
 mod fxhash;
 pub mod generate;
 pub mod geometry;

@@ -324,12 +324,29 @@ struct Size {
 }
 
 impl std::ops::AddAssign for Size {
+    /// Saturating: trees that call each other twice per level reach 2^41 nodes in 41
+    /// levels of a 4 KB document.
     fn add_assign(&mut self, o: Size) {
-        self.nodes += o.nodes;
-        self.leaves += o.leaves;
-        self.attrs += o.attrs;
+        self.nodes = self.nodes.saturating_add(o.nodes);
+        self.leaves = self.leaves.saturating_add(o.leaves);
+        self.attrs = self.attrs.saturating_add(o.attrs);
     }
 }
+
+/// How many nodes building `doc`'s main tree makes: every SubTree instance counted with
+/// its whole body (saturating at `usize::MAX`), computed in time linear in the document
+/// (each tree counted once). A caller refuses a document past its node limit with this
+/// before building, since the build makes every instance.
+pub fn expanded_node_count(doc: &BehaviorTreeDoc) -> usize {
+    let mut trees = FxHashMap::default();
+    for t in &doc.trees {
+        trees.entry(t.id.as_str()).or_insert(t);
+    }
+    expanded_size(doc, &trees).nodes
+}
+
+/// The most entries the builder reserves up front (more regrow as they are made).
+const MAX_RESERVE: usize = 1 << 22;
 
 /// A SubTree reference to a tree being counted (a recursion, which the validator
 /// reports) counts nothing, so the walk visits each tree once.
@@ -387,11 +404,11 @@ impl<'d> Builder<'d> {
             strs: Vec::new(),
             interned: FxHashMap::default(),
             resolved: Vec::new(),
-            defs: Vec::with_capacity(size.nodes),
-            kids: Vec::with_capacity(size.nodes),
-            leaves: Vec::with_capacity(size.leaves),
-            bindings: Vec::with_capacity(size.attrs),
-            values: Vec::with_capacity(size.attrs),
+            defs: Vec::with_capacity(size.nodes.min(MAX_RESERVE)),
+            kids: Vec::with_capacity(size.nodes.min(MAX_RESERVE)),
+            leaves: Vec::with_capacity(size.leaves.min(MAX_RESERVE)),
+            bindings: Vec::with_capacity(size.attrs.min(MAX_RESERVE)),
+            values: Vec::with_capacity(size.attrs.min(MAX_RESERVE)),
             scopes: vec![Scope {
                 map: FxHashMap::default(),
                 parent: None,

@@ -31,6 +31,12 @@ pub enum BtError {
     /// Elements nested deeper than the reader accepts.
     #[error("elements nested deeper than {limit} levels")]
     TooDeep { limit: usize, at: Option<Pos> },
+    /// More nodes than the reader was allowed to read (`--max-tree-nodes`).
+    #[error("the document has more than {limit} nodes")]
+    TooManyNodes { limit: usize, at: Option<Pos> },
+    /// An element with more attributes than the reader accepts.
+    #[error("an element has more than {limit} attributes")]
+    TooManyAttributes { limit: usize, at: Option<Pos> },
     /// A node ID that is neither a built-in node nor listed in the `<TreeNodesModel>`.
     #[error("unknown node `{id}`")]
     UnknownNode {
@@ -94,6 +100,8 @@ impl BtError {
             BtError::Xml { .. } => "bt-xml",
             BtError::Doctype { .. } => "bt-doctype",
             BtError::TooDeep { .. } => "bt-too-deep",
+            BtError::TooManyNodes { .. } => "tree-limit",
+            BtError::TooManyAttributes { .. } => "bt-too-many-attributes",
             BtError::UnknownNode { .. } => "bt-unknown-node",
             BtError::MissingPort { .. } => "bt-missing-port",
             BtError::UnknownPort { .. } => "bt-unknown-port",
@@ -112,6 +120,8 @@ impl BtError {
             BtError::Xml { at, .. }
             | BtError::Doctype { at, .. }
             | BtError::TooDeep { at, .. }
+            | BtError::TooManyNodes { at, .. }
+            | BtError::TooManyAttributes { at, .. }
             | BtError::UnknownNode { at, .. }
             | BtError::MissingPort { at, .. }
             | BtError::UnknownPort { at, .. }

@@ -282,6 +282,31 @@ impl SimState {
         State(self.ids().map(|id| self.atom_of(id)).collect())
     }
 
+    /// The atoms that hold here and not in `before`, and those that held there and not
+    /// here, each sorted as a [`State`] orders them: what a primitive changed, for the
+    /// journal, in time proportional to the state's words and the changes (not two
+    /// whole [`State`]s per primitive). `before` is an earlier state of this world
+    /// (numbered by the same tables or a prefix of them).
+    pub fn changes_since(&self, before: &SimState) -> (Vec<Atom>, Vec<Atom>) {
+        let (mut add, mut del) = (Vec::new(), Vec::new());
+        let n = self.bits.len().max(before.bits.len());
+        for w in 0..n {
+            let now = self.bits.get(w).copied().unwrap_or(0);
+            let was = before.bits.get(w).copied().unwrap_or(0);
+            for (mut b, out, from) in [(now & !was, &mut add, self), (was & !now, &mut del, before)]
+            {
+                while b != 0 {
+                    let i = b.trailing_zeros();
+                    b &= b - 1;
+                    out.push(from.atom_of(w as u32 * 64 + i));
+                }
+            }
+        }
+        add.sort();
+        del.sort();
+        (add, del)
+    }
+
     fn sym(&self, s: &str) -> Option<u32> {
         self.shared.table.sym(s).or_else(|| self.own.sym(s))
     }

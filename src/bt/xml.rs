@@ -154,10 +154,19 @@ fn escape_into(out: &mut String, s: &str, attr: bool) {
 // Reader
 // ---------------------------------------------------------------------------
 
+/// The most attributes one element may have (a BehaviorTree.CPP node has a handful).
+pub const MAX_ATTRIBUTES: usize = 1024;
+
 /// Reads and validates a BehaviorTree.CPP v4 document. All validation problems are
 /// returned together; a malformed file stops at its first syntax error.
 pub fn read_xml(text: &str) -> Result<BehaviorTreeDoc, Vec<BtError>> {
-    let doc = parse_xml(text).map_err(|e| vec![e])?;
+    read_xml_limited(text, usize::MAX)
+}
+
+/// [`read_xml`], stopping with [`BtError::TooManyNodes`] at the first node past
+/// `max_nodes` (counted as the document is read, before any is validated).
+pub fn read_xml_limited(text: &str, max_nodes: usize) -> Result<BehaviorTreeDoc, Vec<BtError>> {
+    let doc = parse_xml_limited(text, max_nodes).map_err(|e| vec![e])?;
     let errs = doc.validate();
     if errs.is_empty() { Ok(doc) } else { Err(errs) }
 }
@@ -166,25 +175,42 @@ pub fn read_xml(text: &str) -> Result<BehaviorTreeDoc, Vec<BtError>> {
 struct Lines<'a> {
     text: &'a str,
     starts: Vec<usize>,
+    /// The last position asked for `(offset, line start, column)`: the reader asks in
+    /// increasing order, so a column is counted from there, not from the line's start
+    /// (200,000 elements on one line would count the line 200,000 times).
+    last: std::cell::Cell<(usize, usize, usize)>,
 }
 
 impl<'a> Lines<'a> {
     fn new(text: &'a str) -> Self {
         let mut starts = vec![0];
         starts.extend(text.match_indices('\n').map(|(i, _)| i + 1));
-        Lines { text, starts }
+        Lines {
+            text,
+            starts,
+            last: std::cell::Cell::new((0, 0, 1)),
+        }
     }
 
     fn pos(&self, offset: usize) -> Pos {
         let offset = offset.min(self.text.len());
         let line = self.starts.partition_point(|&s| s <= offset).max(1);
         let start = self.starts[line - 1];
+        let (last_off, last_start, last_col) = self.last.get();
+        let (from, base) = if last_start == start && last_off <= offset {
+            (last_off, last_col)
+        } else {
+            (start, 1)
+        };
         let column = self
             .text
-            .get(start..offset)
+            .get(from..offset)
             .map(|s| s.chars().count())
-            .unwrap_or(offset - start)
-            + 1;
+            .unwrap_or(offset - from)
+            + base;
+        if self.text.is_char_boundary(offset) {
+            self.last.set((offset, start, column));
+        }
         Pos { line, column }
     }
 }
@@ -208,6 +234,13 @@ enum Frame {
 
 /// Parses the document structure without validating node IDs and ports.
 pub fn parse_xml(text: &str) -> Result<BehaviorTreeDoc, BtError> {
+    parse_xml_limited(text, usize::MAX)
+}
+
+/// [`parse_xml`], refusing a document of more than `max_nodes` tree nodes as soon as
+/// the reader meets the first node past the limit.
+pub fn parse_xml_limited(text: &str, max_nodes: usize) -> Result<BehaviorTreeDoc, BtError> {
+    let mut nodes = 0usize;
     let lines = Lines::new(text);
     if text.len() > MAX_BYTES {
         return Err(BtError::Xml {
@@ -265,6 +298,15 @@ pub fn parse_xml(text: &str) -> Result<BehaviorTreeDoc, BtError> {
                     &mut main_tree,
                     &mut seen_models,
                 )?;
+                if matches!(frame, Frame::Node(_)) {
+                    nodes += 1;
+                    if nodes > max_nodes {
+                        return Err(BtError::TooManyNodes {
+                            limit: max_nodes,
+                            at: Some(at),
+                        });
+                    }
+                }
                 stack.push(frame);
                 if empty {
                     close(&mut stack, &mut trees, &mut models)?;
@@ -362,11 +404,30 @@ fn attributes(
 ) -> Result<Vec<(String, String)>, BtError> {
     let _ = lines;
     let mut out = Vec::new();
-    for a in e.attributes().with_checks(true) {
+    // quick-xml's own duplicate check compares each attribute with all before it
+    // (quadratic: 200,000 attributes hang it); the count is bounded and duplicates
+    // found through a set instead
+    let mut keys: crate::fxhash::FxHashSet<Vec<u8>> = Default::default();
+    for a in e.attributes().with_checks(false) {
         let a = a.map_err(|err| BtError::Xml {
             message: err.to_string(),
             at: Some(at),
         })?;
+        if out.len() >= MAX_ATTRIBUTES {
+            return Err(BtError::TooManyAttributes {
+                limit: MAX_ATTRIBUTES,
+                at: Some(at),
+            });
+        }
+        if !keys.insert(a.key.as_ref().to_vec()) {
+            return Err(BtError::Xml {
+                message: format!(
+                    "duplicate attribute `{}`",
+                    String::from_utf8_lossy(a.key.as_ref())
+                ),
+                at: Some(at),
+            });
+        }
         let k = std::str::from_utf8(a.key.as_ref())
             .map_err(|_| BtError::Xml {
                 message: "attribute name is not UTF-8".into(),

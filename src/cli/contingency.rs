@@ -19,7 +19,7 @@ use std::path::Path;
 use super::{Failure, KbArgs, RuleArgs, pipeline, write_atomically};
 use crate::contingency::FaultSpec;
 use crate::contingency::engine::{
-    JournalOptions, RunOptions, RunReport, run_journaled, run_with_faults,
+    JournalOptions, RunOptions, RunReport, run_journaled_with, run_with_faults,
 };
 use crate::contingency::eval::{self, EvalOptions};
 use crate::contingency::setup::retyper;
@@ -107,7 +107,7 @@ pub fn cmd_run_faults(
     };
     let rt = retyper(kb, rules, mission);
     let report = match resume.or(journal) {
-        None => run_with_faults(&p, &opts, &mut decide, Some(rt)),
+        None => run_with_faults(&p, &opts, &mut decide, Some(rt)).map_err(Failure::Internal),
         Some(path) => {
             let step_delay = std::env::var("ASMKB_STEP_DELAY_MS")
                 .ok()
@@ -127,10 +127,28 @@ pub fn cmd_run_faults(
                 crash_after: None,
                 step_delay,
             };
-            run_journaled(&p, &opts, &mut decide, Some(rt), &j)
+            // the journal's identity: mission, KB and rule files, and these options
+            let options = format!(
+                "--inject {inject:?} --fault-rate {fault_rate} --seed {seed} --max-ticks {max_ticks}"
+            );
+            let how = crate::contingency::journal::JournalOpen {
+                resume: j.resume,
+                overwrite: how.overwrite,
+                identity: Some(super::identity::run_identity(kb, rules, mission, options)?),
+            };
+            run_journaled_with(&p, &opts, &mut decide, Some(rt), &j, &how).map_err(|e| {
+                if e.user {
+                    let d = Diagnostic::error("journal", e.message);
+                    Failure::Invalid(vec![match e.hint {
+                        Some(h) => d.hint(h),
+                        None => d,
+                    }])
+                } else {
+                    Failure::Internal(e.to_string())
+                }
+            })
         }
-    }
-    .map_err(Failure::Internal)?;
+    }?;
     print_report(&report, explain, json);
     if how.timing {
         print_timing(&report);
@@ -159,6 +177,8 @@ pub struct Anticipation {
     pub wait_for_worker: bool,
     /// `--timing`
     pub timing: bool,
+    /// `--overwrite` (of `--journal`)
+    pub overwrite: bool,
 }
 
 /// `--timing`: each decision's time from the failure to the tree ready, on stderr.

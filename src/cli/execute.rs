@@ -289,9 +289,18 @@ pub fn cmd_run(
                         .hint("save the tree as UTF-8"),
                 ])
             })?;
-            let doc = bt::read_xml(&text).map_err(|es| {
-                Failure::Invalid(es.iter().map(|e| e.to_diagnostic(&shown)).collect())
-            })?;
+            let doc = bt::xml::read_xml_limited(&text, rules.plan.max_tree_nodes).map_err(
+                |es| match es
+                    .iter()
+                    .find(|e| matches!(e, bt::BtError::TooManyNodes { .. }))
+                {
+                    Some(e) => Failure::Limit(
+                        e.to_diagnostic(&shown)
+                            .hint("raise the limit with --max-tree-nodes N"),
+                    ),
+                    None => Failure::Invalid(es.iter().map(|e| e.to_diagnostic(&shown)).collect()),
+                },
+            )?;
             rules.plan.check_tree(&doc, &shown)?;
             doc
         }

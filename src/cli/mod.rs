@@ -18,7 +18,9 @@ mod bench;
 mod bench_report;
 mod contingency;
 mod execute;
+mod flags;
 mod geometry;
+mod identity;
 mod plan;
 mod reason;
 pub use execute::{Pipeline, RunReport, pipeline, pipeline_quiet, run_tree};
@@ -48,7 +50,7 @@ pub struct KbArgs {
     #[arg(long)]
     pub no_kb: bool,
     /// Refuse input files larger than this many bytes.
-    #[arg(long, value_name = "BYTES", default_value_t = crate::kb::DEFAULT_MAX_FILE_SIZE)]
+    #[arg(long, value_name = "BYTES", default_value_t = crate::kb::DEFAULT_MAX_FILE_SIZE, value_parser = flags::max_file_size)]
     pub max_file_size: u64,
 }
 
@@ -60,10 +62,10 @@ pub struct RuleArgs {
     pub rules: Vec<PathBuf>,
     /// Stop evaluation when this many facts exist (a runaway program is an error, not
     /// an exhausted machine).
-    #[arg(long, value_name = "N", default_value_t = crate::rules::Limits::default().max_facts)]
+    #[arg(long, value_name = "N", default_value_t = crate::rules::Limits::default().max_facts, value_parser = flags::max_facts)]
     pub max_facts: usize,
     /// Stop evaluation after this many seconds.
-    #[arg(long, value_name = "SECONDS", default_value_t = crate::rules::Limits::default().timeout.as_secs_f64())]
+    #[arg(long, value_name = "SECONDS", default_value_t = crate::rules::Limits::default().timeout.as_secs_f64(), value_parser = flags::seconds)]
     pub timeout: f64,
     #[command(flatten)]
     pub plan: PlanLimitArgs,
@@ -79,17 +81,17 @@ pub const DEFAULT_MAX_TREE_NODES: usize = 1_000_000;
 pub struct PlanLimitArgs {
     /// Stop the task planner (HTN) after this many expansions (methods and primitives
     /// tried, whole plan).
-    #[arg(long, value_name = "N", default_value_t = crate::htn::HtnLimits::default().max_expansions)]
+    #[arg(long, value_name = "N", default_value_t = crate::htn::HtnLimits::default().max_expansions, value_parser = flags::max_expansions)]
     pub max_expansions: u64,
     /// Stop the task planner when a step's decomposition nests deeper than this.
-    #[arg(long, value_name = "N", default_value_t = crate::htn::HtnLimits::default().max_depth)]
+    #[arg(long, value_name = "N", default_value_t = crate::htn::HtnLimits::default().max_depth, value_parser = flags::max_plan_depth)]
     pub max_plan_depth: usize,
     /// Stop the task planner after this many seconds.
-    #[arg(long, value_name = "SECONDS", default_value_t = crate::htn::HtnLimits::default().timeout.as_secs_f64())]
+    #[arg(long, value_name = "SECONDS", default_value_t = crate::htn::HtnLimits::default().timeout.as_secs_f64(), value_parser = flags::seconds)]
     pub plan_timeout: f64,
     /// Refuse a behavior tree of more nodes than this (synthesized by `bt` and `run`, or
     /// read with `run --tree`).
-    #[arg(long, value_name = "N", default_value_t = DEFAULT_MAX_TREE_NODES)]
+    #[arg(long, value_name = "N", default_value_t = DEFAULT_MAX_TREE_NODES, value_parser = flags::max_tree_nodes)]
     pub max_tree_nodes: usize,
 }
 
@@ -127,16 +129,23 @@ impl PlanLimitArgs {
     }
 
     /// A tree of more than `--max-tree-nodes` nodes is a limit failure (exit 3).
+    /// The nodes counted are the built tree's: every SubTree instance with its body.
     pub fn check_tree(&self, doc: &crate::bt::BehaviorTreeDoc, what: &str) -> Result<(), Failure> {
         let n = doc.node_count();
-        if n <= self.max_tree_nodes {
+        let built = crate::bt::engine::expanded_node_count(doc);
+        if n.max(built) <= self.max_tree_nodes {
             return Ok(());
         }
+        let shown = if built == usize::MAX {
+            "more than 18446744073709551615".to_string()
+        } else {
+            n.max(built).to_string()
+        };
         Err(Failure::Limit(
             Diagnostic::error(
                 "tree-limit",
                 format!(
-                    "{what} has {n} nodes, more than the limit of {}",
+                    "{what} has {shown} nodes with its SubTrees expanded, more than the limit of {}",
                     self.max_tree_nodes
                 ),
             )
@@ -180,6 +189,16 @@ pub enum Command {
         /// Output format.
         #[arg(long, value_enum, default_value_t = QueryFormat::Table)]
         format: QueryFormat,
+        /// Stop the query after this many seconds (exit 3).
+        #[arg(long, value_name = "SECONDS", default_value_t = 60.0, value_parser = flags::seconds)]
+        query_timeout: f64,
+        /// Stop the query after this many results (rows or triples; exit 3).
+        #[arg(long, value_name = "N", default_value_t = 1_000_000, value_parser = flags::max_rows)]
+        max_rows: u64,
+        /// Stop the query when the process has grown by this many bytes since it began
+        /// (exit 3).
+        #[arg(long, value_name = "BYTES", default_value_t = 4 << 30, value_parser = flags::max_file_size)]
+        max_query_memory: u64,
     },
     /// Evaluate the rules over the KB and print or count the facts of a predicate.
     ///
@@ -321,7 +340,7 @@ pub enum Command {
         #[arg(long, value_name = "NAME[@TARGET][:ARG]", conflicts_with = "tree")]
         inject: Vec<String>,
         /// Per-action probability of a random first-order or platform fault.
-        #[arg(long, value_name = "R", default_value_t = 0.0, conflicts_with = "tree")]
+        #[arg(long, value_name = "R", default_value_t = 0.0, conflicts_with = "tree", value_parser = flags::probability)]
         fault_rate: f64,
         /// Seed of the random faults.
         #[arg(long, value_name = "S", default_value_t = 1)]
@@ -335,9 +354,13 @@ pub enum Command {
         /// Continue a crashed run from its journal without repeating finished work.
         #[arg(long, value_name = "FILE", conflicts_with = "tree")]
         resume: Option<PathBuf>,
+        /// With --journal: start the journal anew even if FILE holds one (which is
+        /// refused otherwise: continue it with --resume FILE).
+        #[arg(long, requires = "journal")]
+        overwrite: bool,
         /// Stop the run (exit 3) when the tree has been ticked this many times without
         /// finishing.
-        #[arg(long, value_name = "N", default_value_t = DEFAULT_MAX_TICKS)]
+        #[arg(long, value_name = "N", default_value_t = DEFAULT_MAX_TICKS, value_parser = flags::max_ticks)]
         max_ticks: usize,
         /// Compute the replan from each new set of attachments done ahead of need, on a
         /// worker thread, and speculatively the replans from that set plus one of the
@@ -370,10 +393,10 @@ pub enum Command {
         /// The mission file.
         mission: PathBuf,
         /// Trials per arm.
-        #[arg(long, value_name = "N", default_value_t = 1000)]
+        #[arg(long, value_name = "N", default_value_t = 1000, value_parser = flags::trials)]
         trials: usize,
         /// Per-action probability of a random first-order or platform fault.
-        #[arg(long, value_name = "R", default_value_t = 0.1)]
+        #[arg(long, value_name = "R", default_value_t = 0.1, value_parser = flags::probability)]
         fault_rate: f64,
         #[arg(long, value_name = "S", default_value_t = 1)]
         seed: u64,
@@ -387,24 +410,24 @@ pub enum Command {
         #[arg(long, value_name = "FILE")]
         svg: Option<PathBuf>,
         /// Ticks of the tree per trial; a trial that has not finished by then fails.
-        #[arg(long, value_name = "N", default_value_t = DEFAULT_MAX_TICKS)]
+        #[arg(long, value_name = "N", default_value_t = DEFAULT_MAX_TICKS, value_parser = flags::max_ticks)]
         max_ticks: usize,
         /// Worker threads (default: one per core); the report is the same for any number.
-        #[arg(long, value_name = "N")]
+        #[arg(long, value_name = "N", value_parser = flags::threads)]
         threads: Option<usize>,
     },
     /// Write a synthetic mission of a controlled size and structure (deterministic per
     /// seed), for benchmarks and scaling curves.
     Generate {
         /// Total number of parts (tiles and screws).
-        #[arg(long, value_name = "N")]
+        #[arg(long, value_name = "N", value_parser = flags::parts)]
         parts: usize,
         #[arg(long, value_name = "S", default_value_t = 1)]
         seed: u64,
         #[arg(long, value_enum, default_value_t = crate::generate::Shape::Chain)]
         shape: crate::generate::Shape,
         /// Screws per tile.
-        #[arg(long, value_name = "F", default_value_t = 1)]
+        #[arg(long, value_name = "F", default_value_t = 1, value_parser = flags::fasteners)]
         fasteners: usize,
         /// The file to write (stdout otherwise).
         #[arg(short = 'o', long, value_name = "FILE")]
@@ -420,11 +443,12 @@ pub enum Command {
             long,
             value_name = "N,...",
             default_value = "10,100,1000",
-            value_delimiter = ','
+            value_delimiter = ',',
+            value_parser = flags::parts
         )]
         sizes: Vec<usize>,
         /// Repetitions per size (the median is reported).
-        #[arg(long, default_value_t = 3)]
+        #[arg(long, default_value_t = 3, value_parser = flags::reps)]
         reps: usize,
         #[arg(long, default_value_t = 1)]
         seed: u64,
@@ -446,7 +470,7 @@ pub enum Command {
         #[arg(long, value_enum, default_value_t = bench_report::Statistic::Median)]
         statistic: bench_report::Statistic,
         /// Fit the growth exponent over the sizes from this many parts up.
-        #[arg(long, value_name = "N", default_value_t = 1000)]
+        #[arg(long, value_name = "N", default_value_t = 1000, value_parser = flags::fit_from)]
         fit_from: usize,
         /// Only the benchmark groups whose id starts with this; the stage is the rest.
         #[arg(long, value_name = "PREFIX", default_value = "scale/")]
@@ -504,7 +528,7 @@ pub fn run() -> ExitCode {
             ExitCode::from(3)
         }
         Err(Failure::Internal(msg)) => {
-            eprintln!("error: {msg}");
+            eprintln!("error: {}", diag::escape_lines(&msg));
             ExitCode::from(4)
         }
     }
@@ -725,6 +749,9 @@ fn execute(cmd: Command) -> Result<(), Failure> {
             query,
             file,
             format,
+            query_timeout,
+            max_rows,
+            max_query_memory,
         } => {
             let text = match (query, file) {
                 (Some(q), _) => q,
@@ -747,15 +774,35 @@ fn execute(cmd: Command) -> Result<(), Failure> {
                 }
                 (None, None) => unreachable_usage()?,
             };
-            let kbase = reason(&kb, &rules, mission.as_deref())?.kb;
-            let answer = kbase
-                .query(&text)
+            // the query's shape is checked before the KB is loaded
+            crate::kb::query_stream::check_shape(&text)
                 .map_err(|e| Failure::Invalid(vec![Diagnostic::from(&e)]))?;
-            let out = kbase
-                .format_answer(&answer, format)
-                .map_err(|e| Failure::Internal(e.to_string()))?;
-            print!("{out}");
-            Ok(())
+            let kbase = reason(&kb, &rules, mission.as_deref())?.kb;
+            let limits = crate::kb::QueryLimits {
+                timeout: std::time::Duration::from_secs_f64(query_timeout),
+                max_rows,
+                max_memory: max_query_memory,
+            };
+            // the query thread writes standard output (through a buffer) as results come
+            let mut w = std::io::BufWriter::with_capacity(1 << 16, std::io::stdout());
+            let end = kbase.query_streamed(&text, format, &limits, &mut w);
+            let _ = w.flush();
+            match end {
+                Ok(crate::kb::QueryEnd::Complete) => Ok(()),
+                Ok(crate::kb::QueryEnd::Limit(l)) => Err(Failure::Limit(
+                    Diagnostic::error("query-limit", l.describe(&limits))
+                        .hint(format!("raise the limit with {}", l.flag())),
+                )),
+                Err(
+                    e @ (crate::kb::KbError::QuerySyntax { .. }
+                    | crate::kb::KbError::QueryShape { .. }),
+                ) => Err(Failure::Invalid(vec![Diagnostic::from(&e)])),
+                Err(crate::kb::KbError::Output(m)) if m.contains("roken pipe") => Ok(()),
+                Err(crate::kb::KbError::Output(m)) => Err(Failure::Internal(format!(
+                    "cannot write to standard output: {m}"
+                ))),
+                Err(e) => Err(Failure::Invalid(vec![Diagnostic::from(&e)])),
+            }
         }
         Command::Infer {
             kb,
@@ -847,6 +894,7 @@ fn execute(cmd: Command) -> Result<(), Failure> {
             explain,
             journal,
             resume,
+            overwrite,
             max_ticks,
             anticipate,
             wait_for_worker,
@@ -881,6 +929,7 @@ fn execute(cmd: Command) -> Result<(), Failure> {
                         on: anticipate,
                         wait_for_worker,
                         timing,
+                        overwrite,
                     },
                 );
             }
@@ -1055,46 +1104,21 @@ pub(crate) fn json_to_stdout(value: &impl serde::Serialize) -> Result<(), Failur
 /// The temporary file `.NAME.tmp-PID` is created anew (a stale one is removed first,
 /// and a symbolic link planted in its place is never followed), synced, renamed over
 /// `path`, and the folder is synced so that the rename survives a power loss too. On
-/// failure the temporary file is removed and `path` is untouched.
+/// failure the temporary file is removed and `path` is untouched. A path that is not a
+/// regular file is never renamed over: a character device or a FIFO (`-o /dev/stdout`,
+/// a pipe) is written through, a symbolic link's target is replaced through the link
+/// (the link stays), anything else is refused ([`crate::fsio::write_file`]).
 pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<(), Failure> {
-    let io = |e: std::io::Error| {
+    crate::fsio::write_file(path, bytes).map_err(|e| {
+        let hint = if e.kind() == std::io::ErrorKind::InvalidInput {
+            "give the path of a regular file (or a character device or FIFO to write through)"
+        } else {
+            "check that the folder exists and is writable"
+        };
         Failure::Invalid(vec![
-            Diagnostic::error("io", format!("cannot write {}: {e}", path.display()))
-                .hint("check that the folder exists and is writable"),
+            Diagnostic::error("io", format!("cannot write {}: {e}", path.display())).hint(hint),
         ])
-    };
-    let dir = path
-        .parent()
-        .filter(|p| !p.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().to_string())
-        .unwrap_or_default();
-    let tmp = dir.join(format!(".{name}.tmp-{}", std::process::id()));
-    if std::fs::symlink_metadata(&tmp).is_ok_and(|m| !m.is_dir()) {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    let written = std::fs::OpenOptions::new()
-        .write(true)
-        .create_new(true)
-        .open(&tmp)
-        .and_then(|mut f| {
-            let r = f.write_all(bytes).and_then(|_| f.sync_all());
-            if r.is_err() {
-                let _ = std::fs::remove_file(&tmp);
-            }
-            r
-        });
-    written.map_err(io)?;
-    std::fs::rename(&tmp, path).map_err(|e| {
-        let _ = std::fs::remove_file(&tmp);
-        io(e)
-    })?;
-    if let Ok(d) = std::fs::File::open(dir) {
-        let _ = d.sync_all();
-    }
-    Ok(())
+    })
 }
 
 pub fn summary_text(s: &Summary) -> String {

@@ -21,7 +21,6 @@
 //! back what it holds and re-observing), checked to agree on every `attached` fact.
 
 use std::collections::{BTreeMap, HashMap, HashSet, VecDeque};
-use std::io::Write;
 use std::path::Path;
 use std::sync::{Arc, Condvar, Mutex, OnceLock, mpsc};
 use std::time::{Duration, Instant};
@@ -984,7 +983,7 @@ fn atom_from(v: &Value) -> Option<Atom> {
 }
 
 impl JournalEntry {
-    fn to_line(&self) -> String {
+    pub(super) fn to_line(&self) -> String {
         let v = match self {
             JournalEntry::Primitive {
                 id,
@@ -1002,7 +1001,7 @@ impl JournalEntry {
         v.to_string()
     }
 
-    fn parse(line: &str) -> Option<JournalEntry> {
+    pub(super) fn parse(line: &str) -> Option<JournalEntry> {
         let v: Value = serde_json::from_str(line).ok()?;
         if let Some(a) = v.get("attachment") {
             return Some(JournalEntry::Attachment(a.as_str()?.to_string()));
@@ -1031,70 +1030,13 @@ impl JournalEntry {
     }
 }
 
-/// Reads a journal; a torn last line (crash mid-write) is dropped.
+/// Reads a journal's entries (bounded; its header and sequence numbers checked, a torn
+/// last line, from a crash mid-write, dropped: see [`super::journal`]).
 pub fn read_journal(path: &Path) -> Result<Vec<JournalEntry>, String> {
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| format!("cannot read journal {}: {e}", path.display()))?;
-    let lines: Vec<&str> = text.lines().collect();
-    let mut out = Vec::new();
-    for (i, l) in lines.iter().enumerate() {
-        if l.trim().is_empty() {
-            continue;
-        }
-        match JournalEntry::parse(l) {
-            Some(e) => out.push(e),
-            None if i + 1 == lines.len() && !text.ends_with('\n') => break,
-            None => {
-                return Err(format!(
-                    "journal {}:{}: not a journal entry",
-                    path.display(),
-                    i + 1
-                ));
-            }
-        }
-    }
-    Ok(out)
+    super::journal::read(path).map(|j| j.entries.into_iter().map(|(_, e)| e).collect())
 }
 
-/// Cuts a torn last line (a crash mid-write) off the journal, so appending after it
-/// starts on a fresh line.
-fn drop_torn_tail(path: &Path) -> Result<(), String> {
-    let bytes =
-        std::fs::read(path).map_err(|e| format!("cannot read journal {}: {e}", path.display()))?;
-    if bytes.is_empty() || bytes.ends_with(b"\n") {
-        return Ok(());
-    }
-    let keep = bytes
-        .iter()
-        .rposition(|&b| b == b'\n')
-        .map(|i| i + 1)
-        .unwrap_or(0);
-    let f = std::fs::OpenOptions::new()
-        .write(true)
-        .open(path)
-        .map_err(|e| format!("cannot open journal {}: {e}", path.display()))?;
-    f.set_len(keep as u64)
-        .and_then(|_| f.sync_all())
-        .map_err(|e| format!("cannot repair journal {}: {e}", path.display()))
-}
-
-struct Journal {
-    file: std::fs::File,
-    written: usize,
-}
-
-impl Journal {
-    fn append(&mut self, e: &JournalEntry) -> Result<(), String> {
-        let mut line = e.to_line();
-        line.push('\n');
-        self.file
-            .write_all(line.as_bytes())
-            .and_then(|_| self.file.sync_data())
-            .map_err(|e| format!("journal write: {e}"))?;
-        self.written += 1;
-        Ok(())
-    }
-}
+use super::journal::Journal;
 
 /// Journal settings for [`run_journaled`].
 pub struct JournalOptions<'p> {
@@ -1257,7 +1199,9 @@ impl Monitor<'_> {
         self.calls += 1;
         let journaling = self.journal.is_some();
         let before = if journaling {
-            Some(self.sim.state.to_state())
+            // a copy of the bit set, diffed below: not two whole `State`s per primitive
+            // (a 2,000-part run with a journal took 12 minutes instead of 1.5 s)
+            Some(self.sim.state.clone())
         } else {
             None
         };
@@ -1279,9 +1223,7 @@ impl Monitor<'_> {
             let r = resolve(ports);
             let replaying = !self.replay.is_empty();
             {
-                let now = self.sim.state.to_state();
-                let add: Vec<Atom> = now.0.difference(&before.0).cloned().collect();
-                let del: Vec<Atom> = before.0.difference(&now.0).cloned().collect();
+                let (add, del) = self.sim.state.changes_since(&before);
                 let entry = JournalEntry::Primitive {
                     id: id.to_string(),
                     ports: r.clone(),
@@ -1289,12 +1231,11 @@ impl Monitor<'_> {
                     del,
                 };
                 if replaying {
+                    let remaining = self.replay.len();
                     let want = self.replay.pop_front();
                     if want.as_ref() != Some(&entry) {
-                        self.error = Some(format!(
-                            "the journal does not match this run at primitive {} ({id}): the mission, KB or faults differ",
-                            self.replayed + 1
-                        ));
+                        let j = self.journal.as_ref().expect("journaling");
+                        self.error = Some(j.mismatch(remaining, want.as_ref(), &entry));
                         return Status::Running;
                     }
                     self.replayed += 1;
@@ -1302,7 +1243,16 @@ impl Monitor<'_> {
                     for a in new {
                         if self.replay.front() == Some(&JournalEntry::Attachment(a.clone())) {
                             self.replay.pop_front();
-                        } else if self.replay.is_empty() {
+                        } else if !self.replay.is_empty() {
+                            // the journal goes on without this attachment's record
+                            let j = self.journal.as_ref().expect("journaling");
+                            self.error = Some(j.missing_attachment(
+                                self.replay.len(),
+                                self.replay.front(),
+                                &a,
+                            ));
+                            return Status::Running;
+                        } else {
                             // the crash fell between the primitive's line and its
                             // attachment's: record the attachment now (it is done, once)
                             let j = self.journal.as_mut().expect("journaling");
@@ -1979,6 +1929,14 @@ impl<'p> Engine<'p> {
                 };
             }
         }
+        if let Some(j) = mon.journal.as_ref()
+            && !mon.replay.is_empty()
+            && report.status != "CRASHED"
+        {
+            // the run ended before its journal did: not this run's journal
+            report.status = "FAILURE".into();
+            report.stop_reason = Some(j.past_the_end(mon.replay.len()));
+        }
         report.replayed = mon.replayed;
         report.journaled = mon.journal.as_ref().map(|j| j.written).unwrap_or(0);
         report.attachments_live = std::mem::take(&mut mon.attachments_live);
@@ -2154,39 +2112,37 @@ pub fn run_journaled(
     retype: Option<Arc<Retype>>,
     j: &JournalOptions<'_>,
 ) -> Result<RunReport, String> {
-    if j.resume {
-        drop_torn_tail(j.path)?;
-    }
-    let replay = if j.resume {
-        read_journal(j.path)?
-    } else {
-        Vec::new()
+    let how = super::journal::JournalOpen {
+        resume: j.resume,
+        overwrite: true,
+        identity: None,
     };
-    let file = std::fs::OpenOptions::new()
-        .create(true)
-        .append(j.resume)
-        .write(true)
-        .truncate(!j.resume)
-        .open(j.path)
-        .map_err(|e| format!("cannot open journal {}: {e}", j.path.display()))?;
-    if !j.resume {
-        // make the new file's directory entry durable too
-        let dir = j
-            .path
-            .parent()
-            .filter(|d| !d.as_os_str().is_empty())
-            .unwrap_or(Path::new("."));
-        if let Ok(d) = std::fs::File::open(dir) {
-            let _ = d.sync_all();
-        }
-    }
-    let mut journal = Journal { file, written: 0 };
-    let mut e = Engine::new(p, opts.repairs)?;
+    run_journaled_with(p, opts, decide, retype, j, &how).map_err(|e| e.to_string())
+}
+
+/// [`run_journaled`] with the journal opened as `how` says (locked; a non-empty one
+/// refused unless `how.overwrite`; its identity written or checked): the journal's
+/// refusals are [`super::journal::OpenError`]s, the rest strings.
+pub fn run_journaled_with(
+    p: &Pipeline,
+    opts: &RunOptions,
+    decide: &mut dyn Decide,
+    retype: Option<Arc<Retype>>,
+    j: &JournalOptions<'_>,
+    how: &super::journal::JournalOpen,
+) -> Result<RunReport, super::journal::OpenError> {
+    let how = super::journal::JournalOpen {
+        resume: j.resume,
+        ..how.clone()
+    };
+    let (mut journal, replay) = super::journal::open(j.path, &how)?;
+    let internal = |message: String| super::journal::OpenError {
+        message,
+        hint: None,
+        user: false,
+    };
+    let mut e = Engine::new(p, opts.repairs).map_err(internal)?;
     e.retype = retype;
-    let n = replay.len();
     let r = e.run_inner(opts, decide, Some((&mut journal, replay, j)));
-    if r.replayed == 0 && n > 0 && r.status != "CRASHED" {
-        let _ = n;
-    }
     Ok(r)
 }

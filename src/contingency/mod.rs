@@ -4,6 +4,7 @@
 pub mod engine;
 pub mod eval;
 pub mod faults;
+pub mod journal;
 pub mod model;
 pub mod setup;
 

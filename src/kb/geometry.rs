@@ -774,11 +774,13 @@ pub fn compare_blocked_by(kb: &KnowledgeBase, model: &Model, g: &Grounding) -> V
     };
     let ns = info.namespace.as_str();
     let strip = |s: &str| s.strip_prefix(ns).map(str::to_string);
+    // a set, not a scan of the list per part (200,000 ungrounded parts were quadratic)
+    let ungrounded: HashSet<&str> = g.ungrounded.iter().map(|u| u.as_str()).collect();
     let grounded: HashSet<&str> = info
         .parts
         .iter()
         .map(|(p, _)| p.as_str())
-        .filter(|p| !g.ungrounded.iter().any(|u| u == p))
+        .filter(|p| !ungrounded.contains(p))
         .collect();
     let att_index: HashMap<&str, usize> = info
         .attachments

@@ -45,7 +45,8 @@ pub fn rdf_files(path: &Path) -> Result<Vec<PathBuf>, Diagnostic> {
         Diagnostic::error("io", format!("cannot read {}: {e}", path.display()))
             .hint("check the path given with --kb or --home")
     })?;
-    if meta.is_file() {
+    if !meta.is_dir() {
+        // a file, or a device or FIFO given by name (read bounded like a file)
         return Ok(vec![path.to_path_buf()]);
     }
     let mut out = Vec::new();
@@ -75,20 +76,23 @@ pub fn rdf_format(path: &Path) -> Option<RdfFormat> {
 
 /// Reads a file whole, refusing files above `max_bytes` before reading them.
 pub fn read_bounded(path: &Path, display: &str, max_bytes: u64) -> Result<Vec<u8>, Diagnostic> {
-    let meta = std::fs::metadata(path)
-        .map_err(|e| Diagnostic::error("io", format!("cannot read {display}: {e}")))?;
-    if meta.len() > max_bytes {
-        return Err(Diagnostic::error(
+    // a bounded reader: a device or a FIFO (`/dev/zero`) stops at the limit too
+    crate::fsio::read_bounded(path, max_bytes).map_err(|e| match e {
+        crate::fsio::ReadError::Io(e) => {
+            Diagnostic::error("io", format!("cannot read {display}: {e}"))
+        }
+        crate::fsio::ReadError::TooLarge { len } => Diagnostic::error(
             "file-too-large",
-            format!(
-                "{display} is {} bytes, more than the limit of {max_bytes}",
-                meta.len()
-            ),
+            match len {
+                Some(n) => format!("{display} is {n} bytes, more than the limit of {max_bytes}"),
+                None => format!(
+                    "{display} is more than the limit of {max_bytes} bytes (the read stopped there)"
+                ),
+            },
         )
         .at(Location::file_only(display))
-        .hint("raise the limit with --max-file-size BYTES, or split the file"));
-    }
-    std::fs::read(path).map_err(|e| Diagnostic::error("io", format!("cannot read {display}: {e}")))
+        .hint("raise the limit with --max-file-size BYTES, or split the file"),
+    })
 }
 
 /// The IRI of the named graph that holds one file's triples.

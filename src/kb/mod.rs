@@ -15,6 +15,7 @@ mod mission;
 pub mod policy;
 pub mod problem;
 pub mod query;
+pub mod query_stream;
 pub mod reason;
 
 use std::collections::HashSet;
@@ -31,6 +32,7 @@ use crate::vocab;
 pub use load::Role;
 pub use mission::MissionInfo;
 pub use query::{QueryAnswer, QueryFormat};
+pub use query_stream::{QueryEnd, QueryLimit, QueryLimits};
 
 /// Where the shipped ontology, KB and rules live, and what else to load.
 #[derive(Debug, Clone)]
@@ -68,6 +70,8 @@ pub enum KbError {
     QuerySyntax { loc: Location, message: String },
     #[error("the query failed: {0}")]
     QueryEvaluation(String),
+    #[error("SPARQL query too large at {loc}: {message}")]
+    QueryShape { loc: Location, message: String },
     #[error("cannot write the results: {0}")]
     Output(String),
 }
@@ -79,6 +83,11 @@ impl From<&KbError> for Diagnostic {
                 Diagnostic::error("sparql-syntax", format!("SPARQL syntax: {message}"))
                     .at(loc.clone())
                     .hint("the prefixes asm:, kb:, rdf:, rdfs:, owl:, xsd: (and m: with --mission) are predeclared")
+            }
+            KbError::QueryShape { loc, message } => {
+                Diagnostic::error("sparql-too-large", message.clone())
+                    .at(loc.clone())
+                    .hint("split the query, or write the nested groups and chains flat")
             }
             other => Diagnostic::error("kb", other.to_string()),
         }
@@ -424,6 +433,19 @@ impl KnowledgeBase {
     pub fn query(&self, q: &str) -> Result<QueryAnswer, KbError> {
         let ns = self.mission.as_ref().map(|m| m.namespace.as_str());
         query::run(self.store()?, q, ns)
+    }
+
+    /// Runs a user's query within `limits`, writing its results to `out` in `format` as
+    /// they come (see [`query_stream`]).
+    pub fn query_streamed<W: std::io::Write + Send>(
+        &self,
+        q: &str,
+        format: QueryFormat,
+        limits: &QueryLimits,
+        out: &mut W,
+    ) -> Result<QueryEnd, KbError> {
+        let ns = self.mission.as_ref().map(|m| m.namespace.as_str());
+        query_stream::run_streamed(self.store()?, q, ns, format, limits, out)
     }
 
     /// Formats an answer for output.

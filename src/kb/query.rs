@@ -84,7 +84,7 @@ pub(super) fn run(
 }
 
 /// peg errors print as `error at 1:8: expected one of ...`.
-fn syntax_error(msg: &str) -> KbError {
+pub(super) fn syntax_error(msg: &str) -> KbError {
     let mut loc = Location::new("<query>", 0, 0);
     let mut message = msg.to_string();
     if let Some(rest) = msg.strip_prefix("error at ")
@@ -194,7 +194,7 @@ pub(super) fn format(
     }
 }
 
-fn results_format(f: QueryFormat) -> QueryResultsFormat {
+pub(super) fn results_format(f: QueryFormat) -> QueryResultsFormat {
     match f {
         QueryFormat::Csv => QueryResultsFormat::Csv,
         QueryFormat::Tsv => QueryResultsFormat::Tsv,
@@ -202,7 +202,7 @@ fn results_format(f: QueryFormat) -> QueryResultsFormat {
     }
 }
 
-fn table(variables: &[String], rows: &[Vec<Option<Term>>], ns: Option<&str>) -> String {
+pub(super) fn table(variables: &[String], rows: &[Vec<Option<Term>>], ns: Option<&str>) -> String {
     let cells: Vec<Vec<String>> = rows
         .iter()
         .map(|r| {

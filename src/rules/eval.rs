@@ -531,7 +531,12 @@ impl Planner<'_> {
     }
 }
 
-fn plan_rule(rule: &XRule, in_stratum: &[bool], sizes: &[usize], reg: &mut Registry) -> RulePlan {
+fn plan_rule(
+    rule: &XRule,
+    in_stratum: &dyn Fn(usize) -> bool,
+    sizes: &dyn Fn(usize) -> usize,
+    reg: &mut Registry,
+) -> RulePlan {
     let n = rule.var_names.len();
     let mut pl = Planner {
         rule,
@@ -553,10 +558,10 @@ fn plan_rule(rule: &XRule, in_stratum: &[bool], sizes: &[usize], reg: &mut Regis
         })
         .collect();
     let size = |a: &XAtom| {
-        if in_stratum[a.pred] {
+        if in_stratum(a.pred) {
             usize::MAX
         } else {
-            sizes[a.pred]
+            sizes(a.pred)
         }
     };
     let head_pred = rule.head.pred;
@@ -619,7 +624,7 @@ fn plan_rule(rule: &XRule, in_stratum: &[bool], sizes: &[usize], reg: &mut Regis
     };
 
     let make_source = |spec: IndexSpec, reg: &mut Registry| {
-        if in_stratum[spec.pred] {
+        if in_stratum(spec.pred) {
             Source::Dyn(intern_spec(&mut reg.dyn_specs, spec))
         } else {
             Source::Static(intern_spec(&mut reg.static_var_specs, spec))
@@ -696,7 +701,7 @@ fn plan_rule(rule: &XRule, in_stratum: &[bool], sizes: &[usize], reg: &mut Regis
             key: key.iter().map(|&(p, _)| p).collect(),
             val: new.iter().map(|&(p, _)| p).collect(),
         };
-        let right = if in_stratum[atom.pred] {
+        let right = if in_stratum(atom.pred) {
             Right::Dyn(intern_spec(&mut reg.dyn_specs, spec))
         } else {
             Right::Static(intern_spec(&mut reg.static_rel_specs, spec))
@@ -1192,11 +1197,10 @@ struct StratumPlan {
 }
 
 fn plan_stratum(c: &Compiled, s: usize, tables: &[Option<Table>]) -> StratumPlan {
-    let in_stratum: Vec<bool> = c.stratum_of.iter().map(|&x| x == Some(s)).collect();
-    let sizes: Vec<usize> = tables
-        .iter()
-        .map(|t| t.as_ref().map_or(0, |t| t.rows.len()))
-        .collect();
+    // looked up per atom, not made per stratum: a program of 100,000 components
+    // would make 100,000 vectors of every predicate
+    let in_stratum = |p: usize| c.stratum_of[p] == Some(s);
+    let sizes = |p: usize| tables[p].as_ref().map_or(0, |t| t.rows.len());
     let mut reg = Registry::default();
     let plans = c.rules_of[s]
         .iter()
@@ -1529,6 +1533,19 @@ fn run(
     let mut total = base_facts;
     let mut round: u32 = 0;
     let name = |p: usize| preds[p].display(prefixes).to_string();
+    // the predicates of each stratum, and the per-predicate buffers, made once: a
+    // program of many small components (100,000 rules with distinct heads) must not
+    // pay for every predicate in each of them
+    let mut preds_of: Vec<Vec<usize>> = vec![Vec::new(); c.rules_of.len()];
+    for p in 0..preds.len() {
+        if let Some(s) = c.stratum_of[p]
+            && let Some(v) = preds_of.get_mut(s)
+        {
+            v.push(p);
+        }
+    }
+    let mut fresh: Vec<Vec<Row>> = vec![Vec::new(); preds.len()];
+    let mut sinks: Vec<Vec<Row>> = vec![Vec::new(); preds.len()];
 
     for (s, stratum_rules) in c.rules_of.iter().enumerate() {
         if stratum_rules.is_empty() {
@@ -1544,14 +1561,15 @@ fn run(
         };
 
         let mut it = Iteration::new();
-        let stratum_preds: Vec<usize> = (0..preds.len())
-            .filter(|&p| c.stratum_of[p] == Some(s))
-            .collect();
+        let stratum_preds: Vec<usize> = std::mem::take(&mut preds_of[s]);
         // The facts of each predicate of the stratum with their heights. A predicate's
         // facts are never a join input (its indexes are), so they need no datafrog
         // variable: new facts are found with this map instead of by merging batches.
         let mut seen: FxMap<usize, Seen> = FxMap::default();
-        let mut fresh: Vec<Vec<Row>> = vec![Vec::new(); preds.len()];
+        for &p in &stratum_preds {
+            fresh[p].clear();
+            sinks[p].clear();
+        }
         for &p in &stratum_preds {
             let mut m = Seen::new(arity[p]);
             if let Some(b) = &seeds[p] {
@@ -1612,7 +1630,6 @@ fn run(
         unit.insert(Relation::from_vec(vec![(Row::EMPTY, Row::EMPTY)]));
 
         let mut bufs: Vec<Vec<(Row, Row)>> = vec![Vec::new(); reg.inter];
-        let mut sinks: Vec<Vec<Row>> = vec![Vec::new(); preds.len()];
         loop {
             let vars_changed = it.changed();
             round += 1;
@@ -1647,7 +1664,11 @@ fn run(
             }
             if total > limits.max_facts {
                 return Err(EvalError::TooManyFacts {
-                    pred: name(growing.1),
+                    pred: if growing.1 == usize::MAX {
+                        "?".into()
+                    } else {
+                        name(growing.1)
+                    },
                     count: total,
                     limit: limits.max_facts,
                 });
