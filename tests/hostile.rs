@@ -200,6 +200,15 @@ fn invalid_utf8_in_turtle_and_rules() {
 use std::io::{Read, Write};
 use std::process::{Command, Stdio};
 
+/// Runs the binary with `args` from the source tree, without `--home` (for `generate`).
+fn bare(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_asmkb"))
+        .args(args)
+        .current_dir(common::home())
+        .output()
+        .expect("run asmkb")
+}
+
 /// Asserts no panic, no abort, and the exit code; returns stderr.
 fn exits(o: &Output, code: i32) -> String {
     let err = String::from_utf8_lossy(&o.stderr).into_owned();
@@ -325,7 +334,12 @@ fn numeric_flags_are_checked_when_parsed() {
         (&["check", "--max-tree-nodes", "abc"], "whole number"),
     ];
     for (args, want) in cases {
-        let err = exits(&asmkb(args), 2);
+        let o = if args[0] == "generate" {
+            bare(args)
+        } else {
+            asmkb(args)
+        };
+        let err = exits(&o, 2);
         assert!(err.contains(want), "{args:?}: {err}");
     }
     // the smallest accepted value is a limit, not a crash
@@ -484,7 +498,7 @@ fn a_journaled_generated_run_is_the_plain_run() {
     let m = dir.path().join("gen.yaml");
     let m = m.to_str().unwrap();
     exits(
-        &asmkb(&["generate", "--parts", "120", "--seed", "3", "-o", m]),
+        &bare(&["generate", "--parts", "120", "--seed", "3", "-o", m]),
         0,
     );
     let plain = asmkb(&["run", m, "--json", "--inject", "grasp-failed"]);
@@ -527,7 +541,7 @@ fn output_onto_files_that_are_not_files() {
         std::thread::spawn(move || std::fs::read(&fifo).unwrap())
     };
     exits(
-        &asmkb(&["generate", "--parts", "6", "-o", fifo.to_str().unwrap()]),
+        &bare(&["generate", "--parts", "6", "-o", fifo.to_str().unwrap()]),
         0,
     );
     let got = reader.join().unwrap();
@@ -540,7 +554,7 @@ fn output_onto_files_that_are_not_files() {
     let link = dir.path().join("link.yaml");
     std::os::unix::fs::symlink(&real, &link).unwrap();
     exits(
-        &asmkb(&["generate", "--parts", "6", "-o", link.to_str().unwrap()]),
+        &bare(&["generate", "--parts", "6", "-o", link.to_str().unwrap()]),
         0,
     );
     assert!(
@@ -554,7 +568,7 @@ fn output_onto_files_that_are_not_files() {
     let sock = dir.path().join("s.sock");
     let _listener = std::os::unix::net::UnixListener::bind(&sock).unwrap();
     let err = rejected(
-        &asmkb(&["generate", "--parts", "6", "-o", sock.to_str().unwrap()]),
+        &bare(&["generate", "--parts", "6", "-o", sock.to_str().unwrap()]),
         "io",
     );
     assert!(err.contains("a socket"), "{err}");
@@ -565,7 +579,7 @@ fn output_onto_files_that_are_not_files() {
             .is_socket()
     );
     let err = rejected(
-        &asmkb(&[
+        &bare(&[
             "generate",
             "--parts",
             "6",

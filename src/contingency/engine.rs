@@ -1932,6 +1932,7 @@ impl<'p> Engine<'p> {
         if let Some(j) = mon.journal.as_ref()
             && !mon.replay.is_empty()
             && report.status != "CRASHED"
+            && (report.status == "SUCCESS" || report.stop_reason.is_none())
         {
             // the run ended before its journal did: not this run's journal
             report.status = "FAILURE".into();
