@@ -328,7 +328,7 @@ fn numeric_flags_are_checked_when_parsed() {
             &["bench", "--sizes", "10,1000000000"],
             "from 2 to 1,000,000",
         ),
-        (&["run", "x.yaml", "--max-ticks", "0"], "from 1 to"),
+        (&["run", "x.yaml", "--max-ticks", "1e3"], "--max-ticks"),
         (&["run", "x.yaml", "--fault-rate", "2"], "probability"),
         (&["eval", "x.yaml", "--trials", "0"], "from 1 to"),
         (&["check", "--max-tree-nodes", "abc"], "whole number"),

@@ -46,10 +46,13 @@ fn task_planner_time() {
     let err = limited(&["plan", m, "--tasks", "--plan-timeout", "0.0001"]);
     assert!(err.contains("time limit (0.000 s)"), "{err}");
     assert!(err.contains("--plan-timeout"), "{err}");
-    // not a positive number of seconds: a usage error
+    // not a positive number of seconds: a usage error, found when the flags are parsed
     let o = asmkb(&["plan", m, "--tasks", "--plan-timeout", "0"]);
-    assert_eq!(o.status.code(), Some(1));
-    assert!(String::from_utf8_lossy(&o.stderr).contains("--plan-timeout 0 is not a positive"));
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        String::from_utf8_lossy(&o.stderr)
+            .contains("0 is out of range; expected a number of seconds above 0")
+    );
 }
 
 #[test]
@@ -60,8 +63,11 @@ fn tree_size_synthesized_and_read() {
     let o = out.to_str().unwrap();
     let err = limited(&["bt", PAPER, "-o", o, "--max-tree-nodes", "10"]);
     assert!(err.contains("error[tree-limit]"), "{err}");
+    // the nodes of the built tree: every SubTree instance with its body
     assert!(
-        err.contains("the synthesized tree has 203 nodes, more than the limit of 10"),
+        err.contains(
+            "the synthesized tree has 368 nodes with its SubTrees expanded, more than the limit of 10"
+        ),
         "{err}"
     );
     assert!(err.contains("--max-tree-nodes"), "{err}");
@@ -83,10 +89,12 @@ fn tree_size_synthesized_and_read() {
         "--max-tree-nodes",
         "5",
     ]);
+    // refused while it is read, at the first node past the limit
     assert!(
-        err.contains("has 203 nodes, more than the limit of 5"),
+        err.contains("error[tree-limit]: the document has more than 5 nodes"),
         "{err}"
     );
+    assert!(err.contains("--max-tree-nodes"), "{err}");
     assert!(
         asmkb(&["run", "--tree", o, "--mission", PAPER])
             .status

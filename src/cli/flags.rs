@@ -64,7 +64,8 @@ macro_rules! count_parser {
 // facts during rule evaluation (0 is meaningless: nothing could be derived)
 count_parser!(max_facts, usize, 1, 10_000_000_000u64);
 count_parser!(max_tree_nodes, usize, 1, 1_000_000_000u64);
-count_parser!(max_ticks, usize, 1, 1_000_000_000u64);
+// 0 is allowed: a run stopped before its first tick (exit 3)
+count_parser!(max_ticks, usize, 0, 1_000_000_000u64);
 count_parser!(max_expansions, u64, 1, 1_000_000_000_000u64);
 count_parser!(max_plan_depth, usize, 1, 100_000);
 count_parser!(max_file_size, u64, 1, 1u64 << 36);
