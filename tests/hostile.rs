@@ -405,6 +405,20 @@ fn a_cartesian_query_is_stopped_by_its_limits() {
     drain.join().unwrap();
     assert_eq!(status.code(), Some(3), "{err}");
     assert!(err.contains("--query-timeout"), "{err}");
+    // sorting the product: oxigraph does not look at its cancellation while it sorts
+    // what it holds; the process stops anyway, before any output
+    let sorted = format!("{q} ORDER BY ?a");
+    let o = asmkb(&[
+        "query",
+        &sorted,
+        "--format",
+        "json",
+        "--query-timeout",
+        "0.5",
+    ]);
+    let err = exits(&o, 3);
+    assert!(err.contains("--query-timeout"), "{err}");
+    assert!(o.stdout.is_empty(), "nothing written");
 }
 
 // 5. 200,000 attributes on one element: refused at once; 200,000 siblings on one line:

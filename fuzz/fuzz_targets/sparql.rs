@@ -35,6 +35,7 @@ fuzz_target!(|data: &[u8]| {
         timeout: Duration::from_secs(2),
         max_rows: 1000,
         max_memory: 512 << 20,
+        exit_when_stuck: None,
     };
     for format in [QueryFormat::Json, QueryFormat::Table] {
         let mut out = Vec::new();

@@ -782,6 +782,7 @@ fn execute(cmd: Command) -> Result<(), Failure> {
                 timeout: std::time::Duration::from_secs_f64(query_timeout),
                 max_rows,
                 max_memory: max_query_memory,
+                exit_when_stuck: Some(std::time::Duration::from_secs(2)),
             };
             // the query thread writes standard output (through a buffer) as results come
             let mut w = std::io::BufWriter::with_capacity(1 << 16, std::io::stdout());

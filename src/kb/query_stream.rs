@@ -46,6 +46,11 @@ pub struct QueryLimits {
     pub max_rows: u64,
     /// Growth of the process's resident memory, in bytes, while the query runs.
     pub max_memory: u64,
+    /// When a limit passed and the evaluation has not stopped this long after its
+    /// cancellation (oxigraph checks its token only when it reads the store: a sort or
+    /// a join over what it already holds goes on), print the limit's diagnostic and
+    /// exit the process with code 3 (the command line sets it; `None` waits).
+    pub exit_when_stuck: Option<Duration>,
 }
 
 impl Default for QueryLimits {
@@ -54,6 +59,7 @@ impl Default for QueryLimits {
             timeout: Duration::from_secs(60),
             max_rows: 1_000_000,
             max_memory: 4 << 30,
+            exit_when_stuck: None,
         }
     }
 }
@@ -228,7 +234,7 @@ fn watchdog(
         if left.is_zero() {
             why.store(1, Ordering::SeqCst);
             token.cancel();
-            return;
+            return stuck(QueryLimit::Time, &limits, &done);
         }
         match done.recv_timeout(left.min(Duration::from_millis(50))) {
             Err(mpsc::RecvTimeoutError::Timeout) => {}
@@ -239,8 +245,23 @@ fn watchdog(
         {
             why.store(2, Ordering::SeqCst);
             token.cancel();
-            return;
+            return stuck(QueryLimit::Memory, &limits, &done);
         }
+    }
+}
+
+/// After a cancellation: waits for the query to stop, or exits the process with code 3
+/// when it has not after [`QueryLimits::exit_when_stuck`]. Results are written only
+/// once the first one is computed, so a query stuck before it has written nothing.
+fn stuck(l: QueryLimit, limits: &QueryLimits, done: &mpsc::Receiver<()>) {
+    let Some(grace) = limits.exit_when_stuck else {
+        return;
+    };
+    if let Err(mpsc::RecvTimeoutError::Timeout) = done.recv_timeout(grace) {
+        let d = crate::diag::Diagnostic::error("query-limit", l.describe(limits))
+            .hint(format!("raise the limit with {}", l.flag()));
+        eprintln!("{d}\n1 error found");
+        std::process::exit(3);
     }
 }
 
@@ -375,11 +396,15 @@ fn evaluate_and_write<W: Write>(
                     .map_err(out_err)?;
                 return Ok(QueryEnd::Complete);
             }
+            // the first result before the document's head: a query stopped while it
+            // computes its first result has written nothing
+            let mut sols = sols.into_iter();
+            let first = sols.next();
             let mut ser = QueryResultsSerializer::from_format(super::query::results_format(format))
                 .serialize_solutions_to_writer(&mut *out, vars.clone())
                 .map_err(out_err)?;
             let mut n = 0u64;
-            for s in sols {
+            for s in first.into_iter().chain(sols) {
                 if stopped() {
                     end = QueryEnd::Limit(QueryLimit::Time);
                     break;
@@ -415,6 +440,9 @@ fn evaluate_and_write<W: Write>(
         }
         QueryResults::Graph(triples) => {
             let mut n = 0u64;
+            let mut triples = triples.into_iter();
+            let first = triples.next();
+            let triples = first.into_iter().chain(triples);
             if format == QueryFormat::Json {
                 out.write_all(b"[").map_err(out_err)?;
                 for t in triples {
