@@ -22,9 +22,10 @@ use std::time::{Duration, Instant};
 
 use asmkb::cli::{KbArgs, Pipeline, RuleArgs, pipeline};
 use asmkb::contingency::engine::{Engine, Replanner, RunOptions};
-use asmkb::contingency::eval::{EvalOptions, eval};
+use asmkb::contingency::eval::{Arm, EvalOptions, eval};
+use asmkb::contingency::faults::Persistence;
 use asmkb::contingency::setup::retyper;
-use asmkb::contingency::{CATALOG, Decide, Observation, Symptom};
+use asmkb::contingency::{Decide, FaultCatalog, Observation, Symptom};
 use asmkb::kb::contingency::{Reasoner, look_alike_types};
 use asmkb::logic::Atom;
 use criterion::{Criterion, criterion_group, criterion_main};
@@ -44,8 +45,20 @@ fn build() -> Pipeline {
     pipeline(&kb_args(), &RuleArgs::default(), &wrs(), &[]).expect("pipeline")
 }
 
+/// The fault kinds of the shipped KB, read once.
+fn catalog() -> &'static FaultCatalog {
+    static CATALOG: std::sync::OnceLock<FaultCatalog> = std::sync::OnceLock::new();
+    CATALOG.get_or_init(|| {
+        asmkb::kb::contingency::fault_catalog(&build().reasoned.model).expect("catalog")
+    })
+}
+
 fn observation(i: usize) -> Observation {
-    let first: Vec<_> = CATALOG.iter().filter(|e| e.first_order).collect();
+    let first: Vec<_> = catalog()
+        .kinds()
+        .iter()
+        .filter(|e| e.persistence != Persistence::Permanent && e.symptom != Symptom::StateDeviation)
+        .collect();
     let e = first[i % first.len()];
     let mut attempts = BTreeMap::new();
     // vary the record so the reasoner's memo does not answer (a cold decision); every
@@ -67,11 +80,11 @@ fn observation(i: usize) -> Observation {
         }
     }
     Observation {
-        fault: e.name.to_string(),
+        fault: e.name.clone(),
         node: String::new(),
-        node_id: e.leaf.to_string(),
+        node_id: e.leaves[0].clone(),
         symptom: e.symptom,
-        skill: Some(e.skill.to_string()),
+        skill: e.skill.clone(),
         primitive: None,
         step: None,
         attachments: Vec::new(),
@@ -274,10 +287,7 @@ fn substitution_sample(p: &Pipeline) {
     let mut r = Reasoner::new(&p.reasoned.kb, &p.reasoned.model).unwrap();
     let looks = look_alike_types(&p.reasoned.model);
     let rt = retyper(&kb_args(), &RuleArgs::default(), &wrs());
-    let entry = CATALOG
-        .iter()
-        .find(|e| e.name == "part-substituted")
-        .expect("catalog");
+    let entry = catalog().get("part-substituted").expect("catalog");
     let (mut cold, mut ahead, mut worker) = (Vec::new(), Vec::new(), Vec::new());
     let mut i = 0;
     for (k, step) in p.mission_plan.steps.iter().enumerate() {
@@ -298,11 +308,11 @@ fn substitution_sample(p: &Pipeline) {
                     let mut attempts = BTreeMap::new();
                     attempts.insert(format!("benchProbe{i}"), 1);
                     let obs = Observation {
-                        fault: entry.name.into(),
+                        fault: entry.name.clone(),
                         node: String::new(),
-                        node_id: entry.leaf.into(),
+                        node_id: entry.leaves[0].clone(),
                         symptom: entry.symptom,
-                        skill: Some(entry.skill.into()),
+                        skill: entry.skill.clone(),
                         primitive: None,
                         step: None,
                         attachments: Vec::new(),
@@ -437,22 +447,21 @@ fn monte_carlo(p: &Pipeline) {
     let t = Instant::now();
     let rep = eval(p, &mut r, &opts).unwrap();
     let el = t.elapsed();
+    let rate = |a: Arm| rep.arm(a).map(|x| x.success_rate() * 100.0).unwrap_or(0.0);
     println!(
-        "Monte Carlo WRS, 1000 trials x 2 arms at 10%: {:.2?} (extrapolated 10,000: {:.1?}); success {:.1}% with repairs, {:.1}% without",
+        "Monte Carlo WRS, 1000 trials x 3 arms at 10%: {:.2?} (extrapolated 10,000: {:.1?}); success {:.1}% none, {:.1}% retry, {:.1}% repairs",
         el,
         el * 10,
-        rep.main.success_rate * 100.0,
-        rep.no_repair
-            .as_ref()
-            .map(|a| a.success_rate * 100.0)
-            .unwrap_or(0.0)
+        rate(Arm::None),
+        rate(Arm::Retry),
+        rate(Arm::Repairs),
     );
     let t = Instant::now();
     let rep = eval(
         p,
         &mut r,
         &EvalOptions {
-            compare: false,
+            arms: vec![Arm::Repairs],
             ..opts
         },
     )
@@ -462,7 +471,9 @@ fn monte_carlo(p: &Pipeline) {
         "  with repairs only: {:.2?} (extrapolated 10,000: {:.1?}); {:.1}%",
         el,
         el * 10,
-        rep.main.success_rate * 100.0
+        rep.arm(Arm::Repairs)
+            .map(|x| x.success_rate() * 100.0)
+            .unwrap_or(0.0)
     );
 }
 
@@ -503,7 +514,7 @@ fn benches(c: &mut Criterion) {
                     trials: 100,
                     fault_rate: 0.1,
                     seed: 1,
-                    compare: false,
+                    arms: vec![Arm::Repairs],
                     ..EvalOptions::default()
                 },
             )

@@ -19,5 +19,6 @@ pub mod kb;
 pub mod logic;
 pub mod mission;
 pub mod mission_planner;
+pub mod progress;
 pub mod rules;
 pub mod vocab;

@@ -272,61 +272,162 @@ fn out_of_order_a0_plans_pi_hat() {
     assert!(applied.contains("pi-hat re-grounds"), "{applied}");
 }
 
-#[test]
-fn repeated_grasp_failures_exhaust_the_precompiled_retry_and_escalate_to_a_task_replan() {
-    let p = build("paper-example.yaml");
-    let r = run(&p, "paper-example.yaml", &["grasp-failed@pB:12"]);
-    assert!(r.success(), "{}", r.to_text(true));
-    let ladder: Vec<(&str, &str)> = r
-        .contingencies
+/// The rung and outcome of each entry of the report, in order.
+fn ladder(r: &asmkb::contingency::RunReport) -> Vec<(u32, &str)> {
+    r.contingencies
         .iter()
-        .map(|c| {
-            (
-                c.decision.repair.as_deref().unwrap_or(""),
-                c.outcome.as_str(),
-            )
-        })
-        .collect();
+        .map(|c| (c.decision.rung.unwrap_or(0), c.outcome.as_str()))
+        .collect()
+}
+
+#[test]
+fn a_grasp_that_keeps_failing_climbs_every_rung_to_the_operator_in_one_run() {
+    let p = build("wrs2020-belt-drive.yaml");
+    let r = run(
+        &p,
+        "wrs2020-belt-drive.yaml",
+        &["grasp-failed@screw_m1:100"],
+    );
     assert_eq!(
-        ladder,
-        [("retryGrasp", "escalated"), ("taskReplan", "recovered")]
+        ladder(&r),
+        [
+            (1, "escalated"),
+            (2, "escalated"),
+            (3, "escalated"),
+            (4, "stopped")
+        ],
+        "{}",
+        r.to_text(true)
+    );
+    assert_eq!(r.status, "STOPPED", "{}", r.to_text(true));
+    assert!(!r.success());
+    // one contingency, whose attempts carried over from rung to rung
+    assert!(r.contingencies.iter().all(|c| c.contingency == 0));
+    let last = r.contingencies.last().unwrap();
+    assert_eq!(
+        last.decision.repair.as_deref(),
+        Some("operatorIntervention")
+    );
+    assert!(last.attempts["retryGrasp"] >= 3, "{:?}", last.attempts);
+    assert_eq!(last.attempts["taskReplan"], 1, "{:?}", last.attempts);
+    assert_eq!(last.attempts["missionReplan"], 1, "{:?}", last.attempts);
+    assert_eq!(
+        r.replans, 2,
+        "a task replan and a mission replan were applied"
     );
     assert!(
-        r.contingencies[1]
-            .attempts
-            .get("retryGrasp")
-            .copied()
-            .unwrap_or(0)
-            >= 3
+        r.stop_reason
+            .as_deref()
+            .unwrap_or("")
+            .contains("operatorIntervention"),
+        "{:?}",
+        r.stop_reason
     );
+    assert!(r.world_violations.is_empty(), "{:?}", r.world_violations);
+}
+
+#[test]
+fn exhausted_precompiled_retries_escalate_to_a_task_replan_that_recovers() {
+    // four failed grasps spend retryGrasp's three attempts (and the outer retries the
+    // tree carries); the task replan's tree then grasps with the fault gone
+    let p = build("paper-example.yaml");
+    let r = run(&p, "paper-example.yaml", &["grasp-failed@pB:12"]);
+    let l = ladder(&r);
+    assert_eq!(l.first(), Some(&(1, "escalated")), "{}", r.to_text(true));
+    assert!(
+        l.iter().all(|(_, o)| *o != "stopped") && r.success(),
+        "{}",
+        r.to_text(true)
+    );
+    assert_eq!(
+        l.last().map(|x| x.1),
+        Some("recovered"),
+        "{}",
+        r.to_text(true)
+    );
+    assert!(l.iter().any(|x| x.0 == 2), "climbed to rung 2: {l:?}");
+    assert!(r.contingencies[1].attempts["retryGrasp"] >= 3);
+}
+
+#[test]
+fn a_recurring_fault_is_one_contingency_and_a_new_step_starts_afresh() {
+    // two grasps fail at pB's step: one contingency seen twice, not two
+    let p = build("paper-example.yaml");
+    let r = run(&p, "paper-example.yaml", &["grasp-failed@pB:2"]);
+    assert!(r.success(), "{}", r.to_text(true));
+    assert_eq!(r.contingencies.len(), 1, "{}", r.to_text(true));
+    assert_eq!(r.contingencies[0].observations, 2);
+    assert_eq!(r.contingencies[0].outcome, "recovered");
+    // faults at two different parts' steps are two contingencies, each from zero
+    let r = run(
+        &p,
+        "paper-example.yaml",
+        &["grasp-failed@pB", "grasp-failed@pA"],
+    );
+    assert!(r.success(), "{}", r.to_text(true));
+    let ids: Vec<usize> = r.contingencies.iter().map(|c| c.contingency).collect();
+    assert_eq!(ids, [0, 1], "{}", r.to_text(true));
+    assert!(r.contingencies.iter().all(|c| c.attempts.is_empty()));
+}
+
+#[test]
+fn the_decision_cap_is_a_safe_stop_labelled_as_such_never_recovered() {
+    let p = build("paper-example.yaml");
+    let opts = RunOptions {
+        faults: vec![FaultSpec::parse("grasp-failed@pB:100").unwrap()],
+        max_decisions: 2,
+        ..RunOptions::default()
+    };
+    let r = run_opts(&p, "paper-example.yaml", &opts);
+    assert_eq!(r.status, "STOPPED", "{}", r.to_text(true));
+    assert!(
+        r.stop_reason
+            .as_deref()
+            .unwrap_or("")
+            .starts_with("decision cap"),
+        "{:?}",
+        r.stop_reason
+    );
+    assert!(r.contingencies.iter().all(|c| c.outcome != "recovered"));
+    assert_eq!(r.contingencies.last().unwrap().outcome, "stopped");
 }
 
 #[test]
 fn fault_specs_parse_with_clear_errors() {
-    let s = FaultSpec::parse("grasp-failed@pB:5").unwrap();
+    let p = build("paper-example.yaml");
+    let cat = asmkb::kb::contingency::fault_catalog(&p.reasoned.model).expect("catalog");
+    let parse = |t: &str| FaultSpec::parse_in(t, &cat);
+    let s = parse("grasp-failed@pB:5").unwrap();
     assert_eq!(
         (s.name.as_str(), s.target.as_deref(), s.count),
         ("grasp-failed", Some("pB"), 5)
     );
-    let s = FaultSpec::parse("part-substituted:dowel").unwrap();
+    let s = parse("part-substituted:dowel").unwrap();
     assert_eq!(s.observed_type.as_deref(), Some("dowel"));
-    let e = FaultSpec::parse("not-detcted@pC").unwrap_err();
+    let e = parse("not-detcted@pC").unwrap_err();
     assert!(e.contains("did you mean `not-detected`"), "{e}");
     assert!(
-        FaultSpec::parse("grasp-failed:zero")
+        parse("grasp-failed:zero")
             .unwrap_err()
             .contains("failure count")
     );
     assert!(
-        FaultSpec::parse("out-of-order")
+        parse("grasp-failed:0")
             .unwrap_err()
-            .contains("attachment")
+            .contains("failure count")
     );
-    assert!(
-        FaultSpec::parse("part-substituted")
-            .unwrap_err()
-            .contains("type")
-    );
+    assert!(parse("out-of-order").unwrap_err().contains("attachment"));
+    assert!(parse("part-substituted").unwrap_err().contains("type"));
+    assert!(parse("@pB").unwrap_err().contains("no fault name"));
+    // every kind of the KB's catalog can be named, none is Rust
+    assert!(cat.kinds().len() >= 12);
+    for k in cat.kinds() {
+        assert!(
+            !k.leaves.is_empty() || k.name == "out-of-order",
+            "{}",
+            k.name
+        );
+    }
 }
 
 #[test]

@@ -3,7 +3,7 @@
 
 use std::process::Command;
 
-use asmkb::contingency::eval::{CurvePoint, EvalOptions, eval, to_svg};
+use asmkb::contingency::eval::{Arm, CurvePoint, EvalOptions, eval, to_svg, wilson};
 use asmkb::kb::contingency::Reasoner;
 
 mod contingency_support;
@@ -20,38 +20,93 @@ fn asmkb(args: &[&str]) -> std::process::Output {
 }
 
 #[test]
-fn repairs_lift_wrs_success_to_99_percent_at_a_10_percent_fault_rate() {
-    let p = build("wrs2020-belt-drive.yaml");
+fn three_arms_on_the_same_draws_differ_for_real_reasons_and_do_not_depend_on_threads() {
+    let p = build("paper-example.yaml");
     let mut r = Reasoner::new(&p.reasoned.kb, &p.reasoned.model).expect("reasoner");
     let opts = EvalOptions {
-        trials: 200,
-        fault_rate: 0.1,
+        trials: 60,
+        fault_rate: 0.05,
         seed: 7,
+        threads: 2,
         ..EvalOptions::default()
     };
     let rep = eval(&p, &mut r, &opts).expect("eval");
-    let without = rep.no_repair.as_ref().expect("side by side");
     eprintln!("{}", rep.to_text());
-    assert_eq!(rep.main.trials, 200);
+    let none = rep.arm(Arm::None).expect("none");
+    let retry = rep.arm(Arm::Retry).expect("retry");
+    let repairs = rep.arm(Arm::Repairs).expect("repairs");
+    for a in [none, retry, repairs] {
+        assert_eq!(a.trials, 60);
+        assert_eq!(a.successes + a.safe_stops + a.fatal_failures, a.trials);
+        assert_eq!(
+            a.world_violations,
+            0,
+            "{}: the world stays physical",
+            a.arm.name()
+        );
+        let (lo, hi) = a.ci95();
+        assert!(lo <= a.success_rate() && a.success_rate() <= hi);
+    }
+    // the first fault ends `none`; a generic retry recovers the one-shot faults; the
+    // repairs also clear the causes that stay (an occlusion until the camera moves, a
+    // driver down until it is reset), which re-ticking never does
     assert!(
-        rep.main.success_rate >= 0.99,
-        "with repairs: {}",
+        retry.success_rate() > none.success_rate(),
+        "{}",
         rep.to_text()
     );
     assert!(
-        rep.main.success_rate - without.success_rate >= 0.30,
-        "repairs should add at least 30 points: {}",
+        repairs.success_rate() > retry.success_rate(),
+        "{}",
         rep.to_text()
     );
-    assert!((0.0..=1.0).contains(&without.success_rate));
-    // every failed trial without repairs is classified
-    let failed: usize = without.fatal_failures.values().sum();
-    assert_eq!(failed, without.trials - without.successes);
-    assert!(rep.main.repairs_per_run > 0.0);
+    let kind = |a: &asmkb::contingency::eval::ArmStats, k: &str| {
+        a.by_kind
+            .get(k)
+            .map(|x| (x.recovered, x.injected))
+            .unwrap_or((0, 0))
+    };
+    let (rec, inj) = kind(retry, "not-detected");
+    assert!(
+        inj == 0 || rec < inj,
+        "a retry does not move the camera: {rec}/{inj}"
+    );
+    let (rec, inj) = kind(repairs, "not-detected");
+    assert!(inj > 0 && rec > 0, "{rec}/{inj}");
+    // the ladder ended contingencies on more than one rung
+    let rungs: [usize; 4] = repairs.by_kind.values().fold([0; 4], |mut acc, k| {
+        for (a, b) in acc.iter_mut().zip(k.by_rung) {
+            *a += b;
+        }
+        acc
+    });
+    assert!(rungs[0] > 0, "{rungs:?}");
+    // the mix covers the KB's kinds
+    assert!(repairs.by_kind.len() >= 6, "{:?}", repairs.by_kind.keys());
+    // on the WRS belt drive (about 600 actions) at 10% the repairs do not reach 100%:
+    // higher-order kinds stop safely, some ladders run out
+    let wrs = build("wrs2020-belt-drive.yaml");
+    let mut rw = Reasoner::new(&wrs.reasoned.kb, &wrs.reasoned.model).expect("reasoner");
+    let big = eval(
+        &wrs,
+        &mut rw,
+        &EvalOptions {
+            trials: 30,
+            fault_rate: 0.1,
+            arms: vec![Arm::Repairs],
+            ..opts.clone()
+        },
+    )
+    .expect("eval");
+    let a = big.arm(Arm::Repairs).expect("repairs");
+    assert!(
+        a.successes < a.trials && a.safe_stops > 0,
+        "{}",
+        big.to_text()
+    );
+    assert_eq!(a.world_violations, 0, "{}", big.to_text());
 
-    // same seed, same report; and the same whatever the number of worker threads
-    let again = eval(&p, &mut r, &opts).expect("eval");
-    assert_eq!(rep.to_json(), again.to_json());
+    // same seed, same report; the same whatever the number of worker threads
     for threads in [1, 3] {
         let split = eval(
             &p,
@@ -64,43 +119,47 @@ fn repairs_lift_wrs_success_to_99_percent_at_a_10_percent_fault_rate() {
         .expect("eval");
         assert_eq!(rep.to_json(), split.to_json(), "{threads} threads");
     }
-    // another seed, another sample
-    let other = eval(
-        &p,
-        &mut r,
-        &EvalOptions {
-            seed: 8,
-            trials: 20,
-            ..opts.clone()
-        },
-    )
-    .expect("eval");
-    assert_eq!(other.main.trials, 20);
+}
+
+#[test]
+fn wilson_interval() {
+    let (lo, hi) = wilson(50, 100);
+    assert!(
+        (lo - 0.4038).abs() < 1e-3 && (hi - 0.5962).abs() < 1e-3,
+        "{lo} {hi}"
+    );
+    let (lo, hi) = wilson(0, 10);
+    assert_eq!(lo, 0.0);
+    assert!((hi - 0.2775).abs() < 1e-3, "{hi}");
+    let (lo, hi) = wilson(10, 10);
+    assert!(
+        (lo - 0.7225).abs() < 1e-3 && (hi - 1.0).abs() < 1e-9,
+        "{lo} {hi}"
+    );
 }
 
 #[test]
 fn svg_chart_is_well_formed() {
+    let pt = |fault_rate: f64, v: [f64; 3]| CurvePoint {
+        fault_rate,
+        arms: Arm::ALL
+            .iter()
+            .zip(v)
+            .map(|(a, x)| (*a, x, (x - 0.05, x + 0.05)))
+            .collect(),
+    };
     let pts = [
-        CurvePoint {
-            fault_rate: 0.0,
-            with_repairs: 1.0,
-            without_repairs: 1.0,
-        },
-        CurvePoint {
-            fault_rate: 0.1,
-            with_repairs: 1.0,
-            without_repairs: 0.2,
-        },
-        CurvePoint {
-            fault_rate: 0.3,
-            with_repairs: 0.9,
-            without_repairs: 0.0,
-        },
+        pt(0.01, [0.9, 1.0, 1.0]),
+        pt(0.1, [0.2, 0.6, 0.9]),
+        pt(0.3, [0.0, 0.1, 0.5]),
     ];
     let s = to_svg("t <&>", &pts);
     assert!(s.starts_with("<svg") && s.trim_end().ends_with("</svg>"));
-    assert_eq!(s.matches("<polyline").count(), 2);
+    assert_eq!(s.matches("<polyline").count(), 3);
     assert!(s.contains("t &lt;&amp;&gt;"));
+    for a in ["none", "retry", "repairs"] {
+        assert!(s.contains(&format!(">{a}</text>")), "{a}");
+    }
 }
 
 #[test]
@@ -117,8 +176,62 @@ fn eval_cli_json_shape() {
         "--seed",
         "3",
         "--json",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        out.stderr.is_empty(),
+        "no progress bar when stderr is no terminal"
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
+    let keys: Vec<&str> = v.as_object().unwrap().keys().map(String::as_str).collect();
+    assert_eq!(keys, ["arms", "fault_rate", "mission", "seed", "trials"]);
+    assert_eq!(v["trials"], 20);
+    for arm in ["none", "retry", "repairs"] {
+        let a = &v["arms"][arm];
+        let keys: Vec<&str> = a.as_object().unwrap().keys().map(String::as_str).collect();
+        assert_eq!(
+            keys,
+            [
+                "actions_mean",
+                "by_kind",
+                "ci95",
+                "fatal_failures",
+                "safe_stops",
+                "success_rate",
+                "successes",
+                "world_violations"
+            ],
+            "{arm}"
+        );
+        let rate = a["success_rate"].as_f64().unwrap();
+        assert!((0.0..=1.0).contains(&rate));
+        assert!(a["ci95"][0].as_f64().unwrap() <= rate && rate <= a["ci95"][1].as_f64().unwrap());
+        for (_, k) in a["by_kind"].as_object().unwrap() {
+            for r in ["1", "2", "3", "4"] {
+                assert!(k["by_rung"][r].is_u64());
+            }
+            assert!(k["injected"].is_u64() && k["recovered"].is_u64() && k["safe_stops"].is_u64());
+        }
+    }
+    // a sweep with a chart; one arm; a mix override
+    let out = asmkb(&[
+        "eval",
+        "examples/paper-example.yaml",
+        "--trials",
+        "5",
+        "--sweep",
+        "0.05,0.2",
+        "--arms",
+        "none,repairs",
+        "--mix",
+        "jammed=0",
         "--svg",
         svg.to_str().unwrap(),
+        "--json",
     ]);
     assert!(
         out.status.success(),
@@ -126,29 +239,20 @@ fn eval_cli_json_shape() {
         String::from_utf8_lossy(&out.stderr)
     );
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
-    assert_eq!(v["trials"], 20);
-    let rate = v["success_rate"].as_f64().unwrap();
-    assert!((0.0..=1.0).contains(&rate));
-    assert!(v["fatal_failures"].is_object());
-    assert!(v["repairs_per_run"].is_number());
-    assert_eq!(v["no_repair"]["trials"], 20);
-    assert!(v["no_repair"]["success_rate"].as_f64().unwrap() <= rate);
-    assert!(v["no_repair"]["fatal_failures"].is_object());
+    assert_eq!(v.as_array().unwrap().len(), 2);
+    assert!(v[0]["arms"]["retry"].is_null());
+    assert!(v[1]["arms"]["repairs"]["by_kind"]["jammed"].is_null());
     let picture = std::fs::read_to_string(&svg).expect("svg written");
-    assert!(picture.contains("<polyline"));
-
-    let out = asmkb(&[
-        "eval",
-        "examples/paper-example.yaml",
-        "--trials",
-        "5",
-        "--no-repair",
-        "--json",
-    ]);
-    assert!(out.status.success());
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
-    assert_eq!(v["repairs"], false);
-    assert!(v["no_repair"].is_null());
+    assert_eq!(picture.matches("<polyline").count(), 2);
+    // the old flag is gone, bad values are usage errors
+    let out = asmkb(&["eval", "examples/paper-example.yaml", "--no-repair"]);
+    assert_eq!(out.status.code(), Some(2));
+    let out = asmkb(&["eval", "examples/paper-example.yaml", "--arms", "nope"]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("unknown arm `nope`"));
+    let out = asmkb(&["eval", "examples/paper-example.yaml", "--mix", "jamed=1"]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("did you mean `jammed`"));
 }
 
 #[test]

@@ -104,6 +104,12 @@ pub struct SimWorld {
     detections: BTreeMap<String, u32>,
     /// Times each helper (MoveCamera, ResetDriver, ...) ran.
     pub helper_runs: BTreeMap<String, u32>,
+    /// Check the world's physical invariants after every action ([`invariant_violations`]),
+    /// on by default.
+    pub check_invariants: bool,
+    /// The invariant violations found, each with the action after which it appeared
+    /// (an engine fault: a world that stays physical has none).
+    pub violations: Vec<String>,
     /// The current leaf's resolved ports (`ports[..len]`; the strings are reused).
     ports: Vec<(String, String)>,
     /// The key of the current action's primitive lookup (reused).
@@ -371,6 +377,8 @@ impl SimWorld {
             last_post: None,
             detections: BTreeMap::new(),
             helper_runs: BTreeMap::new(),
+            check_invariants: true,
+            violations: Vec::new(),
             ports: Vec::new(),
             key: String::new(),
         }
@@ -588,6 +596,118 @@ impl SimWorld {
     }
 }
 
+/// The world's physics after an action: an open gripper holds nothing, whatever the
+/// action's effects named (a release written for one part that finds another in the
+/// hand drops that one: it is no longer held, its pose is no longer known, and it must
+/// be detected again).
+fn settle(state: &mut SimState) {
+    let empty: Vec<String> = state
+        .atoms_named("gripper-empty")
+        .into_iter()
+        .filter_map(|a| a.args.into_iter().next())
+        .collect();
+    if empty.is_empty() {
+        return;
+    }
+    for a in state.atoms_named("in-hand") {
+        if let [p, arm] = &a.args[..]
+            && empty.contains(arm)
+        {
+            state.remove(&a);
+            for name in ["pose-known", "detected"] {
+                state.remove(&Atom {
+                    name: name.into(),
+                    args: vec![p.clone()],
+                });
+            }
+        }
+    }
+}
+
+/// The physical invariants of the simulated world that `state` breaks, as sentences:
+///
+/// - a gripper holds at most one part (`in-hand(?p, ?arm)` for one `?p` per arm);
+/// - `in-hand(?p, ?arm)` and `gripper-empty(?arm)` exclude each other;
+/// - a part is in one place: in one hand at most, not in a hand and at a station, at
+///   one station at most, not in the assembly and at a station;
+/// - attached parts move together: a part in the assembly is in no hand unless the
+///   step that holds it is under way (`in-hand` of an `in-assembly` part is allowed
+///   only with `must-hold` or while it is being fastened, so it is not checked), and
+///   no part of the assembly lies at a station.
+///
+/// A part whose pose is unknown cannot be grasped: that is a precondition of the
+/// grasp (an action failure), not an invariant.
+pub fn invariant_violations(state: &SimState) -> Vec<String> {
+    let mut out = Vec::new();
+    let in_hand = state.atoms_named("in-hand");
+    let mut by_arm: BTreeMap<&str, Vec<&str>> = BTreeMap::new();
+    let mut by_part: BTreeMap<&str, Vec<&str>> = BTreeMap::new();
+    for a in &in_hand {
+        if let [p, arm] = &a.args[..] {
+            by_arm.entry(arm).or_default().push(p);
+            by_part.entry(p).or_default().push(arm);
+        }
+    }
+    for (arm, parts) in &by_arm {
+        if parts.len() > 1 {
+            out.push(format!(
+                "gripper `{arm}` holds {} parts at once ({})",
+                parts.len(),
+                parts.join(", ")
+            ));
+        }
+        for e in state.atoms_named("gripper-empty") {
+            if e.args.first().map(String::as_str) == Some(*arm) {
+                out.push(format!(
+                    "in-hand({}, {arm}) and gripper-empty({arm}) both hold",
+                    parts[0]
+                ));
+            }
+        }
+    }
+    for (part, arms) in &by_part {
+        if arms.len() > 1 {
+            out.push(format!(
+                "part `{part}` is in two hands ({})",
+                arms.join(", ")
+            ));
+        }
+    }
+    let mut stations: BTreeMap<String, Vec<String>> = BTreeMap::new();
+    for a in state.atoms_named("at-station") {
+        if let [p, st] = &a.args[..] {
+            stations.entry(p.clone()).or_default().push(st.clone());
+        }
+    }
+    for (part, sts) in &stations {
+        if sts.len() > 1 {
+            out.push(format!(
+                "part `{part}` is at {} stations ({})",
+                sts.len(),
+                sts.join(", ")
+            ));
+        }
+        if let Some(arms) = by_part.get(part.as_str()) {
+            out.push(format!(
+                "part `{part}` is both in hand ({}) and at station {}",
+                arms.join(", "),
+                sts[0]
+            ));
+        }
+    }
+    for a in state.atoms_named("in-assembly") {
+        if let Some(p) = a.args.first()
+            && let Some(sts) = stations.get(p)
+        {
+            out.push(format!(
+                "part `{p}` is both in the assembly and at station {}",
+                sts[0]
+            ));
+        }
+    }
+    out
+}
+
 /// `precondition CLAUSE`: why an action failed (clause `k` of `pre` does not hold).
 fn precondition(pre: &crate::logic::Cnf, k: Option<usize>) -> String {
     let failed = k
@@ -601,6 +721,14 @@ impl World for SimWorld {
     fn tick_action(&mut self, id: &str, ports: &mut Ports<'_>) -> Status {
         let (buf, n) = self.take_ports(ports);
         let s = self.act(id, &buf[..n]);
+        settle(&mut self.state);
+        if self.check_invariants {
+            for v in invariant_violations(&self.state) {
+                let args: Vec<String> = buf[..n].iter().map(|(k, v)| format!("{k}={v}")).collect();
+                self.violations
+                    .push(format!("after {id}({}): {v}", args.join(", ")));
+            }
+        }
         self.give_back(buf);
         s
     }

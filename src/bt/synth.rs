@@ -692,13 +692,32 @@ impl<'a> Synth<'a> {
             };
             goal_ix.sort_unstable();
             goal_ix.dedup();
-            let node = if goal_ix.is_empty() {
+            // a task with no goal of its own (a placement) is guarded by the
+            // postcondition of its last primitive (PPA): ticked again after a failure,
+            // the tree skips it once it is done instead of doing it again
+            let mut guard: Vec<crate::logic::Atom> =
+                goal_ix.iter().map(|&i| plan.goal[i].clone()).collect();
+            if guard.is_empty() && task.kind != "undo" {
+                let last = task
+                    .skills
+                    .iter()
+                    .rev()
+                    .find_map(|su| su.primitives.last())
+                    .and_then(|&i| plan.primitives.get(i));
+                if let Some(last) = last {
+                    // its unit, positive, ground clauses
+                    guard.extend(last.post.0.iter().filter_map(|c| match &c.0[..] {
+                        [l] if !l.negated => l.atom(),
+                        _ => None,
+                    }));
+                }
+            }
+            let node = if guard.is_empty() {
                 body
             } else {
-                let conds: Vec<NodeRef> = goal_ix
+                let conds: Vec<NodeRef> = guard
                     .iter()
-                    .map(|&i| {
-                        let a = &plan.goal[i];
+                    .map(|a| {
                         self.cond_leaf(
                             false,
                             &a.name,

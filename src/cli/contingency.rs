@@ -26,16 +26,55 @@ use crate::contingency::setup::retyper;
 use crate::diag::Diagnostic;
 use crate::kb::contingency::Reasoner;
 
-/// Parses the `--inject` specs; a bad one is a `bad-fault` diagnostic.
-pub fn parse_faults(inject: &[String]) -> Result<Vec<FaultSpec>, Failure> {
+/// Parses the `--inject` specs against the fault kinds the KB declares and the names
+/// of the mission (a target must be one of its parts, attachments or skills, or a node
+/// the kind strikes); a bad one is a `bad-fault` diagnostic (invalid input, exit 1).
+pub fn parse_faults(inject: &[String], p: &super::Pipeline) -> Result<Vec<FaultSpec>, Failure> {
+    let catalog =
+        crate::kb::contingency::fault_catalog(&p.reasoned.model).map_err(Failure::Invalid)?;
+    let mut names: Vec<String> = Vec::new();
+    for prim in &p.task_plan.primitives {
+        names.push(prim.skill.clone());
+        for (k, v) in &prim.params {
+            if k == "part" || k == "target" {
+                names.push(v.clone());
+            }
+        }
+    }
+    for step in &p.mission_plan.steps {
+        names.extend(step.parts.iter().map(|x| x.to_string()));
+        names.extend(step.attachments.iter().map(|x| x.to_string()));
+    }
+    names.sort();
+    names.dedup();
     let mut specs = Vec::new();
     let mut diags = Vec::new();
     for text in inject {
-        match FaultSpec::parse(text) {
+        let spec = FaultSpec::parse_in(text, &catalog).and_then(|s| {
+            let Some(t) = &s.target else { return Ok(s) };
+            let strikes = catalog.get(&s.name).is_some_and(|k| k.leaves.contains(t));
+            if names.binary_search(t).is_ok() || strikes {
+                return Ok(s);
+            }
+            let mut known: Vec<String> = names.clone();
+            if let Some(k) = catalog.get(&s.name) {
+                known.extend(k.leaves.iter().cloned());
+            }
+            Err(format!(
+                "`{}`: target `{t}` names no part, attachment or skill of the mission, nor a node `{}` strikes: {}",
+                text.trim(),
+                s.name,
+                crate::mission::suggest(t, &known, "its parts, attachments and skills")
+            ))
+        });
+        match spec {
             Ok(s) => specs.push(s),
             Err(e) => diags.push(
                 Diagnostic::error("bad-fault", format!("--inject {e}"))
-                    .hint("write NAME[@TARGET][:ARG], e.g. `not-detected@pC`, `grasp-failed@pB:3`, `part-substituted:dowel`"),
+                    .hint(format!(
+                        "write NAME[@TARGET][:ARG], e.g. `not-detected@pC`, `grasp-failed@pB:3`, `part-substituted:dowel`; the KB declares: {}",
+                        catalog.names().join(", ")
+                    )),
             ),
         }
     }
@@ -78,7 +117,6 @@ pub fn cmd_run_faults(
     max_ticks: usize,
     how: Anticipation,
 ) -> Result<(), Failure> {
-    let faults = parse_faults(inject)?;
     check_rate("--fault-rate", fault_rate)?;
     if let (Some(j), Some(r)) = (journal, resume)
         && j != r
@@ -95,6 +133,7 @@ pub fn cmd_run_faults(
         .into());
     }
     let p = pipeline(kb, rules, mission, &[])?;
+    let faults = parse_faults(inject, &p)?;
     let mut decide = reasoner(&p)?;
     let opts = RunOptions {
         faults,
@@ -217,69 +256,203 @@ fn print_report(r: &RunReport, explain: bool, json: bool) {
     }
 }
 
-/// The fault rates of the `--svg` chart.
-pub const SVG_RATES: &[f64] = &[0.0, 0.05, 0.1, 0.15, 0.2, 0.25, 0.3];
+/// The fault rates of the `--svg` chart without `--sweep`.
+pub const SWEEP_RATES: &[f64] = &[0.01, 0.05, 0.1, 0.2, 0.3];
 
-/// `asmkb eval MISSION --trials N --fault-rate R --seed S [--no-repair] [--json] [--svg FILE]`.
+/// `asmkb eval`'s flags.
+#[derive(Debug, Clone)]
+pub struct EvalArgs {
+    pub trials: usize,
+    pub fault_rate: f64,
+    pub seed: u64,
+    pub arms: String,
+    pub retry_limit: usize,
+    pub mix: Option<String>,
+    pub sweep: Option<String>,
+    pub svg: Option<std::path::PathBuf>,
+    pub json: bool,
+    pub quiet: bool,
+    pub max_ticks: usize,
+    pub threads: Option<usize>,
+}
+
+fn usage(msg: String, hint: &str) -> Failure {
+    Diagnostic::error("usage", msg)
+        .hint(hint.to_string())
+        .into()
+}
+
+/// `--arms none,retry,repairs`.
+fn parse_arms(text: &str) -> Result<Vec<eval::Arm>, Failure> {
+    let mut arms = Vec::new();
+    for a in text.split(',').map(str::trim).filter(|a| !a.is_empty()) {
+        match eval::Arm::parse(a) {
+            Some(x) => arms.push(x),
+            None => {
+                return Err(usage(
+                    format!("--arms: unknown arm `{a}`"),
+                    "the arms are none, retry and repairs, e.g. --arms none,repairs",
+                ));
+            }
+        }
+    }
+    if arms.is_empty() {
+        return Err(usage(
+            "--arms names no arm".into(),
+            "e.g. --arms none,retry,repairs",
+        ));
+    }
+    Ok(arms)
+}
+
+/// `--sweep 0.01,0.05`.
+fn parse_rates(text: &str) -> Result<Vec<f64>, Failure> {
+    let mut rates = Vec::new();
+    for r in text.split(',').map(str::trim).filter(|r| !r.is_empty()) {
+        let v: f64 = r.parse().map_err(|_| {
+            usage(
+                format!("--sweep: `{r}` is not a number"),
+                "give fault rates between 0 and 1, e.g. --sweep 0.01,0.05,0.1",
+            )
+        })?;
+        check_rate("--sweep", v)?;
+        rates.push(v);
+    }
+    if rates.is_empty() {
+        return Err(usage(
+            "--sweep names no rate".into(),
+            "e.g. --sweep 0.01,0.05,0.1",
+        ));
+    }
+    Ok(rates)
+}
+
+/// `--mix NAME=W,...`, checked against the KB's fault kinds.
+fn parse_mix(
+    text: &str,
+    catalog: &crate::contingency::FaultCatalog,
+) -> Result<std::collections::BTreeMap<String, f64>, Failure> {
+    let mut mix = std::collections::BTreeMap::new();
+    let names: Vec<String> = catalog.names().iter().map(|s| s.to_string()).collect();
+    for item in text.split(',').map(str::trim).filter(|i| !i.is_empty()) {
+        let Some((name, w)) = item.split_once('=') else {
+            return Err(usage(
+                format!("--mix: `{item}` is not NAME=WEIGHT"),
+                "e.g. --mix jammed=0,grasp-failed=2",
+            ));
+        };
+        if catalog.get(name.trim()).is_none() {
+            return Err(Diagnostic::error(
+                "bad-fault",
+                format!(
+                    "--mix: unknown fault `{}`: {}",
+                    name.trim(),
+                    crate::mission::suggest(name.trim(), &names, "the KB's fault kinds")
+                ),
+            )
+            .into());
+        }
+        let w: f64 = w
+            .trim()
+            .parse()
+            .ok()
+            .filter(|w: &f64| w.is_finite() && *w >= 0.0)
+            .ok_or_else(|| {
+                usage(
+                    format!(
+                        "--mix: weight `{}` of `{}` is not a number >= 0",
+                        w.trim(),
+                        name.trim()
+                    ),
+                    "e.g. --mix jammed=0,grasp-failed=2",
+                )
+            })?;
+        mix.insert(name.trim().to_string(), w);
+    }
+    Ok(mix)
+}
+
+/// `asmkb eval MISSION --trials N --fault-rate R --seed S [--arms ..] [--retry-limit N]
+/// [--mix NAME=W,..] [--sweep R,..] [--svg FILE] [--json] [--quiet]`.
 ///
-/// Exits 0 when the evaluation ran (whatever the success rate).
-#[allow(clippy::too_many_arguments)]
+/// Exits 0 when the evaluation ran (whatever the success rates).
 pub fn cmd_eval(
     kb: &KbArgs,
     rules: &RuleArgs,
     mission: &Path,
-    trials: usize,
-    fault_rate: f64,
-    seed: u64,
-    no_repair: bool,
-    json: bool,
-    svg: Option<&Path>,
-    max_ticks: usize,
-    threads: Option<usize>,
+    a: &EvalArgs,
 ) -> Result<(), Failure> {
-    check_rate("--fault-rate", fault_rate)?;
-    if threads == Some(0) {
-        return Err(
-            Diagnostic::error("usage", "--threads 0: no worker to run the trials")
-                .hint("omit --threads for one per core, or give 1 or more")
-                .into(),
-        );
+    check_rate("--fault-rate", a.fault_rate)?;
+    if a.threads == Some(0) {
+        return Err(usage(
+            "--threads 0: no worker to run the trials".into(),
+            "omit --threads for one per core, or give 1 or more",
+        ));
     }
-    if trials == 0 {
-        return Err(
-            Diagnostic::error("usage", "--trials 0: nothing to evaluate")
-                .hint("e.g. --trials 1000")
-                .into(),
-        );
+    if a.trials == 0 {
+        return Err(usage(
+            "--trials 0: nothing to evaluate".into(),
+            "e.g. --trials 1000",
+        ));
     }
+    let arms = parse_arms(&a.arms)?;
+    let rates = a.sweep.as_deref().map(parse_rates).transpose()?;
     let p = pipeline(kb, rules, mission, &[])?;
+    let catalog =
+        crate::kb::contingency::fault_catalog(&p.reasoned.model).map_err(Failure::Invalid)?;
+    let mix = match &a.mix {
+        Some(m) => parse_mix(m, &catalog)?,
+        None => Default::default(),
+    };
     let mut decide = reasoner(&p)?;
     let opts = EvalOptions {
-        trials,
-        fault_rate,
-        seed,
-        repairs: !no_repair,
-        compare: true,
-        progress: true,
-        max_ticks,
-        threads: threads.unwrap_or_else(eval::default_threads),
+        trials: a.trials,
+        fault_rate: a.fault_rate,
+        seed: a.seed,
+        arms,
+        retry_limit: a.retry_limit,
+        mix,
+        progress: !a.quiet,
+        max_ticks: a.max_ticks,
+        threads: a.threads.unwrap_or_else(eval::default_threads),
     };
-    let report = eval::eval(&p, &mut decide, &opts).map_err(Failure::Internal)?;
-    if json {
-        let _ = super::json_to_stdout(&report.to_json());
-    } else {
-        out(&report.to_text());
-        eprintln!("{} trials per arm in {:.2?}", trials, report.elapsed);
-    }
-    if let Some(path) = svg {
-        let pts = eval::sweep(&p, &mut decide, SVG_RATES, &opts).map_err(Failure::Internal)?;
-        let title = format!(
-            "{}: success rate against fault rate ({trials} trials per point, seed {seed})",
-            report.mission
-        );
-        write_atomically(path, eval::to_svg(&title, &pts).as_bytes())?;
-        if !json {
-            eprintln!("wrote {}", path.display());
+    let sweep_rates = rates
+        .clone()
+        .or_else(|| a.svg.as_ref().map(|_| SWEEP_RATES.to_vec()));
+    match sweep_rates {
+        None => {
+            let report = eval::eval(&p, &mut decide, &opts).map_err(Failure::Internal)?;
+            if a.json {
+                let _ = super::json_to_stdout(&report.to_json());
+            } else {
+                out(&report.to_text());
+                eprintln!("{} trials per arm in {:.2?}", a.trials, report.elapsed);
+            }
+        }
+        Some(rs) => {
+            let (pts, reports) =
+                eval::sweep(&p, &mut decide, &rs, &opts).map_err(Failure::Internal)?;
+            if a.json {
+                let v: Vec<serde_json::Value> = reports.iter().map(|r| r.to_json()).collect();
+                let _ = super::json_to_stdout(&serde_json::Value::Array(v));
+            } else {
+                let mut s = String::new();
+                for r in &reports {
+                    s += &r.to_text();
+                    s += "\n";
+                }
+                out(&s);
+            }
+            if let Some(path) = &a.svg {
+                let title = format!(
+                    "{}: success against fault rate ({} trials per arm and point, seed {})",
+                    p.mission_plan.mission, a.trials, a.seed
+                );
+                write_atomically(path, eval::to_svg(&title, &pts).as_bytes())?;
+                if !a.json {
+                    eprintln!("wrote {}", path.display());
+                }
+            }
         }
     }
     Ok(())

@@ -360,8 +360,11 @@ pub enum Command {
         #[arg(long, conflicts_with = "tree")]
         timing: bool,
     },
-    /// Monte Carlo: run the mission many times with random faults at a per-action rate,
-    /// with and without repairs side by side.
+    /// Monte Carlo: run the mission many times with random faults of the KB's mix at a
+    /// per-action rate, in three arms on the same trial seeds: `none` (no repairs, the
+    /// first fault ends the trial), `retry` (no precompiled repairs, a root failure
+    /// re-ticks the root up to --retry-limit times) and `repairs` (precompiled repairs
+    /// and the escalation ladder).
     Eval {
         #[command(flatten)]
         kb: KbArgs,
@@ -372,20 +375,34 @@ pub enum Command {
         /// Trials per arm.
         #[arg(long, value_name = "N", default_value_t = 1000)]
         trials: usize,
-        /// Per-action probability of a random first-order or platform fault.
+        /// Per-action probability of a random fault.
         #[arg(long, value_name = "R", default_value_t = 0.1)]
         fault_rate: f64,
         #[arg(long, value_name = "S", default_value_t = 1)]
         seed: u64,
-        /// Only the arm without repairs.
-        #[arg(long)]
-        no_repair: bool,
-        /// JSON report.
-        #[arg(long)]
-        json: bool,
-        /// Also write an SVG chart of success rate against fault rate (0..0.3).
+        /// The arms to run, comma-separated (none, retry, repairs).
+        #[arg(long, value_name = "ARMS", default_value = "none,retry,repairs")]
+        arms: String,
+        /// Root re-ticks of the `retry` arm.
+        #[arg(long, value_name = "N", default_value_t = 3)]
+        retry_limit: usize,
+        /// Weights of the fault mix overriding the KB's asm:mixWeight, e.g.
+        /// `--mix jammed=0,grasp-failed=2`.
+        #[arg(long, value_name = "NAME=W,...")]
+        mix: Option<String>,
+        /// Evaluate at each of these fault rates (comma-separated) instead of one.
+        #[arg(long, value_name = "R,R,...")]
+        sweep: Option<String>,
+        /// Write an SVG chart of success against fault rate for the arms, with their
+        /// 95% intervals (at the --sweep rates, by default 0.01,0.05,0.1,0.2,0.3).
         #[arg(long, value_name = "FILE")]
         svg: Option<PathBuf>,
+        /// JSON report (one object, or an array of them with --sweep).
+        #[arg(long)]
+        json: bool,
+        /// No progress bar (it is drawn only when stderr is a terminal anyway).
+        #[arg(long, short = 'q')]
+        quiet: bool,
         /// Ticks of the tree per trial; a trial that has not finished by then fails.
         #[arg(long, value_name = "N", default_value_t = DEFAULT_MAX_TICKS)]
         max_ticks: usize,
@@ -893,23 +910,33 @@ fn execute(cmd: Command) -> Result<(), Failure> {
             trials,
             fault_rate,
             seed,
-            no_repair,
-            json,
+            arms,
+            retry_limit,
+            mix,
+            sweep,
             svg,
+            json,
+            quiet,
             max_ticks,
             threads,
         } => contingency::cmd_eval(
             &kb,
             &rules,
             &mission,
-            trials,
-            fault_rate,
-            seed,
-            no_repair,
-            json,
-            svg.as_deref(),
-            max_ticks,
-            threads,
+            &contingency::EvalArgs {
+                trials,
+                fault_rate,
+                seed,
+                arms,
+                retry_limit,
+                mix,
+                sweep,
+                svg,
+                json,
+                quiet,
+                max_ticks,
+                threads,
+            },
         ),
         Command::Generate {
             parts,

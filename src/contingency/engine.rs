@@ -28,7 +28,7 @@ use std::time::{Duration, Instant};
 
 use serde_json::{Value, json};
 
-use super::faults::{FaultSpec, Fired, Injector, SharedInjector};
+use super::faults::{FaultCatalog, FaultSpec, Fired, Injector, MixContext, SharedInjector};
 use super::model::{Decide, Decision, Observation, Symptom};
 use crate::bt::sim::SimModel;
 use crate::bt::{
@@ -105,6 +105,13 @@ pub struct RunOptions {
     pub max_ticks: usize,
     /// Decisions per contingency before giving up.
     pub max_decisions: usize,
+    /// Without repairs: how many times a root failure is answered by ticking the root
+    /// again (a generic retry, no ladder); 0 stops at the first root failure.
+    pub retry_limit: usize,
+    /// Stop at the first fault observed (the evaluation's `none` arm).
+    pub stop_at_first_fault: bool,
+    /// Weights of the random fault mix overriding the KB's (`--mix NAME=W`).
+    pub mix: BTreeMap<String, f64>,
     /// Compute the replan from each new set of attachments done ahead of need, and the
     /// replans from it with one more attachment done early, on a worker thread (see
     /// [`Engine::set_anticipation`]); the report is the same.
@@ -126,6 +133,9 @@ impl Default for RunOptions {
             repairs: true,
             max_ticks: 100_000,
             max_decisions: 64,
+            retry_limit: 0,
+            stop_at_first_fault: false,
+            mix: BTreeMap::new(),
             anticipate: false,
             worker_keeps_up: false,
         }
@@ -137,6 +147,9 @@ impl Default for RunOptions {
 pub struct Explained {
     pub name: String,
     pub instance: usize,
+    /// Which contingency of the run it is (from 0): a contingency that climbs the
+    /// ladder has one entry per decision, all with its number.
+    pub contingency: usize,
     pub node: String,
     pub node_id: String,
     pub symptom: Symptom,
@@ -158,6 +171,7 @@ impl Explained {
     pub fn to_json(&self) -> Value {
         let d = &self.decision;
         json!({
+            "contingency": self.contingency,
             "name": self.name,
             "node": self.node,
             "node_id": self.node_id,
@@ -214,6 +228,8 @@ pub struct RunReport {
     /// taken ready, or waited for while the worker finished them);
     /// not in the JSON report, which is the same with or without anticipation.
     pub replans_at_need: usize,
+    /// The simulated world's invariant violations (an engine fault: the run failed).
+    pub world_violations: Vec<String>,
 }
 
 impl RunReport {
@@ -234,6 +250,7 @@ impl RunReport {
             "replayed": self.replayed,
             "journaled": self.journaled,
             "attachments_live": self.attachments_live,
+            "world_violations": self.world_violations,
             "contingencies": self.contingencies.iter().map(Explained::to_json).collect::<Vec<_>>(),
         })
     }
@@ -1348,13 +1365,90 @@ impl Monitor<'_> {
 // The run loop
 // ---------------------------------------------------------------------------
 
-/// Per-contingency bookkeeping.
+/// Per-contingency bookkeeping. A contingency is one kind striking one part (or one
+/// set of attachments done early) in one step: a fault that keeps recurring there is
+/// the same contingency, whose attempts carry over from rung to rung, until the step it
+/// struck completes or the plan changes for another contingency.
 struct Open {
     attempts: BTreeMap<String, u32>,
     entry: usize,
     last: Observation,
     node: Option<u32>,
     decisions: usize,
+    /// The injection instance first seen (reported as the contingency's instance).
+    instance: usize,
+    /// Its number in the run.
+    serial: usize,
+    /// A rung-2/3 repair applied (a replan) and not yet seen to fail: its attempt is
+    /// counted when the contingency recurs.
+    applied: Option<String>,
+    /// The attachments of the step it struck (all holding: the world moved past it).
+    step: Vec<String>,
+    /// The attachments that held when it opened (a step with no attachment of its own,
+    /// a placement, is past when any new one holds).
+    held_at_open: HashSet<String>,
+}
+
+impl Open {
+    /// Whether the step it struck has completed.
+    fn is_past(&self, held: &HashSet<String>) -> bool {
+        if self.step.is_empty() {
+            held.iter().any(|a| !self.held_at_open.contains(a))
+        } else {
+            self.step.iter().all(|a| held.contains(a))
+        }
+    }
+}
+
+/// The identity of a contingency: its kind, the part it struck and the attachments it
+/// involves (the step is checked by [`Open::is_past`]).
+fn contingency_key(f: &Fired) -> String {
+    format!(
+        "{}|{}|{}",
+        f.name,
+        f.part.as_deref().unwrap_or(""),
+        f.attachments.join("+")
+    )
+}
+
+/// The attachments of the step `obs` struck in `plan` (by its `step` port, else the
+/// first pending step touching its part).
+fn struck_step(
+    plan: Option<&MissionPlan>,
+    obs: &Observation,
+    held: &HashSet<String>,
+) -> Vec<String> {
+    let Some(plan) = plan else {
+        return Vec::new();
+    };
+    let by_index = obs
+        .step
+        .and_then(|k| plan.steps.iter().find(|s| s.index == k));
+    let step = by_index.or_else(|| {
+        let part = obs.part.as_deref()?;
+        plan.steps.iter().find(|s| {
+            !s.done
+                && s.parts.iter().any(|p| p == part)
+                && s.attachments.iter().any(|a| !held.contains(a.as_str()))
+        })
+    });
+    step.map(|s| s.attachments.iter().map(|a| a.to_string()).collect())
+        .unwrap_or_default()
+}
+
+/// Whether `node` lies inside a precompiled repair's decorator of `tree` (a label of
+/// `policy`'s repairs): that repair keeps its budget, and the engine escalates only
+/// when the failure reaches the root.
+fn inside_precompiled(tree: &Tree, node: Option<u32>, policy: &RepairPolicy) -> bool {
+    let mut cur = node.and_then(|n| tree.parent(n));
+    while let Some(n) = cur {
+        let l = tree.label(n);
+        if policy.repairs.iter().any(|r| r.label == l) {
+            return true;
+        }
+        cur = tree.parent(n);
+    }
+    false
 }
 
 fn is_covered(tree: &Tree, node: Option<u32>, repair: &str) -> bool {
@@ -1390,6 +1484,10 @@ pub struct Engine<'p> {
     /// Replans and retypes computed at need (not cached, not anticipated).
     at_need: usize,
     repairs: bool,
+    /// The fault kinds the KB declares (what the injector can inject).
+    pub catalog: Arc<FaultCatalog>,
+    /// The mission's attachments (random out-of-order draws).
+    attachments: Vec<String>,
 }
 
 impl<'p> Engine<'p> {
@@ -1424,6 +1522,15 @@ impl<'p> Engine<'p> {
             retyped: None,
             at_need: 0,
             repairs,
+            catalog: Arc::new(
+                kb::contingency::fault_catalog(&base.reasoned.model).map_err(|ds| diags(&ds))?,
+            ),
+            attachments: base
+                .mission_plan
+                .steps
+                .iter()
+                .flat_map(|s| s.attachments.iter().map(|a| a.to_string()))
+                .collect(),
         })
     }
 
@@ -1647,7 +1754,19 @@ impl<'p> Engine<'p> {
         decide: &mut dyn Decide,
         jopts: Option<(&mut Journal, Vec<JournalEntry>, &JournalOptions<'_>)>,
     ) -> RunReport {
-        let inj = Injector::new(&opts.faults, opts.fault_rate, opts.seed).shared();
+        let mix = MixContext {
+            attachments: self.attachments.clone(),
+            look_alikes: (*self.look_alikes).clone(),
+            weights: opts.mix.clone(),
+        };
+        let inj = Injector::new(
+            self.catalog.clone(),
+            &opts.faults,
+            opts.fault_rate,
+            opts.seed,
+            mix,
+        )
+        .shared();
         let mut cur = self.initial.clone();
         self.retyped = None;
         let (journal, replay, crash_after, step_delay) = match jopts {
@@ -1692,12 +1811,17 @@ impl<'p> Engine<'p> {
             attachments_live: Vec::new(),
             repair_latencies: Vec::new(),
             replans_at_need: 0,
+            world_violations: Vec::new(),
         };
         let at_need_before = self.at_need;
         // when the decision being applied (rung 2 and up) began
         let mut applying: Option<Instant> = None;
-        let mut open: HashMap<usize, Open> = HashMap::new();
-        let mut last_open: Option<usize> = None;
+        let mut open: HashMap<String, Open> = HashMap::new();
+        // root failures answered by a generic retry (no repairs)
+        let mut retries = 0usize;
+        // contingencies opened so far
+        let mut serial = 0usize;
+        let mut last_open: Option<String> = None;
         cur.tree.set_trace(true);
         let goal: Vec<Atom> = self.base.task_plan.goal.clone();
         let mut final_status: Option<(&str, Option<String>)> = None;
@@ -1734,10 +1858,38 @@ impl<'p> Engine<'p> {
                 final_status = Some(("CRASHED", Some("simulated crash".into())));
                 break;
             }
+            if !mon.sim.violations.is_empty() {
+                // the simulated world became physically impossible: an engine fault,
+                // which ends the run as failed (never as recovered)
+                report.world_violations.append(&mut mon.sim.violations);
+                cur.tree.halt(&mut mon);
+                final_status = Some((
+                    "FAILURE",
+                    Some(format!(
+                        "world invariant violated {}",
+                        report.world_violations[0]
+                    )),
+                ));
+                break;
+            }
             mon.paused = false;
+            // the world moved past the steps some contingencies struck: they are over
+            open.retain(|k, o| {
+                if !o.is_past(&mon.held) {
+                    return true;
+                }
+                let c = &mut report.contingencies[o.entry];
+                if c.outcome == "pending" {
+                    c.outcome = "recovered".into();
+                }
+                if last_open.as_deref() == Some(k.as_str()) {
+                    last_open = None;
+                }
+                false
+            });
             let fired = inj.take_fired();
             // the action to take after this tick: None, resume, or a decision to apply
-            let mut apply: Option<(usize, Decision)> = None;
+            let mut apply: Option<(String, Decision)> = None;
             if !fired.is_empty() {
                 let leaves: Vec<u32> = trace
                     .iter()
@@ -1754,40 +1906,64 @@ impl<'p> Engine<'p> {
                         .checked_sub(base_call)
                         .and_then(|k| leaves.get(k).copied());
                     let obs = observation(&f, node, &cur.tree, &mon.sim.state);
-                    let o = open.entry(f.instance).or_insert_with(|| Open {
+                    let key = contingency_key(&f);
+                    let o = open.entry(key.clone()).or_insert_with(|| Open {
                         attempts: BTreeMap::new(),
                         entry: usize::MAX,
+                        step: struck_step(cur.mission_plan.as_deref(), &obs, &mon.held),
+                        held_at_open: mon.held.clone(),
                         last: obs.clone(),
                         node,
                         decisions: 0,
+                        instance: f.instance,
+                        serial: {
+                            serial += 1;
+                            serial - 1
+                        },
+                        applied: None,
                     });
-                    if o.entry != usize::MAX {
-                        let prev = &report.contingencies[o.entry];
-                        if prev.decision.rung == Some(1)
-                            && let Some(r) = &prev.decision.repair
-                        {
-                            *o.attempts.entry(r.clone()).or_default() += 1;
-                        }
+                    // it recurred after a replan: the replan did not clear it. (A
+                    // rung-1 repair is the tree's own: it runs its attempts, and is
+                    // spent when the failure reaches the root, counted there.)
+                    if let Some(r) = o.applied.take() {
+                        *o.attempts.entry(r).or_default() += 1;
                     }
                     o.node = node;
                     o.last = Observation {
                         attempts: o.attempts.clone(),
                         ..obs
                     };
-                    last_open = Some(f.instance);
+                    last_open = Some(key.clone());
                     let t = Instant::now();
                     let decided = self.decide_for(decide, &mut report, o, &f, opts.max_decisions);
                     match decided {
                         Err(e) => {
+                            final_status = Some(("STOPPED", Some(e)));
+                            break;
+                        }
+                        Ok(d) if opts.stop_at_first_fault => {
+                            let _ = d;
+                            report.repair_latencies.push(t.elapsed());
                             final_status = Some((
-                                "STOPPED",
-                                Some(format!("cannot decide on {}: {e}", f.name)),
+                                "FAILURE",
+                                Some(format!(
+                                    "{} observed (no repairs: the first failure ends the run)",
+                                    f.name
+                                )),
                             ));
                             break;
                         }
                         Ok(d) => {
                             let rung = d.rung.unwrap_or(4);
-                            if self.repairs && rung >= 2 && apply.is_none() {
+                            // a replan waits while a precompiled repair around the
+                            // failing node still has its budget (the failure reaching
+                            // the root says it is spent); a stop does not wait
+                            // (a state deviation failed no node: nothing retries it)
+                            let deferred = rung < 4
+                                && d.repair.is_some()
+                                && f.symptom != Symptom::StateDeviation
+                                && inside_precompiled(&cur.tree, node, &self.policy);
+                            if self.repairs && rung >= 2 && !deferred && apply.is_none() {
                                 applying = Some(t);
                             } else {
                                 report.repair_latencies.push(t.elapsed());
@@ -1795,8 +1971,8 @@ impl<'p> Engine<'p> {
                             if !self.repairs {
                                 continue;
                             }
-                            if rung >= 2 && apply.is_none() {
-                                apply = Some((f.instance, d));
+                            if rung >= 2 && !deferred && apply.is_none() {
+                                apply = Some((key.clone(), d));
                             } else if rung == 1
                                 && d.repair.as_deref() == Some("resetDriverAndRetry")
                                 && !is_covered(&cur.tree, node, "resetDriverAndRetry")
@@ -1804,7 +1980,7 @@ impl<'p> Engine<'p> {
                                 // not precompiled here (a transport inside another
                                 // repair's subtree): the engine resets the driver now, so
                                 // the enclosing retry does not meet the dropout again
-                                inj.after_action(crate::bt::synth::RESET_DRIVER, Status::Success);
+                                inj.clear_by(crate::bt::synth::RESET_DRIVER);
                                 let e = report.contingencies.len() - 1;
                                 report.contingencies[e].applied = Some(
                                     "resetDriverAndRetry: driver reset by the engine, tree resumed"
@@ -1820,17 +1996,32 @@ impl<'p> Engine<'p> {
             }
             if apply.is_none() && status == Status::Failure {
                 if !self.repairs {
-                    final_status = Some(("FAILURE", Some("the tree failed (repairs off)".into())));
+                    if retries < opts.retry_limit {
+                        // the generic retry: tick the root again, no ladder
+                        retries += 1;
+                        continue;
+                    }
+                    final_status = Some((
+                        "FAILURE",
+                        Some(if opts.retry_limit > 0 {
+                            format!(
+                                "the tree failed after {} generic retries (no repairs)",
+                                opts.retry_limit
+                            )
+                        } else {
+                            "the tree failed (repairs off)".into()
+                        }),
+                    ));
                     break;
                 }
-                let Some(inst) = last_open else {
+                let Some(key) = last_open.clone().filter(|k| open.contains_key(k)) else {
                     final_status = Some((
                         "FAILURE",
                         Some("the tree failed with no observed contingency".into()),
                     ));
                     break;
                 };
-                let o = open.get_mut(&inst).expect("open");
+                let o = open.get_mut(&key).expect("open");
                 let prev = report.contingencies[o.entry].clone();
                 // the rung-1 repair did not hold: exhausted if precompiled here, else one attempt used
                 if let (Some(1), Some(r)) = (prev.decision.rung, &prev.decision.repair) {
@@ -1838,16 +2029,18 @@ impl<'p> Engine<'p> {
                     let covered = is_covered(&cur.tree, o.node, r);
                     let a = o.attempts.entry(r.clone()).or_default();
                     if covered {
-                        // exhausted by this contingency's own firings; a precompiled
-                        // retry used up by other, independent faults (random injection)
-                        // leaves this one with only its own attempts
-                        *a = (*a).max(prev.observations.min(max));
+                        // the precompiled retry ran out: its attempts are spent
+                        *a = (*a).max(max);
                     } else {
                         *a += 1
                     }
+                } else if let Some(r) = o.applied.take() {
+                    // a replan whose tree failed again
+                    *o.attempts.entry(r).or_default() += 1;
                 }
                 o.last.attempts = o.attempts.clone();
-                let f = fired_of(&prev);
+                let mut f = fired_of(&prev);
+                f.instance = o.instance;
                 let t = Instant::now();
                 let decided = self.decide_for(decide, &mut report, o, &f, opts.max_decisions);
                 match &decided {
@@ -1856,29 +2049,26 @@ impl<'p> Engine<'p> {
                 }
                 match decided {
                     Err(e) => {
-                        final_status = Some((
-                            "STOPPED",
-                            Some(format!("cannot decide on {}: {e}", prev.name)),
-                        ));
+                        final_status = Some(("STOPPED", Some(e)));
                         break;
                     }
                     Ok(d) if d.rung == Some(1) => {
                         // engine-applied local repair, then resume
                         let r = d.repair.clone().unwrap_or_default();
                         if r == "resetDriverAndRetry" {
-                            inj.after_action(crate::bt::synth::RESET_DRIVER, Status::Success);
+                            inj.clear_by(crate::bt::synth::RESET_DRIVER);
                         }
                         let e = report.contingencies.len() - 1;
                         report.contingencies[e].applied =
                             Some(format!("{r}: repair steps re-achieved, tree resumed"));
                         continue;
                     }
-                    Ok(d) => apply = Some((inst, d)),
+                    Ok(d) => apply = Some((key, d)),
                 }
             }
-            if let Some((inst, d)) = apply {
+            if let Some((key, d)) = apply {
                 cur.tree.halt(&mut mon);
-                let e = open[&inst].entry;
+                let e = open[&key].entry;
                 let rung = d.rung.unwrap_or(4);
                 let repair = d.repair.clone().unwrap_or_default();
                 if rung >= 4 || d.repair.is_none() {
@@ -1897,7 +2087,7 @@ impl<'p> Engine<'p> {
                     break;
                 }
                 let done = mon.done_now();
-                let obs = open[&inst].last.clone();
+                let obs = open[&key].last.clone();
                 let next = if repair == "replanTaskWithNewType" {
                     let (Some(part), Some(ty)) = (obs.part.clone(), obs.observed_type.clone())
                     else {
@@ -1907,7 +2097,11 @@ impl<'p> Engine<'p> {
                         ));
                         break;
                     };
-                    self.substitute(&part, &ty, &done)
+                    let r = self.substitute(&part, &ty, &done);
+                    if r.is_ok() {
+                        inj.adopt_type(&part);
+                    }
+                    r
                 } else {
                     self.repaired_tree(&done)
                 };
@@ -1932,7 +2126,15 @@ impl<'p> Engine<'p> {
                             obs.part.as_deref(),
                         );
                         report.contingencies[e].applied = Some(what);
-                        report.contingencies[e].outcome = "recovered".into();
+                        // the plan changed: the other contingencies are over (this one
+                        // recurs in the new tree or its step completes)
+                        open.retain(|k, _| *k == key);
+                        if let Some(o) = open.get_mut(&key) {
+                            o.applied = Some(repair.clone());
+                            o.held_at_open = done.iter().cloned().collect();
+                            o.step =
+                                struck_step(p.mission_plan.as_deref(), &o.last, &o.held_at_open);
+                        }
                         cur = p;
                         cur.tree.set_trace(true);
                         let mut sim = SimWorld::at_start(cur.sim(&self.policy));
@@ -1995,11 +2197,21 @@ impl<'p> Engine<'p> {
     ) -> Result<Decision, String> {
         o.decisions += 1;
         if o.decisions > max_decisions {
+            // a safe stop, labelled as such: the ladder did not end it
+            if o.entry != usize::MAX {
+                report.contingencies[o.entry].outcome = "stopped".into();
+                report.contingencies[o.entry].applied = Some(format!(
+                    "stopped safely at the decision cap ({max_decisions} decisions)"
+                ));
+            }
             return Err(format!(
-                "more than {max_decisions} decisions for one contingency (RunOptions::max_decisions)"
+                "decision cap: more than {max_decisions} decisions for {} (safe stop; RunOptions::max_decisions)",
+                f.name
             ));
         }
-        let d = decide.decide(&o.last)?;
+        let d = decide
+            .decide(&o.last)
+            .map_err(|e| format!("cannot decide on {}: {e}", f.name))?;
         if o.entry != usize::MAX && report.contingencies[o.entry].decision.repair == d.repair {
             report.contingencies[o.entry].observations += 1;
             report.contingencies[o.entry].attempts = o.attempts.clone();
@@ -2010,7 +2222,8 @@ impl<'p> Engine<'p> {
         }
         report.contingencies.push(Explained {
             name: f.name.clone(),
-            instance: f.instance,
+            instance: o.instance,
+            contingency: o.serial,
             node: o.last.node.clone(),
             node_id: o.last.node_id.clone(),
             symptom: o.last.symptom,

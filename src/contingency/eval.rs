@@ -1,19 +1,18 @@
-//! Monte Carlo evaluation: many trials of one mission with random first-order and
-//! platform faults at a per-action rate (the [`super::Injector`]'s random mode), with
-//! and without repairs side by side.
+//! Monte Carlo evaluation: many trials of one mission with random faults of the KB's
+//! mix (every kind it declares, with its `asm:mixWeight` or a `--mix` override) at a
+//! per-action rate, in three arms on the same trial seeds:
 //!
-//! - With repairs: the tree carries the KB's precompiled repairs and the engine climbs
-//!   the escalation ladder.
-//! - Without repairs: the tree is synthesized with an empty repair policy and the first
-//!   root failure ends the trial (no escalation).
+//! - `none`: the tree without precompiled repairs; the first fault observed ends the
+//!   trial;
+//! - `retry`: the tree without precompiled repairs; a root failure is answered by
+//!   ticking the root again, up to `retry_limit` times (a generic retry, no ladder);
+//! - `repairs`: the precompiled repairs and the whole escalation ladder.
 //!
-//! Both arms run the same trial seeds (paired comparison). The pipeline, the trees and
-//! the decider are built once; each trial only resets the simulated world and the
-//! injector; the KB's reasoner memoizes its decisions, so after the first few trials a
-//! contingency costs a hash lookup. Deterministic: the same seed gives the same report.
+//! The pipeline, the trees and the decider are built once per worker; each trial only
+//! resets the simulated world and the injector. Counts merge by integer sums, so the
+//! report does not depend on the thread count. Deterministic per seed.
 
 use std::collections::BTreeMap;
-use std::io::{IsTerminal, Write};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
 
@@ -24,6 +23,30 @@ use super::faults::Rng;
 use super::model::Decide;
 use crate::cli::Pipeline;
 
+/// An arm of the evaluation.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub enum Arm {
+    None,
+    Retry,
+    Repairs,
+}
+
+impl Arm {
+    pub const ALL: [Arm; 3] = [Arm::None, Arm::Retry, Arm::Repairs];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Arm::None => "none",
+            Arm::Retry => "retry",
+            Arm::Repairs => "repairs",
+        }
+    }
+
+    pub fn parse(s: &str) -> Option<Arm> {
+        Arm::ALL.into_iter().find(|a| a.name() == s)
+    }
+}
+
 /// Settings of one evaluation.
 #[derive(Debug, Clone)]
 pub struct EvalOptions {
@@ -31,10 +54,12 @@ pub struct EvalOptions {
     /// Per-action probability of a random fault.
     pub fault_rate: f64,
     pub seed: u64,
-    /// Run the arm with repairs (off: `--no-repair`, only the arm without).
-    pub repairs: bool,
-    /// Also run the arm without repairs (side by side).
-    pub compare: bool,
+    /// The arms to run (in [`Arm::ALL`] order in the report).
+    pub arms: Vec<Arm>,
+    /// Root re-ticks of the `retry` arm.
+    pub retry_limit: usize,
+    /// Weights overriding the KB's mix (`--mix NAME=W`).
+    pub mix: BTreeMap<String, f64>,
     /// Draw a progress bar on stderr (only if stderr is a terminal).
     pub progress: bool,
     pub max_ticks: usize,
@@ -48,8 +73,9 @@ impl Default for EvalOptions {
             trials: 1000,
             fault_rate: 0.1,
             seed: 1,
-            repairs: true,
-            compare: true,
+            arms: Arm::ALL.to_vec(),
+            retry_limit: 3,
+            mix: BTreeMap::new(),
             progress: false,
             max_ticks: 100_000,
             threads: default_threads(),
@@ -62,118 +88,162 @@ pub fn default_threads() -> usize {
     std::thread::available_parallelism().map_or(1, |n| n.get())
 }
 
-/// The statistics of one arm (with or without repairs).
+/// What happened to the contingencies of one kind in one arm.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct KindStats {
+    /// Contingencies of the kind (a fault that recurs at one step is one).
+    pub injected: usize,
+    /// Those that ended recovered.
+    pub recovered: usize,
+    /// The rung that ended each (1..4; 4 is the operator: a safe stop); only the
+    /// `repairs` arm climbs a ladder.
+    pub by_rung: [usize; 4],
+    pub safe_stops: usize,
+}
+
+/// The statistics of one arm.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ArmStats {
-    pub repairs: bool,
+    pub arm: Arm,
     pub trials: usize,
     pub successes: usize,
-    /// `successes / trials`, 0..1.
-    pub success_rate: f64,
-    /// Failed trials by the class of the contingency that ended them: `level/order`
-    /// (`skill/first`, `task/first`, `unclassified`), `none` if no contingency was seen.
-    pub fatal_failures: BTreeMap<String, usize>,
-    /// Failed trials by final status (`FAILURE`, `STOPPED`).
-    pub statuses: BTreeMap<String, usize>,
-    /// Faults that fired, per trial (mean).
-    pub contingencies_per_run: f64,
-    /// Repair decisions taken, per trial (mean; a precompiled retry that fires three
-    /// times and an escalation count as two decisions).
-    pub repairs_per_run: f64,
-    /// Repairs by strategy (over all trials).
-    pub repairs_by_strategy: BTreeMap<String, usize>,
-    pub replans_per_run: f64,
-    pub actions_per_run: f64,
+    /// Trials that ended in a safe stop (the operator, or the decision cap).
+    pub safe_stops: usize,
+    /// Trials that failed otherwise (a failure nothing repaired, a tick limit, a world
+    /// invariant violated).
+    pub fatal_failures: usize,
+    /// Trials in which the simulated world broke an invariant (an engine fault).
+    pub world_violations: usize,
+    pub actions: u64,
+    pub by_kind: BTreeMap<String, KindStats>,
+}
+
+/// Wilson's score interval at 95 % for `k` successes in `n` trials.
+pub fn wilson(k: usize, n: usize) -> (f64, f64) {
+    if n == 0 {
+        return (0.0, 1.0);
+    }
+    let (k, n) = (k as f64, n as f64);
+    let z = 1.959_963_984_540_054_f64;
+    let p = k / n;
+    let d = 1.0 + z * z / n;
+    let c = (p + z * z / (2.0 * n)) / d;
+    let h = z * (p * (1.0 - p) / n + z * z / (4.0 * n * n)).sqrt() / d;
+    // exact at the ends (the formula gives 1 - 1e-16 for k = n)
+    let lo = if k == 0.0 { 0.0 } else { (c - h).max(0.0) };
+    let hi = if k == n { 1.0 } else { (c + h).min(1.0) };
+    (lo.min(p), hi.max(p))
 }
 
 impl ArmStats {
-    fn new(repairs: bool) -> ArmStats {
+    fn new(arm: Arm) -> ArmStats {
         ArmStats {
-            repairs,
+            arm,
             trials: 0,
             successes: 0,
-            success_rate: 0.0,
-            fatal_failures: BTreeMap::new(),
-            statuses: BTreeMap::new(),
-            contingencies_per_run: 0.0,
-            repairs_per_run: 0.0,
-            repairs_by_strategy: BTreeMap::new(),
-            replans_per_run: 0.0,
-            actions_per_run: 0.0,
+            safe_stops: 0,
+            fatal_failures: 0,
+            world_violations: 0,
+            actions: 0,
+            by_kind: BTreeMap::new(),
         }
+    }
+
+    pub fn success_rate(&self) -> f64 {
+        self.successes as f64 / self.trials.max(1) as f64
+    }
+
+    pub fn ci95(&self) -> (f64, f64) {
+        wilson(self.successes, self.trials)
     }
 
     fn add(&mut self, r: &RunReport) {
         self.trials += 1;
         if r.success() {
             self.successes += 1;
+        } else if r.status == "STOPPED" {
+            self.safe_stops += 1;
         } else {
-            *self.statuses.entry(r.status.clone()).or_default() += 1;
-            let class = match r.contingencies.last() {
-                None => "none".to_string(),
-                Some(c) => match &c.decision.order {
-                    Some(o) => format!("{}/{o}", c.decision.level),
-                    None => c.decision.level.clone(),
-                },
-            };
-            *self.fatal_failures.entry(class).or_default() += 1;
+            self.fatal_failures += 1;
         }
-        let observed: u32 = r.contingencies.iter().map(|c| c.observations).sum();
-        self.contingencies_per_run += f64::from(observed);
-        if self.repairs {
-            for c in &r.contingencies {
-                if let Some(rep) = &c.decision.repair {
-                    self.repairs_per_run += 1.0;
-                    *self.repairs_by_strategy.entry(rep.clone()).or_default() += 1;
+        if !r.world_violations.is_empty() {
+            self.world_violations += 1;
+        }
+        self.actions += r.actions as u64;
+        // the last entry of each contingency says how it ended
+        let mut last: BTreeMap<usize, usize> = BTreeMap::new();
+        for (i, c) in r.contingencies.iter().enumerate() {
+            last.insert(c.contingency, i);
+        }
+        for &i in last.values() {
+            let c = &r.contingencies[i];
+            let k = self.by_kind.entry(c.name.clone()).or_default();
+            k.injected += 1;
+            let rung = c.decision.rung.unwrap_or(4).clamp(1, 4) as usize;
+            match c.outcome.as_str() {
+                "recovered" => {
+                    k.recovered += 1;
+                    if self.arm == Arm::Repairs {
+                        k.by_rung[rung - 1] += 1;
+                    }
                 }
+                "stopped" => {
+                    k.safe_stops += 1;
+                    if self.arm == Arm::Repairs {
+                        k.by_rung[3] += 1;
+                    }
+                }
+                _ => {}
             }
         }
-        self.replans_per_run += r.replans as f64;
-        self.actions_per_run += r.actions as f64;
     }
 
-    /// Adds another worker's counts (before [`ArmStats::finish`]); every figure is a sum
-    /// of integers, so the merged result does not depend on how trials were split.
+    /// Adds another worker's counts; every figure is an integer sum, so the merged
+    /// result does not depend on how trials were split.
     fn merge(&mut self, o: ArmStats) {
         self.trials += o.trials;
         self.successes += o.successes;
-        for (k, n) in o.fatal_failures {
-            *self.fatal_failures.entry(k).or_default() += n;
+        self.safe_stops += o.safe_stops;
+        self.fatal_failures += o.fatal_failures;
+        self.world_violations += o.world_violations;
+        self.actions += o.actions;
+        for (name, k) in o.by_kind {
+            let m = self.by_kind.entry(name).or_default();
+            m.injected += k.injected;
+            m.recovered += k.recovered;
+            m.safe_stops += k.safe_stops;
+            for (a, b) in m.by_rung.iter_mut().zip(k.by_rung) {
+                *a += b;
+            }
         }
-        for (k, n) in o.statuses {
-            *self.statuses.entry(k).or_default() += n;
-        }
-        self.contingencies_per_run += o.contingencies_per_run;
-        self.repairs_per_run += o.repairs_per_run;
-        for (k, n) in o.repairs_by_strategy {
-            *self.repairs_by_strategy.entry(k).or_default() += n;
-        }
-        self.replans_per_run += o.replans_per_run;
-        self.actions_per_run += o.actions_per_run;
-    }
-
-    fn finish(&mut self) {
-        let n = self.trials.max(1) as f64;
-        self.success_rate = self.successes as f64 / n;
-        self.contingencies_per_run /= n;
-        self.repairs_per_run /= n;
-        self.replans_per_run /= n;
-        self.actions_per_run /= n;
     }
 
     pub fn to_json(&self) -> Value {
+        let (lo, hi) = self.ci95();
+        let by_kind: serde_json::Map<String, Value> = self
+            .by_kind
+            .iter()
+            .map(|(name, k)| {
+                (
+                    name.clone(),
+                    json!({
+                        "injected": k.injected,
+                        "recovered": k.recovered,
+                        "by_rung": {"1": k.by_rung[0], "2": k.by_rung[1], "3": k.by_rung[2], "4": k.by_rung[3]},
+                        "safe_stops": k.safe_stops,
+                    }),
+                )
+            })
+            .collect();
         json!({
-            "repairs": self.repairs,
-            "trials": self.trials,
+            "success_rate": self.success_rate(),
+            "ci95": [lo, hi],
             "successes": self.successes,
-            "success_rate": self.success_rate,
+            "safe_stops": self.safe_stops,
             "fatal_failures": self.fatal_failures,
-            "failed_by_status": self.statuses,
-            "contingencies_per_run": self.contingencies_per_run,
-            "repairs_per_run": self.repairs_per_run,
-            "repairs_by_strategy": self.repairs_by_strategy,
-            "replans_per_run": self.replans_per_run,
-            "actions_per_run": self.actions_per_run,
+            "world_violations": self.world_violations,
+            "actions_mean": self.actions as f64 / self.trials.max(1) as f64,
+            "by_kind": by_kind,
         })
     }
 }
@@ -185,114 +255,112 @@ pub struct EvalReport {
     pub trials: usize,
     pub fault_rate: f64,
     pub seed: u64,
-    /// The main arm: with repairs, or without under `--no-repair`.
-    pub main: ArmStats,
-    /// The arm without repairs, when compared side by side.
-    pub no_repair: Option<ArmStats>,
+    /// In [`Arm::ALL`] order, the arms run.
+    pub arms: Vec<ArmStats>,
     /// Wall time (not part of the JSON, which is deterministic).
     pub elapsed: Duration,
 }
 
 impl EvalReport {
-    pub fn success_rate(&self) -> f64 {
-        self.main.success_rate
+    pub fn arm(&self, a: Arm) -> Option<&ArmStats> {
+        self.arms.iter().find(|s| s.arm == a)
     }
 
-    /// Deterministic JSON: the main arm's figures at the top level, the arm without
-    /// repairs under `no_repair` (null under `--no-repair`).
+    /// Deterministic JSON: `{"mission", "trials", "fault_rate", "seed", "arms": {NAME: ..}}`.
     pub fn to_json(&self) -> Value {
-        let mut v = self.main.to_json();
-        v["mission"] = json!(self.mission);
-        v["fault_rate"] = json!(self.fault_rate);
-        v["seed"] = json!(self.seed);
-        v["no_repair"] = self
-            .no_repair
-            .as_ref()
-            .map(ArmStats::to_json)
-            .unwrap_or(Value::Null);
-        v
+        let arms: serde_json::Map<String, Value> = self
+            .arms
+            .iter()
+            .map(|a| (a.arm.name().to_string(), a.to_json()))
+            .collect();
+        json!({
+            "mission": self.mission,
+            "trials": self.trials,
+            "fault_rate": self.fault_rate,
+            "seed": self.seed,
+            "arms": arms,
+        })
     }
 
+    /// One table, the arms as columns.
     pub fn to_text(&self) -> String {
         let mut s = format!(
-            "{}: {} trials at fault rate {} per action (seed {})\n",
+            "{}: {} trials per arm at fault rate {} per action (seed {})\n",
             self.mission, self.trials, self.fault_rate, self.seed
         );
-        let arm = |s: &mut String, a: &ArmStats| {
-            *s += &format!(
-                "  {:<16} success {:6.2}% ({}/{}); {:.2} faults, {:.2} repairs, {:.2} replans per run\n",
-                if a.repairs {
-                    "with repairs"
-                } else {
-                    "without repairs"
-                },
-                a.success_rate * 100.0,
-                a.successes,
-                a.trials,
-                a.contingencies_per_run,
-                a.repairs_per_run,
-                a.replans_per_run,
-            );
-            if !a.fatal_failures.is_empty() {
-                let f: Vec<String> = a
-                    .fatal_failures
-                    .iter()
-                    .map(|(k, n)| format!("{k}: {n}"))
-                    .collect();
-                *s += &format!("  {:<16} fatal failures by class: {}\n", "", f.join(", "));
+        let w = 18;
+        let row = |s: &mut String, label: &str, cells: Vec<String>| {
+            *s += &format!("{label:<24}");
+            for c in cells {
+                *s += &format!("{c:>w$}");
             }
+            *s += "\n";
         };
-        arm(&mut s, &self.main);
-        if let Some(n) = &self.no_repair {
-            arm(&mut s, n);
-            s += &format!(
-                "  repairs add {:+.2} percentage points\n",
-                (self.main.success_rate - n.success_rate) * 100.0
+        row(
+            &mut s,
+            "",
+            self.arms.iter().map(|a| a.arm.name().to_string()).collect(),
+        );
+        let pct = |x: f64| format!("{:.1}%", x * 100.0);
+        row(
+            &mut s,
+            "success",
+            self.arms.iter().map(|a| pct(a.success_rate())).collect(),
+        );
+        row(
+            &mut s,
+            "  95% interval",
+            self.arms
+                .iter()
+                .map(|a| {
+                    let (lo, hi) = a.ci95();
+                    format!("{:.1}-{:.1}%", lo * 100.0, hi * 100.0)
+                })
+                .collect(),
+        );
+        let count = |f: fn(&ArmStats) -> usize| -> Vec<String> {
+            self.arms.iter().map(|a| f(a).to_string()).collect()
+        };
+        row(&mut s, "successes", count(|a| a.successes));
+        row(&mut s, "safe stops", count(|a| a.safe_stops));
+        row(&mut s, "fatal failures", count(|a| a.fatal_failures));
+        row(&mut s, "world violations", count(|a| a.world_violations));
+        row(
+            &mut s,
+            "actions per trial",
+            self.arms
+                .iter()
+                .map(|a| format!("{:.1}", a.actions as f64 / a.trials.max(1) as f64))
+                .collect(),
+        );
+        let mut kinds: Vec<&String> = self.arms.iter().flat_map(|a| a.by_kind.keys()).collect();
+        kinds.sort();
+        kinds.dedup();
+        if !kinds.is_empty() {
+            s += "recovered / contingencies, by kind:\n";
+        }
+        for k in kinds {
+            row(
+                &mut s,
+                &format!("  {k}"),
+                self.arms
+                    .iter()
+                    .map(|a| {
+                        a.by_kind
+                            .get(k)
+                            .map(|x| format!("{}/{}", x.recovered, x.injected))
+                            .unwrap_or_else(|| "0/0".into())
+                    })
+                    .collect(),
             );
         }
         s
     }
 }
 
-/// The seed of trial `i` (shared by both arms).
+/// The seed of trial `i` (shared by every arm).
 pub fn trial_seed(seed: u64, i: usize) -> u64 {
     Rng::new(seed ^ (i as u64).wrapping_mul(0xD1B5_4A32_D192_ED03)).next_u64()
-}
-
-struct Progress {
-    on: bool,
-    total: usize,
-    last: Instant,
-}
-
-impl Progress {
-    fn new(on: bool, total: usize) -> Progress {
-        Progress {
-            on: on && std::io::stderr().is_terminal(),
-            total,
-            last: Instant::now(),
-        }
-    }
-    fn tick(&mut self, done: usize) {
-        if !self.on || (done != self.total && self.last.elapsed() < Duration::from_millis(100)) {
-            return;
-        }
-        self.last = Instant::now();
-        let width = 30;
-        let filled = done * width / self.total.max(1);
-        let mut err = std::io::stderr().lock();
-        let _ = write!(
-            err,
-            "\r[{}{}] {done}/{}",
-            "#".repeat(filled),
-            " ".repeat(width - filled),
-            self.total
-        );
-        if done == self.total {
-            let _ = writeln!(err);
-        }
-        let _ = err.flush();
-    }
 }
 
 /// Runs the Monte Carlo evaluation of `p`'s mission, deciding with `decide` (each worker
@@ -303,21 +371,29 @@ pub fn eval<D: Decide + Clone + Send>(
     opts: &EvalOptions,
 ) -> Result<EvalReport, String> {
     let start = Instant::now();
-    let arms = usize::from(opts.repairs) + usize::from(!opts.repairs || opts.compare);
+    let mut arms = opts.arms.clone();
+    arms.sort();
+    arms.dedup();
     let threads = opts.threads.clamp(1, opts.trials.max(1));
     let done = AtomicUsize::new(0);
-    let mut bar = Progress::new(opts.progress, opts.trials * arms);
-    let results: Vec<Result<(ArmStats, ArmStats), String>> = std::thread::scope(|scope| {
+    let total = opts.trials * arms.len();
+    let bar = crate::progress::Progress::new(
+        &format!("eval at fault rate {}", opts.fault_rate),
+        total as u64,
+        opts.progress,
+    );
+    let arms_ref = &arms;
+    let results: Vec<Result<Vec<ArmStats>, String>> = std::thread::scope(|scope| {
         let workers: Vec<_> = (0..threads)
             .map(|t| {
                 let mut d = decide.clone();
                 let done = &done;
-                scope.spawn(move || run_trials(p, &mut d, opts, t, threads, done))
+                scope.spawn(move || run_trials(p, &mut d, opts, arms_ref, t, threads, done))
             })
             .collect();
         while !workers.iter().all(|w| w.is_finished()) {
-            bar.tick(done.load(Ordering::Relaxed));
-            std::thread::sleep(Duration::from_millis(20));
+            bar.set(done.load(Ordering::Relaxed) as u64);
+            std::thread::sleep(Duration::from_millis(50));
         }
         workers
             .into_iter()
@@ -327,88 +403,68 @@ pub fn eval<D: Decide + Clone + Send>(
             })
             .collect()
     });
-    bar.tick(opts.trials * arms);
-    let mut a_with = ArmStats::new(true);
-    let mut a_without = ArmStats::new(false);
+    bar.finish();
+    let mut merged: Vec<ArmStats> = arms.iter().map(|&a| ArmStats::new(a)).collect();
     for r in results {
-        let (w, wo) = r?;
-        a_with.merge(w);
-        a_without.merge(wo);
+        for (m, s) in merged.iter_mut().zip(r?) {
+            m.merge(s);
+        }
     }
-    a_with.finish();
-    a_without.finish();
-    let (main, no_repair) = if opts.repairs {
-        (a_with, opts.compare.then_some(a_without))
-    } else {
-        (a_without, None)
-    };
     Ok(EvalReport {
         mission: p.mission_plan.mission.clone(),
         trials: opts.trials,
         fault_rate: opts.fault_rate,
         seed: opts.seed,
-        main,
-        no_repair,
+        arms: merged,
         elapsed: start.elapsed(),
     })
 }
 
-/// Worker `t` of `threads`: the trials `i` with `i % threads == t`, both arms.
+/// Worker `t` of `threads`: the trials `i` with `i % threads == t`, every arm.
 fn run_trials(
     p: &Pipeline,
     decide: &mut dyn Decide,
     opts: &EvalOptions,
+    arms: &[Arm],
     t: usize,
     threads: usize,
     done: &AtomicUsize,
-) -> Result<(ArmStats, ArmStats), String> {
-    let mut with = if opts.repairs {
-        Some(Engine::new(p, true)?)
-    } else {
-        None
-    };
-    let mut without = if !opts.repairs || opts.compare {
-        Some(Engine::new(p, false)?)
-    } else {
-        None
-    };
-    let mut a_with = ArmStats::new(true);
-    let mut a_without = ArmStats::new(false);
+) -> Result<Vec<ArmStats>, String> {
+    let mut engines = Vec::new();
+    for &a in arms {
+        engines.push((a, Engine::new(p, a == Arm::Repairs)?, ArmStats::new(a)));
+    }
     for i in (t..opts.trials).step_by(threads) {
-        let ro = RunOptions {
-            faults: Vec::new(),
-            fault_rate: opts.fault_rate,
-            seed: trial_seed(opts.seed, i),
-            repairs: true,
-            max_ticks: opts.max_ticks,
-            ..RunOptions::default()
-        };
-        if let Some(e) = with.as_mut() {
-            let r = e.run(&ro, decide);
-            a_with.add(&r);
-            done.fetch_add(1, Ordering::Relaxed);
-        }
-        if let Some(e) = without.as_mut() {
-            let r = e.run(
-                &RunOptions {
-                    repairs: false,
-                    ..ro
+        for (a, e, stats) in engines.iter_mut() {
+            let ro = RunOptions {
+                faults: Vec::new(),
+                fault_rate: opts.fault_rate,
+                seed: trial_seed(opts.seed, i),
+                repairs: *a == Arm::Repairs,
+                max_ticks: opts.max_ticks,
+                retry_limit: if *a == Arm::Retry {
+                    opts.retry_limit
+                } else {
+                    0
                 },
-                decide,
-            );
-            a_without.add(&r);
+                stop_at_first_fault: *a == Arm::None,
+                mix: opts.mix.clone(),
+                ..RunOptions::default()
+            };
+            let r = e.run(&ro, decide);
+            stats.add(&r);
             done.fetch_add(1, Ordering::Relaxed);
         }
     }
-    Ok((a_with, a_without))
+    Ok(engines.into_iter().map(|(_, _, s)| s).collect())
 }
 
-/// One point of a success-rate curve.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// One point of a success-rate curve: each arm's rate and interval.
+#[derive(Debug, Clone, PartialEq)]
 pub struct CurvePoint {
     pub fault_rate: f64,
-    pub with_repairs: f64,
-    pub without_repairs: f64,
+    /// (arm, success rate, 95 % interval)
+    pub arms: Vec<(Arm, f64, (f64, f64))>,
 }
 
 /// Evaluates at each rate (same trials and seed) and returns the curve.
@@ -417,36 +473,35 @@ pub fn sweep<D: Decide + Clone + Send>(
     decide: &mut D,
     rates: &[f64],
     opts: &EvalOptions,
-) -> Result<Vec<CurvePoint>, String> {
+) -> Result<(Vec<CurvePoint>, Vec<EvalReport>), String> {
     let mut out = Vec::new();
+    let mut reports = Vec::new();
     for &r in rates {
         let rep = eval(
             p,
             decide,
             &EvalOptions {
                 fault_rate: r,
-                repairs: true,
-                compare: true,
                 ..opts.clone()
             },
         )?;
         out.push(CurvePoint {
             fault_rate: r,
-            with_repairs: rep.main.success_rate,
-            without_repairs: rep
-                .no_repair
-                .as_ref()
-                .map(|a| a.success_rate)
-                .unwrap_or(0.0),
+            arms: rep
+                .arms
+                .iter()
+                .map(|a| (a.arm, a.success_rate(), a.ci95()))
+                .collect(),
         });
+        reports.push(rep);
     }
-    Ok(out)
+    Ok((out, reports))
 }
 
 /// A hand-written SVG line chart of success rate (0..100%) against the per-action
-/// fault rate, with and without repairs.
+/// fault rate, one line per arm with its 95 % intervals as error bars.
 pub fn to_svg(title: &str, points: &[CurvePoint]) -> String {
-    let (w, h) = (640.0, 400.0);
+    let (w, h) = (680.0, 420.0);
     let (l, r, t, b) = (70.0, 20.0, 40.0, 60.0);
     let pw = w - l - r;
     let ph = h - t - b;
@@ -467,11 +522,10 @@ pub fn to_svg(title: &str, points: &[CurvePoint]) -> String {
     );
     s += &format!("<rect x=\"0\" y=\"0\" width=\"{w}\" height=\"{h}\" fill=\"white\"/>\n");
     s += &format!(
-        "<text x=\"{}\" y=\"22\" text-anchor=\"middle\" font-size=\"14\">{}</text>\n",
+        "<text x=\"{}\" y=\"22\" text-anchor=\"middle\" font-size=\"13\">{}</text>\n",
         w / 2.0,
         esc(title)
     );
-    // grid and y ticks
     for k in 0..=5 {
         let v = k as f64 / 5.0;
         s += &format!(
@@ -484,7 +538,6 @@ pub fn to_svg(title: &str, points: &[CurvePoint]) -> String {
             (v * 100.0).round()
         );
     }
-    // x ticks at the points
     for p in points {
         s += &format!(
             "<line x1=\"{:.1}\" y1=\"{:.1}\" x2=\"{:.1}\" y2=\"{:.1}\" stroke=\"#333\"/>\n<text x=\"{:.1}\" y=\"{:.1}\" text-anchor=\"middle\">{}</text>\n",
@@ -498,11 +551,8 @@ pub fn to_svg(title: &str, points: &[CurvePoint]) -> String {
         );
     }
     s += &format!(
-        "<line x1=\"{l}\" y1=\"{t}\" x2=\"{l}\" y2=\"{:.1}\" stroke=\"#333\"/>\n",
-        t + ph
-    );
-    s += &format!(
-        "<line x1=\"{l}\" y1=\"{:.1}\" x2=\"{:.1}\" y2=\"{:.1}\" stroke=\"#333\"/>\n",
+        "<line x1=\"{l}\" y1=\"{t}\" x2=\"{l}\" y2=\"{:.1}\" stroke=\"#333\"/>\n<line x1=\"{l}\" y1=\"{:.1}\" x2=\"{:.1}\" y2=\"{:.1}\" stroke=\"#333\"/>\n",
+        t + ph,
         t + ph,
         l + pw,
         t + ph
@@ -513,46 +563,55 @@ pub fn to_svg(title: &str, points: &[CurvePoint]) -> String {
         h - 15.0
     );
     s += &format!(
-        "<text x=\"18\" y=\"{:.1}\" text-anchor=\"middle\" transform=\"rotate(-90 18 {:.1})\">success rate</text>\n",
+        "<text x=\"18\" y=\"{:.1}\" text-anchor=\"middle\" transform=\"rotate(-90 18 {:.1})\">success rate (95% Wilson interval)</text>\n",
         t + ph / 2.0,
         t + ph / 2.0
     );
-    let series = [
-        ("with repairs", "#1f77b4", true),
-        ("without repairs", "#d62728", false),
+    let colors = [
+        (Arm::None, "#d62728"),
+        (Arm::Retry, "#ff7f0e"),
+        (Arm::Repairs, "#1f77b4"),
     ];
-    for (i, (name, color, with)) in series.iter().enumerate() {
-        let pts: Vec<String> = points
+    for (i, (arm, color)) in colors.iter().enumerate() {
+        let series: Vec<(f64, f64, (f64, f64))> = points
             .iter()
-            .map(|p| {
-                format!(
-                    "{:.1},{:.1}",
-                    x(p.fault_rate),
-                    y(if *with {
-                        p.with_repairs
-                    } else {
-                        p.without_repairs
-                    })
-                )
+            .filter_map(|p| {
+                p.arms
+                    .iter()
+                    .find(|a| a.0 == *arm)
+                    .map(|a| (p.fault_rate, a.1, a.2))
             })
+            .collect();
+        if series.is_empty() {
+            continue;
+        }
+        let pts: Vec<String> = series
+            .iter()
+            .map(|(fr, v, _)| format!("{:.1},{:.1}", x(*fr), y(*v)))
             .collect();
         s += &format!(
             "<polyline fill=\"none\" stroke=\"{color}\" stroke-width=\"2\" points=\"{}\"/>\n",
             pts.join(" ")
         );
-        for pt in &pts {
-            let (cx, cy) = pt.split_once(',').unwrap_or(("0", "0"));
-            s += &format!("<circle cx=\"{cx}\" cy=\"{cy}\" r=\"3\" fill=\"{color}\"/>\n");
+        for (fr, v, (lo, hi)) in &series {
+            let cx = x(*fr) + (i as f64 - 1.0) * 3.0;
+            s += &format!(
+                "<line x1=\"{cx:.1}\" y1=\"{:.1}\" x2=\"{cx:.1}\" y2=\"{:.1}\" stroke=\"{color}\"/>\n<circle cx=\"{cx:.1}\" cy=\"{:.1}\" r=\"3\" fill=\"{color}\"/>\n",
+                y(*lo),
+                y(*hi),
+                y(*v)
+            );
         }
-        let ly = t + 14.0 + 18.0 * i as f64;
-        let lx = l + pw - 140.0;
+        let ly = t + ph - 50.0 + 18.0 * i as f64;
+        let lx = l + 16.0;
         s += &format!(
-            "<line x1=\"{lx:.1}\" y1=\"{:.1}\" x2=\"{:.1}\" y2=\"{:.1}\" stroke=\"{color}\" stroke-width=\"2\"/>\n<text x=\"{:.1}\" y=\"{:.1}\">{name}</text>\n",
+            "<line x1=\"{lx:.1}\" y1=\"{:.1}\" x2=\"{:.1}\" y2=\"{:.1}\" stroke=\"{color}\" stroke-width=\"2\"/>\n<text x=\"{:.1}\" y=\"{:.1}\">{}</text>\n",
             ly - 4.0,
             lx + 20.0,
             ly - 4.0,
             lx + 26.0,
-            ly
+            ly,
+            arm.name()
         );
     }
     s += "</svg>\n";

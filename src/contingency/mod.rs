@@ -11,5 +11,5 @@ pub use engine::{
     Engine, Explained, JournalOptions, RunOptions, RunReport, run_journaled, run_with_faults,
 };
 pub use eval::{EvalOptions, EvalReport, eval};
-pub use faults::{CATALOG, FaultSpec, Injector};
+pub use faults::{FaultCatalog, FaultKind, FaultSpec, Injector};
 pub use model::{Decide, Decision, Observation, Symptom};

@@ -16,7 +16,8 @@ use std::sync::Arc;
 use serde_json::Value;
 
 use super::{KnowledgeBase, local_name};
-use crate::contingency::{Decide, Decision, Observation};
+use crate::contingency::faults::{FaultArg, FaultCatalog, FaultKind, Persistence};
+use crate::contingency::{Decide, Decision, Observation, Symptom};
 use crate::diag::Diagnostic;
 use crate::rules::{self, Database, Limits, Model, Origin, Pred, Prepared, Program, Source, Term};
 use crate::vocab;
@@ -24,7 +25,8 @@ use crate::vocab;
 /// The IRI predicates whose facts the contingency rules read.
 const READS: &[&str] = &[
     "suggestsLevel",
-    "recoverable",
+    "persistence",
+    "allowsReturnToPi",
     "needsKnowledge",
     "repairs",
     "ladderRung",
@@ -53,6 +55,209 @@ pub fn look_alike_types(model: &Model) -> BTreeMap<String, Vec<String>> {
         types.dedup();
     }
     out
+}
+
+/// The objects of one subject's facts of one predicate, each with its origin.
+type Values = Vec<(Term, Option<Origin>)>;
+
+/// The fault kinds the KB declares (every subject with an `asm:faultName`), read from
+/// the model: where each strikes, its symptom, cause, effects, persistence, what clears
+/// it and its weight in the random mix. A malformed value is a diagnostic at its line.
+pub fn fault_catalog(model: &Model) -> Result<FaultCatalog, Vec<Diagnostic>> {
+    let p = |l: &str| Pred::iri(&vocab::asm(l));
+    let mut diags = Vec::new();
+    // predicate -> subject -> values (with the fact's origin)
+    let mut by: HashMap<&str, HashMap<Term, Values>> = HashMap::new();
+    for local in [
+        "faultName",
+        "symptom",
+        "occursInSkill",
+        "strikesLeaf",
+        "persistence",
+        "clearedBy",
+        "clearProbability",
+        "mixWeight",
+        "skipsEffects",
+        "causeAdds",
+        "causeDeletes",
+        "causeContext",
+        "faultArgument",
+        "subjectPort",
+        "cause",
+    ] {
+        let pred = p(local);
+        let m = by.entry(local).or_default();
+        for row in model.facts(&pred) {
+            let o = model.origin(&pred, &row).cloned();
+            m.entry(row[0].clone())
+                .or_default()
+                .push((row[1].clone(), o));
+        }
+    }
+    let at = |o: &Option<Origin>| {
+        o.as_ref().map(|o| match o.line {
+            Some(l) => crate::diag::Location::new(&o.file, l, 1),
+            None => crate::diag::Location::file_only(&o.file),
+        })
+    };
+    let empty = HashMap::new();
+    let get = |k: &str| by.get(k).unwrap_or(&empty);
+    let mut kinds = Vec::new();
+    let mut names: Vec<(&Term, &Values)> = get("faultName").iter().collect();
+    names.sort_by(|a, b| a.1[0].0.cmp(&b.1[0].0));
+    for (subject, name) in names {
+        let Term::Str(n) = &name[0].0 else {
+            diags.push(
+                Diagnostic::error("bad-fault-kind", "asm:faultName is not a string")
+                    .at_opt(at(&name[0].1)),
+            );
+            continue;
+        };
+        let vals = |k: &str| get(k).get(subject).map(Vec::as_slice).unwrap_or(&[]);
+        let strs = |k: &str| -> Vec<String> {
+            let mut v: Vec<String> = vals(k)
+                .iter()
+                .filter_map(|(t, _)| match t {
+                    Term::Str(s) => Some(s.to_string()),
+                    _ => None,
+                })
+                .collect();
+            v.sort();
+            v
+        };
+        let iri = |k: &str| {
+            vals(k).first().and_then(|(t, o)| match t {
+                Term::Iri(i) => Some((local_name(i).to_string(), o.clone())),
+                _ => None,
+            })
+        };
+        let num = |k: &str, default: f64, diags: &mut Vec<Diagnostic>| -> f64 {
+            match vals(k).first() {
+                None => default,
+                Some((Term::Dec(d), _)) if (0.0..=1e6).contains(&d.get()) => d.get(),
+                Some((Term::Int(i), _)) if *i >= 0 => *i as f64,
+                Some((t, o)) => {
+                    diags.push(
+                        Diagnostic::error(
+                            "bad-fault-kind",
+                            format!("fault `{n}`: asm:{k} {t:?} is not a non-negative number"),
+                        )
+                        .at_opt(at(o)),
+                    );
+                    default
+                }
+            }
+        };
+        let symptom = match iri("symptom") {
+            Some((s, _)) if s == "actionFailure" => Symptom::ActionFailure,
+            Some((s, _)) if s == "conditionFailure" => Symptom::ConditionFailure,
+            Some((s, _)) if s == "stateDeviation" => Symptom::StateDeviation,
+            Some((s, _)) if s == "platformFault" => Symptom::PlatformFault,
+            other => {
+                diags.push(
+                    Diagnostic::error(
+                        "bad-fault-kind",
+                        format!(
+                            "fault `{n}`: asm:symptom {} is not one of asm:actionFailure, asm:conditionFailure, asm:stateDeviation, asm:platformFault",
+                            other.as_ref().map(|o| o.0.as_str()).unwrap_or("(missing)")
+                        ),
+                    )
+                    .at_opt(other.as_ref().and_then(|o| at(&o.1)).or_else(|| at(&name[0].1))),
+                );
+                continue;
+            }
+        };
+        let persistence = match iri("persistence") {
+            None => Persistence::Once,
+            Some((s, _)) if s == "once" => Persistence::Once,
+            Some((s, _)) if s == "untilCleared" => Persistence::UntilCleared,
+            Some((s, _)) if s == "permanent" => Persistence::Permanent,
+            Some((s, o)) => {
+                diags.push(
+                    Diagnostic::error(
+                        "bad-fault-kind",
+                        format!("fault `{n}`: asm:persistence asm:{s} is not asm:once, asm:untilCleared or asm:permanent"),
+                    )
+                    .at_opt(at(&o)),
+                );
+                continue;
+            }
+        };
+        let lits = |k: &str, diags: &mut Vec<Diagnostic>| -> Vec<crate::logic::Literal> {
+            let mut out = Vec::new();
+            for (t, o) in vals(k) {
+                let Term::Str(text) = t else { continue };
+                match crate::logic::parse_clause(text) {
+                    Ok(c) if c.0.len() == 1 && !c.0[0].negated => out.push(c.0[0].clone()),
+                    Ok(_) => diags.push(
+                        Diagnostic::error(
+                            "bad-fault-kind",
+                            format!(
+                                "fault `{n}`: asm:{k} \"{text}\" must be one atom (no `|`, no `!`)"
+                            ),
+                        )
+                        .at_opt(at(o)),
+                    ),
+                    Err(e) => diags.push(
+                        Diagnostic::error("bad-fault-kind", format!("fault `{n}`: asm:{k}: {e}"))
+                            .at_opt(at(o)),
+                    ),
+                }
+            }
+            out.sort();
+            out
+        };
+        let arg = match strs("faultArgument").first().map(String::as_str) {
+            None | Some("count") => FaultArg::Count,
+            Some("type") => FaultArg::Type,
+            Some(other) => {
+                diags.push(
+                    Diagnostic::error(
+                        "bad-fault-kind",
+                        format!("fault `{n}`: asm:faultArgument \"{other}\" is not \"count\" or \"type\""),
+                    )
+                    .at_opt(vals("faultArgument").first().and_then(|v| at(&v.1))),
+                );
+                FaultArg::Count
+            }
+        };
+        let leaves = strs("strikesLeaf");
+        if leaves.is_empty() && symptom != Symptom::StateDeviation {
+            diags.push(
+                Diagnostic::error(
+                    "bad-fault-kind",
+                    format!("fault `{n}` strikes nothing: it has no asm:strikesLeaf"),
+                )
+                .at_opt(at(&name[0].1))
+                .hint("name the behavior-tree node it strikes, e.g. asm:strikesLeaf \"Grasp\""),
+            );
+        }
+        kinds.push(FaultKind {
+            name: n.to_string(),
+            symptom,
+            skill: iri("occursInSkill").map(|s| s.0),
+            leaves,
+            persistence,
+            cleared_by: strs("clearedBy"),
+            clear_probability: num("clearProbability", 1.0, &mut diags).min(1.0),
+            weight: num("mixWeight", 1.0, &mut diags),
+            skips_effects: matches!(vals("skipsEffects").first(), Some((Term::Bool(true), _))),
+            adds: lits("causeAdds", &mut diags),
+            deletes: lits("causeDeletes", &mut diags),
+            context: lits("causeContext", &mut diags),
+            arg,
+            subject: strs("subjectPort")
+                .into_iter()
+                .next()
+                .unwrap_or_else(|| "part".to_string()),
+            cause: strs("cause").into_iter().next(),
+        });
+    }
+    if diags.is_empty() {
+        Ok(FaultCatalog::new(kinds))
+    } else {
+        Err(diags)
+    }
 }
 
 /// Classification and repair choice over a fixed KB.
