@@ -416,12 +416,14 @@ pub fn cmd_eval(
         max_ticks: a.max_ticks,
         threads: a.threads.unwrap_or_else(eval::default_threads),
     };
+    let rt = retyper(kb, rules, mission);
     let sweep_rates = rates
         .clone()
         .or_else(|| a.svg.as_ref().map(|_| SWEEP_RATES.to_vec()));
     match sweep_rates {
         None => {
-            let report = eval::eval(&p, &mut decide, &opts).map_err(Failure::Internal)?;
+            let report = eval::eval_retyped(&p, &mut decide, &opts, Some(rt.clone()))
+                .map_err(Failure::Internal)?;
             if a.json {
                 let _ = super::json_to_stdout(&report.to_json());
             } else {
@@ -430,8 +432,8 @@ pub fn cmd_eval(
             }
         }
         Some(rs) => {
-            let (pts, reports) =
-                eval::sweep(&p, &mut decide, &rs, &opts).map_err(Failure::Internal)?;
+            let (pts, reports) = eval::sweep(&p, &mut decide, &rs, &opts, Some(rt.clone()))
+                .map_err(Failure::Internal)?;
             if a.json {
                 let v: Vec<serde_json::Value> = reports.iter().map(|r| r.to_json()).collect();
                 let _ = super::json_to_stdout(&serde_json::Value::Array(v));

@@ -13,12 +13,13 @@
 //! report does not depend on the thread count. Deterministic per seed.
 
 use std::collections::BTreeMap;
+use std::sync::Arc;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
 
 use serde_json::{Value, json};
 
-use super::engine::{Engine, RunOptions, RunReport};
+use super::engine::{Engine, Retype, RunOptions, RunReport};
 use super::faults::Rng;
 use super::model::Decide;
 use crate::cli::Pipeline;
@@ -364,11 +365,23 @@ pub fn trial_seed(seed: u64, i: usize) -> u64 {
 }
 
 /// Runs the Monte Carlo evaluation of `p`'s mission, deciding with `decide` (each worker
-/// thread decides with its own clone).
+/// thread decides with its own clone). Without a way to re-type parts, a part found to
+/// be of another type stops safely ([`eval_retyped`] gives one).
 pub fn eval<D: Decide + Clone + Send>(
     p: &Pipeline,
     decide: &mut D,
     opts: &EvalOptions,
+) -> Result<EvalReport, String> {
+    eval_retyped(p, decide, opts, None)
+}
+
+/// [`eval`] whose `repairs` arm can rebuild the pipeline with a part's type changed
+/// (`replanTaskWithNewType`), as `asmkb run` does.
+pub fn eval_retyped<D: Decide + Clone + Send>(
+    p: &Pipeline,
+    decide: &mut D,
+    opts: &EvalOptions,
+    retype: Option<Arc<Retype>>,
 ) -> Result<EvalReport, String> {
     let start = Instant::now();
     let mut arms = opts.arms.clone();
@@ -388,7 +401,8 @@ pub fn eval<D: Decide + Clone + Send>(
             .map(|t| {
                 let mut d = decide.clone();
                 let done = &done;
-                scope.spawn(move || run_trials(p, &mut d, opts, arms_ref, t, threads, done))
+                let rt = retype.clone();
+                scope.spawn(move || run_trials(p, &mut d, opts, arms_ref, (t, threads), rt, done))
             })
             .collect();
         while !workers.iter().all(|w| w.is_finished()) {
@@ -426,13 +440,17 @@ fn run_trials(
     decide: &mut dyn Decide,
     opts: &EvalOptions,
     arms: &[Arm],
-    t: usize,
-    threads: usize,
+    (t, threads): (usize, usize),
+    retype: Option<Arc<Retype>>,
     done: &AtomicUsize,
 ) -> Result<Vec<ArmStats>, String> {
     let mut engines = Vec::new();
     for &a in arms {
-        engines.push((a, Engine::new(p, a == Arm::Repairs)?, ArmStats::new(a)));
+        let mut e = Engine::new(p, a == Arm::Repairs)?;
+        if a == Arm::Repairs {
+            e.retype = retype.clone();
+        }
+        engines.push((a, e, ArmStats::new(a)));
     }
     for i in (t..opts.trials).step_by(threads) {
         for (a, e, stats) in engines.iter_mut() {
@@ -473,17 +491,19 @@ pub fn sweep<D: Decide + Clone + Send>(
     decide: &mut D,
     rates: &[f64],
     opts: &EvalOptions,
+    retype: Option<Arc<Retype>>,
 ) -> Result<(Vec<CurvePoint>, Vec<EvalReport>), String> {
     let mut out = Vec::new();
     let mut reports = Vec::new();
     for &r in rates {
-        let rep = eval(
+        let rep = eval_retyped(
             p,
             decide,
             &EvalOptions {
                 fault_rate: r,
                 ..opts.clone()
             },
+            retype.clone(),
         )?;
         out.push(CurvePoint {
             fault_rate: r,
