@@ -83,12 +83,12 @@ fn an_unknown_kind_or_target_is_an_input_error_with_a_suggestion() {
         "run",
         "examples/paper-example.yaml",
         "--inject",
-        "grasp-failed@pZ",
+        "grasp-failed@pBB",
     ]);
     assert_eq!(out.status.code(), Some(1));
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(
-        err.contains("bad-fault") && err.contains("target `pZ`"),
+        err.contains("bad-fault") && err.contains("target `pBB`"),
         "{err}"
     );
     assert!(err.contains("did you mean"), "{err}");
@@ -131,4 +131,33 @@ fn a_malformed_kind_is_a_diagnostic_naming_its_file() {
         err.contains("bad-fault-kind") && err.contains("bad.ttl"),
         "{err}"
     );
+}
+
+#[test]
+fn run_explain_prints_the_class_and_repair_proofs_as_explain_does() {
+    let out = asmkb(&[
+        "run",
+        "examples/paper-example.yaml",
+        "--inject",
+        "grasp-failed@pB",
+        "--explain",
+    ]);
+    assert!(out.status.success());
+    let text = String::from_utf8_lossy(&out.stdout);
+    for want in [
+        "level:",
+        "order:",
+        "axis:",
+        "<- [monitoring-rule] rules/contingency.dl:",
+        "<- [transient-cause-is-first-order] rules/contingency.dl:",
+        "(fact, ontology/contingency.ttl)",
+        "(fact, kb/repairs.ttl)",
+        "(absent)",
+        "attempts so far: none",
+    ] {
+        assert!(text.contains(want), "{want}:\n{text}");
+    }
+    for raw in ["{\"file\"", "[null]", "{}"] {
+        assert!(!text.contains(raw), "raw JSON `{raw}` in:\n{text}");
+    }
 }

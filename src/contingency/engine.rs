@@ -280,14 +280,14 @@ impl RunReport {
             );
             if explain {
                 s += &format!(
-                    "  symptom: {} at node {} ({}), observed {} time(s); attempts so far {:?}\n",
+                    "  symptom: {} at node {} ({}), observed {} time(s); attempts so far: {}\n",
                     c.symptom.local_name(),
                     c.node,
                     c.node_id,
                     c.observations,
-                    c.attempts
+                    attempts_text(&c.attempts)
                 );
-                s += "  class, because:\n";
+                s += "  class (level, order, axis), because:\n";
                 s += &indent(&proof_text(&d.class_proof, 0), "    ");
                 s += &format!(
                     "  repair {}, because:\n",
@@ -330,61 +330,97 @@ fn indent(text: &str, pre: &str) -> String {
     text.lines().map(|l| format!("{pre}{l}\n")).collect()
 }
 
-/// Renders a proof-tree JSON (`{"fact"/"conclusion": .., "rule": .., "premises"/"children": [..]}`
-/// or anything else) as indented lines.
+/// Renders a proof-tree JSON (the shape of `rules::Proof::to_json`) in the tree format
+/// of `asmkb explain`: each fact, `<- [rule] file:line` for a derived one, `(fact,
+/// file:line)` for a base fact, `not ... (absent)` and `check ...` under it. An object
+/// of proofs by name (`{"level": .., "order": .., "axis": ..}`) prints each under its
+/// name.
 pub fn proof_text(v: &Value, depth: usize) -> String {
     let pad = "  ".repeat(depth);
-    match v {
-        Value::Null => format!("{pad}(no proof)\n"),
-        Value::Object(m) => {
-            let head = ["fact", "conclusion", "atom", "goal"]
-                .iter()
-                .find_map(|k| m.get(*k))
-                .map(|x| {
-                    x.as_str()
-                        .map(str::to_string)
-                        .unwrap_or_else(|| x.to_string())
-                });
-            let rule = ["rule", "by", "source"]
-                .iter()
-                .find_map(|k| m.get(*k))
-                .map(|x| {
-                    x.as_str()
-                        .map(str::to_string)
-                        .unwrap_or_else(|| x.to_string())
-                });
-            let mut s = String::new();
-            match (head, rule) {
-                (Some(h), Some(r)) => s += &format!("{pad}{h}  [{r}]\n"),
-                (Some(h), None) => s += &format!("{pad}{h}\n"),
-                (None, _) => {
-                    for (k, x) in m {
-                        if !x.is_array() && !x.is_object() {
-                            s += &format!("{pad}{k}: {x}\n");
-                        }
-                    }
-                }
-            }
-            for k in ["premises", "children", "body", "proof"] {
-                if let Some(Value::Array(xs)) = m.get(k) {
-                    for x in xs {
-                        s += &proof_text(x, depth + 1);
-                    }
-                } else if let Some(x @ Value::Object(_)) = m.get(k) {
-                    s += &proof_text(x, depth + 1);
-                }
-            }
-            s
+    let Value::Object(m) = v else {
+        return match v {
+            Value::Null => format!("{pad}(no proof)\n"),
+            Value::Array(xs) => xs.iter().map(|x| proof_text(x, depth)).collect(),
+            other => format!(
+                "{pad}{}\n",
+                other
+                    .as_str()
+                    .map_or_else(|| other.to_string(), str::to_string)
+            ),
+        };
+    };
+    let Some(fact) = m.get("fact").and_then(Value::as_str) else {
+        // proofs by name
+        let mut s = String::new();
+        for (k, x) in m {
+            s += &format!("{pad}{k}:\n");
+            s += &proof_text(x, depth + 1);
         }
-        Value::Array(xs) => xs.iter().map(|x| proof_text(x, depth)).collect(),
-        other => format!(
-            "{pad}{}\n",
-            other
-                .as_str()
-                .map(str::to_string)
-                .unwrap_or_else(|| other.to_string())
-        ),
+        return s;
+    };
+    let str_of = |x: &Value, k: &str| x.get(k).and_then(Value::as_str).map(str::to_string);
+    let line_of = |x: &Value| x.get("line").and_then(Value::as_u64);
+    let mut s = format!("{pad}{fact}");
+    match (
+        m.get("rule").filter(|r| r.is_object()),
+        m.get("origin").filter(|o| o.is_object()),
+    ) {
+        (Some(r), _) => {
+            let file = str_of(r, "file").unwrap_or_default();
+            let at = match line_of(r) {
+                Some(l) => format!("{file}:{l}"),
+                None => file,
+            };
+            match str_of(r, "name") {
+                Some(n) if n != at => s += &format!("    <- [{n}] {at}\n"),
+                _ => s += &format!("    <- {at}\n"),
+            }
+        }
+        (None, Some(o)) => {
+            let file = str_of(o, "file").unwrap_or_default();
+            match line_of(o) {
+                Some(l) => s += &format!("    (fact, {file}:{l})\n"),
+                None => s += &format!("    (fact, {file})\n"),
+            }
+        }
+        _ => s += "\n",
     }
+    if let Some(Value::Array(xs)) = m.get("premises") {
+        for x in xs {
+            s += &proof_text(x, depth + 1);
+        }
+    }
+    for a in m
+        .get("absent")
+        .and_then(Value::as_array)
+        .into_iter()
+        .flatten()
+    {
+        s += &format!(
+            "{pad}  not {}    (absent)\n",
+            a.as_str().unwrap_or_default()
+        );
+    }
+    for c in m
+        .get("checks")
+        .and_then(Value::as_array)
+        .into_iter()
+        .flatten()
+    {
+        s += &format!("{pad}  check {}\n", c.as_str().unwrap_or_default());
+    }
+    s
+}
+
+/// `retryGrasp 3, taskReplan 1`, or `none`.
+fn attempts_text(a: &BTreeMap<String, u32>) -> String {
+    if a.is_empty() {
+        return "none".into();
+    }
+    a.iter()
+        .map(|(k, n)| format!("{k} {n}"))
+        .collect::<Vec<_>>()
+        .join(", ")
 }
 
 // ---------------------------------------------------------------------------

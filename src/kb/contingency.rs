@@ -429,22 +429,24 @@ impl Reasoner {
                 .map(|i| local_name(i).trim_end_matches(suffix).to_string())
         };
         let level = short(&level_iri, "Level").unwrap_or_else(|| "unclassified".into());
-        let class_proof = match (&order_iri, &level_iri) {
-            (Some(o), _) => model
-                .explain(
-                    &Pred::iri(&vocab::asm("classifiedOrder")),
-                    &[rec.clone(), Term::iri(o)],
-                )
-                .map(|p| p.to_json())
-                .unwrap_or(Value::Null),
-            (None, Some(l)) => model
-                .explain(
-                    &Pred::iri(&vocab::asm("classifiedLevel")),
-                    &[rec.clone(), Term::iri(l)],
-                )
-                .map(|p| p.to_json())
-                .unwrap_or(Value::Null),
-            _ => Value::Null,
+        // the proof of each part of the class: level, order and axis
+        let mut class = serde_json::Map::new();
+        for (key, pred, iri) in [
+            ("level", "classifiedLevel", &level_iri),
+            ("order", "classifiedOrder", &order_iri),
+            ("axis", "classifiedAxis", &axis_iri),
+        ] {
+            if let Some(i) = iri
+                && let Some(p) =
+                    model.explain(&Pred::iri(&vocab::asm(pred)), &[rec.clone(), Term::iri(i)])
+            {
+                class.insert(key.to_string(), p.to_json());
+            }
+        }
+        let class_proof = if class.is_empty() {
+            Value::Null
+        } else {
+            Value::Object(class)
         };
         let (repair_proof, rung, max_attempts, pattern, missing) = match &repair_iri {
             Some(r) => {
