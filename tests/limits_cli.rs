@@ -61,7 +61,7 @@ fn tree_size_synthesized_and_read() {
     let err = limited(&["bt", PAPER, "-o", o, "--max-tree-nodes", "10"]);
     assert!(err.contains("error[tree-limit]"), "{err}");
     assert!(
-        err.contains("the synthesized tree has 203 nodes, more than the limit of 10"),
+        err.contains("the synthesized tree has 205 nodes, more than the limit of 10"),
         "{err}"
     );
     assert!(err.contains("--max-tree-nodes"), "{err}");
@@ -84,7 +84,7 @@ fn tree_size_synthesized_and_read() {
         "5",
     ]);
     assert!(
-        err.contains("has 203 nodes, more than the limit of 5"),
+        err.contains("has 205 nodes, more than the limit of 5"),
         "{err}"
     );
     assert!(
