@@ -75,6 +75,8 @@ count_parser!(parts, usize, 2, MAX_PARTS);
 count_parser!(fasteners, usize, 0, MAX_FASTENERS);
 count_parser!(trials, usize, 1, 100_000_000u64);
 count_parser!(threads, usize, 1, 1024);
+// root re-ticks of eval's `retry` arm
+count_parser!(retry_limit, usize, 0, 1_000);
 count_parser!(reps, usize, 1, 1000);
 count_parser!(fit_from, usize, 0, MAX_PARTS);
 
