@@ -240,6 +240,13 @@ pub enum Command {
         /// A mission to load with the KB.
         #[arg(long, value_name = "FILE")]
         mission: Option<PathBuf>,
+        /// Explain why the fact does NOT hold: for each rule that could derive it, the
+        /// first premise that fails, with the bindings (exit 1 if the fact holds).
+        #[arg(long)]
+        why_not: bool,
+        /// With --why-not: how many levels of derived premises to explain.
+        #[arg(long, value_name = "N", default_value_t = 4, requires = "why_not")]
+        depth: usize,
         /// JSON output.
         #[arg(long)]
         json: bool,
@@ -787,8 +794,13 @@ fn execute(cmd: Command) -> Result<(), Failure> {
             rules,
             fact,
             mission,
+            why_not,
+            depth,
             json,
-        } => reason::cmd_explain(&kb, &rules, &fact, mission.as_deref(), json),
+        } => match why_not {
+            true => reason::cmd_why_not(&kb, &rules, &fact, mission.as_deref(), depth, json),
+            false => reason::cmd_explain(&kb, &rules, &fact, mission.as_deref(), json),
+        },
         Command::Plan {
             kb,
             rules,

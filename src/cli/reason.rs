@@ -77,7 +77,8 @@ pub struct GeometryOutcome {
     /// Casts and the blocked-by relations they derive.
     pub casts: Grounding,
     /// Disagreements between derived and declared relations (and, when shapes are not
-    /// strict, the shapes that could not be built).
+    /// strict, the shapes that could not be built), then the rule-body predicates that
+    /// nothing defines (`undefined-predicate`).
     pub warnings: Vec<Diagnostic>,
 }
 
@@ -139,6 +140,8 @@ pub fn reason_from(
         warnings.extend(bad_shapes);
         crate::diag::sort(&mut warnings);
     }
+    // A rule-body predicate nothing defines, declares or uses (a typo).
+    warnings.extend(kbase.check_rule_predicates(&program, &model));
     for (name, ns) in kbase.prefixes() {
         if model.prefixes().get(name).is_none() {
             model.prefixes_mut().insert(name, ns);
@@ -260,6 +263,64 @@ pub fn cmd_infer(
     Ok(())
 }
 
+/// Parses FACT as the command line wrote it (errors located in `<fact>`).
+fn parse_cli_fact(fact: &str, model: &Model) -> Result<(Pred, Vec<Term>), Failure> {
+    rules::parse_fact(fact, model.prefixes()).map_err(|e| {
+        let mut d = Diagnostic::from(&e);
+        if let Some(l) = &mut d.location {
+            l.file = "<fact>".into();
+        }
+        Failure::Invalid(vec![d])
+    })
+}
+
+/// `asmkb explain --why-not FACT`: exit 0 with why it does not hold; exit 1 (and its
+/// proof) when it holds.
+pub fn cmd_why_not(
+    kb: &KbArgs,
+    rules: &RuleArgs,
+    fact: &str,
+    mission: Option<&Path>,
+    depth: usize,
+    json: bool,
+) -> Result<(), Failure> {
+    let r = reason(kb, rules, mission)?;
+    let (pred, args) = parse_cli_fact(fact, &r.model)?;
+    match r.model.why_not(&pred, &args, depth) {
+        Some(w) => {
+            if json {
+                println!(
+                    "{}",
+                    serde_json::to_string_pretty(&w.to_json()).unwrap_or_default()
+                );
+            } else {
+                print!("{w}");
+            }
+            Ok(())
+        }
+        None => {
+            let proof = r.model.explain(&pred, &args);
+            if json {
+                let v = json!({
+                    "fact": rules::format_fact(&pred, &args, r.model.prefixes()),
+                    "holds": true,
+                    "proof": proof.as_ref().map(|p| p.to_json()),
+                });
+                println!("{}", serde_json::to_string_pretty(&v).unwrap_or_default());
+            } else {
+                println!(
+                    "{} holds:",
+                    rules::format_fact(&pred, &args, r.model.prefixes())
+                );
+                if let Some(p) = proof {
+                    print!("{p}");
+                }
+            }
+            Err(Failure::Reported(1))
+        }
+    }
+}
+
 pub fn cmd_explain(
     kb: &KbArgs,
     rules: &RuleArgs,
@@ -268,13 +329,7 @@ pub fn cmd_explain(
     json: bool,
 ) -> Result<(), Failure> {
     let r = reason(kb, rules, mission)?;
-    let (pred, args) = rules::parse_fact(fact, r.model.prefixes()).map_err(|e| {
-        let mut d = Diagnostic::from(&e);
-        if let Some(l) = &mut d.location {
-            l.file = "<fact>".into();
-        }
-        Failure::Invalid(vec![d])
-    })?;
+    let (pred, args) = parse_cli_fact(fact, &r.model)?;
     match r.model.explain(&pred, &args) {
         Some(proof) => {
             if json {
@@ -321,10 +376,17 @@ pub fn cmd_skills(
             .find(|t| t.name == name || t.label.as_deref() == Some(name))
         else {
             let names: Vec<String> = types.iter().map(|t| t.name.clone()).collect();
-            return Err(Failure::Invalid(vec![
-                Diagnostic::error("unknown-part-type", format!("unknown part type `{name}`"))
-                    .hint(crate::mission::suggest(name, &names, "known part types")),
-            ]));
+            return Err(Failure::Invalid(vec![match r.kb.part_type_problem(name) {
+                Some((why, fix)) => Diagnostic::error(
+                    "unknown-part-type",
+                    format!("unknown part type `{name}`: {why}"),
+                )
+                .hint(fix),
+                None => {
+                    Diagnostic::error("unknown-part-type", format!("unknown part type `{name}`"))
+                        .hint(crate::mission::suggest(name, &names, "known part types"))
+                }
+            }]));
         };
         let tt = Term::iri(&t.iri);
         let admits = asm_pred("admitsSkill");
@@ -404,6 +466,24 @@ pub fn cmd_skills(
         v.sort();
         v
     };
+    // With --explain, why an attachment that got no type got none: why not each type
+    // some rule's head could give it.
+    let type_iris: Vec<Term> = if explain {
+        r.kb.attachment_types()
+            .map_err(|e| Failure::Internal(e.to_string()))?
+            .into_iter()
+            .map(|(iri, _)| Term::iri(&iri))
+            .collect()
+    } else {
+        Vec::new()
+    };
+    let why_no_type = |a: &Term| -> Vec<rules::WhyNot> {
+        type_iris
+            .iter()
+            .filter_map(|t| m.why_not(&type_p, &[a.clone(), t.clone()], SKILLS_WHY_NOT_DEPTH))
+            .filter(|w| !w.attempts.is_empty())
+            .collect()
+    };
     let mut out = Vec::new();
     for id in ids {
         let a = Term::iri(&format!("{}{id}", info.namespace));
@@ -426,7 +506,13 @@ pub fn cmd_skills(
                     }
                     o
                 }).collect::<Vec<_>>(),
-            })).collect::<Vec<_>>(),
+            })).map(|mut v: Value| {
+                if explain && v["type"].is_null() {
+                    let a = Term::iri(&format!("{}{}", info.namespace, v["id"].as_str().unwrap_or_default()));
+                    v["why_no_type"] = Value::Array(why_no_type(&a).iter().map(|w| w.to_json()).collect());
+                }
+                v
+            }).collect::<Vec<_>>(),
         });
         println!("{}", serde_json::to_string_pretty(&v).unwrap_or_default());
         return Ok(());
@@ -454,7 +540,15 @@ pub fn cmd_skills(
                     print!("{p}");
                 }
             }
+            if types.is_empty() {
+                for w in why_no_type(a) {
+                    print!("{w}");
+                }
+            }
         }
     }
     Ok(())
 }
+
+/// Levels of derived premises `skills --explain` shows for an attachment with no type.
+const SKILLS_WHY_NOT_DEPTH: usize = 3;

@@ -219,6 +219,7 @@ pub struct Preloaded {
     home: PathBuf,
     files: Vec<ParsedFile>,
     quads: Vec<Quad>,
+    shapes: Option<super::shacl::Shapes>,
 }
 
 impl Preloaded {
@@ -239,10 +240,12 @@ impl Preloaded {
         if !errors.is_empty() {
             return Err(errors);
         }
+        let shapes = super::shacl::Shapes::shipped(home)?;
         Ok(Preloaded {
             home: home.to_path_buf(),
             files,
             quads,
+            shapes,
         })
     }
 
@@ -269,6 +272,7 @@ impl Preloaded {
         let store = Store::new().map_err(|e| vec![Diagnostic::error("kb", e.to_string())])?;
         super::bulk_insert(&store, self.quads.iter().cloned().chain(quads))
             .map_err(|e| vec![Diagnostic::from(&e)])?;
+        let warnings = super::validate(self.shapes.as_ref(), &store, &parsed)?;
         let mut sources = Vec::new();
         let mut prefixes: Vec<(String, String)> = Vec::new();
         for p in parsed {
@@ -293,7 +297,7 @@ impl Preloaded {
             prefixes,
             home: self.home.clone(),
         };
-        Ok((kb, Vec::new()))
+        Ok((kb, warnings))
     }
 }
 

@@ -46,6 +46,7 @@ pub(super) fn to_triples(
     m: &Mission,
     part_types: &[PartType],
     att_types: &[(String, Vec<String>)],
+    why: &dyn Fn(&str) -> Option<(String, String)>,
 ) -> Result<(MissionInfo, LocatedTriples), Vec<Diagnostic>> {
     let ns = vocab::mission_ns(&m.name);
     let graph = vocab::mission_graph(&m.name);
@@ -79,17 +80,23 @@ pub(super) fn to_triples(
             .collect();
         let ty = match matches.as_slice() {
             [] => {
-                errors.push(
-                    Diagnostic::error(
-                        "unknown-part-type",
-                        format!("part `{}` has unknown part type `{}`", p.id.value, p.part_type.value),
-                    )
-                    .at(p.part_type.loc.clone())
-                    .hint(format!(
-                        "{}; a new part type is a Turtle class below asm:Part, loaded with --kb FILE",
-                        suggest(&p.part_type.value, &names, "known part types")
-                    )),
+                let message = format!(
+                    "part `{}` has unknown part type `{}`",
+                    p.id.value, p.part_type.value
                 );
+                errors.push(match why(&p.part_type.value) {
+                    Some((why, fix)) => {
+                        Diagnostic::error("unknown-part-type", format!("{message}: {why}"))
+                            .at(p.part_type.loc.clone())
+                            .hint(fix)
+                    }
+                    None => Diagnostic::error("unknown-part-type", message)
+                        .at(p.part_type.loc.clone())
+                        .hint(format!(
+                            "{}; a new part type is a Turtle class below asm:Part, loaded with --kb FILE",
+                            suggest(&p.part_type.value, &names, "known part types")
+                        )),
+                });
                 continue;
             }
             [one] => *one,

@@ -16,6 +16,7 @@ pub mod policy;
 pub mod problem;
 pub mod query;
 pub mod reason;
+pub mod shacl;
 
 use std::collections::HashSet;
 use std::path::{Path, PathBuf};
@@ -243,12 +244,19 @@ impl KnowledgeBase {
         let inserted = inserter
             .join()
             .unwrap_or_else(|_| Err(KbError::Store("the inserting thread panicked".into())));
-        let warnings = Vec::new();
         errors.extend(check_terms(&parsed));
         if !errors.is_empty() {
             return Err(errors);
         }
         inserted.map_err(|e| vec![Diagnostic::from(&e)])?;
+        // The vocabulary's shapes: an error fails the load (so no value that cannot be
+        // a dimension reaches the rules); warnings are returned.
+        let shapes = if sources.shipped {
+            shacl::Shapes::shipped(&sources.home)?
+        } else {
+            None
+        };
+        let warnings = validate(shapes.as_ref(), &store, &parsed)?;
         let mut infos = Vec::new();
         let mut prefixes: Vec<(String, String)> = Vec::new();
         for p in parsed {
@@ -338,6 +346,109 @@ impl KnowledgeBase {
         Ok(out)
     }
 
+    /// Why `name` (a part type name a mission or `--part-type` wrote) is not a usable
+    /// part type although the KB names it: (why, what would fix it). `None` when no
+    /// IRI outside the missions has that local name or label.
+    pub fn part_type_problem(&self, name: &str) -> Option<(String, String)> {
+        if name.is_empty()
+            || !name
+                .chars()
+                .all(|c| c.is_alphanumeric() || matches!(c, '-' | '_' | '.'))
+        {
+            return None;
+        }
+        let q = format!(
+            "SELECT DISTINCT ?s ?g WHERE {{ GRAPH ?g {{ ?s ?p ?o }} FILTER(isIRI(?s) && !STRSTARTS(STR(?s), \"{mission}\") && (STRENDS(STR(?s), \"#{name}\") || STRENDS(STR(?s), \"/{name}\") || (?p = <{label}> && STR(?o) = \"{name}\"))) }} ORDER BY ?s ?g",
+            mission = vocab::MISSION_BASE,
+            label = vocab::RDFS_LABEL,
+        );
+        let rows = self.select(&q).ok()?;
+        let (Some(Term::NamedNode(s)), g) = (rows.first()?[0].clone(), rows.first()?[1].clone())
+        else {
+            return None;
+        };
+        let file = match g {
+            Some(Term::NamedNode(g)) => self
+                .sources
+                .iter()
+                .find(|x| x.graph == g.as_str())
+                .map(|x| x.display.clone()),
+            _ => None,
+        }
+        .unwrap_or_else(|| "the KB".into());
+        let short = vocab::compact(s.as_str(), None);
+        let objects = |p: &str| -> Vec<String> {
+            let q = format!(
+                "SELECT DISTINCT ?o WHERE {{ <{}> <{p}> ?o }} ORDER BY ?o",
+                s.as_str()
+            );
+            self.select(&q)
+                .unwrap_or_default()
+                .into_iter()
+                .filter_map(|r| match &r[0] {
+                    Some(Term::NamedNode(n)) => Some(n.as_str().to_string()),
+                    _ => None,
+                })
+                .collect()
+        };
+        let part = vocab::asm("Part");
+        let below_part = |c: &str| -> bool {
+            let q = format!(
+                "ASK {{ <{c}> <{sub}>* <{part}> }}",
+                sub = vocab::RDFS_SUBCLASS_OF
+            );
+            matches!(self.query(&q), Ok(QueryAnswer::Boolean(true)))
+        };
+        let classes = [
+            format!("{}Class", vocab::OWL),
+            format!("{}Class", vocab::RDFS),
+        ];
+        let types = objects(vocab::RDF_TYPE);
+        let supers = objects(vocab::RDFS_SUBCLASS_OF);
+        let is_class = !supers.is_empty() || types.iter().any(|t| classes.contains(t));
+        let categories = "one of asm:Screw, asm:Bolt, asm:Nut, asm:Washer, asm:Dowel, asm:Pin, asm:Tile, asm:BasePlate, asm:LPlate, asm:Shaft, asm:Pulley, asm:Spacer, asm:Cap, asm:Belt, asm:Housing, asm:Bearing, asm:Motor (ontology/parts.ttl)";
+        if s.as_str().starts_with(vocab::ASM) && is_class && below_part(s.as_str()) {
+            return Some((
+                format!("{short} is a category of the ontology, not a part type"),
+                format!(
+                    "declare a part type of that category, e.g. `kb:my-{name} a owl:Class ; rdfs:subClassOf {short} .`, and name it in the mission"
+                ),
+            ));
+        }
+        if !is_class {
+            let of: Vec<String> = types
+                .iter()
+                .filter(|t| !classes.contains(t))
+                .map(|t| vocab::compact(t, None))
+                .collect();
+            return Some(match of.first() {
+                Some(t) => (
+                    format!(
+                        "{short} ({file}) is declared as an individual (a {t}), not as a class"
+                    ),
+                    format!(
+                        "a part type is a class: write `{short} a owl:Class ; rdfs:subClassOf {t} .` (a category below asm:Part)"
+                    ),
+                ),
+                None => (
+                    format!(
+                        "{short} ({file}) is named in the KB but declared neither as a class nor with a type"
+                    ),
+                    format!(
+                        "declare it as a part type: `{short} a owl:Class ; rdfs:subClassOf` {categories}"
+                    ),
+                ),
+            });
+        }
+        if !below_part(s.as_str()) {
+            return Some((
+                format!("{short} ({file}) is a class with no category: it is not below asm:Part"),
+                format!("add `rdfs:subClassOf` {categories}"),
+            ));
+        }
+        None
+    }
+
     /// Attachment types: (IRI, names a mission may write for it).
     pub fn attachment_types(&self) -> Result<Vec<(String, Vec<String>)>, KbError> {
         let q = format!(
@@ -370,7 +481,8 @@ impl KnowledgeBase {
         let att_types = self
             .attachment_types()
             .map_err(|e| vec![Diagnostic::from(&e)])?;
-        let (info, triples) = mission::to_triples(m, &part_types, &att_types)?;
+        let why = |name: &str| self.part_type_problem(name);
+        let (info, triples) = mission::to_triples(m, &part_types, &att_types, &why)?;
         let graph = NamedNode::new_unchecked(info.graph.clone());
         self.defer_graph(graph, triples.iter().map(|(t, _)| t.clone()).collect());
         self.provenance.extend(triples);
@@ -538,6 +650,24 @@ pub fn local_name(iri: &str) -> &str {
         .or_else(|| iri.rsplit_once('/'))
         .map(|(_, l)| l)
         .unwrap_or(iri)
+}
+
+/// Checks the loaded data against the vocabulary's shapes: the errors, or the warnings.
+fn validate(
+    shapes: Option<&shacl::Shapes>,
+    store: &Store,
+    files: &[load::ParsedFile],
+) -> Result<Vec<Diagnostic>, Vec<Diagnostic>> {
+    let Some(shapes) = shapes else {
+        return Ok(Vec::new());
+    };
+    let results = shapes.validate(store);
+    let mut diags = shacl::to_diagnostics(&results, store, files);
+    crate::diag::sort(&mut diags);
+    if diags.iter().any(Diagnostic::is_error) {
+        return Err(diags);
+    }
+    Ok(diags)
 }
 
 fn display_path(f: &Path, home: &Path) -> String {

@@ -217,6 +217,90 @@ impl KnowledgeBase {
     }
 }
 
+impl KnowledgeBase {
+    /// An IRI predicate used in a rule body that no rule defines, the ontology does not
+    /// declare (no file has it as a subject) and no loaded data uses (no fact in
+    /// `model`) is most likely a typo: a warning at the atom, with the closest known
+    /// predicates.
+    pub fn check_rule_predicates(&self, program: &Program, model: &Model) -> Vec<Diagnostic> {
+        let mut out = Vec::new();
+        let mut known: Option<Vec<String>> = None;
+        for (pred, loc) in program.undefined_body_predicates() {
+            // Internal relations may be given by the code that evaluates the program
+            // (the contingency engine's `attempts`); only the vocabulary is checked.
+            let rules::Pred::Iri(iri) = &pred else {
+                continue;
+            };
+            if model.count(&pred) > 0 || self.declares(iri) {
+                continue;
+            }
+            let known = known.get_or_insert_with(|| self.known_predicates(program, model));
+            let shown = pred.display(model.prefixes()).to_string();
+            let hint = match crate::mission::closest(&shown, known).first() {
+                Some(k) => format!("did you mean `{k}`? Otherwise declare the property in ontology/ or add a rule or fact that defines it"),
+                None => "fix the spelling, declare the property in ontology/, or add a rule or fact that defines it".into(),
+            };
+            out.push(
+                Diagnostic::warning(
+                    "undefined-predicate",
+                    format!("`{shown}` is used in a rule body, but no rule defines it, the ontology does not declare it and no loaded data uses it"),
+                )
+                .at(loc)
+                .hint(hint),
+            );
+        }
+        out
+    }
+
+    /// Whether a loaded file has `iri` as a subject. Only the files' graphs are asked
+    /// (never held back, see `deferred`): the store is read as it is, without inserting
+    /// the mission's and the inferred triples, which declare nothing.
+    fn declares(&self, iri: &str) -> bool {
+        let Ok(n) = NamedNode::new(iri) else {
+            return false;
+        };
+        self.store
+            .quads_for_pattern(Some(n.as_ref().into()), None, None, None)
+            .next()
+            .is_some()
+    }
+
+    /// Predicates a rule may mean: those with facts, those rules define, and the
+    /// ontology's properties (printed with the model's prefixes).
+    fn known_predicates(&self, program: &Program, model: &Model) -> Vec<String> {
+        let mut v: Vec<String> = model
+            .predicates()
+            .filter(|p| model.count(p) > 0)
+            .cloned()
+            .chain(program.defined_predicates())
+            .map(|p| p.display(model.prefixes()).to_string())
+            .collect();
+        let q = format!(
+            "SELECT DISTINCT ?p WHERE {{ ?p a ?k FILTER(STRSTARTS(STR(?p), \"{}\") && ?k IN (<{o}ObjectProperty>, <{o}DatatypeProperty>, <{r}Property>)) }}",
+            vocab::ASM,
+            o = vocab::OWL,
+            r = vocab::RDF,
+        );
+        // the files' declarations only (as in `declares`)
+        if let Ok(super::QueryAnswer::Solutions { rows, .. }) =
+            super::query::run(&self.store, &q, None)
+        {
+            for row in rows {
+                if let Some(Term::NamedNode(n)) = &row[0] {
+                    v.push(
+                        rules::Pred::iri(n.as_str())
+                            .display(model.prefixes())
+                            .to_string(),
+                    );
+                }
+            }
+        }
+        v.sort();
+        v.dedup();
+        v
+    }
+}
+
 /// Evaluation failed: a limit was reached or the store refused the results.
 #[derive(Debug, thiserror::Error)]
 pub enum ReasonError {

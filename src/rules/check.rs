@@ -87,6 +87,8 @@ pub(crate) struct Checked {
     /// Component of every predicate that is the head of a rule (see [`Rule::component`]).
     pub components: HashMap<Pred, usize>,
     pub n_components: usize,
+    /// The predicate of every body atom, with where it is written.
+    pub body_atoms: Vec<(Pred, Location)>,
 }
 
 struct Arities {
@@ -217,6 +219,7 @@ pub(crate) fn check(
             for l in r.body.iter().flatten() {
                 if let AstLit::Pos(a) | AstLit::Neg(a) = l {
                     atoms_ok &= arities.register(a, prefixes, errors);
+                    out.body_atoms.push((a.pred.clone(), a.loc.clone()));
                 }
             }
             let Some(body) = &r.body else {

@@ -47,6 +47,7 @@ mod proof;
 mod syntax;
 mod term;
 mod view;
+mod whynot;
 
 pub use error::{EvalError, RuleError};
 pub use eval::{Database, EvalStats, Extra, Model, OriginId, Prepared, evaluate};
@@ -57,6 +58,7 @@ pub use term::{
     TermDisplay, XSD, format_fact,
 };
 pub use view::{Pairs, TermId};
+pub use whynot::{Attempt, FailedPremise, WHY_NOT_STEPS, WhyNot};
 
 use std::sync::Arc;
 use std::time::Duration;
@@ -162,6 +164,42 @@ impl Program {
     /// Number of strata.
     pub fn strata(&self) -> usize {
         self.checked.n_strata
+    }
+
+    /// Predicates of rule bodies that no rule and no fact of the program defines, each
+    /// with where it is first written (file order), sorted by that location. Whether
+    /// the data gives them facts is the caller's question.
+    pub fn undefined_body_predicates(&self) -> Vec<(Pred, crate::diag::Location)> {
+        let c = &self.checked;
+        let defined: std::collections::HashSet<&Pred> = c
+            .rules
+            .iter()
+            .map(|r| &r.head.pred)
+            .chain(c.facts.iter().map(|f| &f.pred))
+            .collect();
+        let mut seen = std::collections::HashSet::new();
+        let mut out: Vec<(Pred, crate::diag::Location)> = c
+            .body_atoms
+            .iter()
+            .filter(|(p, _)| !defined.contains(p) && seen.insert(p.clone()))
+            .cloned()
+            .collect();
+        out.sort_by(|a, b| a.1.cmp(&b.1));
+        out
+    }
+
+    /// Predicates that rules derive (heads) or facts of the rule files state.
+    pub fn defined_predicates(&self) -> Vec<Pred> {
+        let c = &self.checked;
+        let mut v: Vec<Pred> = c
+            .rules
+            .iter()
+            .map(|r| r.head.pred.clone())
+            .chain(c.facts.iter().map(|f| f.pred.clone()))
+            .collect();
+        v.sort();
+        v.dedup();
+        v
     }
 
     /// Predicates used by the program with their arities, sorted.

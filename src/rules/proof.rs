@@ -232,7 +232,7 @@ impl Model {
         Some(self.explain_row(p, r))
     }
 
-    fn explain_row(&self, pred: usize, row: usize) -> Proof {
+    pub(super) fn explain_row(&self, pred: usize, row: usize) -> Proof {
         let mut nodes: Vec<Node> = vec![Node {
             pred,
             row,
