@@ -593,6 +593,27 @@ struct Data<'a> {
     supers: std::cell::OnceCell<HashMap<Term, HashSet<Term>>>,
 }
 
+/// Removes repeated terms keeping the first (a triple in several graphs): the lists
+/// are almost always of one or two.
+fn dedup_terms(v: &mut Vec<Term>) {
+    if v.len() < 2 {
+        return;
+    }
+    if v.len() <= 16 {
+        let mut i = 1;
+        while i < v.len() {
+            if v[..i].contains(&v[i]) {
+                v.remove(i);
+            } else {
+                i += 1;
+            }
+        }
+        return;
+    }
+    let mut seen: HashSet<Term> = HashSet::with_capacity(v.len());
+    v.retain(|t| seen.insert(t.clone()));
+}
+
 fn subject_of(t: &Term) -> Option<NamedOrBlankNode> {
     match t {
         Term::NamedNode(n) => Some(n.clone().into()),
@@ -612,8 +633,7 @@ impl Data<'_> {
             .flatten()
             .map(|q| q.object)
             .collect();
-        out.sort_by_key(|t| t.to_string());
-        out.dedup();
+        dedup_terms(&mut out);
         out
     }
 
@@ -624,8 +644,7 @@ impl Data<'_> {
             .flatten()
             .map(|q| q.subject.into())
             .collect();
-        out.sort_by_key(|t| t.to_string());
-        out.dedup();
+        dedup_terms(&mut out);
         out
     }
 
@@ -695,8 +714,7 @@ impl Data<'_> {
                 out
             }
         };
-        out.sort_by_key(|t| t.to_string());
-        out.dedup();
+        dedup_terms(&mut out);
         out
     }
 
@@ -747,8 +765,10 @@ impl Data<'_> {
                 }
             }
         }
-        out.sort_by_key(|a| a.0.to_string());
-        out.dedup_by(|a, b| a.0 == b.0);
+        // the first anchor of each focus, in the store's order (results are sorted
+        // by location when they become diagnostics)
+        let mut seen: HashSet<Term> = HashSet::with_capacity(out.len());
+        out.retain(|(f, _)| seen.insert(f.clone()));
         out
     }
 }
