@@ -440,3 +440,34 @@ fn why_not_of_a_base_relation_and_of_an_unknown_predicate() {
         stdout(&o)
     );
 }
+
+#[test]
+fn many_bad_values_are_reported_up_to_a_bound() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("many.ttl");
+    let mut text = String::from(
+        "@prefix asm: <https://w3id.org/asmkb/ontology#> .\n@prefix kb: <https://w3id.org/asmkb/kb#> .\n",
+    );
+    for i in 0..150 {
+        text.push_str(&format!(
+            "kb:many-f{i} a asm:CylindricalBody ; asm:diameter -1.0 .\n"
+        ));
+    }
+    std::fs::write(&file, text).unwrap();
+    let o = asmkb(&["check", "--kb", file.to_str().unwrap()]);
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(1));
+    assert_eq!(err.matches("error[bad-dimension]").count(), 100, "{err}");
+    assert!(err.contains("error[shape-violation]: more shape results not shown (at most 100 are reported, 50 left)"), "{err}");
+    // each at its line and the column of its value
+    for i in 0..150 {
+        let name = format!("kb:many-f{i}");
+        let at = format!(
+            "many.ttl:{}:{}: error[bad-dimension]: asm:diameter -1.0 of {name} ",
+            i + 3,
+            name.len() + 39
+        );
+        let shown = err.lines().any(|l| l.contains(&format!("of {name} ")));
+        assert_eq!(shown, err.contains(&at), "{at}\n{err}");
+    }
+}

@@ -1004,18 +1004,33 @@ pub fn to_diagnostics(
         .collect();
     let by_graph: HashMap<&str, &ParsedFile> =
         files.iter().map(|f| (f.graph.as_str(), f)).collect();
+    let mut texts: HashMap<String, TextIndex> = HashMap::new();
     let mut out = Vec::new();
-    for r in results {
+    let mut hidden: Option<Severity> = None;
+    let mut n_hidden = 0usize;
+    // errors first, so that a bound on the count never hides an error behind warnings
+    let ordered = results
+        .iter()
+        .filter(|r| r.severity == Severity::Error)
+        .chain(results.iter().filter(|r| r.severity != Severity::Error));
+    for r in ordered {
         if r.severity == Severity::Warning
             && r.value.is_some()
             && errors.contains(&(&r.focus, r.path.as_deref(), r.value.as_ref()))
         {
             continue;
         }
-        let loc = r
-            .anchor
-            .as_ref()
-            .and_then(|(s, p, o, at_object)| locate(store, &by_graph, s, p, o, *at_object));
+        if out.len() >= MAX_SHAPE_DIAGNOSTICS {
+            n_hidden += 1;
+            hidden = Some(match hidden {
+                Some(Severity::Error) => Severity::Error,
+                _ => r.severity,
+            });
+            continue;
+        }
+        let loc = r.anchor.as_ref().and_then(|(s, p, o, at_object)| {
+            locate(store, &by_graph, &mut texts, s, p, o, *at_object)
+        });
         let d = match r.severity {
             Severity::Error => Diagnostic::error(leak_code(&r.code), r.message.clone()),
             Severity::Warning => Diagnostic::warning(leak_code(&r.code), r.message.clone()),
@@ -1026,8 +1041,21 @@ pub fn to_diagnostics(
             None => d,
         });
     }
+    if let Some(severity) = hidden {
+        let message = format!(
+            "more shape results not shown (at most {MAX_SHAPE_DIAGNOSTICS} are reported, {n_hidden} left)"
+        );
+        out.push(match severity {
+            Severity::Error => Diagnostic::error("shape-violation", message),
+            Severity::Warning => Diagnostic::warning("shape-violation", message),
+        });
+    }
     out
 }
+
+/// Shape results reported as diagnostics in one load (each is located in its file's
+/// text; the rest are counted).
+pub const MAX_SHAPE_DIAGNOSTICS: usize = 100;
 
 /// Diagnostic codes are `&'static str`; the shipped shapes' codes are interned here
 /// (unknown codes of a user's shapes file become `shape-violation`).
@@ -1053,6 +1081,7 @@ fn leak_code(code: &str) -> &'static str {
 fn locate(
     store: &Store,
     by_graph: &HashMap<&str, &ParsedFile>,
+    texts: &mut HashMap<String, TextIndex>,
     s: &Term,
     p: &NamedNode,
     o: &Term,
@@ -1074,12 +1103,13 @@ fn locate(
         .collect();
     files.sort_by(|a, b| a.display.cmp(&b.display));
     let f = files.first()?;
-    Some(
-        match locate_triple(&f.text, &f.prefixes, s, p, o, at_object) {
-            Some((l, c)) => Location::new(&f.display, l, c),
-            None => Location::file_only(&f.display),
-        },
-    )
+    let index = texts
+        .entry(f.graph.as_str().to_string())
+        .or_insert_with(|| TextIndex::new(&f.text));
+    Some(match index.locate(&f.prefixes, s, p, o, at_object) {
+        Some((l, c)) => Location::new(&f.display, l, c),
+        None => Location::file_only(&f.display),
+    })
 }
 
 /// The ways a term may be written in Turtle.
@@ -1119,80 +1149,112 @@ pub fn locate_triple(
     o: &Term,
     at_object: bool,
 ) -> Option<(usize, usize)> {
-    let chars: Vec<char> = text.chars().collect();
-    let masked = mask(&chars);
-    let find_all = |needle: &str, from: usize, to: usize| -> Vec<usize> {
-        let n: Vec<char> = needle.chars().collect();
-        let mut out = Vec::new();
-        if n.is_empty() || to < n.len() {
-            return out;
-        }
-        let mut i = from;
-        while i + n.len() <= to {
-            if chars[i..i + n.len()] == n[..] && boundary(&chars, i, i + n.len(), &masked, &n) {
-                out.push(i);
-            }
-            i += 1;
-        }
-        out
-    };
-    let subject_starts: Vec<usize> = match s {
-        Term::NamedNode(_) => {
-            let mut v: Vec<usize> = needles(s.as_ref(), prefixes, false)
-                .iter()
-                .flat_map(|n| find_all(n, 0, chars.len()))
-                .collect();
-            v.sort();
-            v
-        }
-        _ => vec![0],
-    };
-    let p_needles = needles(p.as_ref().into(), prefixes, true);
-    let o_needles = needles(o.as_ref(), prefixes, false);
-    let o_number = match o {
-        Term::Literal(l) if l.datatype().as_str().starts_with(vocab::XSD) => numeric(l),
-        _ => None,
-    };
-    let mut fallback = None;
-    for start in subject_starts {
-        let end = if matches!(s, Term::NamedNode(_)) {
-            statement_end(&chars, &masked, start)
-        } else {
-            chars.len()
-        };
-        let mut ps: Vec<(usize, usize)> = p_needles
-            .iter()
-            .flat_map(|n| {
-                find_all(n, start, end)
-                    .into_iter()
-                    .map(|i| (i, i + n.chars().count()))
-            })
-            .collect();
-        ps.sort();
-        for (pi, pe) in ps {
-            if masked[pi] {
-                continue;
-            }
-            fallback.get_or_insert(pi);
-            let stop = (pe..end)
-                .find(|&i| {
-                    !masked[i] && (chars[i] == ';' || chars[i] == '.' && is_end_dot(&chars, i))
-                })
-                .unwrap_or(end);
-            let mut os: Vec<usize> = o_needles
-                .iter()
-                .flat_map(|n| find_all(n, pe, stop))
-                .collect();
-            if let Some(x) = o_number {
-                os.extend(numbers(&chars, &masked, pe, stop, x));
-            }
-            os.sort();
-            if let Some(&oi) = os.first() {
-                return Some(line_col(&chars, if at_object { oi } else { pi }));
-            }
-        }
+    TextIndex::new(text).locate(prefixes, s, p, o, at_object)
+}
+
+/// A file's text as characters, with what is inside strings, IRIs and comments
+/// masked: built once per file, for every triple located in it.
+pub(crate) struct TextIndex {
+    chars: Vec<char>,
+    masked: Vec<bool>,
+}
+
+impl TextIndex {
+    pub(crate) fn new(text: &str) -> TextIndex {
+        let chars: Vec<char> = text.chars().collect();
+        let masked = mask(&chars);
+        TextIndex { chars, masked }
     }
-    fallback.map(|i| line_col(&chars, i))
+
+    /// [`locate_triple`] in this text.
+    pub(crate) fn locate(
+        &self,
+        prefixes: &[(String, String)],
+        s: &Term,
+        p: &NamedNode,
+        o: &Term,
+        at_object: bool,
+    ) -> Option<(usize, usize)> {
+        let (chars, masked) = (&self.chars, &self.masked);
+        let find_all = |needle: &str, from: usize, to: usize| -> Vec<usize> {
+            let n: Vec<char> = needle.chars().collect();
+            let mut out = Vec::new();
+            let Some(&first) = n.first() else {
+                return out;
+            };
+            if to < n.len() {
+                return out;
+            }
+            let mut i = from;
+            while i + n.len() <= to {
+                if chars[i] == first
+                    && chars[i..i + n.len()] == n[..]
+                    && boundary(chars, i, i + n.len(), masked, &n)
+                {
+                    out.push(i);
+                }
+                i += 1;
+            }
+            out
+        };
+        let subject_starts: Vec<usize> = match s {
+            Term::NamedNode(_) => {
+                let mut v: Vec<usize> = needles(s.as_ref(), prefixes, false)
+                    .iter()
+                    .flat_map(|n| find_all(n, 0, chars.len()))
+                    .collect();
+                v.sort();
+                v
+            }
+            _ => vec![0],
+        };
+        let p_needles = needles(p.as_ref().into(), prefixes, true);
+        let o_needles = needles(o.as_ref(), prefixes, false);
+        let o_number = match o {
+            Term::Literal(l) if l.datatype().as_str().starts_with(vocab::XSD) => numeric(l),
+            _ => None,
+        };
+        let mut fallback = None;
+        for start in subject_starts {
+            let end = if matches!(s, Term::NamedNode(_)) {
+                statement_end(chars, masked, start)
+            } else {
+                chars.len()
+            };
+            let mut ps: Vec<(usize, usize)> = p_needles
+                .iter()
+                .flat_map(|n| {
+                    find_all(n, start, end)
+                        .into_iter()
+                        .map(|i| (i, i + n.chars().count()))
+                })
+                .collect();
+            ps.sort();
+            for (pi, pe) in ps {
+                if masked[pi] {
+                    continue;
+                }
+                fallback.get_or_insert(pi);
+                let stop = (pe..end)
+                    .find(|&i| {
+                        !masked[i] && (chars[i] == ';' || chars[i] == '.' && is_end_dot(chars, i))
+                    })
+                    .unwrap_or(end);
+                let mut os: Vec<usize> = o_needles
+                    .iter()
+                    .flat_map(|n| find_all(n, pe, stop))
+                    .collect();
+                if let Some(x) = o_number {
+                    os.extend(numbers(chars, masked, pe, stop, x));
+                }
+                os.sort();
+                if let Some(&oi) = os.first() {
+                    return Some(line_col(chars, if at_object { oi } else { pi }));
+                }
+            }
+        }
+        fallback.map(|i| line_col(chars, i))
+    }
 }
 
 /// Starts of the bare numeric tokens in `from..to` whose value is `x`.
