@@ -591,6 +591,59 @@ struct Data<'a> {
     store: &'a Store,
     /// class -> its superclasses (reflexive, transitive), computed once on first use.
     supers: std::cell::OnceCell<HashMap<Term, HashSet<Term>>>,
+    /// The triples of the predicates the shapes follow (paths, `rdf:type`), by subject
+    /// and predicate and by predicate and object: one scan of the store per predicate,
+    /// then hash lookups (a store lookup decodes its terms each time).
+    by_sp: HashMap<(Term, NamedNode), Vec<Term>>,
+    by_po: HashMap<(NamedNode, Term), Vec<Term>>,
+}
+
+impl<'a> Data<'a> {
+    fn new(store: &'a Store, shapes: &Shapes) -> Data<'a> {
+        fn preds(p: &PathExpr, out: &mut Vec<NamedNode>) {
+            match p {
+                PathExpr::Pred(n) => out.push(n.clone()),
+                PathExpr::Inverse(i) | PathExpr::OneOrMore(i) | PathExpr::ZeroOrMore(i) => {
+                    preds(i, out)
+                }
+            }
+        }
+        let mut wanted = vec![NamedNode::new_unchecked(vocab::RDF_TYPE)];
+        for sh in &shapes.shapes {
+            if let Some(p) = &sh.path {
+                preds(p, &mut wanted);
+            }
+        }
+        wanted.sort();
+        wanted.dedup();
+        let mut by_sp: HashMap<(Term, NamedNode), Vec<Term>> = HashMap::new();
+        let mut by_po: HashMap<(NamedNode, Term), Vec<Term>> = HashMap::new();
+        for p in &wanted {
+            for q in store
+                .quads_for_pattern(None, Some(p.as_ref()), None, None)
+                .flatten()
+            {
+                let subject: Term = q.subject.into();
+                by_sp
+                    .entry((subject.clone(), p.clone()))
+                    .or_default()
+                    .push(q.object.clone());
+                by_po
+                    .entry((p.clone(), q.object))
+                    .or_default()
+                    .push(subject);
+            }
+        }
+        for v in by_sp.values_mut().chain(by_po.values_mut()) {
+            dedup_terms(v);
+        }
+        Data {
+            store,
+            supers: Default::default(),
+            by_sp,
+            by_po,
+        }
+    }
 }
 
 /// Removes repeated terms keeping the first (a triple in several graphs): the lists
@@ -624,28 +677,17 @@ fn subject_of(t: &Term) -> Option<NamedOrBlankNode> {
 
 impl Data<'_> {
     fn objects(&self, s: &Term, p: &NamedNode) -> Vec<Term> {
-        let Some(s) = subject_of(s) else {
-            return Vec::new();
-        };
-        let mut out: Vec<Term> = self
-            .store
-            .quads_for_pattern(Some(s.as_ref()), Some(p.as_ref()), None, None)
-            .flatten()
-            .map(|q| q.object)
-            .collect();
-        dedup_terms(&mut out);
-        out
+        self.by_sp
+            .get(&(s.clone(), p.clone()))
+            .cloned()
+            .unwrap_or_default()
     }
 
     fn subjects(&self, p: &NamedNode, o: &Term) -> Vec<Term> {
-        let mut out: Vec<Term> = self
-            .store
-            .quads_for_pattern(None, Some(p.as_ref()), Some(o.as_ref()), None)
-            .flatten()
-            .map(|q| q.subject.into())
-            .collect();
-        dedup_terms(&mut out);
-        out
+        self.by_po
+            .get(&(p.clone(), o.clone()))
+            .cloned()
+            .unwrap_or_default()
     }
 
     fn supers(&self) -> &HashMap<Term, HashSet<Term>> {
@@ -781,10 +823,8 @@ struct Failure {
 impl Shapes {
     /// Validates the data graph held in `store` (all its graphs together).
     pub fn validate(&self, store: &Store) -> Vec<ShaclResult> {
-        let data = Data {
-            store,
-            supers: Default::default(),
-        };
+        let data = Data::new(store, self);
+        let mut targets: HashMap<String, Vec<(Term, Option<Anchor>)>> = HashMap::new();
         let mut out = Vec::new();
         for (i, shape) in self.shapes.iter().enumerate() {
             if shape.deactivated || shape.targets.is_empty() {
@@ -792,11 +832,14 @@ impl Shapes {
             }
             let mut seen: HashSet<Term> = HashSet::new();
             for t in &shape.targets {
-                for (focus, anchor) in data.targets(t) {
-                    if !seen.insert(focus.clone()) {
+                // most shapes share a target (the features): found once
+                let key = format!("{t:?}");
+                let focus_nodes = targets.entry(key).or_insert_with(|| data.targets(t));
+                for (focus, anchor) in focus_nodes.iter() {
+                    if shape.targets.len() > 1 && !seen.insert(focus.clone()) {
                         continue;
                     }
-                    self.check(&data, i, &focus, anchor, &mut out);
+                    self.check(&data, i, focus, anchor.clone(), &mut out);
                 }
             }
         }
