@@ -72,7 +72,8 @@ impl Rng {
 /// else the closest earlier tile with room (there always is one: each tile has room for
 /// at least one).
 fn supports(tiles: usize, shape: Shape, max_children: usize, rng: &mut Rng) -> Vec<Option<usize>> {
-    let mut out = vec![None; tiles];
+    let mut out = Vec::with_capacity(tiles);
+    out.push(None);
     let mut children = vec![0usize; tiles];
     let width = (tiles as f64).sqrt().ceil().max(1.0) as usize;
     for i in 1..tiles {
@@ -99,8 +100,9 @@ fn supports(tiles: usize, shape: Shape, max_children: usize, rng: &mut Rng) -> V
             .find(|&t| children[t] < max_children)
             .unwrap_or(i - 1);
         children[s] += 1;
-        out[i] = Some(s);
+        out.push(Some(s));
     }
+    out.truncate(tiles);
     out
 }
 

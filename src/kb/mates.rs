@@ -241,13 +241,19 @@ fn fmt(v: f64) -> String {
     s.strip_suffix(".0").map(str::to_string).unwrap_or(s)
 }
 
+/// (attachment id, passive part id).
+type SlotKey = (String, String);
+
+/// (moving feature, passive feature, a third IRI: the kind or the reason).
+type PairRow = (String, String, String);
+
 /// Candidates (accepted or not), misses and hints by slot, for the diagnostics.
 #[derive(Default)]
 struct DiagFacts {
     /// slot -> (moving feature, passive feature, kind) IRIs
-    candidates: FxHashMap<(String, String), Vec<(String, String, String)>>,
+    candidates: FxHashMap<SlotKey, Vec<PairRow>>,
     /// slot -> (moving feature, passive feature, reason) IRIs
-    misses: FxHashMap<(String, String), Vec<(String, String, String)>>,
+    misses: FxHashMap<SlotKey, Vec<PairRow>>,
     /// "attachment id \0 moving feature IRI" -> (part id, feature IRI) that would fit
     hints: FxHashMap<String, Vec<(String, String)>>,
 }
@@ -256,7 +262,7 @@ impl DiagFacts {
     fn read(facts: &Facts<'_>) -> DiagFacts {
         let model = facts.model;
         let mut d = DiagFacts::default();
-        let slot_of = |a: &Term, p: &Term| -> Option<(String, String)> {
+        let slot_of = |a: &Term, p: &Term| -> Option<SlotKey> {
             Some((
                 facts.id(term_iri(a)?).to_string(),
                 facts.id(term_iri(p)?).to_string(),
