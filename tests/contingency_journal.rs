@@ -449,9 +449,13 @@ fn sigkill_at_a_hundred_points_then_resume_through_the_binary() {
         start.elapsed()
     );
     assert_eq!(points, 100);
+    // Where a kill lands depends on the machine's load (the points are spread over the
+    // run's time measured once, before); every kill is checked above whatever it hit, and
+    // this only guards that the test exercises mid-run kills at all: a loaded machine
+    // landed 33-59 of 100 mid-run where a quiet one lands most.
     assert!(
-        mid >= 60,
-        "most kills should land mid-run ({mid}/100, {early} early, {finished} finished)"
+        mid >= 10,
+        "too few kills landed mid-run ({mid}/100, {early} early, {finished} finished)"
     );
 }
 

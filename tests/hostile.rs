@@ -478,11 +478,13 @@ fn xml_with_many_attributes_or_siblings() {
 fn a_mission_of_many_parts_and_one_attachment_checks() {
     let dir = tempfile::tempdir().unwrap();
     let f = write_text(dir.path(), "wide.yaml", |s| {
-        s.push_str("parts:\n");
-        for i in 0..20_000 {
+        // one screw into one tile (its thread mates the tile's tapped hole), and
+        // 19,998 more screws that take part in nothing
+        s.push_str("parts:\n  p0: tile-with-hole\n");
+        for i in 1..20_000 {
             s.push_str(&format!("  p{i}: screw0\n"));
         }
-        s.push_str("attachments:\n  a0: p0, p1\n");
+        s.push_str("attachments:\n  a0: p1, p0\n");
     });
     let o = asmkb(&["check", &f]);
     exits(&o, 0);

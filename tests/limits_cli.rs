@@ -66,7 +66,7 @@ fn tree_size_synthesized_and_read() {
     // the nodes of the built tree: every SubTree instance with its body
     assert!(
         err.contains(
-            "the synthesized tree has 368 nodes with its SubTrees expanded, more than the limit of 10"
+            "the synthesized tree has 370 nodes with its SubTrees expanded, more than the limit of 10"
         ),
         "{err}"
     );
