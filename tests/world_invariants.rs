@@ -91,3 +91,42 @@ fn the_invariants_catch_an_impossible_world() {
     assert!(v.iter().any(|m| m.contains("gripper-empty(left)")), "{v:?}");
     assert!(v.iter().any(|m| m.contains("both in hand")), "{v:?}");
 }
+
+#[test]
+fn the_check_after_an_action_sees_what_the_action_changed() {
+    // the incremental check a run makes after each action finds the same violations as
+    // the whole check, from the changed atoms alone
+    use asmkb::bt::sim::invariant_violations_around;
+    let p = &pipelines()[0];
+    let engine = Engine::new(p, true).expect("engine");
+    let model = engine.initial.sim(&engine.policy);
+    let mut w = asmkb::bt::SimWorld::at_start(model);
+    let atom = |n: &str, a: &[&str]| asmkb::logic::Atom {
+        name: n.into(),
+        args: a.iter().map(|s| s.to_string()).collect(),
+    };
+    let mut held = None;
+    let mut before = Vec::new();
+    w.state.snapshot_into(&mut before);
+    assert!(invariant_violations_around(&w.state, &[], &mut held).is_empty());
+    let s: &mut SimState = &mut w.state;
+    s.add(&atom("in-hand", &["pB", "left"]));
+    s.add(&atom("in-hand", &["pC", "left"]));
+    let changed = s.changed_since(&before);
+    assert_eq!(changed.len(), 2, "{changed:?}");
+    let v = invariant_violations_around(s, &changed, &mut held);
+    assert!(v.iter().any(|m| m.contains("holds 2 parts")), "{v:?}");
+    assert!(v.iter().any(|m| m.contains("gripper-empty(left)")), "{v:?}");
+    assert!(v.iter().any(|m| m.contains("both in hand")), "{v:?}");
+    // one part put down again (outside an action): the arm holds one, still not empty
+    s.snapshot_into(&mut before);
+    s.remove(&atom("in-hand", &["pC", "left"]));
+    s.remove(&atom("gripper-empty", &["left"]));
+    let changed = s.changed_since(&before);
+    let v = invariant_violations_around(s, &changed, &mut held);
+    assert!(!v.iter().any(|m| m.contains("holds 2 parts")), "{v:?}");
+    assert!(
+        !v.iter().any(|m| m.contains("gripper-empty(left)")),
+        "{v:?}"
+    );
+}

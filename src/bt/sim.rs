@@ -8,7 +8,7 @@
 //! ([`super::simstate`]), so a tick tests and flips bits of a [`SimState`] and reuses
 //! its port buffer instead of searching and cloning string atoms.
 
-use std::collections::{BTreeMap, HashMap};
+use std::collections::{BTreeMap, BTreeSet, HashMap};
 use std::sync::Arc;
 
 use crate::fxhash::FxHashMap;
@@ -110,6 +110,10 @@ pub struct SimWorld {
     /// The invariant violations found, each with the action after which it appeared
     /// (an engine fault: a world that stays physical has none).
     pub violations: Vec<String>,
+    /// The state's bit set before the current action (reused), for the invariants.
+    before: Vec<u64>,
+    /// Each arm's parts in hand, for the invariants (filled on first use).
+    held: Option<BTreeMap<String, BTreeSet<String>>>,
     /// The current leaf's resolved ports (`ports[..len]`; the strings are reused).
     ports: Vec<(String, String)>,
     /// The key of the current action's primitive lookup (reused).
@@ -379,6 +383,8 @@ impl SimWorld {
             helper_runs: BTreeMap::new(),
             check_invariants: true,
             violations: Vec::new(),
+            before: Vec::new(),
+            held: None,
             ports: Vec::new(),
             key: String::new(),
         }
@@ -638,8 +644,113 @@ fn settle(state: &mut SimState) {
 /// A part whose pose is unknown cannot be grasped: that is a precondition of the
 /// grasp (an action failure), not an invariant.
 pub fn invariant_violations(state: &SimState) -> Vec<String> {
+    let atoms: Vec<crate::logic::Atom> = INVARIANT_PREDICATES
+        .iter()
+        .flat_map(|p| state.atoms_named(p))
+        .collect();
+    violations_of(&atoms)
+}
+
+/// The predicates the invariants are about.
+const INVARIANT_PREDICATES: [&str; 4] = ["in-hand", "gripper-empty", "at-station", "in-assembly"];
+
+/// [`invariant_violations`] after an action that changed the atoms `changed` (either
+/// way): the arms and parts those atoms name are the only ones the action can have put
+/// in a new violation. `held` is each arm's parts in hand, kept up to date from the
+/// changes (filled from the whole state when empty), so an arm is checked without
+/// listing every atom that names it. The check costs the action's changes, not the
+/// world's size (the whole check after every action made a run quadratic in the parts).
+pub fn invariant_violations_around(
+    state: &SimState,
+    changed: &[crate::logic::Atom],
+    held: &mut Option<BTreeMap<String, BTreeSet<String>>>,
+) -> Vec<String> {
+    let held = held.get_or_insert_with(|| {
+        let mut m: BTreeMap<String, BTreeSet<String>> = BTreeMap::new();
+        for a in state.atoms_named("in-hand") {
+            if let [p, arm] = &a.args[..] {
+                m.entry(arm.clone()).or_default().insert(p.clone());
+            }
+        }
+        m
+    });
+    let mut arms: BTreeSet<&str> = BTreeSet::new();
+    let mut parts: BTreeSet<&str> = BTreeSet::new();
+    for a in changed {
+        match (a.name.as_str(), &a.args[..]) {
+            ("in-hand", [p, arm]) => {
+                let set = held.entry(arm.clone()).or_default();
+                if state.holds(a) {
+                    set.insert(p.clone());
+                } else {
+                    set.remove(p);
+                }
+                arms.insert(arm);
+                parts.insert(p);
+            }
+            ("gripper-empty", [arm]) => {
+                arms.insert(arm);
+            }
+            ("at-station", [p, _]) | ("in-assembly", [p]) => {
+                parts.insert(p);
+            }
+            _ => {}
+        }
+    }
     let mut out = Vec::new();
-    let in_hand = state.atoms_named("in-hand");
+    for arm in arms {
+        let Some(ps) = held.get_mut(arm) else {
+            continue;
+        };
+        // what changed outside an action (a fault, a repair) is dropped here
+        ps.retain(|p| {
+            state.holds(&crate::logic::Atom {
+                name: "in-hand".into(),
+                args: vec![p.clone(), arm.to_string()],
+            })
+        });
+        if ps.len() > 1 {
+            let list: Vec<&str> = ps.iter().map(String::as_str).collect();
+            out.push(format!(
+                "gripper `{arm}` holds {} parts at once ({})",
+                ps.len(),
+                list.join(", ")
+            ));
+        }
+        let empty = crate::logic::Atom {
+            name: "gripper-empty".into(),
+            args: vec![arm.to_string()],
+        };
+        if let Some(p) = ps.iter().next()
+            && state.holds(&empty)
+        {
+            out.push(format!(
+                "in-hand({p}, {arm}) and gripper-empty({arm}) both hold"
+            ));
+        }
+    }
+    let atoms: Vec<crate::logic::Atom> = parts
+        .iter()
+        .flat_map(|c| state.atoms_mentioning(c))
+        .filter(|a| {
+            matches!(a.name.as_str(), "in-hand" | "at-station" | "in-assembly")
+                && a.args.first().is_some_and(|p| parts.contains(p.as_str()))
+        })
+        .collect();
+    // the part checks only: the arms' were made above
+    out.extend(
+        violations_of(&atoms)
+            .into_iter()
+            .filter(|v| !v.starts_with("gripper ") && !v.starts_with("in-hand(")),
+    );
+    out
+}
+
+/// The violations among `atoms` (the invariant predicates' atoms that hold).
+fn violations_of(atoms: &[crate::logic::Atom]) -> Vec<String> {
+    let named = |n: &'static str| atoms.iter().filter(move |a| a.name == n);
+    let mut out = Vec::new();
+    let in_hand: Vec<&crate::logic::Atom> = named("in-hand").collect();
     let mut by_arm: BTreeMap<&str, Vec<&str>> = BTreeMap::new();
     let mut by_part: BTreeMap<&str, Vec<&str>> = BTreeMap::new();
     for a in &in_hand {
@@ -656,7 +767,7 @@ pub fn invariant_violations(state: &SimState) -> Vec<String> {
                 parts.join(", ")
             ));
         }
-        for e in state.atoms_named("gripper-empty") {
+        for e in named("gripper-empty") {
             if e.args.first().map(String::as_str) == Some(*arm) {
                 out.push(format!(
                     "in-hand({}, {arm}) and gripper-empty({arm}) both hold",
@@ -674,7 +785,7 @@ pub fn invariant_violations(state: &SimState) -> Vec<String> {
         }
     }
     let mut stations: BTreeMap<String, Vec<String>> = BTreeMap::new();
-    for a in state.atoms_named("at-station") {
+    for a in named("at-station") {
         if let [p, st] = &a.args[..] {
             stations.entry(p.clone()).or_default().push(st.clone());
         }
@@ -695,7 +806,7 @@ pub fn invariant_violations(state: &SimState) -> Vec<String> {
             ));
         }
     }
-    for a in state.atoms_named("in-assembly") {
+    for a in named("in-assembly") {
         if let Some(p) = a.args.first()
             && let Some(sts) = stations.get(p)
         {
@@ -720,10 +831,14 @@ fn precondition(pre: &crate::logic::Cnf, k: Option<usize>) -> String {
 impl World for SimWorld {
     fn tick_action(&mut self, id: &str, ports: &mut Ports<'_>) -> Status {
         let (buf, n) = self.take_ports(ports);
+        if self.check_invariants {
+            self.state.snapshot_into(&mut self.before);
+        }
         let s = self.act(id, &buf[..n]);
         settle(&mut self.state);
         if self.check_invariants {
-            for v in invariant_violations(&self.state) {
+            let changed = self.state.changed_since(&self.before);
+            for v in invariant_violations_around(&self.state, &changed, &mut self.held) {
                 let args: Vec<String> = buf[..n].iter().map(|(k, v)| format!("{k}={v}")).collect();
                 self.violations
                     .push(format!("after {id}({}): {v}", args.join(", ")));

@@ -282,6 +282,30 @@ impl SimState {
         State(self.ids().map(|id| self.atom_of(id)).collect())
     }
 
+    /// Copies the state's bit set into `buf` (for [`SimState::changed_since`]).
+    pub fn snapshot_into(&self, buf: &mut Vec<u64>) {
+        buf.clear();
+        buf.extend_from_slice(&self.bits);
+    }
+
+    /// The atoms whose truth changed (either way) since `before`, a
+    /// [`SimState::snapshot_into`] of this state: in time proportional to the state's
+    /// words and the changes.
+    pub fn changed_since(&self, before: &[u64]) -> Vec<Atom> {
+        let mut out = Vec::new();
+        for w in 0..self.bits.len().max(before.len()) {
+            let now = self.bits.get(w).copied().unwrap_or(0);
+            let was = before.get(w).copied().unwrap_or(0);
+            let mut b = now ^ was;
+            while b != 0 {
+                let i = b.trailing_zeros();
+                b &= b - 1;
+                out.push(self.atom_of(w as u32 * 64 + i));
+            }
+        }
+        out
+    }
+
     /// The atoms that hold here and not in `before`, and those that held there and not
     /// here, each sorted as a [`State`] orders them: what a primitive changed, for the
     /// journal, in time proportional to the state's words and the changes (not two
