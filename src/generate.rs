@@ -1,10 +1,10 @@
 //! Synthetic missions for benchmarks and property tests: `asmkb generate`.
 //!
-//! A generated mission stacks tiles (`stack-tile`, eight tapped M3 holes) into a
+//! A generated mission stacks tiles (`stack-tile`, four tapped M3 holes) into a
 //! structure of the chosen shape and fastens each tile to the one below with `F` screws
 //! (`screw0`, each driven through one of the tile's holes into one of the lower tile's:
 //! one attachment with three parts). A tile's holes take its own `F` screws and those of
-//! the tiles on it, so a tile carries at most `(8 - F) / F` tiles (`F` at most
+//! the tiles on it, so a tile carries at most `(4 - F) / F` tiles (`F` at most
 //! [`MAX_FASTENERS`]): a support that is full passes its tile to the next one with room
 //! (in its layer, then the closest earlier tile). The ordering is expressed only through
 //! blocked-by relations, as the paper does:
@@ -21,7 +21,7 @@
 use std::fmt::Write as _;
 
 /// Tapped holes of a `stack-tile` (kb/catalog.ttl).
-pub const TILE_HOLES: usize = 8;
+pub const TILE_HOLES: usize = 4;
 
 /// The most screws per tile: its own and one tile's on it fill its holes.
 pub const MAX_FASTENERS: usize = TILE_HOLES / 2;

@@ -451,7 +451,7 @@ pub enum Command {
         seed: u64,
         #[arg(long, value_enum, default_value_t = crate::generate::Shape::Chain)]
         shape: crate::generate::Shape,
-        /// Screws per tile, 0 to 4 (a stack-tile has eight tapped holes: its own
+        /// Screws per tile, 0 to 2 (a stack-tile has four tapped holes: its own
         /// screws' and those of the tiles on it).
         #[arg(long, value_name = "F", default_value_t = 1, value_parser = flags::fasteners)]
         fasteners: usize,
