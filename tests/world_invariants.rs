@@ -69,16 +69,23 @@ proptest! {
     }
 }
 
-#[test]
-fn the_invariants_catch_an_impossible_world() {
+/// The paper example's simulated world at its start.
+fn paper_world_at_start() -> asmkb::bt::SimWorld {
     let p = &pipelines()[0];
     let engine = Engine::new(p, true).expect("engine");
-    let model = engine.initial.sim(&engine.policy);
-    let mut w = asmkb::bt::SimWorld::at_start(model);
-    let atom = |n: &str, a: &[&str]| asmkb::logic::Atom {
+    asmkb::bt::SimWorld::at_start(engine.initial.sim(&engine.policy))
+}
+
+fn atom(n: &str, a: &[&str]) -> asmkb::logic::Atom {
+    asmkb::logic::Atom {
         name: n.into(),
         args: a.iter().map(|s| s.to_string()).collect(),
-    };
+    }
+}
+
+#[test]
+fn the_invariants_catch_an_impossible_world() {
+    let mut w = paper_world_at_start();
     assert!(
         invariant_violations(&w.state).is_empty(),
         "the start is physical"
@@ -97,14 +104,7 @@ fn the_check_after_an_action_sees_what_the_action_changed() {
     // the incremental check a run makes after each action finds the same violations as
     // the whole check, from the changed atoms alone
     use asmkb::bt::sim::invariant_violations_around;
-    let p = &pipelines()[0];
-    let engine = Engine::new(p, true).expect("engine");
-    let model = engine.initial.sim(&engine.policy);
-    let mut w = asmkb::bt::SimWorld::at_start(model);
-    let atom = |n: &str, a: &[&str]| asmkb::logic::Atom {
-        name: n.into(),
-        args: a.iter().map(|s| s.to_string()).collect(),
-    };
+    let mut w = paper_world_at_start();
     let mut held = None;
     let mut before = Vec::new();
     w.state.snapshot_into(&mut before);
