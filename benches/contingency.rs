@@ -20,7 +20,6 @@ use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
-use asmkb::cli::{KbArgs, Pipeline, RuleArgs, pipeline};
 use asmkb::contingency::engine::{Engine, Replanner, RunOptions};
 use asmkb::contingency::eval::{Arm, EvalOptions, eval};
 use asmkb::contingency::faults::Persistence;
@@ -28,13 +27,14 @@ use asmkb::contingency::setup::retyper;
 use asmkb::contingency::{Decide, FaultCatalog, Observation, Symptom};
 use asmkb::kb::contingency::{Reasoner, look_alike_types};
 use asmkb::logic::Atom;
+use asmkb::workspace::{MissionSource, Pipeline, Workspace};
 use criterion::{Criterion, criterion_group, criterion_main};
 
-fn kb_args() -> KbArgs {
+fn workspace() -> Workspace {
     let home = std::env::var_os("ASMKB_HOME")
         .map(PathBuf::from)
         .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")));
-    KbArgs::shipped(home)
+    Workspace::shipped(home)
 }
 
 fn wrs() -> PathBuf {
@@ -42,7 +42,9 @@ fn wrs() -> PathBuf {
 }
 
 fn build() -> Pipeline {
-    pipeline(&kb_args(), &RuleArgs::default(), &wrs(), &[]).expect("pipeline")
+    workspace()
+        .pipeline(MissionSource::File(&wrs()), &[])
+        .expect("pipeline")
 }
 
 /// The fault kinds of the shipped KB, read once.
@@ -286,7 +288,7 @@ fn latency_sample(p: &Pipeline) {
 fn substitution_sample(p: &Pipeline) {
     let mut r = Reasoner::new(&p.reasoned.kb, &p.reasoned.model).unwrap();
     let looks = look_alike_types(&p.reasoned.model);
-    let rt = retyper(&kb_args(), &RuleArgs::default(), &wrs());
+    let rt = retyper(&workspace(), &wrs());
     let entry = catalog().get("part-substituted").expect("catalog");
     let (mut cold, mut ahead, mut worker) = (Vec::new(), Vec::new(), Vec::new());
     let mut i = 0;
@@ -385,7 +387,7 @@ fn end_to_end_sample(p: &Pipeline) {
 /// to a replan (a task replan, an attachment done early, a look-alike substitution),
 /// then random faults; every decision's time from the failure to the tree ready.
 fn paced_sample(p: &Pipeline) {
-    let rt = retyper(&kb_args(), &RuleArgs::default(), &wrs());
+    let rt = retyper(&workspace(), &wrs());
     let mut times = Vec::new();
     let (mut replans, mut at_need) = (0, 0);
     let mut runs: Vec<RunOptions> = [

@@ -15,13 +15,13 @@ use std::hint::black_box;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use asmkb::cli::{KbArgs, RuleArgs, reason};
 use asmkb::generate::{GenSpec, Shape, generate};
 use asmkb::htn::{Domain, HtnLimits, Motion, ProblemStep, TaskProblem, plan_tasks, validate};
 use asmkb::kb::domain::{default_station_pose, load_domain, task_facts, task_problem};
 use asmkb::logic::{Atom, Bindings, State};
 use asmkb::mission::parse_mission;
 use asmkb::mission_planner::{self, Attachment, Group, MissionPlan, PlanProblem, Precedence};
+use asmkb::workspace::{KbSettings, MissionSource, Workspace};
 use criterion::{Criterion, criterion_group, criterion_main};
 use nalgebra::Isometry3;
 
@@ -92,9 +92,11 @@ fn mission_plan(file: &Path) -> MissionPlan {
 }
 
 fn from_kb(mission: &str) -> (Domain, TaskProblem) {
-    let args = KbArgs::shipped(home());
+    let args = KbSettings::shipped(home());
     let path = home().join(mission);
-    let r = reason(&args, &RuleArgs::default(), Some(&path)).unwrap_or_else(|_| panic!("reason"));
+    let r = Workspace::new(args, Default::default())
+        .reason(Some(MissionSource::File(&path)))
+        .unwrap_or_else(|_| panic!("reason"));
     let d = load_domain(&r.kb, &r.model).unwrap();
     let p = task_problem(&r.kb, &r.model, &mission_plan(&path)).unwrap();
     (d, p)
@@ -240,7 +242,8 @@ fn bench(c: &mut Criterion) {
         fasteners: 1,
     });
     std::fs::write(&path, text).unwrap();
-    let r = reason(&KbArgs::shipped(home()), &RuleArgs::default(), Some(&path))
+    let r = Workspace::new(KbSettings::shipped(home()), Default::default())
+        .reason(Some(MissionSource::File(&path)))
         .unwrap_or_else(|_| panic!("reason"));
     let mp = mission_planner::plan(&r.kb.plan_problem(&r.model).unwrap()).unwrap();
     let mut g = c.benchmark_group("htn/kb");

@@ -3,7 +3,7 @@
 //! layers, each screwed by its own screw), one criterion group per stage, one benchmark
 //! per size (`BenchmarkId::from_parameter(parts)`):
 //!
-//! - `scale/load`: the shipped KB and the mission file into the store (`load_all`);
+//! - `scale/load`: the shipped KB and the mission file into the store (`Workspace::load`);
 //! - `scale/rules`: rule materialization over the loaded KB (`materialize`; the derived
 //!   triples replace the previous run's, so every iteration does the same work);
 //! - `scale/order`: the mission planner (`mission_planner::plan`);
@@ -35,13 +35,13 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use asmkb::bt::{self, BehaviorTreeDoc, Ports, RepairPolicy, SimWorld, Status, Tree, World};
-use asmkb::cli::{KbArgs, RuleArgs, load_all};
 use asmkb::generate::{GenSpec, Shape, generate};
 use asmkb::htn::{self, HtnLimits, TaskPlan};
 use asmkb::kb::reason::{RuleSources, load_rules};
 use asmkb::kb::{KnowledgeBase, domain, policy};
 use asmkb::mission_planner::{self, MissionPlan, PlanProblem};
 use asmkb::rules::{Limits, Model, Program};
+use asmkb::workspace::{MissionSource, Workspace};
 use criterion::{
     BenchmarkGroup, BenchmarkId, Criterion, SamplingMode, criterion_group, criterion_main,
     measurement::WallTime,
@@ -67,8 +67,8 @@ fn home() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
 }
 
-fn kb_args() -> KbArgs {
-    KbArgs::shipped(home())
+fn workspace() -> Workspace {
+    Workspace::shipped(home())
 }
 
 fn program() -> Program {
@@ -130,7 +130,8 @@ fn prepare(dir: &Path, parts: usize, program: &Program, limits: &Limits) -> Prep
         fasteners: 1,
     });
     std::fs::write(&mission, text).expect("write the generated mission");
-    let mut kb = load_all(&kb_args(), Some(&mission))
+    let (mut kb, _) = workspace()
+        .load(Some(MissionSource::File(&mission)))
         .unwrap_or_else(|_| panic!("the generated {parts}-part mission loads"));
     let model = kb.materialize(program, limits).expect("materialize");
     let problem = kb.plan_problem(&model).expect("plan problem");
@@ -223,7 +224,7 @@ fn scale(c: &mut Criterion) {
     asmkb::allocator::keep_freed_memory();
     let dir = tempfile::tempdir().expect("a temporary folder");
     let program = program();
-    let limits = RuleArgs::default().limits().expect("default rule limits");
+    let limits = asmkb::rules::Limits::default();
     let mut prepared: Vec<Prepared> = sizes()
         .into_iter()
         .map(|n| {
@@ -231,10 +232,10 @@ fn scale(c: &mut Criterion) {
             prepare(dir.path(), n, &program, &limits)
         })
         .collect();
-    let kb = kb_args();
+    let ws = workspace();
     stage(c, "load", &mut prepared, |b, p| {
         b.iter(|| {
-            load_all(&kb, Some(black_box(&p.mission)))
+            ws.load(Some(MissionSource::File(black_box(&p.mission))))
                 .unwrap_or_else(|_| panic!("load {}", p.mission.display()))
         })
     });

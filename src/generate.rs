@@ -27,7 +27,7 @@ pub const TILE_HOLES: usize = 4;
 pub const MAX_FASTENERS: usize = TILE_HOLES / 2;
 
 /// The structure of the stack.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Shape {
     /// Each tile on the previous one.
     Chain,

@@ -5,11 +5,12 @@
 //! The pipeline stages are modules that take and return typed values; see
 //! ARCHITECTURE.md for the map and the invariants.
 
+#[doc(hidden)]
 pub mod allocator;
 pub mod bt;
+#[doc(hidden)]
 pub mod cli;
 pub mod contingency;
-pub mod demo;
 pub mod diag;
 pub mod fsio;
 mod fxhash;
@@ -23,3 +24,4 @@ pub mod mission_planner;
 pub mod progress;
 pub mod rules;
 pub mod vocab;
+pub mod workspace;

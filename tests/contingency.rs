@@ -17,7 +17,7 @@ struct Want {
     outcome: &'static str,
 }
 
-fn check(p: &asmkb::cli::Pipeline, w: &Want) -> asmkb::contingency::RunReport {
+fn check(p: &asmkb::workspace::Pipeline, w: &Want) -> asmkb::contingency::RunReport {
     let r = run(p, "paper-example.yaml", &[w.fault]);
     let c = r
         .contingencies
@@ -728,11 +728,7 @@ fn anticipated_substitutions_follow_the_engine_s_retype_and_its_current_types() 
     // anticipation on before the engine is given its retype: each request takes the
     // retype the engine has when it asks
     engine.set_anticipation(true);
-    engine.retype = Some(retyper(
-        &kb_args(),
-        &asmkb::cli::RuleArgs::default(),
-        &mission(name),
-    ));
+    engine.retype = Some(retyper(&workspace(), &mission(name)));
     engine.anticipate(&done);
     engine.wait_for_anticipation();
     assert!(engine.is_substitution_anticipated("screw_bp1", "screw-m3", &done));
@@ -827,7 +823,7 @@ fn a_retype_of_a_mission_that_is_not_utf8_says_where() {
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join("bad.yaml");
     std::fs::write(&path, b"name: bad\nparts:\n  p\xff: screw0\n").unwrap();
-    let rt = retyper(&kb_args(), &asmkb::cli::RuleArgs::default(), &path);
+    let rt = retyper(&workspace(), &path);
     let err = match rt(&[("p".to_string(), "dowel".to_string())], &[]) {
         Err(e) => e,
         Ok(_) => panic!("a mission that is not UTF-8 must not rebuild"),

@@ -7,12 +7,12 @@ use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use asmkb::cli::Pipeline;
 use asmkb::contingency::engine::{
     JournalEntry, JournalOptions, RunOptions, RunReport, read_journal, run_journaled,
 };
 use asmkb::contingency::faults::Rng;
 use asmkb::kb::contingency::Reasoner;
+use asmkb::workspace::Pipeline;
 
 mod contingency_support;
 use contingency_support::{build, home, root};
@@ -459,7 +459,7 @@ fn sigkill_at_a_hundred_points_then_resume_through_the_binary() {
     );
 }
 
-/// `cli::write_atomically` replaces a file whole or not at all: when the temporary file
+/// `fsio::write_file` (behind the CLI's `write_atomically`) replaces a file whole or not at all: when the temporary file
 /// cannot be made, or the rename fails, the old file (or folder) is left as it was and
 /// no temporary file is left behind.
 #[test]
@@ -467,7 +467,7 @@ fn a_failed_write_keeps_the_old_file() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("tree.xml");
     std::fs::write(&out, "old tree").unwrap();
-    asmkb::cli::write_atomically(&out, b"new tree").expect("write");
+    asmkb::fsio::write_file(&out, b"new tree").expect("write");
     assert_eq!(std::fs::read_to_string(&out).unwrap(), "new tree");
     // the temporary file's name is taken by a folder: creating it fails
     let tmp = dir
@@ -475,20 +475,20 @@ fn a_failed_write_keeps_the_old_file() {
         .join(format!(".tree.xml.tmp-{}", std::process::id()));
     std::fs::create_dir(&tmp).unwrap();
     std::fs::write(tmp.join("x"), "x").unwrap();
-    assert!(asmkb::cli::write_atomically(&out, b"newer tree").is_err());
+    assert!(asmkb::fsio::write_file(&out, b"newer tree").is_err());
     assert_eq!(std::fs::read_to_string(&out).unwrap(), "new tree");
     std::fs::remove_dir_all(&tmp).unwrap();
     // the target is a non-empty folder: the rename fails, the temporary file is removed
     let folder = dir.path().join("report.json");
     std::fs::create_dir(&folder).unwrap();
     std::fs::write(folder.join("keep"), "keep").unwrap();
-    assert!(asmkb::cli::write_atomically(&folder, b"{}").is_err());
+    assert!(asmkb::fsio::write_file(&folder, b"{}").is_err());
     assert_eq!(
         std::fs::read_to_string(folder.join("keep")).unwrap(),
         "keep"
     );
     // a folder that does not exist
-    assert!(asmkb::cli::write_atomically(&dir.path().join("no/such/dir/f"), b"x").is_err());
+    assert!(asmkb::fsio::write_file(&dir.path().join("no/such/dir/f"), b"x").is_err());
     let left: Vec<String> = std::fs::read_dir(dir.path())
         .unwrap()
         .map(|e| e.unwrap().file_name().to_string_lossy().to_string())

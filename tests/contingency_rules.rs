@@ -6,17 +6,17 @@
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 
-use asmkb::cli::{KbArgs, RuleArgs, reason};
 use asmkb::contingency::{Decide, Observation, Symptom};
 use asmkb::kb::contingency::Reasoner;
 use asmkb::rules::{Pred, Term};
+use asmkb::workspace::{KbSettings, MissionSource, Workspace};
 
 fn home() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
 }
 
-fn kb_args() -> KbArgs {
-    KbArgs::shipped(home())
+fn kb_args() -> KbSettings {
+    KbSettings::shipped(home())
 }
 
 fn observation(fault: &str, symptom: Symptom) -> Observation {
@@ -48,13 +48,12 @@ fn local(t: &Term) -> String {
 
 #[test]
 fn every_catalog_fault_gets_its_expected_class_and_repair() {
-    let r = reason(
-        &kb_args(),
-        &RuleArgs::default(),
-        Some(&home().join("examples/paper-example.yaml")),
-    )
-    .ok()
-    .unwrap();
+    let r = Workspace::new(kb_args(), Default::default())
+        .reason(Some(MissionSource::File(
+            &home().join("examples/paper-example.yaml"),
+        )))
+        .ok()
+        .unwrap();
     let mut reasoner = Reasoner::new(&r.kb, &r.model).unwrap();
     let facts = |p: &str| r.model.facts(&Pred::iri(&format!("{ASM}{p}")));
     let of = |p: &str, kind: &Term| -> Option<String> {
@@ -128,13 +127,12 @@ fn every_catalog_fault_gets_its_expected_class_and_repair() {
 
 #[test]
 fn jammed_reports_the_missing_knowledge() {
-    let r = reason(
-        &kb_args(),
-        &RuleArgs::default(),
-        Some(&home().join("examples/paper-example.yaml")),
-    )
-    .ok()
-    .unwrap();
+    let r = Workspace::new(kb_args(), Default::default())
+        .reason(Some(MissionSource::File(
+            &home().join("examples/paper-example.yaml"),
+        )))
+        .ok()
+        .unwrap();
     let mut reasoner = Reasoner::new(&r.kb, &r.model).unwrap();
     let d = reasoner
         .decide(&observation("jammed", Symptom::ActionFailure))
@@ -149,13 +147,12 @@ fn jammed_reports_the_missing_knowledge() {
 
 #[test]
 fn exhausted_repairs_escalate_rung_by_rung() {
-    let r = reason(
-        &kb_args(),
-        &RuleArgs::default(),
-        Some(&home().join("examples/paper-example.yaml")),
-    )
-    .ok()
-    .unwrap();
+    let r = Workspace::new(kb_args(), Default::default())
+        .reason(Some(MissionSource::File(
+            &home().join("examples/paper-example.yaml"),
+        )))
+        .ok()
+        .unwrap();
     let mut reasoner = Reasoner::new(&r.kb, &r.model).unwrap();
     let mut obs = observation("grasp-failed", Symptom::ActionFailure);
     let mut ladder = Vec::new();
@@ -186,13 +183,12 @@ fn exhausted_repairs_escalate_rung_by_rung() {
 
 #[test]
 fn unknown_faults_are_errors_with_a_suggestion() {
-    let r = reason(
-        &kb_args(),
-        &RuleArgs::default(),
-        Some(&home().join("examples/paper-example.yaml")),
-    )
-    .ok()
-    .unwrap();
+    let r = Workspace::new(kb_args(), Default::default())
+        .reason(Some(MissionSource::File(
+            &home().join("examples/paper-example.yaml"),
+        )))
+        .ok()
+        .unwrap();
     let mut reasoner = Reasoner::new(&r.kb, &r.model).unwrap();
     let e = reasoner
         .decide(&observation("not-detectd", Symptom::ActionFailure))
@@ -202,13 +198,12 @@ fn unknown_faults_are_errors_with_a_suggestion() {
 
 #[test]
 fn out_of_order_is_classified_by_the_reversibility_of_the_early_attachment() {
-    let r = reason(
-        &kb_args(),
-        &RuleArgs::default(),
-        Some(&home().join("examples/paper-example.yaml")),
-    )
-    .ok()
-    .unwrap();
+    let r = Workspace::new(kb_args(), Default::default())
+        .reason(Some(MissionSource::File(
+            &home().join("examples/paper-example.yaml"),
+        )))
+        .ok()
+        .unwrap();
     let mut reasoner = Reasoner::new(&r.kb, &r.model).unwrap();
     let mut early = |a: &str| {
         let mut o = observation("out-of-order", Symptom::StateDeviation);

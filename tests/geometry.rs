@@ -3,13 +3,13 @@
 
 use std::path::{Path, PathBuf};
 
-use asmkb::cli::read_mission;
 use asmkb::diag::Diagnostic;
 use asmkb::kb::geometry::{self, Grounding};
 use asmkb::kb::reason::{RuleSources, load_rules};
 use asmkb::kb::{KbSources, KnowledgeBase};
 use asmkb::rules::{Limits, Model, Pred, Term};
 use asmkb::vocab;
+use asmkb::workspace::{MissionSource, read_mission};
 
 fn home() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -32,7 +32,8 @@ fn run(extra: &[PathBuf], mission: &Path) -> Run {
     let mut src = KbSources::new(home());
     src.extra = extra.to_vec();
     let (mut kb, _) = KnowledgeBase::load(&src).unwrap_or_else(|e| panic!("load: {e:?}"));
-    let m = read_mission(mission, 1 << 20).unwrap_or_else(|e| panic!("mission: {e:?}"));
+    let m = read_mission(MissionSource::File(mission), 1 << 20)
+        .unwrap_or_else(|e| panic!("mission: {e:?}"));
     kb.add_mission(&m)
         .unwrap_or_else(|e| panic!("add mission: {e:?}"));
     let program = load_rules(&RuleSources {

@@ -3,7 +3,6 @@
 
 use std::path::{Path, PathBuf};
 
-use asmkb::cli::{KbArgs, RuleArgs, reason};
 use asmkb::diag::Diagnostic;
 use asmkb::htn::{
     self, HtnError, HtnLimits, TaskPlan, ValidationError, plan_tasks, plan_tasks_owned, validate,
@@ -11,6 +10,7 @@ use asmkb::htn::{
 use asmkb::kb::domain::{load_domain, task_problem};
 use asmkb::mission::parse_mission;
 use asmkb::mission_planner::{self, Attachment, Group, MissionPlan, PlanProblem, Precedence};
+use asmkb::workspace::{KbSettings, MissionSource, Workspace};
 
 fn home() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -81,16 +81,17 @@ fn mission_plan(file: &Path) -> MissionPlan {
     mission_planner::plan(&p).unwrap()
 }
 
-fn kb_args(extra: &[&str]) -> KbArgs {
-    KbArgs {
+fn kb_args(extra: &[&str]) -> KbSettings {
+    KbSettings {
         kb: extra.iter().map(|e| home().join(e)).collect(),
-        ..KbArgs::shipped(home())
+        ..KbSettings::shipped(home())
     }
 }
 
 fn plan_for(mission: &str, extra: &[&str]) -> Result<TaskPlan, HtnError> {
     let path = home().join(mission);
-    let r = reason(&kb_args(extra), &RuleArgs::default(), Some(&path))
+    let r = Workspace::new(kb_args(extra), Default::default())
+        .reason(Some(MissionSource::File(&path)))
         .unwrap_or_else(|_| panic!("reasoning over {mission} failed"));
     let domain = load_domain(&r.kb, &r.model).unwrap_or_else(|e| panic!("domain: {e:?}"));
     let problem = task_problem(&r.kb, &r.model, &mission_plan(&path)).unwrap();
@@ -323,11 +324,11 @@ fn a_user_skill_file_changes_the_plan_without_code() {
 #[test]
 fn a_malformed_condition_is_a_located_bad_condition() {
     let path = home().join("examples/paper-example.yaml");
-    let r = reason(
-        &kb_args(&["tests/fixtures/htn/bad-condition.ttl"]),
-        &RuleArgs::default(),
-        Some(&path),
+    let r = Workspace::new(
+        kb_args(&["tests/fixtures/htn/bad-condition.ttl"]),
+        Default::default(),
     )
+    .reason(Some(MissionSource::File(&path)))
     .unwrap_or_else(|_| panic!("reasoning failed"));
     let errs = load_domain(&r.kb, &r.model).unwrap_err();
     assert_eq!(errs.len(), 1);
@@ -390,7 +391,9 @@ fn the_validator_rejects_a_removed_or_reordered_primitive() {
 #[test]
 fn limits_end_the_search() {
     let path = home().join("examples/wrs2020-belt-drive.yaml");
-    let r = reason(&kb_args(&[]), &RuleArgs::default(), Some(&path)).unwrap_or_else(|_| panic!());
+    let r = Workspace::new(kb_args(&[]), Default::default())
+        .reason(Some(MissionSource::File(&path)))
+        .unwrap_or_else(|_| panic!());
     let domain = load_domain(&r.kb, &r.model).unwrap();
     let problem = task_problem(&r.kb, &r.model, &mission_plan(&path)).unwrap();
     let limits = HtnLimits {

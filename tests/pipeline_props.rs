@@ -13,7 +13,7 @@
 //!   after an undo), an irreversible attachment is never undone, the journal's final
 //!   state is the report's, and a run that reports success has every attachment done.
 //!
-//! Each case builds the pipeline through `asmkb::cli::pipeline`, as the binary does:
+//! Each case builds the pipeline through `asmkb::workspace::Workspace::pipeline`, as the binary does:
 //! the KB (the store cannot be copied, so it is loaded per mission) and the rules are
 //! the slow part, so the cases are few (`CASES`) and small (2-40 parts); the settings
 //! and the built pipelines are kept per thread, so shrinking does not rebuild them.
@@ -27,7 +27,6 @@ use std::rc::Rc;
 use std::sync::OnceLock;
 
 use asmkb::bt::{self, RepairPolicy, read_xml, write_xml};
-use asmkb::cli::{KbArgs, Pipeline, RuleArgs, pipeline};
 use asmkb::contingency::FaultSpec;
 use asmkb::contingency::engine::{
     JournalEntry, JournalOptions, RunOptions, read_journal, run_journaled,
@@ -36,6 +35,7 @@ use asmkb::generate::{GenSpec, Shape, generate};
 use asmkb::htn;
 use asmkb::kb::contingency::Reasoner;
 use asmkb::mission_planner::{self, MissionPlan, PlanProblem, StepKind};
+use asmkb::workspace::{MissionSource, Pipeline, Workspace};
 use proptest::prelude::*;
 
 /// Cases per property: each builds a whole pipeline (about half a second in a debug
@@ -107,14 +107,14 @@ impl Gen {
 }
 
 /// The settings every case shares, made once.
-fn settings() -> &'static (KbArgs, RuleArgs, PathBuf) {
-    static S: OnceLock<(KbArgs, RuleArgs, PathBuf)> = OnceLock::new();
+fn settings() -> &'static (Workspace, PathBuf) {
+    static S: OnceLock<(Workspace, PathBuf)> = OnceLock::new();
     S.get_or_init(|| {
         let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
-        let kb = KbArgs::shipped(root);
+        let ws = Workspace::shipped(root);
         let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("pipeline_props");
         std::fs::create_dir_all(&dir).expect("tmp dir");
-        (kb, RuleArgs::default(), dir)
+        (ws, dir)
     })
 }
 
@@ -142,10 +142,11 @@ fn build(g: &Gen) -> Rc<Built> {
     if let Some(b) = BUILT.with(|c| c.borrow().get(&key).cloned()) {
         return b;
     }
-    let (kb, rules, dir) = settings();
+    let (ws, dir) = settings();
     let path = dir.join(format!("gen-{key:016x}.yaml"));
     std::fs::write(&path, &text).expect("write mission");
-    let p = pipeline(kb, rules, &path, &[])
+    let p = ws
+        .pipeline(MissionSource::File(&path), &[])
         .unwrap_or_else(|f| panic!("the pipeline failed on\n{text}\n{f:?}"));
     let problem = p
         .reasoned
@@ -351,7 +352,7 @@ fn journal_dir() -> PathBuf {
     if shm.is_dir() {
         shm
     } else {
-        settings().2.clone()
+        settings().1.clone()
     }
 }
 
@@ -464,14 +465,14 @@ proptest! {
             .filter(|p| p.add.iter().any(|a| a.name == "attached"))
             .map(|p| bt::synth::action_id(&p.name))
             .collect();
-        let (kb, rules, _) = settings();
+        let (ws, _) = settings();
         let journal = journal_dir().join(format!(
             "run-{:016x}-{:?}.journal",
             hash_of(&format!("{g:?}{f:?}")),
             std::thread::current().id()
         ));
         let mut decide = Reasoner::new(&b.p.reasoned.kb, &b.p.reasoned.model).expect("reasoner");
-        let rt = asmkb::contingency::setup::retyper(kb, rules, &b.mission);
+        let rt = asmkb::contingency::setup::retyper(ws, &b.mission);
         let j = JournalOptions { path: &journal, resume: false, crash_after: None, step_delay: None };
         let report = run_journaled(&b.p, &opts, &mut decide, Some(rt.clone()), &j)
             .map_err(TestCaseError::fail)?;

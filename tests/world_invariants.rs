@@ -15,8 +15,8 @@ use proptest::prelude::*;
 mod contingency_support;
 use contingency_support::{build, reasoner};
 
-fn pipelines() -> &'static [asmkb::cli::Pipeline; 2] {
-    static P: OnceLock<[asmkb::cli::Pipeline; 2]> = OnceLock::new();
+fn pipelines() -> &'static [asmkb::workspace::Pipeline; 2] {
+    static P: OnceLock<[asmkb::workspace::Pipeline; 2]> = OnceLock::new();
     P.get_or_init(|| {
         [
             build("paper-example.yaml"),

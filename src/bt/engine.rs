@@ -13,7 +13,7 @@
 //!
 //! A SubTree's tree is inlined once per instance, and the skill trees of a plan are
 //! instantiated hundreds of times: the first instance of a tree is built from the
-//! document and recorded as a [`Template`] (its nodes, leaves and bindings relative to
+//! document and recorded as a `Template` (its nodes, leaves and bindings relative to
 //! where they start, the blackboard keys its ports name in the order they are first
 //! met), and every later instance copies the template, offsetting its indices and
 //! resolving its keys in the instance's scope. That reads no string and hashes only the

@@ -144,7 +144,7 @@ pub fn cmd_run_faults(
         worker_keeps_up: how.wait_for_worker,
         ..RunOptions::default()
     };
-    let rt = retyper(kb, rules, mission);
+    let rt = retyper(&super::workspace(kb, rules)?, mission);
     let report = match resume.or(journal) {
         None => run_with_faults(&p, &opts, &mut decide, Some(rt)).map_err(Failure::Internal),
         Some(path) => {
@@ -436,7 +436,7 @@ pub fn cmd_eval(
         max_ticks: a.max_ticks,
         threads: a.threads.unwrap_or_else(eval::default_threads),
     };
-    let rt = retyper(kb, rules, mission);
+    let rt = retyper(&super::workspace(kb, rules)?, mission);
     let sweep_rates = rates
         .clone()
         .or_else(|| a.svg.as_ref().map(|_| SWEEP_RATES.to_vec()));

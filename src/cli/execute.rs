@@ -9,135 +9,16 @@ use std::path::{Path, PathBuf};
 use serde::ser::{Serialize, SerializeMap, Serializer};
 use serde_json::{Value, json};
 
-use super::reason::reason_from;
-use super::{Failure, KbArgs, MissionSource, Reasoned, RuleArgs, write_atomically};
-use crate::bt::{self, BehaviorTreeDoc, RepairPolicy, SimWorld, Status, Tree};
+use super::{Failure, KbArgs, Pipeline, RuleArgs, pipeline, run_tree, write_atomically};
+use crate::bt::{self, Status};
 use crate::diag::Diagnostic;
-use crate::htn::{self, TaskPlan};
-use crate::kb::{domain, policy};
-use crate::mission_planner::{self, MissionPlan, PlanJson};
-
-/// Everything the pipeline produced for one mission.
-pub struct Pipeline {
-    pub reasoned: Reasoned,
-    pub mission_plan: MissionPlan,
-    pub task_plan: TaskPlan,
-    pub policy: RepairPolicy,
-}
+use crate::mission_planner::PlanJson;
 
 fn invalid<E>(e: &E) -> Failure
 where
     for<'a> &'a E: Into<Diagnostic>,
 {
     Failure::Invalid(vec![e.into()])
-}
-
-/// `--done` ids as attachment indices; an unknown id is an error with a suggestion.
-pub fn resolve_done(
-    problem: &mission_planner::PlanProblem,
-    done: &[String],
-) -> Result<Vec<usize>, Failure> {
-    done.iter()
-        .map(|id| {
-            problem
-                .attachments
-                .iter()
-                .position(|a| &a.id == id)
-                .ok_or_else(|| {
-                    let ids: Vec<String> =
-                        problem.attachments.iter().map(|a| a.id.clone()).collect();
-                    Failure::Invalid(vec![
-                        Diagnostic::error(
-                            "unknown-attachment",
-                            format!("--done names `{id}`, which the mission does not declare"),
-                        )
-                        .hint(crate::mission::suggest(
-                            id,
-                            &ids,
-                            "attachments",
-                        )),
-                    ])
-                })
-        })
-        .collect()
-}
-
-/// KB + rules -> mission plan (replanned from `done`) -> validated task plan. The
-/// geometry's warnings are reported on stderr.
-pub fn pipeline(
-    kb: &KbArgs,
-    rules: &RuleArgs,
-    mission: &Path,
-    done: &[String],
-) -> Result<Pipeline, Failure> {
-    let (p, warnings) = pipeline_quiet(kb, rules, MissionSource::File(mission), done)?;
-    if !warnings.is_empty() {
-        super::report(&warnings);
-    }
-    Ok(p)
-}
-
-/// [`pipeline`] with the mission from a [`MissionSource`], returning the geometry's
-/// warnings instead of reporting them (a pipeline rebuilt ahead of need, which nobody
-/// may use, should not print them; the KB's own load warnings, printed by
-/// [`super::load_all_from`], are the ones the first load printed).
-pub fn pipeline_quiet(
-    kb: &KbArgs,
-    rules: &RuleArgs,
-    mission: MissionSource<'_>,
-    done: &[String],
-) -> Result<(Pipeline, Vec<Diagnostic>), Failure> {
-    let (r, geometry) = reason_from(kb, rules, Some(mission), true)?;
-    r.require_mates()?;
-    let problem = r.kb.plan_problem(&r.model)?;
-    let idx = resolve_done(&problem, done)?;
-    let mission_plan = if idx.is_empty() {
-        mission_planner::plan(&problem)
-    } else {
-        mission_planner::replan(&problem, &idx)
-    }
-    .map_err(|e| invalid(&e))?;
-    let dom = domain::load_domain(&r.kb, &r.model)
-        .map_err(|es| Failure::Invalid(es.iter().map(Diagnostic::from).collect()))?;
-    let task_problem =
-        domain::task_problem(&r.kb, &r.model, &mission_plan).map_err(|e| invalid(&e))?;
-    let limits = rules.plan.htn_limits()?;
-    let task_plan = htn::plan_tasks_owned(task_problem, &dom, &limits).map_err(|e| {
-        let mut d: Diagnostic = (&e).into();
-        if let htn::HtnError::Limit { kind, .. } = &e {
-            d.hint = Some(
-                match kind {
-                    htn::LimitKind::Time => "raise the limit with --plan-timeout SECONDS",
-                    htn::LimitKind::Expansions => {
-                        "raise the limit with --max-expansions N, or give methods stronger preconditions"
-                    }
-                    htn::LimitKind::Depth => {
-                        "a method probably recurses without progress (check its subtasks); --max-plan-depth N raises the limit"
-                    }
-                }
-                .into(),
-            );
-            Failure::Limit(d)
-        } else {
-            Failure::Invalid(vec![d])
-        }
-    })?;
-    htn::validate(&task_plan).map_err(|e| {
-        Failure::Internal(format!(
-            "the task plan does not validate: {}",
-            Diagnostic::from(&e)
-        ))
-    })?;
-    let policy = policy::repair_policy(&r.model)?;
-    Ok((
-        Pipeline {
-            reasoned: r,
-            mission_plan,
-            task_plan,
-            policy,
-        },
-        geometry.warnings,
-    ))
 }
 
 /// A value of a JSON object written by [`print_tasks`].
@@ -227,46 +108,6 @@ pub fn cmd_bt(
         write_atomically(path, picture.as_bytes())?;
     }
     Ok(())
-}
-
-/// The result of running a tree in the simulated world.
-pub struct RunReport {
-    pub status: Status,
-    pub ticks: usize,
-    pub actions: usize,
-    pub attachments_done: Vec<String>,
-    pub goal_reached: bool,
-}
-
-/// Ticks `doc` in the simulated world until it stops running (bounded).
-pub fn run_tree(
-    plan: &TaskPlan,
-    doc: &BehaviorTreeDoc,
-    policy: &RepairPolicy,
-    max_ticks: usize,
-) -> Result<(RunReport, SimWorld), Failure> {
-    let mut tree = Tree::build_validated(doc)
-        .map_err(|es| Failure::Invalid(es.iter().map(Diagnostic::from).collect()))?;
-    let mut world = SimWorld::new(plan, doc, policy);
-    let mut ticks = 0;
-    let mut status = Status::Running;
-    while status == Status::Running && ticks < max_ticks {
-        status = tree.tick_once(&mut world);
-        ticks += 1;
-    }
-    let goal_reached = world.all_hold(&plan.goal);
-    let attachments_done = world.attachments_done();
-    let actions = world.log.len();
-    Ok((
-        RunReport {
-            status,
-            ticks,
-            actions,
-            attachments_done,
-            goal_reached,
-        },
-        world,
-    ))
 }
 
 /// `asmkb run MISSION` or `asmkb run --tree tree.xml --mission MISSION`.

@@ -133,3 +133,58 @@ mod tests {
         assert_eq!(thousands(1_000_000), "1,000,000");
     }
 }
+
+/// `generate --shape`: how the tiles stack (the generator's [`Shape`], as a flag value).
+///
+/// [`Shape`]: crate::generate::Shape
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum ShapeArg {
+    /// Each tile on the previous one.
+    Chain,
+    /// A binary tree: tile i on tile (i-1)/2.
+    Tree,
+    /// Layers of about sqrt(n) tiles, each on a random tile of the layer below.
+    Layered,
+    /// Each tile on a random earlier tile.
+    Random,
+}
+
+impl From<ShapeArg> for crate::generate::Shape {
+    fn from(s: ShapeArg) -> Self {
+        use crate::generate::Shape;
+        match s {
+            ShapeArg::Chain => Shape::Chain,
+            ShapeArg::Tree => Shape::Tree,
+            ShapeArg::Layered => Shape::Layered,
+            ShapeArg::Random => Shape::Random,
+        }
+    }
+}
+
+/// `query --format`: how the answer is written (the KB's [`QueryFormat`], as a flag
+/// value).
+///
+/// [`QueryFormat`]: crate::kb::QueryFormat
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum FormatArg {
+    /// Aligned columns with prefixed names, for people.
+    Table,
+    /// SPARQL 1.1 Query Results JSON (CONSTRUCT: N-Triples-like JSON array of triples).
+    Json,
+    /// SPARQL 1.1 Query Results CSV.
+    Csv,
+    /// SPARQL 1.1 Query Results TSV.
+    Tsv,
+}
+
+impl From<FormatArg> for crate::kb::QueryFormat {
+    fn from(f: FormatArg) -> Self {
+        use crate::kb::QueryFormat;
+        match f {
+            FormatArg::Table => QueryFormat::Table,
+            FormatArg::Json => QueryFormat::Json,
+            FormatArg::Csv => QueryFormat::Csv,
+            FormatArg::Tsv => QueryFormat::Tsv,
+        }
+    }
+}

@@ -6,11 +6,12 @@ use std::path::Path;
 
 use serde_json::{Value, json};
 
-use super::reason::{GeometryOutcome, reason_with_geometry};
+use super::reason::reason_with_geometry;
 use super::{Failure, KbArgs, RuleArgs, report};
 use crate::kb::local_name;
 use crate::rules::{Model, Pred, Term};
 use crate::vocab;
+use crate::workspace::GeometryOutcome;
 
 /// (attachment id, fit class, insertion feasible) for the mission's attachments.
 fn fits(model: &Model, ns: &str) -> Vec<(String, String, Option<bool>)> {

@@ -3,6 +3,25 @@
 //!
 //! Exit codes: 0 success; 1 invalid input (diagnostics were printed); 2 usage error;
 //! 3 a resource limit was reached; 4 an internal or I/O error.
+//!
+//! # Internals
+//!
+//! clap derive definitions (doc comments are the help text), exit codes (0 ok, 1
+//! invalid input, 2 usage, 3 limit, 4 internal), diagnostics printed sorted and all at
+//! once. `cli::reason` runs KB + rules (`infer`, `skills`, `explain`); `cli::plan` the
+//! mission planner and its rule-based contingency classification; `cli::execute` the
+//! pipeline to tasks, trees and simulated runs; `cli::contingency` runs with injected
+//! faults, journals and Monte Carlo evaluation; `cli::bench` times every stage on
+//! generated missions; `cli::bench_report` (`asmkb bench-report`) turns criterion's
+//! results of `benches/scale.rs` into a table, the growth exponents and one log-log SVG
+//! chart per stage. `cli::flags` holds the value parsers of the numeric flags (a value
+//! out of range is a usage error, exit 2, with the range). Files are written through a
+//! temporary file and a rename (`write_atomically`, over `fsio::write_file`). Large
+//! outputs go to standard output as they are formatted (`to_stdout`, `json_to_stdout`
+//! over the renderers' `Display`/`Serialize` views, e.g. `MissionPlan::text` and
+//! `::json`): every step of a plan lists its whole subassembly, so a one-product plan's
+//! output grows with the square of its size and is never built as one string or
+//! `Value`.
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -11,12 +30,14 @@ use std::process::ExitCode;
 use clap::{Args, Parser, Subcommand};
 
 use crate::diag::{self, Diagnostic};
-use crate::kb::{KbSources, KnowledgeBase, QueryFormat, Summary};
+use crate::kb::{KnowledgeBase, Summary};
 use crate::mission;
+use crate::workspace::{KbSettings, PlanLimits, Workspace};
 
 mod bench;
 mod bench_report;
 mod contingency;
+mod demo;
 mod execute;
 mod flags;
 mod geometry;
@@ -24,8 +45,10 @@ mod identity;
 mod mates;
 mod plan;
 mod reason;
-pub use execute::{Pipeline, RunReport, pipeline, pipeline_quiet, run_tree};
-pub use reason::{Reasoned, reason};
+pub use crate::workspace::{
+    Failure, MissionSource, Pipeline, Reasoned, RunReport, resolve_home, run_tree,
+};
+pub use reason::reason;
 
 /// asmkb: a knowledge base and reasoning engine that plans robotic assembly and
 /// repairs the plan when execution goes wrong.
@@ -72,9 +95,7 @@ pub struct RuleArgs {
     pub plan: PlanLimitArgs,
 }
 
-/// The largest behavior tree asmkb builds or reads, in nodes (a 1,000-part mission's
-/// tree has about 12,000).
-pub const DEFAULT_MAX_TREE_NODES: usize = 1_000_000;
+pub use crate::workspace::DEFAULT_MAX_TREE_NODES;
 
 /// How far the task planner searches and how large a tree may grow; reaching a bound
 /// is exit 3 with the flag to raise it.
@@ -109,49 +130,26 @@ impl Default for PlanLimitArgs {
 }
 
 impl PlanLimitArgs {
-    /// The task planner's limits; a timeout that is not a positive number is a usage error.
-    pub fn htn_limits(&self) -> Result<crate::htn::HtnLimits, Failure> {
-        if !(self.plan_timeout.is_finite() && self.plan_timeout > 0.0) {
-            return Err(Diagnostic::error(
-                "usage",
-                format!(
-                    "--plan-timeout {} is not a positive number of seconds",
-                    self.plan_timeout
-                ),
-            )
-            .hint("pass e.g. --plan-timeout 10")
-            .into());
-        }
-        Ok(crate::htn::HtnLimits {
-            max_expansions: self.max_expansions,
-            max_depth: self.max_plan_depth,
-            timeout: std::time::Duration::from_secs_f64(self.plan_timeout),
+    /// The planner's and the tree's limits; a timeout that is not a positive number is a
+    /// usage error.
+    pub fn limits(&self) -> Result<PlanLimits, Failure> {
+        Ok(PlanLimits {
+            htn: crate::htn::HtnLimits {
+                max_expansions: self.max_expansions,
+                max_depth: self.max_plan_depth,
+                timeout: crate::workspace::seconds(self.plan_timeout, "--plan-timeout")?,
+            },
+            max_tree_nodes: self.max_tree_nodes,
         })
     }
 
     /// A tree of more than `--max-tree-nodes` nodes is a limit failure (exit 3).
-    /// The nodes counted are the built tree's: every SubTree instance with its body.
     pub fn check_tree(&self, doc: &crate::bt::BehaviorTreeDoc, what: &str) -> Result<(), Failure> {
-        let n = doc.node_count();
-        let built = crate::bt::engine::expanded_node_count(doc);
-        if n.max(built) <= self.max_tree_nodes {
-            return Ok(());
+        PlanLimits {
+            htn: Default::default(),
+            max_tree_nodes: self.max_tree_nodes,
         }
-        let shown = if built == usize::MAX {
-            "more than 18446744073709551615".to_string()
-        } else {
-            n.max(built).to_string()
-        };
-        Err(Failure::Limit(
-            Diagnostic::error(
-                "tree-limit",
-                format!(
-                    "{what} has {shown} nodes with its SubTrees expanded, more than the limit of {}",
-                    self.max_tree_nodes
-                ),
-            )
-            .hint("raise the limit with --max-tree-nodes N"),
-        ))
+        .check_tree(doc, what)
     }
 }
 
@@ -188,8 +186,8 @@ pub enum Command {
         #[arg(long, short = 'f', value_name = "FILE")]
         file: Option<PathBuf>,
         /// Output format.
-        #[arg(long, value_enum, default_value_t = QueryFormat::Table)]
-        format: QueryFormat,
+        #[arg(long, value_enum, default_value_t = flags::FormatArg::Table)]
+        format: flags::FormatArg,
         /// Stop the query after this many seconds (exit 3).
         #[arg(long, value_name = "SECONDS", default_value_t = 60.0, value_parser = flags::seconds)]
         query_timeout: f64,
@@ -343,7 +341,7 @@ pub enum Command {
         /// JSON run report.
         #[arg(long)]
         json: bool,
-        /// Inject a fault NAME[@TARGET][:ARG] (repeatable), e.g. `not-detected@pC`,
+        /// Inject a fault `NAME[@TARGET][:ARG]` (repeatable), e.g. `not-detected@pC`,
         /// `grasp-failed@pB:3`, `part-substituted:dowel`, `out-of-order@a2`.
         #[arg(long, value_name = "NAME[@TARGET][:ARG]", conflicts_with = "tree")]
         inject: Vec<String>,
@@ -447,10 +445,12 @@ pub enum Command {
         /// Total number of parts (tiles and screws).
         #[arg(long, value_name = "N", value_parser = flags::parts)]
         parts: usize,
+        /// The seed of the random choices (the same seed gives the same mission).
         #[arg(long, value_name = "S", default_value_t = 1)]
         seed: u64,
-        #[arg(long, value_enum, default_value_t = crate::generate::Shape::Chain)]
-        shape: crate::generate::Shape,
+        /// How the tiles stack.
+        #[arg(long, value_enum, default_value_t = flags::ShapeArg::Chain)]
+        shape: flags::ShapeArg,
         /// Screws per tile, 0 to 2 (a stack-tile has four tapped holes: its own
         /// screws' and those of the tiles on it).
         #[arg(long, value_name = "F", default_value_t = 1, value_parser = flags::fasteners)]
@@ -575,55 +575,6 @@ pub fn run() -> ExitCode {
     }
 }
 
-/// How a command failed.
-#[derive(Debug)]
-pub enum Failure {
-    /// The input is invalid: print these, exit 1.
-    Invalid(Vec<Diagnostic>),
-    /// Already reported (e.g. as JSON); exit with this code.
-    Reported(u8),
-    /// A resource limit stopped the work: exit 3.
-    Limit(Diagnostic),
-    /// Not the user's fault: exit 4.
-    Internal(String),
-}
-
-impl std::fmt::Display for Failure {
-    /// One line: the diagnostics (with their hints, `; `-separated), the limit or the
-    /// internal error.
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        let one_line = |d: &Diagnostic| {
-            d.to_string()
-                .lines()
-                .map(str::trim)
-                .filter(|l| !l.is_empty())
-                .collect::<Vec<_>>()
-                .join("; ")
-        };
-        match self {
-            Failure::Invalid(ds) => {
-                let texts: Vec<String> = ds.iter().map(one_line).collect();
-                f.write_str(&texts.join("; "))
-            }
-            Failure::Reported(code) => write!(f, "already reported (exit {code})"),
-            Failure::Limit(d) => f.write_str(&one_line(d)),
-            Failure::Internal(e) => write!(f, "internal error: {e}"),
-        }
-    }
-}
-
-impl From<Vec<Diagnostic>> for Failure {
-    fn from(d: Vec<Diagnostic>) -> Self {
-        Failure::Invalid(d)
-    }
-}
-
-impl From<Diagnostic> for Failure {
-    fn from(d: Diagnostic) -> Self {
-        Failure::Invalid(vec![d])
-    }
-}
-
 pub(crate) fn report(diags: &[Diagnostic]) {
     let mut err = std::io::stderr().lock();
     let errors = diags.iter().filter(|d| d.is_error()).count();
@@ -639,24 +590,8 @@ pub(crate) fn report(diags: &[Diagnostic]) {
     }
 }
 
-/// The folder holding ontology/, kb/ and rules/.
-pub fn resolve_home(flag: Option<&Path>) -> PathBuf {
-    if let Some(h) = flag {
-        return h.to_path_buf();
-    }
-    if let Some(h) = std::env::var_os("ASMKB_HOME") {
-        return PathBuf::from(h);
-    }
-    let built = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
-    if built.join("ontology").is_dir() {
-        return built;
-    }
-    PathBuf::from(".")
-}
-
 impl KbArgs {
-    /// The shipped ontology and KB under `home`, no extra files, the default size limit
-    /// (what tests, benches and embedders usually want).
+    /// The shipped ontology and KB under `home`, no extra files, the default size limit.
     pub fn shipped(home: impl Into<PathBuf>) -> KbArgs {
         KbArgs {
             home: Some(home.into()),
@@ -666,113 +601,46 @@ impl KbArgs {
         }
     }
 
-    pub fn sources(&self) -> KbSources {
-        let mut s = KbSources::new(resolve_home(self.home.as_deref()));
-        s.shipped = !self.no_kb;
-        s.extra = self.kb.clone();
-        s.max_file_size = self.max_file_size;
-        s
+    /// The flags as the workspace's settings.
+    pub fn settings(&self) -> KbSettings {
+        KbSettings {
+            home: self.home.clone(),
+            kb: self.kb.clone(),
+            no_kb: self.no_kb,
+            max_file_size: self.max_file_size,
+        }
     }
+}
+
+/// The workspace the flags describe; a limit that is not a positive number of seconds
+/// is a usage error.
+pub fn workspace(kb: &KbArgs, rules: &RuleArgs) -> Result<Workspace, Failure> {
+    Ok(Workspace::new(kb.settings(), rules.settings()?))
 }
 
 /// Reads a mission file (bounded, UTF-8 checked) and parses it.
 pub fn read_mission(path: &Path, max_bytes: u64) -> Result<mission::Mission, Vec<Diagnostic>> {
-    read_mission_from(MissionSource::File(path), max_bytes)
+    crate::workspace::read_mission(MissionSource::File(path), max_bytes)
 }
 
-/// Where a mission comes from: its file, or text that stands for a file (a mission
-/// rewritten in memory, such as a part's type changed: its diagnostics and locations
-/// name the file it was made from, whose lines it keeps).
-#[derive(Clone, Copy, Debug)]
-pub enum MissionSource<'a> {
-    File(&'a Path),
-    Text { path: &'a Path, text: &'a str },
-}
-
-impl MissionSource<'_> {
-    fn path(&self) -> &Path {
-        match self {
-            MissionSource::File(p) | MissionSource::Text { path: p, .. } => p,
-        }
-    }
-}
-
-/// [`read_mission`] from a [`MissionSource`].
-pub fn read_mission_from(
-    source: MissionSource<'_>,
-    max_bytes: u64,
-) -> Result<mission::Mission, Vec<Diagnostic>> {
-    let display = source.path().display().to_string();
-    let read;
-    let text = match source {
-        MissionSource::Text { text, .. } => text,
-        MissionSource::File(path) => {
-            read = read_mission_text(path, max_bytes)?;
-            read.as_str()
-        }
-    };
-    mission::parse_mission(&display, text)
-        .map_err(|errs| errs.iter().map(Diagnostic::from).collect())
-}
-
-/// A mission file's text: read bounded, UTF-8 checked (an invalid byte is reported at
-/// its line and column).
-pub fn read_mission_text(path: &Path, max_bytes: u64) -> Result<String, Vec<Diagnostic>> {
-    let display = path.display().to_string();
-    let bytes = crate::kb::load::read_bounded(path, &display, max_bytes).map_err(|d| vec![d])?;
-    match String::from_utf8(bytes) {
-        Ok(t) => Ok(t),
-        Err(e) => {
-            let valid = &e.as_bytes()[..e.utf8_error().valid_up_to()];
-            let line = valid.iter().filter(|b| **b == b'\n').count() + 1;
-            let col = String::from_utf8_lossy(valid)
-                .rsplit('\n')
-                .next()
-                .map(|l| l.chars().count() + 1)
-                .unwrap_or(1);
-            Err(vec![
-                Diagnostic::error("invalid-utf8", "the mission file is not valid UTF-8")
-                    .at(crate::diag::Location::new(display, line, col))
-                    .hint("save the file as UTF-8"),
-            ])
-        }
-    }
-}
-
-/// Loads the KB and, if given, a mission; collects the diagnostics of both.
+/// Loads the KB and, if given, a mission; prints the KB's warnings.
 pub fn load_all(kb: &KbArgs, mission: Option<&Path>) -> Result<KnowledgeBase, Failure> {
-    load_all_from(kb, mission.map(MissionSource::File))
+    let ws = Workspace::new(kb.settings(), Default::default());
+    let (kbase, warnings) = ws.load(mission.map(MissionSource::File))?;
+    report(&warnings);
+    Ok(kbase)
 }
 
-/// [`load_all`] with the mission from a [`MissionSource`].
-pub fn load_all_from(
+/// The workspace's pipeline for a mission file, its warnings printed.
+pub fn pipeline(
     kb: &KbArgs,
-    mission: Option<MissionSource<'_>>,
-) -> Result<KnowledgeBase, Failure> {
-    let sources = kb.sources();
-    let loaded = KnowledgeBase::load(&sources);
-    let parsed = mission.map(|m| read_mission_from(m, kb.max_file_size));
-    match (loaded, parsed) {
-        (Ok((mut kbase, warnings)), parsed) => {
-            if !warnings.is_empty() {
-                report(&warnings);
-            }
-            match parsed {
-                None => Ok(kbase),
-                Some(Ok(m)) => {
-                    kbase.add_mission(&m)?;
-                    Ok(kbase)
-                }
-                Some(Err(d)) => Err(Failure::Invalid(d)),
-            }
-        }
-        (Err(mut d), parsed) => {
-            if let Some(Err(more)) = parsed {
-                d.extend(more);
-            }
-            Err(Failure::Invalid(d))
-        }
-    }
+    rules: &RuleArgs,
+    mission: &Path,
+    done: &[String],
+) -> Result<Pipeline, Failure> {
+    let p = workspace(kb, rules)?.pipeline(MissionSource::File(mission), done)?;
+    report(&p.reasoned.warnings);
+    Ok(p)
 }
 
 fn execute(cmd: Command) -> Result<(), Failure> {
@@ -827,7 +695,7 @@ fn execute(cmd: Command) -> Result<(), Failure> {
             };
             // the query thread writes standard output (through a buffer) as results come
             let mut w = std::io::BufWriter::with_capacity(1 << 16, std::io::stdout());
-            let end = kbase.query_streamed(&text, format, &limits, &mut w);
+            let end = kbase.query_streamed(&text, format.into(), &limits, &mut w);
             let _ = w.flush();
             match end {
                 Ok(crate::kb::QueryEnd::Complete) => Ok(()),
@@ -897,7 +765,7 @@ fn execute(cmd: Command) -> Result<(), Failure> {
         } => {
             let done = plan::done_list(done.as_deref(), state.as_deref())?;
             if tasks {
-                let p = execute::pipeline(&kb, &rules, &mission, &done)?;
+                let p = pipeline(&kb, &rules, &mission, &done)?;
                 return execute::print_tasks(&p, json);
             }
             plan::cmd_plan(
@@ -1034,7 +902,7 @@ fn execute(cmd: Command) -> Result<(), Failure> {
             let text = crate::generate::generate(&crate::generate::GenSpec {
                 parts,
                 seed,
-                shape,
+                shape: shape.into(),
                 fasteners,
             });
             match output {
@@ -1079,7 +947,7 @@ fn execute(cmd: Command) -> Result<(), Failure> {
             mission,
             json,
         } => mates::cmd_mates(&kb, &rules, &mission, json),
-        Command::Demo { kb } => crate::demo::run(&kb),
+        Command::Demo { kb } => demo::run(&kb),
     }
 }
 

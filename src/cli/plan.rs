@@ -73,7 +73,7 @@ pub fn cmd_plan(kb: &KbArgs, rules: &RuleArgs, s: &PlanSettings) -> Result<(), F
     let mut r = reason(kb, rules, Some(s.mission))?;
     r.require_mates()?;
     let problem = r.kb.plan_problem(&r.model)?;
-    let done = super::execute::resolve_done(&problem, &s.done)?;
+    let done = crate::workspace::resolve_done(&problem, &s.done)?;
     let result = if done.is_empty() {
         mission_planner::plan(&problem)
     } else {

@@ -1,39 +1,14 @@
 //! Commands over the rule engine: `infer`, `skills`, `explain`.
 
 use std::path::Path;
-use std::time::Duration;
 
 use serde_json::{Value, json};
 
-use super::{Failure, KbArgs, MissionSource, RuleArgs, load_all_from, resolve_home};
+use super::{Failure, KbArgs, MissionSource, Reasoned, RuleArgs, workspace};
 use crate::diag::Diagnostic;
-use crate::kb::KnowledgeBase;
-use crate::kb::geometry::{self, Grounding};
-use crate::kb::mates::{self, Mates};
-use crate::kb::reason::{ReasonError, RuleSources, load_rules};
 use crate::rules::{self, Limits, Model, Pred, Program, Term};
 use crate::vocab;
-
-/// A KB with its rules evaluated and the derived triples in its inferred graph.
-pub struct Reasoned {
-    pub kb: KnowledgeBase,
-    pub program: Program,
-    pub model: Model,
-    /// The mission's mates (kb::mates), and what their checks found.
-    pub mates: Mates,
-    pub mate_diagnostics: Vec<Diagnostic>,
-}
-
-impl Reasoned {
-    /// Refuses a mission whose attachments cannot be built (no mate, a contradicted
-    /// type, a fit no primitive makes): what `check`, `plan`, `bt`, `run` and `eval` do.
-    pub fn require_mates(&self) -> Result<(), Failure> {
-        if self.mate_diagnostics.iter().any(Diagnostic::is_error) {
-            return Err(Failure::Invalid(self.mate_diagnostics.clone()));
-        }
-        Ok(())
-    }
-}
+use crate::workspace::{GeometryOutcome, RuleSettings, Workspace};
 
 impl Default for RuleArgs {
     fn default() -> Self {
@@ -47,139 +22,55 @@ impl Default for RuleArgs {
 }
 
 impl RuleArgs {
+    /// The flags as the workspace's settings; a timeout that is not a positive number of
+    /// seconds is a usage error.
+    pub fn settings(&self) -> Result<RuleSettings, Failure> {
+        Ok(RuleSettings {
+            rules: self.rules.clone(),
+            limits: self.limits()?,
+            plan: self.plan.limits()?,
+        })
+    }
+
     pub fn limits(&self) -> Result<Limits, Failure> {
-        if !(self.timeout.is_finite() && self.timeout > 0.0) {
-            return Err(Failure::Invalid(vec![
-                Diagnostic::error(
-                    "usage",
-                    format!(
-                        "--timeout {} is not a positive number of seconds",
-                        self.timeout
-                    ),
-                )
-                .hint("pass e.g. --timeout 60"),
-            ]));
-        }
         Ok(Limits {
             max_facts: self.max_facts,
-            timeout: Duration::from_secs_f64(self.timeout),
+            timeout: crate::workspace::seconds(self.timeout, "--timeout")?,
         })
     }
 }
 
 /// Parses the rules (shipped unless `--no-kb`, plus `--rules`); errors are diagnostics.
 pub fn program(kb: &KbArgs, rules: &RuleArgs) -> Result<Program, Vec<Diagnostic>> {
-    load_rules(&RuleSources {
-        home: resolve_home(kb.home.as_deref()),
-        shipped: !kb.no_kb,
-        extra: rules.rules.clone(),
-        max_file_size: kb.max_file_size,
-    })
+    Workspace::new(
+        kb.settings(),
+        RuleSettings {
+            rules: rules.rules.clone(),
+            ..Default::default()
+        },
+    )
+    .program()
 }
 
-/// A rule-evaluation failure as the CLI reports it (a limit exits 3).
-pub(super) fn reason_failure(e: ReasonError) -> Failure {
-    match e {
-        ReasonError::Eval(e) => Failure::Limit(Diagnostic::from(&e)),
-        ReasonError::Kb(e) => Failure::Internal(e.to_string()),
-    }
-}
-
-/// What the geometry grounding computed on the way to the model.
-pub struct GeometryOutcome {
-    /// Features inferred from shapes.
-    pub features: Grounding,
-    /// Casts and the blocked-by relations they derive.
-    pub casts: Grounding,
-    /// Disagreements between derived and declared relations (and, when shapes are not
-    /// strict, the shapes that could not be built), then the rule-body predicates that
-    /// nothing defines (`undefined-predicate`).
-    pub warnings: Vec<Diagnostic>,
-}
-
-/// Loads the KB (and mission) and the rules, reporting the problems of both together,
-/// then evaluates; geometry warnings are printed.
+/// The workspace's [`Workspace::reason`] for a mission file, its warnings printed.
 pub fn reason(kb: &KbArgs, rules: &RuleArgs, mission: Option<&Path>) -> Result<Reasoned, Failure> {
-    let (r, geometry) = reason_with_geometry(kb, rules, mission, true)?;
-    if !geometry.warnings.is_empty() {
-        super::report(&geometry.warnings);
-    }
+    let r = workspace(kb, rules)?.reason(mission.map(MissionSource::File))?;
+    super::report(&r.warnings);
     Ok(r)
 }
 
-/// [`reason`], returning what geometry computed. With `strict_shapes`, a shape that
-/// cannot be built is an input error; without, it is one of the warnings.
+/// [`Workspace::reason_with_geometry`]; the KB's warnings are printed, the
+/// geometry's returned.
 pub fn reason_with_geometry(
     kb: &KbArgs,
     rules: &RuleArgs,
     mission: Option<&Path>,
     strict_shapes: bool,
 ) -> Result<(Reasoned, GeometryOutcome), Failure> {
-    reason_from(kb, rules, mission.map(MissionSource::File), strict_shapes)
-}
-
-/// [`reason_with_geometry`] with the mission from a [`MissionSource`].
-pub fn reason_from(
-    kb: &KbArgs,
-    rules: &RuleArgs,
-    mission: Option<MissionSource<'_>>,
-    strict_shapes: bool,
-) -> Result<(Reasoned, GeometryOutcome), Failure> {
-    let limits = rules.limits()?;
-    let loaded = load_all_from(kb, mission);
-    let program = program(kb, rules);
-    let (mut kbase, program) = match (loaded, program) {
-        (Ok(k), Ok(p)) => (k, p),
-        (Err(Failure::Invalid(mut a)), Err(b)) => {
-            a.extend(b);
-            return Err(Failure::Invalid(a));
-        }
-        (Err(e), _) => return Err(e),
-        (_, Err(b)) => return Err(Failure::Invalid(b)),
-    };
-    // Shapes first: features inferred from them feed the rules (an unknown cylindrical
-    // part gets a cylindrical body, hence insertion).
-    let bad_shapes = geometry::check_shapes(&kbase);
-    if strict_shapes && bad_shapes.iter().any(Diagnostic::is_error) {
-        return Err(Failure::Invalid(bad_shapes));
-    }
-    let features = geometry::ground(&mut kbase).map_err(|e| Failure::Internal(e.to_string()))?;
-    let model = kbase
-        .materialize(&program, &limits)
-        .map_err(reason_failure)?;
-    // Blocked-by relations derived from placements join the declared ones (warned where
-    // they disagree).
-    let (mut model, casts, mut warnings) =
-        geometry::merge_blocks(&mut kbase, &program, &limits, model).map_err(reason_failure)?;
-    if !strict_shapes {
-        warnings.extend(bad_shapes);
-        crate::diag::sort(&mut warnings);
-    }
-    // A rule-body predicate nothing defines, declares or uses (a typo).
-    warnings.extend(kbase.check_rule_predicates(&program, &model));
-    for (name, ns) in kbase.prefixes() {
-        if model.prefixes().get(name).is_none() {
-            model.prefixes_mut().insert(name, ns);
-        }
-    }
-    if let Some(m) = kbase.mission() {
-        model.prefixes_mut().insert("m", &m.namespace);
-    }
-    let (mates, mate_diagnostics) = mates::assign(&kbase, &model);
-    Ok((
-        Reasoned {
-            kb: kbase,
-            program,
-            model,
-            mates,
-            mate_diagnostics,
-        },
-        GeometryOutcome {
-            features,
-            casts,
-            warnings,
-        },
-    ))
+    let (r, g) = workspace(kb, rules)?
+        .reason_with_geometry(mission.map(MissionSource::File), strict_shapes)?;
+    super::report(&r.warnings);
+    Ok((r, g))
 }
 
 /// `pred` as written on the command line: `path`, `asm:mustPrecede`, `<iri>`.

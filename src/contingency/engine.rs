@@ -33,12 +33,12 @@ use crate::bt::sim::SimModel;
 use crate::bt::{
     self, BehaviorTreeDoc, Ports, RepairPolicy, SimState, SimWorld, Status, Tree, World,
 };
-use crate::cli::Pipeline;
 use crate::diag::Diagnostic;
 use crate::htn::{self, HtnLimits, TaskPlan};
 use crate::kb::{self, domain};
 use crate::logic::{Atom, Key};
 use crate::mission_planner::{self, MissionPlan};
+use crate::workspace::Pipeline;
 
 /// Rebuilds the pipeline with parts' types changed (the substitutions `(part, new
 /// type)` found so far, in order; the attachments done); used by
@@ -1520,7 +1520,7 @@ impl<'p> Engine<'p> {
         })
     }
 
-    /// Turns anticipation on or off (see [`Anticipator`]): with it on, each attachment
+    /// Turns anticipation on or off (see `Anticipator`): with it on, each attachment
     /// done starts, on a worker thread, the replan from the new set of attachments done,
     /// the replans from it with one of the next attachments done early and, when the
     /// engine has a [`Engine::retype`], the pipeline rebuilt with each look-alike type
@@ -1540,7 +1540,7 @@ impl<'p> Engine<'p> {
 
     /// Asks for the replan from `done` ahead of need, for the replans from `done` with
     /// one more attachment done early and for the substitutions of the step in hand
-    /// (see [`Anticipator`]), taking the candidates and the step in the order of the
+    /// (see `Anticipator`), taking the candidates and the step in the order of the
     /// engine's initial plan (a run takes them along the plan it is executing). A no-op
     /// without anticipation.
     pub fn anticipate(&mut self, done: &[String]) {

@@ -22,7 +22,7 @@ use serde_json::{Value, json};
 use super::engine::{Engine, Retype, RunOptions, RunReport};
 use super::faults::Rng;
 use super::model::Decide;
-use crate::cli::Pipeline;
+use crate::workspace::Pipeline;
 
 /// An arm of the evaluation.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]

@@ -7,18 +7,24 @@ use std::path::Path;
 use std::sync::Arc;
 
 use super::engine::Retype;
-use crate::cli::{KbArgs, MissionSource, Pipeline, RuleArgs, pipeline_quiet};
+use crate::workspace::{Failure, MissionSource, Pipeline, Workspace, read_mission_text};
 
-/// The engine's [`Retype`] for `mission`: [`retyped_pipeline`] over copies of the KB
-/// and rule settings and of the mission's text, read now, once (it may run on the
-/// anticipation worker, and a file edited during the run must not change a rebuild).
-pub fn retyper(kb: &KbArgs, rules: &RuleArgs, mission: &Path) -> Arc<Retype> {
-    let (kb, rules, path) = (kb.clone(), rules.clone(), mission.to_path_buf());
-    let text = crate::cli::read_mission_text(mission, kb.max_file_size)
-        .map_err(|ds| crate::cli::Failure::Invalid(ds).to_string());
+/// The engine's [`Retype`] for `mission`: [`retyped_pipeline`] over a copy of the
+/// workspace and of the mission's text, read now, once (it may run on the anticipation
+/// worker, and a file edited during the run must not change a rebuild).
+pub fn retyper(ws: &Workspace, mission: &Path) -> Arc<Retype> {
+    let text = read_mission_text(mission, ws.kb.max_file_size)
+        .map_err(|ds| Failure::Invalid(ds).to_string());
+    retyper_for_text(ws, mission, text)
+}
+
+/// [`retyper`] for a mission whose text is already read (or could not be: the error is
+/// what every rebuild returns), named `path` in diagnostics.
+pub fn retyper_for_text(ws: &Workspace, path: &Path, text: Result<String, String>) -> Arc<Retype> {
+    let (ws, path) = (ws.clone(), path.to_path_buf());
     Arc::new(move |subs: &[(String, String)], done: &[String]| {
         let text = text.as_deref().map_err(|e| e.clone())?;
-        retyped_pipeline(&kb, &rules, &path, text, subs, done)
+        retyped_pipeline(&ws, &path, text, subs, done)
     })
 }
 
@@ -63,8 +69,7 @@ pub fn retype_mission_text(text: &str, part: &str, ty: &str) -> Result<String, S
 /// is parsed from memory as the file it was made from (it keeps the file's lines), so
 /// locations in the rebuilt plan name the user's mission, and nothing is written.
 pub fn retyped_pipeline(
-    kb: &KbArgs,
-    rules: &RuleArgs,
+    ws: &Workspace,
     mission: &Path,
     text: &str,
     substitutions: &[(String, String)],
@@ -85,7 +90,6 @@ pub fn retyped_pipeline(
     };
     // the geometry's warnings mostly repeat the mission's own; a retype computed ahead
     // of need must not print them either
-    pipeline_quiet(kb, rules, source, done)
-        .map(|(p, _warnings)| p)
+    ws.pipeline(source, done)
         .map_err(|f| format!("replanning with {what} failed: {f}"))
 }

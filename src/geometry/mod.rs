@@ -13,6 +13,34 @@
 //! - a capsule's `height` is its total length, caps included.
 //!
 //! parry3d works in `f32`; poses are converted at this boundary.
+//!
+//! # Internals
+//!
+//! shapes (parry3d primitives from the dimensions of `asm:shape`) and poses (nalgebra
+//! isometries), features inferred from shapes, and swept-shape casts through a BVH
+//! broad phase (`geometry`, plain values); `kb::geometry` reads shapes and placements
+//! (`asm:placement`, from the mission or from Turtle) and writes what it derives as
+//! facts whose origin is the computation (moving part, approach, parts hit, their
+//! shapes' and placements' source lines). Every command that reasons over a mission
+//! (`Workspace::reason`) runs, after the first evaluation (which gives the
+//! approaches), `kb::geometry::merge_blocks`: the casts give `asm:derivedBlockedBy`;
+//! when there are any, the rules run again, and `rules/geometry.dl` turns them into
+//! `must_precede_via` links exactly as `rules/precedence.dl` does for the declared
+//! `asm:blockedBy`. `kb::problem` builds the planner's must-precede links from both,
+//! each located at its declared line or, for a relation only geometry gives, at the
+//! cast (so cycle errors, contingencies and `explain` name where each came from). A
+//! mission without placements derives nothing, and no second evaluation happens.
+//! Derived and declared *disagree* (warnings, printed with the other warnings by
+//! `plan`, `check` and every reasoning command, and listed by `asmkb geometry`) only on
+//! pairs geometry can judge: the attachment's moving part and the part both have a
+//! shape and a placement, and the part is not joined to the moving part by another
+//! attachment (then it travels with it and the relation orders a subassembly, as the
+//! shaft's end cap). Then a declared relation the cast does not confirm is
+//! `geometry-blocked-by-unconfirmed`; a derived one against the declared order (the
+//! merged links form a cycle, and `plan` fails naming both) is
+//! `geometry-order-conflict`; a derived one neither declared nor implied by the
+//! declared order (merged, it changes the plan) is `geometry-blocked-by-undeclared`. A
+//! derived relation the declared order already implies is agreement.
 
 use nalgebra::{Isometry3, Point3, Translation3, Unit, UnitQuaternion, Vector3};
 use parry3d::bounding_volume::{Aabb, BoundingVolume};

@@ -7,6 +7,20 @@
 //!   failure) or [`HtnError::Limit`].
 //! - [`validate`]: replays a plan's primitives and checks every pre/postcondition and the goal.
 //! - [`plan`]: the output types; `to_text` / `to_json` render them.
+//!
+//! # Internals
+//!
+//! a SHOP-style total-order HTN planner: compound tasks, methods with CNF preconditions
+//! and ordered subtasks, operators with add/delete effects and CNF postconditions,
+//! depth-first search with backtracking, limits; the validator replays a plan. The
+//! domain is compiled from `ontology/skills.ttl` by `kb::domain`. `plan_tasks_owned`
+//! takes the problem by value, so the plan keeps its initial state and goal instead of
+//! copying them (the contingency engine's replans use it). Inside the search (`intern`)
+//! every symbol is a `u32` numbered in string order, so the interned sorted state
+//! visits atoms in the order the string state did and the plans are the same; bindings
+//! are arrays by variable, lookups go to a hash set beside the sorted set used for the
+//! scans that bind free variables, and strings are rebuilt only for the output
+//! `TaskPlan`.
 
 pub mod domain;
 mod error;

@@ -243,11 +243,11 @@ pub(super) type DeferredCell = Mutex<Deferred>;
 #[cfg(test)]
 mod tests {
     use super::super::query::QueryAnswer;
-    use crate::cli::{KbArgs, RuleArgs, reason};
     use crate::generate::{GenSpec, Shape, generate};
     use crate::kb::{domain, policy};
     use crate::mission_planner;
     use crate::rules::Limits;
+    use crate::workspace::{MissionSource, Workspace};
     use oxigraph::model::{NamedNode, Term};
 
     fn count(kb: &super::KnowledgeBase, graph: &str) -> usize {
@@ -278,7 +278,7 @@ mod tests {
             fasteners: 1,
         };
         std::fs::write(&mission, generate(&spec)).unwrap();
-        let Ok(mut r) = reason(&KbArgs::shipped(home), &RuleArgs::default(), Some(&mission)) else {
+        let Ok(mut r) = Workspace::shipped(home).reason(Some(MissionSource::File(&mission))) else {
             panic!("reasoning failed");
         };
         let held = r.kb.deferred_triples();
@@ -327,7 +327,7 @@ mod tests {
         use crate::rules::Term as R;
         use std::sync::Arc;
         let home = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"));
-        let Ok(mut kb) = crate::cli::load_all(&KbArgs::shipped(home), None) else {
+        let Ok((mut kb, _)) = Workspace::shipped(home).load(None) else {
             panic!("the shipped KB loads");
         };
         let p: Arc<str> = Arc::from("urn:asmkb:test#p");

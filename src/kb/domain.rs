@@ -614,7 +614,7 @@ pub fn task_problem(
 ///
 /// The facts are read from the rules' model (base and derived facts, as the union of
 /// the store's graphs holds them once the model is materialized), by term id: the rows
-/// its SPARQL form would give (see [`FactRows`]), in the order of that form's ORDER BY
+/// its SPARQL form would give (see `FactRows`), in the order of that form's ORDER BY
 /// where the order matters. Reading them with SPARQL, and later by scanning the store's
 /// quads, took most of the task stage at 10,000 parts; a unit test checks that the
 /// model and the SPARQL form give the same task problems.
@@ -1243,10 +1243,10 @@ impl TaskFacts {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::cli::{KbArgs, RuleArgs, reason};
     use crate::diag::Diagnostic;
     use crate::generate::{GenSpec, Shape, generate};
     use crate::mission_planner;
+    use crate::workspace::{KbSettings, MissionSource, Workspace};
     use oxigraph::model::Term;
 
     /// A SPARQL solution's value as text: IRIs and blank nodes (`_:b`) as strings,
@@ -1400,11 +1400,8 @@ mod tests {
             missions.push(m);
         }
         for m in missions {
-            let Ok(r) = reason(
-                &KbArgs::shipped(home.clone()),
-                &RuleArgs::default(),
-                Some(&m),
-            ) else {
+            let Ok(r) = Workspace::shipped(home.clone()).reason(Some(MissionSource::File(&m)))
+            else {
                 panic!("reasoning over {} failed", m.display());
             };
             let problem = r.kb.plan_problem(&r.model).unwrap();
@@ -1499,16 +1496,18 @@ mod tests {
         .unwrap();
         let mission = home.join("examples/wrs2020-belt-drive.yaml");
         for (kb, malformed) in [
-            (KbArgs::shipped(home.clone()), false),
+            (KbSettings::shipped(home.clone()), false),
             (
-                KbArgs {
+                KbSettings {
                     kb: vec![extra.clone()],
-                    ..KbArgs::shipped(home.clone())
+                    ..KbSettings::shipped(home.clone())
                 },
                 true,
             ),
         ] {
-            let Ok(r) = reason(&kb, &RuleArgs::default(), Some(&mission)) else {
+            let Ok(r) =
+                Workspace::new(kb, Default::default()).reason(Some(MissionSource::File(&mission)))
+            else {
                 panic!("reasoning failed");
             };
             let new = compile_domain(&r.kb, model_domain_rows(&r.model));

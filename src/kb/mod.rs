@@ -4,6 +4,48 @@
 //! into one in-memory [`oxigraph::store::Store`], one named graph per source, checks
 //! that every `asm:`/`kb:` term used is declared somewhere, answers SPARQL, and hands
 //! typed facts to the stages above it (they never see oxigraph types).
+//!
+//! # Internals
+//!
+//! the knowledge-base layer, the only module that uses oxigraph. `load` parses RDF
+//! files on one thread while a second inserts (one named graph per file, every syntax
+//! error collected thanks to oxttl's recovery, size bounded, typo'd `asm:`/`kb:` terms
+//! located with a suggestion); `mission` resolves a mission's type names and emits its
+//! triples with source locations; `deferred` holds the mission's triples and the
+//! inferred graph back from the store until a reader needs them there (a SPARQL query,
+//! a count, a read of a predicate, or subject and predicate, that held triples have:
+//! `store()`, `store_for()`, `store_for_subject()`), since inserting them was a fifth
+//! of the pipeline at 10,000 parts and no stage reads them from the store (the inferred
+//! graph is held as the rules derived it, rule terms with a shared predicate IRI, and
+//! becomes oxigraph triples only at that insert); `shacl` validates the loaded Turtle
+//! against the vocabulary's SHACL shapes (`ontology/shacl/shapes.ttl`, a SHACL Core
+//! subset, by the store's indexes) at load time: an error fails the load, each result
+//! is located at its triple's value; `mates` assigns each (attachment, passive part)
+//! one of the candidate mates `rules/mates.dl` derives, within each feature's capacity
+//! (augmenting paths over the whole mission, deterministic, each mate saying why), and
+//! refuses what cannot be built (no mate, a contradicted type, a taken hole, a fit no
+//! primitive makes) with the pairs tried and why they fail: it enforces capacity and
+//! checks, the rules choose; `query` runs SPARQL 1.1 over the union of graphs and
+//! formats answers; `query_stream` runs a user's query (`asmkb query`): a pre-scan
+//! bounds its nesting and length, it is parsed, evaluated and written on a thread with
+//! a 1 GiB stack, a watchdog cancels it at the time or memory limit, and a row limit
+//! stops the output, which is closed before the limit is reported; `reason` converts
+//! the store's triples and the held mission triples to rule facts (with file and line
+//! origins) and hands the derived triples back (held); `problem`, `domain`, `policy`
+//! build the planner, HTN and BT inputs from the rules' model, by term id
+//! (`rules::Pairs`: binary searches in each predicate's sorted facts), not from the
+//! store (`domain::load_domain` reads the primitives, tasks and methods into
+//! `DomainRows`, which `compile_domain()` turns into the `Domain`; `domain::task_facts`
+//! reads the task problem's facts once into `FactRows`, which one `assemble()` turns
+//! into `TaskFacts`; both row sets have a SPARQL form in the unit tests, checked to
+//! give the same results; `TaskFacts::problem` turns any mission plan, a replan
+//! included, into a task problem without touching the KB (each motion aims at its
+//! mate's passive feature, a placement at the part's `asm:topFace`), with
+//! `in-assembly(part)` for what done work already placed, so a motion left half made is
+//! finished in place); `contingency` is the rule-based `Decide` implementation (a small
+//! fact base copied from the model and compiled with the contingency rules once, as a
+//! `rules::Prepared`; each observation adds the record's facts to it (`Prepared::with`,
+//! an `Extra`) and evaluates; memoized).
 
 pub mod contingency;
 mod deferred;

@@ -21,8 +21,8 @@ pub enum QueryAnswer {
     Graph(Vec<Triple>),
 }
 
-/// `--format` of `asmkb query`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+/// How a query's answer is written (`asmkb query --format`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum QueryFormat {
     /// Aligned columns with prefixed names, for people.
     Table,

@@ -59,6 +59,16 @@
 //!
 //! Not modelled: undoing an attachment that later done attachments rest on, and
 //! interleaving two complex steps (only precedence and motion order are checked).
+//!
+//! # Internals
+//!
+//! precedence graph on petgraph (complex attachments from stability and same-motion
+//! groups, placement steps), cycle errors naming the relations and where they were
+//! written, least-commitment levels, a deterministic total order, and replanning from a
+//! contingent state (undo back to pi, re-grounded pi-hat, or no plan with the reason).
+//! Typed values only. A plan's names are `SmolStr`s (inline up to 23 bytes) and an
+//! edge's reasons an inline `SmallVec`, so a 10,000-part plan is not a hundred thousand
+//! small heap strings and lists.
 
 mod build;
 mod error;

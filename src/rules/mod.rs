@@ -39,6 +39,33 @@
 //!
 //! See [`eval`](self) for the plan and datafrog evaluation, and [`Model::explain`]
 //! for proofs. [`Limits`] bounds the number of facts and the time.
+//!
+//! # Internals
+//!
+//! the Datalog engine on datafrog: `syntax` (lexer and parser with error recovery),
+//! `check` (safety, arities, stratification with the cycle named), `eval` (interned
+//! terms, join planning, semi-naive evaluation with datafrog `Iteration`s, limits on
+//! facts and time, heights per fact), `proof` (minimal-height proof trees, text and
+//! JSON), `whynot` (why a fact does not hold: per rule whose head unifies, the first
+//! failing premise in body order with its bindings, recursively to a depth), `view` (a
+//! model's binary facts by term id, `Pairs` and `TermId`, for callers that read many
+//! facts: no term cloned). It knows nothing of oxigraph: a `Database` in, a `Model`
+//! out. `evaluate` is `compile` (checks, predicate numbering, compiled rules, the
+//! sorted tables of the predicates without rules) then `run` (the strata); a `Prepared`
+//! keeps the first half, and the stratum plans of its first run, for a caller that
+//! evaluates one program over one base many times with a few more facts each
+//! (`Prepared::with` -> `Extra::add` -> `Extra::evaluate`: the extra facts merge into
+//! copies of the sorted base tables; the model is the one `evaluate` gives on base plus
+//! extra, which a unit test checks fact by fact with heights and origins). See
+//! docs/RULES.md. Evaluation runs one strongly connected component of the predicate
+//! graph at a time, dependencies first (`Rule::component`; the strata, which count
+//! negation only, are what `infer` reports): a rule's atoms of lower components are
+//! complete, and a join of bindings with such a complete relation is a probe
+//! (`Out::Probe`: binary search in the sorted static index, then the next stage on each
+//! match) instead of a datafrog variable of bindings merged and sorted each round; only
+//! joins inside a recursive component are semi-naive joins of variables. Rows of up to
+//! five ids are inline (`term::Row`, 24 bytes), which covers the bindings of the
+//! shipped three-atom rules.
 
 mod check;
 mod error;

@@ -3,11 +3,11 @@
 
 use std::path::PathBuf;
 
-use asmkb::cli::{KbArgs, Pipeline, RuleArgs, pipeline};
 use asmkb::contingency::FaultSpec;
 use asmkb::contingency::engine::{RunOptions, RunReport, run_with_faults};
 use asmkb::contingency::setup::retyper;
 use asmkb::kb::contingency::Reasoner;
+use asmkb::workspace::{MissionSource, Pipeline, Workspace};
 
 pub fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -20,8 +20,9 @@ pub fn home() -> PathBuf {
         .unwrap_or_else(root)
 }
 
-pub fn kb_args() -> KbArgs {
-    KbArgs::shipped(home())
+/// The shipped knowledge (under [`home`]) with the default limits.
+pub fn workspace() -> Workspace {
+    Workspace::shipped(home())
 }
 
 pub fn mission(name: &str) -> PathBuf {
@@ -29,7 +30,9 @@ pub fn mission(name: &str) -> PathBuf {
 }
 
 pub fn build(name: &str) -> Pipeline {
-    pipeline(&kb_args(), &RuleArgs::default(), &mission(name), &[]).expect("pipeline")
+    workspace()
+        .pipeline(MissionSource::File(&mission(name)), &[])
+        .expect("pipeline")
 }
 
 pub fn reasoner(p: &Pipeline) -> Reasoner {
@@ -53,7 +56,7 @@ pub fn run_opts(p: &Pipeline, name: &str, opts: &RunOptions) -> RunReport {
     let opts = opts.clone();
     let mut r = reasoner(p);
     let path: PathBuf = mission(name);
-    let rt = retyper(&kb_args(), &RuleArgs::default(), &path);
+    let rt = retyper(&workspace(), &path);
     run_with_faults(p, &opts, &mut r, Some(rt)).expect("run")
 }
 
@@ -68,6 +71,6 @@ pub fn engine_with_retype<'p>(
     name: &str,
 ) -> asmkb::contingency::engine::Engine<'p> {
     let mut e = asmkb::contingency::engine::Engine::new(p, true).expect("engine");
-    e.retype = Some(retyper(&kb_args(), &RuleArgs::default(), &mission(name)));
+    e.retype = Some(retyper(&workspace(), &mission(name)));
     e
 }

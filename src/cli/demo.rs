@@ -3,7 +3,7 @@
 
 use std::path::Path;
 
-use crate::cli::{Failure, KbArgs, RuleArgs, reason, resolve_home, summary_text};
+use super::{Failure, KbArgs, RuleArgs, reason, resolve_home, summary_text};
 use crate::kb::QueryFormat;
 use crate::mission_planner;
 use crate::rules::{Pred, Term};
@@ -143,7 +143,7 @@ fn mission_order(kb: &KbArgs, path: &Path, contingencies: bool) -> Result<(), Fa
 /// per level with its class, repair and outcome.
 fn execution(kb: &KbArgs, path: &Path, faults: bool) -> Result<(), Failure> {
     let rules = RuleArgs::default();
-    let p = crate::cli::pipeline(kb, &rules, path, &[])?;
+    let p = super::pipeline(kb, &rules, path, &[])?;
     let doc = crate::bt::synthesize(&p.task_plan, &p.policy)
         .map_err(|e| Failure::Invalid(vec![(&e).into()]))?;
     println!(
@@ -152,7 +152,7 @@ fn execution(kb: &KbArgs, path: &Path, faults: bool) -> Result<(), Failure> {
         doc.trees.len(),
         doc.node_count()
     );
-    let (report, _) = crate::cli::run_tree(&p.task_plan, &doc, &p.policy, 100_000)?;
+    let (report, _) = super::run_tree(&p.task_plan, &doc, &p.policy, 100_000)?;
     println!(
         "-- nominal run (asmkb run): {:?}, {} actions, {} attachments done",
         report.status,
@@ -173,7 +173,7 @@ fn execution(kb: &KbArgs, path: &Path, faults: bool) -> Result<(), Failure> {
             faults: vec![fault],
             ..Default::default()
         };
-        let rt = crate::contingency::setup::retyper(kb, &rules, path);
+        let rt = crate::contingency::setup::retyper(&super::workspace(kb, &rules)?, path);
         let r = crate::contingency::engine::run_with_faults(&p, &opts, &mut decide, Some(rt))
             .map_err(internal)?;
         println!("-- {what}: asmkb run --inject {spec}: {}", r.status);

@@ -1,0 +1,711 @@
+//! The composition root: the pipeline's stages put together from plain settings.
+//!
+//! A [`Workspace`] knows where the knowledge comes from (the shipped ontology, KB and
+//! rules, plus the user's files) and how far each stage may go. From it:
+//!
+//! - [`Workspace::reason`]: load the KB and a mission, run the rules → [`Reasoned`]
+//!   (which skills apply to which attachment and why: [`Reasoned::attachment_skills`]);
+//! - [`Workspace::pipeline`]: mission plan (replanned from the attachments done) and the
+//!   validated HTN task plan → [`Pipeline`];
+//! - [`Workspace::synthesize`]: the behavior tree with the KB's precompiled repairs;
+//! - [`run_tree`]: tick it in the simulated world;
+//! - the contingency engine (`crate::contingency`) decides on a failure and replans
+//!   from a [`Pipeline`].
+//!
+//! The command line, the demo, the contingency engine and `asmkb serve` all go through
+//! this module; it knows nothing of clap or HTTP. Nothing here prints: warnings come
+//! back with the values ([`Reasoned::warnings`]), errors as a [`Failure`].
+//!
+//! ```
+//! use asmkb::workspace::{MissionSource, Workspace};
+//! # let home = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+//! let ws = Workspace::shipped(&home);
+//! let mission = home.join("examples/paper-example.yaml");
+//! let p = ws.pipeline(MissionSource::File(&mission), &[])?;
+//! assert!(!p.mission_plan.steps.is_empty());
+//! let tree = ws.synthesize(&p)?;
+//! let (run, _world) = asmkb::workspace::run_tree(&p.task_plan, &tree, &p.policy, 10_000)?;
+//! assert!(run.goal_reached);
+//! # Ok::<(), asmkb::workspace::Failure>(())
+//! ```
+
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use crate::bt::{self, BehaviorTreeDoc, RepairPolicy, SimWorld, Status, Tree};
+use crate::diag::{self, Diagnostic};
+use crate::htn::{self, HtnLimits, TaskPlan};
+use crate::kb::geometry::{self, Grounding};
+use crate::kb::mates::{self, Mates};
+use crate::kb::reason::{ReasonError, RuleSources, load_rules};
+use crate::kb::{KbSources, KnowledgeBase, domain, policy};
+use crate::mission;
+use crate::mission_planner::{self, MissionPlan};
+use crate::rules::{self, Limits, Model, Pred, Program, Term};
+use crate::vocab;
+
+/// How a request to the workspace failed.
+#[derive(Debug)]
+pub enum Failure {
+    /// The input is invalid: these diagnostics say what, where and how to fix it.
+    Invalid(Vec<Diagnostic>),
+    /// Already reported to the user by a front end (e.g. as JSON); exit with this code.
+    Reported(u8),
+    /// A resource limit stopped the work; the diagnostic names the setting to raise.
+    Limit(Diagnostic),
+    /// Not the user's fault (a bug, or the machine).
+    Internal(String),
+}
+
+impl std::fmt::Display for Failure {
+    /// One line: the diagnostics (with their hints, `; `-separated), the limit or the
+    /// internal error.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let one_line = |d: &Diagnostic| {
+            d.to_string()
+                .lines()
+                .map(str::trim)
+                .filter(|l| !l.is_empty())
+                .collect::<Vec<_>>()
+                .join("; ")
+        };
+        match self {
+            Failure::Invalid(ds) => {
+                let texts: Vec<String> = ds.iter().map(one_line).collect();
+                f.write_str(&texts.join("; "))
+            }
+            Failure::Reported(code) => write!(f, "already reported (exit {code})"),
+            Failure::Limit(d) => f.write_str(&one_line(d)),
+            Failure::Internal(e) => write!(f, "internal error: {e}"),
+        }
+    }
+}
+
+impl std::error::Error for Failure {}
+
+impl From<Vec<Diagnostic>> for Failure {
+    fn from(d: Vec<Diagnostic>) -> Self {
+        Failure::Invalid(d)
+    }
+}
+
+impl From<Diagnostic> for Failure {
+    fn from(d: Diagnostic) -> Self {
+        Failure::Invalid(vec![d])
+    }
+}
+
+/// The folder holding ontology/, kb/ and rules/: `flag`, else `$ASMKB_HOME`, else the
+/// folder asmkb was built from, else the current folder.
+pub fn resolve_home(flag: Option<&Path>) -> PathBuf {
+    if let Some(h) = flag {
+        return h.to_path_buf();
+    }
+    if let Some(h) = std::env::var_os("ASMKB_HOME") {
+        return PathBuf::from(h);
+    }
+    let built = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    if built.join("ontology").is_dir() {
+        return built;
+    }
+    PathBuf::from(".")
+}
+
+/// Where the knowledge comes from.
+#[derive(Clone, Debug)]
+pub struct KbSettings {
+    /// The folder holding the shipped ontology/, kb/ and rules/ (`None`: see
+    /// [`resolve_home`]).
+    pub home: Option<PathBuf>,
+    /// The user's own Turtle files or folders.
+    pub kb: Vec<PathBuf>,
+    /// Do not load the shipped ontology/, kb/ and rules/.
+    pub no_kb: bool,
+    /// Input files larger than this many bytes are refused before being read.
+    pub max_file_size: u64,
+}
+
+impl KbSettings {
+    /// The shipped ontology and KB under `home`, no extra files, the default size limit.
+    pub fn shipped(home: impl Into<PathBuf>) -> KbSettings {
+        KbSettings {
+            home: Some(home.into()),
+            kb: Vec::new(),
+            no_kb: false,
+            max_file_size: crate::kb::DEFAULT_MAX_FILE_SIZE,
+        }
+    }
+
+    /// The resolved home folder.
+    pub fn home(&self) -> PathBuf {
+        resolve_home(self.home.as_deref())
+    }
+
+    /// The KB loader's sources.
+    pub fn sources(&self) -> KbSources {
+        let mut s = KbSources::new(self.home());
+        s.shipped = !self.no_kb;
+        s.extra = self.kb.clone();
+        s.max_file_size = self.max_file_size;
+        s
+    }
+}
+
+/// The largest behavior tree asmkb builds or reads, in nodes (a 1,000-part mission's
+/// tree has about 12,000).
+pub const DEFAULT_MAX_TREE_NODES: usize = 1_000_000;
+
+/// How far the task planner searches and how large a tree may grow.
+#[derive(Clone, Debug)]
+pub struct PlanLimits {
+    pub htn: HtnLimits,
+    /// Trees of more nodes than this (SubTrees expanded) are refused.
+    pub max_tree_nodes: usize,
+}
+
+impl Default for PlanLimits {
+    fn default() -> Self {
+        PlanLimits {
+            htn: HtnLimits::default(),
+            max_tree_nodes: DEFAULT_MAX_TREE_NODES,
+        }
+    }
+}
+
+impl PlanLimits {
+    /// A tree of more than `max_tree_nodes` nodes is a limit failure. The nodes counted
+    /// are the built tree's: every SubTree instance with its body.
+    pub fn check_tree(&self, doc: &BehaviorTreeDoc, what: &str) -> Result<(), Failure> {
+        let n = doc.node_count();
+        let built = bt::engine::expanded_node_count(doc);
+        if n.max(built) <= self.max_tree_nodes {
+            return Ok(());
+        }
+        let shown = if built == usize::MAX {
+            "more than 18446744073709551615".to_string()
+        } else {
+            n.max(built).to_string()
+        };
+        Err(Failure::Limit(
+            Diagnostic::error(
+                "tree-limit",
+                format!(
+                    "{what} has {shown} nodes with its SubTrees expanded, more than the limit of {}",
+                    self.max_tree_nodes
+                ),
+            )
+            .hint("raise the limit with --max-tree-nodes N"),
+        ))
+    }
+}
+
+/// Which rules run and how far.
+#[derive(Clone, Debug, Default)]
+pub struct RuleSettings {
+    /// The user's own rule files, run together with the shipped rules/*.dl.
+    pub rules: Vec<PathBuf>,
+    /// Bounds of rule evaluation.
+    pub limits: Limits,
+    /// Bounds of the task planner and the tree.
+    pub plan: PlanLimits,
+}
+
+/// Where a mission comes from: its file, or text that stands for a file (a mission
+/// rewritten in memory, such as a part's type changed, or posted to the server: its
+/// diagnostics and locations name `path`).
+#[derive(Clone, Copy, Debug)]
+pub enum MissionSource<'a> {
+    File(&'a Path),
+    Text { path: &'a Path, text: &'a str },
+}
+
+impl MissionSource<'_> {
+    fn path(&self) -> &Path {
+        match self {
+            MissionSource::File(p) | MissionSource::Text { path: p, .. } => p,
+        }
+    }
+}
+
+/// Reads a mission (bounded, UTF-8 checked) and parses it.
+pub fn read_mission(
+    source: MissionSource<'_>,
+    max_bytes: u64,
+) -> Result<mission::Mission, Vec<Diagnostic>> {
+    let display = source.path().display().to_string();
+    let read;
+    let text = match source {
+        MissionSource::Text { text, .. } => text,
+        MissionSource::File(path) => {
+            read = read_mission_text(path, max_bytes)?;
+            read.as_str()
+        }
+    };
+    mission::parse_mission(&display, text)
+        .map_err(|errs| errs.iter().map(Diagnostic::from).collect())
+}
+
+/// A mission file's text: read bounded, UTF-8 checked (an invalid byte is reported at
+/// its line and column).
+pub fn read_mission_text(path: &Path, max_bytes: u64) -> Result<String, Vec<Diagnostic>> {
+    let display = path.display().to_string();
+    let bytes = crate::kb::load::read_bounded(path, &display, max_bytes).map_err(|d| vec![d])?;
+    match String::from_utf8(bytes) {
+        Ok(t) => Ok(t),
+        Err(e) => {
+            let valid = &e.as_bytes()[..e.utf8_error().valid_up_to()];
+            let line = valid.iter().filter(|b| **b == b'\n').count() + 1;
+            let col = String::from_utf8_lossy(valid)
+                .rsplit('\n')
+                .next()
+                .map(|l| l.chars().count() + 1)
+                .unwrap_or(1);
+            Err(vec![
+                Diagnostic::error("invalid-utf8", "the mission file is not valid UTF-8")
+                    .at(diag::Location::new(display, line, col))
+                    .hint("save the file as UTF-8"),
+            ])
+        }
+    }
+}
+
+/// A KB with its rules evaluated and the derived triples in its inferred graph.
+pub struct Reasoned {
+    pub kb: KnowledgeBase,
+    pub program: Program,
+    pub model: Model,
+    /// The mission's mates (kb::mates), and what their checks found.
+    pub mates: Mates,
+    pub mate_diagnostics: Vec<Diagnostic>,
+    /// What loading found that does not stop the work (and, from
+    /// [`Workspace::reason`] and [`Workspace::pipeline`], the geometry's warnings).
+    pub warnings: Vec<Diagnostic>,
+}
+
+/// What the rules say of one attachment: its type, arm and applicable skills.
+#[derive(Clone, Debug, PartialEq)]
+pub struct AttachmentSkills {
+    /// The attachment's id in the mission.
+    pub id: String,
+    /// Its IRI in the mission's namespace.
+    pub term: Term,
+    /// Its attachment types (one when the mission is well formed).
+    pub types: Vec<Term>,
+    /// The skills that apply to it (`asm:applicableSkill`).
+    pub skills: Vec<Term>,
+    /// The arms assigned to it.
+    pub arms: Vec<Term>,
+}
+
+impl Reasoned {
+    /// Refuses a mission whose attachments cannot be built (no mate, a contradicted
+    /// type, a fit no primitive makes).
+    pub fn require_mates(&self) -> Result<(), Failure> {
+        if self.mate_diagnostics.iter().any(Diagnostic::is_error) {
+            return Err(Failure::Invalid(self.mate_diagnostics.clone()));
+        }
+        Ok(())
+    }
+
+    /// The mission's attachments (or only `only`) with their types, skills and arms; an
+    /// unknown id is an error with a suggestion.
+    ///
+    /// ```
+    /// use asmkb::workspace::{MissionSource, Workspace};
+    /// # let home = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    /// let ws = Workspace::shipped(&home);
+    /// let m = home.join("examples/paper-example.yaml");
+    /// let r = ws.reason(Some(MissionSource::File(&m)))?;
+    /// let rows = r.attachment_skills(None)?;
+    /// let first = &rows[0];
+    /// assert!(!first.skills.is_empty());
+    /// // and why the first skill applies: a proof tree down to the KB's facts
+    /// let proof = r.why_skill(first, &first.skills[0]).expect("a derived fact has a proof");
+    /// assert!(proof.to_string().contains("applicableSkill"));
+    /// # Ok::<(), asmkb::workspace::Failure>(())
+    /// ```
+    pub fn attachment_skills(&self, only: Option<&str>) -> Result<Vec<AttachmentSkills>, Failure> {
+        let Some(info) = self.kb.mission() else {
+            return Err(Diagnostic::error("no-mission", "no mission is loaded")
+                .hint("pass a mission file")
+                .into());
+        };
+        if let Some(a) = only
+            && !info.attachments.iter().any(|x| x == a)
+        {
+            return Err(Diagnostic::error(
+                "unknown-attachment",
+                format!("mission `{}` has no attachment `{a}`", info.name),
+            )
+            .hint(mission::suggest(a, &info.attachments, "attachments"))
+            .into());
+        }
+        let m = &self.model;
+        let objects = |pred: &Pred, s: &Term| -> Vec<Term> {
+            let mut v: Vec<Term> = m
+                .facts(pred)
+                .into_iter()
+                .filter(|row| row[0] == *s)
+                .map(|row| row[1].clone())
+                .collect();
+            v.sort();
+            v.dedup();
+            v
+        };
+        let asm = |local: &str| Pred::iri(&vocab::asm(local));
+        let (skill_p, type_p, arm_p) = (
+            asm("applicableSkill"),
+            asm("attachmentType"),
+            asm("assignedArm"),
+        );
+        Ok(info
+            .attachments
+            .iter()
+            .filter(|id| only.is_none_or(|a| a == id.as_str()))
+            .map(|id| {
+                let term = Term::iri(&format!("{}{id}", info.namespace));
+                AttachmentSkills {
+                    id: id.clone(),
+                    types: objects(&type_p, &term),
+                    skills: objects(&skill_p, &term),
+                    arms: objects(&arm_p, &term),
+                    term,
+                }
+            })
+            .collect())
+    }
+
+    /// Why `skill` applies to the attachment: the proof of `asm:applicableSkill`.
+    pub fn why_skill(&self, a: &AttachmentSkills, skill: &Term) -> Option<rules::Proof> {
+        self.model.explain(
+            &Pred::iri(&vocab::asm("applicableSkill")),
+            &[a.term.clone(), skill.clone()],
+        )
+    }
+}
+
+/// What the geometry grounding computed on the way to the model.
+pub struct GeometryOutcome {
+    /// Features inferred from shapes.
+    pub features: Grounding,
+    /// Casts and the blocked-by relations they derive.
+    pub casts: Grounding,
+    /// Disagreements between derived and declared relations (and, when shapes are not
+    /// strict, the shapes that could not be built), then the rule-body predicates that
+    /// nothing defines (`undefined-predicate`).
+    pub warnings: Vec<Diagnostic>,
+}
+
+/// Everything the pipeline produced for one mission.
+pub struct Pipeline {
+    pub reasoned: Reasoned,
+    pub mission_plan: MissionPlan,
+    pub task_plan: TaskPlan,
+    pub policy: RepairPolicy,
+}
+
+/// The result of running a tree in the simulated world.
+pub struct RunReport {
+    pub status: Status,
+    pub ticks: usize,
+    pub actions: usize,
+    pub attachments_done: Vec<String>,
+    pub goal_reached: bool,
+}
+
+/// The knowledge's sources and the stages' limits: everything the pipeline needs
+/// besides a mission.
+#[derive(Clone, Debug)]
+pub struct Workspace {
+    pub kb: KbSettings,
+    pub rules: RuleSettings,
+}
+
+fn invalid<E>(e: &E) -> Failure
+where
+    for<'a> &'a E: Into<Diagnostic>,
+{
+    Failure::Invalid(vec![e.into()])
+}
+
+/// A rule-evaluation failure (a limit is [`Failure::Limit`]).
+pub fn reason_failure(e: ReasonError) -> Failure {
+    match e {
+        ReasonError::Eval(e) => Failure::Limit(Diagnostic::from(&e)),
+        ReasonError::Kb(e) => Failure::Internal(e.to_string()),
+    }
+}
+
+impl Workspace {
+    /// The shipped knowledge under `home` with the default limits.
+    pub fn shipped(home: impl Into<PathBuf>) -> Workspace {
+        Workspace::new(KbSettings::shipped(home), RuleSettings::default())
+    }
+
+    pub fn new(kb: KbSettings, rules: RuleSettings) -> Workspace {
+        Workspace { kb, rules }
+    }
+
+    /// Loads the KB and, if given, a mission; collects the diagnostics of both. Returns
+    /// the KB's warnings beside it.
+    pub fn load(
+        &self,
+        mission: Option<MissionSource<'_>>,
+    ) -> Result<(KnowledgeBase, Vec<Diagnostic>), Failure> {
+        let loaded = KnowledgeBase::load(&self.kb.sources());
+        let parsed = mission.map(|m| read_mission(m, self.kb.max_file_size));
+        match (loaded, parsed) {
+            (Ok((kbase, warnings)), None) => Ok((kbase, warnings)),
+            (Ok((mut kbase, mut warnings)), Some(Ok(m))) => match kbase.add_mission(&m) {
+                Ok(_) => Ok((kbase, warnings)),
+                Err(errors) => {
+                    warnings.extend(errors);
+                    Err(Failure::Invalid(warnings))
+                }
+            },
+            (Ok((_, mut warnings)), Some(Err(d))) => {
+                warnings.extend(d);
+                Err(Failure::Invalid(warnings))
+            }
+            (Err(mut d), parsed) => {
+                if let Some(Err(more)) = parsed {
+                    d.extend(more);
+                }
+                Err(Failure::Invalid(d))
+            }
+        }
+    }
+
+    /// Parses the rules (shipped unless `no_kb`, plus the user's); errors are
+    /// diagnostics.
+    pub fn program(&self) -> Result<Program, Vec<Diagnostic>> {
+        load_rules(&RuleSources {
+            home: self.kb.home(),
+            shipped: !self.kb.no_kb,
+            extra: self.rules.rules.clone(),
+            max_file_size: self.kb.max_file_size,
+        })
+    }
+
+    /// Loads the KB (and mission) and the rules, reporting the problems of both
+    /// together, then evaluates. A shape that cannot be built is an error; the
+    /// geometry's warnings join [`Reasoned::warnings`].
+    pub fn reason(&self, mission: Option<MissionSource<'_>>) -> Result<Reasoned, Failure> {
+        let (mut r, geometry) = self.reason_with_geometry(mission, true)?;
+        r.warnings.extend(geometry.warnings);
+        Ok(r)
+    }
+
+    /// [`Workspace::reason`], returning what geometry computed. With `strict_shapes`, a
+    /// shape that cannot be built is an input error; without, it is one of the
+    /// geometry's warnings.
+    pub fn reason_with_geometry(
+        &self,
+        mission: Option<MissionSource<'_>>,
+        strict_shapes: bool,
+    ) -> Result<(Reasoned, GeometryOutcome), Failure> {
+        let limits = &self.rules.limits;
+        let loaded = self.load(mission);
+        let program = self.program();
+        let (mut kbase, load_warnings, program) = match (loaded, program) {
+            (Ok((k, w)), Ok(p)) => (k, w, p),
+            (Err(Failure::Invalid(mut a)), Err(b)) => {
+                a.extend(b);
+                return Err(Failure::Invalid(a));
+            }
+            (Err(e), _) => return Err(e),
+            (Ok((_, mut w)), Err(b)) => {
+                w.extend(b);
+                return Err(Failure::Invalid(w));
+            }
+        };
+        // Shapes first: features inferred from them feed the rules (an unknown
+        // cylindrical part gets a cylindrical body, hence insertion).
+        let bad_shapes = geometry::check_shapes(&kbase);
+        if strict_shapes && bad_shapes.iter().any(Diagnostic::is_error) {
+            let mut all = load_warnings;
+            all.extend(bad_shapes);
+            return Err(Failure::Invalid(all));
+        }
+        let features =
+            geometry::ground(&mut kbase).map_err(|e| Failure::Internal(e.to_string()))?;
+        let model = kbase
+            .materialize(&program, limits)
+            .map_err(reason_failure)?;
+        // Blocked-by relations derived from placements join the declared ones (warned
+        // where they disagree).
+        let (mut model, casts, mut warnings) =
+            geometry::merge_blocks(&mut kbase, &program, limits, model).map_err(reason_failure)?;
+        if !strict_shapes {
+            warnings.extend(bad_shapes);
+            diag::sort(&mut warnings);
+        }
+        // A rule-body predicate nothing defines, declares or uses (a typo).
+        warnings.extend(kbase.check_rule_predicates(&program, &model));
+        for (name, ns) in kbase.prefixes() {
+            if model.prefixes().get(name).is_none() {
+                model.prefixes_mut().insert(name, ns);
+            }
+        }
+        if let Some(m) = kbase.mission() {
+            model.prefixes_mut().insert("m", &m.namespace);
+        }
+        let (mates, mate_diagnostics) = mates::assign(&kbase, &model);
+        Ok((
+            Reasoned {
+                kb: kbase,
+                program,
+                model,
+                mates,
+                mate_diagnostics,
+                warnings: load_warnings,
+            },
+            GeometryOutcome {
+                features,
+                casts,
+                warnings,
+            },
+        ))
+    }
+
+    /// KB + rules -> mission plan (replanned from the attachments `done`) -> validated
+    /// task plan. The KB's and the geometry's warnings are in
+    /// `pipeline.reasoned.warnings`.
+    pub fn pipeline(
+        &self,
+        mission: MissionSource<'_>,
+        done: &[String],
+    ) -> Result<Pipeline, Failure> {
+        let r = self.reason(Some(mission))?;
+        r.require_mates()?;
+        let problem = r.kb.plan_problem(&r.model)?;
+        let idx = resolve_done(&problem, done)?;
+        let mission_plan = if idx.is_empty() {
+            mission_planner::plan(&problem)
+        } else {
+            mission_planner::replan(&problem, &idx)
+        }
+        .map_err(|e| invalid(&e))?;
+        let dom = domain::load_domain(&r.kb, &r.model)
+            .map_err(|es| Failure::Invalid(es.iter().map(Diagnostic::from).collect()))?;
+        let task_problem =
+            domain::task_problem(&r.kb, &r.model, &mission_plan).map_err(|e| invalid(&e))?;
+        let task_plan =
+            htn::plan_tasks_owned(task_problem, &dom, &self.rules.plan.htn).map_err(htn_failure)?;
+        htn::validate(&task_plan).map_err(|e| {
+            Failure::Internal(format!(
+                "the task plan does not validate: {}",
+                Diagnostic::from(&e)
+            ))
+        })?;
+        let policy = policy::repair_policy(&r.model)?;
+        Ok(Pipeline {
+            reasoned: r,
+            mission_plan,
+            task_plan,
+            policy,
+        })
+    }
+
+    /// The behavior tree of a pipeline's task plan, with the KB's precompiled repairs;
+    /// a tree over the node limit is a [`Failure::Limit`].
+    pub fn synthesize(&self, p: &Pipeline) -> Result<BehaviorTreeDoc, Failure> {
+        let doc = bt::synthesize(&p.task_plan, &p.policy).map_err(|e| invalid(&e))?;
+        self.rules.plan.check_tree(&doc, "the synthesized tree")?;
+        Ok(doc)
+    }
+}
+
+/// A task-planner error as a failure: a limit names the setting to raise.
+fn htn_failure(e: htn::HtnError) -> Failure {
+    let mut d: Diagnostic = (&e).into();
+    if let htn::HtnError::Limit { kind, .. } = &e {
+        d.hint = Some(
+            match kind {
+                htn::LimitKind::Time => "raise the limit with --plan-timeout SECONDS",
+                htn::LimitKind::Expansions => {
+                    "raise the limit with --max-expansions N, or give methods stronger preconditions"
+                }
+                htn::LimitKind::Depth => {
+                    "a method probably recurses without progress (check its subtasks); --max-plan-depth N raises the limit"
+                }
+            }
+            .into(),
+        );
+        Failure::Limit(d)
+    } else {
+        Failure::Invalid(vec![d])
+    }
+}
+
+/// Attachment ids as indices into the problem's attachments; an unknown id is an error
+/// with a suggestion.
+pub fn resolve_done(
+    problem: &mission_planner::PlanProblem,
+    done: &[String],
+) -> Result<Vec<usize>, Failure> {
+    done.iter()
+        .map(|id| {
+            problem
+                .attachments
+                .iter()
+                .position(|a| &a.id == id)
+                .ok_or_else(|| {
+                    let ids: Vec<String> =
+                        problem.attachments.iter().map(|a| a.id.clone()).collect();
+                    Failure::Invalid(vec![
+                        Diagnostic::error(
+                            "unknown-attachment",
+                            format!("`{id}` is named as done, but the mission does not declare it"),
+                        )
+                        .hint(mission::suggest(id, &ids, "attachments")),
+                    ])
+                })
+        })
+        .collect()
+}
+
+/// Ticks `doc` in the simulated world until it stops running (at most `max_ticks`).
+pub fn run_tree(
+    plan: &TaskPlan,
+    doc: &BehaviorTreeDoc,
+    policy: &RepairPolicy,
+    max_ticks: usize,
+) -> Result<(RunReport, SimWorld), Failure> {
+    let mut tree = Tree::build_validated(doc)
+        .map_err(|es| Failure::Invalid(es.iter().map(Diagnostic::from).collect()))?;
+    let mut world = SimWorld::new(plan, doc, policy);
+    let mut ticks = 0;
+    let mut status = Status::Running;
+    while status == Status::Running && ticks < max_ticks {
+        status = tree.tick_once(&mut world);
+        ticks += 1;
+    }
+    let goal_reached = world.all_hold(&plan.goal);
+    let attachments_done = world.attachments_done();
+    let actions = world.log.len();
+    Ok((
+        RunReport {
+            status,
+            ticks,
+            actions,
+            attachments_done,
+            goal_reached,
+        },
+        world,
+    ))
+}
+
+/// A rule-limit setting in seconds as a duration; not a positive number is a usage
+/// error naming `flag`.
+pub fn seconds(value: f64, flag: &str) -> Result<Duration, Failure> {
+    if !(value.is_finite() && value > 0.0) {
+        return Err(Diagnostic::error(
+            "usage",
+            format!("{flag} {value} is not a positive number of seconds"),
+        )
+        .hint(format!("pass e.g. {flag} 60"))
+        .into());
+    }
+    Ok(Duration::from_secs_f64(value))
+}
