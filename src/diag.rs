@@ -128,6 +128,19 @@ pub struct Diagnostic {
 }
 
 impl Diagnostic {
+    /// The stable JSON shape of a diagnostic (`check --json`, the server's `422`).
+    pub fn to_json(&self) -> serde_json::Value {
+        serde_json::json!({
+            "severity": self.severity.to_string(),
+            "code": self.code,
+            "message": self.message,
+            "file": self.location.as_ref().map(|l| &*l.file),
+            "line": self.location.as_ref().and_then(|l| (l.line > 0).then_some(l.line)),
+            "column": self.location.as_ref().and_then(|l| (l.column > 0).then_some(l.column)),
+            "hint": self.hint,
+        })
+    }
+
     pub fn error(code: &'static str, message: impl Into<String>) -> Self {
         Diagnostic {
             severity: Severity::Error,

@@ -23,5 +23,6 @@ pub mod mission;
 pub mod mission_planner;
 pub mod progress;
 pub mod rules;
+pub mod serve;
 pub mod vocab;
 pub mod workspace;

@@ -45,6 +45,7 @@
 //! journal, reports, tests), `dot` (DOT and SVG). Knows nothing of RDF.
 
 mod arena;
+pub mod btcpp;
 pub mod dot;
 pub mod engine;
 pub mod error;

@@ -79,6 +79,10 @@ count_parser!(threads, usize, 1, 1024);
 count_parser!(retry_limit, usize, 0, 1_000);
 count_parser!(reps, usize, 1, 1000);
 count_parser!(fit_from, usize, 0, MAX_PARTS);
+// the server's bounds
+count_parser!(max_body, usize, 1, 1u64 << 32);
+count_parser!(max_missions, usize, 1, 100_000);
+count_parser!(max_decisions, usize, 1, 10_000);
 
 /// A time limit in seconds: a positive finite number up to [`MAX_SECONDS`].
 pub fn seconds(s: &str) -> Result<f64, String> {

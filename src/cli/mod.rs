@@ -521,6 +521,28 @@ pub enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Serve the knowledge base over HTTP/JSON: post missions, get plans and trees,
+    /// report a tree's failures and get the repair (docs/SERVICE.md). Stops cleanly on
+    /// SIGINT or SIGTERM.
+    Serve {
+        #[command(flatten)]
+        kb: KbArgs,
+        #[command(flatten)]
+        rules: RuleArgs,
+        /// The address to listen on (port 0 picks a free one; the address bound is
+        /// printed on the first line of standard output).
+        #[arg(long, value_name = "HOST:PORT", default_value = "127.0.0.1:7700")]
+        bind: std::net::SocketAddr,
+        /// Refuse request bodies larger than this many bytes (413).
+        #[arg(long, value_name = "BYTES", default_value_t = 4 << 20, value_parser = flags::max_body)]
+        max_body: usize,
+        /// Missions held at once; one more is refused (503) until one is deleted.
+        #[arg(long, value_name = "N", default_value_t = 64, value_parser = flags::max_missions)]
+        max_missions: usize,
+        /// Decisions for one contingency before the server stops it safely.
+        #[arg(long, value_name = "N", default_value_t = 16, value_parser = flags::max_decisions)]
+        max_decisions: usize,
+    },
     /// List the facts derived from geometry: features from shapes, fit classes, casts
     /// along each approach and the blocked-by relations they imply, compared with the
     /// declared ones.
@@ -941,6 +963,26 @@ fn execute(cmd: Command) -> Result<(), Failure> {
             mission,
             json,
         } => geometry::cmd_geometry(&kb, &rules, &mission, json),
+        Command::Serve {
+            kb,
+            rules,
+            bind,
+            max_body,
+            max_missions,
+            max_decisions,
+        } => {
+            let settings = crate::serve::Settings {
+                bind,
+                max_body,
+                max_missions,
+                max_decisions,
+                ..Default::default()
+            };
+            crate::serve::serve(workspace(&kb, &rules)?, settings, |addr| {
+                println!("asmkb serve: listening on http://{addr}");
+                let _ = std::io::stdout().flush();
+            })
+        }
         Command::Mates {
             kb,
             rules,
@@ -1088,13 +1130,5 @@ fn summary_json(s: &Summary) -> serde_json::Value {
 }
 
 pub fn diag_json(d: &Diagnostic) -> serde_json::Value {
-    serde_json::json!({
-        "severity": d.severity.to_string(),
-        "code": d.code,
-        "message": d.message,
-        "file": d.location.as_ref().map(|l| &*l.file),
-        "line": d.location.as_ref().and_then(|l| (l.line > 0).then_some(l.line)),
-        "column": d.location.as_ref().and_then(|l| (l.column > 0).then_some(l.column)),
-        "hint": d.hint,
-    })
+    d.to_json()
 }
