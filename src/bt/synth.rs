@@ -1244,6 +1244,15 @@ impl<'a> Synth<'a> {
                             .kids(sub)
                             .first()
                             .is_some_and(|&f| self.a.same(f, node));
+                    // inside a retry scope the state may be perturbed: the clause is
+                    // checked again after its achiever (a cause that persists makes the
+                    // check fail, so the retry or the ladder takes over, instead of the
+                    // action running on a precondition that does not hold)
+                    let sub = if in_scope && depth == 0 {
+                        self.recheck(sub, merged, base)
+                    } else {
+                        sub
+                    };
                     node = if merged {
                         sub
                     } else {
@@ -1322,6 +1331,27 @@ impl<'a> Synth<'a> {
             }
         }
         Ok(node)
+    }
+
+    /// The achiever subtree `sub` followed by the clause `cond` checked again: for a
+    /// `merged` `Fallback(cond, Sequence(...))`, `Fallback(cond, Sequence(..., cond))`;
+    /// else `Sequence(sub, cond)`.
+    fn recheck(&mut self, sub: NodeRef, merged: bool, cond: NodeRef) -> NodeRef {
+        if merged {
+            let kids = self.a.kids(sub).to_vec();
+            let attrs = self.a.attrs(sub).to_vec();
+            if let [first, body] = kids[..] {
+                let mut steps = if self.a.id(body) == self.k.sequence {
+                    self.a.kids(body).to_vec()
+                } else {
+                    vec![body]
+                };
+                steps.push(cond);
+                let seq = self.a.node(self.k.sequence, [], &steps);
+                return self.a.node(self.k.fallback, attrs, &[first, seq]);
+            }
+        }
+        self.a.node(self.k.sequence, [], &[sub, cond])
     }
 
     /// A custom helper leaf with one port (registers the helper).
