@@ -174,12 +174,14 @@ fn synthetic(n: usize) -> TaskProblem {
                 bindings: b,
                 attachments: vec![a.clone()],
                 poses,
+                approach: None,
             }],
             finish: Some(Motion {
                 task: "finishStep".into(),
                 bindings: fb,
                 attachments: vec![a],
                 poses: BTreeMap::new(),
+                approach: None,
             }),
         });
     }

@@ -506,6 +506,7 @@ fn free_variables_bind_in_string_order_and_failures_name_the_clause() {
                 bindings: b,
                 attachments: atts,
                 poses: BTreeMap::new(),
+                approach: None,
             }],
             finish: None,
         });

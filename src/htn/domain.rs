@@ -110,6 +110,11 @@ pub struct Motion {
     /// Poses by name (`station`, `grasp`, `target`), each with the variable it goes with:
     /// a primitive gets the poses whose variable it mentions.
     pub poses: BTreeMap<String, (String, Isometry3<f64>)>,
+    /// The direction the moving part travels (`+z`, ...), when the KB gives one: the
+    /// attachment's approach, or its alternative one where the mission planner
+    /// re-grounded it (pi-hat). Each primitive that mentions `?target` gets it as its
+    /// `approach` parameter.
+    pub approach: Option<&'static str>,
 }
 
 /// The planning problem.

@@ -773,6 +773,7 @@ struct MotionCtx<'a> {
     att_text: String,
     /// `(name, variable, pose)` in name order.
     poses: Vec<(&'a str, u32, Isometry3<f64>)>,
+    approach: Option<&'static str>,
 }
 
 #[derive(Clone)]
@@ -1144,6 +1145,12 @@ fn primitive(c: &Compiled, p: &Pending, step: usize) -> PlannedPrimitive {
     {
         params.insert("feature".into(), f.to_string());
     }
+    if op.mentions_target
+        && c.bound(b, c.vars.target).is_some()
+        && let Some(a) = m.approach
+    {
+        params.insert("approach".into(), a.to_string());
+    }
     if let Some(s) = c.bound(b, c.vars.step) {
         params.insert("step".into(), s.to_string());
     }
@@ -1204,6 +1211,7 @@ fn motion_ctx<'a>(c: &Compiled<'a>, m: &'a Motion) -> Rc<MotionCtx<'a>> {
             .iter()
             .map(|(k, (var, pose))| (k.as_str(), c.var(var), *pose))
             .collect(),
+        approach: m.approach,
     })
 }
 

@@ -67,6 +67,7 @@ use crate::htn::{
     CompoundTask, Domain, HtnError, Method, Motion, Operator, ProblemStep, Subtask, TaskProblem,
 };
 use crate::logic::{Arg, Atom, Bindings, Clause, Cnf, Literal, State, parse_clause};
+use crate::mission::Direction;
 use crate::mission_planner::{EdgeReason, MissionPlan, StepKind, to_strings};
 use crate::rules::{self, Model, Pairs, TermId};
 use crate::vocab;
@@ -550,6 +551,8 @@ struct AttFacts {
     arm: Option<String>,
     /// (passive part, its feature's local name) of each mate (kb::mates).
     mates: Vec<(String, String)>,
+    /// The direction the moving part travels (`asm:effectiveApproach`).
+    approach: Option<Direction>,
 }
 
 /// What grounding takes from the mates: each attachment's mates, and each part's top
@@ -558,6 +561,8 @@ struct AttFacts {
 pub struct MateTargets {
     mates: FxHashMap<String, Vec<(String, String)>>,
     top_faces: FxHashMap<String, String>,
+    /// Each attachment's `asm:effectiveApproach` (the first by IRI).
+    approaches: FxHashMap<String, Direction>,
 }
 
 impl MateTargets {
@@ -592,8 +597,41 @@ impl MateTargets {
         for (p, f) in faces {
             t.top_faces.entry(p).or_insert(f);
         }
+        let mut approaches: Vec<(String, Direction)> = model
+            .pairs(&rules::Pred::iri(&asm("effectiveApproach")))
+            .iter()
+            .filter_map(|(a, d)| {
+                let d = super::problem::direction(&rule_text(model.term_of(d)))?;
+                Some((id_of(&rule_text(model.term_of(a))), d))
+            })
+            .collect();
+        approaches.sort_by_key(|(a, d)| (a.clone(), d.local_name()));
+        for (a, d) in approaches {
+            t.approaches.entry(a).or_insert(d);
+        }
         t
     }
+}
+
+/// `pose` turned so that a motion approaching along `from` approaches along `to`: the
+/// same point, the orientation rotated by the shortest rotation taking `from` to `to`
+/// (a half turn about an axis across `from` for opposite directions).
+fn turned(pose: &Isometry3<f64>, from: Direction, to: Direction) -> Isometry3<f64> {
+    let v = |d: Direction| {
+        let [x, y, z] = d.vector();
+        nalgebra::Vector3::new(f64::from(x), f64::from(y), f64::from(z))
+    };
+    let (u, w) = (v(from), v(to));
+    let q = UnitQuaternion::rotation_between(&u, &w).unwrap_or_else(|| {
+        let across = if u.x == 0.0 {
+            nalgebra::Vector3::x_axis()
+        } else {
+            nalgebra::Vector3::y_axis()
+        };
+        // a half turn, written exactly (no cos(pi/2) residue in the pose)
+        UnitQuaternion::from_quaternion(Quaternion::new(0.0, across.x, across.y, across.z))
+    });
+    Isometry3::from_parts(pose.translation, q * pose.rotation)
 }
 
 /// Builds the planning problem for `plan` from the KB's mission and the rules' `model`
@@ -904,6 +942,7 @@ fn assemble(
                 kind: None,
                 arm: None,
                 mates: targets.mates.get(a).cloned().unwrap_or_default(),
+                approach: targets.approaches.get(a).copied(),
             },
         );
     }
@@ -1048,7 +1087,9 @@ impl TaskFacts {
                            part: &str,
                            target: Option<&str>,
                            feature: Option<&str>,
-                           attachments: Vec<String>|
+                           attachments: Vec<String>,
+                           approach: Option<Direction>,
+                           turn: Option<(Direction, Direction)>|
          -> Motion {
             let mut b = Bindings::new();
             b.insert("step".into(), format!("s{step}"));
@@ -1068,18 +1109,24 @@ impl TaskFacts {
                 if let Some((name, _, _)) = &f {
                     b.insert("feature".into(), name.clone());
                 }
-                poses.insert(
-                    "target".to_string(),
-                    ("target".to_string(), target_pose(t, f.as_ref())),
-                );
+                let mut pose = target_pose(t, f.as_ref());
+                if let Some((from, to)) = turn {
+                    pose = turned(&pose, from, to);
+                }
+                poses.insert("target".to_string(), ("target".to_string(), pose));
             }
             Motion {
                 task: task.to_string(),
                 bindings: b,
                 attachments,
                 poses,
+                approach: approach.map(crate::mission_planner::direction_label),
             }
         };
+        let regrounded: &[crate::mission_planner::Regrounding] = plan
+            .contingency
+            .as_ref()
+            .map_or(&[], |c| c.regrounded.as_slice());
         let mut steps = Vec::new();
         for st in &plan.steps {
             let after: Vec<usize> = after_of.get(st.index).cloned().unwrap_or_default();
@@ -1137,6 +1184,8 @@ impl TaskFacts {
                             Some(t),
                             top,
                             Vec::new(),
+                            None,
+                            None,
                         );
                         if let Some(arm) = &arm {
                             state.add(atom("assigned-arm", &[&m.bindings["motion"], arm]));
@@ -1173,6 +1222,14 @@ impl TaskFacts {
                                 .find(|(p, _)| p == t)
                                 .map(|(_, pf)| pf.as_str())
                         });
+                        // pi-hat: an attachment the mission planner re-grounded is
+                        // approached from its alternative side, and its target pose is
+                        // turned so that the motion's approach axis is that side's
+                        let reg = regrounded.iter().find(|r| group.contains(&r.attachment));
+                        let approach = reg.map(|r| r.to).or(f.approach);
+                        let turn = reg
+                            .and_then(|r| Some((r.from.or(f.approach)?, r.to)))
+                            .filter(|(from, to)| from != to);
                         let m = make_motion(
                             task,
                             st.index,
@@ -1181,6 +1238,8 @@ impl TaskFacts {
                             target.as_deref(),
                             feature,
                             group.clone(),
+                            approach,
+                            turn,
                         );
                         if let Some(arm) = &f.arm {
                             state.add(atom("assigned-arm", &[&m.bindings["motion"], arm]));
@@ -1214,6 +1273,7 @@ impl TaskFacts {
                     Vec::new()
                 },
                 poses: BTreeMap::new(),
+                approach: None,
             };
             steps.push(ProblemStep {
                 index: st.index,

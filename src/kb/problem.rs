@@ -45,7 +45,7 @@ fn objects(model: &Model, pred: &Pred) -> HashMap<String, Vec<String>> {
     m
 }
 
-fn direction(iri: &str) -> Option<Direction> {
+pub(crate) fn direction(iri: &str) -> Option<Direction> {
     let local = local_name(iri);
     [
         Direction::PosX,
