@@ -150,8 +150,8 @@ fn run_explain_prints_the_class_and_repair_proofs_as_explain_does() {
         "axis:",
         "<- [monitoring-rule] rules/contingency.dl:",
         "<- [transient-cause-is-first-order] rules/contingency.dl:",
-        "(fact, ontology/contingency.ttl)",
-        "(fact, kb/repairs.ttl)",
+        "(fact, ontology/contingency.ttl:",
+        "(fact, kb/repairs.ttl:",
         "(absent)",
         "attempts so far: none",
     ] {

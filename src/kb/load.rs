@@ -279,7 +279,12 @@ impl Preloaded {
         let warnings = super::validate(self.shapes.as_ref(), &store, &parsed)?;
         let mut sources = Vec::new();
         let mut prefixes: Vec<(String, String)> = Vec::new();
+        let mut turtle = FxHashMap::default();
         for p in parsed {
+            turtle.insert(
+                p.display.clone(),
+                std::sync::Arc::new(super::turtle_lines::TurtleIndex::new(&p.text, &p.prefixes)),
+            );
             for (name, ns) in &p.prefixes {
                 if !prefixes.iter().any(|(n, _)| n == name) {
                     prefixes.push((name.clone(), ns.clone()));
@@ -300,6 +305,7 @@ impl Preloaded {
             provenance: FxHashMap::default(),
             prefixes,
             home: self.home.clone(),
+            turtle,
         };
         Ok((kb, warnings))
     }

@@ -19,6 +19,7 @@ pub mod query;
 pub mod query_stream;
 pub mod reason;
 pub mod shacl;
+pub mod turtle_lines;
 
 use std::collections::HashSet;
 use std::path::{Path, PathBuf};
@@ -159,6 +160,8 @@ pub struct KnowledgeBase {
     prefixes: Vec<(String, String)>,
     /// The folder holding ontology/, kb/ and rules/.
     home: PathBuf,
+    /// By file (as displayed): where its triples are written, for proofs.
+    turtle: FxHashMap<String, std::sync::Arc<turtle_lines::TurtleIndex>>,
 }
 
 impl std::fmt::Debug for KnowledgeBase {
@@ -269,7 +272,12 @@ impl KnowledgeBase {
         let warnings = validate(shapes.as_ref(), &store, &parsed)?;
         let mut infos = Vec::new();
         let mut prefixes: Vec<(String, String)> = Vec::new();
+        let mut turtle = FxHashMap::default();
         for p in parsed {
+            turtle.insert(
+                p.display.clone(),
+                std::sync::Arc::new(turtle_lines::TurtleIndex::new(&p.text, &p.prefixes)),
+            );
             for (name, ns) in &p.prefixes {
                 if !prefixes.iter().any(|(n, _)| n == name) {
                     prefixes.push((name.clone(), ns.clone()));
@@ -291,6 +299,7 @@ impl KnowledgeBase {
                 provenance: FxHashMap::default(),
                 prefixes,
                 home: sources.home.clone(),
+                turtle,
             },
             warnings,
         ))

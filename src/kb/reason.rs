@@ -164,7 +164,15 @@ impl KnowledgeBase {
         let mut add = |db: &mut Database, file: &'a str, triple: &Triple| {
             let origin = match provenance.get(triple) {
                 Some(loc) => origin_of(&loc.file, loc.line, db),
-                None => origin_of(file, 0, db),
+                // a loaded file's triple: its line, found in the file's text
+                None => {
+                    let line = self
+                        .turtle
+                        .get(file)
+                        .and_then(|ix| ix.line_of(triple))
+                        .unwrap_or(0);
+                    origin_of(file, line, db)
+                }
             };
             let s = match &triple.subject {
                 NamedOrBlankNode::NamedNode(n) => iri_term(&mut iris, n.as_str()),
