@@ -63,10 +63,11 @@ fn tree_size_synthesized_and_read() {
     let o = out.to_str().unwrap();
     let err = limited(&["bt", PAPER, "-o", o, "--max-tree-nodes", "10"]);
     assert!(err.contains("error[tree-limit]"), "{err}");
-    // the nodes of the built tree: every SubTree instance with its body
+    // the nodes of the built tree: every SubTree instance with its body (370 before the
+    // fasten's preconditions got their backchained achievers and re-checks, #22 item 4)
     assert!(
         err.contains(
-            "the synthesized tree has 370 nodes with its SubTrees expanded, more than the limit of 10"
+            "the synthesized tree has 424 nodes with its SubTrees expanded, more than the limit of 10"
         ),
         "{err}"
     );
