@@ -6,11 +6,11 @@
 use std::process::Command;
 
 use asmkb::bt::{Node, synthesize};
-use asmkb::cli::{RuleArgs, pipeline};
+use asmkb::workspace::MissionSource;
 use serde_json::Value;
 
 mod contingency_support;
-use contingency_support::{home, kb_args, mission, root};
+use contingency_support::{home, mission, root, workspace};
 
 fn tasks_json(done: Option<&str>) -> Value {
     let mut args = vec!["plan", "examples/paper-example.yaml", "--tasks", "--json"];
@@ -144,7 +144,9 @@ fn approaches_of(n: &Node, part: &str, out: &mut Vec<String>) {
 fn the_trees_motion_nodes_carry_the_regrounded_approach() {
     let path = mission("paper-example.yaml");
     let trees = [Vec::new(), vec!["a0".to_string()]].map(|done| {
-        let p = pipeline(&kb_args(), &RuleArgs::default(), &path, &done).expect("pipeline");
+        let p = workspace()
+            .pipeline(MissionSource::File(&path), &done)
+            .expect("pipeline");
         synthesize(&p.task_plan, &p.policy).expect("tree")
     });
     let approach = |doc: &asmkb::bt::BehaviorTreeDoc| {

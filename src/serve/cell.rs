@@ -33,8 +33,9 @@ pub(super) struct Revision {
 struct Open {
     attempts: BTreeMap<String, u32>,
     decisions: usize,
-    /// The part it struck: it is over once that part's step is done.
-    part: Option<String>,
+    /// The attachments done when it opened: it is over once the world has moved past
+    /// it (an attachment done since).
+    done: Vec<String>,
 }
 
 pub(super) struct Cell {
@@ -46,6 +47,15 @@ pub(super) struct Cell {
     catalog: FaultCatalog,
     revisions: Vec<Revision>,
     open: HashMap<String, Open>,
+    /// The last replan, with the done list it was made from.
+    replanned: Option<(Vec<String>, Replanned)>,
+}
+
+/// What a replan gave: its tree and mission plan.
+#[derive(Clone)]
+struct Replanned {
+    doc: std::sync::Arc<BehaviorTreeDoc>,
+    mission_plan: Option<std::sync::Arc<MissionPlan>>,
 }
 
 fn internal(e: impl std::fmt::Display) -> Failure {
@@ -69,7 +79,7 @@ fn bad(code: &str, message: impl Into<String>, hint: &str) -> HttpError {
 impl Cell {
     /// Builds the pipeline of the mission `text` (diagnostics name `<request>`), its
     /// nominal tree, and the repair brain's state.
-    pub fn new(ws: &Workspace, id: &str, text: &str) -> Result<Cell, Failure> {
+    pub fn new(ws: &Workspace, text: &str) -> Result<Cell, Failure> {
         let source = MissionSource::Text {
             path: Path::new("<request>"),
             text,
@@ -84,7 +94,7 @@ impl Cell {
         let mut warnings = r.warnings.clone();
         warnings.extend(r.mate_diagnostics.iter().filter(|d| !d.is_error()).cloned());
         Ok(Cell {
-            name: format!("{}#{id}", pipeline.mission_plan.mission),
+            name: pipeline.mission_plan.mission.to_string(),
             warnings,
             pipeline,
             replanner,
@@ -92,6 +102,7 @@ impl Cell {
             catalog,
             revisions: vec![nominal],
             open: HashMap::new(),
+            replanned: None,
         })
     }
 
@@ -185,25 +196,34 @@ impl Cell {
                 &crate::mission::suggest(bad_id, &known, "attachments"),
             ));
         }
-        // the attachments done close the contingencies of their steps
-        let current = self.revisions.len() - 1;
-        let plan = &self.revisions[current].mission_plan;
-        let finished = |part: &str| {
-            plan.steps
-                .iter()
-                .filter(|s| s.parts.iter().any(|p| p == part) && !s.attachments.is_empty())
-                .all(|s| s.attachments.iter().all(|a| done.iter().any(|d| d == a)))
-        };
+        // a contingency is over once the world has moved past it: an attachment done
+        // since it opened
         self.open
-            .retain(|_, o| o.part.as_deref().is_none_or(|p| !finished(p)));
+            .retain(|_, o| done.iter().all(|a| o.done.contains(a)));
+        let current = self.revisions.len() - 1;
 
-        // Out of order: the attachments done are not a prefix the plan allows.
-        let replanned = self
-            .replanner
-            .replan(&self.pipeline.policy, &done)
-            .map_err(|e| {
-                HttpError::from_failure(Failure::Invalid(vec![Diagnostic::error("replan", e)]))
-            })?;
+        // Out of order: the attachments done are not a prefix the plan allows. The
+        // replan from a done list is kept for the next report with the same list.
+        let replanned = match &self.replanned {
+            Some((d, p)) if *d == done => p.clone(),
+            _ => {
+                let p = self
+                    .replanner
+                    .replan(&self.pipeline.policy, &done)
+                    .map_err(|e| {
+                        HttpError::from_failure(Failure::Invalid(vec![Diagnostic::error(
+                            "replan", e,
+                        )]))
+                    })?;
+                let p = Replanned {
+                    doc: p.doc.clone(),
+                    mission_plan: p.mission_plan.clone(),
+                };
+                self.replanned = Some((done.clone(), p.clone()));
+                p
+            }
+        };
+        let plan = &self.revisions[current].mission_plan;
         let mission_contingency = replanned
             .mission_plan
             .as_ref()
@@ -285,7 +305,7 @@ impl Cell {
             None => format!("{kind}@{}", part.clone().unwrap_or_else(|| leaf_id.clone())),
         };
         let open = self.open.entry(key.clone()).or_insert_with(|| Open {
-            part: part.clone(),
+            done: done.clone(),
             ..Open::default()
         });
         for (k, n) in &extra_attempts {
@@ -478,7 +498,6 @@ fn leaf_json(l: &Leaf) -> Value {
         "id": l.id,
         "uid": l.uid,
         "ports": l.ports.iter().map(|(k, v)| (k.clone(), json!(v))).collect::<serde_json::Map<String, Value>>(),
-        "step": l.step_label,
     })
 }
 

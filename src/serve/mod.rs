@@ -210,12 +210,10 @@ async fn post_mission(State(app): State<Shared>, body: Result<Bytes, BytesReject
             ));
         }
     }
-    let n = app.next.fetch_add(1, Ordering::Relaxed);
-    let id = format!("m{n}");
     let ws = app.ws.clone();
-    let cid = id.clone();
-    let cell =
-        blocking(move || Cell::new(&ws, &cid, &text).map_err(HttpError::from_failure)).await?;
+    let cell = blocking(move || Cell::new(&ws, &text).map_err(HttpError::from_failure)).await?;
+    // numbered once the mission is accepted: a refused one takes no id
+    let id = format!("m{}", app.next.fetch_add(1, Ordering::Relaxed));
     let name = cell.name.clone();
     let warnings: Vec<Value> = cell.warnings.iter().map(Diagnostic::to_json).collect();
     app.cells
@@ -338,11 +336,7 @@ async fn post_failure(
         HttpError::new(
             StatusCode::BAD_REQUEST,
             "bad-json",
-            format!(
-                "the failure report is not JSON: {e} (line {}, column {})",
-                e.line(),
-                e.column()
-            ),
+            format!("the failure report is not JSON: {e}"),
             r#"send {"node": {"path", "id", "ports"}, "done": [...], "symptom": optional}"#,
         )
     })?;
