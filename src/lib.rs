@@ -22,4 +22,5 @@ pub mod mission;
 pub mod mission_planner;
 pub mod progress;
 pub mod rules;
+pub mod svg;
 pub mod vocab;

@@ -421,6 +421,8 @@ fn pictures() {
     assert!(dot.starts_with("digraph \"Main\""));
     assert!(dot.contains("SubTree PickUp"));
     assert_eq!(dot.matches("digraph").count(), doc.trees.len());
-    let svg = tree_to_svg(&doc, "PickUp").expect("layout-rs renders the PickUp tree");
+    let svg = tree_to_svg(&doc, "PickUp").expect("the PickUp tree is drawn");
     assert!(svg.contains("<svg"));
+    assert!(svg.contains(">tree PickUp: "), "{svg}");
+    assert!(tree_to_svg(&doc, "NoSuchTree").is_none());
 }

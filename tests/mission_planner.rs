@@ -102,7 +102,7 @@ fn paper_dot_and_svg() {
     let dot = plan.to_dot();
     assert!(dot.starts_with("digraph \"paper-example\" {"), "{dot}");
     assert!(
-        dot.contains("s1 [label=\"1: attach a1, a2\\npB+pC+pD\"]"),
+        dot.contains("s1 [label=\"1: attach a1, a2\\nparts: pB, pC, pD\"]"),
         "{dot}"
     );
     assert!(
@@ -113,7 +113,8 @@ fn paper_dot_and_svg() {
     let svg = plan.to_svg().unwrap();
     assert!(svg.contains("<svg"), "{svg}");
     assert!(svg.contains("a1 blocked-by pA"), "{svg}");
-    assert!(svg.contains("pB+pC+pD"), "{svg}");
+    assert!(svg.contains(">parts: pB, pC, pD<"), "{svg}");
+    assert!(!svg.contains("pB+pC+pD"), "{svg}");
 }
 
 #[test]

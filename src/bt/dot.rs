@@ -1,4 +1,4 @@
-//! Pictures of trees: Graphviz DOT, and SVG through layout-rs.
+//! Pictures of trees in Graphviz DOT (the SVG picture is [`super::picture`]).
 
 use std::fmt::Write as _;
 
@@ -51,6 +51,7 @@ fn shape(doc: &BehaviorTreeDoc, n: &Node) -> (String, &'static str) {
         NodeKind::Condition => "shape=ellipse",
         NodeKind::Action => "shape=box, style=filled, fillcolor=\"#dde8f7\"",
         NodeKind::SubTree => "shape=box, style=\"rounded,filled\", fillcolor=\"#e8f0d8\"",
+        NodeKind::Decorator => "shape=hexagon",
         _ => "shape=box",
     };
     (label, style)
@@ -96,19 +97,4 @@ pub fn to_dot(doc: &BehaviorTreeDoc) -> String {
         .filter_map(|id| tree_to_dot(doc, id))
         .collect::<Vec<_>>()
         .join("\n")
-}
-
-/// One tree as SVG (layout-rs).
-pub fn tree_to_svg(doc: &BehaviorTreeDoc, tree_id: &str) -> Option<String> {
-    use layout::backends::svg::SVGWriter;
-    use layout::gv::{DotParser, GraphBuilder};
-    let dot = tree_to_dot(doc, tree_id)?;
-    let mut parser = DotParser::new(&dot);
-    let graph = parser.process().ok()?;
-    let mut builder = GraphBuilder::new();
-    builder.visit_graph(&graph);
-    let mut vg = builder.get();
-    let mut svg = SVGWriter::new();
-    vg.do_it(false, false, false, &mut svg);
-    Some(svg.finalize())
 }

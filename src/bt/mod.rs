@@ -9,17 +9,19 @@ pub mod engine;
 pub mod error;
 pub mod manifest;
 pub mod model;
+pub mod picture;
 pub mod pose;
 pub mod sim;
 pub mod simstate;
 pub mod synth;
 pub mod xml;
 
-pub use dot::{to_dot, tree_to_dot, tree_to_svg};
+pub use dot::{to_dot, tree_to_dot};
 pub use engine::{NodeId, Ports, Status, TraceEvent, Tree, World};
 pub use error::{BtError, Pos};
 pub use manifest::{Builtin, NodeKind, NodeManifest, PortDirection, PortManifest, Semantics};
 pub use model::{BehaviorTreeDoc, Node, TreeDef};
+pub use picture::{doc_to_svg, tree_to_svg};
 pub use sim::{Fault, FaultHook, SimEvent, SimState, SimWorld};
 pub use synth::{
     ActionTemplate, PrecompiledRepair, RepairKind, RepairPolicy, RepairScope, Verifier, synthesize,

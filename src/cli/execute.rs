@@ -222,9 +222,7 @@ pub fn cmd_bt(
         print!("{}", bt::to_dot(&doc));
     }
     if let Some(path) = svg {
-        let picture = bt::tree_to_svg(&doc, &doc.main_tree)
-            .ok_or_else(|| Failure::Internal(format!("cannot draw tree `{}`", doc.main_tree)))?;
-        write_atomically(path, picture.as_bytes())?;
+        write_atomically(path, bt::doc_to_svg(&doc).as_bytes())?;
     }
     Ok(())
 }

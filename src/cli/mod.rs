@@ -321,7 +321,7 @@ pub enum Command {
         /// Print the trees in DOT.
         #[arg(long)]
         dot: bool,
-        /// Render the main tree to an SVG file.
+        /// Draw every tree to an SVG file: the main tree, then each SubTree once, left to right.
         #[arg(long, value_name = "FILE")]
         svg: Option<PathBuf>,
     },

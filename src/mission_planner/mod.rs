@@ -63,6 +63,7 @@
 mod build;
 mod error;
 mod order;
+mod picture;
 mod render;
 mod replan;
 mod subassembly;

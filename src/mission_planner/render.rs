@@ -1,4 +1,5 @@
-//! Plan output: text, JSON (hand-built, stable shape), DOT and SVG (layout-rs).
+//! Plan output: text, JSON (hand-built, stable shape), DOT and SVG (drawn by
+//! `picture`).
 
 use std::fmt::Write as _;
 
@@ -142,11 +143,11 @@ impl Step {
             _ => format!("{} {}", self.kind.name(), self.attachments.join(", ")),
         };
         let done = if self.done { " (done)" } else { "" };
-        format!(
-            "{}: {what}{done}\\n{}",
-            self.index,
-            self.subassembly.join("+")
-        )
+        let parts = match self.kind {
+            StepKind::Attach => format!("\\nparts: {}", self.parts.join(", ")),
+            _ => String::new(),
+        };
+        format!("{}: {what}{done}{parts}", self.index)
     }
 }
 
@@ -258,7 +259,7 @@ impl MissionPlan {
         self.dot_of(self.edges.iter().filter(|e| keep(e.from, e.to)))
     }
 
-    fn reduction(&self) -> impl Fn(usize, usize) -> bool + use<> {
+    pub(super) fn reduction(&self) -> impl Fn(usize, usize) -> bool + use<> {
         let n = self.steps.len();
         let mut kept: HashSet<(usize, usize)> = HashSet::new();
         let whole = n > REDUCE_LIMIT || self.edges.iter().any(|e| e.from >= e.to || e.to >= n);
@@ -323,39 +324,17 @@ impl MissionPlan {
         s
     }
 
-    /// The precedence graph (its transitive reduction, [`MissionPlan::to_dot_reduced`])
-    /// rendered to SVG by layout-rs (pure Rust, no graphviz).
+    /// The precedence graph drawn as SVG (see [`super::picture`]): a box per step with
+    /// what it adds, the links of the transitive reduction labelled beside themselves.
     pub fn to_svg(&self) -> Result<String, PlanError> {
         if self.steps.is_empty() {
             return Ok(EMPTY_SVG.to_string());
         }
-        let dot = self.to_dot_reduced();
-        let rendered = std::panic::catch_unwind(|| render_dot(&dot));
-        match rendered {
-            Ok(r) => r,
-            Err(_) => Err(PlanError::Render {
-                message: "the layout engine failed on this graph".into(),
-            }),
-        }
+        Ok(super::picture::plan_svg(self))
     }
 }
 
 const EMPTY_SVG: &str = "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"0\" height=\"0\" viewBox=\"0 0 0 0\"></svg>\n";
-
-fn render_dot(dot: &str) -> Result<String, PlanError> {
-    use layout::backends::svg::SVGWriter;
-    use layout::gv::{DotParser, GraphBuilder};
-    let mut parser = DotParser::new(dot);
-    let graph = parser
-        .process()
-        .map_err(|message| PlanError::Render { message })?;
-    let mut builder = GraphBuilder::new();
-    builder.visit_graph(&graph);
-    let mut vg = builder.get();
-    let mut svg = SVGWriter::new();
-    vg.do_it(false, false, false, &mut svg);
-    Ok(svg.finalize())
-}
 
 /// At most three reasons, then `(+k more)`, one per line (`\n` in DOT).
 fn short_label(reasons: &[String]) -> String {
