@@ -370,14 +370,14 @@ fn sparql_syntax_error_is_located() {
 }
 
 #[test]
-fn usage_errors_exit_2_and_missing_files_exit_1() {
+fn usage_errors_exit_2_and_missing_files_exit_4() {
     let o = asmkb(&["query"]);
     assert_eq!(o.status.code(), Some(2));
     let o = asmkb(&["check", "no/such/mission.yaml"]);
-    assert_eq!(o.status.code(), Some(1));
+    assert_eq!(o.status.code(), Some(4));
     assert!(stderr(&o).contains("no/such/mission.yaml"));
     let o = asmkb(&["check", "--kb", "no/such/dir"]);
-    assert_eq!(o.status.code(), Some(1));
+    assert_eq!(o.status.code(), Some(4));
 }
 
 #[test]

@@ -11,7 +11,9 @@ use common::asmkb;
 fn rejected(o: &Output, code: &str) -> String {
     let err = String::from_utf8_lossy(&o.stderr).into_owned();
     assert!(!err.contains("panicked"), "panic: {err}");
-    assert_eq!(o.status.code(), Some(1), "{err}");
+    // README's exit codes: an I/O error exits 4, other input errors 1
+    let want = if code == "io" { 4 } else { 1 };
+    assert_eq!(o.status.code(), Some(want), "{err}");
     assert!(
         err.contains(&format!("error[{code}]")),
         "wanted {code}: {err}"

@@ -559,9 +559,10 @@ pub fn run() -> ExitCode {
     match execute(cli.command) {
         Ok(()) => ExitCode::SUCCESS,
         Err(Failure::Invalid(mut diags)) => {
+            let code = invalid_code(&diags);
             diag::sort(&mut diags);
             report(&diags);
-            ExitCode::from(1)
+            ExitCode::from(code)
         }
         Err(Failure::Reported(code)) => ExitCode::from(code),
         Err(Failure::Limit(d)) => {
@@ -578,7 +579,7 @@ pub fn run() -> ExitCode {
 /// How a command failed.
 #[derive(Debug)]
 pub enum Failure {
-    /// The input is invalid: print these, exit 1.
+    /// The input is invalid: print these, exit 1 (4 when one is an I/O error).
     Invalid(Vec<Diagnostic>),
     /// Already reported (e.g. as JSON); exit with this code.
     Reported(u8),
@@ -586,6 +587,28 @@ pub enum Failure {
     Limit(Diagnostic),
     /// Not the user's fault: exit 4.
     Internal(String),
+}
+
+impl Failure {
+    /// The exit code, as README's table gives it: 1 invalid input, 3 a limit reached,
+    /// 4 an internal or I/O error (a file that cannot be read, listed or written).
+    pub fn exit_code(&self) -> u8 {
+        match self {
+            Failure::Invalid(d) => invalid_code(d),
+            Failure::Reported(c) => *c,
+            Failure::Limit(_) => 3,
+            Failure::Internal(_) => 4,
+        }
+    }
+}
+
+/// 4 when one of the diagnostics is an I/O error, else 1.
+fn invalid_code(diags: &[Diagnostic]) -> u8 {
+    if diags.iter().any(|d| d.is_error() && d.code == "io") {
+        4
+    } else {
+        1
+    }
 }
 
 impl std::fmt::Display for Failure {
@@ -1127,9 +1150,7 @@ fn cmd_check(
         println!("{}", serde_json::to_string_pretty(&v).unwrap_or_default());
         return match result {
             Ok(_) => Ok(()),
-            Err(Failure::Internal(_)) => Err(Failure::Reported(4)),
-            Err(Failure::Limit(_)) => Err(Failure::Reported(3)),
-            Err(_) => Err(Failure::Reported(1)),
+            Err(f) => Err(Failure::Reported(f.exit_code())),
         };
     }
     let (_, s) = result?;
