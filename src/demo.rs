@@ -100,9 +100,9 @@ fn mission_order(kb: &KbArgs, path: &Path, contingencies: bool) -> Result<(), Fa
     let problem = r.kb.plan_problem(&r.model)?;
     let pi = mission_planner::plan(&problem).map_err(|e| Failure::Invalid(vec![(&e).into()]))?;
     println!(
-        "-- mission order (asmkb plan): {} steps in {} levels",
-        pi.steps.len(),
-        pi.levels.len()
+        "-- mission order (asmkb plan): {} in {}",
+        crate::diag::count(pi.steps.len(), "step"),
+        crate::diag::count(pi.levels.len(), "level")
     );
     if pi.steps.len() <= 6 {
         println!("   {}", pi.to_text());
@@ -147,17 +147,17 @@ fn execution(kb: &KbArgs, path: &Path, faults: bool) -> Result<(), Failure> {
     let doc = crate::bt::synthesize(&p.task_plan, &p.policy)
         .map_err(|e| Failure::Invalid(vec![(&e).into()]))?;
     println!(
-        "-- task plan (asmkb plan --tasks): {} primitives, validated; behavior tree (asmkb bt): {} trees, {} nodes",
-        p.task_plan.primitives.len(),
-        doc.trees.len(),
-        doc.node_count()
+        "-- task plan (asmkb plan --tasks): {}, validated; behavior tree (asmkb bt): {}, {}",
+        crate::diag::count(p.task_plan.primitives.len(), "primitive"),
+        crate::diag::count(doc.trees.len(), "tree"),
+        crate::diag::count(doc.node_count(), "node")
     );
     let (report, _) = crate::cli::run_tree(&p.task_plan, &doc, &p.policy, 100_000)?;
     println!(
-        "-- nominal run (asmkb run): {:?}, {} actions, {} attachments done",
+        "-- nominal run (asmkb run): {:?}, {}, {} done",
         report.status,
-        report.actions,
-        report.attachments_done.len()
+        crate::diag::count(report.actions, "action"),
+        crate::diag::count(report.attachments_done.len(), "attachment")
     );
     if !faults {
         return Ok(());

@@ -211,3 +211,33 @@ mod tests {
         assert_eq!(escape("a\nb"), "a\\nb");
     }
 }
+
+/// `1 tick`, `2 ticks`: a count and its noun, singular for one (`word` + `s` else).
+pub fn count(n: usize, word: &str) -> String {
+    if n == 1 {
+        format!("1 {word}")
+    } else {
+        format!("{n} {word}s")
+    }
+}
+
+/// [`count`] for a noun whose plural is not `word` + `s` (`stratum`, `strata`).
+pub fn count_as(n: usize, one: &str, many: &str) -> String {
+    if n == 1 {
+        format!("1 {one}")
+    } else {
+        format!("{n} {many}")
+    }
+}
+
+#[cfg(test)]
+mod count_tests {
+    #[test]
+    fn singular_for_one_only() {
+        assert_eq!(super::count(1, "tick"), "1 tick");
+        assert_eq!(super::count(0, "tick"), "0 ticks");
+        assert_eq!(super::count(2, "node model"), "2 node models");
+        assert_eq!(super::count_as(1, "stratum", "strata"), "1 stratum");
+        assert_eq!(super::count_as(3, "stratum", "strata"), "3 strata");
+    }
+}

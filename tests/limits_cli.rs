@@ -114,7 +114,7 @@ fn ticks_of_a_run() {
         "1",
     ]);
     assert!(err.contains("error[tick-limit]"), "{err}");
-    assert!(err.contains("stopped after 1 ticks"), "{err}");
+    assert!(err.contains("stopped after 1 tick of"), "{err}");
     assert!(err.contains("--max-ticks"), "{err}");
     let err = limited(&["run", PAPER, "--max-ticks", "0"]);
     assert!(err.contains("stopped after 0 ticks"), "{err}");

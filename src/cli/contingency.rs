@@ -237,15 +237,16 @@ fn print_timing(r: &RunReport) {
         sorted[k.min(sorted.len() - 1)].as_secs_f64() * 1e6
     };
     s += &format!(
-        "timing: {} replans, {} of them computed at need (the others cached or anticipated)\n",
-        r.replans, r.replans_at_need
+        "timing: {}, {} of them computed at need (the others cached or anticipated)\n",
+        crate::diag::count(r.replans, "replan"),
+        r.replans_at_need
     );
     if sorted.is_empty() {
         s += "timing: no decisions\n";
     } else {
         s += &format!(
-            "timing: {} decisions, failure -> classified and tree ready: p50 {:.1} us, p99 {:.1} us, max {:.1} us\n",
-            sorted.len(),
+            "timing: {}, failure -> classified and tree ready: p50 {:.1} us, p99 {:.1} us, max {:.1} us\n",
+            crate::diag::count(sorted.len(), "decision"),
             pct(0.5),
             pct(0.99),
             pct(1.0)
@@ -448,7 +449,11 @@ pub fn cmd_eval(
                 let _ = super::json_to_stdout(&report.to_json());
             } else {
                 out(&report.to_text());
-                eprintln!("{} trials per arm in {:.2?}", a.trials, report.elapsed);
+                eprintln!(
+                    "{} per arm in {:.2?}",
+                    crate::diag::count(a.trials, "trial"),
+                    report.elapsed
+                );
             }
         }
         Some(rs) => {

@@ -181,7 +181,15 @@ pub fn print_tasks(p: &Pipeline, json: bool) -> Result<(), Failure> {
         super::json_to_stdout(&Entries(entries))
     } else {
         super::to_stdout(|w| {
-            writeln!(w, "{}", p.mission_plan.text())?;
+            // the mission plan in one line per level (its text lists every step's whole
+            // subassembly: thousands of characters on the WRS example)
+            let m = &p.mission_plan;
+            writeln!(
+                w,
+                "mission plan: {} in {} (asmkb plan MISSION prints the order)",
+                crate::diag::count(m.steps.len(), "step"),
+                crate::diag::count(m.levels.len(), "level")
+            )?;
             write!(w, "{}", p.task_plan.text())?;
             writeln!(
                 w,
@@ -208,11 +216,11 @@ pub fn cmd_bt(
         Some(path) => {
             write_atomically(path, xml.as_bytes())?;
             eprintln!(
-                "wrote {}: {} trees, {} nodes, {} node models",
+                "wrote {}: {}, {}, {}",
                 path.display(),
-                doc.trees.len(),
-                doc.node_count(),
-                doc.models.len()
+                crate::diag::count(doc.trees.len(), "tree"),
+                crate::diag::count(doc.node_count(), "node"),
+                crate::diag::count(doc.models.len(), "node model")
             );
         }
         None if !dot => print!("{xml}"),
@@ -324,10 +332,10 @@ pub fn cmd_run(
         println!("{}", serde_json::to_string_pretty(&v).unwrap_or_default());
     } else {
         println!(
-            "{status} after {} ticks, {} actions; {} attachments done; goal {}",
-            report.ticks,
-            report.actions,
-            report.attachments_done.len(),
+            "{status} after {}, {}; {} done; goal {}",
+            crate::diag::count(report.ticks, "tick"),
+            crate::diag::count(report.actions, "action"),
+            crate::diag::count(report.attachments_done.len(), "attachment"),
             if report.goal_reached {
                 "reached"
             } else {
@@ -348,7 +356,10 @@ pub fn cmd_run(
 pub fn tick_limit(max_ticks: usize) -> Diagnostic {
     Diagnostic::error(
         "tick-limit",
-        format!("the run stopped after {max_ticks} ticks of the tree without finishing"),
+        format!(
+            "the run stopped after {} of the tree without finishing",
+            crate::diag::count(max_ticks, "tick")
+        ),
     )
     .hint("raise the limit with --max-ticks N")
 }

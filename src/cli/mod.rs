@@ -1207,14 +1207,26 @@ pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<(), Failure> {
 }
 
 pub fn summary_text(s: &Summary) -> String {
+    use crate::diag::{count, count_as};
     let mut out = format!(
-        "ok: {} triples from {} files; {} part types, {} features, {} skills and primitives, {} repairs; {} rules derived {} facts\n",
-        s.triples, s.files, s.part_types, s.features, s.skills, s.repairs, s.rules, s.derived
+        "ok: {} from {}; {}, {}, {}, {}; {} derived {}\n",
+        count(s.triples, "triple"),
+        count(s.files, "file"),
+        count(s.part_types, "part type"),
+        count(s.features, "feature"),
+        count_as(s.skills, "skill or primitive", "skills and primitives"),
+        count(s.repairs, "repair"),
+        count(s.rules, "rule"),
+        count(s.derived, "fact")
     );
     if let Some(m) = &s.mission {
         out.push_str(&format!(
-            "mission {}: {} parts, {} attachments, {} blocked-by relations, {} stability groups\n",
-            m.name, m.parts, m.attachments, m.blocked_by, m.stability_groups
+            "mission {}: {}, {}, {}, {}\n",
+            m.name,
+            count(m.parts, "part"),
+            count(m.attachments, "attachment"),
+            count(m.blocked_by, "blocked-by relation"),
+            count(m.stability_groups, "stability group")
         ));
     }
     out

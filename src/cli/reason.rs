@@ -269,12 +269,12 @@ pub fn cmd_infer(
             }
         }
         (None, _) => println!(
-            "{} rules in {} strata: {} base facts, {} derived in {} rounds ({:.1} ms)",
-            r.program.rule_count(),
-            r.program.strata(),
-            stats.base_facts,
+            "{} in {}: {}, {} derived in {} ({:.1} ms)",
+            crate::diag::count(r.program.rule_count(), "rule"),
+            crate::diag::count_as(r.program.strata(), "stratum", "strata"),
+            crate::diag::count(stats.base_facts, "base fact"),
             stats.derived_facts,
-            stats.rounds,
+            crate::diag::count(stats.rounds, "round"),
             stats.elapsed.as_secs_f64() * 1000.0
         ),
     }

@@ -306,11 +306,11 @@ impl RunReport {
             }
         }
         s += &format!(
-            "{} after {} ticks, {} actions; {} attachments done; goal {}{}\n",
+            "{} after {}, {}; {} done; goal {}{}\n",
             self.status,
-            self.ticks,
-            self.actions,
-            self.attachments_done.len(),
+            crate::diag::count(self.ticks, "tick"),
+            crate::diag::count(self.actions, "action"),
+            crate::diag::count(self.attachments_done.len(), "attachment"),
             if self.goal_reached {
                 "reached"
             } else {
@@ -2146,7 +2146,10 @@ impl<'p> Engine<'p> {
         }
         let (st, why) = final_status.unwrap_or((
             "FAILURE",
-            Some(format!("no result after {} ticks", opts.max_ticks)),
+            Some(format!(
+                "no result after {}",
+                crate::diag::count(opts.max_ticks, "tick")
+            )),
         ));
         report.status = st.to_string();
         report.stop_reason = why;

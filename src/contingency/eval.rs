@@ -286,8 +286,11 @@ impl EvalReport {
     /// One table, the arms as columns.
     pub fn to_text(&self) -> String {
         let mut s = format!(
-            "{}: {} trials per arm at fault rate {} per action (seed {})\n",
-            self.mission, self.trials, self.fault_rate, self.seed
+            "{}: {} per arm at fault rate {} per action (seed {})\n",
+            self.mission,
+            crate::diag::count(self.trials, "trial"),
+            self.fault_rate,
+            self.seed
         );
         let w = 18;
         let row = |s: &mut String, label: &str, cells: Vec<String>| {

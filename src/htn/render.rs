@@ -32,6 +32,15 @@ fn params_text(p: &PlannedPrimitive) -> String {
         .join(", ")
 }
 
+/// ` arm left`, or nothing for a primitive no arm performs (`verifyPost`).
+fn arm_text(p: &PlannedPrimitive) -> String {
+    if p.arm.is_empty() {
+        String::new()
+    } else {
+        format!(" arm {}", p.arm)
+    }
+}
+
 impl TaskPlan {
     /// The task network (steps > skills > primitives, with arm and parameters), then the
     /// primitive sequence with its pre- and postconditions.
@@ -94,10 +103,10 @@ impl fmt::Display for TaskPlanText<'_> {
         let plan = self.0;
         writeln!(
             s,
-            "task plan for {}: {} steps, {} primitives",
+            "task plan for {}: {}, {}",
             plan.mission,
-            plan.tasks.len(),
-            plan.primitives.len()
+            crate::diag::count(plan.tasks.len(), "step"),
+            crate::diag::count(plan.primitives.len(), "primitive")
         )?;
         for t in &plan.tasks {
             writeln!(s, "step {} {}: {}", t.step, t.kind, t.label)?;
@@ -105,7 +114,7 @@ impl fmt::Display for TaskPlanText<'_> {
                 writeln!(s, "  {} [{}]", sk.skill, sk.method)?;
                 for &i in &sk.primitives {
                     if let Some(p) = plan.primitives.get(i) {
-                        writeln!(s, "    #{i} {}({}) arm {}", p.name, params_text(p), p.arm)?;
+                        writeln!(s, "    #{i} {}({}){}", p.name, params_text(p), arm_text(p))?;
                     }
                 }
             }
@@ -114,11 +123,11 @@ impl fmt::Display for TaskPlanText<'_> {
         for p in &plan.primitives {
             writeln!(
                 s,
-                "#{} {}({}) arm {}",
+                "#{} {}({}){}",
                 p.index,
                 p.name,
                 params_text(p),
-                p.arm
+                arm_text(p)
             )?;
             writeln!(s, "    pre  {}", p.pre)?;
             writeln!(s, "    post {}", p.post)?;
