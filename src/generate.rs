@@ -50,22 +50,7 @@ pub struct GenSpec {
     pub fasteners: usize,
 }
 
-/// SplitMix64: small, fast, and deterministic across platforms.
-struct Rng(u64);
-
-impl Rng {
-    fn next(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-
-    fn below(&mut self, n: usize) -> usize {
-        (self.next() % n.max(1) as u64) as usize
-    }
-}
+use crate::rng::Rng;
 
 /// The support of each tile (`None` for the base tile 0): the shape's choice, or, when
 /// that tile carries `max_children` already, the next one with room in the same range,
@@ -110,7 +95,7 @@ fn supports(tiles: usize, shape: Shape, max_children: usize, rng: &mut Rng) -> V
 pub fn generate(spec: &GenSpec) -> String {
     let per_tile = spec.fasteners + 1;
     let tiles = (spec.parts / per_tile).max(2);
-    let mut rng = Rng(spec.seed);
+    let mut rng = Rng::new(spec.seed);
     let max_children = match spec.fasteners {
         0 => usize::MAX,
         f => ((TILE_HOLES.saturating_sub(f)) / f).max(1),

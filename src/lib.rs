@@ -21,6 +21,7 @@ pub mod logic;
 pub mod mission;
 pub mod mission_planner;
 pub mod progress;
+pub mod rng;
 pub mod rules;
 pub mod svg;
 pub mod vocab;
