@@ -277,3 +277,54 @@ fn malformed_estimates_name_the_file() {
     assert!(err.contains(bad.to_str().unwrap()), "{err}");
     assert!(err.contains("median.point_estimate"), "{err}");
 }
+
+#[test]
+fn without_two_large_sizes_one_line_says_why_no_exponent() {
+    let tmp = tempfile::tempdir().unwrap();
+    let crit = tmp.path().join("criterion");
+    for n in [10, 100, 1000] {
+        write_result(&crit, "scale/load", n, 1000.0 * n as f64, "new");
+    }
+    let text = ok(&asmkb(&[
+        "bench-report",
+        "--criterion",
+        crit.to_str().unwrap(),
+    ]));
+    let last = text.lines().last().unwrap();
+    assert!(
+        last.contains("-")
+            && text.contains("no exponent for load: fewer than two sizes of at least 1,000 parts"),
+        "{text}"
+    );
+    // with --fit-from 10 the same points give one
+    let text = ok(&asmkb(&[
+        "bench-report",
+        "--criterion",
+        crit.to_str().unwrap(),
+        "--fit-from",
+        "10",
+    ]));
+    assert!(!text.contains("no exponent"), "{text}");
+    assert!(text.contains("  1.00"), "{text}");
+}
+
+#[test]
+fn bench_defaults_give_an_exponent_and_small_sizes_say_why_not() {
+    // the default sizes, as the help shows them
+    let help = ok(&asmkb(&["bench", "--help"]));
+    assert!(help.contains("[default: 1000,3000,10000]"), "{help}");
+    // a quick run of two small sizes prints the table and the one line
+    let o = Command::new(env!("CARGO_BIN_EXE_asmkb"))
+        .args(["bench", "--sizes", "10,20", "--reps", "1", "--home"])
+        .arg(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .unwrap();
+    let text = ok(&o);
+    let last = text.lines().last().unwrap();
+    assert!(
+        last.starts_with(
+            "no growth exponent: it is fitted from sizes of at least 1000 parts and none was given"
+        ),
+        "{text}"
+    );
+}

@@ -143,9 +143,10 @@ pub fn cmd_bench(
     let from = sizes
         .iter()
         .copied()
-        .filter(|&s| s >= 1000)
+        .filter(|&s| s >= FIT_FROM)
         .min()
-        .unwrap_or(0);
+        .unwrap_or(FIT_FROM);
+    let note = exponent_note(sizes);
     if json {
         let v = json!({
             "stages": STAGES,
@@ -154,6 +155,8 @@ pub fn cmd_bench(
                 "seconds": STAGES.iter().zip(&r.seconds).map(|(s, t)| (s.to_string(), json!(t))).collect::<serde_json::Map<_, _>>(),
             })).collect::<Vec<_>>(),
             "exponents": STAGES.iter().enumerate().map(|(i, s)| (s.to_string(), json!(exponent(&rows, i, from)))).collect::<serde_json::Map<_, _>>(),
+            "fit_from": from,
+            "exponent_note": note,
         });
         println!("{}", serde_json::to_string_pretty(&v).unwrap_or_default());
         return Ok(());
@@ -170,13 +173,60 @@ pub fn cmd_bench(
         }
         println!(" {:>8.2}ms", r.seconds.iter().sum::<f64>() * 1000.0);
     }
-    print!("{:>14}", format!("exp >= {from}"));
-    for i in 0..STAGES.len() {
-        match exponent(&rows, i, from) {
-            Some(e) => print!(" {e:>10.2}"),
-            None => print!(" {:>10}", "-"),
+    match note {
+        Some(why) => println!("{why}"),
+        None => {
+            print!("{:>14}", format!("exp >= {from}"));
+            for i in 0..STAGES.len() {
+                match exponent(&rows, i, from) {
+                    Some(e) => print!(" {e:>10.2}"),
+                    None => print!(" {:>10}", "-"),
+                }
+            }
+            println!();
         }
     }
-    println!();
     Ok(())
+}
+
+/// The smallest size the growth exponents are fitted from (smaller missions measure
+/// the fixed costs: loading the shipped KB, compiling the rules).
+pub const FIT_FROM: usize = 1000;
+
+/// Why no growth exponent is shown for these sizes, if none is: one line.
+pub fn exponent_note(sizes: &[usize]) -> Option<String> {
+    let mut large: Vec<usize> = sizes.iter().copied().filter(|&s| s >= FIT_FROM).collect();
+    large.sort_unstable();
+    large.dedup();
+    (large.len() < 2).then(|| {
+        format!(
+            "no growth exponent: it is fitted from sizes of at least {FIT_FROM} parts and {} given (e.g. --sizes 1000,3000,10000)",
+            match large.len() {
+                0 => "none was".to_string(),
+                _ => "only one was".to_string(),
+            }
+        )
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::exponent_note;
+
+    #[test]
+    fn the_default_sizes_give_an_exponent() {
+        assert_eq!(exponent_note(&[1000, 3000, 10_000]), None);
+        assert_eq!(exponent_note(&[1000, 10_000, 10]), None);
+        assert!(
+            exponent_note(&[10, 100, 1000])
+                .unwrap()
+                .contains("only one was")
+        );
+        assert!(exponent_note(&[10, 100]).unwrap().contains("none was"));
+        assert!(
+            exponent_note(&[1000, 1000])
+                .unwrap()
+                .contains("only one was")
+        );
+    }
 }

@@ -296,6 +296,18 @@ pub fn table(series: &[Series], from: usize, statistic: Statistic) -> String {
             None => out.push_str("  -\n"),
         }
     }
+    let missing: Vec<&str> = series
+        .iter()
+        .filter(|s| fit(s, from).is_none())
+        .map(|s| s.stage.as_str())
+        .collect();
+    if !missing.is_empty() {
+        out.push_str(&format!(
+            "no exponent for {}: fewer than two sizes of at least {} parts (run the scale bench at 1000 and 10000, or lower --fit-from)\n",
+            missing.join(", "),
+            grouped(from)
+        ));
+    }
     out
 }
 

@@ -464,11 +464,12 @@ pub enum Command {
     Bench {
         #[command(flatten)]
         kb: KbArgs,
-        /// Mission sizes in parts, comma-separated.
+        /// Mission sizes in parts, comma-separated; the growth exponents are fitted from
+        /// the sizes of at least 1,000 parts, so give two or more of those.
         #[arg(
             long,
             value_name = "N,...",
-            default_value = "10,100,1000",
+            default_value = "1000,3000,10000",
             value_delimiter = ',',
             value_parser = flags::parts
         )]
