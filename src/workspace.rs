@@ -83,6 +83,20 @@ impl std::fmt::Display for Failure {
 
 impl std::error::Error for Failure {}
 
+impl Failure {
+    /// The exit code, as README's table gives it: 1 invalid input, 3 a limit reached,
+    /// 4 an internal or I/O error (a file that cannot be read, listed or written).
+    pub fn exit_code(&self) -> u8 {
+        match self {
+            Failure::Invalid(d) if d.iter().any(|d| d.is_error() && d.code == "io") => 4,
+            Failure::Invalid(_) => 1,
+            Failure::Reported(c) => *c,
+            Failure::Limit(_) => 3,
+            Failure::Internal(_) => 4,
+        }
+    }
+}
+
 impl From<Vec<Diagnostic>> for Failure {
     fn from(d: Vec<Diagnostic>) -> Self {
         Failure::Invalid(d)

@@ -319,7 +319,7 @@ pub enum Command {
         /// Print the trees in DOT.
         #[arg(long)]
         dot: bool,
-        /// Render the main tree to an SVG file.
+        /// Draw every tree to an SVG file: the main tree, then each SubTree once, left to right.
         #[arg(long, value_name = "FILE")]
         svg: Option<PathBuf>,
     },
@@ -464,11 +464,12 @@ pub enum Command {
     Bench {
         #[command(flatten)]
         kb: KbArgs,
-        /// Mission sizes in parts, comma-separated.
+        /// Mission sizes in parts, comma-separated; the growth exponents are fitted from
+        /// the sizes of at least 1,000 parts, so give two or more of those.
         #[arg(
             long,
             value_name = "N,...",
-            default_value = "10,100,1000",
+            default_value = "1000,3000,10000",
             value_delimiter = ',',
             value_parser = flags::parts
         )]
@@ -580,10 +581,14 @@ pub fn run() -> ExitCode {
     };
     match execute(cli.command) {
         Ok(()) => ExitCode::SUCCESS,
-        Err(Failure::Invalid(mut diags)) => {
+        Err(f @ Failure::Invalid(_)) => {
+            let code = f.exit_code();
+            let Failure::Invalid(mut diags) = f else {
+                unreachable!("matched as Invalid")
+            };
             diag::sort(&mut diags);
             report(&diags);
-            ExitCode::from(1)
+            ExitCode::from(code)
         }
         Err(Failure::Reported(code)) => ExitCode::from(code),
         Err(Failure::Limit(d)) => {
@@ -1037,9 +1042,7 @@ fn cmd_check(
         println!("{}", serde_json::to_string_pretty(&v).unwrap_or_default());
         return match result {
             Ok(_) => Ok(()),
-            Err(Failure::Internal(_)) => Err(Failure::Reported(4)),
-            Err(Failure::Limit(_)) => Err(Failure::Reported(3)),
-            Err(_) => Err(Failure::Reported(1)),
+            Err(f) => Err(Failure::Reported(f.exit_code())),
         };
     }
     let (_, s) = result?;
@@ -1096,14 +1099,26 @@ pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<(), Failure> {
 }
 
 pub fn summary_text(s: &Summary) -> String {
+    use crate::diag::{count, count_as};
     let mut out = format!(
-        "ok: {} triples from {} files; {} part types, {} features, {} skills and primitives, {} repairs; {} rules derived {} facts\n",
-        s.triples, s.files, s.part_types, s.features, s.skills, s.repairs, s.rules, s.derived
+        "ok: {} from {}; {}, {}, {}, {}; {} derived {}\n",
+        count(s.triples, "triple"),
+        count(s.files, "file"),
+        count(s.part_types, "part type"),
+        count(s.features, "feature"),
+        count_as(s.skills, "skill or primitive", "skills and primitives"),
+        count(s.repairs, "repair"),
+        count(s.rules, "rule"),
+        count(s.derived, "fact")
     );
     if let Some(m) = &s.mission {
         out.push_str(&format!(
-            "mission {}: {} parts, {} attachments, {} blocked-by relations, {} stability groups\n",
-            m.name, m.parts, m.attachments, m.blocked_by, m.stability_groups
+            "mission {}: {}, {}, {}, {}\n",
+            m.name,
+            count(m.parts, "part"),
+            count(m.attachments, "attachment"),
+            count(m.blocked_by, "blocked-by relation"),
+            count(m.stability_groups, "stability group")
         ));
     }
     out

@@ -73,6 +73,7 @@
 mod build;
 mod error;
 mod order;
+mod picture;
 mod render;
 mod replan;
 mod subassembly;
