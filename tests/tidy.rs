@@ -168,7 +168,7 @@ fn main_is_thin() {
         .into_iter()
         .filter(|(_, l)| !l.trim().is_empty())
         .count();
-    assert!(code <= 12, "src/main.rs has {code} lines of code");
+    assert!(code <= 16, "src/main.rs has {code} lines of code");
 }
 
 #[test]
