@@ -161,8 +161,12 @@ pub struct NodeManifest {
     pub id: String,
     pub kind: NodeKind,
     pub ports: Vec<PortManifest>,
-    /// Conditions only: what the condition checks.
+    /// Conditions only: what the condition checks. Written as BT.CPP 4's node
+    /// metadata (`<MetadataFields><Metadata semantics="..."/></MetadataFields>`).
     pub semantics: Option<Semantics>,
+    /// Other metadata (key, value), written beside `semantics` (e.g. what a numbered
+    /// SubTree variant is a variant of).
+    pub metadata: Vec<(String, String)>,
 }
 
 impl NodeManifest {
@@ -172,6 +176,7 @@ impl NodeManifest {
             kind,
             ports,
             semantics: None,
+            metadata: Vec::new(),
         }
     }
 

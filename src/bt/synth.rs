@@ -331,6 +331,11 @@ struct Synth<'a> {
     state: Vec<bool>,
     /// (predicate, arity) -> index into `cond_shapes`.
     cond_ports: FxHashMap<(Sym, usize), usize>,
+    /// (predicate, arity) -> a port name per position, from the first primitive whose
+    /// pre- or postcondition names that position by one of its parameters
+    /// (`attached(?attachment)`), so that a condition first used where no primitive
+    /// names its arguments (a step's guard) still gets meaningful ports.
+    port_names: FxHashMap<(Sym, usize), Vec<Option<Sym>>>,
     /// (condition ID, port names).
     cond_shapes: Vec<(Sym, Vec<Sym>)>,
     cond_models: BTreeMap<String, NodeManifest>,
@@ -485,6 +490,7 @@ impl<'a> Synth<'a> {
             effects: Vec::with_capacity(plan.primitives.len()),
             state: Vec::new(),
             cond_ports: FxHashMap::default(),
+            port_names: FxHashMap::default(),
             cond_shapes: Vec::new(),
             cond_models: BTreeMap::new(),
             action_models: FxHashMap::default(),
@@ -650,7 +656,37 @@ impl<'a> Synth<'a> {
         info
     }
 
+    /// Port names per condition position from the primitives' conditions (see
+    /// `port_names`).
+    fn learn_port_names(&mut self) {
+        let plan = self.plan;
+        for (i, p) in plan.primitives.iter().enumerate() {
+            let info = self.info(p, Some(i));
+            for c in p.pre.0.iter().chain(&p.post.0) {
+                for l in &c.0 {
+                    let key = (self.s.intern(&l.name), l.args.len());
+                    let names = self
+                        .port_names
+                        .entry(key)
+                        .or_insert_with(|| vec![None; l.args.len()]);
+                    for (j, a) in l.args.iter().enumerate() {
+                        if names[j].is_some() {
+                            continue;
+                        }
+                        let v = self.s.get(ArgStr::of(a).text());
+                        names[j] = info
+                            .params
+                            .iter()
+                            .find(|(_, pv)| Some(*pv) == v)
+                            .map(|&(k, _)| k);
+                    }
+                }
+            }
+        }
+    }
+
     fn run(mut self) -> Result<BehaviorTreeDoc, BtError> {
+        self.learn_port_names();
         let plan = self.plan;
         let mut task_nodes = Vec::with_capacity(plan.tasks.len());
         // goal atoms by the constants they mention (a task's goal is the goal atoms that
@@ -964,7 +1000,7 @@ impl<'a> Synth<'a> {
             root: self.a.to_node(root, &self.s, &lift),
             at: None,
         });
-        self.ifaces.push(NodeManifest::new(
+        let mut iface = NodeManifest::new(
             &id,
             NodeKind::SubTree,
             binder
@@ -972,7 +1008,19 @@ impl<'a> Synth<'a> {
                 .iter()
                 .map(|&(p, t, _)| PortManifest::input(self.s.str(p), t, ""))
                 .collect(),
-        ));
+        );
+        // a numbered variant is the same skill with another body: more ports (an
+        // achiever's or a repair's own part and step) or other subtrees in it
+        if *n > 1 {
+            iface.metadata.push(("variant_of".into(), base.clone()));
+            iface.metadata.push((
+                "description".into(),
+                format!(
+                    "skill {base}, body {n}: it differs from body 1 ({base}) in its ports or nodes (an achiever's or a repair's own part and step), so it is a tree of its own"
+                ),
+            ));
+        }
+        self.ifaces.push(iface);
         let sym = self.s.intern(&id);
         self.lifted.insert(code.clone(), sym);
         self.code = code;
@@ -995,9 +1043,14 @@ impl<'a> Synth<'a> {
         let mut names: Vec<Sym> = Vec::with_capacity(arity);
         for j in 0..arity {
             let v = self.s.get(arg(j).text());
+            let named = self
+                .port_names
+                .get(&(name_sym, arity))
+                .and_then(|n| n.get(j).copied().flatten());
             let mut port = p
                 .and_then(|p| p.params.iter().find(|(_, pv)| Some(*pv) == v))
                 .map(|&(k, _)| k)
+                .or(named)
                 .unwrap_or_else(|| self.s.intern(&format!("arg{}", j + 1)));
             let base = port;
             let mut k = 2;

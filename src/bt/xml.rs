@@ -93,12 +93,12 @@ fn write_model(out: &mut String, m: &NodeManifest) {
     out.push_str(" ID=\"");
     escape_into(out, &m.id, true);
     out.push('"');
+    let mut meta: Vec<(&str, String)> = Vec::new();
     if let Some(s) = &m.semantics {
-        out.push_str(" semantics=\"");
-        escape_into(out, &s.render(), true);
-        out.push('"');
+        meta.push(("semantics", s.render()));
     }
-    if m.ports.is_empty() {
+    meta.extend(m.metadata.iter().map(|(k, v)| (k.as_str(), v.clone())));
+    if m.ports.is_empty() && meta.is_empty() {
         out.push_str("/>\n");
         return;
     }
@@ -128,6 +128,19 @@ fn write_model(out: &mut String, m: &NodeManifest) {
             out.push_str(p.direction.tag());
             out.push_str(">\n");
         }
+    }
+    // BT.CPP 4's node metadata (TreeNodeManifest::metadata), which Groot2 shows and
+    // the loader ignores
+    if !meta.is_empty() {
+        out.push_str("      <MetadataFields>\n");
+        for (k, v) in meta {
+            out.push_str("        <Metadata ");
+            out.push_str(k);
+            out.push_str("=\"");
+            escape_into(out, &v, true);
+            out.push_str("\"/>\n");
+        }
+        out.push_str("      </MetadataFields>\n");
     }
     out.push_str("    </");
     out.push_str(m.kind.as_str());
@@ -228,7 +241,11 @@ enum Frame {
     Port {
         port: PortManifest,
     },
-    /// Inside an element we skip (e.g. `<MetadataFields>` of a model).
+    /// A model's `<MetadataFields>`.
+    MetadataFields,
+    /// One `<Metadata key="value"/>`: its attributes.
+    Metadata(Vec<(String, String)>, Pos),
+    /// Inside an element we skip.
     Skip,
 }
 
@@ -548,8 +565,11 @@ fn open(
                 kind,
                 ports: Vec::new(),
                 semantics,
+                metadata: Vec::new(),
             }))
         }
+        Some(Frame::Model(_)) if tag == "MetadataFields" => Ok(Frame::MetadataFields),
+        Some(Frame::MetadataFields) if tag == "Metadata" => Ok(Frame::Metadata(attrs, at)),
         Some(Frame::Model(_)) => match PortDirection::from_tag(tag) {
             Some(direction) => {
                 let name = take(&mut attrs, "name")
@@ -566,7 +586,10 @@ fn open(
             }
             None => Ok(Frame::Skip),
         },
-        Some(Frame::Port { .. }) | Some(Frame::Skip) => Ok(Frame::Skip),
+        Some(Frame::Port { .. })
+        | Some(Frame::Skip)
+        | Some(Frame::MetadataFields)
+        | Some(Frame::Metadata(..)) => Ok(Frame::Skip),
     }
 }
 
@@ -611,7 +634,28 @@ fn close(
                 m.ports.push(port);
             }
         }
-        Frame::Root | Frame::Models | Frame::Skip => {}
+        Frame::Metadata(attrs, at) => {
+            let n = stack.len();
+            if n >= 2
+                && let Some(Frame::Model(m)) = stack.get_mut(n - 2)
+            {
+                for (k, v) in attrs {
+                    if k == "semantics" {
+                        m.semantics = Some(Semantics::parse(&v).map_err(|message| {
+                            BtError::BadPortValue {
+                                node: m.id.clone(),
+                                port: "semantics".into(),
+                                message,
+                                at: Some(at),
+                            }
+                        })?);
+                    } else {
+                        m.metadata.push((k, v));
+                    }
+                }
+            }
+        }
+        Frame::Root | Frame::Models | Frame::MetadataFields | Frame::Skip => {}
     }
     Ok(())
 }
