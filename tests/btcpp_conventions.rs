@@ -112,3 +112,82 @@ fn numbered_subtree_variants_say_what_they_are() {
         );
     }
 }
+
+/// The ports of `action`'s model whose direction is not input, and every value its
+/// leaves give each of them.
+fn written_ports(xml: &str, action: &str) -> Vec<(String, Vec<String>)> {
+    let doc = read_xml(xml).expect("the tree reads back");
+    let model = doc.model(action).expect("the action's model");
+    model
+        .ports
+        .iter()
+        .filter(|p| p.direction != asmkb::bt::manifest::PortDirection::Input)
+        .map(|p| {
+            let mut values = Vec::new();
+            for t in &doc.trees {
+                t.root.walk(&mut |n| {
+                    if n.id == action
+                        && let Some(v) = n.attr(&p.name)
+                    {
+                        values.push(v.to_string());
+                    }
+                });
+            }
+            (p.name.clone(), values)
+        })
+        .collect()
+}
+
+#[test]
+fn a_computed_pose_goes_through_the_blackboard() {
+    for ex in ["paper-example.yaml", "wrs2020-belt-drive.yaml"] {
+        let xml = tree(ex);
+        let written = written_ports(&xml, "ComputeGrasp");
+        assert_eq!(written.len(), 1, "{ex}: {written:?}");
+        let (port, values) = &written[0];
+        assert_eq!(port, "grasp_pose");
+        assert!(!values.is_empty());
+        // BT.CPP writes an output only to a blackboard entry, never a literal
+        assert!(
+            values
+                .iter()
+                .all(|v| v.starts_with('{') && v.ends_with('}')),
+            "{ex}: {values:?}"
+        );
+        assert!(xml.contains("<inout_port name=\"grasp_pose\""));
+    }
+}
+
+#[test]
+fn which_poses_a_primitive_computes_is_knowledge() {
+    // a user's Turtle says the alignment computes the target pose: no code changes
+    let dir = tempfile::tempdir().expect("a temporary folder");
+    let ttl = dir.path().join("align-computes.ttl");
+    std::fs::write(
+        &ttl,
+        "@prefix asm: <https://w3id.org/asmkb/ontology#> .\nasm:alignToFeature asm:computesPose \"target\" .\n",
+    )
+    .expect("write the Turtle");
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    let out = Command::new(env!("CARGO_BIN_EXE_asmkb"))
+        .arg("bt")
+        .arg(root.join("examples/paper-example.yaml"))
+        .arg("--kb")
+        .arg(&ttl)
+        .env("ASMKB_HOME", &root)
+        .output()
+        .expect("asmkb bt runs");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let xml = String::from_utf8(out.stdout).expect("UTF-8");
+    let written = written_ports(&xml, "AlignToFeature");
+    assert_eq!(
+        written.iter().map(|(p, _)| p.as_str()).collect::<Vec<_>>(),
+        ["target_pose"]
+    );
+    // and without it, the alignment only reads
+    assert!(written_ports(&tree("paper-example.yaml"), "AlignToFeature").is_empty());
+}

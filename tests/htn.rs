@@ -464,6 +464,7 @@ fn free_variables_bind_in_string_order_and_failures_name_the_clause() {
                 .chain(lits("attached(?attachment)"))
                 .collect(),
             del: lits("gripper-empty(?arm)"),
+            computes: Vec::new(),
             source: None,
         },
     );

@@ -16,7 +16,7 @@ use crate::htn::plan::{PlannedPrimitive, TaskPlan};
 use crate::logic::{Atom, Bindings, Cnf, State};
 
 use super::engine::{Ports, Status, World};
-use super::manifest::{NodeKind, Semantics, port_name};
+use super::manifest::{NodeKind, PortDirection, Semantics, port_name};
 use super::model::BehaviorTreeDoc;
 pub use super::simstate::SimState;
 use super::simstate::{CCnf, Interner};
@@ -208,6 +208,9 @@ pub struct SimModel {
     conditions: FxHashMap<String, Condition>,
     interner: Arc<Interner>,
     initial: Vec<u32>,
+    /// action ID -> the ports it writes (output and inout ports of its model): the
+    /// world writes each the value it computes, which in simulation is the planned one.
+    writes: FxHashMap<String, Vec<String>>,
 }
 
 impl SimModel {
@@ -311,6 +314,21 @@ impl SimModel {
             interner: Arc::new(interner),
             initial,
             pres,
+            writes: doc
+                .models
+                .iter()
+                .filter(|m| m.kind == NodeKind::Action)
+                .map(|m| {
+                    let w: Vec<String> = m
+                        .ports
+                        .iter()
+                        .filter(|p| p.direction != PortDirection::Input)
+                        .map(|p| p.name.clone())
+                        .collect();
+                    (m.id.clone(), w)
+                })
+                .filter(|(_, w)| !w.is_empty())
+                .collect(),
         }
     }
 
@@ -835,6 +853,16 @@ impl World for SimWorld {
             self.state.snapshot_into(&mut self.before);
         }
         let s = self.act(id, &buf[..n]);
+        if s == Status::Success
+            && let Some(w) = self.model.writes.get(id)
+        {
+            // the computed value goes to the blackboard, where the nodes after it read it
+            for port in w {
+                if let Some((_, v)) = buf[..n].iter().find(|(k, _)| k == port) {
+                    ports.set(port, v);
+                }
+            }
+        }
         settle(&mut self.state);
         if self.check_invariants {
             let changed = self.state.changed_since(&self.before);

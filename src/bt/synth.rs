@@ -144,6 +144,7 @@ impl ActionTemplate {
             post: cnf(&self.post),
             add: atoms(&self.add),
             del: atoms(&self.del),
+            computes: Vec::new(),
         }
     }
 }
@@ -265,6 +266,9 @@ impl Known {
 struct ActionModel {
     ports: Vec<(Sym, &'static str, usize)>,
     uses: usize,
+    /// Ports the action writes (the poses its primitive computes): `inout_port`s, read
+    /// as the planned value and written as the computed one.
+    writes: Vec<Sym>,
 }
 
 impl ActionModel {
@@ -283,6 +287,8 @@ struct PrimInfo {
     action: Sym,
     params: Vec<(Sym, Sym)>,
     poses: Vec<(Sym, Sym)>,
+    /// The pose ports of the poses it computes (`asm:computesPose`).
+    writes: Vec<Sym>,
 }
 
 /// The type of a lifted port, as written in the code of a lifting.
@@ -613,8 +619,9 @@ impl<'a> Synth<'a> {
             params.sort_by(|a, b| (s.str(a.0), s.str(a.1)).cmp(&(s.str(b.0), s.str(b.1))));
         }
         let mut poses: Vec<(Sym, Sym)> = Vec::with_capacity(p.poses.len());
-        for (k, v) in &p.poses {
-            let k = self.s.intern(k);
+        let mut writes: Vec<Sym> = Vec::new();
+        for (name, v) in &p.poses {
+            let k = self.s.intern(name);
             let port = match self.pose_ports.get(&k) {
                 Some(&x) => x,
                 None => {
@@ -634,6 +641,9 @@ impl<'a> Synth<'a> {
                 }
             };
             poses.push((port, text));
+            if p.computes.iter().any(|c| c == name) {
+                writes.push(port);
+            }
         }
         let name = self.s.intern(&p.name);
         let action = match self.action_ids.get(&name) {
@@ -649,6 +659,7 @@ impl<'a> Synth<'a> {
             action,
             params,
             poses,
+            writes,
         });
         if let Some(slot) = at.and_then(|i| self.prims.get_mut(i)) {
             *slot = Some(info.clone());
@@ -898,10 +909,10 @@ impl<'a> Synth<'a> {
             .collect();
         actions.sort_by(|a, b| a.0.cmp(b.0));
         for (id, m) in actions {
-            let mut ports: Vec<(&str, &'static str, usize)> = m
+            let mut ports: Vec<(&str, &'static str, usize, bool)> = m
                 .ports
                 .iter()
-                .map(|&(p, ty, n)| (s.str(p), ty, n))
+                .map(|&(p, ty, n)| (s.str(p), ty, n, m.writes.contains(&p)))
                 .collect();
             ports.sort_by(|a, b| a.0.cmp(b.0));
             out.push(NodeManifest::new(
@@ -909,8 +920,13 @@ impl<'a> Synth<'a> {
                 NodeKind::Action,
                 ports
                     .into_iter()
-                    .map(|(p, ty, n)| {
-                        let pm = PortManifest::input(p, ty, "");
+                    .map(|(p, ty, n, writes)| {
+                        let mut pm = PortManifest::input(p, ty, "");
+                        if writes {
+                            pm.direction = super::manifest::PortDirection::InOut;
+                            pm.description =
+                                "read as the planned value, written as the computed one".into();
+                        }
                         if n < m.uses { pm.with_default("") } else { pm }
                     })
                     .collect(),
@@ -1159,8 +1175,14 @@ impl<'a> Synth<'a> {
             .or_insert(ActionModel {
                 ports: Vec::new(),
                 uses: 0,
+                writes: Vec::new(),
             });
         m.uses += 1;
+        for &w in &info.writes {
+            if !m.writes.contains(&w) {
+                m.writes.push(w);
+            }
+        }
         for &(k, _) in &info.params {
             m.count(k, types::STRING);
         }
@@ -1539,6 +1561,7 @@ mod tests {
             post: Cnf::default(),
             add,
             del,
+            computes: Vec::new(),
         }
     }
 

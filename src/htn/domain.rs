@@ -23,6 +23,8 @@ pub struct Operator {
     pub post: Cnf,
     pub add: Vec<Literal>,
     pub del: Vec<Literal>,
+    /// The named poses it computes (`asm:computesPose`): its tree node writes them.
+    pub computes: Vec<String>,
     /// Where it is defined (file).
     pub source: Option<Location>,
 }

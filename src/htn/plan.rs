@@ -71,4 +71,7 @@ pub struct PlannedPrimitive {
     pub post: Cnf,
     pub add: Vec<Atom>,
     pub del: Vec<Atom>,
+    /// The named poses of `poses` it computes (its tree node writes them to the
+    /// blackboard through output ports).
+    pub computes: Vec<String>,
 }

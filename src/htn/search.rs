@@ -87,6 +87,7 @@ struct COp<'a> {
     /// The variables it mentions, sorted by name.
     vars: Vec<(&'a str, u32)>,
     mentions_target: bool,
+    computes: &'a [String],
 }
 
 struct CSub<'a> {
@@ -256,6 +257,7 @@ impl<'a> Compiled<'a> {
                     add: op.add.iter().map(|l| c.lit(l)).collect(),
                     del: op.del.iter().map(|l| c.lit(l)).collect(),
                     mentions_target: names.contains(&"target"),
+                    computes: &op.computes,
                     vars: names.iter().map(|v| (*v, c.var(v))).collect(),
                 }
             })
@@ -1159,13 +1161,19 @@ fn primitive(c: &Compiled, p: &Pending, step: usize) -> PlannedPrimitive {
         .iter()
         .filter(|(_, var, _)| op.vars.iter().any(|(_, id)| id == var) && c.bound(b, *var).is_some())
         .map(|(k, _, pose)| (k.to_string(), *pose))
-        .collect();
+        .collect::<BTreeMap<String, _>>();
     let atoms = |lits: &[CLit]| -> Vec<Atom> {
         c.effect_instances(lits, b, atts)
             .into_iter()
             .map(|(l, att)| c.ground_atom(l, b, att))
             .collect()
     };
+    let computes = op
+        .computes
+        .iter()
+        .filter(|k| poses.contains_key(k.as_str()))
+        .cloned()
+        .collect();
     PlannedPrimitive {
         index: 0,
         step,
@@ -1178,6 +1186,7 @@ fn primitive(c: &Compiled, p: &Pending, step: usize) -> PlannedPrimitive {
         post: c.ground_cnf(&c.goals(&op.post, b, atts), b),
         add: atoms(&op.add),
         del: atoms(&op.del),
+        computes,
     }
 }
 

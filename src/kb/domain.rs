@@ -241,6 +241,8 @@ struct Conds {
     add: Vec<Literal>,
     del: Vec<Literal>,
     subtasks: Option<Vec<Subtask>>,
+    /// `asm:computesPose`: the named poses the primitive computes.
+    computes: Vec<String>,
     /// The file that wrote the subject's first condition (as the KB's sources show it).
     file: Option<String>,
 }
@@ -289,6 +291,7 @@ fn model_domain_rows(model: &Model) -> DomainRows {
         "addEffect",
         "deleteEffect",
         "subtasks",
+        "computesPose",
     ] {
         let facts = pairs(p);
         let iri = asm(p);
@@ -361,6 +364,7 @@ fn compile_domain(kb: &KnowledgeBase, read: DomainRows) -> Result<Domain, Vec<Ht
             location: locate(kb, file.as_deref(), o).map(Box::new),
         };
         match what.as_str() {
+            "computesPose" => c.computes.push(o.clone()),
             "subtasks" => {
                 let mut list = Vec::new();
                 for part in o.split(';') {
@@ -406,6 +410,7 @@ fn compile_domain(kb: &KnowledgeBase, read: DomainRows) -> Result<Domain, Vec<Ht
                 post: Cnf(c.map(|c| c.post.clone()).unwrap_or_default()),
                 add: c.map(|c| c.add.clone()).unwrap_or_default(),
                 del: c.map(|c| c.del.clone()).unwrap_or_default(),
+                computes: c.map(|c| c.computes.clone()).unwrap_or_default(),
                 source: source(c),
             },
         );
@@ -1490,12 +1495,13 @@ mod tests {
                 .map(|s| s.display.clone())
         };
         let conds = all(format!(
-            "SELECT ?s ?p ?o ?g WHERE {{ GRAPH ?g {{ ?s ?p ?o }} VALUES ?p {{ <{}> <{}> <{}> <{}> <{}> }} }} ORDER BY ?s ?p ?o",
+            "SELECT ?s ?p ?o ?g WHERE {{ GRAPH ?g {{ ?s ?p ?o }} VALUES ?p {{ <{}> <{}> <{}> <{}> <{}> <{}> }} }} ORDER BY ?s ?p ?o",
             asm("precondition"),
             asm("postcondition"),
             asm("addEffect"),
             asm("deleteEffect"),
-            asm("subtasks")
+            asm("subtasks"),
+            asm("computesPose")
         ))
         .into_iter()
         .filter_map(|r| Some((r[0].clone()?, r[1].clone()?, r[2].clone()?, file_of(&r[3]))))

@@ -66,6 +66,7 @@ impl Builder {
             post: cnf(post),
             add: add.iter().map(|a| atom(a)).collect(),
             del: del.iter().map(|a| atom(a)).collect(),
+            computes: Vec::new(),
         });
         index
     }
