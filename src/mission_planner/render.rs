@@ -324,7 +324,7 @@ impl MissionPlan {
         s
     }
 
-    /// The precedence graph drawn as SVG (see [`super::picture`]): a box per step with
+    /// The precedence graph drawn as SVG (see `picture`): a box per step with
     /// what it adds, the links of the transitive reduction labelled beside themselves.
     pub fn to_svg(&self) -> Result<String, PlanError> {
         if self.steps.is_empty() {

@@ -10,7 +10,7 @@
 //! A failure report names the failed leaf by BT.CPP's `fullPath()` (mapped back with
 //! [`crate::bt::btcpp`]) or by its ID and ports, the attachments the executor has seen
 //! made, and optionally the fault kind it observed. The server turns it into an
-//! [`Observation`], asks the KB's rules ([`Reasoner`]) for the class and the repair
+//! `Observation`, asks the KB's rules (`Reasoner`) for the class and the repair
 //! with the attempts so far, and answers what to do: `resume` (re-tick the root: every
 //! step is guarded by its postcondition), `replace-tree` (a replan's tree), or `stop`.
 
