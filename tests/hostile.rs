@@ -333,7 +333,7 @@ fn numeric_flags_are_checked_when_parsed() {
         (&["run", "x.yaml", "--max-ticks", "1e3"], "--max-ticks"),
         (&["run", "x.yaml", "--fault-rate", "2"], "probability"),
         (&["eval", "x.yaml", "--trials", "0"], "from 1 to"),
-        (&["check", "--max-tree-nodes", "abc"], "whole number"),
+        (&["bt", "x.yaml", "--max-tree-nodes", "abc"], "whole number"),
     ];
     for (args, want) in cases {
         let o = if args[0] == "generate" {

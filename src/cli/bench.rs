@@ -8,7 +8,7 @@ use serde_json::json;
 use super::{Failure, KbArgs, RuleArgs, load_all, write_atomically};
 use crate::bt;
 use crate::generate::{GenSpec, Shape, generate};
-use crate::htn::{self, HtnLimits};
+use crate::htn;
 use crate::kb::{domain, policy};
 use crate::mission_planner;
 
@@ -32,7 +32,14 @@ fn internal(e: impl std::fmt::Display) -> Failure {
 }
 
 /// Times the stages `reps` times on a generated mission of `parts` parts.
-pub fn measure(kb: &KbArgs, parts: usize, seed: u64, reps: usize) -> Result<Row, Failure> {
+/// The rules, the rule limits, the planner's and the tree's come from `rules`.
+pub fn measure(
+    kb: &KbArgs,
+    rules: &RuleArgs,
+    parts: usize,
+    seed: u64,
+    reps: usize,
+) -> Result<Row, Failure> {
     let dir = std::env::temp_dir().join(format!("asmkb-bench-{}", std::process::id()));
     std::fs::create_dir_all(&dir).map_err(internal)?;
     let path = dir.join(format!("gen-{parts}.yaml"));
@@ -43,8 +50,9 @@ pub fn measure(kb: &KbArgs, parts: usize, seed: u64, reps: usize) -> Result<Row,
         fasteners: 1,
     });
     write_atomically(&path, text.as_bytes())?;
-    let program = super::reason::program(kb, &RuleArgs::default())?;
-    let limits = RuleArgs::default().limits()?;
+    let program = super::reason::program(kb, rules)?;
+    let limits = rules.limits()?;
+    let plan_limits = rules.plan.limits()?;
     let mut t: Vec<Vec<Duration>> = vec![Vec::new(); STAGES.len()];
     let mut attachments = 0;
     for _ in 0..reps.max(1) {
@@ -65,13 +73,14 @@ pub fn measure(kb: &KbArgs, parts: usize, seed: u64, reps: usize) -> Result<Row,
             .map_err(|es| Failure::Invalid(es.iter().map(Into::into).collect()))?;
         let tp = domain::task_problem(&k, &model, &mp)
             .map_err(|e| Failure::Invalid(vec![(&e).into()]))?;
-        let plan = htn::plan_tasks_owned(tp, &dom, &HtnLimits::default())
+        let plan = htn::plan_tasks_owned(tp, &dom, &plan_limits.htn)
             .map_err(|e| Failure::Invalid(vec![(&e).into()]))?;
         t[3].push(s.elapsed());
         let pol = policy::repair_policy(&model)?;
         let s = Instant::now();
         let doc = bt::synthesize(&plan, &pol).map_err(|e| Failure::Invalid(vec![(&e).into()]))?;
         t[4].push(s.elapsed());
+        plan_limits.check_tree(&doc, "the synthesized tree")?;
         let s = Instant::now();
         let xml = bt::write_xml(&doc);
         let back = bt::read_xml(&xml)
@@ -128,6 +137,7 @@ pub fn log_log_fit(
 
 pub fn cmd_bench(
     kb: &KbArgs,
+    rules: &RuleArgs,
     sizes: &[usize],
     reps: usize,
     seed: u64,
@@ -138,7 +148,7 @@ pub fn cmd_bench(
         if !json {
             eprintln!("measuring {n} parts ...");
         }
-        rows.push(measure(kb, n, seed, reps)?);
+        rows.push(measure(kb, rules, n, seed, reps)?);
     }
     let from = sizes
         .iter()

@@ -33,7 +33,9 @@ pub const SCALE_STAGES: &[&str] = &[
 /// Which of criterion's point estimates is reported.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum Statistic {
+    /// criterion's median of the samples (robust to a few slow ones).
     Median,
+    /// criterion's mean of the samples.
     Mean,
 }
 

@@ -19,7 +19,8 @@ fn internal(e: impl std::fmt::Display) -> Failure {
     Failure::Internal(e.to_string())
 }
 
-pub fn run(kb: &KbArgs) -> Result<(), Failure> {
+/// The demo with these rules and limits (the defaults unless given).
+pub fn run(kb: &KbArgs, rules: &RuleArgs) -> Result<(), Failure> {
     let home = resolve_home(kb.home.as_deref());
     let examples = [
         (
@@ -36,18 +37,24 @@ pub fn run(kb: &KbArgs) -> Result<(), Failure> {
     for (file, query, what) in examples {
         let path = home.join("examples").join(file);
         println!("== {} ==", path.display());
-        knowledge(kb, &path, query, what)?;
+        knowledge(kb, rules, &path, query, what)?;
         let paper = file == "paper-example.yaml";
-        mission_order(kb, &path, paper)?;
-        execution(kb, &path, paper)?;
+        mission_order(kb, rules, &path, paper)?;
+        execution(kb, rules, &path, paper)?;
         println!();
     }
     Ok(())
 }
 
 /// Load, check, query; the skills the rules infer, and why for one of them.
-fn knowledge(kb: &KbArgs, path: &Path, query: &str, what: &str) -> Result<(), Failure> {
-    let r = reason(kb, &RuleArgs::default(), Some(path))?;
+fn knowledge(
+    kb: &KbArgs,
+    rules: &RuleArgs,
+    path: &Path,
+    query: &str,
+    what: &str,
+) -> Result<(), Failure> {
+    let r = reason(kb, rules, Some(path))?;
     let mut summary = r.kb.summary().map_err(internal)?;
     summary.rules = r.program.rule_count();
     summary.derived = r.model.stats().derived_facts;
@@ -95,8 +102,13 @@ fn knowledge(kb: &KbArgs, path: &Path, query: &str, what: &str) -> Result<(), Fa
 }
 
 /// The mission planner: pi, and for the paper example its two contingencies.
-fn mission_order(kb: &KbArgs, path: &Path, contingencies: bool) -> Result<(), Failure> {
-    let r = reason(kb, &RuleArgs::default(), Some(path))?;
+fn mission_order(
+    kb: &KbArgs,
+    rules: &RuleArgs,
+    path: &Path,
+    contingencies: bool,
+) -> Result<(), Failure> {
+    let r = reason(kb, rules, Some(path))?;
     let problem = r.kb.plan_problem(&r.model)?;
     let pi = mission_planner::plan(&problem).map_err(|e| Failure::Invalid(vec![(&e).into()]))?;
     println!(
@@ -141,11 +153,11 @@ fn mission_order(kb: &KbArgs, path: &Path, contingencies: bool) -> Result<(), Fa
 
 /// The behavior tree, a nominal run, and (for the paper example) one injected fault
 /// per level with its class, repair and outcome.
-fn execution(kb: &KbArgs, path: &Path, faults: bool) -> Result<(), Failure> {
-    let rules = RuleArgs::default();
-    let p = super::pipeline(kb, &rules, path, &[])?;
+fn execution(kb: &KbArgs, rules: &RuleArgs, path: &Path, faults: bool) -> Result<(), Failure> {
+    let p = super::pipeline(kb, rules, path, &[])?;
     let doc = crate::bt::synthesize(&p.task_plan, &p.policy)
         .map_err(|e| Failure::Invalid(vec![(&e).into()]))?;
+    rules.plan.check_tree(&doc, "the synthesized tree")?;
     println!(
         "-- task plan (asmkb plan --tasks): {}, validated; behavior tree (asmkb bt): {}, {}",
         crate::diag::count(p.task_plan.primitives.len(), "primitive"),
@@ -173,7 +185,7 @@ fn execution(kb: &KbArgs, path: &Path, faults: bool) -> Result<(), Failure> {
             faults: vec![fault],
             ..Default::default()
         };
-        let rt = crate::contingency::setup::retyper(&super::workspace(kb, &rules)?, path);
+        let rt = crate::contingency::setup::retyper(&super::workspace(kb, rules)?, path);
         let r = crate::contingency::engine::run_with_faults(&p, &opts, &mut decide, Some(rt))
             .map_err(internal)?;
         println!("-- {what}: asmkb run --inject {spec}: {}", r.status);

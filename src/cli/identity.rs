@@ -65,7 +65,7 @@ pub fn run_identity(
         "options".into(),
         format!(
             "{options} --max-facts {} --timeout {} --max-expansions {} --max-plan-depth {} --plan-timeout {} --max-tree-nodes {}",
-            rules.max_facts, rules.timeout, p.max_expansions, p.max_plan_depth, p.plan_timeout, p.max_tree_nodes
+            rules.max_facts, rules.timeout, p.htn.max_expansions, p.htn.max_plan_depth, p.htn.plan_timeout, p.max_tree_nodes
         )
         .into_bytes(),
     ));

@@ -59,71 +59,116 @@ pub struct Cli {
     pub command: Command,
 }
 
-/// Where the knowledge comes from; shared by every command that loads a KB.
+/// The help headings: a command's own flags come first, under "Options", then these
+/// groups in this order (each arg names its heading, so a group never leaks onto the
+/// flags declared after it).
+pub const KB_HEADING: &str = "Knowledge base";
+pub const RULES_HEADING: &str = "Rules";
+pub const LIMITS_HEADING: &str = "Planner and tree limits";
+
+/// Where the knowledge comes from; shared by every command that loads a KB (shown
+/// under "Knowledge base" in its help).
 #[derive(Debug, Args, Clone)]
 pub struct KbArgs {
     /// Folder holding the shipped ontology/, kb/ and rules/ (default: $ASMKB_HOME, else
     /// the folder asmkb was built from).
-    #[arg(long, value_name = "DIR", global = true)]
+    #[arg(help_heading = KB_HEADING, long, value_name = "DIR", global = true)]
     pub home: Option<PathBuf>,
     /// Add your own Turtle file or folder of files (repeatable); no code change needed
     /// to add part types, features, skills or repairs.
-    #[arg(long = "kb", value_name = "PATH")]
+    #[arg(help_heading = KB_HEADING, long = "kb", value_name = "PATH")]
     pub kb: Vec<PathBuf>,
     /// Do not load the shipped ontology/ and kb/ (only the --kb files).
-    #[arg(long)]
+    #[arg(help_heading = KB_HEADING, long)]
     pub no_kb: bool,
     /// Refuse input files larger than this many bytes.
-    #[arg(long, value_name = "BYTES", default_value_t = crate::kb::DEFAULT_MAX_FILE_SIZE, value_parser = flags::max_file_size)]
+    #[arg(help_heading = KB_HEADING, long, value_name = "BYTES", default_value_t = crate::kb::DEFAULT_MAX_FILE_SIZE, value_parser = flags::max_file_size)]
     pub max_file_size: u64,
 }
 
-/// Which rules to run and how far.
+/// Which rules to run and how far (shown under "Rules"). The planner's and the tree's
+/// limits travel with them in `plan`, filled from the [`PlanLimitArgs`] (or
+/// [`HtnLimitArgs`]) of the commands that plan, and left at their defaults by those that
+/// do not, which do not show those flags.
 #[derive(Debug, Args, Clone)]
 pub struct RuleArgs {
     /// Add your own rule file (repeatable), run together with the shipped rules/*.dl.
-    #[arg(long = "rules", value_name = "FILE")]
+    #[arg(help_heading = RULES_HEADING, long = "rules", value_name = "FILE")]
     pub rules: Vec<PathBuf>,
     /// Stop evaluation when this many facts exist (a runaway program is an error, not
     /// an exhausted machine).
-    #[arg(long, value_name = "N", default_value_t = crate::rules::Limits::default().max_facts, value_parser = flags::max_facts)]
+    #[arg(help_heading = RULES_HEADING, long, value_name = "N", default_value_t = crate::rules::Limits::default().max_facts, value_parser = flags::max_facts)]
     pub max_facts: usize,
     /// Stop evaluation after this many seconds.
-    #[arg(long, value_name = "SECONDS", default_value_t = crate::rules::Limits::default().timeout.as_secs_f64(), value_parser = flags::seconds)]
+    #[arg(help_heading = RULES_HEADING, long, value_name = "SECONDS", default_value_t = crate::rules::Limits::default().timeout.as_secs_f64(), value_parser = flags::seconds)]
     pub timeout: f64,
-    #[command(flatten)]
+    /// The planner's and the tree's limits (not flags of their own here: see
+    /// [`RuleArgs::with_limits`]).
+    #[arg(skip)]
     pub plan: PlanLimitArgs,
+}
+
+impl RuleArgs {
+    /// These rule settings with the planner's and the tree's limits of a command that
+    /// plans.
+    pub fn with_limits(mut self, limits: PlanLimitArgs) -> RuleArgs {
+        self.plan = limits;
+        self
+    }
+
+    /// These rule settings with the task planner's limits of a command that plans tasks
+    /// but builds no tree (`plan --tasks`).
+    pub fn with_htn_limits(mut self, htn: HtnLimitArgs) -> RuleArgs {
+        self.plan.htn = htn;
+        self
+    }
 }
 
 pub use crate::workspace::DEFAULT_MAX_TREE_NODES;
 
-/// How far the task planner searches and how large a tree may grow; reaching a bound
-/// is exit 3 with the flag to raise it.
+/// How far the task planner (HTN) searches; reaching a bound is exit 3 with the flag
+/// to raise it (shown under "Planner and tree limits").
 #[derive(Debug, Args, Clone)]
-pub struct PlanLimitArgs {
+pub struct HtnLimitArgs {
     /// Stop the task planner (HTN) after this many expansions (methods and primitives
     /// tried, whole plan).
-    #[arg(long, value_name = "N", default_value_t = crate::htn::HtnLimits::default().max_expansions, value_parser = flags::max_expansions)]
+    #[arg(help_heading = LIMITS_HEADING, long, value_name = "N", default_value_t = crate::htn::HtnLimits::default().max_expansions, value_parser = flags::max_expansions)]
     pub max_expansions: u64,
     /// Stop the task planner when a step's decomposition nests deeper than this.
-    #[arg(long, value_name = "N", default_value_t = crate::htn::HtnLimits::default().max_depth, value_parser = flags::max_plan_depth)]
+    #[arg(help_heading = LIMITS_HEADING, long, value_name = "N", default_value_t = crate::htn::HtnLimits::default().max_depth, value_parser = flags::max_plan_depth)]
     pub max_plan_depth: usize,
     /// Stop the task planner after this many seconds.
-    #[arg(long, value_name = "SECONDS", default_value_t = crate::htn::HtnLimits::default().timeout.as_secs_f64(), value_parser = flags::seconds)]
+    #[arg(help_heading = LIMITS_HEADING, long, value_name = "SECONDS", default_value_t = crate::htn::HtnLimits::default().timeout.as_secs_f64(), value_parser = flags::seconds)]
     pub plan_timeout: f64,
+}
+
+impl Default for HtnLimitArgs {
+    fn default() -> Self {
+        let h = crate::htn::HtnLimits::default();
+        HtnLimitArgs {
+            max_expansions: h.max_expansions,
+            max_plan_depth: h.max_depth,
+            plan_timeout: h.timeout.as_secs_f64(),
+        }
+    }
+}
+
+/// How far the task planner searches and how large a tree may grow; reaching a bound
+/// is exit 3 with the flag to raise it (shown under "Planner and tree limits").
+#[derive(Debug, Args, Clone)]
+pub struct PlanLimitArgs {
+    #[command(flatten)]
+    pub htn: HtnLimitArgs,
     /// Refuse a behavior tree of more nodes than this (synthesized by `bt` and `run`, or
     /// read with `run --tree`).
-    #[arg(long, value_name = "N", default_value_t = DEFAULT_MAX_TREE_NODES, value_parser = flags::max_tree_nodes)]
+    #[arg(help_heading = LIMITS_HEADING, long, value_name = "N", default_value_t = DEFAULT_MAX_TREE_NODES, value_parser = flags::max_tree_nodes)]
     pub max_tree_nodes: usize,
 }
 
 impl Default for PlanLimitArgs {
     fn default() -> Self {
-        let h = crate::htn::HtnLimits::default();
         PlanLimitArgs {
-            max_expansions: h.max_expansions,
-            max_plan_depth: h.max_depth,
-            plan_timeout: h.timeout.as_secs_f64(),
+            htn: HtnLimitArgs::default(),
             max_tree_nodes: DEFAULT_MAX_TREE_NODES,
         }
     }
@@ -135,9 +180,9 @@ impl PlanLimitArgs {
     pub fn limits(&self) -> Result<PlanLimits, Failure> {
         Ok(PlanLimits {
             htn: crate::htn::HtnLimits {
-                max_expansions: self.max_expansions,
-                max_depth: self.max_plan_depth,
-                timeout: crate::workspace::seconds(self.plan_timeout, "--plan-timeout")?,
+                max_expansions: self.htn.max_expansions,
+                max_depth: self.htn.max_plan_depth,
+                timeout: crate::workspace::seconds(self.htn.plan_timeout, "--plan-timeout")?,
             },
             max_tree_nodes: self.max_tree_nodes,
         })
@@ -279,6 +324,8 @@ pub enum Command {
         kb: KbArgs,
         #[command(flatten)]
         rules: RuleArgs,
+        #[command(flatten)]
+        limits: HtnLimitArgs,
         /// The mission file.
         mission: PathBuf,
         /// Attachments already done, comma-separated, in the order they were done.
@@ -311,6 +358,8 @@ pub enum Command {
         kb: KbArgs,
         #[command(flatten)]
         rules: RuleArgs,
+        #[command(flatten)]
+        limits: PlanLimitArgs,
         /// The mission file.
         mission: PathBuf,
         /// Write the XML to this file (stdout otherwise).
@@ -329,6 +378,8 @@ pub enum Command {
         kb: KbArgs,
         #[command(flatten)]
         rules: RuleArgs,
+        #[command(flatten)]
+        limits: PlanLimitArgs,
         /// The mission file (or --mission with --tree).
         #[arg(required_unless_present = "mission_flag")]
         mission: Option<PathBuf>,
@@ -399,6 +450,8 @@ pub enum Command {
         kb: KbArgs,
         #[command(flatten)]
         rules: RuleArgs,
+        #[command(flatten)]
+        limits: PlanLimitArgs,
         /// The mission file.
         mission: PathBuf,
         /// Trials per arm.
@@ -407,6 +460,8 @@ pub enum Command {
         /// Per-action probability of a random fault.
         #[arg(long, value_name = "R", default_value_t = 0.1, value_parser = flags::probability)]
         fault_rate: f64,
+        /// Seed of the trials' random faults (trial i of every arm uses the same derived
+        /// seed, so the arms meet the same faults).
         #[arg(long, value_name = "S", default_value_t = 1)]
         seed: u64,
         /// The arms to run, comma-separated (none, retry, repairs).
@@ -464,6 +519,10 @@ pub enum Command {
     Bench {
         #[command(flatten)]
         kb: KbArgs,
+        #[command(flatten)]
+        rules: RuleArgs,
+        #[command(flatten)]
+        limits: PlanLimitArgs,
         /// Mission sizes in parts, comma-separated; the growth exponents are fitted from
         /// the sizes of at least 1,000 parts, so give two or more of those.
         #[arg(
@@ -475,9 +534,10 @@ pub enum Command {
         )]
         sizes: Vec<usize>,
         /// Repetitions per size (the median is reported).
-        #[arg(long, default_value_t = 3, value_parser = flags::reps)]
+        #[arg(long, value_name = "N", default_value_t = 3, value_parser = flags::reps)]
         reps: usize,
-        #[arg(long, default_value_t = 1)]
+        /// Seed of the generated missions (`asmkb generate --seed`).
+        #[arg(long, value_name = "S", default_value_t = 1)]
         seed: u64,
         /// JSON output.
         #[arg(long)]
@@ -530,6 +590,8 @@ pub enum Command {
         kb: KbArgs,
         #[command(flatten)]
         rules: RuleArgs,
+        #[command(flatten)]
+        limits: PlanLimitArgs,
         /// The address to listen on (port 0 picks a free one; the address bound is
         /// printed on the first line of standard output).
         #[arg(long, value_name = "HOST:PORT", default_value = "127.0.0.1:7700")]
@@ -562,6 +624,10 @@ pub enum Command {
     Demo {
         #[command(flatten)]
         kb: KbArgs,
+        #[command(flatten)]
+        rules: RuleArgs,
+        #[command(flatten)]
+        limits: PlanLimitArgs,
     },
 }
 
@@ -781,6 +847,7 @@ fn execute(cmd: Command) -> Result<(), Failure> {
         Command::Plan {
             kb,
             rules,
+            limits,
             mission,
             done,
             state,
@@ -790,6 +857,7 @@ fn execute(cmd: Command) -> Result<(), Failure> {
             svg,
             tasks,
         } => {
+            let rules = rules.with_htn_limits(limits);
             let done = plan::done_list(done.as_deref(), state.as_deref())?;
             if tasks {
                 let p = pipeline(&kb, &rules, &mission, &done)?;
@@ -811,13 +879,14 @@ fn execute(cmd: Command) -> Result<(), Failure> {
         Command::Bt {
             kb,
             rules,
+            limits,
             mission,
             output,
             dot,
             svg,
         } => execute::cmd_bt(
             &kb,
-            &rules,
+            &rules.with_limits(limits),
             &mission,
             output.as_deref(),
             dot,
@@ -826,6 +895,7 @@ fn execute(cmd: Command) -> Result<(), Failure> {
         Command::Run {
             kb,
             rules,
+            limits,
             mission,
             mission_flag,
             tree,
@@ -842,6 +912,7 @@ fn execute(cmd: Command) -> Result<(), Failure> {
             wait_for_worker,
             timing,
         } => {
+            let rules = rules.with_limits(limits);
             let m = mission.or(mission_flag).ok_or_else(|| {
                 Failure::Invalid(vec![
                     Diagnostic::error("usage", "no mission given").hint("asmkb run MISSION"),
@@ -880,6 +951,7 @@ fn execute(cmd: Command) -> Result<(), Failure> {
         Command::Eval {
             kb,
             rules,
+            limits,
             mission,
             trials,
             fault_rate,
@@ -895,7 +967,7 @@ fn execute(cmd: Command) -> Result<(), Failure> {
             threads,
         } => contingency::cmd_eval(
             &kb,
-            &rules,
+            &rules.with_limits(limits),
             &mission,
             &contingency::EvalArgs {
                 trials,
@@ -942,11 +1014,13 @@ fn execute(cmd: Command) -> Result<(), Failure> {
         }
         Command::Bench {
             kb,
+            rules,
+            limits,
             sizes,
             reps,
             seed,
             json,
-        } => bench::cmd_bench(&kb, &sizes, reps, seed, json),
+        } => bench::cmd_bench(&kb, &rules.with_limits(limits), &sizes, reps, seed, json),
         Command::BenchReport {
             criterion,
             out,
@@ -971,6 +1045,7 @@ fn execute(cmd: Command) -> Result<(), Failure> {
         Command::Serve {
             kb,
             rules,
+            limits,
             bind,
             max_body,
             max_missions,
@@ -983,10 +1058,14 @@ fn execute(cmd: Command) -> Result<(), Failure> {
                 max_decisions,
                 ..Default::default()
             };
-            crate::serve::serve(workspace(&kb, &rules)?, settings, |addr| {
-                println!("asmkb serve: listening on http://{addr}");
-                let _ = std::io::stdout().flush();
-            })
+            crate::serve::serve(
+                workspace(&kb, &rules.with_limits(limits))?,
+                settings,
+                |addr| {
+                    println!("asmkb serve: listening on http://{addr}");
+                    let _ = std::io::stdout().flush();
+                },
+            )
         }
         Command::Mates {
             kb,
@@ -994,7 +1073,7 @@ fn execute(cmd: Command) -> Result<(), Failure> {
             mission,
             json,
         } => mates::cmd_mates(&kb, &rules, &mission, json),
-        Command::Demo { kb } => demo::run(&kb),
+        Command::Demo { kb, rules, limits } => demo::run(&kb, &rules.with_limits(limits)),
     }
 }
 
