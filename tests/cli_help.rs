@@ -87,6 +87,8 @@ const USES: &[(&str, bool, bool, bool, bool)] = &[
     ("demo", true, true, true, true),
     ("generate", false, false, false, false),
     ("bench-report", false, false, false, false),
+    ("completions", false, false, false, false),
+    ("man", false, false, false, false),
 ];
 
 fn long_names(cmd: &clap::Command) -> Vec<String> {

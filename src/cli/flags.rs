@@ -192,3 +192,31 @@ impl From<FormatArg> for crate::kb::QueryFormat {
         }
     }
 }
+
+/// `completions SHELL`: the shells clap_complete writes a script for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum ShellArg {
+    /// Bash (source it, or put it in ~/.local/share/bash-completion/completions/asmkb).
+    Bash,
+    /// Zsh (put it as `_asmkb` in a folder of your $fpath).
+    Zsh,
+    /// Fish (put it in ~/.config/fish/completions/asmkb.fish).
+    Fish,
+    /// Elvish (add it to ~/.config/elvish/rc.elv).
+    Elvish,
+    /// PowerShell (add it to your $PROFILE).
+    Powershell,
+}
+
+impl From<ShellArg> for clap_complete::Shell {
+    fn from(s: ShellArg) -> Self {
+        use clap_complete::Shell;
+        match s {
+            ShellArg::Bash => Shell::Bash,
+            ShellArg::Zsh => Shell::Zsh,
+            ShellArg::Fish => Shell::Fish,
+            ShellArg::Elvish => Shell::Elvish,
+            ShellArg::Powershell => Shell::PowerShell,
+        }
+    }
+}

@@ -42,6 +42,7 @@ mod execute;
 mod flags;
 mod geometry;
 mod identity;
+mod man;
 mod mates;
 mod plan;
 mod reason;
@@ -620,6 +621,21 @@ pub enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Print a shell completion script for asmkb, generated from these definitions
+    /// (bash: `asmkb completions bash > ~/.local/share/bash-completion/completions/asmkb`).
+    Completions {
+        /// The shell to complete in.
+        #[arg(value_enum)]
+        shell: flags::ShellArg,
+    },
+    /// Write the manual pages (roff), generated from these definitions: asmkb.1 on
+    /// standard output, or with -o DIR asmkb.1 and one asmkb-COMMAND.1 per subcommand.
+    Man {
+        /// Write the pages into this folder (created if needed) instead of printing
+        /// asmkb.1 (`man -l DIR/asmkb.1` shows one).
+        #[arg(short = 'o', long = "out", value_name = "DIR")]
+        out: Option<PathBuf>,
+    },
     /// Run the main job on the bundled examples: load, check, summarize and query them.
     Demo {
         #[command(flatten)]
@@ -1073,6 +1089,16 @@ fn execute(cmd: Command) -> Result<(), Failure> {
             mission,
             json,
         } => mates::cmd_mates(&kb, &rules, &mission, json),
+        Command::Completions { shell } => to_stdout(|w| {
+            clap_complete::generate(
+                clap_complete::Shell::from(shell),
+                &mut <Cli as clap::CommandFactory>::command(),
+                "asmkb",
+                w,
+            );
+            Ok(())
+        }),
+        Command::Man { out } => man::cmd_man(out.as_deref()),
         Command::Demo { kb, rules, limits } => demo::run(&kb, &rules.with_limits(limits)),
     }
 }

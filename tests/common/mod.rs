@@ -20,3 +20,13 @@ pub fn asmkb(args: &[&str]) -> Output {
         .output()
         .expect("run asmkb")
 }
+
+/// Runs the binary with `args` only (no `--home`: for the commands that load no KB),
+/// from the source tree.
+pub fn asmkb_bare(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_asmkb"))
+        .args(args)
+        .current_dir(home())
+        .output()
+        .expect("run asmkb")
+}
