@@ -246,17 +246,31 @@ pub fn read_mission(
     source: MissionSource<'_>,
     max_bytes: u64,
 ) -> Result<mission::Mission, Vec<Diagnostic>> {
+    read_mission_partial(source, max_bytes).map_err(|(_, d)| d)
+}
+
+/// [`read_mission`], returning with the errors the partial mission that could be read
+/// ([`mission::parse_mission_partial`]), for the checks that need the KB.
+fn read_mission_partial(
+    source: MissionSource<'_>,
+    max_bytes: u64,
+) -> Result<mission::Mission, (Option<Box<mission::Mission>>, Vec<Diagnostic>)> {
     let display = source.path().display().to_string();
     let read;
     let text = match source {
         MissionSource::Text { text, .. } => text,
         MissionSource::File(path) => {
-            read = read_mission_text(path, max_bytes)?;
+            read = read_mission_text(path, max_bytes).map_err(|d| (None, d))?;
             read.as_str()
         }
     };
-    mission::parse_mission(&display, text)
-        .map_err(|errs| errs.iter().map(Diagnostic::from).collect())
+    match mission::parse_mission_partial(&display, text, Default::default()) {
+        (Some(m), errs) if errs.is_empty() => Ok(m),
+        (partial, errs) => Err((
+            partial.map(Box::new),
+            errs.iter().map(Diagnostic::from).collect(),
+        )),
+    }
 }
 
 /// A mission file's text: read bounded, UTF-8 checked (an invalid byte is reported at
@@ -461,13 +475,14 @@ impl Workspace {
     }
 
     /// Loads the KB and, if given, a mission; collects the diagnostics of both. Returns
-    /// the KB's warnings beside it.
+    /// the KB's warnings beside it. A mission with errors of its own still has its part
+    /// and attachment types checked against the KB, so one run reports every error.
     pub fn load(
         &self,
         mission: Option<MissionSource<'_>>,
     ) -> Result<(KnowledgeBase, Vec<Diagnostic>), Failure> {
         let loaded = KnowledgeBase::load(&self.kb.sources());
-        let parsed = mission.map(|m| read_mission(m, self.kb.max_file_size));
+        let parsed = mission.map(|m| read_mission_partial(m, self.kb.max_file_size));
         match (loaded, parsed) {
             (Ok((kbase, warnings)), None) => Ok((kbase, warnings)),
             (Ok((mut kbase, mut warnings)), Some(Ok(m))) => match kbase.add_mission(&m) {
@@ -477,12 +492,15 @@ impl Workspace {
                     Err(Failure::Invalid(warnings))
                 }
             },
-            (Ok((_, mut warnings)), Some(Err(d))) => {
+            (Ok((kbase, mut warnings)), Some(Err((partial, d)))) => {
                 warnings.extend(d);
+                if let Some(m) = partial {
+                    warnings.extend(kbase.mission_type_errors(&m));
+                }
                 Err(Failure::Invalid(warnings))
             }
             (Err(mut d), parsed) => {
-                if let Some(Err(more)) = parsed {
+                if let Some(Err((_, more))) = parsed {
                     d.extend(more);
                 }
                 Err(Failure::Invalid(d))

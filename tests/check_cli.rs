@@ -393,3 +393,86 @@ fn oversized_files_are_refused_before_reading() {
     assert!(err.contains("error[file-too-large]"), "{err}");
     assert!(err.contains("--max-file-size"), "{err}");
 }
+
+/// Four structural errors, a misspelled attachment type and a misspelled part type: all
+/// six in one run, the types resolved on what could be read of the mission, and the
+/// hint of the unknown attachment lists every declared one (`a0` has an error of its
+/// own and is declared all the same).
+#[test]
+fn every_error_of_a_mission_is_reported_in_one_run() {
+    let f = fixture("all-at-once.yaml");
+    let o = asmkb(&["check", &f]);
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    for (line_col, code) in [
+        ("8:7", "unknown-part-type"),
+        ("10:7", "too-few-parts"),
+        ("11:31", "unknown-attachment-type"),
+        ("12:11", "unknown-part"),
+        ("16:5", "unknown-attachment"),
+        ("17:3", "unknown-key"),
+    ] {
+        let want = format!("{f}:{line_col}: error[{code}]");
+        assert!(err.contains(&want), "no {want} in\n{err}");
+    }
+    assert!(err.contains("6 errors found"), "{err}");
+    assert!(err.contains("attachment `a0` relates 1 part;"), "{err}");
+    assert!(err.contains("did you mean one of `screwing`"), "{err}");
+    assert!(
+        err.contains("declared attachments: `a0`, `a1`, `a2`"),
+        "{err}"
+    );
+    // the same through --json, in file order
+    let o = asmkb(&["check", "--json", &f]);
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).expect("JSON");
+    let codes: Vec<&str> = v["diagnostics"]
+        .as_array()
+        .expect("diagnostics")
+        .iter()
+        .filter_map(|d| d["code"].as_str())
+        .collect();
+    assert_eq!(
+        codes,
+        [
+            "unknown-part-type",
+            "too-few-parts",
+            "unknown-attachment-type",
+            "unknown-part",
+            "unknown-attachment",
+            "unknown-key"
+        ]
+    );
+}
+
+/// A reference to a declared part whose own declaration is wrong is not "unknown":
+/// the one error is the declaration's.
+#[test]
+fn a_reference_to_a_declared_but_broken_part_is_not_unknown() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let m = dir.path().join("m.yaml");
+    std::fs::write(
+        &m,
+        "parts:\n  pA: plain-tile\n  pB: {placement: {x: 0}}\nattachments:\n  a0: pA, pB\n",
+    )
+    .expect("write");
+    let o = asmkb(&["check", m.to_str().expect("utf-8")]);
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(err.contains("part `pB` has no `type:`"), "{err}");
+    assert!(!err.contains("unknown-part]"), "{err}");
+    assert!(err.contains("1 error found"), "{err}");
+}
+
+/// An unknown prefix's hint lists every declared prefix (or the closest).
+#[test]
+fn an_unknown_prefix_lists_the_declared_ones() {
+    let o = asmkb(&["infer", "--print", "zz:foo"]);
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("declared prefixes: `asm:`, `kb:`, `owl:`, `rdf:`, `rdfs:`, `xsd:`"),
+        "{err}"
+    );
+    let o = asmkb(&["infer", "--print", "asn:foo"]);
+    assert!(stderr(&o).contains("did you mean `asm:`?"), "{}", stderr(&o));
+}

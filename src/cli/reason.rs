@@ -84,9 +84,7 @@ fn parse_pred(text: &str, prefixes: &rules::Prefixes) -> Result<Pred, Failure> {
             Some(ns) => Ok(Pred::iri(&format!("{ns}{local}"))),
             None => Err(Failure::Invalid(vec![
                 Diagnostic::error("unknown-prefix", format!("unknown prefix `{p}:` in `{t}`"))
-                    .hint(
-                        "declared prefixes: asm:, kb:, rdf:, rdfs:, owl:, xsd: (m: with --mission)",
-                    ),
+                    .hint(prefix_hint(p, prefixes)),
             ])),
         };
     }
@@ -102,6 +100,33 @@ fn parse_pred(text: &str, prefixes: &rules::Prefixes) -> Result<Pred, Failure> {
         ]));
     }
     Ok(Pred::name(t))
+}
+
+/// Every prefix a FACT may use (the predeclared ones and the loaded files'), or the
+/// closest ones; `m:` needs a mission.
+fn prefix_hint(p: &str, prefixes: &rules::Prefixes) -> String {
+    let mut names: Vec<String> = prefixes.iter().map(|(n, _)| n.to_string()).collect();
+    names.sort();
+    names.dedup();
+    let m = if prefixes.get("m").is_none() {
+        " (m: with --mission)"
+    } else {
+        ""
+    };
+    let quoted = |v: &[&String]| {
+        v.iter()
+            .map(|n| format!("`{n}:`"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    match crate::mission::closest(p, &names).as_slice() {
+        [] => format!(
+            "declared prefixes: {}{m}",
+            quoted(&names.iter().collect::<Vec<_>>())
+        ),
+        [one] => format!("did you mean `{one}:`?{m}"),
+        many => format!("did you mean one of {}?{m}", quoted(many)),
+    }
 }
 
 fn term_text(t: &Term, model: &Model) -> String {

@@ -557,6 +557,24 @@ impl KnowledgeBase {
         Ok(self.mission.as_ref().unwrap())
     }
 
+    /// The errors the KB finds in a mission's types (unknown or ambiguous part types,
+    /// unknown attachment types), without adding it: for a mission that has errors of
+    /// its own, so that every error of the file is reported in one run.
+    pub fn mission_type_errors(&self, m: &Mission) -> Vec<Diagnostic> {
+        let part_types = match self.part_types() {
+            Ok(t) => t,
+            Err(e) => return vec![Diagnostic::from(&e)],
+        };
+        let att_types = match self.attachment_types() {
+            Ok(t) => t,
+            Err(e) => return vec![Diagnostic::from(&e)],
+        };
+        let why = |name: &str| self.part_type_problem(name);
+        mission::to_triples(m, &part_types, &att_types, &why)
+            .err()
+            .unwrap_or_default()
+    }
+
     /// Where a triple was written, when we know it (mission triples have a line and
     /// column; Turtle triples name their file through their graph).
     pub fn provenance_of(&self, t: &Triple) -> Option<Location> {

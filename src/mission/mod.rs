@@ -243,7 +243,7 @@ pub enum MissionError {
         context: String,
         known: Vec<String>,
     },
-    #[error("attachment `{id}` relates {count} part(s); an attachment needs at least two")]
+    #[error("attachment `{id}` relates {}; an attachment needs at least two", crate::diag::count(*count, "part"))]
     TooFewParts {
         loc: Location,
         id: String,
@@ -417,33 +417,56 @@ pub fn parse_mission_with(
     text: &str,
     limits: MissionLimits,
 ) -> Result<Mission, Vec<MissionError>> {
+    match parse_mission_partial(file, text, limits) {
+        (Some(m), errors) if errors.is_empty() => Ok(m),
+        (_, errors) => Err(errors),
+    }
+}
+
+/// Parses a mission and returns what could be read of it beside every error found.
+/// With errors, the mission (`None` when the file is not YAML or is empty) is partial:
+/// it holds every part that has a type and every attachment that has parts, even the
+/// attachments with errors, so that the checks that need the knowledge base (the part
+/// and attachment types) can run in the same pass and report their errors beside these
+/// ([`crate::workspace::Workspace::load`]). A partial mission is never planned.
+pub fn parse_mission_partial(
+    file: &str,
+    text: &str,
+    limits: MissionLimits,
+) -> (Option<Mission>, Vec<MissionError>) {
     let mut p = MissionParser {
         file: file.into(),
         errors: Vec::new(),
+        rejected: Vec::new(),
         limits,
     };
     let root = match yaml::parse(text, limits.yaml) {
         Ok(Some(root)) => root,
         Ok(None) => {
-            return Err(vec![MissionError::Shape {
-                loc: Location::new(file, 1, 1),
-                message: "the mission file is empty".into(),
-                hint: "a mission has at least `parts:` and `attachments:`".into(),
-            }]);
+            return (
+                None,
+                vec![MissionError::Shape {
+                    loc: Location::new(file, 1, 1),
+                    message: "the mission file is empty".into(),
+                    hint: "a mission has at least `parts:` and `attachments:`".into(),
+                }],
+            );
         }
         Err(e) => {
-            return Err(vec![MissionError::Yaml {
-                loc: Location::new(file, e.pos.line, e.pos.column),
-                message: e.message,
-            }]);
+            return (
+                None,
+                vec![MissionError::Yaml {
+                    loc: Location::new(file, e.pos.line, e.pos.column),
+                    message: e.message,
+                }],
+            );
         }
     };
-    let mission = p.mission(&root);
-    if p.errors.is_empty() {
-        Ok(mission)
-    } else {
-        Err(p.errors)
+    let mut mission = p.mission(&root);
+    if !p.errors.is_empty() {
+        mission.attachments.append(&mut p.rejected);
     }
+    (Some(mission), p.errors)
 }
 
 /// The ids declared so far (parts or attachments), in file order, with a set for the
@@ -468,6 +491,9 @@ struct MissionParser {
     /// The file's name, shared by every location in it.
     file: std::sync::Arc<str>,
     errors: Vec<MissionError>,
+    /// The attachments with an error of their own (kept for the type checks of a
+    /// partial mission).
+    rejected: Vec<AttachmentDecl>,
     limits: MissionLimits,
 }
 
@@ -650,9 +676,14 @@ impl MissionParser {
             }
         }
 
+        // Every id declared under `parts:` and `attachments:`, valid or not: a reference to
+        // a declared id with an error of its own is not unknown, and a hint lists them all.
+        let mut declared_parts = Vec::new();
+        let mut declared_attachments = Vec::new();
         match get("parts") {
             Some(n) => {
                 for (id, v) in self.entries(n, "parts") {
+                    declared_parts.push(id.value.clone());
                     self.check_id(&id);
                     let mut placement = None;
                     let ty = match v {
@@ -691,14 +722,16 @@ impl MissionParser {
                 hint: "add `parts:` with one `id: part-type` line per part".into(),
             }),
         }
-        let part_ids = Known::new(mission.parts.iter().map(|p| p.id.value.clone()).collect());
+        let part_ids = Known::new(declared_parts);
 
         match get("attachments") {
             Some(n) => {
                 for (id, v) in self.entries(n, "attachments") {
+                    declared_attachments.push(id.value.clone());
                     self.check_id(&id);
-                    if let Some(a) = self.attachment(id, v, &part_ids) {
-                        mission.attachments.push(a);
+                    match self.attachment(id, v, &part_ids) {
+                        (a, true) => mission.attachments.push(a),
+                        (a, false) => self.rejected.push(a),
                     }
                 }
             }
@@ -708,13 +741,7 @@ impl MissionParser {
                 hint: "add `attachments:` with one `id: partA, partB` line per attachment".into(),
             }),
         }
-        let att_ids = Known::new(
-            mission
-                .attachments
-                .iter()
-                .map(|a| a.id.value.clone())
-                .collect(),
-        );
+        let att_ids = Known::new(declared_attachments);
 
         if let Some(rel) = get("relations") {
             let rels = self.entries(rel, "relations");
@@ -895,12 +922,14 @@ impl MissionParser {
         false
     }
 
+    /// The attachment, and whether it is free of errors of its own (one with errors is
+    /// kept for the type checks of a partial mission).
     fn attachment(
         &mut self,
         id: Spanned<String>,
         v: &Node,
         part_ids: &Known,
-    ) -> Option<AttachmentDecl> {
+    ) -> (AttachmentDecl, bool) {
         let mut kind = None;
         let mut approach = None;
         let mut mate_nodes = None;
@@ -941,7 +970,14 @@ impl MissionParser {
                             format!("attachment `{}` has no `parts:`", id.value),
                             "write `parts: [pA, pB]`",
                         );
-                        return None;
+                        let decl = AttachmentDecl {
+                            id,
+                            parts: Vec::new(),
+                            kind,
+                            approach,
+                            mates: Vec::new(),
+                        };
+                        return (decl, false);
                     }
                 }
             }
@@ -958,7 +994,14 @@ impl MissionParser {
                 ),
                 "split it into smaller attachments",
             );
-            return None;
+            let decl = AttachmentDecl {
+                id,
+                parts: Vec::new(),
+                kind,
+                approach,
+                mates: Vec::new(),
+            };
+            return (decl, false);
         }
         let mut ok = true;
         let mut seen: Vec<&str> = Vec::new();
@@ -986,13 +1029,14 @@ impl MissionParser {
             Some(n) => self.mates(n, &id.value, &parts),
             None => Vec::new(),
         };
-        ok.then_some(AttachmentDecl {
+        let decl = AttachmentDecl {
             id,
             parts,
             kind,
             approach,
             mates,
-        })
+        };
+        (decl, ok)
     }
 
     /// `mates: [[moving/feature, passive/feature], ...]`: each pair names the moving part
@@ -1240,5 +1284,46 @@ mod tests {
     fn suggestions_name_the_closest() {
         let h = suggest("scrw0", &["screw0".into(), "dowel".into()], "part types");
         assert!(h.starts_with("did you mean `screw0`?"), "{h}");
+    }
+
+    #[test]
+    fn a_hint_lists_every_name_or_says_how_many_more() {
+        let few: Vec<String> = (0..5).map(|i| format!("a{i}")).collect();
+        assert_eq!(
+            suggest("zzz", &few, "declared attachments"),
+            "declared attachments: `a0`, `a1`, `a2`, `a3`, `a4`"
+        );
+        let many: Vec<String> = (0..20).map(|i| format!("x{i:02}")).collect();
+        let h = suggest("zzz", &many, "declared attachments");
+        assert!(h.ends_with("`x11` and 8 more"), "{h}");
+    }
+
+    #[test]
+    fn a_partial_mission_keeps_the_attachments_with_errors() {
+        let text = "parts:\n  pA: plain-tile\n  pB: screw0\nattachments:\n  a0: pA\n  a1: {parts: [pA, pB], type: screwin}\n  a2: {type: gluing}\nrelations:\n  blocked-by:\n    a0: pB\n    a9: pB\n";
+        let (m, errs) = parse_mission_partial("m.yaml", text, MissionLimits::default());
+        let m = m.expect("a partial mission");
+        let ids: Vec<&str> = m.attachments.iter().map(|a| a.id.value.as_str()).collect();
+        assert_eq!(ids, ["a1", "a0", "a2"], "the valid ones, then the rejected");
+        let kinds: Vec<Option<&str>> = m
+            .attachments
+            .iter()
+            .map(|a| a.kind.as_ref().map(|k| k.value.as_str()))
+            .collect();
+        assert_eq!(kinds, [Some("screwin"), None, Some("gluing")]);
+        let codes: Vec<&str> = errs.iter().map(|e| e.code()).collect();
+        // a0 is declared (its blocked-by is not unknown); a9 is not
+        assert_eq!(
+            codes,
+            ["too-few-parts", "mission-shape", "unknown-attachment"]
+        );
+        let a9 = errs.last().expect("a9");
+        assert!(
+            Diagnostic::from(a9)
+                .to_string()
+                .contains("`a0`, `a1`, `a2`"),
+            "{a9:?}"
+        );
+        assert!(parse_mission("m.yaml", text).is_err());
     }
 }
