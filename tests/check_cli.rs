@@ -474,5 +474,9 @@ fn an_unknown_prefix_lists_the_declared_ones() {
         "{err}"
     );
     let o = asmkb(&["infer", "--print", "asn:foo"]);
-    assert!(stderr(&o).contains("did you mean `asm:`?"), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("did you mean `asm:`?"),
+        "{}",
+        stderr(&o)
+    );
 }

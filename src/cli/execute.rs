@@ -80,38 +80,59 @@ pub fn print_tasks(p: &Pipeline, json: bool) -> Result<(), Failure> {
     }
 }
 
-/// `asmkb bt MISSION -o tree.xml [--dot | --svg FILE]`.
+/// Where `asmkb bt` writes the tree.
+pub struct BtOutputs<'a> {
+    /// `-o FILE` (the XML on stdout otherwise, unless `dot` or `json`).
+    pub xml: Option<&'a Path>,
+    pub dot: bool,
+    pub svg: Option<&'a Path>,
+    /// A JSON summary on stdout instead of the XML.
+    pub json: bool,
+}
+
+/// `asmkb bt MISSION -o tree.xml [--dot | --svg FILE | --json]`.
 pub fn cmd_bt(
     kb: &KbArgs,
     rules: &RuleArgs,
     mission: &Path,
-    output: Option<&Path>,
-    dot: bool,
-    svg: Option<&Path>,
+    out: &BtOutputs,
 ) -> Result<(), Failure> {
     let p = pipeline(kb, rules, mission, &[])?;
     let doc = bt::synthesize(&p.task_plan, &p.policy).map_err(|e| invalid(&e))?;
     rules.plan.check_tree(&doc, "the synthesized tree")?;
     let xml = bt::write_xml(&doc);
-    match output {
+    match out.xml {
         Some(path) => {
             write_atomically(path, xml.as_bytes())?;
-            eprintln!(
-                "wrote {}: {}, {}, {}",
-                path.display(),
-                crate::diag::count(doc.trees.len(), "tree"),
-                crate::diag::count(doc.node_count(), "node"),
-                crate::diag::count(doc.models.len(), "node model")
-            );
+            if !out.json {
+                eprintln!(
+                    "wrote {}: {}, {}, {}",
+                    path.display(),
+                    crate::diag::count(doc.trees.len(), "tree"),
+                    crate::diag::count(doc.node_count(), "node"),
+                    crate::diag::count(doc.models.len(), "node model")
+                );
+            }
         }
-        None if !dot => print!("{xml}"),
+        None if !out.dot && !out.json => print!("{xml}"),
         None => {}
     }
-    if dot {
+    if out.dot {
         print!("{}", bt::to_dot(&doc));
     }
-    if let Some(path) = svg {
+    if let Some(path) = out.svg {
         write_atomically(path, bt::doc_to_svg(&doc).as_bytes())?;
+    }
+    if out.json {
+        let shown = |p: Option<&Path>| p.map(|p| p.display().to_string());
+        super::json_to_stdout(&json!({
+            "mission": p.mission_plan.mission,
+            "trees": doc.trees.len(),
+            "nodes": doc.node_count(),
+            "models": doc.models.len(),
+            "file": shown(out.xml),
+            "svg": shown(out.svg),
+        }))?;
     }
     Ok(())
 }

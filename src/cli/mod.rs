@@ -372,6 +372,11 @@ pub enum Command {
         /// Draw every tree to an SVG file: the main tree, then each SubTree once, left to right.
         #[arg(long, value_name = "FILE")]
         svg: Option<PathBuf>,
+        /// Print a JSON summary instead of the XML: {"mission", "trees", "nodes",
+        /// "models", "file": the -o FILE written or null, "svg": FILE or null}. The XML
+        /// goes only to -o FILE (without -o it is not written).
+        #[arg(long, conflicts_with = "dot")]
+        json: bool,
     },
     /// Synthesize the tree and run it in the simulated world (or run a given tree).
     Run {
@@ -514,6 +519,11 @@ pub enum Command {
         /// The file to write (stdout otherwise).
         #[arg(short = 'o', long, value_name = "FILE")]
         output: Option<PathBuf>,
+        /// Print a JSON summary of what was written: {"file", "name", "parts", "tiles",
+        /// "screws", "attachments", "shape", "seed", "fasteners"}. Needs -o FILE (the
+        /// YAML goes there, the summary to stdout: stdout cannot hold both).
+        #[arg(long, requires = "output")]
+        json: bool,
     },
     /// Time every pipeline stage on generated missions of growing size, and fit the
     /// growth exponents (figures for BENCHMARKS.md).
@@ -644,6 +654,16 @@ pub enum Command {
         rules: RuleArgs,
         #[command(flatten)]
         limits: PlanLimitArgs,
+        /// JSON output: an array of one object per example, {"file", "summary" (as
+        /// `check --json`'s), "query": {"what", "sparql", "results" (SPARQL JSON)},
+        /// "skills": {attachment: [skill]}, "why_a1_is_screwed": proof text or null,
+        /// "mission_order": {"steps", "levels", "order"}, "contingencies": [{"done",
+        /// "what", "class", "order"}], "task_plan": {"primitives", "valid"}, "tree":
+        /// {"trees", "nodes"}, "nominal_run": {"status", "actions", "attachments_done"},
+        /// "faults": [{"inject", "what", "status", "contingencies": [{"name", "symptom",
+        /// "level", "order", "axis", "repair", "outcome"}]}]}.
+        #[arg(long)]
+        json: bool,
     },
 }
 
@@ -900,13 +920,17 @@ fn execute(cmd: Command) -> Result<(), Failure> {
             output,
             dot,
             svg,
+            json,
         } => execute::cmd_bt(
             &kb,
             &rules.with_limits(limits),
             &mission,
-            output.as_deref(),
-            dot,
-            svg.as_deref(),
+            &execute::BtOutputs {
+                xml: output.as_deref(),
+                dot,
+                svg: svg.as_deref(),
+                json,
+            },
         ),
         Command::Run {
             kb,
@@ -1006,6 +1030,7 @@ fn execute(cmd: Command) -> Result<(), Failure> {
             shape,
             fasteners,
             output,
+            json,
         } => {
             if parts < 2 {
                 return Err(
@@ -1014,19 +1039,32 @@ fn execute(cmd: Command) -> Result<(), Failure> {
                         .into(),
                 );
             }
-            let text = crate::generate::generate(&crate::generate::GenSpec {
+            let spec = crate::generate::GenSpec {
                 parts,
                 seed,
                 shape: shape.into(),
                 fasteners,
-            });
-            match output {
-                Some(path) => write_atomically(&path, text.as_bytes()),
-                None => {
-                    print!("{text}");
-                    Ok(())
-                }
+            };
+            let text = crate::generate::generate(&spec);
+            let Some(path) = output else {
+                return to_stdout(|w| w.write_all(text.as_bytes()));
+            };
+            write_atomically(&path, text.as_bytes())?;
+            if json {
+                let c = spec.counts();
+                json_to_stdout(&serde_json::json!({
+                    "file": path.display().to_string(),
+                    "name": spec.name(),
+                    "parts": c.parts,
+                    "tiles": c.tiles,
+                    "screws": c.screws,
+                    "attachments": c.attachments,
+                    "shape": format!("{:?}", spec.shape).to_lowercase(),
+                    "seed": seed,
+                    "fasteners": fasteners,
+                }))?;
             }
+            Ok(())
         }
         Command::Bench {
             kb,
@@ -1099,7 +1137,12 @@ fn execute(cmd: Command) -> Result<(), Failure> {
             Ok(())
         }),
         Command::Man { out } => man::cmd_man(out.as_deref()),
-        Command::Demo { kb, rules, limits } => demo::run(&kb, &rules.with_limits(limits)),
+        Command::Demo {
+            kb,
+            rules,
+            limits,
+            json,
+        } => demo::run(&kb, &rules.with_limits(limits), json),
     }
 }
 
@@ -1229,7 +1272,7 @@ pub fn summary_text(s: &Summary) -> String {
     out
 }
 
-fn summary_json(s: &Summary) -> serde_json::Value {
+pub(crate) fn summary_json(s: &Summary) -> serde_json::Value {
     serde_json::json!({
         "files": s.files,
         "triples": s.triples,
