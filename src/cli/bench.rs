@@ -32,13 +32,15 @@ fn internal(e: impl std::fmt::Display) -> Failure {
 }
 
 /// Times the stages `reps` times on a generated mission of `parts` parts.
-/// The rules, the rule limits, the planner's and the tree's come from `rules`.
+/// The rules, the rule limits, the planner's and the tree's come from `rules`;
+/// `progress(k)` is told the stages timed so far (of `reps * STAGES.len()`).
 pub fn measure(
     kb: &KbArgs,
     rules: &RuleArgs,
     parts: usize,
     seed: u64,
     reps: usize,
+    progress: &dyn Fn(u64),
 ) -> Result<Row, Failure> {
     let dir = std::env::temp_dir().join(format!("asmkb-bench-{}", std::process::id()));
     std::fs::create_dir_all(&dir).map_err(internal)?;
@@ -55,19 +57,23 @@ pub fn measure(
     let plan_limits = rules.plan.limits()?;
     let mut t: Vec<Vec<Duration>> = vec![Vec::new(); STAGES.len()];
     let mut attachments = 0;
-    for _ in 0..reps.max(1) {
+    for rep in 0..reps.max(1) {
+        let stage = |k: usize| progress((rep * STAGES.len() + k) as u64);
         let s = Instant::now();
         let mut k = load_all(kb, Some(&path))?;
         t[0].push(s.elapsed());
+        stage(1);
         let s = Instant::now();
         let model = k.materialize(&program, &limits).map_err(internal)?;
         t[1].push(s.elapsed());
+        stage(2);
         let problem = k.plan_problem(&model)?;
         attachments = problem.attachments.len();
         let s = Instant::now();
         let mp =
             mission_planner::plan(&problem).map_err(|e| Failure::Invalid(vec![(&e).into()]))?;
         t[2].push(s.elapsed());
+        stage(3);
         let s = Instant::now();
         let dom = domain::load_domain(&k, &model)
             .map_err(|es| Failure::Invalid(es.iter().map(Into::into).collect()))?;
@@ -76,19 +82,23 @@ pub fn measure(
         let plan = htn::plan_tasks_owned(tp, &dom, &plan_limits.htn)
             .map_err(|e| Failure::Invalid(vec![(&e).into()]))?;
         t[3].push(s.elapsed());
+        stage(4);
         let pol = policy::repair_policy(&model)?;
         let s = Instant::now();
         let doc = bt::synthesize(&plan, &pol).map_err(|e| Failure::Invalid(vec![(&e).into()]))?;
         t[4].push(s.elapsed());
+        stage(5);
         plan_limits.check_tree(&doc, "the synthesized tree")?;
         let s = Instant::now();
         let xml = bt::write_xml(&doc);
         let back = bt::read_xml(&xml)
             .map_err(|es| Failure::Invalid(es.iter().map(Into::into).collect()))?;
         t[5].push(s.elapsed());
+        stage(6);
         let s = Instant::now();
         let (report, _) = super::run_tree(&plan, &back, &pol, 1_000_000)?;
         t[6].push(s.elapsed());
+        stage(7);
         if !report.goal_reached {
             return Err(internal(format!(
                 "the generated {parts}-part mission did not reach its goal"
@@ -135,21 +145,33 @@ pub fn log_log_fit(
     })
 }
 
-pub fn cmd_bench(
-    kb: &KbArgs,
-    rules: &RuleArgs,
-    sizes: &[usize],
-    reps: usize,
-    seed: u64,
-    json: bool,
-) -> Result<(), Failure> {
+/// `asmkb bench`: what to measure and how to report it.
+pub struct Settings<'a> {
+    pub sizes: &'a [usize],
+    pub reps: usize,
+    pub seed: u64,
+    pub json: bool,
+    /// No progress bar and no "measuring" lines.
+    pub quiet: bool,
+}
+
+pub fn cmd_bench(kb: &KbArgs, rules: &RuleArgs, set: &Settings) -> Result<(), Failure> {
+    let (sizes, reps, seed, json) = (set.sizes, set.reps, set.seed, set.json);
+    let per_size = (reps.max(1) * STAGES.len()) as u64;
+    let bar = crate::progress::Progress::new("bench", sizes.len() as u64 * per_size, !set.quiet);
+    // where no bar can be drawn (stderr a file or a pipe), one line per size says how
+    // far it is, unless quiet
+    let log = !json && !set.quiet && !std::io::IsTerminal::is_terminal(&std::io::stderr());
     let mut rows = Vec::new();
-    for &n in sizes {
-        if !json {
+    for (i, &n) in sizes.iter().enumerate() {
+        if log {
             eprintln!("measuring {n} parts ...");
         }
-        rows.push(measure(kb, rules, n, seed, reps)?);
+        bar.label(&format!("bench: {n} parts"));
+        let base = i as u64 * per_size;
+        rows.push(measure(kb, rules, n, seed, reps, &|k| bar.set(base + k))?);
     }
+    bar.finish();
     let from = sizes
         .iter()
         .copied()

@@ -524,6 +524,10 @@ pub enum Command {
         /// YAML goes there, the summary to stdout: stdout cannot hold both).
         #[arg(long, requires = "output")]
         json: bool,
+        /// No progress bar (drawn on stderr only when it is a terminal, once generating
+        /// has taken about a second: large --parts).
+        #[arg(long, short = 'q')]
+        quiet: bool,
     },
     /// Time every pipeline stage on generated missions of growing size, and fit the
     /// growth exponents (figures for BENCHMARKS.md).
@@ -553,6 +557,10 @@ pub enum Command {
         /// JSON output.
         #[arg(long)]
         json: bool,
+        /// No progress bar (drawn on stderr only when it is a terminal, after about a
+        /// second) and no "measuring" lines.
+        #[arg(long, short = 'q')]
+        quiet: bool,
     },
     /// Turn criterion's results of `cargo bench --bench scale` into a table of time
     /// against size per stage, the fitted growth exponents, and one log-log SVG chart per
@@ -1031,6 +1039,7 @@ fn execute(cmd: Command) -> Result<(), Failure> {
             fasteners,
             output,
             json,
+            quiet,
         } => {
             if parts < 2 {
                 return Err(
@@ -1045,11 +1054,18 @@ fn execute(cmd: Command) -> Result<(), Failure> {
                 shape: shape.into(),
                 fasteners,
             };
-            let text = crate::generate::generate(&spec);
+            let bar = crate::progress::Progress::new("generate", 1, !quiet);
+            let text = crate::generate::generate_with_progress(&spec, &mut |done, total| {
+                bar.set_total(total);
+                bar.set(done);
+            });
             let Some(path) = output else {
+                bar.finish();
                 return to_stdout(|w| w.write_all(text.as_bytes()));
             };
+            bar.label(&format!("generate: writing {}", path.display()));
             write_atomically(&path, text.as_bytes())?;
+            bar.finish();
             if json {
                 let c = spec.counts();
                 json_to_stdout(&serde_json::json!({
@@ -1074,7 +1090,18 @@ fn execute(cmd: Command) -> Result<(), Failure> {
             reps,
             seed,
             json,
-        } => bench::cmd_bench(&kb, &rules.with_limits(limits), &sizes, reps, seed, json),
+            quiet,
+        } => bench::cmd_bench(
+            &kb,
+            &rules.with_limits(limits),
+            &bench::Settings {
+                sizes: &sizes,
+                reps,
+                seed,
+                json,
+                quiet,
+            },
+        ),
         Command::BenchReport {
             criterion,
             out,
