@@ -518,21 +518,43 @@ impl Workspace {
         mission: Option<MissionSource<'_>>,
         strict_shapes: bool,
     ) -> Result<(Reasoned, GeometryOutcome), Failure> {
-        let limits = &self.rules.limits;
+        let (kbase, load_warnings, program) = self.load_with_program(mission)?;
+        self.reason_loaded(kbase, load_warnings, program, strict_shapes)
+    }
+
+    /// Loads the KB (and mission) and parses the rules, reporting the problems of both
+    /// together; returns the KB's warnings beside them. [`Workspace::reason_loaded`]
+    /// evaluates (`asmkb query` does when the query can see what the rules derive).
+    pub fn load_with_program(
+        &self,
+        mission: Option<MissionSource<'_>>,
+    ) -> Result<(KnowledgeBase, Vec<Diagnostic>, Program), Failure> {
         let loaded = self.load(mission);
         let program = self.program();
-        let (mut kbase, load_warnings, program) = match (loaded, program) {
-            (Ok((k, w)), Ok(p)) => (k, w, p),
+        match (loaded, program) {
+            (Ok((k, w)), Ok(p)) => Ok((k, w, p)),
             (Err(Failure::Invalid(mut a)), Err(b)) => {
                 a.extend(b);
-                return Err(Failure::Invalid(a));
+                Err(Failure::Invalid(a))
             }
-            (Err(e), _) => return Err(e),
+            (Err(e), _) => Err(e),
             (Ok((_, mut w)), Err(b)) => {
                 w.extend(b);
-                return Err(Failure::Invalid(w));
+                Err(Failure::Invalid(w))
             }
-        };
+        }
+    }
+
+    /// The second half of [`Workspace::reason_with_geometry`]: shapes, geometry and the
+    /// rules over a KB [`Workspace::load_with_program`] loaded.
+    pub fn reason_loaded(
+        &self,
+        mut kbase: KnowledgeBase,
+        load_warnings: Vec<Diagnostic>,
+        program: Program,
+        strict_shapes: bool,
+    ) -> Result<(Reasoned, GeometryOutcome), Failure> {
+        let limits = &self.rules.limits;
         // Shapes first: features inferred from them feed the rules (an unknown
         // cylindrical part gets a cylindrical body, hence insertion).
         let bad_shapes = geometry::check_shapes(&kbase);

@@ -366,12 +366,20 @@ fn a_cartesian_query_is_stopped_by_its_limits() {
     let o = asmkb(&["query", q, "--max-rows", "10"]);
     exits(&o, 3);
     assert!(o.stdout.is_empty());
-    // CONSTRUCT as JSON: the array closed
+    // CONSTRUCT as JSON (JSON-LD): the document closed, five triples in it
     let c = "CONSTRUCT { ?a ?b ?g } WHERE {?a ?b ?c . ?d ?e ?f . ?g ?h ?i}";
     let o = asmkb(&["query", c, "--format", "json", "--max-rows", "5"]);
     exits(&o, 3);
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).expect("well-formed JSON");
-    assert_eq!(v.as_array().unwrap().len(), 5);
+    let triples: usize = v
+        .as_array()
+        .unwrap()
+        .iter()
+        .flat_map(|node| node.as_object().unwrap().iter())
+        .filter(|(k, _)| !k.starts_with('@'))
+        .map(|(_, vals)| vals.as_array().map_or(1, Vec::len))
+        .sum();
+    assert_eq!(triples, 5, "{v}");
     // the time limit: CSV streamed until it passes (rows are unbounded here)
     let mut child = Command::new(env!("CARGO_BIN_EXE_asmkb"))
         .args([

@@ -165,30 +165,8 @@ impl From<ShapeArg> for crate::generate::Shape {
     }
 }
 
-/// `query --format`: how the answer is written (the KB's [`QueryFormat`], as a flag
-/// value).
-///
-/// [`QueryFormat`]: crate::kb::QueryFormat
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum FormatArg {
-    /// Aligned columns with prefixed names, for people.
-    Table,
-    /// SPARQL 1.1 Query Results JSON (CONSTRUCT: N-Triples-like JSON array of triples).
-    Json,
-    /// SPARQL 1.1 Query Results CSV.
-    Csv,
-    /// SPARQL 1.1 Query Results TSV.
-    Tsv,
-}
-
-impl From<FormatArg> for crate::kb::QueryFormat {
-    fn from(f: FormatArg) -> Self {
-        use crate::kb::QueryFormat;
-        match f {
-            FormatArg::Table => QueryFormat::Table,
-            FormatArg::Json => QueryFormat::Json,
-            FormatArg::Csv => QueryFormat::Csv,
-            FormatArg::Tsv => QueryFormat::Tsv,
-        }
-    }
+/// `query --format`: a name (`table`, `json`, `srj`, `xml`, `csv`, `tsv`, `ttl`, `nt`,
+/// `jsonld`, `rdf`) or a media type, as [`crate::kb::QueryFormat::parse`] reads it.
+pub fn query_format(s: &str) -> Result<crate::kb::QueryFormat, String> {
+    crate::kb::QueryFormat::parse(s)
 }

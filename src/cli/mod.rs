@@ -169,8 +169,12 @@ pub enum Command {
     },
     /// Run a SPARQL 1.1 SELECT, ASK, CONSTRUCT or DESCRIBE query over the KB.
     ///
-    /// The prefixes asm:, kb:, rdf:, rdfs:, owl:, xsd: are predeclared, and m: names the
-    /// loaded mission's parts and attachments (m:pA, m:a1).
+    /// The prefixes asm:, kb:, rdf:, rdfs:, owl:, xsd: and those of the loaded Turtle
+    /// files are predeclared, and m: names the loaded mission's parts and attachments
+    /// (m:pA, m:a1). The rules run first when the query can see what they derive (it
+    /// names a derived predicate or the inferred graph, or has a variable predicate);
+    /// --reason and --no-reason decide instead. oxigraph CLI's names work too
+    /// (--query-file, --results-format, srj, ttl, nt, jsonld, rdf, media types).
     Query {
         #[command(flatten)]
         kb: KbArgs,
@@ -179,15 +183,29 @@ pub enum Command {
         /// A mission to load with the KB.
         #[arg(long, value_name = "FILE")]
         mission: Option<PathBuf>,
-        /// The query text (or use --file).
-        #[arg(required_unless_present = "file", conflicts_with = "file")]
+        /// The query text (or use --file, or --query TEXT).
+        #[arg(required_unless_present_any = ["file", "query_text"], conflicts_with_all = ["file", "query_text"])]
         query: Option<String>,
+        /// The query text, as oxigraph's CLI takes it (same as the QUERY argument).
+        #[arg(long = "query", value_name = "TEXT", conflicts_with = "file")]
+        query_text: Option<String>,
         /// Read the query from a file.
-        #[arg(long, short = 'f', value_name = "FILE")]
+        #[arg(long, short = 'f', visible_alias = "query-file", value_name = "FILE")]
         file: Option<PathBuf>,
-        /// Output format.
-        #[arg(long, value_enum, default_value_t = flags::FormatArg::Table)]
-        format: flags::FormatArg,
+        /// Output format: table, json (srj), xml (srx), csv, tsv for SELECT and ASK;
+        /// table (Turtle), ttl, nt, jsonld (json), rdf (xml) for CONSTRUCT and DESCRIBE;
+        /// or a media type (text/turtle, application/sparql-results+json, ...).
+        #[arg(long, visible_alias = "results-format", value_name = "FORMAT", default_value = "table", value_parser = flags::query_format)]
+        format: crate::kb::QueryFormat,
+        /// JSON output: --format json (SPARQL results JSON; JSON-LD for a graph).
+        #[arg(long, conflicts_with = "format")]
+        json: bool,
+        /// Run the rules before the query, whatever it names.
+        #[arg(long, conflicts_with = "no_reason")]
+        reason: bool,
+        /// Query the loaded files without running the rules (nothing inferred).
+        #[arg(long)]
+        no_reason: bool,
         /// Stop the query after this many seconds (exit 3).
         #[arg(long, value_name = "SECONDS", default_value_t = 60.0, value_parser = flags::seconds)]
         query_timeout: f64,
@@ -683,64 +701,40 @@ fn execute(cmd: Command) -> Result<(), Failure> {
             rules,
             mission,
             query,
+            query_text,
             file,
             format,
+            json,
+            reason,
+            no_reason,
             query_timeout,
             max_rows,
             max_query_memory,
-        } => {
-            let text = match (query, file) {
-                (Some(q), _) => q,
-                (None, Some(f)) => {
-                    let shown = f.display().to_string();
-                    let bytes = crate::kb::load::read_bounded(&f, &shown, kb.max_file_size)
-                        .map_err(|d| {
-                            if d.code == "io" {
-                                d.hint(
-                                    "pass the query text directly or a readable file with --file",
-                                )
-                            } else {
-                                d
-                            }
-                        })?;
-                    String::from_utf8(bytes).map_err(|_| {
-                        Diagnostic::error("invalid-utf8", format!("{shown} is not valid UTF-8"))
-                            .hint("save the query as UTF-8")
-                    })?
-                }
-                (None, None) => unreachable_usage()?,
-            };
-            // the query's shape is checked before the KB is loaded
-            crate::kb::query_stream::check_shape(&text)
-                .map_err(|e| Failure::Invalid(vec![Diagnostic::from(&e)]))?;
-            let kbase = reason(&kb, &rules, mission.as_deref())?.kb;
-            let limits = crate::kb::QueryLimits {
-                timeout: std::time::Duration::from_secs_f64(query_timeout),
-                max_rows,
-                max_memory: max_query_memory,
-                exit_when_stuck: Some(std::time::Duration::from_secs(2)),
-            };
-            // the query thread writes standard output (through a buffer) as results come
-            let mut w = std::io::BufWriter::with_capacity(1 << 16, std::io::stdout());
-            let end = kbase.query_streamed(&text, format.into(), &limits, &mut w);
-            let _ = w.flush();
-            match end {
-                Ok(crate::kb::QueryEnd::Complete) => Ok(()),
-                Ok(crate::kb::QueryEnd::Limit(l)) => Err(Failure::Limit(
-                    Diagnostic::error("query-limit", l.describe(&limits))
-                        .hint(format!("raise the limit with {}", l.flag())),
-                )),
-                Err(
-                    e @ (crate::kb::KbError::QuerySyntax { .. }
-                    | crate::kb::KbError::QueryShape { .. }),
-                ) => Err(Failure::Invalid(vec![Diagnostic::from(&e)])),
-                Err(crate::kb::KbError::Output(m)) if m.contains("roken pipe") => Ok(()),
-                Err(crate::kb::KbError::Output(m)) => Err(Failure::Internal(format!(
-                    "cannot write to standard output: {m}"
-                ))),
-                Err(e) => Err(Failure::Invalid(vec![Diagnostic::from(&e)])),
-            }
-        }
+        } => cmd_query(
+            &kb,
+            &rules,
+            mission.as_deref(),
+            QuerySettings {
+                text: query.or(query_text),
+                file,
+                format: if json {
+                    crate::kb::QueryFormat::Json
+                } else {
+                    format
+                },
+                reason: match (reason, no_reason) {
+                    (true, _) => Some(true),
+                    (_, true) => Some(false),
+                    _ => None,
+                },
+                limits: crate::kb::QueryLimits {
+                    timeout: std::time::Duration::from_secs_f64(query_timeout),
+                    max_rows,
+                    max_memory: max_query_memory,
+                    exit_when_stuck: Some(std::time::Duration::from_secs(2)),
+                },
+            },
+        ),
         Command::Infer {
             kb,
             rules,
@@ -995,6 +989,86 @@ fn execute(cmd: Command) -> Result<(), Failure> {
             json,
         } => mates::cmd_mates(&kb, &rules, &mission, json),
         Command::Demo { kb } => demo::run(&kb),
+    }
+}
+
+/// What `asmkb query` was asked.
+struct QuerySettings {
+    text: Option<String>,
+    file: Option<PathBuf>,
+    format: crate::kb::QueryFormat,
+    /// `Some(true)`: --reason, `Some(false)`: --no-reason, `None`: when the query can
+    /// see what the rules derive.
+    reason: Option<bool>,
+    limits: crate::kb::QueryLimits,
+}
+
+fn cmd_query(
+    kb: &KbArgs,
+    rules: &RuleArgs,
+    mission: Option<&Path>,
+    q: QuerySettings,
+) -> Result<(), Failure> {
+    use crate::kb::KbError;
+    let query_failure = |e: KbError| match e {
+        KbError::Output(m) => Failure::Internal(format!("cannot write to standard output: {m}")),
+        e => Failure::Invalid(vec![Diagnostic::from(&e)]),
+    };
+    let text = match (q.text, q.file) {
+        (Some(q), _) => q,
+        (None, Some(f)) => {
+            let shown = f.display().to_string();
+            let bytes =
+                crate::kb::load::read_bounded(&f, &shown, kb.max_file_size).map_err(|d| {
+                    if d.code == "io" {
+                        d.hint("pass the query text directly or a readable file with --file")
+                    } else {
+                        d
+                    }
+                })?;
+            String::from_utf8(bytes).map_err(|_| {
+                Diagnostic::error("invalid-utf8", format!("{shown} is not valid UTF-8"))
+                    .hint("save the query as UTF-8")
+            })?
+        }
+        (None, None) => unreachable_usage()?,
+    };
+    // the query's shape is checked before the KB is loaded
+    crate::kb::query_stream::check_shape(&text).map_err(query_failure)?;
+    let ws = workspace(kb, rules)?;
+    let (kbase, warnings, program) = ws.load_with_program(mission.map(MissionSource::File))?;
+    // parsed with the loaded files' prefixes: its form decides the formats, what it
+    // names whether the rules must run
+    let scope = kbase.query_scope(&text, &program).map_err(query_failure)?;
+    q.format.check(scope.form).map_err(query_failure)?;
+    let kbase = if q.reason.unwrap_or(scope.sees_derived) {
+        let (mut r, geometry) = ws.reason_loaded(kbase, warnings, program, true)?;
+        r.warnings.extend(geometry.warnings);
+        report(&r.warnings);
+        r.kb
+    } else {
+        let mut warnings = warnings;
+        let shapes = crate::kb::geometry::check_shapes(&kbase);
+        if shapes.iter().any(Diagnostic::is_error) {
+            warnings.extend(shapes);
+            return Err(Failure::Invalid(warnings));
+        }
+        report(&warnings);
+        kbase
+    };
+    let limits = q.limits;
+    // the query thread writes standard output (through a buffer) as results come
+    let mut w = std::io::BufWriter::with_capacity(1 << 16, std::io::stdout());
+    let end = kbase.query_streamed(&text, q.format, &limits, &mut w);
+    let _ = w.flush();
+    match end {
+        Ok(crate::kb::QueryEnd::Complete) => Ok(()),
+        Ok(crate::kb::QueryEnd::Limit(l)) => Err(Failure::Limit(
+            Diagnostic::error("query-limit", l.describe(&limits))
+                .hint(format!("raise the limit with {}", l.flag())),
+        )),
+        Err(KbError::Output(m)) if m.contains("roken pipe") => Ok(()),
+        Err(e) => Err(query_failure(e)),
     }
 }
 

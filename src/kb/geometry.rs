@@ -33,6 +33,15 @@ use crate::vocab;
 
 /// The named graph of the facts the geometry grounding derives.
 pub const GEOMETRY_GRAPH: &str = "https://w3id.org/asmkb/graph/geometry";
+/// The `asm:` predicates [`ground`] and [`ground_blocks`] write (besides `rdf:type`):
+/// a query that names none of them, nor a rule's, can skip reasoning.
+pub const GROUNDED_PREDICATES: &[&str] = &[
+    "hasFeature",
+    "diameter",
+    "length",
+    "axis",
+    "derivedBlockedBy",
+];
 /// The namespace of the feature nodes it creates.
 pub const GEOMETRY_NS: &str = "https://w3id.org/asmkb/geometry#";
 

@@ -76,7 +76,7 @@ use crate::mission::{Mission, closest};
 use crate::vocab;
 pub use load::Role;
 pub use mission::MissionInfo;
-pub use query::{QueryAnswer, QueryFormat};
+pub use query::{QueryAnswer, QueryForm, QueryFormat, QueryScope};
 pub use query_stream::{QueryEnd, QueryLimit, QueryLimits};
 
 /// Where the shipped ontology, KB and rules live, and what else to load.
@@ -112,7 +112,14 @@ pub enum KbError {
     #[error("the in-memory store failed: {0}")]
     Store(String),
     #[error("SPARQL syntax error at {loc}: {message}")]
-    QuerySyntax { loc: Location, message: String },
+    QuerySyntax {
+        loc: Location,
+        message: String,
+        hint: String,
+    },
+    /// `--format` cannot write the query's answer (CSV for a CONSTRUCT).
+    #[error("{message}")]
+    QueryFormat { message: String, hint: String },
     #[error("the query failed: {0}")]
     QueryEvaluation(String),
     #[error("SPARQL query too large at {loc}: {message}")]
@@ -124,10 +131,13 @@ pub enum KbError {
 impl From<&KbError> for Diagnostic {
     fn from(e: &KbError) -> Diagnostic {
         match e {
-            KbError::QuerySyntax { loc, message } => {
+            KbError::QuerySyntax { loc, message, hint } => {
                 Diagnostic::error("sparql-syntax", format!("SPARQL syntax: {message}"))
                     .at(loc.clone())
-                    .hint("the prefixes asm:, kb:, rdf:, rdfs:, owl:, xsd: (and m: with --mission) are predeclared")
+                    .hint(hint.clone())
+            }
+            KbError::QueryFormat { message, hint } => {
+                Diagnostic::error("query-format", message.clone()).hint(hint.clone())
             }
             KbError::QueryShape { loc, message } => {
                 Diagnostic::error("sparql-too-large", message.clone())
@@ -599,6 +609,52 @@ impl KnowledgeBase {
         query::run(self.store()?, q, ns)
     }
 
+    /// The prefixes a user's query may use without declaring them: `asm:`, `kb:`,
+    /// `rdf:`, `rdfs:`, `owl:`, `xsd:`, those the loaded Turtle files declare (a
+    /// predeclared name keeps its meaning), and `m:`, the loaded mission.
+    pub fn query_prefixes(&self) -> Vec<(String, String)> {
+        let mut v: Vec<(String, String)> = vocab::PREFIXES
+            .iter()
+            .map(|(p, i)| (p.to_string(), i.to_string()))
+            .collect();
+        let mission = self.mission.as_ref().map(|m| m.namespace.as_str());
+        for (p, ns) in &self.prefixes {
+            let taken = v.iter().any(|(q, _)| q == p) || (mission.is_some() && p == "m");
+            if !taken {
+                v.push((p.clone(), ns.clone()));
+            }
+        }
+        if let Some(ns) = mission {
+            v.push(("m".into(), ns.into()));
+        }
+        v
+    }
+
+    /// Parses a user's query (on a thread with [`query_stream::QUERY_STACK`]) and tells
+    /// its form and whether it can see what reasoning adds to the store: a triple of a
+    /// predicate that `program` derives (the IRI heads of its rules and facts) or that
+    /// the geometry grounding writes, or the inferred or geometry graph.
+    pub fn query_scope(
+        &self,
+        q: &str,
+        program: &crate::rules::Program,
+    ) -> Result<QueryScope, KbError> {
+        let mut derived: HashSet<String> = program
+            .defined_predicates()
+            .into_iter()
+            .filter_map(|p| match p {
+                crate::rules::Pred::Iri(i) => Some(i.to_string()),
+                crate::rules::Pred::Name(_) => None,
+            })
+            .collect();
+        derived.extend(geometry::GROUNDED_PREDICATES.iter().map(|p| vocab::asm(p)));
+        derived.insert(vocab::RDF_TYPE.to_string());
+        let prefixes = self.query_prefixes();
+        let graphs = [vocab::INFERRED_GRAPH, geometry::GEOMETRY_GRAPH];
+        let is_derived = |p: &str| derived.contains(p);
+        query_stream::on_query_stack(|| query::scope(q, &prefixes, &is_derived, &graphs))?
+    }
+
     /// Runs a user's query within `limits`, writing its results to `out` in `format` as
     /// they come (see [`query_stream`]).
     pub fn query_streamed<W: std::io::Write + Send>(
@@ -609,7 +665,8 @@ impl KnowledgeBase {
         out: &mut W,
     ) -> Result<QueryEnd, KbError> {
         let ns = self.mission.as_ref().map(|m| m.namespace.as_str());
-        query_stream::run_streamed(self.store()?, q, ns, format, limits, out)
+        let prefixes = self.query_prefixes();
+        query_stream::run_streamed(self.store()?, q, &prefixes, ns, format, limits, out)
     }
 
     /// Formats an answer for output.
@@ -619,7 +676,7 @@ impl KnowledgeBase {
         format: QueryFormat,
     ) -> Result<String, KbError> {
         let ns = self.mission.as_ref().map(|m| m.namespace.as_str());
-        query::format(answer, format, ns)
+        query::format(answer, format, &self.query_prefixes(), ns)
     }
 
     pub fn summary(&self) -> Result<Summary, KbError> {

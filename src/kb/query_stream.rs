@@ -10,16 +10,16 @@
 //! - Work: a watchdog thread cancels the evaluation (oxigraph's cancellation token)
 //!   when the time limit passes, or when the process has grown by more than the memory
 //!   limit since the query began (Linux: `/proc/self/statm`); a row limit stops the
-//!   output. A limit reached in the middle of the results ends a JSON, CSV, TSV or
-//!   Turtle document properly (the JSON array closed) and is reported after it; the
-//!   table, which is aligned over all its rows, prints nothing then.
+//!   output. A limit reached in the middle of the results ends the document properly
+//!   (results as JSON, XML, CSV or TSV; a graph as Turtle, N-Triples, JSON-LD or
+//!   RDF/XML) and is reported after it; the table, which is aligned over all its rows,
+//!   prints nothing then.
 
 use std::io::Write;
 use std::sync::atomic::{AtomicU8, Ordering};
 use std::sync::{Arc, mpsc};
 use std::time::{Duration, Instant};
 
-use oxigraph::io::{RdfFormat, RdfSerializer};
 use oxigraph::sparql::results::QueryResultsSerializer;
 use oxigraph::sparql::{
     CancellationToken, QueryEvaluationError, QueryResults, SparqlEvaluator, Variable,
@@ -27,9 +27,8 @@ use oxigraph::sparql::{
 use oxigraph::store::Store;
 
 use super::KbError;
-use super::query::QueryFormat;
+use super::query::{QueryForm, QueryFormat};
 use crate::diag::Location;
-use crate::vocab;
 
 /// The deepest bracket nesting (`{`, `(`, `[`) of a query.
 pub const MAX_QUERY_NESTING: usize = 128;
@@ -265,11 +264,26 @@ fn stuck(l: QueryLimit, limits: &QueryLimits, done: &mpsc::Receiver<()>) {
     }
 }
 
+/// Runs `f` on a thread with a [`QUERY_STACK`] stack (the parser recurses over the
+/// query).
+pub(super) fn on_query_stack<T: Send>(f: impl FnOnce() -> T + Send) -> Result<T, KbError> {
+    std::thread::scope(|s| {
+        std::thread::Builder::new()
+            .name("asmkb-query-parse".into())
+            .stack_size(QUERY_STACK)
+            .spawn_scoped(s, f)
+            .map_err(|e| KbError::QueryEvaluation(format!("cannot start the query thread: {e}")))?
+            .join()
+            .map_err(|_| KbError::QueryEvaluation("the query parser panicked".into()))
+    })
+}
+
 /// Parses, evaluates and writes `q` to `out` in `format` within `limits` (see the
 /// module documentation), on a thread with a [`QUERY_STACK`] stack.
 pub(super) fn run_streamed<W: Write + Send>(
     store: &Store,
     q: &str,
+    prefixes: &[(String, String)],
     mission_ns: Option<&str>,
     format: QueryFormat,
     limits: &QueryLimits,
@@ -289,7 +303,9 @@ pub(super) fn run_streamed<W: Write + Send>(
             .name("asmkb-query".into())
             .stack_size(QUERY_STACK)
             .spawn_scoped(s, || {
-                let r = evaluate_and_write(store, q, mission_ns, format, &limits, token, &why, out);
+                let r = evaluate_and_write(
+                    store, q, prefixes, mission_ns, format, &limits, token, &why, out,
+                );
                 drop(done_tx);
                 r
             });
@@ -333,6 +349,7 @@ fn eval_err(e: QueryEvaluationError) -> KbError {
 fn evaluate_and_write<W: Write>(
     store: &Store,
     q: &str,
+    prefixes: &[(String, String)],
     mission_ns: Option<&str>,
     format: QueryFormat,
     limits: &QueryLimits,
@@ -344,32 +361,33 @@ fn evaluate_and_write<W: Write>(
     // already holds in memory (a cartesian product's inner side) are not, so each
     // result is checked here too
     let stopped = || why.load(Ordering::Relaxed) != 0;
-    let mut ev = SparqlEvaluator::new().with_cancellation_token(token);
-    for (p, iri) in vocab::PREFIXES {
-        ev = ev
-            .with_prefix(*p, *iri)
-            .map_err(|e| KbError::QueryEvaluation(e.to_string()))?;
-    }
-    if let Some(ns) = mission_ns {
-        ev = ev
-            .with_prefix("m", ns)
-            .map_err(|e| KbError::QueryEvaluation(e.to_string()))?;
-    }
+    let ev = super::query::evaluator(
+        SparqlEvaluator::new().with_cancellation_token(token),
+        prefixes,
+    );
     let mut prepared = ev
         .parse_query(q)
-        .map_err(|e| super::query::syntax_error(&e.to_string()))?;
+        .map_err(|e| super::query::syntax_error(&e.to_string(), q))?;
     prepared.dataset_mut().set_default_graph_as_union();
     let results = prepared.on_store(store).execute().map_err(eval_err)?;
+    format.check(match &results {
+        QueryResults::Boolean(_) => QueryForm::Ask,
+        QueryResults::Solutions(_) => QueryForm::Select,
+        QueryResults::Graph(_) => QueryForm::Construct,
+    })?;
     let out_err = |e: std::io::Error| KbError::Output(e.to_string());
     let is_cancel = |e: &QueryEvaluationError| matches!(e, QueryEvaluationError::Cancelled);
     let mut end = QueryEnd::Complete;
     match results {
-        QueryResults::Boolean(b) => match format {
-            QueryFormat::Table => writeln!(out, "{b}").map_err(out_err)?,
-            f => {
-                QueryResultsSerializer::from_format(super::query::results_format(f))
+        QueryResults::Boolean(b) => match format.results() {
+            None => writeln!(out, "{b}").map_err(out_err)?,
+            Some(f) => {
+                QueryResultsSerializer::from_format(f)
                     .serialize_boolean_to_writer(&mut *out, b)
                     .map_err(out_err)?;
+                if matches!(format, QueryFormat::Json | QueryFormat::Xml) {
+                    writeln!(out).map_err(out_err)?;
+                }
             }
         },
         QueryResults::Solutions(sols) => {
@@ -400,7 +418,10 @@ fn evaluate_and_write<W: Write>(
             // computes its first result has written nothing
             let mut sols = sols.into_iter();
             let first = sols.next();
-            let mut ser = QueryResultsSerializer::from_format(super::query::results_format(format))
+            let results_format = format
+                .results()
+                .unwrap_or(oxigraph::sparql::results::QueryResultsFormat::Json);
+            let mut ser = QueryResultsSerializer::from_format(results_format)
                 .serialize_solutions_to_writer(&mut *out, vars.clone())
                 .map_err(out_err)?;
             let mut n = 0u64;
@@ -431,7 +452,7 @@ fn evaluate_and_write<W: Write>(
                 }
             }
             ser.finish().map_err(out_err)?;
-            if format != QueryFormat::Json {
+            if format == QueryFormat::Csv || format == QueryFormat::Tsv {
                 // the CSV and TSV serializers end each row with a line break already
                 out.flush().map_err(out_err)?;
             } else {
@@ -443,74 +464,35 @@ fn evaluate_and_write<W: Write>(
             let mut triples = triples.into_iter();
             let first = triples.next();
             let triples = first.into_iter().chain(triples);
-            if format == QueryFormat::Json {
-                out.write_all(b"[").map_err(out_err)?;
-                for t in triples {
-                    if stopped() {
+            let mut w = super::query::graph_serializer(format, prefixes).for_writer(&mut *out);
+            for t in triples {
+                if stopped() {
+                    end = QueryEnd::Limit(QueryLimit::Time);
+                    break;
+                }
+                match t {
+                    Ok(t) => {
+                        if n >= limits.max_rows {
+                            end = QueryEnd::Limit(QueryLimit::Rows);
+                            break;
+                        }
+                        n += 1;
+                        w.serialize_triple(&t).map_err(out_err)?;
+                    }
+                    Err(e) if is_cancel(&e) => {
                         end = QueryEnd::Limit(QueryLimit::Time);
                         break;
                     }
-                    match t {
-                        Ok(t) => {
-                            if n >= limits.max_rows {
-                                end = QueryEnd::Limit(QueryLimit::Rows);
-                                break;
-                            }
-                            if n > 0 {
-                                out.write_all(b",").map_err(out_err)?;
-                            }
-                            n += 1;
-                            let v = serde_json::json!({
-                                "subject": t.subject.to_string(),
-                                "predicate": t.predicate.to_string(),
-                                "object": t.object.to_string(),
-                            });
-                            serde_json::to_writer(&mut *out, &v)
-                                .map_err(|e| KbError::Output(e.to_string()))?;
-                        }
-                        Err(e) if is_cancel(&e) => {
-                            end = QueryEnd::Limit(QueryLimit::Time);
-                            break;
-                        }
-                        Err(e) => return Err(eval_err(e)),
-                    }
+                    Err(e) => return Err(eval_err(e)),
                 }
-                out.write_all(b"]\n").map_err(out_err)?;
-            } else {
-                let mut ser = RdfSerializer::from_format(RdfFormat::Turtle);
-                for (p, iri) in vocab::PREFIXES {
-                    ser = ser
-                        .with_prefix(*p, *iri)
-                        .map_err(|e| KbError::Output(e.to_string()))?;
-                }
-                if let Some(ns) = mission_ns {
-                    ser = ser
-                        .with_prefix("m", ns)
-                        .map_err(|e| KbError::Output(e.to_string()))?;
-                }
-                let mut w = ser.for_writer(&mut *out);
-                for t in triples {
-                    if stopped() {
-                        end = QueryEnd::Limit(QueryLimit::Time);
-                        break;
-                    }
-                    match t {
-                        Ok(t) => {
-                            if n >= limits.max_rows {
-                                end = QueryEnd::Limit(QueryLimit::Rows);
-                                break;
-                            }
-                            n += 1;
-                            w.serialize_triple(&t).map_err(out_err)?;
-                        }
-                        Err(e) if is_cancel(&e) => {
-                            end = QueryEnd::Limit(QueryLimit::Time);
-                            break;
-                        }
-                        Err(e) => return Err(eval_err(e)),
-                    }
-                }
-                w.finish().map_err(out_err)?;
+            }
+            w.finish().map_err(out_err)?;
+            if matches!(
+                format,
+                QueryFormat::Json | QueryFormat::JsonLd | QueryFormat::Xml | QueryFormat::RdfXml
+            ) {
+                // the JSON-LD and RDF/XML serializers end without a line break
+                writeln!(out).map_err(out_err)?;
             }
         }
     }
