@@ -89,6 +89,13 @@ impl Failure {
     pub fn exit_code(&self) -> u8 {
         match self {
             Failure::Invalid(d) if d.iter().any(|d| d.is_error() && d.code == "io") => 4,
+            // a limit reported among the input's diagnostics (it names its flag)
+            Failure::Invalid(d)
+                if d.iter()
+                    .any(|d| d.is_error() && LIMIT_CODES.contains(&d.code)) =>
+            {
+                3
+            }
             Failure::Invalid(_) => 1,
             Failure::Reported(c) => *c,
             Failure::Limit(_) => 3,
@@ -108,6 +115,10 @@ impl From<Diagnostic> for Failure {
         Failure::Invalid(vec![d])
     }
 }
+
+/// Diagnostic codes of limits reached while reading an input: exit 3, like
+/// [`Failure::Limit`].
+pub const LIMIT_CODES: &[&str] = &["yaml-too-large"];
 
 /// The folder holding ontology/, kb/ and rules/: `flag`, else `$ASMKB_HOME`, else the
 /// folder asmkb was built from, else the current folder.
@@ -137,6 +148,9 @@ pub struct KbSettings {
     pub no_kb: bool,
     /// Input files larger than this many bytes are refused before being read.
     pub max_file_size: u64,
+    /// The most YAML nodes a mission may have (`--max-yaml-nodes`; `None`: scaled with
+    /// the file, see [`mission::yaml::YamlLimits`]).
+    pub max_yaml_nodes: Option<usize>,
 }
 
 impl KbSettings {
@@ -147,6 +161,7 @@ impl KbSettings {
             kb: Vec::new(),
             no_kb: false,
             max_file_size: crate::kb::DEFAULT_MAX_FILE_SIZE,
+            max_yaml_nodes: None,
         }
     }
 
@@ -246,6 +261,15 @@ pub fn read_mission(
     source: MissionSource<'_>,
     max_bytes: u64,
 ) -> Result<mission::Mission, Vec<Diagnostic>> {
+    read_mission_with(source, max_bytes, None)
+}
+
+/// [`read_mission`] with at most `max_yaml_nodes` YAML nodes (`None`: the default).
+pub fn read_mission_with(
+    source: MissionSource<'_>,
+    max_bytes: u64,
+    max_yaml_nodes: Option<usize>,
+) -> Result<mission::Mission, Vec<Diagnostic>> {
     let display = source.path().display().to_string();
     let read;
     let text = match source {
@@ -255,7 +279,9 @@ pub fn read_mission(
             read.as_str()
         }
     };
-    mission::parse_mission(&display, text)
+    let mut limits = mission::MissionLimits::default();
+    limits.yaml.max_nodes = max_yaml_nodes;
+    mission::parse_mission_with(&display, text, limits)
         .map_err(|errs| errs.iter().map(Diagnostic::from).collect())
 }
 
@@ -467,7 +493,8 @@ impl Workspace {
         mission: Option<MissionSource<'_>>,
     ) -> Result<(KnowledgeBase, Vec<Diagnostic>), Failure> {
         let loaded = KnowledgeBase::load(&self.kb.sources());
-        let parsed = mission.map(|m| read_mission(m, self.kb.max_file_size));
+        let parsed =
+            mission.map(|m| read_mission_with(m, self.kb.max_file_size, self.kb.max_yaml_nodes));
         match (loaded, parsed) {
             (Ok((kbase, warnings)), None) => Ok((kbase, warnings)),
             (Ok((mut kbase, mut warnings)), Some(Ok(m))) => match kbase.add_mission(&m) {

@@ -11,8 +11,12 @@ use common::asmkb;
 fn rejected(o: &Output, code: &str) -> String {
     let err = String::from_utf8_lossy(&o.stderr).into_owned();
     assert!(!err.contains("panicked"), "panic: {err}");
-    // README's exit codes: an I/O error exits 4, other input errors 1
-    let want = if code == "io" { 4 } else { 1 };
+    // README's exit codes: an I/O error exits 4, a limit 3, other input errors 1
+    let want = match code {
+        "io" => 4,
+        "yaml-too-large" => 3,
+        _ => 1,
+    };
     assert_eq!(o.status.code(), Some(want), "{err}");
     assert!(
         err.contains(&format!("error[{code}]")),
@@ -40,8 +44,13 @@ fn yaml_alias_bomb() {
         ));
     }
     let f = write(dir.path(), "bomb.yaml", s.as_bytes());
-    let err = rejected(&asmkb(&["check", &f]), "yaml-syntax");
-    assert!(err.contains("alias"), "{err}");
+    // a limit, not a syntax error: exit 3, naming the flag that raises it
+    let err = exits(&asmkb(&["check", &f]), 3);
+    assert!(err.contains("error[yaml-too-large]"), "{err}");
+    assert!(
+        err.contains("alias") && err.contains("--max-yaml-nodes"),
+        "{err}"
+    );
 }
 
 #[test]

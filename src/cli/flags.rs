@@ -70,6 +70,7 @@ count_parser!(max_ticks, usize, 0, 1_000_000_000u64);
 count_parser!(max_expansions, u64, 1, 1_000_000_000_000u64);
 count_parser!(max_plan_depth, usize, 1, 100_000);
 count_parser!(max_file_size, u64, 1, 1u64 << 36);
+count_parser!(max_yaml_nodes, usize, 1, 1u64 << 36);
 count_parser!(max_rows, u64, 1, 1_000_000_000_000u64);
 count_parser!(parts, usize, 2, MAX_PARTS);
 count_parser!(fasteners, usize, 0, MAX_FASTENERS);

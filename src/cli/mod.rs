@@ -76,6 +76,11 @@ pub struct KbArgs {
     /// Refuse input files larger than this many bytes.
     #[arg(long, value_name = "BYTES", default_value_t = crate::kb::DEFAULT_MAX_FILE_SIZE, value_parser = flags::max_file_size)]
     pub max_file_size: u64,
+    /// Refuse a mission of more YAML nodes than this, alias expansions included
+    /// (default: 1,000,000 or one per byte of the file, whichever is more; aliases may
+    /// expand to 1,000,000).
+    #[arg(long, value_name = "N", value_parser = flags::max_yaml_nodes)]
+    pub max_yaml_nodes: Option<usize>,
 }
 
 /// Which rules to run and how far.
@@ -643,6 +648,7 @@ impl KbArgs {
             kb: Vec::new(),
             no_kb: false,
             max_file_size: crate::kb::DEFAULT_MAX_FILE_SIZE,
+            max_yaml_nodes: None,
         }
     }
 
@@ -653,6 +659,7 @@ impl KbArgs {
             kb: self.kb.clone(),
             no_kb: self.no_kb,
             max_file_size: self.max_file_size,
+            max_yaml_nodes: self.max_yaml_nodes,
         }
     }
 }

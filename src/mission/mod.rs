@@ -205,6 +205,13 @@ impl Direction {
 pub enum MissionError {
     #[error("YAML syntax: {message}")]
     Yaml { loc: Location, message: String },
+    /// More YAML nodes than `--max-yaml-nodes` allows (a limit: exit 3).
+    #[error("YAML too large: {message}")]
+    YamlTooLarge {
+        loc: Location,
+        message: String,
+        limit: usize,
+    },
     #[error("{message}")]
     Shape {
         loc: Location,
@@ -271,6 +278,7 @@ impl MissionError {
     pub fn location(&self) -> &Location {
         match self {
             MissionError::Yaml { loc, .. }
+            | MissionError::YamlTooLarge { loc, .. }
             | MissionError::Shape { loc, .. }
             | MissionError::UnknownKey { loc, .. }
             | MissionError::Duplicate { loc, .. }
@@ -288,6 +296,7 @@ impl MissionError {
     fn code(&self) -> &'static str {
         match self {
             MissionError::Yaml { .. } => "yaml-syntax",
+            MissionError::YamlTooLarge { .. } => "yaml-too-large",
             MissionError::Shape { .. } => "mission-shape",
             MissionError::UnknownKey { .. } => "unknown-key",
             MissionError::Duplicate { .. } => "duplicate-id",
@@ -308,6 +317,9 @@ impl MissionError {
                 "fix the YAML syntax at this position (indentation, a missing `:` or bracket)"
                     .into()
             }
+            MissionError::YamlTooLarge { limit, .. } => format!(
+                "raise the limit with --max-yaml-nodes N (above {limit}) if the file is meant to be this large"
+            ),
             MissionError::Shape { hint, .. } | MissionError::BadPlacement { hint, .. } => {
                 hint.clone()
             }
@@ -432,9 +444,17 @@ pub fn parse_mission_with(
             }]);
         }
         Err(e) => {
-            return Err(vec![MissionError::Yaml {
-                loc: Location::new(file, e.pos.line, e.pos.column),
-                message: e.message,
+            let loc = Location::new(file, e.pos.line, e.pos.column);
+            return Err(vec![match e.kind {
+                yaml::YamlErrorKind::TooLarge { limit } => MissionError::YamlTooLarge {
+                    loc,
+                    message: e.message,
+                    limit,
+                },
+                yaml::YamlErrorKind::Syntax => MissionError::Yaml {
+                    loc,
+                    message: e.message,
+                },
             }]);
         }
     };

@@ -77,23 +77,51 @@ impl Node {
 pub struct YamlLimits {
     /// Maximum nesting depth of lists and maps.
     pub max_depth: usize,
-    /// Maximum number of nodes in the tree, counting every alias expansion.
-    pub max_nodes: usize,
+    /// Maximum number of nodes in the tree, counting every alias expansion
+    /// (`--max-yaml-nodes`). `None`: [`DEFAULT_MAX_YAML_NODES`] or one per byte of the
+    /// text, whichever is more (a node takes at least a byte to write, so only aliases
+    /// can pass that: the file size limit bounds the rest), and alias expansions alone
+    /// at most [`DEFAULT_MAX_YAML_NODES`].
+    pub max_nodes: Option<usize>,
 }
+
+/// The node limit of a YAML document when `--max-yaml-nodes` is not given, and the
+/// most nodes alias expansions may add.
+pub const DEFAULT_MAX_YAML_NODES: usize = 1_000_000;
 
 impl Default for YamlLimits {
     fn default() -> Self {
         YamlLimits {
             max_depth: 64,
-            max_nodes: 1_000_000,
+            max_nodes: None,
         }
     }
+}
+
+impl YamlLimits {
+    /// The node limit for a text of `len` bytes, and the limit of alias expansions.
+    fn nodes_for(&self, len: usize) -> (usize, usize) {
+        match self.max_nodes {
+            Some(n) => (n, n),
+            None => (DEFAULT_MAX_YAML_NODES.max(len), DEFAULT_MAX_YAML_NODES),
+        }
+    }
+}
+
+/// Why a document was refused.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum YamlErrorKind {
+    /// Not YAML, or YAML a mission cannot be (a second document, too deep).
+    Syntax,
+    /// More nodes than the limit (`--max-yaml-nodes`): a limit, not a mistake.
+    TooLarge { limit: usize },
 }
 
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct YamlError {
     pub message: String,
     pub pos: Pos,
+    pub kind: YamlErrorKind,
 }
 
 enum Frame {
@@ -131,6 +159,8 @@ pub fn parse(text: &str, limits: YamlLimits) -> Result<Option<Node>, YamlError> 
     let mut root: Option<Node> = None;
     let mut documents = 0usize;
     let mut nodes = 0usize;
+    let mut expanded = 0usize;
+    let (max_nodes, max_expanded) = limits.nodes_for(text.len());
 
     while let Some(ev) = parser.next_event() {
         let (event, span) = ev.map_err(|e| YamlError {
@@ -139,6 +169,7 @@ pub fn parse(text: &str, limits: YamlLimits) -> Result<Option<Node>, YamlError> 
                 line: e.marker().line(),
                 column: e.marker().col() + 1,
             },
+            kind: YamlErrorKind::Syntax,
         })?;
         let pos = Pos::of(&span);
         let completed: Option<(Node, usize)> = match event {
@@ -149,6 +180,7 @@ pub fn parse(text: &str, limits: YamlLimits) -> Result<Option<Node>, YamlError> 
                     return Err(YamlError {
                         message: "a second YAML document (`---`) in one file".into(),
                         pos,
+                        kind: YamlErrorKind::Syntax,
                     });
                 }
                 None
@@ -164,14 +196,21 @@ pub fn parse(text: &str, limits: YamlLimits) -> Result<Option<Node>, YamlError> 
             Event::Alias(id) => match anchors.get(&id) {
                 Some(n) => {
                     let mut n = n.clone();
-                    nodes += count_nodes(&n);
-                    if nodes > limits.max_nodes {
+                    let more = count_nodes(&n);
+                    nodes += more;
+                    expanded += more;
+                    if nodes > max_nodes || expanded > max_expanded {
+                        let limit = if expanded > max_expanded {
+                            max_expanded
+                        } else {
+                            max_nodes
+                        };
                         return Err(YamlError {
                             message: format!(
-                                "the document expands to more than {} nodes through aliases (an alias bomb?)",
-                                limits.max_nodes
+                                "the document expands to more than {limit} nodes through aliases (an alias bomb?)"
                             ),
                             pos,
+                            kind: YamlErrorKind::TooLarge { limit },
                         });
                     }
                     relocate(&mut n, pos);
@@ -181,6 +220,7 @@ pub fn parse(text: &str, limits: YamlLimits) -> Result<Option<Node>, YamlError> 
                     return Err(YamlError {
                         message: "alias to an unknown anchor".into(),
                         pos,
+                        kind: YamlErrorKind::Syntax,
                     });
                 }
             },
@@ -223,10 +263,11 @@ pub fn parse(text: &str, limits: YamlLimits) -> Result<Option<Node>, YamlError> 
         };
         if let Some((node, anchor)) = completed {
             nodes += 1;
-            if nodes > limits.max_nodes {
+            if nodes > max_nodes {
                 return Err(YamlError {
-                    message: format!("the document has more than {} nodes", limits.max_nodes),
+                    message: format!("the document has more than {max_nodes} nodes"),
                     pos,
+                    kind: YamlErrorKind::TooLarge { limit: max_nodes },
                 });
             }
             if anchor != 0 {
@@ -273,6 +314,7 @@ fn depth_error(limits: YamlLimits, pos: Pos) -> YamlError {
             limits.max_depth
         ),
         pos,
+        kind: YamlErrorKind::Syntax,
     }
 }
 
@@ -280,6 +322,7 @@ fn unreachable_frame(pos: Pos) -> Result<Option<(Node, usize)>, YamlError> {
     Err(YamlError {
         message: "unbalanced YAML structure".into(),
         pos,
+        kind: YamlErrorKind::Syntax,
     })
 }
 
