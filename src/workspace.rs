@@ -89,6 +89,13 @@ impl Failure {
     pub fn exit_code(&self) -> u8 {
         match self {
             Failure::Invalid(d) if d.iter().any(|d| d.is_error() && d.code == "io") => 4,
+            // a limit reported among the input's diagnostics (it names its flag)
+            Failure::Invalid(d)
+                if d.iter()
+                    .any(|d| d.is_error() && LIMIT_CODES.contains(&d.code)) =>
+            {
+                3
+            }
             Failure::Invalid(_) => 1,
             Failure::Reported(c) => *c,
             Failure::Limit(_) => 3,
@@ -108,6 +115,10 @@ impl From<Diagnostic> for Failure {
         Failure::Invalid(vec![d])
     }
 }
+
+/// Diagnostic codes of limits reached while reading an input: exit 3, like
+/// [`Failure::Limit`].
+pub const LIMIT_CODES: &[&str] = &["yaml-too-large"];
 
 /// The folder holding ontology/, kb/ and rules/: `flag`, else `$ASMKB_HOME`, else the
 /// folder asmkb was built from, else the current folder.
@@ -137,6 +148,9 @@ pub struct KbSettings {
     pub no_kb: bool,
     /// Input files larger than this many bytes are refused before being read.
     pub max_file_size: u64,
+    /// The most YAML nodes a mission may have (`--max-yaml-nodes`; `None`: scaled with
+    /// the file, see [`mission::yaml::YamlLimits`]).
+    pub max_yaml_nodes: Option<usize>,
 }
 
 impl KbSettings {
@@ -147,6 +161,7 @@ impl KbSettings {
             kb: Vec::new(),
             no_kb: false,
             max_file_size: crate::kb::DEFAULT_MAX_FILE_SIZE,
+            max_yaml_nodes: None,
         }
     }
 
@@ -246,14 +261,24 @@ pub fn read_mission(
     source: MissionSource<'_>,
     max_bytes: u64,
 ) -> Result<mission::Mission, Vec<Diagnostic>> {
-    read_mission_partial(source, max_bytes).map_err(|(_, d)| d)
+    read_mission_partial(source, max_bytes, None).map_err(|(_, d)| d)
 }
 
-/// [`read_mission`], returning with the errors the partial mission that could be read
-/// ([`mission::parse_mission_partial`]), for the checks that need the KB.
+/// [`read_mission`] with at most `max_yaml_nodes` YAML nodes (`None`: the default).
+pub fn read_mission_with(
+    source: MissionSource<'_>,
+    max_bytes: u64,
+    max_yaml_nodes: Option<usize>,
+) -> Result<mission::Mission, Vec<Diagnostic>> {
+    read_mission_partial(source, max_bytes, max_yaml_nodes).map_err(|(_, d)| d)
+}
+
+/// [`read_mission_with`], returning with the errors the partial mission that could be
+/// read ([`mission::parse_mission_partial`]), for the checks that need the KB.
 fn read_mission_partial(
     source: MissionSource<'_>,
     max_bytes: u64,
+    max_yaml_nodes: Option<usize>,
 ) -> Result<mission::Mission, (Option<Box<mission::Mission>>, Vec<Diagnostic>)> {
     let display = source.path().display().to_string();
     let read;
@@ -264,7 +289,9 @@ fn read_mission_partial(
             read.as_str()
         }
     };
-    match mission::parse_mission_partial(&display, text, Default::default()) {
+    let mut limits = mission::MissionLimits::default();
+    limits.yaml.max_nodes = max_yaml_nodes;
+    match mission::parse_mission_partial(&display, text, limits) {
         (Some(m), errs) if errs.is_empty() => Ok(m),
         (partial, errs) => Err((
             partial.map(Box::new),
@@ -482,7 +509,8 @@ impl Workspace {
         mission: Option<MissionSource<'_>>,
     ) -> Result<(KnowledgeBase, Vec<Diagnostic>), Failure> {
         let loaded = KnowledgeBase::load(&self.kb.sources());
-        let parsed = mission.map(|m| read_mission_partial(m, self.kb.max_file_size));
+        let parsed =
+            mission.map(|m| read_mission_partial(m, self.kb.max_file_size, self.kb.max_yaml_nodes));
         match (loaded, parsed) {
             (Ok((kbase, warnings)), None) => Ok((kbase, warnings)),
             (Ok((mut kbase, mut warnings)), Some(Ok(m))) => match kbase.add_mission(&m) {
@@ -536,21 +564,43 @@ impl Workspace {
         mission: Option<MissionSource<'_>>,
         strict_shapes: bool,
     ) -> Result<(Reasoned, GeometryOutcome), Failure> {
-        let limits = &self.rules.limits;
+        let (kbase, load_warnings, program) = self.load_with_program(mission)?;
+        self.reason_loaded(kbase, load_warnings, program, strict_shapes)
+    }
+
+    /// Loads the KB (and mission) and parses the rules, reporting the problems of both
+    /// together; returns the KB's warnings beside them. [`Workspace::reason_loaded`]
+    /// evaluates (`asmkb query` does when the query can see what the rules derive).
+    pub fn load_with_program(
+        &self,
+        mission: Option<MissionSource<'_>>,
+    ) -> Result<(KnowledgeBase, Vec<Diagnostic>, Program), Failure> {
         let loaded = self.load(mission);
         let program = self.program();
-        let (mut kbase, load_warnings, program) = match (loaded, program) {
-            (Ok((k, w)), Ok(p)) => (k, w, p),
+        match (loaded, program) {
+            (Ok((k, w)), Ok(p)) => Ok((k, w, p)),
             (Err(Failure::Invalid(mut a)), Err(b)) => {
                 a.extend(b);
-                return Err(Failure::Invalid(a));
+                Err(Failure::Invalid(a))
             }
-            (Err(e), _) => return Err(e),
+            (Err(e), _) => Err(e),
             (Ok((_, mut w)), Err(b)) => {
                 w.extend(b);
-                return Err(Failure::Invalid(w));
+                Err(Failure::Invalid(w))
             }
-        };
+        }
+    }
+
+    /// The second half of [`Workspace::reason_with_geometry`]: shapes, geometry and the
+    /// rules over a KB [`Workspace::load_with_program`] loaded.
+    pub fn reason_loaded(
+        &self,
+        mut kbase: KnowledgeBase,
+        load_warnings: Vec<Diagnostic>,
+        program: Program,
+        strict_shapes: bool,
+    ) -> Result<(Reasoned, GeometryOutcome), Failure> {
+        let limits = &self.rules.limits;
         // Shapes first: features inferred from them feed the rules (an unknown
         // cylindrical part gets a cylindrical body, hence insertion).
         let bad_shapes = geometry::check_shapes(&kbase);

@@ -11,8 +11,12 @@ use common::asmkb;
 fn rejected(o: &Output, code: &str) -> String {
     let err = String::from_utf8_lossy(&o.stderr).into_owned();
     assert!(!err.contains("panicked"), "panic: {err}");
-    // README's exit codes: an I/O error exits 4, other input errors 1
-    let want = if code == "io" { 4 } else { 1 };
+    // README's exit codes: an I/O error exits 4, a limit 3, other input errors 1
+    let want = match code {
+        "io" => 4,
+        "yaml-too-large" => 3,
+        _ => 1,
+    };
     assert_eq!(o.status.code(), Some(want), "{err}");
     assert!(
         err.contains(&format!("error[{code}]")),
@@ -40,8 +44,13 @@ fn yaml_alias_bomb() {
         ));
     }
     let f = write(dir.path(), "bomb.yaml", s.as_bytes());
-    let err = rejected(&asmkb(&["check", &f]), "yaml-syntax");
-    assert!(err.contains("alias"), "{err}");
+    // a limit, not a syntax error: exit 3, naming the flag that raises it
+    let err = exits(&asmkb(&["check", &f]), 3);
+    assert!(err.contains("error[yaml-too-large]"), "{err}");
+    assert!(
+        err.contains("alias") && err.contains("--max-yaml-nodes"),
+        "{err}"
+    );
 }
 
 #[test]
@@ -366,12 +375,20 @@ fn a_cartesian_query_is_stopped_by_its_limits() {
     let o = asmkb(&["query", q, "--max-rows", "10"]);
     exits(&o, 3);
     assert!(o.stdout.is_empty());
-    // CONSTRUCT as JSON: the array closed
+    // CONSTRUCT as JSON (JSON-LD): the document closed, five triples in it
     let c = "CONSTRUCT { ?a ?b ?g } WHERE {?a ?b ?c . ?d ?e ?f . ?g ?h ?i}";
     let o = asmkb(&["query", c, "--format", "json", "--max-rows", "5"]);
     exits(&o, 3);
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).expect("well-formed JSON");
-    assert_eq!(v.as_array().unwrap().len(), 5);
+    let triples: usize = v
+        .as_array()
+        .unwrap()
+        .iter()
+        .flat_map(|node| node.as_object().unwrap().iter())
+        .filter(|(k, _)| !k.starts_with('@'))
+        .map(|(_, vals)| vals.as_array().map_or(1, Vec::len))
+        .sum();
+    assert_eq!(triples, 5, "{v}");
     // the time limit: CSV streamed until it passes (rows are unbounded here)
     let mut child = Command::new(env!("CARGO_BIN_EXE_asmkb"))
         .args([

@@ -70,6 +70,7 @@ count_parser!(max_ticks, usize, 0, 1_000_000_000u64);
 count_parser!(max_expansions, u64, 1, 1_000_000_000_000u64);
 count_parser!(max_plan_depth, usize, 1, 100_000);
 count_parser!(max_file_size, u64, 1, 1u64 << 36);
+count_parser!(max_yaml_nodes, usize, 1, 1u64 << 36);
 count_parser!(max_rows, u64, 1, 1_000_000_000_000u64);
 count_parser!(parts, usize, 2, MAX_PARTS);
 count_parser!(fasteners, usize, 0, MAX_FASTENERS);
@@ -165,32 +166,10 @@ impl From<ShapeArg> for crate::generate::Shape {
     }
 }
 
-/// `query --format`: how the answer is written (the KB's [`QueryFormat`], as a flag
-/// value).
-///
-/// [`QueryFormat`]: crate::kb::QueryFormat
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum FormatArg {
-    /// Aligned columns with prefixed names, for people.
-    Table,
-    /// SPARQL 1.1 Query Results JSON (CONSTRUCT: N-Triples-like JSON array of triples).
-    Json,
-    /// SPARQL 1.1 Query Results CSV.
-    Csv,
-    /// SPARQL 1.1 Query Results TSV.
-    Tsv,
-}
-
-impl From<FormatArg> for crate::kb::QueryFormat {
-    fn from(f: FormatArg) -> Self {
-        use crate::kb::QueryFormat;
-        match f {
-            FormatArg::Table => QueryFormat::Table,
-            FormatArg::Json => QueryFormat::Json,
-            FormatArg::Csv => QueryFormat::Csv,
-            FormatArg::Tsv => QueryFormat::Tsv,
-        }
-    }
+/// `query --format`: a name (`table`, `json`, `srj`, `xml`, `csv`, `tsv`, `ttl`, `nt`,
+/// `jsonld`, `rdf`) or a media type, as [`crate::kb::QueryFormat::parse`] reads it.
+pub fn query_format(s: &str) -> Result<crate::kb::QueryFormat, String> {
+    crate::kb::QueryFormat::parse(s)
 }
 
 /// `completions SHELL`: the shells clap_complete writes a script for.
