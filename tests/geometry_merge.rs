@@ -260,10 +260,7 @@ fn a_derived_relation_not_declared_orders_the_plan() {
         .collect();
     assert_eq!(order, [vec!["a1", "a2"], vec!["a0"]], "{v}");
     let text = stdout(&asmkb(&["plan", &file]));
-    assert_eq!(
-        text.lines().next(),
-        Some("pC+pD -> pB+pC+pD -> pA+pB+pC+pD")
-    );
+    assert_eq!(text.lines().next(), Some("[0] pC+pD -> [0] +pB -> [0] +pA"));
 
     // Without the placements, nothing orders them: A goes first.
     let dir = tempfile::tempdir().unwrap();
@@ -276,7 +273,7 @@ fn a_derived_relation_not_declared_orders_the_plan() {
     assert!(warnings(&stderr(&o)).is_empty(), "{}", stderr(&o));
     assert_ne!(
         stdout(&o).lines().next(),
-        Some("pC+pD -> pB+pC+pD -> pA+pB+pC+pD")
+        Some("[0] pC+pD -> [0] +pB -> [0] +pA")
     );
 
     // The derived link's origin is the cast: explanations cite it.

@@ -73,7 +73,7 @@ fn core_json(plan: &MissionPlan) -> Value {
 #[test]
 fn paper_nominal_order_text_and_json() {
     let plan = plan(&paper()).unwrap();
-    assert_eq!(plan.to_text(), "pC+pD -> pB+pC+pD -> pA+pB+pC+pD");
+    assert_eq!(plan.to_text(), "[0] pC+pD -> [0] +pB -> [0] +pA");
     let expected = json!({"mission": "paper-example",
      "steps": [{"index": 0, "kind": "place", "attachments": [], "parts": ["pC", "pD"], "subassembly": ["pC", "pD"]},
                {"index": 1, "kind": "attach", "attachments": ["a1", "a2"], "parts": ["pB", "pC", "pD"], "subassembly": ["pB", "pC", "pD"]},
@@ -82,7 +82,7 @@ fn paper_nominal_order_text_and_json() {
      "contingency": null});
     assert_eq!(core_json(&plan), expected);
     assert!(plan.steps.iter().all(|s| !s.done));
-    assert_eq!(plan.to_json()["text"], "pC+pD -> pB+pC+pD -> pA+pB+pC+pD");
+    assert_eq!(plan.to_json()["text"], "[0] pC+pD -> [0] +pB -> [0] +pA");
 }
 
 #[test]
@@ -123,7 +123,7 @@ fn paper_undo_case_first_order_procedural() {
     let plan = replan(&paper(), &[2]).unwrap();
     assert_eq!(
         plan.to_text(),
-        "pB+pD -> undo a2 -> pC+pD -> pB+pC+pD -> pA+pB+pC+pD"
+        "[0] pB+pD -> undo a2 -> [2] pC+pD -> [2] +pB -> [2] +pA"
     );
     let c = plan.contingency.as_ref().unwrap();
     assert_eq!(c.level, "mission");
@@ -157,7 +157,7 @@ fn paper_undo_case_first_order_procedural() {
 fn paper_glued_first_gives_pi_hat() {
     // A glued onto C first: irreversible; screw from the other side, through D.
     let plan = replan(&paper(), &[0]).unwrap();
-    assert_eq!(plan.to_text(), "pA+pC -> pA+pC+pD -> pA+pB+pC+pD");
+    assert_eq!(plan.to_text(), "[0] pA+pC -> [0] +pD -> [0] +pB");
     let v = plan.to_json();
     let expected_steps = json!([
         {"index": 0, "kind": "attach", "attachments": ["a0"], "parts": ["pA", "pC"], "subassembly": ["pA", "pC"], "done": true},

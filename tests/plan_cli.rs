@@ -47,10 +47,7 @@ fn nominal_order_of_the_paper_example() {
     assert_eq!(v["contingency"], Value::Null);
     let o = asmkb(&["plan", "examples/paper-example.yaml"]);
     let text = String::from_utf8_lossy(&o.stdout);
-    assert_eq!(
-        text.lines().next(),
-        Some("pC+pD -> pB+pC+pD -> pA+pB+pC+pD")
-    );
+    assert_eq!(text.lines().next(), Some("[0] pC+pD -> [0] +pB -> [0] +pA"));
 }
 
 #[test]
@@ -81,7 +78,7 @@ fn screwing_b_into_d_first_is_undone_first_order_procedural() {
 #[test]
 fn gluing_a_onto_c_first_gives_pi_hat_higher_order_grounding() {
     let v = plan_json(&["--done", "a0", "--explain"]);
-    assert_eq!(v["text"], "pA+pC -> pA+pC+pD -> pA+pB+pC+pD");
+    assert_eq!(v["text"], "[0] pA+pC -> [0] +pD -> [0] +pB");
     let c = &v["contingency"];
     assert_eq!(c["level"], "mission");
     assert_eq!(c["order"], "higher");
@@ -114,7 +111,7 @@ fn consistent_progress_continues_pi_without_contingency() {
     ]);
     let v: Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(v["contingency"], Value::Null, "{v}");
-    assert_eq!(v["text"], "pC+pD -> pB+pC+pD -> pA+pB+pC+pD");
+    assert_eq!(v["text"], "[0] pC+pD -> [0] +pB -> [0] +pA");
 }
 
 #[test]

@@ -19,9 +19,9 @@
 //! temporary file and a rename (`write_atomically`, over `fsio::write_file`). Large
 //! outputs go to standard output as they are formatted (`to_stdout`, `json_to_stdout`
 //! over the renderers' `Display`/`Serialize` views, e.g. `MissionPlan::text` and
-//! `::json`): every step of a plan lists its whole subassembly, so a one-product plan's
-//! output grows with the square of its size and is never built as one string or
-//! `Value`.
+//! `::json`): every step of a plan's JSON lists its whole subassembly, so a one-product
+//! plan's JSON grows with the square of its size and is never built as one string or
+//! `Value` (the text plan names subassemblies and grows linearly).
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -295,8 +295,9 @@ pub enum Command {
     /// Order the mission's attachments (the paper's mission planner), or replan from a
     /// contingent state with --done.
     ///
-    /// Prints the steps as `pC+pD -> pB+pC+pD -> pA+pB+pC+pD` (each step's subassembly),
-    /// and the least-commitment levels.
+    /// Prints the steps as `[0] pC+pD -> [0] +pB -> [0] +pA` (the subassembly each step
+    /// makes, named by the step that began it, and what the step adds to it), and the
+    /// least-commitment levels.
     Plan {
         #[command(flatten)]
         kb: KbArgs,

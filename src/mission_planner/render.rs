@@ -38,16 +38,108 @@ impl fmt::Display for StepText<'_> {
     }
 }
 
-/// A plan's text (see [`MissionPlan::text`]).
+/// A plan's text (see [`MissionPlan::text`]): each step names the subassembly it makes
+/// by the index of the step that began it, `[k]`, then writes what it adds: the loose
+/// parts and the other subassemblies it joins (`[0] pC+pD -> [0] +pB -> [0] +pA`). A
+/// step that adds nothing writes its attachments, `[0] (a3)`; an undo step `undo a2`.
+/// Subassemblies are followed with a union-find over the parts the steps touch, so the
+/// text and the time grow with the plan, not with the square of its size.
 pub struct PlanText<'a>(&'a MissionPlan);
+
+/// The subassemblies so far: each part a step touched is a node; a set's root holds
+/// the index of the set's first step.
+#[derive(Default)]
+struct Joined<'a> {
+    node: crate::fxhash::FxHashMap<&'a str, usize>,
+    parent: Vec<usize>,
+    first: Vec<usize>,
+}
+
+impl<'a> Joined<'a> {
+    fn root(&mut self, mut n: usize) -> usize {
+        while self.parent[n] != n {
+            self.parent[n] = self.parent[self.parent[n]];
+            n = self.parent[n];
+        }
+        n
+    }
+
+    fn add(&mut self, part: &'a str, root: usize) {
+        let n = self.parent.len();
+        self.parent.push(root);
+        self.first.push(usize::MAX);
+        self.node.insert(part, n);
+    }
+
+    fn fresh(&mut self, part: &'a str, first: usize) -> usize {
+        let n = self.parent.len();
+        self.parent.push(n);
+        self.first.push(first);
+        self.node.insert(part, n);
+        n
+    }
+}
 
 impl fmt::Display for PlanText<'_> {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let mut j = Joined::default();
         for (i, step) in self.0.steps.iter().enumerate() {
             if i > 0 {
                 f.write_str(" -> ")?;
             }
-            write!(f, "{}", StepText(step))?;
+            if step.kind == StepKind::Undo {
+                write!(f, "undo {}", step.attachments.join(","))?;
+                // the parts that leave are loose again, and so is a part left alone
+                let alone = step.subassembly.len() <= 1;
+                for p in &step.parts {
+                    if alone || !step.subassembly.contains(p) {
+                        j.node.remove(p.as_str());
+                    }
+                }
+                if alone {
+                    for p in step.subassembly.iter() {
+                        j.node.remove(p);
+                    }
+                }
+                continue;
+            }
+            let mut roots: Vec<usize> = Vec::new();
+            let mut loose: Vec<&str> = Vec::new();
+            for p in &step.parts {
+                match j.node.get(p.as_str()) {
+                    Some(&n) => roots.push(j.root(n)),
+                    None => loose.push(p.as_str()),
+                }
+            }
+            roots.sort_by_key(|r| j.first[*r]);
+            roots.dedup();
+            let made = roots.first().map_or(step.index, |r| j.first[*r]);
+            write!(f, "[{made}] ")?;
+            if roots.is_empty() {
+                f.write_str(&loose.join("+"))?;
+            } else if roots.len() == 1 && loose.is_empty() {
+                write!(f, "({})", step.attachments.join(","))?;
+            } else {
+                let joined = roots[1..].iter().map(|r| format!("[{}]", j.first[*r]));
+                let added: Vec<String> =
+                    joined.chain(loose.iter().map(|p| p.to_string())).collect();
+                write!(f, "+{}", added.join("+"))?;
+            }
+            let root = match roots.first() {
+                Some(&r) => r,
+                None => match loose.first() {
+                    Some(p) => j.fresh(p, made),
+                    None => continue,
+                },
+            };
+            for &r in roots.iter().skip(1) {
+                j.parent[r] = root;
+            }
+            for p in loose {
+                if !j.node.contains_key(p) {
+                    j.add(p, root);
+                }
+            }
         }
         Ok(())
     }
@@ -218,14 +310,15 @@ impl MissionPlan {
             .collect()
     }
 
-    /// The steps joined by ` -> `, e.g. `pC+pD -> pB+pC+pD -> pA+pB+pC+pD`.
+    /// The steps joined by ` -> `, e.g. `[0] pC+pD -> [0] +pB -> [0] +pA` (see
+    /// [`PlanText`]).
     pub fn to_text(&self) -> String {
         self.text().to_string()
     }
 
-    /// [`MissionPlan::to_text`] written as it is formatted. Every step lists its whole
-    /// subassembly, so the text of a one-product plan grows with the square of its size
-    /// (350 MB at 10,000 parts): print it with this, not with a `String`.
+    /// [`MissionPlan::to_text`] written as it is formatted. Each step writes what it
+    /// adds, so the text grows linearly with the plan (the JSON's `subassembly` lists
+    /// still grow with the square of a one-product plan's size).
     pub fn text(&self) -> PlanText<'_> {
         PlanText(self)
     }
