@@ -372,34 +372,8 @@ pub fn cmd_skills(
     let Some(info) = r.kb.mission().cloned() else {
         return Err(Failure::Internal("no mission loaded".into()));
     };
-    let ids: Vec<&String> = match attachment {
-        Some(a) if info.attachments.iter().any(|x| x == a) => {
-            info.attachments.iter().filter(|x| *x == a).collect()
-        }
-        Some(a) => {
-            return Err(Failure::Invalid(vec![
-                Diagnostic::error(
-                    "unknown-attachment",
-                    format!("mission `{}` has no attachment `{a}`", info.name),
-                )
-                .hint(crate::mission::suggest(a, &info.attachments, "attachments")),
-            ]));
-        }
-        None => info.attachments.iter().collect(),
-    };
     let skill_p = asm_pred("applicableSkill");
     let type_p = asm_pred("attachmentType");
-    let arm_p = asm_pred("assignedArm");
-    let objects = |pred: &Pred, s: &Term| -> Vec<Term> {
-        let mut v: Vec<Term> = m
-            .facts(pred)
-            .into_iter()
-            .filter(|row| row[0] == *s)
-            .map(|row| row[1].clone())
-            .collect();
-        v.sort();
-        v
-    };
     // With --explain, why an attachment that got no type got none: why not each type
     // some rule's head could give it.
     let type_iris: Vec<Term> = if explain {
@@ -418,14 +392,12 @@ pub fn cmd_skills(
             .filter(|w| !w.attempts.is_empty())
             .collect()
     };
-    let mut out = Vec::new();
-    for id in ids {
-        let a = Term::iri(&format!("{}{id}", info.namespace));
-        let skills = objects(&skill_p, &a);
-        let types = objects(&type_p, &a);
-        let arms = objects(&arm_p, &a);
-        out.push((id.clone(), a, types, skills, arms));
-    }
+    // the rows the library gives (`Reasoned::attachment_skills`), as tuples
+    let out: Vec<_> = r
+        .attachment_skills(attachment)?
+        .into_iter()
+        .map(|x| (x.id, x.term, x.types, x.skills, x.arms))
+        .collect();
     if json {
         let v = json!({
             "mission": info.name,
