@@ -688,7 +688,7 @@ pub enum Command {
         limits: PlanLimitArgs,
         /// JSON output: an array of one object per example, {"file", "summary" (as
         /// `check --json`'s), "query": {"what", "sparql", "results" (SPARQL JSON)},
-        /// "skills": {attachment: [skill]}, "why_a1_is_screwed": proof text or null,
+        /// "skills": `{attachment: [skill]}`, "why_a1_is_screwed": proof text or null,
         /// "mission_order": {"steps", "levels", "order"}, "contingencies": [{"done",
         /// "what", "class", "order"}], "task_plan": {"primitives", "valid"}, "tree":
         /// {"trees", "nodes"}, "nominal_run": {"status", "actions", "attachments_done"},
