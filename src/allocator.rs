@@ -31,3 +31,118 @@ mod tests {
         assert_eq!(v, -1);
     }
 }
+
+// ---------------------------------------------------------------------------------------
+// Counting: live and peak heap bytes, for `asmkb bench`'s memory per stage.
+
+use std::alloc::{GlobalAlloc, Layout};
+use std::sync::atomic::{AtomicBool, AtomicIsize, Ordering::Relaxed};
+
+static COUNTING: AtomicBool = AtomicBool::new(false);
+static LIVE: AtomicIsize = AtomicIsize::new(0);
+static PEAK: AtomicIsize = AtomicIsize::new(0);
+
+/// A global allocator that counts the bytes it hands out while a [`Meter`] is running
+/// (the binary's and the benches' allocator is `Counting<MiMalloc>`). Off, it costs
+/// one relaxed load per call; on, two relaxed atomic adds and a compare.
+pub struct Counting<A>(pub A);
+
+impl<A> Counting<A> {
+    #[inline]
+    fn grew(by: usize) {
+        if COUNTING.load(Relaxed) {
+            let now = LIVE.fetch_add(by as isize, Relaxed) + by as isize;
+            if now > PEAK.load(Relaxed) {
+                PEAK.fetch_max(now, Relaxed);
+            }
+        }
+    }
+
+    #[inline]
+    fn shrank(by: usize) {
+        if COUNTING.load(Relaxed) {
+            LIVE.fetch_sub(by as isize, Relaxed);
+        }
+    }
+}
+
+// SAFETY: every call is forwarded unchanged to the wrapped allocator; the counters are
+// plain atomics that never allocate.
+unsafe impl<A: GlobalAlloc> GlobalAlloc for Counting<A> {
+    #[inline]
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        // SAFETY: forwarded with the caller's layout.
+        let p = unsafe { self.0.alloc(layout) };
+        if !p.is_null() {
+            Self::grew(layout.size());
+        }
+        p
+    }
+
+    #[inline]
+    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
+        // SAFETY: forwarded with the caller's layout.
+        let p = unsafe { self.0.alloc_zeroed(layout) };
+        if !p.is_null() {
+            Self::grew(layout.size());
+        }
+        p
+    }
+
+    #[inline]
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: forwarded with the caller's pointer and layout.
+        unsafe { self.0.dealloc(ptr, layout) };
+        Self::shrank(layout.size());
+    }
+
+    #[inline]
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        // SAFETY: forwarded with the caller's pointer, layout and size.
+        let p = unsafe { self.0.realloc(ptr, layout, new_size) };
+        if !p.is_null() {
+            if new_size >= layout.size() {
+                Self::grew(new_size - layout.size());
+            } else {
+                Self::shrank(layout.size() - new_size);
+            }
+        }
+        p
+    }
+}
+
+/// Measures the heap between two points: the peak of live bytes above the level at
+/// [`Meter::start`] and the bytes still live when [`Meter::read`] is called. Meters do not nest
+/// (one peak counter); they measure the whole process, every thread.
+pub struct Meter {
+    base: isize,
+}
+
+/// What a [`Meter`] saw.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct HeapUse {
+    /// The most bytes live at once above the start level.
+    pub peak: u64,
+    /// Bytes live at the stop above the start level (0 if fewer).
+    pub retained: u64,
+}
+
+impl Meter {
+    /// Starts counting (if the global allocator is a [`Counting`]: otherwise every
+    /// figure stays 0).
+    pub fn start() -> Meter {
+        COUNTING.store(true, Relaxed);
+        let base = LIVE.load(Relaxed);
+        PEAK.store(base, Relaxed);
+        Meter { base }
+    }
+
+    /// The figures so far; counting goes on.
+    pub fn read(&self) -> HeapUse {
+        let d = |v: isize| (v - self.base).max(0) as u64;
+        HeapUse {
+            peak: d(PEAK.load(Relaxed)),
+            retained: d(LIVE.load(Relaxed)),
+        }
+    }
+}

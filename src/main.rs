@@ -1,7 +1,9 @@
 // mimalloc: the pipeline allocates many small strings and vectors (terms, literals,
 // tree nodes); it halved Monte Carlo time against glibc's allocator (BENCHMARKS.md).
+// `Counting` lets `asmkb bench` measure the heap per stage; it counts nothing otherwise.
 #[global_allocator]
-static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+static GLOBAL: asmkb::allocator::Counting<mimalloc::MiMalloc> =
+    asmkb::allocator::Counting(mimalloc::MiMalloc);
 
 fn main() -> std::process::ExitCode {
     quiet_broken_pipe();

@@ -188,8 +188,13 @@ pub const DEFAULT_MAX_TREE_NODES: usize = 1_000_000;
 #[derive(Clone, Debug)]
 pub struct PlanLimits {
     pub htn: HtnLimits,
-    /// Trees of more nodes than this (SubTrees expanded) are refused.
+    /// Trees of more nodes than this (SubTrees expanded) are refused, unless
+    /// `tree_growth` allows more.
     pub max_tree_nodes: usize,
+    /// A tree may also have this many expanded nodes per node as written (SubTrees
+    /// counted once), so the bound grows with the mission while a SubTree bomb (each
+    /// level naming the next twice) is still refused; 0 makes `max_tree_nodes` fixed.
+    pub tree_growth: usize,
 }
 
 impl Default for PlanLimits {
@@ -197,17 +202,35 @@ impl Default for PlanLimits {
         PlanLimits {
             htn: HtnLimits::default(),
             max_tree_nodes: DEFAULT_MAX_TREE_NODES,
+            tree_growth: 16,
         }
     }
 }
 
 impl PlanLimits {
-    /// A tree of more than `max_tree_nodes` nodes is a limit failure. The nodes counted
-    /// are the built tree's: every SubTree instance with its body.
+    /// The bound for a tree of `written` nodes as written.
+    pub fn tree_node_limit(&self, written: usize) -> usize {
+        self.max_tree_nodes
+            .max(self.tree_growth.saturating_mul(written))
+    }
+
+    /// The most nodes read from an XML text of `len` bytes (a node takes at least 4
+    /// bytes, `<A/>`): with a growing bound, what the text can hold.
+    pub fn read_limit(&self, len: usize) -> usize {
+        if self.tree_growth == 0 {
+            self.max_tree_nodes
+        } else {
+            self.max_tree_nodes.max(len / 4)
+        }
+    }
+
+    /// A tree of more nodes than [`PlanLimits::tree_node_limit`] is a limit failure.
+    /// The nodes counted are the built tree's: every SubTree instance with its body.
     pub fn check_tree(&self, doc: &BehaviorTreeDoc, what: &str) -> Result<(), Failure> {
         let n = doc.node_count();
         let built = bt::engine::expanded_node_count(doc);
-        if n.max(built) <= self.max_tree_nodes {
+        let limit = self.tree_node_limit(n);
+        if n.max(built) <= limit {
             return Ok(());
         }
         let shown = if built == usize::MAX {
@@ -215,12 +238,16 @@ impl PlanLimits {
         } else {
             n.max(built).to_string()
         };
+        let why = if limit > self.max_tree_nodes {
+            format!(" ({} per node of the tree as written)", self.tree_growth)
+        } else {
+            String::new()
+        };
         Err(Failure::Limit(
             Diagnostic::error(
                 "tree-limit",
                 format!(
-                    "{what} has {shown} nodes with its SubTrees expanded, more than the limit of {}",
-                    self.max_tree_nodes
+                    "{what} has {shown} nodes with its SubTrees expanded, more than the limit of {limit}{why}"
                 ),
             )
             .hint("raise the limit with --max-tree-nodes N"),

@@ -327,4 +327,20 @@ fn bench_defaults_give_an_exponent_and_small_sizes_say_why_not() {
         ),
         "{text}"
     );
+    // the heap per stage, from the binary's counting allocator: loading the shipped KB
+    // takes megabytes, and the 20-part mission's row says so
+    assert!(text.contains("peak heap per stage"), "{text}");
+    let row = text
+        .lines()
+        .skip_while(|l| !l.starts_with("peak heap"))
+        .find(|l| l.trim_start().starts_with("20 "))
+        .unwrap_or_else(|| panic!("no 20-part memory row in {text}"));
+    let load_mb: f64 = row
+        .split_whitespace()
+        .nth(2)
+        .unwrap()
+        .trim_end_matches("MB")
+        .parse()
+        .unwrap();
+    assert!(load_mb > 1.0, "{row}");
 }

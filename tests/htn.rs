@@ -398,6 +398,7 @@ fn limits_end_the_search() {
     let problem = task_problem(&r.kb, &r.model, &mission_plan(&path)).unwrap();
     let limits = HtnLimits {
         max_expansions: 50,
+        expansions_per_step: 0,
         ..HtnLimits::default()
     };
     let e = plan_tasks(&problem, &domain, &limits).unwrap_err();

@@ -120,3 +120,48 @@ fn ticks_of_a_run() {
     let err = limited(&["run", PAPER, "--max-ticks", "0"]);
     assert!(err.contains("stopped after 0 ticks"), "{err}");
 }
+
+/// The limits that count work grow with the mission unless a flag fixes them (#26):
+/// a 100,000-part mission plans and builds its tree with the defaults, while a small
+/// mission's runaway is still stopped where it was.
+#[test]
+fn work_limits_scale_with_the_mission_unless_given() {
+    use asmkb::htn::HtnLimits;
+    use asmkb::workspace::PlanLimits;
+    let d = HtnLimits::default();
+    // small missions keep the fixed floor, large ones get a per-step allowance
+    assert_eq!(d.for_steps(10).max_expansions, d.max_expansions);
+    assert_eq!(d.for_steps(100_000).max_expansions, 500 * 100_000);
+    assert_eq!(d.for_steps(10).timeout, d.timeout);
+    assert_eq!(
+        d.for_steps(100_000).timeout,
+        std::time::Duration::from_secs(100)
+    );
+    // a bound given is fixed: no allowance per step
+    let fixed = HtnLimits {
+        max_expansions: 50,
+        expansions_per_step: 0,
+        ..HtnLimits::default()
+    };
+    assert_eq!(fixed.for_steps(100_000).max_expansions, 50);
+    // trees: 16 expanded nodes per node as written, above the floor
+    let p = PlanLimits::default();
+    assert_eq!(p.tree_node_limit(1_000), p.max_tree_nodes);
+    assert_eq!(p.tree_node_limit(1_300_171), 16 * 1_300_171);
+    let fixed = PlanLimits {
+        tree_growth: 0,
+        ..PlanLimits::default()
+    };
+    assert_eq!(fixed.tree_node_limit(1_300_171), fixed.max_tree_nodes);
+    // on the command line, a flag given fixes the bound: the paper example's 3 steps
+    // with --max-expansions 5 stop at 5, not at 5 or 500 per step
+    let err = limited(&["plan", PAPER, "--tasks", "--max-expansions", "5"]);
+    assert!(err.contains("expansions limit (5)"), "{err}");
+    // and the help says how the defaults grow
+    let o = asmkb(&["plan", "--help"]);
+    let help = String::from_utf8_lossy(&o.stdout);
+    assert!(help.contains("or 500 per mission step when more"), "{help}");
+    let o = asmkb(&["bt", "--help"]);
+    let help = String::from_utf8_lossy(&o.stdout);
+    assert!(help.contains("or 16 per node"), "{help}");
+}

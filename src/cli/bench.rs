@@ -6,6 +6,7 @@ use std::time::{Duration, Instant};
 use serde_json::json;
 
 use super::{Failure, KbArgs, RuleArgs, load_all, write_atomically};
+use crate::allocator::Meter;
 use crate::bt;
 use crate::generate::{GenSpec, Shape, generate};
 use crate::htn;
@@ -15,16 +16,26 @@ use crate::mission_planner;
 /// The stages, in pipeline order.
 pub const STAGES: &[&str] = &["load", "rules", "order", "tasks", "bt", "xml", "ticks"];
 
-/// One size's figures: median seconds per stage.
+/// One size's figures: median seconds per stage, and the most heap each stage held
+/// at once above what was live when it started (the largest over the repetitions).
 pub struct Row {
     pub parts: usize,
     pub attachments: usize,
     pub seconds: Vec<f64>,
+    pub peak_bytes: Vec<u64>,
+    /// Heap bytes the stage left live (its output, and what it failed to free).
+    pub retained_bytes: Vec<u64>,
 }
 
 fn median(mut v: Vec<Duration>) -> f64 {
     v.sort();
     v[v.len() / 2].as_secs_f64()
+}
+
+/// Keeps the larger of the meter's figures and those in `slot` (peak, retained).
+fn peak(slot: &mut (u64, u64), m: &Meter) {
+    let u = m.read();
+    *slot = (slot.0.max(u.peak), slot.1.max(u.retained));
 }
 
 fn internal(e: impl std::fmt::Display) -> Failure {
@@ -56,25 +67,29 @@ pub fn measure(
     let limits = rules.limits()?;
     let plan_limits = rules.plan.limits()?;
     let mut t: Vec<Vec<Duration>> = vec![Vec::new(); STAGES.len()];
+    let mut mem: Vec<(u64, u64)> = vec![(0, 0); STAGES.len()];
     let mut attachments = 0;
     for rep in 0..reps.max(1) {
         let stage = |k: usize| progress((rep * STAGES.len() + k) as u64);
-        let s = Instant::now();
+        let (m, s) = (Meter::start(), Instant::now());
         let mut k = load_all(kb, Some(&path))?;
         t[0].push(s.elapsed());
+        peak(&mut mem[0], &m);
         stage(1);
-        let s = Instant::now();
+        let (m, s) = (Meter::start(), Instant::now());
         let model = k.materialize(&program, &limits).map_err(internal)?;
         t[1].push(s.elapsed());
+        peak(&mut mem[1], &m);
         stage(2);
         let problem = k.plan_problem(&model)?;
         attachments = problem.attachments.len();
-        let s = Instant::now();
+        let (m, s) = (Meter::start(), Instant::now());
         let mp =
             mission_planner::plan(&problem).map_err(|e| Failure::Invalid(vec![(&e).into()]))?;
         t[2].push(s.elapsed());
+        peak(&mut mem[2], &m);
         stage(3);
-        let s = Instant::now();
+        let (m, s) = (Meter::start(), Instant::now());
         let dom = domain::load_domain(&k, &model)
             .map_err(|es| Failure::Invalid(es.iter().map(Into::into).collect()))?;
         let tp = domain::task_problem(&k, &model, &mp)
@@ -82,22 +97,26 @@ pub fn measure(
         let plan = htn::plan_tasks_owned(tp, &dom, &plan_limits.htn)
             .map_err(|e| Failure::Invalid(vec![(&e).into()]))?;
         t[3].push(s.elapsed());
+        peak(&mut mem[3], &m);
         stage(4);
         let pol = policy::repair_policy(&model)?;
-        let s = Instant::now();
+        let (m, s) = (Meter::start(), Instant::now());
         let doc = bt::synthesize(&plan, &pol).map_err(|e| Failure::Invalid(vec![(&e).into()]))?;
         t[4].push(s.elapsed());
+        peak(&mut mem[4], &m);
         stage(5);
         plan_limits.check_tree(&doc, "the synthesized tree")?;
-        let s = Instant::now();
+        let (m, s) = (Meter::start(), Instant::now());
         let xml = bt::write_xml(&doc);
         let back = bt::read_xml(&xml)
             .map_err(|es| Failure::Invalid(es.iter().map(Into::into).collect()))?;
         t[5].push(s.elapsed());
+        peak(&mut mem[5], &m);
         stage(6);
-        let s = Instant::now();
+        let (m, s) = (Meter::start(), Instant::now());
         let (report, _) = super::run_tree(&plan, &back, &pol, 1_000_000)?;
         t[6].push(s.elapsed());
+        peak(&mut mem[6], &m);
         stage(7);
         if !report.goal_reached {
             return Err(internal(format!(
@@ -110,12 +129,23 @@ pub fn measure(
         parts,
         attachments,
         seconds: t.into_iter().map(median).collect(),
+        peak_bytes: mem.iter().map(|m| m.0).collect(),
+        retained_bytes: mem.iter().map(|m| m.1).collect(),
     })
 }
 
 /// Least-squares slope of log(time) on log(size) over the rows with size >= `from`.
 pub fn exponent(rows: &[Row], stage: usize, from: usize) -> Option<f64> {
     log_log_fit(rows.iter().map(|r| (r.parts, r.seconds[stage])), from).map(|(slope, _)| slope)
+}
+
+/// The same slope for a stage's peak heap bytes.
+pub fn memory_exponent(rows: &[Row], stage: usize, from: usize) -> Option<f64> {
+    log_log_fit(
+        rows.iter().map(|r| (r.parts, r.peak_bytes[stage] as f64)),
+        from,
+    )
+    .map(|(slope, _)| slope)
 }
 
 /// The least-squares line of ln(seconds) on ln(size) through the points of size >=
@@ -185,8 +215,11 @@ pub fn cmd_bench(kb: &KbArgs, rules: &RuleArgs, set: &Settings) -> Result<(), Fa
             "rows": rows.iter().map(|r| json!({
                 "parts": r.parts, "attachments": r.attachments,
                 "seconds": STAGES.iter().zip(&r.seconds).map(|(s, t)| (s.to_string(), json!(t))).collect::<serde_json::Map<_, _>>(),
+                "peak_bytes": STAGES.iter().zip(&r.peak_bytes).map(|(s, b)| (s.to_string(), json!(b))).collect::<serde_json::Map<_, _>>(),
+                "retained_bytes": STAGES.iter().zip(&r.retained_bytes).map(|(s, b)| (s.to_string(), json!(b))).collect::<serde_json::Map<_, _>>(),
             })).collect::<Vec<_>>(),
             "exponents": STAGES.iter().enumerate().map(|(i, s)| (s.to_string(), json!(exponent(&rows, i, from)))).collect::<serde_json::Map<_, _>>(),
+            "memory_exponents": STAGES.iter().enumerate().map(|(i, s)| (s.to_string(), json!(memory_exponent(&rows, i, from)))).collect::<serde_json::Map<_, _>>(),
             "fit_from": from,
             "exponent_note": note,
         });
@@ -205,20 +238,49 @@ pub fn cmd_bench(kb: &KbArgs, rules: &RuleArgs, set: &Settings) -> Result<(), Fa
         }
         println!(" {:>8.2}ms", r.seconds.iter().sum::<f64>() * 1000.0);
     }
-    match note {
-        Some(why) => println!("{why}"),
-        None => {
-            print!("{:>14}", format!("exp >= {from}"));
-            for i in 0..STAGES.len() {
-                match exponent(&rows, i, from) {
-                    Some(e) => print!(" {e:>10.2}"),
-                    None => print!(" {:>10}", "-"),
-                }
-            }
-            println!();
+    exponent_line(note.is_none(), from, |i| exponent(&rows, i, from));
+    println!("peak heap per stage (MB above the stage's start):");
+    for r in &rows {
+        print!("{:>7} {:>6}", r.parts, r.attachments);
+        for b in &r.peak_bytes {
+            print!(" {:>8.1}MB", *b as f64 / 1e6);
         }
+        println!(
+            " {:>8.1}MB",
+            r.peak_bytes.iter().copied().max().unwrap_or(0) as f64 / 1e6
+        );
+    }
+    exponent_line(note.is_none(), from, |i| memory_exponent(&rows, i, from));
+    println!("heap each stage left live (MB; the total is what the pipeline holds at the end):");
+    for r in &rows {
+        print!("{:>7} {:>6}", r.parts, r.attachments);
+        for b in &r.retained_bytes {
+            print!(" {:>8.1}MB", *b as f64 / 1e6);
+        }
+        println!(
+            " {:>8.1}MB",
+            r.retained_bytes.iter().sum::<u64>() as f64 / 1e6
+        );
+    }
+    if let Some(why) = note {
+        println!("{why}");
     }
     Ok(())
+}
+
+/// The row of growth exponents under a table, when there are sizes to fit.
+fn exponent_line(fitted: bool, from: usize, exp: impl Fn(usize) -> Option<f64>) {
+    if !fitted {
+        return;
+    }
+    print!("{:>14}", format!("exp >= {from}"));
+    for i in 0..STAGES.len() {
+        match exp(i) {
+            Some(e) => print!(" {e:>10.2}"),
+            None => print!(" {:>10}", "-"),
+        }
+    }
+    println!();
 }
 
 /// The smallest size the growth exponents are fitted from (smaller missions measure

@@ -158,7 +158,7 @@ pub fn cmd_run(
                         .hint("save the tree as UTF-8"),
                 ])
             })?;
-            let doc = bt::xml::read_xml_limited(&text, rules.plan.max_tree_nodes).map_err(
+            let doc = bt::xml::read_xml_limited(&text, rules.plan.read_limit(text.len())).map_err(
                 |es| match es
                     .iter()
                     .find(|e| matches!(e, bt::BtError::TooManyNodes { .. }))

@@ -64,7 +64,7 @@ pub fn run_identity(
     inputs.push((
         "options".into(),
         format!(
-            "{options} --max-facts {} --timeout {} --max-expansions {} --max-plan-depth {} --plan-timeout {} --max-tree-nodes {}",
+            "{options} --max-facts {} --timeout {} --max-expansions {:?} --max-plan-depth {} --plan-timeout {:?} --max-tree-nodes {:?}",
             rules.max_facts, rules.timeout, p.htn.max_expansions, p.htn.max_plan_depth, p.htn.plan_timeout, p.max_tree_nodes
         )
         .into_bytes(),

@@ -133,74 +133,93 @@ impl RuleArgs {
 pub use crate::workspace::DEFAULT_MAX_TREE_NODES;
 
 /// How far the task planner (HTN) searches; reaching a bound is exit 3 with the flag
-/// to raise it (shown under "Planner and tree limits").
+/// to raise it (shown under "Planner and tree limits"). The bounds that count work
+/// grow with the mission unless given.
 #[derive(Debug, Args, Clone)]
 pub struct HtnLimitArgs {
     /// Stop the task planner (HTN) after this many expansions (methods and primitives
-    /// tried, whole plan).
-    #[arg(help_heading = LIMITS_HEADING, long, value_name = "N", default_value_t = crate::htn::HtnLimits::default().max_expansions, value_parser = flags::max_expansions)]
-    pub max_expansions: u64,
+    /// tried, whole plan) [default: 1,000,000, or 500 per mission step when more]
+    #[arg(help_heading = LIMITS_HEADING, long, value_name = "N", value_parser = flags::max_expansions)]
+    pub max_expansions: Option<u64>,
     /// Stop the task planner when a step's decomposition nests deeper than this.
     #[arg(help_heading = LIMITS_HEADING, long, value_name = "N", default_value_t = crate::htn::HtnLimits::default().max_depth, value_parser = flags::max_plan_depth)]
     pub max_plan_depth: usize,
-    /// Stop the task planner after this many seconds.
-    #[arg(help_heading = LIMITS_HEADING, long, value_name = "SECONDS", default_value_t = crate::htn::HtnLimits::default().timeout.as_secs_f64(), value_parser = flags::seconds)]
-    pub plan_timeout: f64,
+    /// Stop the task planner after this many seconds [default: 10, or 1 ms per mission
+    /// step when more]
+    #[arg(help_heading = LIMITS_HEADING, long, value_name = "SECONDS", value_parser = flags::seconds)]
+    pub plan_timeout: Option<f64>,
 }
 
 impl Default for HtnLimitArgs {
     fn default() -> Self {
-        let h = crate::htn::HtnLimits::default();
         HtnLimitArgs {
-            max_expansions: h.max_expansions,
-            max_plan_depth: h.max_depth,
-            plan_timeout: h.timeout.as_secs_f64(),
+            max_expansions: None,
+            max_plan_depth: crate::htn::HtnLimits::default().max_depth,
+            plan_timeout: None,
         }
     }
 }
 
 /// How far the task planner searches and how large a tree may grow; reaching a bound
 /// is exit 3 with the flag to raise it (shown under "Planner and tree limits").
-#[derive(Debug, Args, Clone)]
+#[derive(Debug, Args, Clone, Default)]
 pub struct PlanLimitArgs {
     #[command(flatten)]
     pub htn: HtnLimitArgs,
-    /// Refuse a behavior tree of more nodes than this (synthesized by `bt` and `run`, or
-    /// read with `run --tree`).
-    #[arg(help_heading = LIMITS_HEADING, long, value_name = "N", default_value_t = DEFAULT_MAX_TREE_NODES, value_parser = flags::max_tree_nodes)]
-    pub max_tree_nodes: usize,
-}
-
-impl Default for PlanLimitArgs {
-    fn default() -> Self {
-        PlanLimitArgs {
-            htn: HtnLimitArgs::default(),
-            max_tree_nodes: DEFAULT_MAX_TREE_NODES,
-        }
-    }
+    /// Refuse a behavior tree of more nodes than this, SubTrees expanded (synthesized
+    /// by `bt` and `run`, or read with `run --tree`) [default: 1,000,000, or 16 per node
+    /// of the tree as written when more]
+    #[arg(help_heading = LIMITS_HEADING, long, value_name = "N", value_parser = flags::max_tree_nodes)]
+    pub max_tree_nodes: Option<usize>,
 }
 
 impl PlanLimitArgs {
     /// The planner's and the tree's limits; a timeout that is not a positive number is a
-    /// usage error.
+    /// usage error. A bound given is fixed; one left out grows with the mission.
     pub fn limits(&self) -> Result<PlanLimits, Failure> {
+        let d = PlanLimits::default();
+        let mut htn = d.htn.clone();
+        htn.max_depth = self.htn.max_plan_depth;
+        if let Some(n) = self.htn.max_expansions {
+            htn.max_expansions = n;
+            htn.expansions_per_step = 0;
+        }
+        if let Some(t) = self.htn.plan_timeout {
+            htn.timeout = crate::workspace::seconds(t, "--plan-timeout")?;
+            htn.time_per_step = std::time::Duration::ZERO;
+        }
+        let (max_tree_nodes, tree_growth) = match self.max_tree_nodes {
+            Some(n) => (n, 0),
+            None => (d.max_tree_nodes, d.tree_growth),
+        };
         Ok(PlanLimits {
-            htn: crate::htn::HtnLimits {
-                max_expansions: self.htn.max_expansions,
-                max_depth: self.htn.max_plan_depth,
-                timeout: crate::workspace::seconds(self.htn.plan_timeout, "--plan-timeout")?,
-            },
-            max_tree_nodes: self.max_tree_nodes,
+            htn,
+            max_tree_nodes,
+            tree_growth,
         })
+    }
+
+    /// The tree limits alone (the planner's are not needed to check a tree).
+    fn tree_limits(&self) -> PlanLimits {
+        let d = PlanLimits::default();
+        match self.max_tree_nodes {
+            Some(n) => PlanLimits {
+                max_tree_nodes: n,
+                tree_growth: 0,
+                ..d
+            },
+            None => d,
+        }
     }
 
     /// A tree of more than `--max-tree-nodes` nodes is a limit failure (exit 3).
     pub fn check_tree(&self, doc: &crate::bt::BehaviorTreeDoc, what: &str) -> Result<(), Failure> {
-        PlanLimits {
-            htn: Default::default(),
-            max_tree_nodes: self.max_tree_nodes,
-        }
-        .check_tree(doc, what)
+        self.tree_limits().check_tree(doc, what)
+    }
+
+    /// The most nodes `run --tree` reads from an XML text of `len` bytes.
+    pub fn read_limit(&self, len: usize) -> usize {
+        self.tree_limits().read_limit(len)
     }
 }
 

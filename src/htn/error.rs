@@ -8,6 +8,12 @@ use thiserror::Error;
 use crate::diag::{Diagnostic, Location};
 
 /// Bounds on one search. Every search ends: a plan, no plan, or one of these reached.
+///
+/// The expansion and time bounds grow with the mission: a plan of N steps may take
+/// `max(max_expansions, expansions_per_step * N)` expansions and `max(timeout,
+/// time_per_step * N)`, so that a 100,000-part mission plans with the defaults while a
+/// runaway decomposition of a small one is still stopped early. A per-step figure of 0
+/// makes its bound fixed (what a bound given on the command line is).
 #[derive(Debug, Clone, PartialEq)]
 pub struct HtnLimits {
     /// Expansions (method applications plus primitive applications tried), whole plan.
@@ -16,15 +22,41 @@ pub struct HtnLimits {
     pub max_depth: usize,
     /// Wall-clock time for the whole plan.
     pub timeout: Duration,
+    /// Expansions allowed per mission step, when that is more than `max_expansions`.
+    pub expansions_per_step: u64,
+    /// Time allowed per mission step, when that is more than `timeout`.
+    pub time_per_step: Duration,
 }
 
 impl Default for HtnLimits {
-    /// 1,000,000 expansions, depth 500, 10 s.
+    /// 1,000,000 expansions or 500 per step, depth 500, 10 s or 1 ms per step.
     fn default() -> Self {
         HtnLimits {
             max_expansions: 1_000_000,
             max_depth: 500,
             timeout: Duration::from_secs(10),
+            expansions_per_step: 500,
+            time_per_step: Duration::from_millis(1),
+        }
+    }
+}
+
+impl HtnLimits {
+    /// The bounds in force for a plan of `steps` mission steps (per-step figures
+    /// folded in, and then 0).
+    pub fn for_steps(&self, steps: usize) -> HtnLimits {
+        let n = steps as u64;
+        HtnLimits {
+            max_expansions: self
+                .max_expansions
+                .max(self.expansions_per_step.saturating_mul(n)),
+            max_depth: self.max_depth,
+            timeout: self.timeout.max(
+                self.time_per_step
+                    .saturating_mul(steps.min(u32::MAX as usize) as u32),
+            ),
+            expansions_per_step: 0,
+            time_per_step: Duration::ZERO,
         }
     }
 }

@@ -1265,6 +1265,7 @@ fn search(
     limits: &HtnLimits,
 ) -> Result<(Vec<Task>, Vec<PlannedPrimitive>), HtnError> {
     let start = Instant::now();
+    let limits = &limits.for_steps(problem.steps.len());
     let (c, initial) = Compiled::new(domain, problem);
     let state = IState::new(initial);
     let mut s = Search {

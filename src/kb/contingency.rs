@@ -88,7 +88,7 @@ pub fn fault_catalog(model: &Model) -> Result<FaultCatalog, Vec<Diagnostic>> {
         let pred = p(local);
         let m = by.entry(local).or_default();
         for row in model.facts(&pred) {
-            let o = model.origin(&pred, &row).cloned();
+            let o = model.origin(&pred, &row);
             m.entry(row[0].clone())
                 .or_default()
                 .push((row[1].clone(), o));
@@ -295,7 +295,7 @@ impl Reasoner {
         for local in READS {
             let p = Pred::iri(&vocab::asm(local));
             for row in model.facts(&p) {
-                let o = model.origin(&p, &row).cloned().unwrap_or(Origin {
+                let o = model.origin(&p, &row).unwrap_or(Origin {
                     file: "<derived>".into(),
                     line: None,
                 });

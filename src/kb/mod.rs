@@ -270,7 +270,7 @@ impl KnowledgeBase {
         let inserter = {
             let store = store.clone();
             std::thread::spawn(move || -> Result<(), KbError> {
-                let mut loader = store.bulk_loader();
+                let mut loader = bulk_loader(&store);
                 for batch in rx {
                     loader.load_quads(batch).map_err(store_err)?;
                 }
@@ -786,9 +786,19 @@ impl KnowledgeBase {
     }
 }
 
+/// The store's bulk loader with batches of 16,000 quads. Its default batch is
+/// 1,000,000 quads, a 200 MB buffer allocated up front and filled before the first
+/// insert, which the in-memory store (inserting quad by quad) gains nothing from.
+fn bulk_loader(store: &Store) -> oxigraph::store::BulkLoader<'_> {
+    store
+        .bulk_loader()
+        .with_num_threads(1)
+        .with_max_memory_size_in_megabytes(16)
+}
+
 /// Inserts many quads at once (the bulk loader, committed).
 fn bulk_insert(store: &Store, quads: impl IntoIterator<Item = Quad>) -> Result<(), KbError> {
-    let mut loader = store.bulk_loader();
+    let mut loader = bulk_loader(store);
     loader.load_quads(quads).map_err(store_err)?;
     loader.commit().map_err(store_err)
 }

@@ -164,15 +164,9 @@ impl KnowledgeBase {
         let mut add = |db: &mut Database, file: &'a str, triple: &Triple| {
             let origin = match provenance.get(triple) {
                 Some(loc) => origin_of(&loc.file, loc.line, db),
-                // a loaded file's triple: its line, found in the file's text
-                None => {
-                    let line = self
-                        .turtle
-                        .get(file)
-                        .and_then(|ix| ix.line_of(triple))
-                        .unwrap_or(0);
-                    origin_of(file, line, db)
-                }
+                // a loaded file's triple: its line is found in the file's text when a
+                // proof shows it (the resolver below)
+                None => origin_of(file, 0, db),
             };
             let s = match &triple.subject {
                 NamedOrBlankNode::NamedNode(n) => iri_term(&mut iris, n.as_str()),
@@ -192,6 +186,21 @@ impl KnowledgeBase {
             };
             db.add(&p, &[s, o], origin);
         };
+        let turtle = self.turtle.clone();
+        db.resolve_lines_with(std::sync::Arc::new(
+            move |file: &str, pred: &rules::Pred, args: &[rules::Term]| {
+                let (rules::Pred::Iri(p), [s, o]) = (pred, args) else {
+                    return None;
+                };
+                let subject = match to_store_term(s) {
+                    Term::NamedNode(n) => NamedOrBlankNode::NamedNode(n),
+                    Term::BlankNode(b) => NamedOrBlankNode::BlankNode(b),
+                    _ => return None,
+                };
+                let t = Triple::new(subject, NamedNode::new_unchecked(&**p), to_store_term(o));
+                turtle.get(file)?.line_of(&t)
+            },
+        ));
         let file_of = |g: &NamedNode| by_graph.get(g.as_str()).copied().unwrap_or("<store>");
         // what the store holds (not its inferred graph), then what it does not hold yet
         // (the mission's triples, until a reader needs them there)

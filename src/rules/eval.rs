@@ -59,12 +59,18 @@ pub(crate) struct BaseRel {
     pub rows: FxMap<Row, u32>,
 }
 
+/// Finds the line of a base fact whose [`Origin`] names a file but no line, when a
+/// proof shows it: `(file, predicate, arguments)`. Looking lines up for the few facts a
+/// proof shows, not for every fact loaded, keeps the load linear in the facts alone.
+pub type LineResolver = Arc<dyn Fn(&str, &Pred, &[Term]) -> Option<usize> + Send + Sync>;
+
 /// The base facts given to [`evaluate`]: triples of the store and facts of internal
 /// relations, each with its origin.
 #[derive(Default, Clone)]
 pub struct Database {
     pub(crate) interner: Interner,
     pub(crate) origins: Vec<Origin>,
+    pub(crate) lines: Option<LineResolver>,
     pub(crate) preds: FxMap<Pred, BaseRel>,
     pub(crate) mismatch: Option<EvalError>,
     len: usize,
@@ -108,6 +114,11 @@ impl Database {
     /// Adds the triple `s p o` (`p` a full IRI).
     pub fn add_triple(&mut self, s: Term, p: &str, o: Term, origin: OriginId) {
         self.add(&Pred::iri(p), &[s, o], origin);
+    }
+
+    /// How the lines of facts whose origin has none are found ([`LineResolver`]).
+    pub fn resolve_lines_with(&mut self, f: LineResolver) {
+        self.lines = Some(f);
     }
 
     /// Number of distinct facts.
@@ -975,6 +986,7 @@ pub struct Model {
     pub(crate) tables: Vec<Table>,
     pub(crate) interner: Interner,
     pub(crate) origins: Vec<Origin>,
+    pub(crate) lines: Option<LineResolver>,
     pub(crate) prefixes: Prefixes,
     pub(crate) rules: Arc<Vec<XRule>>,
     pub(crate) rules_by_head: Arc<Vec<Vec<usize>>>,
@@ -1183,6 +1195,7 @@ struct Compiled {
 struct Start {
     interner: Interner,
     origins: Vec<Origin>,
+    lines: Option<LineResolver>,
     /// Complete from the start: the tables of the predicates without rules.
     tables: Vec<Option<Table>>,
     /// The base facts of the predicates with rules, with their origins.
@@ -1336,6 +1349,7 @@ fn compile(
         Start {
             interner,
             origins: db.origins,
+            lines: db.lines,
             tables,
             seeds,
             base_facts,
@@ -1452,6 +1466,7 @@ impl Extra<'_> {
         let mut start = Start {
             interner: self.interner,
             origins: self.origins,
+            lines: prepared.start.lines.clone(),
             tables: prepared.start.tables.clone(),
             seeds: prepared.start.seeds.clone(),
             base_facts: prepared.start.base_facts,
@@ -1521,6 +1536,7 @@ fn run(
     let Start {
         mut interner,
         origins,
+        lines,
         mut tables,
         mut seeds,
         base_facts,
@@ -1799,6 +1815,7 @@ fn run(
         tables,
         interner,
         origins,
+        lines,
         prefixes: prefixes.clone(),
         rules: c.rules.clone(),
         rules_by_head: c.rules_by_head.clone(),
@@ -1923,11 +1940,23 @@ impl Model {
     }
 
     /// The origin of a base fact.
-    pub fn origin(&self, pred: &Pred, args: &[Term]) -> Option<&Origin> {
+    pub fn origin(&self, pred: &Pred, args: &[Term]) -> Option<Origin> {
         let p = self.pred_id(pred)?;
         let t = &self.tables[p];
         let i = t.find(&self.row_of(args)?)?;
-        self.origins.get(t.origins[i] as usize)
+        let o = self.origins.get(t.origins[i] as usize)?;
+        Some(self.with_line(o, pred, args))
+    }
+
+    /// `o` with its line found by the database's [`LineResolver`] if it has none.
+    pub(crate) fn with_line(&self, o: &Origin, pred: &Pred, args: &[Term]) -> Origin {
+        match (&o.line, &self.lines) {
+            (None, Some(f)) => Origin {
+                file: o.file.clone(),
+                line: f(&o.file, pred, args),
+            },
+            _ => o.clone(),
+        }
     }
 
     /// Derived facts of IRI predicates that were not base facts, as triples.

@@ -77,7 +77,7 @@ mod view;
 mod whynot;
 
 pub use error::{EvalError, RuleError};
-pub use eval::{Database, EvalStats, Extra, Model, OriginId, Prepared, evaluate};
+pub use eval::{Database, EvalStats, Extra, LineResolver, Model, OriginId, Prepared, evaluate};
 pub use proof::{MAX_PROOF_DEPTH, Proof};
 pub use syntax::MAX_EXPR_DEPTH;
 pub use term::{

@@ -327,9 +327,14 @@ impl Model {
                 None => (None, Vec::new(), Vec::new()),
             };
             checks.extend(n.note.clone());
-            let origin = (t.heights[n.row] == 0 && t.origins[n.row] != NO_ORIGIN)
-                .then(|| self.origins[t.origins[n.row] as usize].clone());
             let args = self.terms(row);
+            let origin = (t.heights[n.row] == 0 && t.origins[n.row] != NO_ORIGIN).then(|| {
+                self.with_line(
+                    &self.origins[t.origins[n.row] as usize],
+                    &self.preds[n.pred],
+                    &args,
+                )
+            });
             built[i] = Some(Proof {
                 fact: format_fact(&self.preds[n.pred], &args, &self.prefixes),
                 pred: self.preds[n.pred].clone(),
