@@ -25,10 +25,13 @@
 //! `ASMKB_SCALE_SIZES=10,100,1000 cargo bench --bench scale`; criterion's filters work
 //! as usual (`cargo bench --bench scale -- scale/tick`). Then `asmkb bench-report
 //! --out DIR` turns `target/criterion` into a table, the exponents and one chart per
-//! stage.
+//! stage. Before timing a size, each stage runs once under a heap meter
+//! (`asmkb::allocator::Meter`); its peak goes to `scale_STAGE/PARTS/memory.json`, which
+//! bench-report turns into the memory table and exponents.
 
 #[global_allocator]
-static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+static GLOBAL: asmkb::allocator::Counting<mimalloc::MiMalloc> =
+    asmkb::allocator::Counting(mimalloc::MiMalloc);
 
 use std::hint::black_box;
 use std::path::{Path, PathBuf};
@@ -205,16 +208,48 @@ fn configure(g: &mut BenchmarkGroup<'_, WallTime>, parts: usize) {
     }
 }
 
-fn stage(
+/// Where criterion writes (`CRITERION_HOME`, else `TARGET/criterion`).
+fn criterion_dir() -> PathBuf {
+    if let Some(d) = std::env::var_os("CRITERION_HOME") {
+        return PathBuf::from(d);
+    }
+    let target = std::env::var_os("CARGO_TARGET_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| home().join("target"));
+    target.join("criterion")
+}
+
+/// Benchmarks `work` at every size, after one call of it under a heap meter whose peak
+/// goes to `scale_NAME/PARTS/memory.json` (`{"peak_bytes", "retained_bytes"}`) beside
+/// criterion's own results, for `asmkb bench-report`'s memory table.
+fn stage<R>(
     c: &mut Criterion,
     name: &str,
     prepared: &mut [Prepared],
-    mut f: impl FnMut(&mut criterion::Bencher<'_>, &mut Prepared),
+    mut work: impl FnMut(&mut Prepared) -> R,
 ) {
     let mut g = c.benchmark_group(format!("scale/{name}"));
     for p in prepared.iter_mut() {
+        let m = asmkb::allocator::Meter::start();
+        let out = work(p);
+        let u = m.read();
+        drop(out);
+        let dir = criterion_dir()
+            .join(format!("scale_{name}"))
+            .join(p.parts.to_string());
+        if std::fs::create_dir_all(&dir).is_ok() {
+            let _ = std::fs::write(
+                dir.join("memory.json"),
+                format!(
+                    "{{\"peak_bytes\": {}, \"retained_bytes\": {}}}\n",
+                    u.peak, u.retained
+                ),
+            );
+        }
         configure(&mut g, p.parts);
-        g.bench_function(BenchmarkId::from_parameter(p.parts), |b| f(b, p));
+        g.bench_function(BenchmarkId::from_parameter(p.parts), |b| {
+            b.iter(|| work(p))
+        });
     }
     g.finish();
 }
@@ -233,43 +268,35 @@ fn scale(c: &mut Criterion) {
         })
         .collect();
     let ws = workspace();
-    stage(c, "load", &mut prepared, |b, p| {
-        b.iter(|| {
-            ws.load(Some(MissionSource::File(black_box(&p.mission))))
-                .unwrap_or_else(|_| panic!("load {}", p.mission.display()))
-        })
+    stage(c, "load", &mut prepared, |p| {
+        ws.load(Some(MissionSource::File(black_box(&p.mission))))
+            .unwrap_or_else(|_| panic!("load {}", p.mission.display()))
     });
-    stage(c, "rules", &mut prepared, |b, p| {
-        b.iter(|| p.kb.materialize(&program, &limits).expect("materialize"))
+    stage(c, "rules", &mut prepared, |p| {
+        p.kb.materialize(&program, &limits).expect("materialize")
     });
-    stage(c, "order", &mut prepared, |b, p| {
-        b.iter(|| mission_planner::plan(black_box(&p.problem)).expect("plan"))
+    stage(c, "order", &mut prepared, |p| {
+        mission_planner::plan(black_box(&p.problem)).expect("plan")
     });
-    stage(c, "replan", &mut prepared, |b, p| {
-        b.iter(|| mission_planner::replan(black_box(&p.problem), &p.done).expect("replan"))
+    stage(c, "replan", &mut prepared, |p| {
+        mission_planner::replan(black_box(&p.problem), &p.done).expect("replan")
     });
-    stage(c, "tasks", &mut prepared, |b, p| {
-        b.iter(|| {
-            let dom = domain::load_domain(&p.kb, &p.model).expect("domain");
-            let tp = domain::task_problem(&p.kb, &p.model, &p.mission_plan).expect("task problem");
-            htn::plan_tasks(&tp, &dom, &HtnLimits::default()).expect("task plan")
-        })
+    stage(c, "tasks", &mut prepared, |p| {
+        let dom = domain::load_domain(&p.kb, &p.model).expect("domain");
+        let tp = domain::task_problem(&p.kb, &p.model, &p.mission_plan).expect("task problem");
+        htn::plan_tasks(&tp, &dom, &HtnLimits::default()).expect("task plan")
     });
-    stage(c, "bt", &mut prepared, |b, p| {
-        b.iter(|| bt::synthesize(black_box(&p.task_plan), &p.policy).expect("synthesize"))
+    stage(c, "bt", &mut prepared, |p| {
+        bt::synthesize(black_box(&p.task_plan), &p.policy).expect("synthesize")
     });
-    stage(c, "xml_write", &mut prepared, |b, p| {
-        b.iter(|| bt::write_xml(black_box(&p.doc)))
+    stage(c, "xml_write", &mut prepared, |p| bt::write_xml(black_box(&p.doc)));
+    stage(c, "xml_read", &mut prepared, |p| {
+        bt::read_xml(black_box(&p.xml)).expect("read XML")
     });
-    stage(c, "xml_read", &mut prepared, |b, p| {
-        b.iter(|| bt::read_xml(black_box(&p.xml)).expect("read XML"))
-    });
-    stage(c, "tick", &mut prepared, |b, p| {
-        b.iter(|| {
-            let s = p.tree.tick_once(&mut p.world);
-            debug_assert_eq!(s, Status::Running);
-            s
-        })
+    stage(c, "tick", &mut prepared, |p| {
+        let s = p.tree.tick_once(&mut p.world);
+        debug_assert_eq!(s, Status::Running);
+        s
     });
 }
 

@@ -131,7 +131,7 @@ fn json_has_the_stable_shape() {
     for s in stages {
         let mut keys: Vec<&String> = s.as_object().unwrap().keys().collect();
         keys.sort();
-        assert_eq!(keys, ["exponent", "points", "stage"]);
+        assert_eq!(keys, ["exponent", "memory", "memory_exponent", "points", "stage"]);
         let e = s["exponent"].as_f64().unwrap();
         assert!((e - 1.5).abs() < 1e-9, "{e}");
         let pts = s["points"].as_array().unwrap();
@@ -343,4 +343,51 @@ fn bench_defaults_give_an_exponent_and_small_sizes_say_why_not() {
         .parse()
         .unwrap();
     assert!(load_mb > 1.0, "{row}");
+}
+
+/// The scale bench's heap meter writes `memory.json` beside criterion's `new/`: the
+/// report shows a memory table with its own exponent, and the JSON carries the points.
+/// A malformed one is named, never skipped silently.
+#[test]
+fn memory_beside_the_times_gives_a_memory_table_and_exponent() {
+    let dir = tempfile::tempdir().unwrap();
+    let crit = dir.path().join("criterion");
+    fake_criterion(&crit);
+    // peak heap of scale/load grows as 2,000 bytes * n (exponent 1), tick's not given
+    for n in SIZES {
+        let size_dir = crit.join("scale_load").join(n.to_string());
+        std::fs::write(
+            size_dir.join("memory.json"),
+            format!("{{\"peak_bytes\": {}, \"retained_bytes\": 0}}", 2000 * n),
+        )
+        .unwrap();
+    }
+    let c = crit.to_str().unwrap();
+    let text = ok(&asmkb(&["bench-report", "--criterion", c]));
+    let mem: Vec<&str> = text
+        .lines()
+        .skip_while(|l| !l.starts_with("peak heap of one call"))
+        .collect();
+    assert!(!mem.is_empty(), "no memory table in {text}");
+    let load = mem.iter().find(|l| l.starts_with("load")).unwrap();
+    assert!(load.contains("20.00"), "10,000 parts * 2,000 B = 20 MB: {load}");
+    assert!(load.trim_end().ends_with("1.00"), "{load}");
+    let tick = mem.iter().find(|l| l.starts_with("tick")).unwrap();
+    assert!(tick.trim_end().ends_with('-'), "{tick}");
+    let v: Value = serde_json::from_str(&ok(&asmkb(&[
+        "bench-report",
+        "--criterion",
+        c,
+        "--json",
+    ])))
+    .unwrap();
+    let load = &v["stages"][0];
+    assert_eq!(load["stage"], "load");
+    assert_eq!(load["memory"].as_array().unwrap().len(), 4);
+    assert!((load["memory_exponent"].as_f64().unwrap() - 1.0).abs() < 1e-9);
+    assert!(v["stages"][1]["memory_exponent"].is_null());
+    // a broken memory.json is an error that names it
+    std::fs::write(crit.join("scale_load").join("100").join("memory.json"), "{").unwrap();
+    let err = fails(&["bench-report", "--criterion", c]);
+    assert!(err.contains("memory.json"), "{err}");
 }

@@ -61,11 +61,13 @@ pub struct Settings<'a> {
     pub json: bool,
 }
 
-/// One stage's measurements: (parts, seconds), sorted by parts.
+/// One stage's measurements: (parts, seconds), sorted by parts; and (parts, peak heap
+/// bytes) where the bench wrote a `memory.json` beside criterion's results.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Series {
     pub stage: String,
     pub points: Vec<(usize, f64)>,
+    pub memory: Vec<(usize, f64)>,
 }
 
 fn shown(p: &Path) -> String {
@@ -190,12 +192,38 @@ pub fn collect(dir: &Path, prefix: &str, statistic: Statistic) -> Result<Vec<Ser
             continue;
         };
         let seconds = ns / 1e9;
-        match series.iter_mut().find(|s| s.stage == stage) {
-            Some(s) => s.points.push((parts, seconds)),
-            None => series.push(Series {
-                stage,
-                points: vec![(parts, seconds)],
-            }),
+        // the heap meter's figure, beside `new/` (benches/scale.rs writes it)
+        let mpath = d.parent().map(|p| p.join("memory.json"));
+        let peak = match mpath.filter(|p| p.is_file()) {
+            None => None,
+            Some(p) => match read_json(&p) {
+                Ok(v) => match v.get("peak_bytes").and_then(Value::as_f64) {
+                    Some(b) if b.is_finite() && b >= 0.0 => Some(b),
+                    _ => {
+                        errors.push(malformed(&p, "no `peak_bytes` number".into()));
+                        continue;
+                    }
+                },
+                Err(e) => {
+                    errors.push(e);
+                    continue;
+                }
+            },
+        };
+        let s = match series.iter_mut().position(|s| s.stage == stage) {
+            Some(i) => &mut series[i],
+            None => {
+                series.push(Series {
+                    stage,
+                    points: Vec::new(),
+                    memory: Vec::new(),
+                });
+                series.last_mut().expect("just pushed")
+            }
+        };
+        s.points.push((parts, seconds));
+        if let Some(b) = peak {
+            s.memory.push((parts, b));
         }
     }
     if !errors.is_empty() {
@@ -224,9 +252,10 @@ pub fn collect(dir: &Path, prefix: &str, statistic: Statistic) -> Result<Vec<Ser
             .then(a.stage.cmp(&b.stage))
     });
     for s in &mut series {
-        s.points
-            .sort_by(|a, b| a.0.cmp(&b.0).then(a.1.total_cmp(&b.1)));
-        s.points.dedup_by_key(|p| p.0);
+        for v in [&mut s.points, &mut s.memory] {
+            v.sort_by(|a, b| a.0.cmp(&b.0).then(a.1.total_cmp(&b.1)));
+            v.dedup_by_key(|p| p.0);
+        }
     }
     Ok(series)
 }
@@ -234,6 +263,11 @@ pub fn collect(dir: &Path, prefix: &str, statistic: Statistic) -> Result<Vec<Ser
 /// The growth exponent and intercept (of ln seconds on ln parts) from `from` parts up.
 pub fn fit(s: &Series, from: usize) -> Option<(f64, f64)> {
     log_log_fit(s.points.iter().copied(), from)
+}
+
+/// The same fit for the stage's peak heap.
+pub fn memory_fit(s: &Series, from: usize) -> Option<(f64, f64)> {
+    log_log_fit(s.memory.iter().copied(), from)
 }
 
 /// Milliseconds with four significant digits (`20.16`, `0.0001400`).
@@ -310,11 +344,37 @@ pub fn table(series: &[Series], from: usize, statistic: Statistic) -> String {
             grouped(from)
         ));
     }
+    if series.iter().any(|s| !s.memory.is_empty()) {
+        out.push_str(&format!(
+            "peak heap of one call, MB (the bench's heap meter)\n{:<width$}",
+            "stage"
+        ));
+        for n in &sizes {
+            out.push_str(&format!(" {:>12}", grouped(*n)));
+        }
+        out.push_str(&format!("  exponent (>= {})\n", grouped(from)));
+        for s in series {
+            out.push_str(&format!("{:<width$}", s.stage));
+            for n in &sizes {
+                let cell = s
+                    .memory
+                    .iter()
+                    .find(|p| p.0 == *n)
+                    .map(|p| format!("{:.2}", p.1 / 1e6))
+                    .unwrap_or_else(|| "-".into());
+                out.push_str(&format!(" {cell:>12}"));
+            }
+            match memory_fit(s, from) {
+                Some((e, _)) => out.push_str(&format!("  {e:.2}\n")),
+                None => out.push_str("  -\n"),
+            }
+        }
+    }
     out
 }
 
 /// The JSON report: `{"statistic", "fit_from", "stages": [{"stage", "points": [{"parts",
-/// "seconds"}], "exponent"}]}`.
+/// "seconds"}], "exponent", "memory": [{"parts", "peak_bytes"}], "memory_exponent"}]}`.
 pub fn to_json(series: &[Series], from: usize, statistic: Statistic) -> Value {
     json!({
         "statistic": statistic.key(),
@@ -323,6 +383,8 @@ pub fn to_json(series: &[Series], from: usize, statistic: Statistic) -> Value {
             "stage": s.stage,
             "points": s.points.iter().map(|(n, t)| json!({"parts": n, "seconds": t})).collect::<Vec<_>>(),
             "exponent": fit(s, from).map(|f| f.0),
+            "memory": s.memory.iter().map(|(n, b)| json!({"parts": n, "peak_bytes": b})).collect::<Vec<_>>(),
+            "memory_exponent": memory_fit(s, from).map(|f| f.0),
         })).collect::<Vec<_>>(),
     })
 }
