@@ -247,9 +247,7 @@ fn stage<R>(
             );
         }
         configure(&mut g, p.parts);
-        g.bench_function(BenchmarkId::from_parameter(p.parts), |b| {
-            b.iter(|| work(p))
-        });
+        g.bench_function(BenchmarkId::from_parameter(p.parts), |b| b.iter(|| work(p)));
     }
     g.finish();
 }
@@ -289,7 +287,9 @@ fn scale(c: &mut Criterion) {
     stage(c, "bt", &mut prepared, |p| {
         bt::synthesize(black_box(&p.task_plan), &p.policy).expect("synthesize")
     });
-    stage(c, "xml_write", &mut prepared, |p| bt::write_xml(black_box(&p.doc)));
+    stage(c, "xml_write", &mut prepared, |p| {
+        bt::write_xml(black_box(&p.doc))
+    });
     stage(c, "xml_read", &mut prepared, |p| {
         bt::read_xml(black_box(&p.xml)).expect("read XML")
     });

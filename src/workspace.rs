@@ -486,6 +486,21 @@ pub struct Pipeline {
     pub policy: RepairPolicy,
 }
 
+/// The plans of a mission without the KB they were read from
+/// ([`Workspace::plans`]).
+pub struct Plans {
+    pub mission_plan: MissionPlan,
+    pub task_plan: TaskPlan,
+    pub policy: RepairPolicy,
+}
+
+/// The task planner's inputs, read from the KB and the model.
+struct TaskInputs {
+    domain: htn::Domain,
+    problem: htn::TaskProblem,
+    policy: RepairPolicy,
+}
+
 /// The result of running a tree in the simulated world.
 pub struct RunReport {
     pub status: Status,
@@ -686,6 +701,43 @@ impl Workspace {
         done: &[String],
     ) -> Result<Pipeline, Failure> {
         let r = self.reason(Some(mission))?;
+        let (inputs, mission_plan) = Self::task_inputs(&r, done)?;
+        let (task_plan, policy) = self.plan_tasks(inputs)?;
+        Ok(Pipeline {
+            reasoned: r,
+            mission_plan,
+            task_plan,
+            policy,
+        })
+    }
+
+    /// [`Workspace::pipeline`] for a caller that needs only the plans: the KB and the
+    /// model are dropped once the task planner's inputs are read from them, before the
+    /// planner runs, so a large mission never holds the store, the facts and the task
+    /// plan at once (`asmkb bt`). The warnings come back beside the plans.
+    pub fn plans(
+        &self,
+        mission: MissionSource<'_>,
+        done: &[String],
+    ) -> Result<(Plans, Vec<Diagnostic>), Failure> {
+        let r = self.reason(Some(mission))?;
+        let (inputs, mission_plan) = Self::task_inputs(&r, done)?;
+        let warnings = r.warnings;
+        drop((r.kb, r.model));
+        let (task_plan, policy) = self.plan_tasks(inputs)?;
+        Ok((
+            Plans {
+                mission_plan,
+                task_plan,
+                policy,
+            },
+            warnings,
+        ))
+    }
+
+    /// What the task planner needs, read from the KB and the model, and the mission
+    /// plan it refines.
+    fn task_inputs(r: &Reasoned, done: &[String]) -> Result<(TaskInputs, MissionPlan), Failure> {
         r.require_mates()?;
         let problem = r.kb.plan_problem(&r.model)?;
         let idx = resolve_done(&problem, done)?;
@@ -695,25 +747,32 @@ impl Workspace {
             mission_planner::replan(&problem, &idx)
         }
         .map_err(|e| invalid(&e))?;
-        let dom = domain::load_domain(&r.kb, &r.model)
+        let domain = domain::load_domain(&r.kb, &r.model)
             .map_err(|es| Failure::Invalid(es.iter().map(Diagnostic::from).collect()))?;
-        let task_problem =
+        let problem =
             domain::task_problem(&r.kb, &r.model, &mission_plan).map_err(|e| invalid(&e))?;
-        let task_plan =
-            htn::plan_tasks_owned(task_problem, &dom, &self.rules.plan.htn).map_err(htn_failure)?;
+        let policy = policy::repair_policy(&r.model)?;
+        Ok((
+            TaskInputs {
+                domain,
+                problem,
+                policy,
+            },
+            mission_plan,
+        ))
+    }
+
+    /// The validated task plan, and the repair policy that goes with it.
+    fn plan_tasks(&self, i: TaskInputs) -> Result<(TaskPlan, RepairPolicy), Failure> {
+        let task_plan = htn::plan_tasks_owned(i.problem, &i.domain, &self.rules.plan.htn)
+            .map_err(htn_failure)?;
         htn::validate(&task_plan).map_err(|e| {
             Failure::Internal(format!(
                 "the task plan does not validate: {}",
                 Diagnostic::from(&e)
             ))
         })?;
-        let policy = policy::repair_policy(&r.model)?;
-        Ok(Pipeline {
-            reasoned: r,
-            mission_plan,
-            task_plan,
-            policy,
-        })
+        Ok((task_plan, i.policy))
     }
 
     /// The behavior tree of a pipeline's task plan, with the KB's precompiled repairs;

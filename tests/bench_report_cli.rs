@@ -131,7 +131,10 @@ fn json_has_the_stable_shape() {
     for s in stages {
         let mut keys: Vec<&String> = s.as_object().unwrap().keys().collect();
         keys.sort();
-        assert_eq!(keys, ["exponent", "memory", "memory_exponent", "points", "stage"]);
+        assert_eq!(
+            keys,
+            ["exponent", "memory", "memory_exponent", "points", "stage"]
+        );
         let e = s["exponent"].as_f64().unwrap();
         assert!((e - 1.5).abs() < 1e-9, "{e}");
         let pts = s["points"].as_array().unwrap();
@@ -370,17 +373,15 @@ fn memory_beside_the_times_gives_a_memory_table_and_exponent() {
         .collect();
     assert!(!mem.is_empty(), "no memory table in {text}");
     let load = mem.iter().find(|l| l.starts_with("load")).unwrap();
-    assert!(load.contains("20.00"), "10,000 parts * 2,000 B = 20 MB: {load}");
+    assert!(
+        load.contains("20.00"),
+        "10,000 parts * 2,000 B = 20 MB: {load}"
+    );
     assert!(load.trim_end().ends_with("1.00"), "{load}");
     let tick = mem.iter().find(|l| l.starts_with("tick")).unwrap();
     assert!(tick.trim_end().ends_with('-'), "{tick}");
-    let v: Value = serde_json::from_str(&ok(&asmkb(&[
-        "bench-report",
-        "--criterion",
-        c,
-        "--json",
-    ])))
-    .unwrap();
+    let v: Value =
+        serde_json::from_str(&ok(&asmkb(&["bench-report", "--criterion", c, "--json"]))).unwrap();
     let load = &v["stages"][0];
     assert_eq!(load["stage"], "load");
     assert_eq!(load["memory"].as_array().unwrap().len(), 4);

@@ -97,9 +97,15 @@ pub fn cmd_bt(
     mission: &Path,
     out: &BtOutputs,
 ) -> Result<(), Failure> {
-    let p = pipeline(kb, rules, mission, &[])?;
+    // the plans without the KB, and the task plan dropped once the tree is made: a
+    // large mission never holds the store, the task plan and the XML at once
+    let (p, warnings) =
+        super::workspace(kb, rules)?.plans(crate::workspace::MissionSource::File(mission), &[])?;
+    super::report(&warnings);
     let doc = bt::synthesize(&p.task_plan, &p.policy).map_err(|e| invalid(&e))?;
     rules.plan.check_tree(&doc, "the synthesized tree")?;
+    let mission_name = p.mission_plan.mission.clone();
+    drop(p);
     let xml = bt::write_xml(&doc);
     match out.xml {
         Some(path) => {
@@ -126,7 +132,7 @@ pub fn cmd_bt(
     if out.json {
         let shown = |p: Option<&Path>| p.map(|p| p.display().to_string());
         super::json_to_stdout(&json!({
-            "mission": p.mission_plan.mission,
+            "mission": mission_name,
             "trees": doc.trees.len(),
             "nodes": doc.node_count(),
             "models": doc.models.len(),
