@@ -283,7 +283,10 @@ impl Preloaded {
         for p in parsed {
             turtle.insert(
                 p.display.clone(),
-                std::sync::Arc::new(super::turtle_lines::TurtleIndex::new(&p.text, &p.prefixes)),
+                std::sync::Arc::new(super::turtle_lines::LazyIndex::new(
+                    p.text,
+                    p.prefixes.clone(),
+                )),
             );
             for (name, ns) in &p.prefixes {
                 if !prefixes.iter().any(|(n, _)| n == name) {

@@ -213,7 +213,7 @@ pub struct KnowledgeBase {
     /// The folder holding ontology/, kb/ and rules/.
     home: PathBuf,
     /// By file (as displayed): where its triples are written, for proofs.
-    turtle: FxHashMap<String, std::sync::Arc<turtle_lines::TurtleIndex>>,
+    turtle: FxHashMap<String, std::sync::Arc<turtle_lines::LazyIndex>>,
 }
 
 impl std::fmt::Debug for KnowledgeBase {
@@ -328,7 +328,7 @@ impl KnowledgeBase {
         for p in parsed {
             turtle.insert(
                 p.display.clone(),
-                std::sync::Arc::new(turtle_lines::TurtleIndex::new(&p.text, &p.prefixes)),
+                std::sync::Arc::new(turtle_lines::LazyIndex::new(p.text, p.prefixes.clone())),
             );
             for (name, ns) in &p.prefixes {
                 if !prefixes.iter().any(|(n, _)| n == name) {

@@ -9,6 +9,32 @@ use oxigraph::model::{NamedOrBlankNode, Term, Triple};
 
 use crate::vocab;
 
+/// A file's text, indexed the first time a line is asked for: most loads show no
+/// proof, and indexing a large file costs as much as parsing it.
+#[derive(Debug)]
+pub struct LazyIndex {
+    text: String,
+    prefixes: Vec<(String, String)>,
+    index: std::sync::OnceLock<TurtleIndex>,
+}
+
+impl LazyIndex {
+    pub fn new(text: String, prefixes: Vec<(String, String)>) -> LazyIndex {
+        LazyIndex {
+            text,
+            prefixes,
+            index: std::sync::OnceLock::new(),
+        }
+    }
+
+    /// [`TurtleIndex::line_of`], indexing the text on first use.
+    pub fn line_of(&self, t: &Triple) -> Option<usize> {
+        self.index
+            .get_or_init(|| TurtleIndex::new(&self.text, &self.prefixes))
+            .line_of(t)
+    }
+}
+
 /// The statements of one file's subjects, by subject IRI.
 #[derive(Debug, Default)]
 pub struct TurtleIndex {
