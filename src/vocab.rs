@@ -12,6 +12,11 @@ pub const KB: &str = "https://w3id.org/asmkb/kb#";
 pub const MISSION_BASE: &str = "https://w3id.org/asmkb/mission/";
 /// The named graph of triples derived by the rules.
 pub const INFERRED_GRAPH: &str = "https://w3id.org/asmkb/graph/inferred";
+/// `asmkb kb push` names a shipped file's graph `SHIPPED_GRAPH_BASE + its path under
+/// the home` (`.../graph/ontology/core.ttl`), the same on every machine.
+pub const SHIPPED_GRAPH_BASE: &str = "https://w3id.org/asmkb/graph/";
+/// Recorded episodes live in graphs under this base (docs/STORE.md).
+pub const EPISODE_BASE: &str = "https://w3id.org/asmkb/episode/";
 
 pub const RDF: &str = "http://www.w3.org/1999/02/22-rdf-syntax-ns#";
 pub const RDFS: &str = "http://www.w3.org/2000/01/rdf-schema#";

@@ -151,6 +151,9 @@ pub struct KbSettings {
     /// The most YAML nodes a mission may have (`--max-yaml-nodes`; `None`: scaled with
     /// the file, see [`mission::yaml::YamlLimits`]).
     pub max_yaml_nodes: Option<usize>,
+    /// SPARQL endpoints to read the KB from (`--kb-endpoint`), which graphs, and the
+    /// snapshot read (once per process: see [`crate::store`]).
+    pub remote: crate::store::kb::RemoteKb,
 }
 
 impl KbSettings {
@@ -162,6 +165,7 @@ impl KbSettings {
             no_kb: false,
             max_file_size: crate::kb::DEFAULT_MAX_FILE_SIZE,
             max_yaml_nodes: None,
+            remote: Default::default(),
         }
     }
 
@@ -508,7 +512,14 @@ impl Workspace {
         &self,
         mission: Option<MissionSource<'_>>,
     ) -> Result<(KnowledgeBase, Vec<Diagnostic>), Failure> {
-        let loaded = KnowledgeBase::load(&self.kb.sources());
+        let loaded = match self.kb.remote.graphs() {
+            Ok(remote) => {
+                let mut sources = self.kb.sources();
+                sources.remote = remote;
+                KnowledgeBase::load(&sources)
+            }
+            Err(d) => Err(d),
+        };
         let parsed =
             mission.map(|m| read_mission_partial(m, self.kb.max_file_size, self.kb.max_yaml_nodes));
         match (loaded, parsed) {

@@ -62,7 +62,15 @@ fn every_command_and_flag_has_help_text() {
 }
 
 /// The flags each group holds.
-const KB_FLAGS: &[&str] = &["home", "kb", "no-kb", "max-file-size"];
+const KB_FLAGS: &[&str] = &[
+    "home",
+    "kb",
+    "no-kb",
+    "max-file-size",
+    "kb-endpoint",
+    "kb-graph",
+    "update-endpoint",
+];
 const RULE_FLAGS: &[&str] = &["rules", "max-facts", "timeout"];
 const HTN_FLAGS: &[&str] = &["max-expansions", "max-plan-depth", "plan-timeout"];
 const TREE_FLAGS: &[&str] = &["max-tree-nodes"];
@@ -77,6 +85,9 @@ const USES: &[(&str, bool, bool, bool, bool)] = &[
     ("explain", true, true, false, false),
     ("geometry", true, true, false, false),
     ("mates", true, true, false, false),
+    ("stats", true, true, false, false),
+    // `kb push` names its store with flags of its own
+    ("kb", false, false, false, false),
     // `plan --tasks` runs the task planner; no tree is built
     ("plan", true, true, true, false),
     ("bt", true, true, true, true),

@@ -162,6 +162,13 @@ fn the_composition_root_and_the_stages_do_not_serve_http() {
 }
 
 #[test]
+fn only_the_store_requests_http() {
+    // `--kb-endpoint` and `--record-to URL`: HTTP requests stay in `store`
+    let bad = offenders(&sources(), &["ureq::"], |m| m == "store");
+    assert!(bad.is_empty(), "{}", bad.join("\n"));
+}
+
+#[test]
 fn main_is_thin() {
     let main = std::fs::read_to_string(root().join("src/main.rs")).expect("main.rs");
     let code = code_lines(&main)

@@ -97,8 +97,14 @@ fn check_rate(flag: &str, r: f64) -> Result<(), Failure> {
     }
 }
 
-fn reasoner(p: &super::Pipeline) -> Result<Reasoner, Failure> {
-    Reasoner::new(&p.reasoned.kb, &p.reasoned.model).map_err(Failure::Invalid)
+/// The rule-based decider, with the statistics snapshot of past episodes.
+fn reasoner(
+    kb: &KbArgs,
+    episodes: &super::store::EpisodeArgs,
+    p: &super::Pipeline,
+) -> Result<Reasoner, Failure> {
+    let learning = super::store::learning(kb, episodes, p)?;
+    Reasoner::learning(&p.reasoned.kb, &p.reasoned.model, &learning).map_err(Failure::Invalid)
 }
 
 /// `asmkb run MISSION` with faults injected, a journal, or a resume.
@@ -116,6 +122,7 @@ pub fn cmd_run_faults(
     resume: Option<&Path>,
     max_ticks: usize,
     how: Anticipation,
+    episodes: &super::store::EpisodeArgs,
 ) -> Result<(), Failure> {
     check_rate("--fault-rate", fault_rate)?;
     if let (Some(j), Some(r)) = (journal, resume)
@@ -134,7 +141,9 @@ pub fn cmd_run_faults(
     }
     let p = pipeline(kb, rules, mission, &[])?;
     let faults = parse_faults(inject, &p)?;
-    let mut decide = reasoner(&p)?;
+    let mut decide = reasoner(kb, episodes, &p)?;
+    let recording = super::store::Recording::open(kb, episodes, &p, "run", decide.kinds())?;
+    let started = std::time::SystemTime::now();
     let opts = RunOptions {
         faults,
         fault_rate,
@@ -191,6 +200,15 @@ pub fn cmd_run_faults(
     print_report(&report, explain, json);
     if how.timing {
         print_timing(&report);
+    }
+    if let Some(rec) = &recording {
+        rec.record(
+            &report,
+            started,
+            std::time::SystemTime::now(),
+            Some(("run", 0, seed)),
+        );
+        rec.finish()?;
     }
     if report.success() {
         Ok(())
@@ -295,6 +313,7 @@ pub struct EvalArgs {
     pub quiet: bool,
     pub max_ticks: usize,
     pub threads: Option<usize>,
+    pub episodes: super::store::EpisodeArgs,
 }
 
 fn usage(msg: String, hint: &str) -> Failure {
@@ -425,7 +444,15 @@ pub fn cmd_eval(
         Some(m) => parse_mix(m, &catalog)?,
         None => Default::default(),
     };
-    let mut decide = reasoner(&p)?;
+    let mut decide = reasoner(kb, &a.episodes, &p)?;
+    let recording = super::store::Recording::open(kb, &a.episodes, &p, "eval", decide.kinds())?;
+    let on_trial = recording.clone().map(|rec| {
+        eval::TrialHook(std::sync::Arc::new(
+            move |t: &eval::TrialInfo, r: &crate::contingency::engine::RunReport| {
+                rec.record(r, t.started, t.ended, Some((t.arm.name(), t.trial, t.seed)))
+            },
+        ))
+    });
     let opts = EvalOptions {
         trials: a.trials,
         fault_rate: a.fault_rate,
@@ -436,15 +463,24 @@ pub fn cmd_eval(
         progress: !a.quiet,
         max_ticks: a.max_ticks,
         threads: a.threads.unwrap_or_else(eval::default_threads),
+        on_trial,
     };
     let rt = retyper(&super::workspace(kb, rules)?, mission);
     let sweep_rates = rates
         .clone()
         .or_else(|| a.svg.as_ref().map(|_| SWEEP_RATES.to_vec()));
+    // a failed recording stops the evaluation: its error is the one to report
+    let failed = |e: String| match &recording {
+        Some(rec) if e == eval::STOPPED_BY_HOOK => match rec.finish() {
+            Err(f) => f,
+            Ok(_) => Failure::Internal(e),
+        },
+        _ => Failure::Internal(e),
+    };
     match sweep_rates {
         None => {
-            let report = eval::eval_retyped(&p, &mut decide, &opts, Some(rt.clone()))
-                .map_err(Failure::Internal)?;
+            let report =
+                eval::eval_retyped(&p, &mut decide, &opts, Some(rt.clone())).map_err(failed)?;
             if a.json {
                 let _ = super::json_to_stdout(&report.to_json());
             } else {
@@ -457,8 +493,8 @@ pub fn cmd_eval(
             }
         }
         Some(rs) => {
-            let (pts, reports) = eval::sweep(&p, &mut decide, &rs, &opts, Some(rt.clone()))
-                .map_err(Failure::Internal)?;
+            let (pts, reports) =
+                eval::sweep(&p, &mut decide, &rs, &opts, Some(rt.clone())).map_err(failed)?;
             if a.json {
                 let v: Vec<serde_json::Value> = reports.iter().map(|r| r.to_json()).collect();
                 let _ = super::json_to_stdout(&serde_json::Value::Array(v));
@@ -480,6 +516,20 @@ pub fn cmd_eval(
                     eprintln!("wrote {}", path.display());
                 }
             }
+        }
+    }
+    if let Some(rec) = &recording {
+        let n = rec.finish()?;
+        if !a.json {
+            eprintln!(
+                "recorded {} to {}",
+                crate::diag::count(n, "episode"),
+                a.episodes
+                    .record_to
+                    .as_deref()
+                    .map(crate::store::redact)
+                    .unwrap_or_default()
+            );
         }
     }
     Ok(())

@@ -46,6 +46,7 @@ mod man;
 mod mates;
 mod plan;
 mod reason;
+mod store;
 pub use crate::workspace::{
     Failure, MissionSource, Pipeline, Reasoned, RunReport, resolve_home, run_tree,
 };
@@ -58,6 +59,15 @@ pub use reason::reason;
 pub struct Cli {
     #[command(subcommand)]
     pub command: Command,
+}
+
+/// `asmkb kb ...`.
+#[derive(Debug, Subcommand)]
+pub enum KbCommand {
+    /// Upload the shipped ontology/ and kb/ (or the given Turtle files) to a store, one
+    /// named graph per file, each replaced whole: shipped files under
+    /// `https://w3id.org/asmkb/graph/` + their path, others by `--graph` or a content hash.
+    Push(store::PushArgs),
 }
 
 /// The help headings: a command's own flags come first, under "Options", then these
@@ -82,6 +92,20 @@ pub struct KbArgs {
     /// Do not load the shipped ontology/ and kb/ (only the --kb files).
     #[arg(help_heading = KB_HEADING, long)]
     pub no_kb: bool,
+    /// Read the KB from a SPARQL 1.1 query endpoint too (repeatable), e.g.
+    /// `http://127.0.0.1:7878/query`: its named graphs (or those of `--kb-graph`),
+    /// recorded episodes left out; a shipped file the store holds is read from it
+    /// (docs/STORE.md). Credentials: `ASMKB_STORE_USER`/`ASMKB_STORE_PASSWORD` or
+    /// ~/.netrc, never in the URL.
+    #[arg(help_heading = KB_HEADING, long, value_name = "URL")]
+    pub kb_endpoint: Vec<String>,
+    /// With `--kb-endpoint`: read only this named graph (repeatable).
+    #[arg(help_heading = KB_HEADING, long, value_name = "IRI", requires = "kb_endpoint")]
+    pub kb_graph: Vec<String>,
+    /// Where writes go (`kb push`, `--record-to URL`); default: the query URL with a
+    /// final `/query` replaced by `/update`.
+    #[arg(help_heading = KB_HEADING, long, value_name = "URL")]
+    pub update_endpoint: Option<String>,
     /// Refuse input files larger than this many bytes.
     #[arg(help_heading = KB_HEADING, long, value_name = "BYTES", default_value_t = crate::kb::DEFAULT_MAX_FILE_SIZE, value_parser = flags::max_file_size)]
     pub max_file_size: u64,
@@ -469,6 +493,8 @@ pub enum Command {
         /// the contingency classified and the tree ready to tick, and their p50/p99.
         #[arg(long, conflicts_with = "tree")]
         timing: bool,
+        #[command(flatten)]
+        episodes: store::EpisodeArgs,
     },
     /// Monte Carlo: run the mission many times with random faults of the KB's mix at a
     /// per-action rate, in three arms on the same trial seeds: `none` (no repairs, the
@@ -523,6 +549,8 @@ pub enum Command {
         /// Worker threads (default: one per core); the report is the same for any number.
         #[arg(long, value_name = "N", value_parser = flags::threads)]
         threads: Option<usize>,
+        #[command(flatten)]
+        episodes: store::EpisodeArgs,
     },
     /// Write a synthetic mission of a controlled size and structure (deterministic per
     /// seed), for benchmarks and scaling curves.
@@ -649,6 +677,28 @@ pub enum Command {
         #[arg(long, value_name = "N", default_value_t = 16, value_parser = flags::max_decisions)]
         max_decisions: usize,
     },
+    /// Work with a SPARQL store holding the KB (docs/STORE.md).
+    Kb {
+        #[command(subcommand)]
+        action: KbCommand,
+    },
+    /// Print the statistics of recorded episodes the KB's query computes (per repair,
+    /// contingency kind, part type and cell: trials, recoveries, mean actions), from the
+    /// `--kb-endpoint` store or an `--episodes` file.
+    Stats {
+        #[command(flatten)]
+        kb: KbArgs,
+        #[command(flatten)]
+        rules: RuleArgs,
+        /// Read the episodes from this file (`--record-to FILE.ttl` wrote it) or query
+        /// URL instead of the `--kb-endpoint` store.
+        #[arg(long, value_name = "FILE.ttl|URL")]
+        episodes: Option<String>,
+        /// JSON output: {"source", "min_trials", "rows": [{"repair", "kind",
+        /// "part_type", "cell", "trials", "successes", "mean_actions"}]}.
+        #[arg(long)]
+        json: bool,
+    },
     /// List the facts derived from geometry: features from shapes, fit classes, casts
     /// along each approach and the blocked-by relations they imply, compared with the
     /// declared ones.
@@ -760,6 +810,9 @@ impl KbArgs {
             no_kb: false,
             max_file_size: crate::kb::DEFAULT_MAX_FILE_SIZE,
             max_yaml_nodes: None,
+            kb_endpoint: Vec::new(),
+            kb_graph: Vec::new(),
+            update_endpoint: None,
         }
     }
 
@@ -771,6 +824,10 @@ impl KbArgs {
             no_kb: self.no_kb,
             max_file_size: self.max_file_size,
             max_yaml_nodes: self.max_yaml_nodes,
+            remote: crate::store::kb::RemoteKb::new(
+                self.kb_endpoint.clone(),
+                self.kb_graph.clone(),
+            ),
         }
     }
 }
@@ -961,6 +1018,7 @@ fn execute(cmd: Command) -> Result<(), Failure> {
             anticipate,
             wait_for_worker,
             timing,
+            episodes,
         } => {
             let rules = rules.with_limits(limits);
             let m = mission.or(mission_flag).ok_or_else(|| {
@@ -975,6 +1033,8 @@ fn execute(cmd: Command) -> Result<(), Failure> {
                 || resume.is_some()
                 || anticipate
                 || timing
+                || episodes.record_to.is_some()
+                || episodes.episodes.is_some()
             {
                 return contingency::cmd_run_faults(
                     &kb,
@@ -994,6 +1054,7 @@ fn execute(cmd: Command) -> Result<(), Failure> {
                         timing,
                         overwrite,
                     },
+                    &episodes,
                 );
             }
             execute::cmd_run(&kb, &rules, &m, tree.as_ref(), json, max_ticks)
@@ -1015,6 +1076,7 @@ fn execute(cmd: Command) -> Result<(), Failure> {
             quiet,
             max_ticks,
             threads,
+            episodes,
         } => contingency::cmd_eval(
             &kb,
             &rules.with_limits(limits),
@@ -1032,6 +1094,7 @@ fn execute(cmd: Command) -> Result<(), Failure> {
                 quiet,
                 max_ticks,
                 threads,
+                episodes,
             },
         ),
         Command::Generate {
@@ -1156,6 +1219,15 @@ fn execute(cmd: Command) -> Result<(), Failure> {
             mission,
             json,
         } => mates::cmd_mates(&kb, &rules, &mission, json),
+        Command::Kb {
+            action: KbCommand::Push(a),
+        } => store::cmd_push(&a),
+        Command::Stats {
+            kb,
+            rules,
+            episodes,
+            json,
+        } => store::cmd_stats(&kb, &rules, episodes.as_deref(), json),
         Command::Completions { shell } => to_stdout(|w| {
             clap_complete::generate(
                 clap_complete::Shell::from(shell),

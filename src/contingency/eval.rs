@@ -66,6 +66,36 @@ pub struct EvalOptions {
     pub max_ticks: usize,
     /// Worker threads (trials are independent; the report does not depend on this).
     pub threads: usize,
+    /// Called after each trial of the `repairs` arm, on its worker thread
+    /// (`--record-to`: the trial becomes an episode).
+    pub on_trial: Option<TrialHook>,
+}
+
+/// One finished trial, for [`EvalOptions::on_trial`].
+#[derive(Debug, Clone, Copy)]
+pub struct TrialInfo {
+    pub arm: Arm,
+    pub trial: usize,
+    pub seed: u64,
+    pub started: std::time::SystemTime,
+    pub ended: std::time::SystemTime,
+}
+
+/// What [`TrialHook`] calls; `false` stops the evaluation (with
+/// [`STOPPED_BY_HOOK`]).
+pub type TrialFn = dyn Fn(&TrialInfo, &RunReport) -> bool + Send + Sync;
+
+/// The error of an evaluation a [`TrialHook`] stopped.
+pub const STOPPED_BY_HOOK: &str = "the evaluation was stopped after a trial";
+
+/// A callback on finished trials.
+#[derive(Clone)]
+pub struct TrialHook(pub Arc<TrialFn>);
+
+impl std::fmt::Debug for TrialHook {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("TrialHook")
+    }
 }
 
 impl Default for EvalOptions {
@@ -80,6 +110,7 @@ impl Default for EvalOptions {
             progress: false,
             max_ticks: 100_000,
             threads: default_threads(),
+            on_trial: None,
         }
     }
 }
@@ -472,7 +503,20 @@ fn run_trials(
                 mix: opts.mix.clone(),
                 ..RunOptions::default()
             };
+            let started = std::time::SystemTime::now();
             let r = e.run(&ro, decide);
+            if let (Some(hook), Arm::Repairs) = (&opts.on_trial, *a) {
+                let info = TrialInfo {
+                    arm: *a,
+                    trial: i,
+                    seed: ro.seed,
+                    started,
+                    ended: std::time::SystemTime::now(),
+                };
+                if !(hook.0)(&info, &r) {
+                    return Err(STOPPED_BY_HOOK.into());
+                }
+            }
             stats.add(&r);
             done.fetch_add(1, Ordering::Relaxed);
         }

@@ -36,6 +36,7 @@ const READS: &[&str] = &[
     "faultName",
     "btPattern",
     "missingKnowledge",
+    "minTrials",
 ];
 
 /// The types each mission part may turn out to be (`asm:mayTurnOutToBe`, derived by
@@ -260,6 +261,9 @@ pub fn fault_catalog(model: &Model) -> Result<FaultCatalog, Vec<Diagnostic>> {
     }
 }
 
+/// A statistics row's key: (repair IRI, kind IRI, part type, cell).
+type StatKey = (String, String, String, String);
+
 /// Classification and repair choice over a fixed KB.
 #[derive(Clone)]
 pub struct Reasoner {
@@ -272,11 +276,29 @@ pub struct Reasoner {
     prefixes: Vec<(String, String)>,
     memo: HashMap<String, Decision>,
     counter: usize,
+    /// The cell decisions are made on (`--cell`), matched against the statistics.
+    cell: String,
+    /// Part id -> its type's IRI, matched against the statistics.
+    part_types: HashMap<String, String>,
+    /// The statistics rows, by (repair IRI, kind IRI, part type, cell): (trials,
+    /// successes), to say why a learned choice was made.
+    learned: Arc<HashMap<StatKey, (u64, u64)>>,
 }
 
 impl Reasoner {
     /// Prepares the reasoner from a KB whose rules are materialized in `model`.
     pub fn new(kb: &KnowledgeBase, model: &Model) -> Result<Reasoner, Vec<Diagnostic>> {
+        Reasoner::learning(kb, model, &crate::episodes::stats::Learning::default())
+    }
+
+    /// [`Reasoner::new`] deciding with the statistics of past episodes (a snapshot):
+    /// each row becomes a `repair_stat` fact, which `rules/contingency.dl` reads to order
+    /// candidates once a row has `asm:minTrials` trials.
+    pub fn learning(
+        kb: &KnowledgeBase,
+        model: &Model,
+        learning: &crate::episodes::stats::Learning,
+    ) -> Result<Reasoner, Vec<Diagnostic>> {
         let path = kb.home().join("rules").join("contingency.dl");
         let shown = "rules/contingency.dl".to_string();
         let text = super::load::read_bounded(&path, &shown, super::DEFAULT_MAX_FILE_SIZE)
@@ -301,6 +323,35 @@ impl Reasoner {
                 });
                 add(&p, &row, o);
             }
+        }
+        let stat = Pred::name("repair_stat");
+        let mut learned = HashMap::new();
+        for r in &learning.rows {
+            let row = [
+                Term::iri(&r.repair),
+                Term::iri(&r.kind),
+                Term::Str(r.part_type.as_str().into()),
+                Term::Str(r.cell.as_str().into()),
+                Term::Int(r.trials.min(i64::MAX as u64) as i64),
+                Term::Int(r.successes.min(i64::MAX as u64) as i64),
+            ];
+            add(
+                &stat,
+                &row,
+                Origin {
+                    file: format!("<episodes: {}>", learning.source),
+                    line: None,
+                },
+            );
+            learned.insert(
+                (
+                    r.repair.clone(),
+                    r.kind.clone(),
+                    r.part_type.clone(),
+                    r.cell.clone(),
+                ),
+                (r.trials, r.successes),
+            );
         }
         let rev = Pred::name("reversible");
         for row in model.facts(&rev) {
@@ -328,7 +379,16 @@ impl Reasoner {
             prefixes.push(("m".into(), mission_ns.clone()));
         }
         // the record's type is a fact of the model, though no rule reads it
-        let typed = [(Pred::iri(vocab::RDF_TYPE), 2)];
+        let typed = [
+            (Pred::iri(vocab::RDF_TYPE), 2),
+            (Pred::name("repair_stat"), 6),
+            (Pred::name("record_cell"), 2),
+            (Pred::name("record_part_type"), 2),
+        ];
+        let part_types = kb
+            .mission()
+            .map(|m| m.parts.iter().cloned().collect())
+            .unwrap_or_default();
         let prepared =
             Prepared::new(&program, base, &typed).map_err(|e| vec![Diagnostic::from(&e)])?;
         Ok(Reasoner {
@@ -338,13 +398,24 @@ impl Reasoner {
             prefixes,
             memo: HashMap::new(),
             counter: 0,
+            cell: learning.cell.clone(),
+            part_types,
+            learned: Arc::new(learned),
         })
+    }
+
+    /// Fault name -> contingency kind IRI, as the catalog declares them.
+    pub fn kinds(&self) -> std::collections::BTreeMap<String, String> {
+        self.kinds
+            .iter()
+            .map(|(k, v)| (k.clone(), v.clone()))
+            .collect()
     }
 
     fn memo_key(obs: &Observation) -> String {
         format!(
-            "{}|{:?}|{:?}|{:?}",
-            obs.fault, obs.symptom, obs.attempts, obs.attachments
+            "{}|{:?}|{:?}|{:?}|{:?}",
+            obs.fault, obs.symptom, obs.attempts, obs.attachments, obs.part
         )
     }
 
@@ -393,6 +464,22 @@ impl Reasoner {
                 observed,
             );
         }
+        let part_type = obs
+            .part
+            .as_ref()
+            .and_then(|p| self.part_types.get(p))
+            .cloned()
+            .unwrap_or_else(|| "-".into());
+        db.add(
+            &Pred::name("record_cell"),
+            &[rec.clone(), Term::Str(self.cell.as_str().into())],
+            observed,
+        );
+        db.add(
+            &Pred::name("record_part_type"),
+            &[rec.clone(), Term::Str(part_type.as_str().into())],
+            observed,
+        );
         for (strategy, n) in &obs.attempts {
             db.add(
                 &Pred::name("attempts"),
@@ -451,11 +538,15 @@ impl Reasoner {
         let (repair_proof, rung, max_attempts, pattern, missing) = match &repair_iri {
             Some(r) => {
                 let rt = Term::iri(r);
+                // a choice the statistics made: its proof holds the ladder's and theirs
                 let proof = model
-                    .explain(
-                        &Pred::iri(&vocab::asm("chosenRepair")),
-                        &[rec.clone(), rt.clone()],
-                    )
+                    .explain(&Pred::name("learned_choice"), &[rec.clone(), rt.clone()])
+                    .or_else(|| {
+                        model.explain(
+                            &Pred::iri(&vocab::asm("chosenRepair")),
+                            &[rec.clone(), rt.clone()],
+                        )
+                    })
                     .map(|p| p.to_json())
                     .unwrap_or(Value::Null);
                 let obj = |p: &str| {
@@ -516,12 +607,37 @@ impl Reasoner {
                 _ => None,
             })
             .collect();
+        let by_learning: Vec<(String, String)> = model
+            .facts(&Pred::name("beaten_by_record"))
+            .into_iter()
+            .filter(|row| row[0] == rec)
+            .filter_map(|row| match (&row[1], &row[2]) {
+                (Term::Iri(r), Term::Iri(by)) => Some((r.to_string(), by.to_string())),
+                _ => None,
+            })
+            .collect();
         beaten.sort();
         beaten.dedup_by(|a, b| a.0 == b.0);
         for (r, by) in beaten {
+            let learned = by_learning
+                .iter()
+                .find(|(x, _)| local_name(x) == r)
+                .and_then(|(x, winner)| {
+                    let key = |repair: &str| {
+                        (repair.to_string(), kind.clone(), part_type.clone(), self.cell.clone())
+                    };
+                    let (n1, s1) = *self.learned.get(&key(winner))?;
+                    let (n2, s2) = *self.learned.get(&key(x))?;
+                    Some(format!(
+                        "chose {} over {r}: {s1} of {n1} recovered in past episodes on this cell, against {s2} of {n2}",
+                        local_name(winner)
+                    ))
+                });
             rejected.push((
                 r,
-                format!("a lower rung or cheaper repair applies first ({by})"),
+                learned.unwrap_or_else(|| {
+                    format!("a lower rung or cheaper repair applies first ({by})")
+                }),
             ));
         }
         rejected.sort();

@@ -37,6 +37,8 @@ pub struct ParsedFile {
     pub used: HashSet<String>,
     /// Watched IRIs this file declares (uses as a subject).
     pub declared: HashSet<String>,
+    /// Read from a SPARQL endpoint (`--kb-endpoint`): no file, no lines.
+    pub remote: bool,
 }
 
 /// Files of one folder (or the file itself) with an RDF extension, sorted by name.
@@ -137,7 +139,97 @@ pub fn parse_bytes(
     sink: &mut dyn FnMut(Quad),
 ) -> Result<ParsedFile, Vec<Diagnostic>> {
     let format = rdf_format(path).unwrap_or(RdfFormat::Turtle);
-    let graph = file_graph(path);
+    parse_in_graph(
+        bytes,
+        format,
+        file_graph(path),
+        path,
+        display,
+        role,
+        watched,
+        sink,
+    )
+}
+
+/// Parses a graph an endpoint sent (N-Triples) into its own named graph.
+pub fn parse_remote(
+    r: &super::RemoteGraph,
+    watched: &dyn Fn(&str) -> bool,
+    sink: &mut dyn FnMut(Quad),
+) -> Result<ParsedFile, Vec<Diagnostic>> {
+    let graph = NamedNode::new(r.graph.clone()).map_err(|e| {
+        vec![
+            Diagnostic::error(
+                "io",
+                format!(
+                    "the store at {} names a graph that is not an IRI: {e}",
+                    r.endpoint
+                ),
+            )
+            .hint("name the graphs with --kb-graph IRI"),
+        ]
+    })?;
+    let shown = r.display();
+    let role = if r
+        .graph
+        .starts_with(&format!("{}ontology/", vocab::SHIPPED_GRAPH_BASE))
+    {
+        Role::Ontology
+    } else if r
+        .graph
+        .starts_with(&format!("{}kb/", vocab::SHIPPED_GRAPH_BASE))
+    {
+        Role::Kb
+    } else {
+        Role::User
+    };
+    let mut p = parse_in_graph(
+        &r.ntriples,
+        RdfFormat::NTriples,
+        graph,
+        Path::new(""),
+        &shown,
+        role,
+        watched,
+        sink,
+    )
+    .map_err(|ds| {
+        // the store's answer, not the user's Turtle, failed to parse
+        ds.into_iter()
+            .take(1)
+            .map(|d| {
+                let at = d
+                    .location
+                    .as_ref()
+                    .map(|l| format!(" (line {})", l.line))
+                    .unwrap_or_default();
+                Diagnostic::error(
+                    "io",
+                    format!(
+                        "the store at {} sent graph <{}> as N-Triples that do not parse{at}: {}",
+                        r.endpoint, r.graph, d.message
+                    ),
+                )
+                .hint("check that --kb-endpoint names a SPARQL 1.1 query endpoint")
+            })
+            .collect::<Vec<_>>()
+    })?;
+    p.remote = true;
+    Ok(p)
+}
+
+/// Parses `bytes` of `format` into the named graph `graph`.
+#[allow(clippy::too_many_arguments)]
+fn parse_in_graph(
+    bytes: &[u8],
+    format: RdfFormat,
+    graph: NamedNode,
+    path: &Path,
+    display: &str,
+    role: Role,
+    watched: &dyn Fn(&str) -> bool,
+    sink: &mut dyn FnMut(Quad),
+) -> Result<ParsedFile, Vec<Diagnostic>> {
     let base = graph.as_str().to_string();
     let parser = RdfParser::from_format(format)
         .rename_blank_nodes()
@@ -214,6 +306,7 @@ pub fn parse_bytes(
         text,
         used,
         declared,
+        remote: false,
     })
 }
 

@@ -51,6 +51,7 @@ pub mod contingency;
 mod deferred;
 pub use deferred::Derived;
 pub mod domain;
+pub mod exchange;
 pub mod geometry;
 pub mod load;
 pub mod mates;
@@ -90,6 +91,26 @@ pub struct KbSources {
     pub extra: Vec<PathBuf>,
     /// Files larger than this are refused before being read.
     pub max_file_size: u64,
+    /// Named graphs read from SPARQL endpoints (`--kb-endpoint`); a shipped file whose
+    /// stable graph IRI ([`vocab::SHIPPED_GRAPH_BASE`]) is among them is read from there
+    /// instead of from disk.
+    pub remote: Vec<RemoteGraph>,
+}
+
+/// A named graph read from a SPARQL endpoint: its IRI, the endpoint (as messages show
+/// it, no credentials) and its triples as the endpoint sent them (N-Triples).
+#[derive(Debug, Clone)]
+pub struct RemoteGraph {
+    pub graph: String,
+    pub endpoint: String,
+    pub ntriples: std::sync::Arc<Vec<u8>>,
+}
+
+impl RemoteGraph {
+    /// How proofs and messages name it: `<graph> at endpoint`.
+    pub fn display(&self) -> String {
+        format!("<{}> at {}", self.graph, self.endpoint)
+    }
 }
 
 impl KbSources {
@@ -99,6 +120,7 @@ impl KbSources {
             shipped: true,
             extra: Vec::new(),
             max_file_size: DEFAULT_MAX_FILE_SIZE,
+            remote: Vec::new(),
         }
     }
 }
@@ -234,9 +256,14 @@ impl KnowledgeBase {
             for (dir, role) in [("ontology", Role::Ontology), ("kb", Role::Kb)] {
                 let path = sources.home.join(dir);
                 match load::rdf_files(&path) {
-                    Ok(files) => inputs.extend(files.into_iter().map(|f| {
+                    Ok(files) => inputs.extend(files.into_iter().filter_map(|f| {
                         let shown = display_path(&f, &sources.home);
-                        (f, shown, role)
+                        // the endpoint's copy of a shipped graph replaces the file
+                        let stable = shipped_graph(&shown);
+                        if sources.remote.iter().any(|r| r.graph == stable) {
+                            return None;
+                        }
+                        Some((f, shown, role))
                     })),
                     Err(d) => errors.push(d.hint(
                         "set --home (or ASMKB_HOME) to the folder that holds ontology/ and kb/",
@@ -302,6 +329,19 @@ impl KnowledgeBase {
                 Err(ds) => errors.extend(ds),
             }
         }
+        for r in &sources.remote {
+            let mut sink = |q: Quad| {
+                batch.push(q);
+                if batch.len() >= BATCH {
+                    let full = std::mem::replace(&mut batch, Vec::with_capacity(BATCH));
+                    let _ = tx.send(full);
+                }
+            };
+            match load::parse_remote(r, &watched, &mut sink) {
+                Ok(p) => parsed.push(p),
+                Err(ds) => errors.extend(ds),
+            }
+        }
         if !batch.is_empty() {
             let _ = tx.send(batch);
         }
@@ -326,10 +366,13 @@ impl KnowledgeBase {
         let mut prefixes: Vec<(String, String)> = Vec::new();
         let mut turtle = FxHashMap::default();
         for p in parsed {
-            turtle.insert(
-                p.display.clone(),
-                std::sync::Arc::new(turtle_lines::TurtleIndex::new(&p.text, &p.prefixes)),
-            );
+            // a graph read from an endpoint has no file lines: proofs name the graph
+            if !p.remote {
+                turtle.insert(
+                    p.display.clone(),
+                    std::sync::Arc::new(turtle_lines::TurtleIndex::new(&p.text, &p.prefixes)),
+                );
+            }
             for (name, ns) in &p.prefixes {
                 if !prefixes.iter().any(|(n, _)| n == name) {
                     prefixes.push((name.clone(), ns.clone()));
@@ -793,6 +836,13 @@ fn bulk_insert(store: &Store, quads: impl IntoIterator<Item = Quad>) -> Result<(
     loader.commit().map_err(store_err)
 }
 
+/// The stable IRI of the graph of a shipped file, by its path under the home
+/// (`ontology/core.ttl`): what `asmkb kb push` names it in a store.
+pub fn shipped_graph(relative: &str) -> String {
+    let rel = relative.replace('\\', "/");
+    format!("{}{}", vocab::SHIPPED_GRAPH_BASE, rel.replace(' ', "%20"))
+}
+
 /// The local name of an IRI: after the last `#`, or else the last `/`.
 pub fn local_name(iri: &str) -> &str {
     iri.rsplit_once('#')
@@ -849,7 +899,10 @@ fn check_terms(files: &[load::ParsedFile]) -> Vec<Diagnostic> {
                 v
             });
             let short = vocab::compact(iri, None);
-            let loc = match load::locate_term(&f.text, &f.prefixes, iri) {
+            let found = (!f.remote)
+                .then(|| load::locate_term(&f.text, &f.prefixes, iri))
+                .flatten();
+            let loc = match found {
                 Some((l, c)) => Location::new(&f.display, l, c),
                 None => Location::file_only(&f.display),
             };
