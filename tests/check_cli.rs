@@ -470,7 +470,9 @@ fn an_unknown_prefix_lists_the_declared_ones() {
     let err = stderr(&o);
     assert_eq!(o.status.code(), Some(1), "{err}");
     assert!(
-        err.contains("declared prefixes: `asm:`, `kb:`, `owl:`, `rdf:`, `rdfs:`, `xsd:`"),
+        err.contains(
+            "declared prefixes: `asm:`, `ep:`, `kb:`, `owl:`, `prov:`, `rdf:`, `rdfs:`, `xsd:`"
+        ),
         "{err}"
     );
     let o = asmkb(&["infer", "--print", "asn:foo"]);

@@ -160,8 +160,17 @@ fn ok(o: &Output) -> String {
 }
 
 fn push(s: &Server) {
-    let out = ok(&asmkb(&["kb", "push", "--kb-endpoint", &s.url()]));
+    let out = ok(&asmkb(&[
+        "kb",
+        "push",
+        "--kb-endpoint",
+        &s.url(),
+        "--write-inferred",
+    ]));
     assert!(out.contains("graphs pushed to"), "{out}");
+    // the inferred graph is written, and left out when the KB is read back
+    let inferred = s.count("SELECT (COUNT(*) AS ?n) WHERE { GRAPH <https://w3id.org/asmkb/graph/inferred> { ?s ?p ?o } }");
+    assert!(inferred > 100, "{inferred} inferred triples");
 }
 
 const EPISODES: &str = "SELECT (COUNT(DISTINCT ?e) AS ?n) WHERE { GRAPH ?g { ?e a <https://w3id.org/asmkb/episode#Episode> } }";
@@ -174,7 +183,14 @@ fn the_readme_tour_from_a_store_equals_the_tour_from_files() {
     };
     push(&s);
     let graphs = s.count("SELECT (COUNT(DISTINCT ?g) AS ?n) WHERE { GRAPH ?g { ?s ?p ?o } }");
-    assert!(graphs >= 14, "{graphs} graphs");
+    assert_eq!(graphs, 16, "15 files and the inferred graph");
+    // pushing again replaces each graph: nothing doubles
+    let triples = s.count("SELECT (COUNT(*) AS ?n) WHERE { GRAPH ?g { ?s ?p ?o } }");
+    push(&s);
+    assert_eq!(
+        s.count("SELECT (COUNT(*) AS ?n) WHERE { GRAPH ?g { ?s ?p ?o } }"),
+        triples
+    );
     // graph names are stable IRIs, never local paths
     let rows = s.select("SELECT DISTINCT ?g WHERE { GRAPH ?g { ?s ?p ?o } }");
     for r in &rows {
@@ -595,6 +611,14 @@ fn bad_stores_are_clear_errors_never_panics() {
         (401, "text/plain", "who are you", 1, "HTTP 401"),
         (500, "text/plain", "boom", 4, "HTTP 500"),
         (404, "text/plain", "no such page", 1, "HTTP 404"),
+        // (0: a graph list first, then this as the graph's N-Triples)
+        (
+            0,
+            "application/n-triples",
+            "<a> <b> this is not N-Triples",
+            4,
+            "N-Triples that do not parse",
+        ),
     ] {
         let l = TcpListener::bind("127.0.0.1:0").unwrap();
         let port = l.local_addr().unwrap().port();
@@ -602,6 +626,7 @@ fn bad_stores_are_clear_errors_never_panics() {
         let st = stop.clone();
         l.set_nonblocking(true).unwrap();
         let server = std::thread::spawn(move || {
+            let mut served = 0;
             while !st.load(std::sync::atomic::Ordering::Relaxed) {
                 match l.accept() {
                     Ok((mut c, _)) => {
@@ -609,6 +634,16 @@ fn bad_stores_are_clear_errors_never_panics() {
                         c.set_read_timeout(Some(Duration::from_secs(2))).unwrap();
                         let mut buf = [0u8; 65536];
                         let _ = c.read(&mut buf);
+                        served += 1;
+                        let (status, ct, body) = match status {
+                            0 if served == 1 => (
+                                200,
+                                "application/sparql-results+json",
+                                r#"{"head": {"vars": ["g"]}, "results": {"bindings": [{"g": {"type": "uri", "value": "http://example.org/g"}}]}}"#,
+                            ),
+                            0 => (200, ct, body),
+                            _ => (status, ct, body),
+                        };
                         let _ = write!(
                             c,
                             "HTTP/1.1 {status} X\r\nContent-Type: {ct}\r\nContent-Length: {}\r\nConnection: close\r\n\r\n{body}",
@@ -681,4 +716,65 @@ fn episodes_recorded_to_a_file_give_statistics_without_a_store() {
     let o = asmkb(&["stats", "--episodes", junk.to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(1));
     assert!(text(&o).1.contains("junk.ttl:1:"), "{}", text(&o).1);
+}
+
+#[test]
+fn a_served_decision_is_recorded_as_an_episode() {
+    let dir = tempfile::tempdir().unwrap();
+    let Some(s) = Server::start(dir.path()) else {
+        return;
+    };
+    let mut serve = Command::new(env!("CARGO_BIN_EXE_asmkb"))
+        .args([
+            "serve",
+            "--bind",
+            "127.0.0.1:0",
+            "--record-to",
+            &s.url(),
+            "--cell",
+            "served",
+            "--home",
+        ])
+        .arg(home())
+        .current_dir(home())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut first = String::new();
+    {
+        use std::io::BufRead;
+        let out = serve.stdout.as_mut().unwrap();
+        std::io::BufReader::new(out).read_line(&mut first).unwrap();
+    }
+    let port: u16 = first
+        .trim()
+        .rsplit(':')
+        .next()
+        .unwrap()
+        .parse()
+        .expect("the bound port");
+    let mission = std::fs::read_to_string(home().join("examples/paper-example.yaml")).unwrap();
+    let (st, body) = http("POST", port, "/missions", "application/yaml", &mission).unwrap();
+    assert_eq!(st, 201, "{body}");
+    let report = r#"{"node": {"path": "", "id": "Grasp", "ports": {"part": "pB"}}, "done": []}"#;
+    let (st, body) = http(
+        "POST",
+        port,
+        "/missions/m1/failures",
+        "application/json",
+        report,
+    )
+    .unwrap();
+    let _ = serve.kill();
+    let _ = serve.wait();
+    assert_eq!(st, 200, "{body}");
+    assert!(body.contains("retryGrasp"), "{body}");
+    let rows = s.select("SELECT ?r ?o WHERE { GRAPH ?g { ?e <https://w3id.org/asmkb/episode#command> \"serve\" ; <https://w3id.org/asmkb/episode#cell> \"served\" ; <https://w3id.org/asmkb/episode#decision> ?d . ?d <https://w3id.org/asmkb/episode#repair> ?r ; <https://w3id.org/asmkb/episode#outcome> ?o } }");
+    assert_eq!(rows.len(), 1, "{rows:?}");
+    assert_eq!(
+        rows[0]["r"]["value"],
+        "https://w3id.org/asmkb/kb#retryGrasp"
+    );
+    assert_eq!(rows[0]["o"]["value"], "resume");
 }

@@ -676,6 +676,8 @@ pub enum Command {
         /// Decisions for one contingency before the server stops it safely.
         #[arg(long, value_name = "N", default_value_t = 16, value_parser = flags::max_decisions)]
         max_decisions: usize,
+        #[command(flatten)]
+        episodes: store::EpisodeArgs,
     },
     /// Work with a SPARQL store holding the KB (docs/STORE.md).
     Kb {
@@ -1196,22 +1198,23 @@ fn execute(cmd: Command) -> Result<(), Failure> {
             max_body,
             max_missions,
             max_decisions,
+            episodes,
         } => {
+            let ws = workspace(&kb, &rules.with_limits(limits))?;
+            let (learning, on_decision) = store::serve_hooks(&kb, &episodes, &ws)?;
             let settings = crate::serve::Settings {
                 bind,
                 max_body,
                 max_missions,
                 max_decisions,
+                learning,
+                on_decision,
                 ..Default::default()
             };
-            crate::serve::serve(
-                workspace(&kb, &rules.with_limits(limits))?,
-                settings,
-                |addr| {
-                    println!("asmkb serve: listening on http://{addr}");
-                    let _ = std::io::stdout().flush();
-                },
-            )
+            crate::serve::serve(ws, settings, |addr| {
+                println!("asmkb serve: listening on http://{addr}");
+                let _ = std::io::stdout().flush();
+            })
         }
         Command::Mates {
             kb,

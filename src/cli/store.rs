@@ -62,6 +62,69 @@ pub fn learning(kb: &KbArgs, e: &EpisodeArgs, p: &Pipeline) -> Result<Learning, 
     })
 }
 
+/// `serve`'s statistics snapshot (read now, once) and decision recorder: a failed
+/// write is reported on stderr and the server goes on (the executor's decision is
+/// not held back by the record).
+#[allow(clippy::type_complexity)]
+pub fn serve_hooks(
+    kb: &KbArgs,
+    e: &EpisodeArgs,
+    ws: &crate::workspace::Workspace,
+) -> Result<(Option<Arc<Learning>>, Option<crate::serve::DecisionHook>), Failure> {
+    let wants_stats = e.episodes.is_some() || !kb.kb_endpoint.is_empty();
+    if !wants_stats && e.record_to.is_none() {
+        return Ok((None, None));
+    }
+    let r = ws.reason(None)?;
+    let cell = e.cell();
+    let learning = match (
+        stats::declared_query(&r.model),
+        e.episodes
+            .clone()
+            .or_else(|| kb.kb_endpoint.first().cloned()),
+    ) {
+        (Some((query, _)), Some(source)) => {
+            let (rows, shown) = read_stats(&source, &query, kb.max_file_size)?;
+            Some(Arc::new(Learning {
+                rows,
+                cell: cell.clone(),
+                source: shown,
+            }))
+        }
+        _ => Some(Arc::new(Learning {
+            rows: Vec::new(),
+            cell: cell.clone(),
+            source: String::new(),
+        })),
+    };
+    let hook = match &e.record_to {
+        None => None,
+        Some(target) => {
+            let recorder = Arc::new(Recorder::open(target, kb.update_endpoint.as_deref())?);
+            let mut kinds = std::collections::BTreeMap::new();
+            let name = crate::rules::Pred::iri(&crate::vocab::asm("faultName"));
+            for row in r.model.facts(&name) {
+                if let (crate::rules::Term::Iri(k), crate::rules::Term::Str(n)) = (&row[0], &row[1])
+                {
+                    kinds.insert(n.to_string(), k.to_string());
+                }
+            }
+            Some(crate::serve::DecisionHook(Arc::new(
+                move |s: &episodes::Served| {
+                    let ep = episodes::served_episode(s, &cell, &kinds);
+                    if let Err(d) = recorder.record(&ep) {
+                        eprintln!(
+                            "asmkb serve: the decision on mission `{}` was sent but not recorded: {d}",
+                            s.mission
+                        );
+                    }
+                },
+            )))
+        }
+    };
+    Ok((learning, hook))
+}
+
 /// Runs the statistics query over a file or an endpoint: (rows, the source as shown).
 fn read_stats(
     source: &str,

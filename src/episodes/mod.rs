@@ -300,6 +300,90 @@ pub fn episode(
     }
 }
 
+/// One decision `asmkb serve` sent (its answer to a failure report, docs/SERVICE.md).
+#[derive(Debug, Clone)]
+pub struct Served {
+    pub mission: String,
+    pub mission_graph: String,
+    /// Part id -> its type's IRI.
+    pub part_types: BTreeMap<String, String>,
+    pub answer: serde_json::Value,
+    pub started: SystemTime,
+    pub ended: SystemTime,
+}
+
+/// The episode of one served decision: the server does not see what the executor
+/// makes of it, so it has no cost (`ep:actions`) and its outcome is the action sent
+/// (`resume`, `replace-tree`, `stop`): recorded for the audit trail, not counted by
+/// the statistics query (which reads episodes with `ep:actions`).
+pub fn served_episode(s: &Served, cell: &str, kinds: &BTreeMap<String, String>) -> Episode {
+    let e = mint_episode_iri(cell);
+    let ep = |l: &str| format!("{EP}{l}");
+    let prov = |l: &str| format!("{PROV}{l}");
+    let a = &s.answer;
+    let text = |v: &serde_json::Value| v.as_str().map(str::to_string);
+    let mut nt = Nt(String::new());
+    nt.iri(&e, vocab::RDF_TYPE, &ep("Episode"));
+    nt.iri(&e, vocab::RDF_TYPE, &prov("Activity"));
+    nt.str(&e, &ep("cell"), cell);
+    nt.str(&e, &ep("mission"), &s.mission);
+    nt.iri(&e, &prov("used"), &s.mission_graph);
+    nt.str(&e, &ep("command"), "serve");
+    nt.typed(&e, &prov("startedAtTime"), date_time(s.started), XSD_TIME);
+    nt.typed(&e, &prov("endedAtTime"), date_time(s.ended), XSD_TIME);
+    let action = text(&a["action"]).unwrap_or_else(|| "none".into());
+    nt.str(&e, &ep("status"), &action.to_uppercase());
+    let cont = format!("{e}/contingency/0");
+    let dec = format!("{e}/decision/0");
+    nt.iri(&cont, vocab::RDF_TYPE, &ep("Contingency"));
+    nt.iri(&cont, vocab::RDF_TYPE, &prov("Entity"));
+    nt.iri(&cont, &prov("wasGeneratedBy"), &e);
+    nt.iri(&e, &ep("contingency"), &cont);
+    let c = &a["contingency"];
+    if let Some(k) = text(&c["kind"]) {
+        let kind = kinds.get(&k).cloned().unwrap_or_else(|| kind_iri(&k));
+        nt.iri(&cont, &ep("kind"), &kind);
+        nt.str(&cont, &ep("fault"), &k);
+    }
+    for key in ["level", "order", "axis"] {
+        if let Some(v) = text(&c[key]) {
+            nt.str(&cont, &ep(key), &v);
+        }
+    }
+    if let Some(p) = text(&a["node"]["path"]) {
+        nt.str(&cont, &ep("node"), &p);
+    }
+    if let Some(p) = text(&a["node"]["ports"]["part"]) {
+        nt.str(&cont, &ep("part"), &p);
+        if let Some(t) = s.part_types.get(&p) {
+            nt.iri(&cont, &ep("partType"), t);
+        }
+    }
+    nt.iri(&dec, vocab::RDF_TYPE, &ep("Decision"));
+    nt.iri(&dec, vocab::RDF_TYPE, &prov("Activity"));
+    nt.iri(&dec, &prov("used"), &cont);
+    nt.iri(&dec, &prov("wasInformedBy"), &e);
+    nt.iri(&e, &ep("decision"), &dec);
+    nt.iri(&dec, &ep("contingencyOf"), &cont);
+    nt.typed(&dec, &ep("index"), 0, XSD_INT);
+    if let Some(r) = text(&a["repair"]["name"]) {
+        nt.iri(&dec, &ep("repair"), &format!("{}{r}", vocab::KB));
+    }
+    if let Some(r) = a["repair"]["rung"].as_u64() {
+        nt.typed(&dec, &ep("rung"), r, XSD_INT);
+    }
+    nt.str(&dec, &ep("outcome"), &action);
+    if let Some(r) = text(&a["reason"]) {
+        nt.str(&dec, &ep("proofSummary"), &r);
+    }
+    let triples = nt.0.lines().count();
+    Episode {
+        iri: e,
+        ntriples: nt.0,
+        triples,
+    }
+}
+
 /// One line saying why the repair was chosen: its rung and cost rule, and the
 /// repairs set aside.
 fn proof_summary(d: &crate::contingency::Decision) -> String {

@@ -79,7 +79,11 @@ fn bad(code: &str, message: impl Into<String>, hint: &str) -> HttpError {
 impl Cell {
     /// Builds the pipeline of the mission `text` (diagnostics name `<request>`), its
     /// nominal tree, and the repair brain's state.
-    pub fn new(ws: &Workspace, text: &str) -> Result<Cell, Failure> {
+    pub fn new(
+        ws: &Workspace,
+        text: &str,
+        learning: Option<&crate::episodes::stats::Learning>,
+    ) -> Result<Cell, Failure> {
         let source = MissionSource::Text {
             path: Path::new("<request>"),
             text,
@@ -88,7 +92,11 @@ impl Cell {
         let doc = ws.synthesize(&pipeline)?;
         let replanner = Replanner::new(&pipeline).map_err(internal)?;
         let r = &pipeline.reasoned;
-        let reasoner = Reasoner::new(&r.kb, &r.model).map_err(Failure::Invalid)?;
+        let reasoner = match learning {
+            Some(l) => Reasoner::learning(&r.kb, &r.model, l),
+            None => Reasoner::new(&r.kb, &r.model),
+        }
+        .map_err(Failure::Invalid)?;
         let catalog = fault_catalog(&r.model).map_err(Failure::Invalid)?;
         let nominal = revision(&doc, pipeline.mission_plan.clone());
         let mut warnings = r.warnings.clone();
@@ -104,6 +112,18 @@ impl Cell {
             open: HashMap::new(),
             replanned: None,
         })
+    }
+
+    /// The mission's name, graph IRI and part types (part id -> type IRI), for the
+    /// episode of a decision.
+    pub fn identity(&self) -> (String, String, std::collections::BTreeMap<String, String>) {
+        let info = self.pipeline.reasoned.kb.mission();
+        (
+            self.name.clone(),
+            info.map(|m| m.graph.clone()).unwrap_or_default(),
+            info.map(|m| m.parts.iter().cloned().collect())
+                .unwrap_or_default(),
+        )
     }
 
     /// Revision `n` (the latest without), with its number.

@@ -50,6 +50,21 @@ pub struct Settings {
     pub query: QueryLimits,
     /// Decisions for one contingency before the server stops it safely.
     pub max_decisions: usize,
+    /// The statistics of past episodes every mission decides with (read once, at
+    /// start: `--episodes`, `--kb-endpoint`).
+    pub learning: Option<Arc<crate::episodes::stats::Learning>>,
+    /// Called after each decision, on a blocking thread (`--record-to`).
+    pub on_decision: Option<DecisionHook>,
+}
+
+/// A callback on each decision the server sends.
+#[derive(Clone)]
+pub struct DecisionHook(pub Arc<dyn Fn(&crate::episodes::Served) + Send + Sync>);
+
+impl std::fmt::Debug for DecisionHook {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("DecisionHook")
+    }
 }
 
 impl Default for Settings {
@@ -63,6 +78,8 @@ impl Default for Settings {
                 ..QueryLimits::default()
             },
             max_decisions: 16,
+            learning: None,
+            on_decision: None,
         }
     }
 }
@@ -211,7 +228,11 @@ async fn post_mission(State(app): State<Shared>, body: Result<Bytes, BytesReject
         }
     }
     let ws = app.ws.clone();
-    let cell = blocking(move || Cell::new(&ws, &text).map_err(HttpError::from_failure)).await?;
+    let learning = app.settings.learning.clone();
+    let cell = blocking(move || {
+        Cell::new(&ws, &text, learning.as_deref()).map_err(HttpError::from_failure)
+    })
+    .await?;
     // numbered once the mission is accepted: a refused one takes no id
     let id = format!("m{}", app.next.fetch_add(1, Ordering::Relaxed));
     let name = cell.name.clone();
@@ -343,9 +364,23 @@ async fn post_failure(
     let cell = cell_of(&app, &id)?;
     let guard = cell.lock_owned().await;
     let max = app.settings.max_decisions;
+    let hook = app.settings.on_decision.clone();
     let answer = blocking(move || {
         let mut guard = guard;
-        guard.failure(&report, max)
+        let started = std::time::SystemTime::now();
+        let answer = guard.failure(&report, max)?;
+        if let Some(h) = hook {
+            let (mission, mission_graph, part_types) = guard.identity();
+            (h.0)(&crate::episodes::Served {
+                mission,
+                mission_graph,
+                part_types,
+                answer: answer.clone(),
+                started,
+                ended: std::time::SystemTime::now(),
+            });
+        }
+        Ok(answer)
     })
     .await?;
     Ok(axum::Json(answer).into_response())

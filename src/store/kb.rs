@@ -1,9 +1,10 @@
 //! The KB read from SPARQL endpoints (`--kb-endpoint URL`, `--kb-graph IRI`): each
 //! named graph fetched with a `CONSTRUCT` over `GRAPH <g>` (so graph names survive), as
-//! N-Triples, once per process (a snapshot: every load of a long-lived server or an
-//! evaluation sees the same graphs).
+//! N-Triples, once per process for the same flags (a snapshot: every load of a
+//! long-lived server or an evaluation sees the same graphs).
 
-use std::sync::{Arc, OnceLock};
+use std::collections::HashMap;
+use std::sync::{Arc, Mutex, OnceLock};
 
 use super::{Endpoint, iri_ref};
 use crate::diag::Diagnostic;
@@ -20,16 +21,16 @@ pub struct RemoteKb {
     /// The graphs to read (`--kb-graph`); empty: every named graph except recorded
     /// episodes and the inferred graph.
     pub graphs: Vec<String>,
-    snapshot: Arc<OnceLock<Snapshot>>,
 }
+
+/// The snapshots read in this process, by (endpoints, graphs): every workspace built
+/// from the same flags (a retyped pipeline's included) sees the same graphs.
+static SNAPSHOTS: OnceLock<Mutex<SnapshotCache>> = OnceLock::new();
+type SnapshotCache = HashMap<(Vec<String>, Vec<String>), Arc<OnceLock<Snapshot>>>;
 
 impl RemoteKb {
     pub fn new(endpoints: Vec<String>, graphs: Vec<String>) -> RemoteKb {
-        RemoteKb {
-            endpoints,
-            graphs,
-            snapshot: Default::default(),
-        }
+        RemoteKb { endpoints, graphs }
     }
 
     /// The graphs, read on the first call and kept.
@@ -37,7 +38,17 @@ impl RemoteKb {
         if self.endpoints.is_empty() {
             return Ok(Vec::new());
         }
-        self.snapshot.get_or_init(|| self.fetch()).clone()
+        let cell = {
+            let mut cache = SNAPSHOTS
+                .get_or_init(Default::default)
+                .lock()
+                .unwrap_or_else(|e| e.into_inner());
+            cache
+                .entry((self.endpoints.clone(), self.graphs.clone()))
+                .or_default()
+                .clone()
+        };
+        cell.get_or_init(|| self.fetch()).clone()
     }
 
     fn fetch(&self) -> Snapshot {
