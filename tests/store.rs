@@ -666,6 +666,77 @@ fn bad_stores_are_clear_errors_never_panics() {
         stop.store(true, std::sync::atomic::Ordering::Relaxed);
         server.join().unwrap();
     }
+    // credentials from the environment are sent, and never printed; a store that
+    // refuses them says so
+    let l = TcpListener::bind("127.0.0.1:0").unwrap();
+    let port = l.local_addr().unwrap().port();
+    let seen = std::thread::spawn(move || {
+        let (mut c, _) = l.accept().unwrap();
+        c.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+        let mut buf = [0u8; 65536];
+        let n = c.read(&mut buf).unwrap_or(0);
+        let _ = write!(
+            c,
+            "HTTP/1.1 401 X\r\nContent-Length: 0\r\nConnection: close\r\n\r\n"
+        );
+        String::from_utf8_lossy(&buf[..n]).into_owned()
+    });
+    let url = format!("http://127.0.0.1:{port}/query");
+    let o = Command::new(env!("CARGO_BIN_EXE_asmkb"))
+        .args(["check", "--kb-endpoint", &url, "--home"])
+        .arg(home())
+        .env("ASMKB_STORE_USER", "robot")
+        .env("ASMKB_STORE_PASSWORD", "s3cret")
+        .output()
+        .unwrap();
+    let request = seen.join().unwrap();
+    // base64("robot:s3cret")
+    assert!(
+        request
+            .to_ascii_lowercase()
+            .contains("authorization: basic ")
+            && request.contains(" cm9ib3Q6czNjcmV0"),
+        "{request}"
+    );
+    let (out, err) = text(&o);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("HTTP 401") && err.contains("were refused"),
+        "{err}"
+    );
+    assert!(!err.contains("s3cret") && !out.contains("s3cret"), "{err}");
+    // a store that takes the request and never answers: the timeout, retried
+    let l = TcpListener::bind("127.0.0.1:0").unwrap();
+    let port = l.local_addr().unwrap().port();
+    let hold = std::thread::spawn(move || {
+        let mut held = Vec::new();
+        l.set_nonblocking(true).unwrap();
+        let t = Instant::now();
+        while t.elapsed() < Duration::from_secs(8) {
+            if let Ok((c, _)) = l.accept() {
+                held.push(c);
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        held.len()
+    });
+    let url = format!("http://127.0.0.1:{port}/query");
+    let t = Instant::now();
+    let o = Command::new(env!("CARGO_BIN_EXE_asmkb"))
+        .args(["check", "--kb-endpoint", &url, "--home"])
+        .arg(home())
+        .env("ASMKB_STORE_TIMEOUT", "0.5")
+        .output()
+        .unwrap();
+    let took = t.elapsed();
+    let (_, err) = text(&o);
+    assert_eq!(o.status.code(), Some(4), "{err}");
+    assert!(
+        err.contains(&url) && err.contains("tried 3 time(s)"),
+        "{err}"
+    );
+    assert!(took < Duration::from_secs(8), "{took:?}");
+    assert_eq!(hold.join().unwrap(), 3, "three attempts");
     // a record target that cannot be written: the run's report, then the error
     let dir = tempfile::tempdir().unwrap();
     let bad = dir.path().join("no/such/folder/episodes.ttl");

@@ -3,9 +3,10 @@
 //!
 //! It speaks HTTP only (ureq, blocking, no TLS built in), never RDF: it sends query and
 //! update text and hands back the bytes of the answer, which `kb` parses. Every request
-//! has a timeout; a connection failure, a timeout or a 5xx status is retried with
-//! backoff (updates here are `INSERT DATA` of IRIs only, so a retry cannot duplicate
-//! anything). Credentials come from `ASMKB_STORE_USER` / `ASMKB_STORE_PASSWORD`, else
+//! has a timeout (30 s, or `ASMKB_STORE_TIMEOUT` seconds); a connection failure, a
+//! timeout or a 5xx status is retried with backoff (the updates sent are an episode's
+//! `INSERT DATA` of IRIs only, or a graph's `DROP` then `INSERT DATA` in one request, so
+//! a retry cannot duplicate anything). Credentials come from `ASMKB_STORE_USER` / `ASMKB_STORE_PASSWORD`, else
 //! from a netrc-style file (`ASMKB_NETRC`, else `~/.netrc`); a URL with a password in
 //! it is refused, and every URL shown in a message has its user information removed.
 //!
@@ -110,11 +111,18 @@ impl Endpoint {
         if host_of(url).is_empty() {
             return Err(bad("the URL names no host".into()));
         }
+        // `ASMKB_STORE_TIMEOUT`: seconds per request (a slow store, or a test)
+        let timeout = std::env::var("ASMKB_STORE_TIMEOUT")
+            .ok()
+            .and_then(|v| v.trim().parse::<f64>().ok())
+            .filter(|s| s.is_finite() && *s > 0.0 && *s <= 86_400.0)
+            .map(Duration::from_secs_f64)
+            .unwrap_or(DEFAULT_TIMEOUT);
         Ok(Endpoint {
             url: url.to_string(),
             shown,
             auth: credentials(url),
-            timeout: DEFAULT_TIMEOUT,
+            timeout,
             attempts: DEFAULT_ATTEMPTS,
             max_answer: DEFAULT_MAX_ANSWER,
         })
