@@ -757,23 +757,34 @@ fn episodes_recorded_to_a_file_give_statistics_without_a_store() {
     let dir = tempfile::tempdir().unwrap();
     let file = dir.path().join("episodes.ttl");
     let f = file.to_str().unwrap();
-    for seed in ["1", "2"] {
-        let o = asmkb(&[
-            "eval",
-            "examples/paper-example.yaml",
-            "--trials",
-            "30",
-            "--arms",
-            "repairs",
-            "--seed",
-            seed,
-            "-q",
-            "--record-to",
-            f,
-            "--cell",
-            "bench",
-        ]);
-        ok(&o);
+    // two recorders appending to one file at once: whole episodes, never interleaved
+    let outs: Vec<Output> = std::thread::scope(|sc| {
+        let hs: Vec<_> = ["1", "2"]
+            .into_iter()
+            .map(|seed| {
+                sc.spawn(move || {
+                    asmkb(&[
+                        "eval",
+                        "examples/paper-example.yaml",
+                        "--trials",
+                        "30",
+                        "--arms",
+                        "repairs",
+                        "--seed",
+                        seed,
+                        "-q",
+                        "--record-to",
+                        f,
+                        "--cell",
+                        "bench",
+                    ])
+                })
+            })
+            .collect();
+        hs.into_iter().map(|h| h.join().unwrap()).collect()
+    });
+    for o in &outs {
+        ok(o);
     }
     let text_ = std::fs::read_to_string(&file).unwrap();
     assert_eq!(text_.matches("# episode <").count(), 60);

@@ -477,3 +477,35 @@ fn file_error(path: &std::path::Path, e: &std::io::Error) -> Diagnostic {
 }
 
 pub mod stats;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::time::Duration;
+
+    #[test]
+    fn date_times_are_utc_xsd() {
+        assert_eq!(date_time(UNIX_EPOCH), "1970-01-01T00:00:00.000Z");
+        let t = UNIX_EPOCH + Duration::from_millis(1_766_271_900_123);
+        assert_eq!(date_time(t), "2025-12-20T23:05:00.123Z");
+        // a leap day
+        let t = UNIX_EPOCH + Duration::from_secs(951_782_400);
+        assert_eq!(date_time(t), "2000-02-29T00:00:00.000Z");
+    }
+
+    #[test]
+    fn literals_and_iris_are_escaped() {
+        assert_eq!(escape("a\"b\\c\nd"), "a\\\"b\\\\c\\nd");
+        assert_eq!(safe_iri("x y<z>"), "x%20y%3Cz%3E");
+        assert_eq!(slug("cell 7/a"), "cell_7_a");
+        assert_eq!(kind_iri("grasp-failed"), vocab::asm("graspFailed"));
+    }
+
+    #[test]
+    fn minted_iris_differ() {
+        let a = mint_episode_iri("c");
+        let b = mint_episode_iri("c");
+        assert_ne!(a, b);
+        assert!(a.starts_with(&format!("{}c/", vocab::EPISODE_BASE)), "{a}");
+    }
+}
