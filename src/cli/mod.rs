@@ -697,7 +697,7 @@ pub enum Command {
         #[arg(long, value_name = "FILE.ttl|URL")]
         episodes: Option<String>,
         /// JSON output: {"source", "min_trials", "rows": [{"repair", "kind",
-        /// "part_type", "cell", "trials", "successes", "mean_actions"}]}.
+        /// "part_type", "cell", "trials", "successes", "mean_actions", "mean_seconds"}]}.
         #[arg(long)]
         json: bool,
     },

@@ -27,6 +27,8 @@ pub struct RepairStat {
     pub successes: u64,
     /// Mean actions of the episodes it was decided in.
     pub mean_actions: f64,
+    /// Mean wall-clock seconds of those episodes (`None`: the query gives none).
+    pub mean_seconds: Option<f64>,
 }
 
 /// The statistics snapshot a run decides with.
@@ -79,7 +81,7 @@ pub fn from_rows(
             "bad-statistics",
             format!("the statistics query over {source} answered {what}"),
         )
-        .hint("the KB's asm:StatisticsQuery (kb/learning.ttl) must SELECT ?repair ?kind ?partType ?cell ?trials ?successes ?meanActions")
+        .hint("the KB's asm:StatisticsQuery (kb/learning.ttl) must SELECT ?repair ?kind ?partType ?cell ?trials ?successes (and may add ?meanActions, ?meanSeconds)")
     };
     let mut out = Vec::new();
     for r in rows {
@@ -108,6 +110,10 @@ pub fn from_rows(
                 .get("meanActions")
                 .and_then(|v| v.parse::<f64>().ok())
                 .unwrap_or(0.0),
+            mean_seconds: r
+                .get("meanSeconds")
+                .and_then(|v| v.parse::<f64>().ok())
+                .filter(|x| x.is_finite()),
         });
     }
     out.sort_by(|a, b| {
@@ -128,8 +134,16 @@ fn short(iri: &str) -> String {
 /// `asmkb stats`'s table.
 pub fn to_text(rows: &[RepairStat], min_trials: u64) -> String {
     let mut s = format!(
-        "{:<28} {:<24} {:<20} {:<16} {:>7} {:>9} {:>7} {:>12}\n",
-        "repair", "kind", "part type", "cell", "trials", "recovered", "rate", "mean actions"
+        "{:<28} {:<24} {:<20} {:<16} {:>7} {:>9} {:>7} {:>12} {:>10}\n",
+        "repair",
+        "kind",
+        "part type",
+        "cell",
+        "trials",
+        "recovered",
+        "rate",
+        "mean actions",
+        "mean ms"
     );
     for r in rows {
         let rate = if r.trials == 0 {
@@ -138,7 +152,7 @@ pub fn to_text(rows: &[RepairStat], min_trials: u64) -> String {
             r.successes as f64 / r.trials as f64
         };
         s += &format!(
-            "{:<28} {:<24} {:<20} {:<16} {:>7} {:>9} {:>6.1}% {:>12.1}{}\n",
+            "{:<28} {:<24} {:<20} {:<16} {:>7} {:>9} {:>6.1}% {:>12.1} {:>10}{}\n",
             short(&r.repair),
             short(&r.kind),
             short(&r.part_type),
@@ -147,6 +161,9 @@ pub fn to_text(rows: &[RepairStat], min_trials: u64) -> String {
             r.successes,
             rate * 100.0,
             r.mean_actions,
+            r.mean_seconds
+                .map(|s| format!("{:.1}", s * 1000.0))
+                .unwrap_or_else(|| "-".into()),
             if r.trials >= min_trials {
                 ""
             } else {
@@ -174,6 +191,7 @@ pub fn to_json(rows: &[RepairStat], min_trials: u64, source: &str) -> Value {
             "trials": r.trials,
             "successes": r.successes,
             "mean_actions": r.mean_actions,
+            "mean_seconds": r.mean_seconds,
         })).collect::<Vec<_>>(),
     })
 }
