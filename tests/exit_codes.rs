@@ -63,6 +63,19 @@ fn row_3_limit() {
 /// 4: internal or I/O error: a file that cannot be read, or written.
 #[test]
 fn row_4_io() {
+    // a SPARQL store nobody runs (a loopback port just freed)
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .map(|a| a.port())
+        .unwrap();
+    let url = format!("http://127.0.0.1:{port}/query");
+    let o = asmkb(&["check", "--kb-endpoint", &url]);
+    exits(&o, 4);
+    assert!(
+        stderr(&o).contains(&format!("error[io]: cannot reach the store at {url}")),
+        "{}",
+        stderr(&o)
+    );
     let dir = tempfile::tempdir().unwrap();
     let missing = dir.path().join("missing.yaml");
     let missing = missing.to_str().unwrap();

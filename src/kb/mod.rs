@@ -45,7 +45,13 @@
 //! finished in place); `contingency` is the rule-based `Decide` implementation (a small
 //! fact base copied from the model and compiled with the contingency rules once, as a
 //! `rules::Prepared`; each observation adds the record's facts to it (`Prepared::with`,
-//! an `Extra`) and evaluates; memoized).
+//! an `Extra`) and evaluates; memoized; with a statistics snapshot of past episodes,
+//! its rows are `repair_stat` facts of that base, `Reasoner::learning`). Graphs a
+//! SPARQL store sent (`--kb-endpoint`, fetched by `crate::store`) are parsed by
+//! `load::parse_remote` into their own named graphs, with no line index (a proof names
+//! the graph and the endpoint); a shipped file whose stable graph IRI the store holds
+//! is not read from disk. `exchange` turns Turtle into N-Triples for `kb push`, writes
+//! a graph out (`--write-inferred`) and queries an episodes file (`--episodes`).
 
 pub mod contingency;
 mod deferred;
