@@ -1028,6 +1028,14 @@ fn execute(cmd: Command) -> Result<(), Failure> {
                     Diagnostic::error("usage", "no mission given").hint("asmkb run MISSION"),
                 ])
             })?;
+            if tree.is_some() && (episodes.record_to.is_some() || episodes.episodes.is_some()) {
+                return Err(Diagnostic::error(
+                    "usage",
+                    "--record-to and --episodes apply to a run of the synthesized tree, not --tree",
+                )
+                .hint("drop --tree, or drop --record-to / --episodes")
+                .into());
+            }
             if !inject.is_empty()
                 || fault_rate != 0.0
                 || explain
