@@ -19,8 +19,6 @@ use super::model::{BehaviorTreeDoc, Node, TreeDef};
 
 /// Deepest element nesting the reader accepts (`<root>` and `<BehaviorTree>` included).
 pub const MAX_DEPTH: usize = 256;
-/// Largest text the reader accepts (bytes).
-pub const MAX_BYTES: usize = 64 << 20;
 
 // ---------------------------------------------------------------------------
 // Writer
@@ -255,16 +253,12 @@ pub fn parse_xml(text: &str) -> Result<BehaviorTreeDoc, BtError> {
 }
 
 /// [`parse_xml`], refusing a document of more than `max_nodes` tree nodes as soon as
-/// the reader meets the first node past the limit.
+/// the reader meets the first node past the limit. The text's size is the caller's to
+/// bound (`--max-file-size` for a file, the body limit for `asmkb serve`): a fixed cap
+/// here refused the trees asmkb itself writes for 100,000-part missions.
 pub fn parse_xml_limited(text: &str, max_nodes: usize) -> Result<BehaviorTreeDoc, BtError> {
     let mut nodes = 0usize;
     let lines = Lines::new(text);
-    if text.len() > MAX_BYTES {
-        return Err(BtError::Xml {
-            message: format!("the file is larger than {MAX_BYTES} bytes"),
-            at: None,
-        });
-    }
     let mut reader = Reader::from_str(text);
     {
         let c = reader.config_mut();
