@@ -231,41 +231,44 @@ pub fn cmd_bench(kb: &KbArgs, rules: &RuleArgs, set: &Settings) -> Result<(), Fa
         print!(" {s:>10}");
     }
     println!(" {:>10}", "total");
-    for r in &rows {
-        print!("{:>7} {:>6}", r.parts, r.attachments);
-        for t in &r.seconds {
-            print!(" {:>8.2}ms", t * 1000.0);
-        }
-        println!(" {:>8.2}ms", r.seconds.iter().sum::<f64>() * 1000.0);
-    }
+    let ms = |t: f64| format!("{:>8.2}ms", t * 1000.0);
+    let mb = |b: u64| format!("{:>8.1}MB", b as f64 / 1e6);
+    let total = |v: &[f64]| v.iter().sum::<f64>();
+    print_rows(&rows, |r| {
+        (
+            r.seconds.iter().map(|&t| ms(t)).collect(),
+            ms(total(&r.seconds)),
+        )
+    });
     exponent_line(note.is_none(), from, |i| exponent(&rows, i, from));
-    println!("peak heap per stage (MB above the stage's start):");
-    for r in &rows {
-        print!("{:>7} {:>6}", r.parts, r.attachments);
-        for b in &r.peak_bytes {
-            print!(" {:>8.1}MB", *b as f64 / 1e6);
-        }
-        println!(
-            " {:>8.1}MB",
-            r.peak_bytes.iter().copied().max().unwrap_or(0) as f64 / 1e6
-        );
-    }
+    println!("peak heap per stage (MB above the stage's start; the last column the largest):");
+    print_rows(&rows, |r| {
+        let max = r.peak_bytes.iter().copied().max().unwrap_or(0);
+        (r.peak_bytes.iter().map(|&b| mb(b)).collect(), mb(max))
+    });
     exponent_line(note.is_none(), from, |i| memory_exponent(&rows, i, from));
     println!("heap each stage left live (MB; the total is what the pipeline holds at the end):");
-    for r in &rows {
-        print!("{:>7} {:>6}", r.parts, r.attachments);
-        for b in &r.retained_bytes {
-            print!(" {:>8.1}MB", *b as f64 / 1e6);
-        }
-        println!(
-            " {:>8.1}MB",
-            r.retained_bytes.iter().sum::<u64>() as f64 / 1e6
-        );
-    }
+    print_rows(&rows, |r| {
+        let sum = r.retained_bytes.iter().sum::<u64>();
+        (r.retained_bytes.iter().map(|&b| mb(b)).collect(), mb(sum))
+    });
     if let Some(why) = note {
         println!("{why}");
     }
     Ok(())
+}
+
+/// One line per size: parts, attachments, the stage cells and the last column.
+fn print_rows(rows: &[Row], cells: impl Fn(&Row) -> (Vec<String>, String)) {
+    for r in rows {
+        let (stages, last) = cells(r);
+        println!(
+            "{:>7} {:>6} {} {last}",
+            r.parts,
+            r.attachments,
+            stages.join(" ")
+        );
+    }
 }
 
 /// The row of growth exponents under a table, when there are sizes to fit.

@@ -293,6 +293,41 @@ fn grouped(n: usize) -> String {
     out
 }
 
+/// A header of sizes, then one row per stage: its value at each size (`-` where none)
+/// and the fitted exponent.
+#[allow(clippy::too_many_arguments)]
+fn grid<'a>(
+    out: &mut String,
+    series: &'a [Series],
+    sizes: &[usize],
+    width: usize,
+    from: usize,
+    values: impl Fn(&'a Series) -> &'a [(usize, f64)],
+    cell: impl Fn(f64) -> String,
+    fit: impl Fn(&Series, usize) -> Option<(f64, f64)>,
+) {
+    out.push_str(&format!("{:<width$}", "stage"));
+    for n in sizes {
+        out.push_str(&format!(" {:>12}", grouped(*n)));
+    }
+    out.push_str(&format!("  exponent (>= {})\n", grouped(from)));
+    for s in series {
+        out.push_str(&format!("{:<width$}", s.stage));
+        for n in sizes {
+            let c = values(s)
+                .iter()
+                .find(|p| p.0 == *n)
+                .map(|p| cell(p.1))
+                .unwrap_or_else(|| "-".into());
+            out.push_str(&format!(" {c:>12}"));
+        }
+        match fit(s, from) {
+            Some((e, _)) => out.push_str(&format!("  {e:.2}\n")),
+            None => out.push_str("  -\n"),
+        }
+    }
+}
+
 /// The table: one row per stage, one column per size (milliseconds), and the exponent.
 pub fn table(series: &[Series], from: usize, statistic: Statistic) -> String {
     let mut sizes: Vec<usize> = series
@@ -308,30 +343,19 @@ pub fn table(series: &[Series], from: usize, statistic: Statistic) -> String {
         .unwrap_or(5)
         .max(5);
     let mut out = format!(
-        "{} of criterion's estimates, milliseconds per call\n{:<width$}",
-        statistic.key(),
-        "stage"
+        "{} of criterion's estimates, milliseconds per call\n",
+        statistic.key()
     );
-    for n in &sizes {
-        out.push_str(&format!(" {:>12}", grouped(*n)));
-    }
-    out.push_str(&format!("  exponent (>= {})\n", grouped(from)));
-    for s in series {
-        out.push_str(&format!("{:<width$}", s.stage));
-        for n in &sizes {
-            let cell = s
-                .points
-                .iter()
-                .find(|p| p.0 == *n)
-                .map(|p| ms(p.1))
-                .unwrap_or_else(|| "-".into());
-            out.push_str(&format!(" {cell:>12}"));
-        }
-        match fit(s, from) {
-            Some((e, _)) => out.push_str(&format!("  {e:.2}\n")),
-            None => out.push_str("  -\n"),
-        }
-    }
+    grid(
+        &mut out,
+        series,
+        &sizes,
+        width,
+        from,
+        |s| &s.points,
+        ms,
+        fit,
+    );
     let missing: Vec<&str> = series
         .iter()
         .filter(|s| fit(s, from).is_none())
@@ -345,30 +369,18 @@ pub fn table(series: &[Series], from: usize, statistic: Statistic) -> String {
         ));
     }
     if series.iter().any(|s| !s.memory.is_empty()) {
-        out.push_str(&format!(
-            "peak heap of one call, MB (the bench's heap meter)\n{:<width$}",
-            "stage"
-        ));
-        for n in &sizes {
-            out.push_str(&format!(" {:>12}", grouped(*n)));
-        }
-        out.push_str(&format!("  exponent (>= {})\n", grouped(from)));
-        for s in series {
-            out.push_str(&format!("{:<width$}", s.stage));
-            for n in &sizes {
-                let cell = s
-                    .memory
-                    .iter()
-                    .find(|p| p.0 == *n)
-                    .map(|p| format!("{:.2}", p.1 / 1e6))
-                    .unwrap_or_else(|| "-".into());
-                out.push_str(&format!(" {cell:>12}"));
-            }
-            match memory_fit(s, from) {
-                Some((e, _)) => out.push_str(&format!("  {e:.2}\n")),
-                None => out.push_str("  -\n"),
-            }
-        }
+        out.push_str("peak heap of one call, MB (the bench's heap meter)\n");
+        let mb = |b: f64| format!("{:.2}", b / 1e6);
+        grid(
+            &mut out,
+            series,
+            &sizes,
+            width,
+            from,
+            |s| &s.memory,
+            mb,
+            memory_fit,
+        );
     }
     out
 }
