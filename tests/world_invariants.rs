@@ -130,3 +130,32 @@ fn the_check_after_an_action_sees_what_the_action_changed() {
         "{v:?}"
     );
 }
+
+#[test]
+fn changes_since_a_mark_are_the_changes_of_a_snapshot() {
+    // the run's per-action check records changed words instead of copying the state:
+    // it must report exactly what a snapshot comparison reports, a bit set and unset
+    // again counting as no change
+    let mut w = paper_world_at_start();
+    let s: &mut SimState = &mut w.state;
+    let mut before = Vec::new();
+    s.snapshot_into(&mut before);
+    s.mark_changes();
+    s.add(&atom("in-hand", &["pB", "left"]));
+    s.remove(&atom("gripper-empty", &["left"]));
+    s.add(&atom("in-hand", &["pC", "right"]));
+    s.remove(&atom("in-hand", &["pC", "right"]));
+    let marked = s.changes_since_mark();
+    let snap = s.changed_since(&before);
+    let key = |v: &[asmkb::logic::Atom]| {
+        let mut k: Vec<String> = v.iter().map(|a| a.to_string()).collect();
+        k.sort();
+        k
+    };
+    assert_eq!(key(&marked), key(&snap));
+    assert_eq!(marked.len(), 2, "{marked:?}");
+    // recording stopped: later changes are not reported by a new mark's first read
+    s.add(&atom("in-hand", &["pA", "right"]));
+    s.mark_changes();
+    assert!(s.changes_since_mark().is_empty());
+}

@@ -110,8 +110,6 @@ pub struct SimWorld {
     /// The invariant violations found, each with the action after which it appeared
     /// (an engine fault: a world that stays physical has none).
     pub violations: Vec<String>,
-    /// The state's bit set before the current action (reused), for the invariants.
-    before: Vec<u64>,
     /// Each arm's parts in hand, for the invariants (filled on first use).
     held: Option<BTreeMap<String, BTreeSet<String>>>,
     /// The current leaf's resolved ports (`ports[..len]`; the strings are reused).
@@ -401,7 +399,6 @@ impl SimWorld {
             helper_runs: BTreeMap::new(),
             check_invariants: true,
             violations: Vec::new(),
-            before: Vec::new(),
             held: None,
             ports: Vec::new(),
             key: String::new(),
@@ -850,7 +847,7 @@ impl World for SimWorld {
     fn tick_action(&mut self, id: &str, ports: &mut Ports<'_>) -> Status {
         let (buf, n) = self.take_ports(ports);
         if self.check_invariants {
-            self.state.snapshot_into(&mut self.before);
+            self.state.mark_changes();
         }
         let s = self.act(id, &buf[..n]);
         if s == Status::Success
@@ -865,7 +862,7 @@ impl World for SimWorld {
         }
         settle(&mut self.state);
         if self.check_invariants {
-            let changed = self.state.changed_since(&self.before);
+            let changed = self.state.changes_since_mark();
             for v in invariant_violations_around(&self.state, &changed, &mut self.held) {
                 let args: Vec<String> = buf[..n].iter().map(|(k, v)| format!("{k}={v}")).collect();
                 self.violations

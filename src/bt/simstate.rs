@@ -240,6 +240,9 @@ pub struct SimState {
     shared: Arc<Interner>,
     own: Table,
     bits: Vec<u64>,
+    /// Since [`SimState::mark_changes`]: each changed word with its value before the
+    /// first change (`None`: not tracking).
+    log: Option<Vec<(u32, u64)>>,
 }
 
 impl fmt::Debug for SimState {
@@ -256,6 +259,7 @@ impl SimState {
             shared,
             own,
             bits: Vec::new(),
+            log: None,
         }
     }
 
@@ -286,6 +290,35 @@ impl SimState {
     pub fn snapshot_into(&self, buf: &mut Vec<u64>) {
         buf.clear();
         buf.extend_from_slice(&self.bits);
+    }
+
+    /// Starts recording which words change, for [`SimState::changes_since_mark`]: the
+    /// simulated world's invariant check after each action then costs the action's
+    /// changes, not a copy and a scan of the whole state (which made a run quadratic
+    /// in the mission).
+    pub fn mark_changes(&mut self) {
+        match &mut self.log {
+            Some(l) => l.clear(),
+            None => self.log = Some(Vec::new()),
+        }
+    }
+
+    /// The atoms whose truth changed (either way) since [`SimState::mark_changes`],
+    /// by word then bit; recording stops.
+    pub fn changes_since_mark(&mut self) -> Vec<Atom> {
+        let mut log = self.log.take().unwrap_or_default();
+        log.sort_unstable_by_key(|e| e.0);
+        let mut out = Vec::new();
+        for (w, was) in log {
+            let now = self.bits.get(w as usize).copied().unwrap_or(0);
+            let mut b = now ^ was;
+            while b != 0 {
+                let i = b.trailing_zeros();
+                b &= b - 1;
+                out.push(self.atom_of(w * 64 + i));
+            }
+        }
+        out
     }
 
     /// The atoms whose truth changed (either way) since `before`, a
@@ -411,10 +444,19 @@ impl SimState {
             }
             self.bits.resize(w + 1, 0);
         }
-        if on {
-            self.bits[w] |= 1 << (id % 64);
+        let old = self.bits[w];
+        let new = if on {
+            old | 1 << (id % 64)
         } else {
-            self.bits[w] &= !(1 << (id % 64));
+            old & !(1 << (id % 64))
+        };
+        if new != old {
+            if let Some(log) = &mut self.log
+                && !log.iter().any(|e| e.0 == w as u32)
+            {
+                log.push((w as u32, old));
+            }
+            self.bits[w] = new;
         }
     }
 
