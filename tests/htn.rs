@@ -144,7 +144,7 @@ fn paper_place_c_on_d_is_pick_transport_align_release() {
         ["detect", "pickUp", "move", "align", "release", "verify"]
     );
     let grasp = plan.primitives.iter().find(|p| p.name == "grasp").unwrap();
-    assert_eq!(grasp.params["part"], "pC");
+    assert_eq!(grasp.params.get("part").unwrap(), "pC");
     assert_eq!(grasp.arm, "left");
     assert!(grasp.poses.contains_key("station"));
     let t = plan
@@ -152,19 +152,19 @@ fn paper_place_c_on_d_is_pick_transport_align_release() {
         .iter()
         .find(|p| p.name == "transport")
         .unwrap();
-    assert_eq!(t.params["target"], "pD");
-    assert_eq!(t.params["feature"], "tile-with-hole-top");
+    assert_eq!(t.params.get("target").unwrap(), "pD");
+    assert_eq!(t.params.get("feature").unwrap(), "tile-with-hole-top");
     // the target pose is the feature's pose in pD's frame (pD at the origin)
-    let v = t.poses["target"].translation.vector;
+    let v = t.poses.get("target").unwrap().translation.vector;
     assert_eq!((v.x, v.y, v.z), (25.0, 25.0, 5.0));
     // B+C+D: one screw motion makes a1 and a2
     assert_eq!(plan.tasks[1].attachments, ["a1", "a2"]);
     assert_eq!(fasten_of(&plan, 1), ["screw"]);
     let screw = plan.primitives.iter().find(|p| p.name == "screw").unwrap();
-    assert_eq!(screw.params["part"], "pB");
-    assert_eq!(screw.params["target"], "pC");
-    assert_eq!(screw.params["feature"], "tile-with-hole-m3");
-    assert_eq!(screw.params["attachment"], "a1+a2");
+    assert_eq!(screw.params.get("part").unwrap(), "pB");
+    assert_eq!(screw.params.get("target").unwrap(), "pC");
+    assert_eq!(screw.params.get("feature").unwrap(), "tile-with-hole-m3");
+    assert_eq!(screw.params.get("attachment").unwrap(), "a1+a2");
     let m = plan.tasks[1]
         .skills
         .iter()
@@ -270,8 +270,8 @@ fn wrs_belt_drive_plan_is_valid_and_uses_both_arms_at_the_idler() {
         .position(|p| p.name == "screw")
         .expect("the nut is screwed");
     assert!(hold < nut);
-    assert_eq!(prims[hold].params["part"], "idler_pin");
-    assert_eq!(prims[nut].params["part"], "nut");
+    assert_eq!(prims[hold].params.get("part").unwrap(), "idler_pin");
+    assert_eq!(prims[nut].params.get("part").unwrap(), "nut");
     assert_ne!(
         prims[hold].arm, prims[nut].arm,
         "one arm holds, the other screws"
@@ -280,7 +280,7 @@ fn wrs_belt_drive_plan_is_valid_and_uses_both_arms_at_the_idler() {
     // the pin is let go only after the nut is on
     let release = prims
         .iter()
-        .rposition(|p| p.name == "openGripper" && p.params["part"] == "idler_pin")
+        .rposition(|p| p.name == "openGripper" && p.params.get("part").unwrap() == "idler_pin")
         .expect("the pin is released");
     assert!(release > nut);
     let arms: std::collections::BTreeSet<&str> = prims
@@ -541,7 +541,7 @@ fn free_variables_bind_in_string_order_and_failures_name_the_clause() {
     let arms: Vec<&str> = plan.primitives.iter().map(|p| p.arm.as_str()).collect();
     assert_eq!(arms, ["arm10", "arm9", "right"]);
     let p = &plan.primitives[1];
-    assert_eq!(p.params["attachment"], "a1x+a1y");
+    assert_eq!(p.params.get("attachment").unwrap(), "a1x+a1y");
     assert_eq!(
         p.add.iter().map(|a| a.to_string()).collect::<Vec<_>>(),
         ["holding(arm9, p2)", "attached(a1x)", "attached(a1y)"]

@@ -385,7 +385,10 @@ impl SimWorld {
         SimWorld::starting(model, state)
     }
 
-    fn starting(model: Arc<SimModel>, state: SimState) -> SimWorld {
+    fn starting(model: Arc<SimModel>, mut state: SimState) -> SimWorld {
+        // what `settle` and the invariant check ask after every action
+        state.watch("in-hand");
+        state.watch("gripper-empty");
         SimWorld {
             state,
             log: Vec::new(),

@@ -243,6 +243,8 @@ pub struct SimState {
     /// Since [`SimState::mark_changes`]: each changed word with its value before the
     /// first change (`None`: not tracking).
     log: Option<Vec<(u32, u64)>>,
+    /// [`SimState::watch`]ed names, each with the numbers of its atoms that hold.
+    watched: Vec<(u32, std::collections::BTreeSet<u32>)>,
 }
 
 impl fmt::Debug for SimState {
@@ -260,6 +262,7 @@ impl SimState {
             own,
             bits: Vec::new(),
             log: None,
+            watched: Vec::new(),
         }
     }
 
@@ -457,7 +460,31 @@ impl SimState {
                 log.push((w as u32, old));
             }
             self.bits[w] = new;
+            if !self.watched.is_empty() {
+                let name = self.key(id)[0];
+                if let Some((_, set)) = self.watched.iter_mut().find(|(n, _)| *n == name) {
+                    if on {
+                        set.insert(id);
+                    } else {
+                        set.remove(&id);
+                    }
+                }
+            }
         }
+    }
+
+    /// Keeps the atoms named `name` that hold in a set from now on, so that
+    /// [`SimState::atoms_named`] costs the atoms that hold, not every atom ever
+    /// numbered under that name (the world's `in-hand` atoms number two per part, of
+    /// which an arm holds at most one: listing them after every action made a run
+    /// quadratic in the parts).
+    pub fn watch(&mut self, name: &str) {
+        let sym = self.sym_or_add(name);
+        if self.watched.iter().any(|(n, _)| *n == sym) {
+            return;
+        }
+        let set = self.indexed_ids(sym, |t| &t.named).collect();
+        self.watched.push((sym, set));
     }
 
     /// The numbers of the atoms that hold, ascending.
@@ -502,7 +529,31 @@ impl SimState {
 
     /// The atoms named `name` that hold, in [`Atom`] order.
     pub fn atoms_named(&self, name: &str) -> Vec<Atom> {
+        if let Some(sym) = self.sym(name)
+            && let Some((_, set)) = self.watched.iter().find(|(n, _)| *n == sym)
+        {
+            let mut v: Vec<Atom> = set.iter().map(|&id| self.atom_of(id)).collect();
+            v.sort();
+            return v;
+        }
         self.indexed(name, |t| &t.named)
+    }
+
+    /// The numbers of the atoms that hold among those a table's `index` lists under
+    /// symbol `s`.
+    fn indexed_ids(
+        &self,
+        s: u32,
+        index: impl Fn(&Table) -> &FxHashMap<u32, Vec<u32>>,
+    ) -> impl Iterator<Item = u32> + '_ {
+        let shared = index(&self.shared.table).get(&s);
+        let own = index(&self.own).get(&s);
+        shared
+            .into_iter()
+            .chain(own)
+            .flatten()
+            .copied()
+            .filter(|&id| self.has(id))
     }
 
     /// The atoms that hold among those a table's `index` lists under symbol `s`.
@@ -510,14 +561,9 @@ impl SimState {
         let Some(s) = self.sym(s) else {
             return Vec::new();
         };
-        let shared = index(&self.shared.table).get(&s);
-        let own = index(&self.own).get(&s);
-        let mut v: Vec<Atom> = shared
-            .into_iter()
-            .chain(own)
-            .flatten()
-            .filter(|&&id| self.has(id))
-            .map(|&id| self.atom_of(id))
+        let mut v: Vec<Atom> = self
+            .indexed_ids(s, index)
+            .map(|id| self.atom_of(id))
             .collect();
         v.sort();
         v
@@ -634,7 +680,8 @@ mod tests {
 
     /// The interned state agrees with `logic::State` on random sequences of adds and
     /// removes (of atoms numbered in the shared table or not), on membership, on
-    /// conversion, on the filtered atom lists and on compiled CNFs under bindings.
+    /// conversion, on the filtered atom lists (of a watched name too) and on compiled
+    /// CNFs under bindings.
     #[test]
     fn agrees_with_the_plain_state_on_random_sequences() {
         for seed in 0..40 {
@@ -653,9 +700,14 @@ mod tests {
             let shared = Arc::new(interner);
             let mut s = SimState::with_atoms(shared.clone(), &ids);
             assert_eq!(s.to_state(), plain);
+            // half the runs watch a name from the start, the others halfway
+            let watch_at = if seed % 2 == 0 { 0 } else { 100 };
             let mut more = CONSTS.to_vec();
             more.push("elsewhere");
-            for _ in 0..200 {
+            for step in 0..200 {
+                if step == watch_at {
+                    s.watch(NAMES[0]);
+                }
                 let a = random_atom(&mut r, &more);
                 if r.below(3) == 0 {
                     plain.remove(&a);

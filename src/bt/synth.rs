@@ -139,7 +139,7 @@ impl ActionTemplate {
                     )
                 })
                 .collect(),
-            poses: BTreeMap::new(),
+            poses: crate::htn::Poses::new(),
             pre: cnf(&self.pre),
             post: cnf(&self.post),
             add: atoms(&self.add),
@@ -1555,8 +1555,12 @@ mod tests {
             skill: "pickUp".into(),
             name: "grasp".into(),
             arm: "left".into(),
-            params: [("part".to_string(), format!("p{i}"))].into(),
-            poses: [("grasp".to_string(), nalgebra::Isometry3::identity())].into(),
+            params: [("part".to_string(), format!("p{i}"))]
+                .into_iter()
+                .collect(),
+            poses: [("grasp".to_string(), nalgebra::Isometry3::identity())]
+                .into_iter()
+                .collect(),
             pre: Cnf::default(),
             post: Cnf::default(),
             add,

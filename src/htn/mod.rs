@@ -34,7 +34,7 @@ pub use domain::{
     CompoundTask, Domain, Method, Motion, Operator, ProblemStep, Subtask, TaskProblem,
 };
 pub use error::{Failure, HtnError, HtnLimits, LimitKind, MethodFailure};
-pub use plan::{PlannedPrimitive, SkillUse, Task, TaskPlan};
+pub use plan::{Params, PlannedPrimitive, Poses, SkillUse, Task, TaskPlan};
 pub use render::TaskPlanText;
 pub use search::{ATTACHMENT_VAR, plan_tasks, plan_tasks_owned};
 pub use validate::{ValidationError, validate};

@@ -4,11 +4,18 @@
 //! These types know nothing of RDF: every name is a plain string (part ids such as
 //! `pB`, arms `left`/`right`, skill and primitive local names such as `pickUp`, `screw`).
 
-use std::collections::BTreeMap;
-
+use litemap::LiteMap;
 use nalgebra::Isometry3;
 
 use crate::logic::{Atom, Cnf, State};
+
+/// A primitive's named parameters, ordered by name: a sorted vector, since a
+/// primitive has a handful (a `BTreeMap` allocates a node of eleven slots for one, and
+/// the parameters and poses were 40 % of a large plan's heap).
+pub type Params = LiteMap<String, String>;
+
+/// A primitive's named poses in the assembly frame, ordered by name (see [`Params`]).
+pub type Poses = LiteMap<String, Isometry3<f64>>;
 
 /// A whole task plan for one mission.
 #[derive(Debug, Clone, PartialEq)]
@@ -62,9 +69,9 @@ pub struct PlannedPrimitive {
     /// `left` or `right`.
     pub arm: String,
     /// Named parameters: `part`, `target`, `arm`, `station`, `attachment`, ...
-    pub params: BTreeMap<String, String>,
+    pub params: Params,
     /// Named poses (`grasp`, `target`, `station`) in the assembly frame.
-    pub poses: BTreeMap<String, Isometry3<f64>>,
+    pub poses: Poses,
     /// Ground precondition, checked before the action.
     pub pre: Cnf,
     /// Ground postcondition, checked after the action (the paper's extension).

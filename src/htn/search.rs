@@ -1134,7 +1134,7 @@ impl<'c, 'a> Search<'c, 'a> {
 fn primitive(c: &Compiled, p: &Pending, step: usize) -> PlannedPrimitive {
     let (op, b, m) = (p.op, &p.b[..], &p.env.m);
     let atts = &m.atts[..];
-    let mut params = BTreeMap::new();
+    let mut params = crate::htn::Params::new();
     for &(v, id) in &op.vars {
         if let Some(x) = c.bound(b, id) {
             params.insert(v.to_string(), x.to_string());
@@ -1161,7 +1161,7 @@ fn primitive(c: &Compiled, p: &Pending, step: usize) -> PlannedPrimitive {
         .iter()
         .filter(|(_, var, _)| op.vars.iter().any(|(_, id)| id == var) && c.bound(b, *var).is_some())
         .map(|(k, _, pose)| (k.to_string(), *pose))
-        .collect::<BTreeMap<String, _>>();
+        .collect::<crate::htn::Poses>();
     let atoms = |lits: &[CLit]| -> Vec<Atom> {
         c.effect_instances(lits, b, atts)
             .into_iter()

@@ -41,7 +41,7 @@ impl Builder {
         del: &[&str],
     ) -> usize {
         let index = self.prims.len();
-        let mut poses = BTreeMap::new();
+        let mut poses = asmkb::htn::Poses::new();
         if params.iter().any(|(k, _)| *k == "target") {
             poses.insert(
                 "target".to_string(),
