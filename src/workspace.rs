@@ -760,8 +760,8 @@ impl Workspace {
         .map_err(|e| invalid(&e))?;
         let domain = domain::load_domain(&r.kb, &r.model)
             .map_err(|es| Failure::Invalid(es.iter().map(Diagnostic::from).collect()))?;
-        let problem =
-            domain::task_problem(&r.kb, &r.model, &mission_plan).map_err(|e| invalid(&e))?;
+        let problem = domain::task_problem_with(&r.kb, &r.model, &r.mates, &mission_plan)
+            .map_err(|e| invalid(&e))?;
         let policy = policy::repair_policy(&r.model)?;
         Ok((
             TaskInputs {

@@ -525,7 +525,7 @@ impl Replanner {
                 .collect::<Vec<_>>()
                 .join("; ")
         })?;
-        let facts = domain::task_facts(kb, &p.reasoned.model)
+        let facts = domain::task_facts_with(kb, &p.reasoned.model, &p.reasoned.mates)
             .map_err(|e| Diagnostic::from(&e).to_string())?;
         Ok(Replanner {
             problem,

@@ -650,6 +650,17 @@ pub fn task_problem(
     task_facts(kb, model)?.problem(plan)
 }
 
+/// [`task_problem`] with the mission's mates already assigned ([`super::mates::assign`]
+/// is a matching over the whole mission: a caller that holds them does not pay twice).
+pub fn task_problem_with(
+    kb: &KnowledgeBase,
+    model: &Model,
+    mates: &super::mates::Mates,
+    plan: &MissionPlan,
+) -> Result<TaskProblem, HtnError> {
+    task_facts_with(kb, model, mates)?.problem(plan)
+}
+
 /// What the task problem needs from the KB, read once: the facts that do not depend on
 /// the mission plan, the parts' features and placements, the attachments' moving and
 /// passive parts, types and arms. [`TaskFacts::problem`] then builds the task problem of
@@ -702,11 +713,20 @@ struct FactRows {
 
 /// Reads the [`TaskFacts`] of the KB's mission from the rules' `model` of it.
 pub fn task_facts(kb: &KnowledgeBase, model: &Model) -> Result<TaskFacts, HtnError> {
+    let (mates, _) = super::mates::assign(kb, model);
+    task_facts_with(kb, model, &mates)
+}
+
+/// [`task_facts`] with the mission's mates already assigned.
+pub fn task_facts_with(
+    kb: &KnowledgeBase,
+    model: &Model,
+    mates: &super::mates::Mates,
+) -> Result<TaskFacts, HtnError> {
     let info = mission_info(kb)?;
     let id_of = id_in(&info.namespace);
     let read = model_rows(model, &id_of);
-    let (mates, _) = super::mates::assign(kb, model);
-    assemble(kb, &info, read, &MateTargets::new(kb, model, &mates))
+    assemble(kb, &info, read, &MateTargets::new(kb, model, mates))
 }
 
 fn mission_info(kb: &KnowledgeBase) -> Result<super::MissionInfo, HtnError> {
