@@ -387,6 +387,37 @@ fn memory_beside_the_times_gives_a_memory_table_and_exponent() {
     assert_eq!(load["memory"].as_array().unwrap().len(), 4);
     assert!((load["memory_exponent"].as_f64().unwrap() - 1.0).abs() < 1e-9);
     assert!(v["stages"][1]["memory_exponent"].is_null());
+    // a memory chart for the stage with memory, none for the other
+    let out = dir.path().join("charts");
+    let o = asmkb(&[
+        "bench-report",
+        "--criterion",
+        c,
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    ok(&o);
+    assert!(String::from_utf8_lossy(&o.stderr).contains("wrote 3 charts"));
+    let mut files: Vec<String> = std::fs::read_dir(&out)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().to_string())
+        .collect();
+    files.sort();
+    assert_eq!(files, ["load.memory.svg", "load.svg", "tick.svg"]);
+    let chart = std::fs::read_to_string(out.join("load.memory.svg")).unwrap();
+    let (root, circles) = parse_svg(&chart);
+    assert_eq!((root.as_str(), circles), ("svg", 4));
+    assert!(chart.contains("memory growth exponent 1.00"), "{chart}");
+    // 2,000 B * 10 .. 10,000 parts spans 20 kB .. 20 MB: decades 10 kB .. 100 MB
+    for label in [
+        ">10 kB<",
+        ">1 MB<",
+        ">100 MB<",
+        "peak heap of one call",
+        "20.00 MB",
+    ] {
+        assert!(chart.contains(label), "{label}");
+    }
     // a broken memory.json is an error that names it
     std::fs::write(crit.join("scale_load").join("100").join("memory.json"), "{").unwrap();
     let err = fails(&["bench-report", "--criterion", c]);

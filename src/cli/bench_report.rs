@@ -1,6 +1,7 @@
 //! `asmkb bench-report`: turns criterion's results of `cargo bench --bench scale` into a
 //! table of time against size per stage, the fitted growth exponents, and one log-log
-//! SVG chart per stage.
+//! SVG chart per stage (and, where the bench wrote `memory.json`, one of peak heap:
+//! `STAGE.memory.svg`).
 //!
 //! Criterion 0.8 writes, for a benchmark `BenchmarkId::from_parameter(N)` of the group
 //! `scale/STAGE`, the folder `DIR/scale_STAGE/N/new/` (the group's `/` made `_`) holding
@@ -436,16 +437,87 @@ fn decades(values: impl Iterator<Item = f64>) -> (i32, i32) {
     (lo, hi)
 }
 
-/// One stage's chart: time against parts on log-log axes with decade ticks, the
-/// points, and the fitted line (over the sizes from `from` up) with its exponent in the
-/// title.
+/// What a chart plots against parts: a stage's time per call, or its peak heap.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Quantity {
+    Time,
+    Memory,
+}
+
+impl Quantity {
+    fn points(self, s: &Series) -> &[(usize, f64)] {
+        match self {
+            Quantity::Time => &s.points,
+            Quantity::Memory => &s.memory,
+        }
+    }
+
+    /// The label of the decade `10^k` on the value axis.
+    fn decade(self, k: i32) -> String {
+        match self {
+            Quantity::Time => time_label(k),
+            Quantity::Memory => bytes_label(k),
+        }
+    }
+
+    fn axis(self) -> &'static str {
+        match self {
+            Quantity::Time => "time per call",
+            Quantity::Memory => "peak heap of one call",
+        }
+    }
+
+    /// The fitted law in the legend: `time ~ parts^1.02`.
+    fn law(self) -> &'static str {
+        match self {
+            Quantity::Time => "time",
+            Quantity::Memory => "heap",
+        }
+    }
+
+    fn what(self) -> &'static str {
+        match self {
+            Quantity::Time => "growth exponent",
+            Quantity::Memory => "memory growth exponent",
+        }
+    }
+
+    /// A point's value in its tooltip.
+    fn value(self, v: f64) -> String {
+        match self {
+            Quantity::Time => format!("{} ms", ms(v)),
+            Quantity::Memory => format!("{:.2} MB", v / 1e6),
+        }
+    }
+}
+
+/// A decade of bytes as a label: `1 kB`, `100 MB`, `10 GB` (decimal units, as the
+/// table's MB).
+fn bytes_label(k: i32) -> String {
+    let (unit, base) = match k {
+        0..=2 => ("B", 0),
+        3..=5 => ("kB", 3),
+        6..=8 => ("MB", 6),
+        9..=11 => ("GB", 9),
+        _ => return format!("1e{k} B"),
+    };
+    format!("{} {unit}", 10_u64.pow((k - base) as u32))
+}
+
+/// One stage's chart of time against parts (see [`quantity_chart_svg`]).
 pub fn chart_svg(title_prefix: &str, s: &Series, from: usize) -> String {
+    quantity_chart_svg(title_prefix, s, from, Quantity::Time)
+}
+
+/// One stage's chart: `q` against parts on log-log axes with decade ticks, the points,
+/// and the fitted line (over the sizes from `from` up) with its exponent in the title.
+pub fn quantity_chart_svg(title_prefix: &str, s: &Series, from: usize, q: Quantity) -> String {
+    let points = q.points(s);
     let (w, h) = (640.0, 420.0);
     let (l, r, t, b) = (80.0, 24.0, 48.0, 56.0);
     let (pw, ph) = (w - l - r, h - t - b);
-    let fitted = fit(s, from);
-    let fit_range: Vec<usize> = s
-        .points
+    let fitted = log_log_fit(points.iter().copied(), from);
+    let fit_range: Vec<usize> = points
         .iter()
         .map(|p| p.0)
         .filter(|&n| n >= from && n > 0)
@@ -455,9 +527,9 @@ pub fn chart_svg(title_prefix: &str, s: &Series, from: usize) -> String {
         let y = |n: usize| (slope * (n as f64).ln() + c).exp();
         Some(((a, y(a)), (z, y(z))))
     });
-    let (x0, x1) = decades(s.points.iter().map(|p| p.0 as f64));
+    let (x0, x1) = decades(points.iter().map(|p| p.0 as f64));
     let (y0, y1) = decades(
-        s.points
+        points
             .iter()
             .map(|p| p.1)
             .chain(line.iter().flat_map(|(p, q)| [p.1, q.1])),
@@ -466,13 +538,15 @@ pub fn chart_svg(title_prefix: &str, s: &Series, from: usize) -> String {
     let y = |v: f64| t + (1.0 - (v.log10() - y0 as f64) / (y1 - y0) as f64) * ph;
     let title = match fitted {
         Some((e, _)) => format!(
-            "{title_prefix}{}: growth exponent {e:.2} (fitted from {} parts)",
+            "{title_prefix}{}: {} {e:.2} (fitted from {} parts)",
             s.stage,
+            q.what(),
             grouped(from)
         ),
         None => format!(
-            "{title_prefix}{}: growth exponent - (fewer than two sizes from {} parts)",
+            "{title_prefix}{}: {} - (fewer than two sizes from {} parts)",
             s.stage,
+            q.what(),
             grouped(from)
         ),
     };
@@ -517,7 +591,7 @@ pub fn chart_svg(title_prefix: &str, s: &Series, from: usize) -> String {
             l - 6.0,
             l - 9.0,
             py + 4.0,
-            esc(&time_label(k))
+            esc(&q.decade(k))
         );
         if k < y1 {
             for m in 2..10 {
@@ -538,12 +612,12 @@ pub fn chart_svg(title_prefix: &str, s: &Series, from: usize) -> String {
         h - 14.0
     );
     o += &format!(
-        "<text x=\"18\" y=\"{:.1}\" text-anchor=\"middle\" transform=\"rotate(-90 18 {:.1})\">time per call</text>\n",
+        "<text x=\"18\" y=\"{:.1}\" text-anchor=\"middle\" transform=\"rotate(-90 18 {:.1})\">{}</text>\n",
         t + ph / 2.0,
-        t + ph / 2.0
+        t + ph / 2.0,
+        q.axis()
     );
-    let pts: Vec<(f64, f64)> = s
-        .points
+    let pts: Vec<(f64, f64)> = points
         .iter()
         .filter(|p| p.0 > 0 && p.1 > 0.0)
         .map(|p| (x(p.0 as f64), y(p.1)))
@@ -564,20 +638,21 @@ pub fn chart_svg(title_prefix: &str, s: &Series, from: usize) -> String {
             y(yz)
         );
         o += &format!(
-            "<line x1=\"{:.1}\" y1=\"{:.1}\" x2=\"{:.1}\" y2=\"{:.1}\" stroke=\"#d62728\" stroke-width=\"2\" stroke-dasharray=\"6 4\"/>\n<text x=\"{:.1}\" y=\"{:.1}\">fit: time ~ parts^{e:.2}</text>\n",
+            "<line x1=\"{:.1}\" y1=\"{:.1}\" x2=\"{:.1}\" y2=\"{:.1}\" stroke=\"#d62728\" stroke-width=\"2\" stroke-dasharray=\"6 4\"/>\n<text x=\"{:.1}\" y=\"{:.1}\">fit: {} ~ parts^{e:.2}</text>\n",
             l + 12.0,
             t + 16.0,
             l + 40.0,
             t + 16.0,
             l + 46.0,
-            t + 20.0
+            t + 20.0,
+            q.law()
         );
     }
-    for (p, (cx, cy)) in s.points.iter().filter(|p| p.0 > 0 && p.1 > 0.0).zip(&pts) {
+    for (p, (cx, cy)) in points.iter().filter(|p| p.0 > 0 && p.1 > 0.0).zip(&pts) {
         o += &format!(
-            "<circle cx=\"{cx:.1}\" cy=\"{cy:.1}\" r=\"4\" fill=\"#1f77b4\"><title>{} parts: {} ms</title></circle>\n",
+            "<circle cx=\"{cx:.1}\" cy=\"{cy:.1}\" r=\"4\" fill=\"#1f77b4\"><title>{} parts: {}</title></circle>\n",
             grouped(p.0),
-            ms(p.1)
+            q.value(p.1)
         );
     }
     o += "</svg>\n";
@@ -599,6 +674,11 @@ pub fn chart_file(stage: &str) -> String {
     format!("{safe}.svg")
 }
 
+/// The file of a stage's memory chart: `STAGE.memory.svg` beside `STAGE.svg`.
+pub fn memory_chart_file(stage: &str) -> String {
+    chart_file(stage).replace(".svg", ".memory.svg")
+}
+
 pub fn cmd_bench_report(s: &Settings<'_>) -> Result<(), Failure> {
     let series = collect(s.criterion, s.group_prefix, s.statistic)?;
     if let Some(out) = s.out {
@@ -606,12 +686,18 @@ pub fn cmd_bench_report(s: &Settings<'_>) -> Result<(), Failure> {
             Diagnostic::error("io", format!("cannot create {}: {e}", shown(out)))
                 .hint("pass a writable folder with --out DIR")
         })?;
+        let mut charts = series.len();
         for st in &series {
             let path = out.join(chart_file(&st.stage));
             write_atomically(&path, chart_svg(s.group_prefix, st, s.fit_from).as_bytes())?;
+            if !st.memory.is_empty() {
+                let chart = quantity_chart_svg(s.group_prefix, st, s.fit_from, Quantity::Memory);
+                write_atomically(&out.join(memory_chart_file(&st.stage)), chart.as_bytes())?;
+                charts += 1;
+            }
         }
         if !s.json {
-            eprintln!("wrote {} charts to {}", series.len(), shown(out));
+            eprintln!("wrote {charts} charts to {}", shown(out));
         }
     }
     if s.json {

@@ -635,12 +635,13 @@ pub enum Command {
     },
     /// Turn criterion's results of `cargo bench --bench scale` into a table of time
     /// against size per stage, the fitted growth exponents, and one log-log SVG chart per
-    /// stage.
+    /// stage (and one of peak heap where the bench measured it).
     BenchReport {
         /// criterion's result folder (TARGET_DIR/criterion).
         #[arg(long, value_name = "DIR", default_value = "target/criterion")]
         criterion: PathBuf,
-        /// Write one SVG chart per stage (STAGE.svg) into this folder (created if needed).
+        /// Write one SVG chart per stage (STAGE.svg, and STAGE.memory.svg of its peak heap
+        /// where the bench wrote memory.json) into this folder (created if needed).
         #[arg(long, value_name = "DIR")]
         out: Option<PathBuf>,
         /// Which of criterion's point estimates to report.
