@@ -147,7 +147,7 @@ fn early_observation(x: &str, i: usize) -> Observation {
         observed_type: None,
         facts: vec![Atom {
             name: "attached".into(),
-            args: vec![x.to_string()],
+            args: vec![x.into()],
         }],
         attempts,
     }

@@ -105,7 +105,7 @@ fn from_kb(mission: &str) -> (Domain, TaskProblem) {
 fn atom(n: &str, a: &[&str]) -> Atom {
     Atom {
         name: n.into(),
-        args: a.iter().map(|x| x.to_string()).collect(),
+        args: a.iter().map(|x| (*x).into()).collect(),
     }
 }
 

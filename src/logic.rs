@@ -16,11 +16,16 @@ use std::fmt;
 
 use thiserror::Error;
 
+/// A predicate's or a constant's name: inline up to 23 bytes (`in-hand`, `p1234`,
+/// `left`), so the atoms of a large plan's conditions and effects allocate nothing per
+/// name (they were a third of a 10,000-part task plan's heap as `String`s).
+pub type Name = smol_str::SmolStr;
+
 /// An argument: a variable (`?part`) or a constant (`pB`, `left`).
 #[derive(Debug, Clone, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum Arg {
-    Var(String),
-    Const(String),
+    Var(Name),
+    Const(Name),
 }
 
 impl fmt::Display for Arg {
@@ -36,7 +41,7 @@ impl fmt::Display for Arg {
 #[derive(Debug, Clone, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub struct Literal {
     pub negated: bool,
-    pub name: String,
+    pub name: Name,
     pub args: Vec<Arg>,
 }
 
@@ -44,7 +49,7 @@ impl Literal {
     pub fn new(name: &str, args: Vec<Arg>) -> Self {
         Literal {
             negated: false,
-            name: name.to_string(),
+            name: name.into(),
             args,
         }
     }
@@ -59,8 +64,8 @@ impl Literal {
                 .iter()
                 .map(|a| match a {
                     Arg::Var(v) => b
-                        .get(v)
-                        .map(|c| Arg::Const(c.clone()))
+                        .get(v.as_str())
+                        .map(|c| Arg::Const(c.into()))
                         .unwrap_or_else(|| a.clone()),
                     c => c.clone(),
                 })
@@ -150,8 +155,8 @@ impl fmt::Display for Cnf {
 /// A ground atom of the state: `in-hand(pB, left)`.
 #[derive(Debug, Clone, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub struct Atom {
-    pub name: String,
-    pub args: Vec<String>,
+    pub name: Name,
+    pub args: Vec<Name>,
 }
 
 impl fmt::Display for Atom {
@@ -430,7 +435,11 @@ pub fn parse_clause(text: &str) -> Result<Clause, ConditionError> {
                 if a.is_empty() {
                     return Err(err(at, "expected an argument (`?var` or a name)"));
                 }
-                args.push(if var { Arg::Var(a) } else { Arg::Const(a) });
+                args.push(if var {
+                    Arg::Var(a.into())
+                } else {
+                    Arg::Const(a.into())
+                });
                 skip_ws(&mut i);
                 match chars.get(i) {
                     Some(',') => i += 1,
@@ -444,7 +453,7 @@ pub fn parse_clause(text: &str) -> Result<Clause, ConditionError> {
         }
         lits.push(Literal {
             negated,
-            name,
+            name: name.into(),
             args,
         });
         skip_ws(&mut i);
@@ -499,7 +508,7 @@ mod tests {
         let mut s = State::default();
         let atom = |n: &str, a: &[&str]| Atom {
             name: n.into(),
-            args: a.iter().map(|x| x.to_string()).collect(),
+            args: a.iter().map(|&x| x.into()).collect(),
         };
         s.add(atom("in-hand", &["pB", "left"]));
         s.add(atom("seated", &["pB"]));
@@ -529,7 +538,7 @@ mod tests {
             for a in &argsets {
                 atoms.push(Atom {
                     name: n.into(),
-                    args: a.clone(),
+                    args: a.iter().map(Into::into).collect(),
                 });
             }
         }
@@ -541,7 +550,10 @@ mod tests {
         }
         // literals with more than eight arguments resolve through the overflow
         let state = State(atoms.iter().cloned().collect());
-        let lit = Literal::new("a", (0..10).map(|i| Arg::Var(format!("p{i}"))).collect());
+        let lit = Literal::new(
+            "a",
+            (0..10).map(|i| Arg::Var(format!("p{i}").into())).collect(),
+        );
         let mut b = Bindings::new();
         for i in 0..10 {
             b.insert(format!("p{i}"), format!("v{i}"));

@@ -218,11 +218,11 @@ fn check_journal(path: &Path, attaching: &BTreeSet<String>, what: &str) -> BTree
                 }
                 for d in del.iter().filter(|d| d.name == "attached") {
                     // undone: its next completion is listed again
-                    attached.remove(&d.args[0]);
-                    listed.remove(&d.args[0]);
+                    attached.remove(d.args[0].as_str());
+                    listed.remove(d.args[0].as_str());
                 }
                 for x in add.iter().filter(|x| x.name == "attached") {
-                    attached.insert(x.args[0].clone());
+                    attached.insert(x.args[0].to_string());
                 }
             }
             JournalEntry::Attachment(a) => {
@@ -318,7 +318,7 @@ fn kill_chain(
         .goal
         .iter()
         .filter(|a| a.name == "attached")
-        .map(|a| a.args[0].clone())
+        .map(|a| a.args[0].to_string())
         .collect();
     let path = dir.join(format!("{name}-{chain}.journal"));
     let mut rng = Rng::new(0x5eed_0000 + chain);

@@ -450,7 +450,7 @@ fn free_variables_bind_in_string_order_and_failures_name_the_clause() {
     let lits = |c: &str| parse_clause(c).unwrap().0;
     let atom = |n: &str, a: &[&str]| Atom {
         name: n.into(),
-        args: a.iter().map(|x| x.to_string()).collect(),
+        args: a.iter().map(|x| (*x).into()).collect(),
     };
     let mut d = Domain::default();
     d.operators.insert(

@@ -375,7 +375,7 @@ fn check_journal(
             .0
             .iter()
             .filter(|a| a.name == "attached")
-            .filter_map(|a| a.args.first().cloned())
+            .filter_map(|a| a.args.first().map(|x| x.to_string()))
             .collect();
     let mut dones: HashMap<String, usize> = HashMap::new();
     let mut undos: HashMap<String, usize> = HashMap::new();
@@ -420,12 +420,12 @@ fn check_journal(
         for x in add.iter().filter(|x| x.name == "attached") {
             let a = &x.args[0];
             prop_assert!(
-                attached.insert(a.clone()),
+                attached.insert(a.to_string()),
                 "entry {}: {} added twice",
                 n + 1,
                 a
             );
-            *dones.entry(a.clone()).or_default() += 1;
+            *dones.entry(a.to_string()).or_default() += 1;
         }
     }
     for (a, n) in &dones {

@@ -79,7 +79,7 @@ fn paper_world_at_start() -> asmkb::bt::SimWorld {
 fn atom(n: &str, a: &[&str]) -> asmkb::logic::Atom {
     asmkb::logic::Atom {
         name: n.into(),
-        args: a.iter().map(|s| s.to_string()).collect(),
+        args: a.iter().map(|s| (*s).into()).collect(),
     }
 }
 

@@ -242,7 +242,12 @@ impl<'a> AtomIndex<'a> {
         let mut i = *self.heads.get(&atom_hash(name, args.clone()))?;
         while i != NO_ATOM {
             let a = self.atoms[i as usize];
-            if a.name == name && a.args.iter().map(String::as_str).eq(args.clone()) {
+            if a.name == name
+                && a.args
+                    .iter()
+                    .map(smol_str::SmolStr::as_str)
+                    .eq(args.clone())
+            {
                 return Some(i);
             }
             i = self.next[i as usize];
@@ -252,7 +257,7 @@ impl<'a> AtomIndex<'a> {
 
     /// The id of `a`, indexing it if new; `true` with a new id.
     pub(crate) fn insert(&mut self, a: &'a Atom) -> (u32, bool) {
-        let args = a.args.iter().map(String::as_str);
+        let args = a.args.iter().map(smol_str::SmolStr::as_str);
         if let Some(i) = self.find(&a.name, args.clone()) {
             return (i, false);
         }
@@ -285,8 +290,8 @@ mod tests {
         ]
         .iter()
         .map(|(n, a)| Atom {
-            name: n.to_string(),
-            args: a.iter().map(|x| x.to_string()).collect(),
+            name: (*n).into(),
+            args: a.iter().map(|&x| x.into()).collect(),
         })
         .collect();
         let mut ix = AtomIndex::default();

@@ -13,7 +13,7 @@ use std::sync::Arc;
 
 use crate::fxhash::FxHashMap;
 use crate::htn::plan::{PlannedPrimitive, TaskPlan};
-use crate::logic::{Atom, Bindings, Cnf, State};
+use crate::logic::{Atom, Bindings, Cnf, Name, State};
 
 use super::engine::{Ports, Status, World};
 use super::manifest::{NodeKind, PortDirection, Semantics, port_name};
@@ -111,7 +111,7 @@ pub struct SimWorld {
     /// (an engine fault: a world that stays physical has none).
     pub violations: Vec<String>,
     /// Each arm's parts in hand, for the invariants (filled on first use).
-    held: Option<BTreeMap<String, BTreeSet<String>>>,
+    held: Option<BTreeMap<Name, BTreeSet<Name>>>,
     /// The current leaf's resolved ports (`ports[..len]`; the strings are reused).
     ports: Vec<(String, String)>,
     /// The key of the current action's primitive lookup (reused).
@@ -423,7 +423,7 @@ impl SimWorld {
             .state
             .atoms_named("attached")
             .into_iter()
-            .filter_map(|a| a.args.into_iter().next())
+            .filter_map(|a| a.args.into_iter().next().map(String::from))
             .collect();
         done.sort();
         done
@@ -493,7 +493,7 @@ impl SimWorld {
                 if let Some(st) = get("station") {
                     self.state.add(&Atom {
                         name: "camera-aimed".into(),
-                        args: vec![st],
+                        args: vec![st.into()],
                     });
                 }
                 Status::Success
@@ -625,7 +625,7 @@ impl SimWorld {
 /// hand drops that one: it is no longer held, its pose is no longer known, and it must
 /// be detected again).
 fn settle(state: &mut SimState) {
-    let empty: Vec<String> = state
+    let empty: Vec<Name> = state
         .atoms_named("gripper-empty")
         .into_iter()
         .filter_map(|a| a.args.into_iter().next())
@@ -681,10 +681,10 @@ const INVARIANT_PREDICATES: [&str; 4] = ["in-hand", "gripper-empty", "at-station
 pub fn invariant_violations_around(
     state: &SimState,
     changed: &[crate::logic::Atom],
-    held: &mut Option<BTreeMap<String, BTreeSet<String>>>,
+    held: &mut Option<BTreeMap<Name, BTreeSet<Name>>>,
 ) -> Vec<String> {
     let held = held.get_or_insert_with(|| {
-        let mut m: BTreeMap<String, BTreeSet<String>> = BTreeMap::new();
+        let mut m: BTreeMap<Name, BTreeSet<Name>> = BTreeMap::new();
         for a in state.atoms_named("in-hand") {
             if let [p, arm] = &a.args[..] {
                 m.entry(arm.clone()).or_default().insert(p.clone());
@@ -724,11 +724,11 @@ pub fn invariant_violations_around(
         ps.retain(|p| {
             state.holds(&crate::logic::Atom {
                 name: "in-hand".into(),
-                args: vec![p.clone(), arm.to_string()],
+                args: vec![p.clone(), arm.into()],
             })
         });
         if ps.len() > 1 {
-            let list: Vec<&str> = ps.iter().map(String::as_str).collect();
+            let list: Vec<&str> = ps.iter().map(Name::as_str).collect();
             out.push(format!(
                 "gripper `{arm}` holds {} parts at once ({})",
                 ps.len(),
@@ -737,7 +737,7 @@ pub fn invariant_violations_around(
         }
         let empty = crate::logic::Atom {
             name: "gripper-empty".into(),
-            args: vec![arm.to_string()],
+            args: vec![arm.into()],
         };
         if let Some(p) = ps.iter().next()
             && state.holds(&empty)
@@ -786,7 +786,7 @@ fn violations_of(atoms: &[crate::logic::Atom]) -> Vec<String> {
             ));
         }
         for e in named("gripper-empty") {
-            if e.args.first().map(String::as_str) == Some(*arm) {
+            if e.args.first().map(smol_str::SmolStr::as_str) == Some(*arm) {
                 out.push(format!(
                     "in-hand({}, {arm}) and gripper-empty({arm}) both hold",
                     parts[0]
@@ -802,7 +802,7 @@ fn violations_of(atoms: &[crate::logic::Atom]) -> Vec<String> {
             ));
         }
     }
-    let mut stations: BTreeMap<String, Vec<String>> = BTreeMap::new();
+    let mut stations: BTreeMap<Name, Vec<Name>> = BTreeMap::new();
     for a in named("at-station") {
         if let [p, st] = &a.args[..] {
             stations.entry(p.clone()).or_default().push(st.clone());

@@ -401,8 +401,8 @@ impl SimState {
     fn atom_of(&self, id: u32) -> Atom {
         let k = self.key(id);
         Atom {
-            name: self.name(k[0]).to_string(),
-            args: k[1..].iter().map(|&x| self.name(x).to_string()).collect(),
+            name: self.name(k[0]).into(),
+            args: k[1..].iter().map(|&x| self.name(x).into()).collect(),
         }
     }
 
@@ -649,9 +649,9 @@ mod tests {
     fn random_atom(r: &mut Rng, consts: &[&str]) -> Atom {
         let arity = r.below(4);
         Atom {
-            name: NAMES[r.below(NAMES.len())].to_string(),
+            name: NAMES[r.below(NAMES.len())].into(),
             args: (0..arity)
-                .map(|_| consts[r.below(consts.len())].to_string())
+                .map(|_| consts[r.below(consts.len())].into())
                 .collect(),
         }
     }
@@ -660,13 +660,13 @@ mod tests {
         let arity = r.below(4);
         Literal {
             negated: r.below(2) == 0,
-            name: NAMES[r.below(NAMES.len())].to_string(),
+            name: NAMES[r.below(NAMES.len())].into(),
             args: (0..arity)
                 .map(|i| match r.below(3) {
-                    0 => Arg::Var(format!("v{i}")),
+                    0 => Arg::Var(format!("v{i}").into()),
                     // "new" is numbered nowhere
                     1 if r.below(4) == 0 => Arg::Const("new".into()),
-                    _ => Arg::Const(CONSTS[r.below(CONSTS.len())].to_string()),
+                    _ => Arg::Const(CONSTS[r.below(CONSTS.len())].into()),
                 })
                 .collect(),
         }
@@ -718,7 +718,7 @@ mod tests {
                 }
                 let probe = random_atom(&mut r, &more);
                 assert_eq!(s.holds(&probe), plain.holds(&probe), "{probe}");
-                let args: Vec<&str> = probe.args.iter().map(String::as_str).collect();
+                let args: Vec<&str> = probe.args.iter().map(smol_str::SmolStr::as_str).collect();
                 let key = Key::new(&probe.name, &args);
                 assert_eq!(s.holds_key(&key), plain.holds_key(&key));
                 // CNFs compiled by the plan and at run time, under random bindings
@@ -768,7 +768,7 @@ mod tests {
     fn keys_of_many_arguments_spill_to_the_heap() {
         let a = Atom {
             name: "wide".into(),
-            args: (0..12).map(|i| format!("c{i}")).collect(),
+            args: (0..12).map(|i| format!("c{i}").into()).collect(),
         };
         let mut interner = Interner::new();
         let id = interner.atom(&a);

@@ -534,7 +534,10 @@ impl<'a> Synth<'a> {
         // most of this constructor)
         me.state = vec![false; me.adders.len()];
         for a in &plan.initial.0 {
-            if let Some(i) = me.atoms.find(&a.name, a.args.iter().map(String::as_str)) {
+            if let Some(i) = me
+                .atoms
+                .find(&a.name, a.args.iter().map(smol_str::SmolStr::as_str))
+            {
                 me.state[i as usize] = true;
             }
         }
@@ -1087,10 +1090,10 @@ impl<'a> Synth<'a> {
         }
         let sem = Literal {
             negated: false,
-            name: name.to_string(),
+            name: name.into(),
             args: names
                 .iter()
-                .map(|&n| Arg::Var(self.s.str(n).to_string()))
+                .map(|&n| Arg::Var(self.s.str(n).into()))
                 .collect(),
         };
         let mut m = NodeManifest::new(
@@ -1246,7 +1249,7 @@ impl<'a> Synth<'a> {
                     match x {
                         Arg::Const(c) => ok &= c == v,
                         Arg::Var(name) => {
-                            if let Some(prev) = b.insert(name.clone(), v.clone()) {
+                            if let Some(prev) = b.insert(name.to_string(), v.to_string()) {
                                 ok &= prev == *v;
                             }
                         }
@@ -1300,7 +1303,9 @@ impl<'a> Synth<'a> {
         let mut seq = Vec::with_capacity(p.pre.0.len() + 2);
         for c in &p.pre.0 {
             let base = self.clause_node(c, Some(&info));
-            let perceived = c.0.iter().any(|l| self.policy.perceived.contains(&l.name));
+            let perceived =
+                c.0.iter()
+                    .any(|l| self.policy.perceived.iter().any(|p| *p == l.name));
             // an achiever's own preconditions are judged in a state we do not know (the
             // one where its effect is missing), so below the first level only decision
             // points are expanded
@@ -1544,7 +1549,7 @@ mod tests {
     fn atom(name: &str, args: &[&str]) -> Atom {
         Atom {
             name: name.into(),
-            args: args.iter().map(|a| a.to_string()).collect(),
+            args: args.iter().map(|&a| a.into()).collect(),
         }
     }
 

@@ -1025,12 +1025,12 @@ fn atom_json(a: &Atom) -> Value {
 fn atom_from(v: &Value) -> Option<Atom> {
     let a = v.as_array()?;
     Some(Atom {
-        name: a.first()?.as_str()?.to_string(),
+        name: a.first()?.as_str()?.into(),
         args: a
             .get(1)?
             .as_array()?
             .iter()
-            .filter_map(|x| x.as_str().map(str::to_string))
+            .filter_map(|x| x.as_str().map(Into::into))
             .collect(),
     })
 }
@@ -2309,7 +2309,7 @@ fn observation(f: &Fired, node: Option<u32>, tree: &Tree, state: &SimState) -> O
         if state.holds_key(&Key::new("attached", &[a.as_str()])) {
             facts.push(Atom {
                 name: "attached".into(),
-                args: vec![a.clone()],
+                args: vec![a.into()],
             });
         }
     }

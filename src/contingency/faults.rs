@@ -333,7 +333,7 @@ fn ground(lits: &[Literal], b: &BTreeMap<String, String>) -> Vec<Atom> {
                 .iter()
                 .map(|a| match a {
                     Arg::Const(c) => Some(c.clone()),
-                    Arg::Var(v) => b.get(v).cloned(),
+                    Arg::Var(v) => b.get(v.as_str()).map(|x| x.into()),
                 })
                 .collect::<Option<Vec<_>>>()?;
             Some(Atom {
@@ -356,10 +356,10 @@ fn bind_context(context: &[Literal], state: &SimState, b: &mut BTreeMap<String, 
                 match x {
                     Arg::Const(c) if c != v => continue 'atoms,
                     Arg::Const(_) => {}
-                    Arg::Var(n) => match b.get(n) {
+                    Arg::Var(n) => match b.get(n.as_str()) {
                         Some(bound) if bound != v => continue 'atoms,
                         Some(_) => {}
-                        None => new.push((n.clone(), v.clone())),
+                        None => new.push((n.to_string(), v.to_string())),
                     },
                 }
             }
@@ -645,7 +645,7 @@ impl Injector {
             if atoms.is_empty() {
                 atoms.push(Atom {
                     name: "attached".into(),
-                    args: vec![att],
+                    args: vec![att.into()],
                 });
             }
             add.extend(atoms);

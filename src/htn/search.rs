@@ -28,7 +28,7 @@ use super::domain::{Domain, Motion, TaskProblem};
 use super::error::{Failure, HtnError, HtnLimits, LimitKind, MethodFailure};
 use super::intern::{FxBuild, FxHashMap, Key, KeyBuf, NONE, Symbols};
 use super::plan::{PlannedPrimitive, SkillUse, Task, TaskPlan};
-use crate::logic::{Arg, Atom, Clause, Cnf, Literal};
+use crate::logic::{Arg, Atom, Clause, Cnf, Literal, Name};
 
 /// The variable that a motion binds to a set of attachments.
 pub const ATTACHMENT_VAR: &str = "attachment";
@@ -537,16 +537,16 @@ impl<'a> Compiled<'a> {
     fn ground_lit(&self, l: &CLit, b: &[u32], att: u32) -> Literal {
         Literal {
             negated: l.negated,
-            name: l.text.to_string(),
+            name: l.text.into(),
             args: l
                 .args
                 .iter()
                 .map(|a| match self.val(*a, b, att) {
                     NONE => Arg::Var(match a {
-                        CArg::Var(v) => self.vars.t.name(*v).to_string(),
-                        CArg::Const(_) => String::new(),
+                        CArg::Var(v) => self.vars.t.name(*v).into(),
+                        CArg::Const(_) => Name::default(),
                     }),
-                    c => Arg::Const(self.syms.name(c).to_string()),
+                    c => Arg::Const(self.syms.name(c).into()),
                 })
                 .collect(),
         }
@@ -554,11 +554,11 @@ impl<'a> Compiled<'a> {
 
     fn ground_atom(&self, l: &CLit, b: &[u32], att: u32) -> Atom {
         Atom {
-            name: l.text.to_string(),
+            name: l.text.into(),
             args: l
                 .args
                 .iter()
-                .map(|a| self.syms.name(self.val(*a, b, att)).to_string())
+                .map(|a| self.syms.name(self.val(*a, b, att)).into())
                 .collect(),
         }
     }

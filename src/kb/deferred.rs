@@ -15,11 +15,13 @@
 //! what an eager insert would have given.
 
 use std::hash::{Hash, Hasher};
+use std::ops::Range;
 use std::sync::{Arc, Mutex, MutexGuard};
 
 use oxigraph::model::{GraphNameRef, NamedNode, NamedOrBlankNode, Triple};
 use oxigraph::store::Store;
 
+use super::provenance::Provenance;
 use super::reason::{to_store_term, to_subject};
 use super::{KbError, KnowledgeBase, bulk_insert, store_err};
 use crate::fxhash::{FxHashSet, FxHasher};
@@ -40,8 +42,9 @@ fn is_subject(t: &rules::Term) -> bool {
 /// Triples held back from the store.
 #[derive(Default)]
 pub(super) struct Deferred {
-    /// Graphs (the mission's) and their triples, not yet inserted.
-    graphs: Vec<(NamedNode, Vec<Triple>)>,
+    /// Graphs (the mission's) and their triples, not yet inserted: numbers of the
+    /// triples [`Provenance`] holds (one copy of the mission, not two).
+    graphs: Vec<(NamedNode, Range<usize>)>,
     /// The inferred graph's new content, not yet inserted; it replaces what the store's
     /// inferred graph holds. Only triples with an IRI or blank subject.
     inferred: Option<Vec<Derived>>,
@@ -90,7 +93,7 @@ impl Deferred {
     }
 
     /// Whether a read of `(s, pred)`'s triples needs the held triples in the store.
-    fn holds_subject(&mut self, s: &NamedOrBlankNode, pred: &str) -> bool {
+    fn holds_subject(&mut self, s: &NamedOrBlankNode, pred: &str, prov: &Provenance) -> bool {
         if !self.holds(pred) {
             return false;
         }
@@ -105,7 +108,7 @@ impl Deferred {
         } = self;
         subjects
             .get_or_insert_with(|| {
-                let held = graphs.iter().flat_map(|(_, ts)| ts);
+                let held = graphs.iter().flat_map(|(_, r)| prov.mission(r.clone()));
                 let derived = inferred.iter().flatten();
                 held.map(|t| subject_key(&t.subject))
                     .chain(derived.filter_map(|t| derived_subject_key(&t.0)))
@@ -115,7 +118,7 @@ impl Deferred {
     }
 
     /// Inserts everything held; what fails to insert stays held.
-    fn flush(&mut self, store: &Store) -> Result<(), KbError> {
+    fn flush(&mut self, store: &Store, prov: &Provenance) -> Result<(), KbError> {
         if let Some(triples) = &self.inferred {
             let g = NamedNode::new_unchecked(vocab::INFERRED_GRAPH);
             if self.inferred_in_store {
@@ -135,7 +138,8 @@ impl Deferred {
             self.inferred_in_store = !triples.is_empty();
             self.inferred = None;
         }
-        while let Some((g, triples)) = self.graphs.first() {
+        while let Some((g, r)) = self.graphs.first() {
+            let triples = prov.mission(r.clone());
             bulk_insert(store, triples.iter().map(|t| t.clone().in_graph(g.clone())))?;
             self.graphs.remove(0);
         }
@@ -165,7 +169,7 @@ impl KnowledgeBase {
     pub(crate) fn store(&self) -> Result<&Store, KbError> {
         let mut d = self.deferred();
         if !d.is_empty() {
-            d.flush(&self.store)?;
+            d.flush(&self.store, &self.provenance)?;
         }
         Ok(&self.store)
     }
@@ -175,7 +179,7 @@ impl KnowledgeBase {
     pub(crate) fn store_for(&self, pred: &str) -> Result<&Store, KbError> {
         let mut d = self.deferred();
         if d.holds(pred) {
-            d.flush(&self.store)?;
+            d.flush(&self.store, &self.provenance)?;
         }
         Ok(&self.store)
     }
@@ -188,17 +192,19 @@ impl KnowledgeBase {
         pred: &str,
     ) -> Result<&Store, KbError> {
         let mut d = self.deferred();
-        if d.holds_subject(s, pred) {
-            d.flush(&self.store)?;
+        if d.holds_subject(s, pred, &self.provenance) {
+            d.flush(&self.store, &self.provenance)?;
         }
         Ok(&self.store)
     }
 
-    /// Holds `triples` for `graph` (inserted when a reader needs them).
-    pub(super) fn defer_graph(&self, graph: NamedNode, triples: Vec<Triple>) {
+    /// Holds the mission triples numbered `range` for `graph` (inserted when a reader
+    /// needs them).
+    pub(super) fn defer_graph(&self, graph: NamedNode, range: Range<usize>) {
         let mut d = self.deferred();
+        let triples = self.provenance.mission(range.clone());
         d.note_predicates(triples.iter().map(|t| t.predicate.as_str()));
-        d.graphs.push((graph, triples));
+        d.graphs.push((graph, range));
     }
 
     /// Holds `triples` as the inferred graph's new content.
@@ -222,8 +228,8 @@ impl KnowledgeBase {
     /// were held.
     pub(super) fn for_each_deferred(&self, mut f: impl FnMut(&NamedNode, &Triple)) {
         let d = self.deferred();
-        for (g, triples) in &d.graphs {
-            for t in triples {
+        for (g, r) in &d.graphs {
+            for t in self.provenance.mission(r.clone()) {
                 f(g, t);
             }
         }
@@ -232,7 +238,7 @@ impl KnowledgeBase {
     /// How many triples are held back from the store (mission and inferred).
     pub fn deferred_triples(&self) -> usize {
         let d = self.deferred();
-        d.graphs.iter().map(|(_, t)| t.len()).sum::<usize>()
+        d.graphs.iter().map(|(_, r)| r.len()).sum::<usize>()
             + d.inferred.as_ref().map_or(0, Vec::len)
     }
 }

@@ -218,8 +218,8 @@ fn parse_subtask(s: &str) -> Result<Subtask, String> {
                 .ok_or_else(|| format!("`{}`: expected `param=?var`", part.trim()))?;
             let (k, v) = (k.trim(), v.trim());
             let arg = match v.strip_prefix('?') {
-                Some(var) if ident_ok(var) => Arg::Var(var.to_string()),
-                None if ident_ok(v) => Arg::Const(v.to_string()),
+                Some(var) if ident_ok(var) => Arg::Var(var.into()),
+                None if ident_ok(v) => Arg::Const(v.into()),
                 _ => return Err(format!("`{v}` is not a variable or a name")),
             };
             if !ident_ok(k) {
@@ -509,8 +509,8 @@ fn compile_domain(kb: &KnowledgeBase, read: DomainRows) -> Result<Domain, Vec<Ht
 
 fn atom(name: &str, args: &[&str]) -> Atom {
     Atom {
-        name: name.to_string(),
-        args: args.iter().map(|a| a.to_string()).collect(),
+        name: name.into(),
+        args: args.iter().map(|&a| a.into()).collect(),
     }
 }
 
@@ -995,7 +995,7 @@ fn assemble(
                     involves.clone(),
                     NamedNode::new_unchecked(o.clone()),
                 );
-                passive_loc.insert((a.clone(), id_of(o)), prov.get(&t).cloned());
+                passive_loc.insert((a.clone(), id_of(o)), prov.get(&t));
             }
         }
     }

@@ -814,7 +814,6 @@ pub fn compare_blocked_by(kb: &KnowledgeBase, model: &Model, g: &Grounding) -> V
                 blocked_by.clone(),
                 NamedNode::new_unchecked(p.to_string()),
             ))
-            .cloned()
             .unwrap_or_else(|| Location::file_only(&info.file));
         declared.push((a_id, p_id, loc));
     }

@@ -398,7 +398,7 @@ impl Preloaded {
             deferred: Default::default(),
             sources,
             mission: None,
-            provenance: FxHashMap::default(),
+            provenance: Default::default(),
             prefixes,
             home: self.home.clone(),
             turtle,

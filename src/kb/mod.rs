@@ -55,6 +55,7 @@
 
 pub mod contingency;
 mod deferred;
+mod provenance;
 pub use deferred::Derived;
 pub mod domain;
 pub mod exchange;
@@ -234,8 +235,9 @@ pub struct KnowledgeBase {
     deferred: deferred::DeferredCell,
     sources: Vec<SourceInfo>,
     mission: Option<MissionInfo>,
-    /// Source locations of the triples we generated ourselves (missions).
-    provenance: FxHashMap<Triple, Location>,
+    /// Source locations of the triples we generated ourselves (missions, geometry),
+    /// and the one copy of the mission's triples.
+    provenance: provenance::Provenance,
     /// Prefixes the loaded files declare (first declaration of a name wins).
     prefixes: Vec<(String, String)>,
     /// The folder holding ontology/, kb/ and rules/.
@@ -397,7 +399,7 @@ impl KnowledgeBase {
                 deferred: Default::default(),
                 sources: infos,
                 mission: None,
-                provenance: FxHashMap::default(),
+                provenance: Default::default(),
                 prefixes,
                 home: sources.home.clone(),
                 turtle,
@@ -604,8 +606,8 @@ impl KnowledgeBase {
         let why = |name: &str| self.part_type_problem(name);
         let (info, triples) = mission::to_triples(m, &part_types, &att_types, &why)?;
         let graph = NamedNode::new_unchecked(info.graph.clone());
-        self.defer_graph(graph, triples.iter().map(|(t, _)| t.clone()).collect());
-        self.provenance.extend(triples);
+        let range = self.provenance.add_mission(triples);
+        self.defer_graph(graph, range);
         self.sources.push(SourceInfo {
             display: m.file.clone(),
             graph: info.graph.clone(),
@@ -638,7 +640,7 @@ impl KnowledgeBase {
     /// column; Turtle triples name their file through their graph).
     pub fn provenance_of(&self, t: &Triple) -> Option<Location> {
         if let Some(l) = self.provenance.get(t) {
-            return Some(l.clone());
+            return Some(l);
         }
         let store = self.store_for(t.predicate.as_str()).ok()?;
         for q in store
@@ -788,7 +790,7 @@ impl KnowledgeBase {
     }
 
     /// Mission-triple source locations (for proofs that cite a mission line).
-    pub(crate) fn mission_provenance(&self) -> &FxHashMap<Triple, Location> {
+    pub(crate) fn mission_provenance(&self) -> &provenance::Provenance {
         &self.provenance
     }
 

@@ -121,13 +121,11 @@ impl KnowledgeBase {
                 continue;
             };
             let written = |pred: &NamedNode| {
-                self.mission_provenance()
-                    .get(&Triple::new(
-                        NamedNode::new_unchecked(a),
-                        pred.clone(),
-                        NamedNode::new_unchecked(p),
-                    ))
-                    .cloned()
+                self.mission_provenance().get(&Triple::new(
+                    NamedNode::new_unchecked(a),
+                    pred.clone(),
+                    NamedNode::new_unchecked(p),
+                ))
             };
             let loc = written(&blocked_by)
                 .or_else(|| written(&derived_blocked_by))
@@ -184,7 +182,6 @@ impl KnowledgeBase {
                         rdf_type.clone(),
                         group_type.clone(),
                     ))
-                    .cloned()
                     .unwrap_or_else(|| Location::file_only(&info.file));
                 Group { members: idx, loc }
             })

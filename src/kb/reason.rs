@@ -162,8 +162,8 @@ impl KnowledgeBase {
             })
         };
         let mut add = |db: &mut Database, file: &'a str, triple: &Triple| {
-            let origin = match provenance.get(triple) {
-                Some(loc) => origin_of(&loc.file, loc.line, db),
+            let origin = match provenance.file_line(triple) {
+                Some((file, line)) => origin_of(file, line, db),
                 // a loaded file's triple: its line is found in the file's text when a
                 // proof shows it (the resolver below)
                 None => origin_of(file, 0, db),
