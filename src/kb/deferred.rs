@@ -224,13 +224,13 @@ impl KnowledgeBase {
         n
     }
 
-    /// Calls `f` with each held graph triple (not the inferred ones), in the order they
-    /// were held.
-    pub(super) fn for_each_deferred(&self, mut f: impl FnMut(&NamedNode, &Triple)) {
+    /// Calls `f` with each held graph triple (not the inferred ones) and its number in
+    /// the KB's provenance, in the order they were held.
+    pub(super) fn for_each_deferred(&self, mut f: impl FnMut(&NamedNode, &Triple, usize)) {
         let d = self.deferred();
         for (g, r) in &d.graphs {
-            for t in self.provenance.mission(r.clone()) {
-                f(g, t);
+            for (t, i) in self.provenance.mission(r.clone()).iter().zip(r.clone()) {
+                f(g, t, i);
             }
         }
     }

@@ -61,14 +61,17 @@ impl Provenance {
         start..self.triples.len()
     }
 
-    fn push(&mut self, t: Triple, at: (u32, u32)) {
+    /// Numbers `t`; a triple written again gets its first writing's position.
+    fn push(&mut self, t: Triple, mut at: (u32, u32)) {
         let h = hash_of(&t);
         let n = self.triples.len() as u32;
         let triples = &self.triples;
-        if self.index.find(h, |&i| triples[i as usize] == t).is_none() {
-            let triples = &self.triples;
-            self.index
-                .insert_unique(h, n, |&i| hash_of(&triples[i as usize]));
+        match self.index.find(h, |&i| triples[i as usize] == t) {
+            Some(&first) => at = self.at[first as usize],
+            None => {
+                self.index
+                    .insert_unique(h, n, |&i| hash_of(&triples[i as usize]));
+            }
         }
         self.triples.push(t);
         self.at.push(at);
@@ -85,6 +88,18 @@ impl Provenance {
             return Some((&l.file, l.line));
         }
         let i = self.find(t)?;
+        Some((self.file.as_deref()?, self.at[i].0 as usize))
+    }
+
+    /// [`Provenance::file_line`] of the mission triple numbered `i` (no hash lookup
+    /// unless a position was given otherwise).
+    pub fn file_line_at(&self, i: usize) -> Option<(&str, usize)> {
+        let t = self.triples.get(i)?;
+        if !self.other.is_empty()
+            && let Some(l) = self.other.get(t)
+        {
+            return Some((&l.file, l.line));
+        }
         Some((self.file.as_deref()?, self.at[i].0 as usize))
     }
 
@@ -151,6 +166,30 @@ mod tests {
         assert_eq!(p.mission(r.clone()).len(), 4);
         assert_eq!(p.get(&triple("a", 1)), Some(m(1)));
         assert_eq!(p.file_line(&triple("b", 2)), Some(("m.yaml", 2)));
+        // by number: the repeated triple has its first line, the other file's its own
+        let by_number: Vec<_> = (0..4).map(|i| p.file_line_at(i)).collect();
+        assert_eq!(
+            by_number,
+            [
+                Some(("m.yaml", 1)),
+                Some(("m.yaml", 2)),
+                Some(("m.yaml", 1)),
+                Some(("other.yaml", 4))
+            ]
+        );
+        assert_eq!(p.file_line_at(99), None);
+        // by number: the repeated triple has its first line, the other file's its own
+        let by_number: Vec<_> = (0..4).map(|i| p.file_line_at(i)).collect();
+        assert_eq!(
+            by_number,
+            [
+                Some(("m.yaml", 1)),
+                Some(("m.yaml", 2)),
+                Some(("m.yaml", 1)),
+                Some(("other.yaml", 4))
+            ]
+        );
+        assert_eq!(p.file_line_at(99), None);
         assert_eq!(
             p.get(&triple("c", 3)),
             Some(Location::new("other.yaml", 4, 1))

@@ -161,8 +161,13 @@ impl KnowledgeBase {
                 })
             })
         };
-        let mut add = |db: &mut Database, file: &'a str, triple: &Triple| {
-            let origin = match provenance.file_line(triple) {
+        // `at`: the triple's number among the mission's, when it is one of them
+        let mut add = |db: &mut Database, file: &'a str, triple: &Triple, at: Option<usize>| {
+            let written = match at {
+                Some(i) => provenance.file_line_at(i),
+                None => provenance.file_line(triple),
+            };
+            let origin = match written {
                 Some((file, line)) => origin_of(file, line, db),
                 // a loaded file's triple: its line is found in the file's text when a
                 // proof shows it (the resolver below)
@@ -214,9 +219,10 @@ impl KnowledgeBase {
                 &mut db,
                 file,
                 &Triple::new(q.subject, q.predicate, q.object),
+                None,
             );
         }
-        self.for_each_deferred(|g, t| add(&mut db, file_of(g), t));
+        self.for_each_deferred(|g, t, i| add(&mut db, file_of(g), t, Some(i)));
         db
     }
 
