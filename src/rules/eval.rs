@@ -267,7 +267,7 @@ pub(crate) fn val_lookup(v: Val, interner: &Interner) -> Option<u32> {
 // Plans
 
 /// A selection of a predicate projected to `(key, value)` rows.
-#[derive(Debug, Clone, PartialEq, Eq, Hash)]
+#[derive(Debug, Clone, Default, PartialEq, Eq, Hash)]
 struct IndexSpec {
     pred: usize,
     select: Vec<(usize, u32)>,
@@ -276,12 +276,233 @@ struct IndexSpec {
     val: Vec<usize>,
 }
 
-impl IndexSpec {
+/// How a packed index element (a `u64`) holds its ids: `n` ids, the first in the high
+/// half; the first `ka` are the key and ids `lo..n` the value. `lo` is 0 when the
+/// value starts with the key (then stored once: a first atom's index keyed by one of
+/// its variables), else `ka` (the ids are the key's then the value's). The order of
+/// the `u64`s is the order of `(key, value)`.
+#[derive(Debug, Clone, Copy)]
+struct Lay {
+    ka: u8,
+    lo: u8,
+    n: u8,
+}
+
+/// The layout of a unit source (no key, no value).
+const UNIT: Lay = Lay { ka: 0, lo: 0, n: 0 };
+
+#[inline]
+fn pack2(a: u32, b: u32) -> u64 {
+    (u64::from(a) << 32) | u64::from(b)
+}
+
+/// Up to two ids as a `u64`, the first in the high half (zero-padded): ordered as the
+/// ids.
+#[inline]
+fn pack(ids: &[u32]) -> u64 {
+    pack2(
+        ids.first().copied().unwrap_or(0),
+        ids.get(1).copied().unwrap_or(0),
+    )
+}
+
+/// The `i`th (0 or 1) id of a packed element.
+#[inline]
+fn id_at(e: u64, i: usize) -> u32 {
+    if i == 0 { (e >> 32) as u32 } else { e as u32 }
+}
+
+/// A key of up to two ids as the packed key of [`Elem::key64`].
+#[inline]
+fn key64_of(k: &[u32]) -> u64 {
+    match k.len() {
+        0 => 0,
+        1 => u64::from(k[0]),
+        _ => pack2(k[0], k[1]),
+    }
+}
+
+/// An element of an index: a packed `u64` ([`Lay`]) or a `(key, value)` pair of rows.
+trait Elem: Ord + Clone + 'static {
+    /// The key as a `u64` (keys of at most two ids; ordered as the key).
+    fn key64(&self, l: Lay) -> u64;
+    /// Appends the value's ids.
+    fn push_val(&self, l: Lay, out: &mut Vec<u32>);
+}
+
+impl Elem for u64 {
     #[inline]
-    fn project(&self, row: &Row) -> Option<(Row, Row)> {
-        let r = row.as_slice();
-        if self.select.iter().any(|&(p, c)| r[p] != c) || self.eq.iter().any(|&(a, b)| r[a] != r[b])
-        {
+    fn key64(&self, l: Lay) -> u64 {
+        match l.ka {
+            0 => 0,
+            1 => *self >> 32,
+            _ => *self,
+        }
+    }
+    #[inline]
+    fn push_val(&self, l: Lay, out: &mut Vec<u32>) {
+        for i in l.lo..l.n {
+            out.push(id_at(*self, i as usize));
+        }
+    }
+}
+
+impl Elem for (Row, Row) {
+    #[inline]
+    fn key64(&self, _: Lay) -> u64 {
+        key64_of(self.0.as_slice())
+    }
+    #[inline]
+    fn push_val(&self, _: Lay, out: &mut Vec<u32>) {
+        out.extend_from_slice(self.1.as_slice());
+    }
+}
+
+/// A sorted index (or an unsorted buffer of one): packed when its elements fit in a
+/// `u64` ([`IndexSpec::lay`]), else `(key, value)` row pairs.
+enum IxRel {
+    P(Relation<u64>, Lay),
+    W(Relation<(Row, Row)>),
+}
+
+/// An index as a datafrog variable, packed as [`IxRel`].
+enum IxVar {
+    P(Variable<u64>, Lay),
+    W(Variable<(Row, Row)>),
+}
+
+impl IxRel {
+    fn empty(lay: Option<Lay>) -> IxRel {
+        match lay {
+            Some(l) => IxRel::P(
+                Relation {
+                    elements: Vec::new(),
+                },
+                l,
+            ),
+            None => IxRel::W(Relation {
+                elements: Vec::new(),
+            }),
+        }
+    }
+
+    fn len(&self) -> usize {
+        match self {
+            IxRel::P(r, _) => r.elements.len(),
+            IxRel::W(r) => r.elements.len(),
+        }
+    }
+
+    /// Sorted and deduplicated like `Relation::from_vec`, but with an unstable sort (the
+    /// order of equal elements is immaterial: they are merged), which is about twice as
+    /// fast on the large index projections.
+    fn sorted(self) -> IxRel {
+        match self {
+            IxRel::P(mut r, l) => {
+                r.elements.sort_unstable();
+                r.elements.dedup();
+                IxRel::P(r, l)
+            }
+            IxRel::W(r) => IxRel::W(relation(r.elements)),
+        }
+    }
+}
+
+impl IxVar {
+    fn new(it: &mut Iteration, name: &str, lay: Option<Lay>) -> IxVar {
+        match lay {
+            Some(l) => IxVar::P(it.variable(name), l),
+            None => IxVar::W(it.variable(name)),
+        }
+    }
+
+    /// Adds the (sorted) elements of `r` to the variable's next batch.
+    fn insert(&self, r: IxRel) {
+        match (self, r) {
+            (IxVar::P(v, _), IxRel::P(r, _)) => v.insert(r),
+            (IxVar::W(v), IxRel::W(r)) => v.insert(r),
+            _ => unreachable!("an index and its elements have one layout"),
+        }
+    }
+
+    /// Makes the (sorted) elements of `r` the variable's recent batch.
+    fn set_recent(&self, r: IxRel) {
+        match (self, r) {
+            (IxVar::P(v, _), IxRel::P(r, _)) => *v.recent.borrow_mut() = r,
+            (IxVar::W(v), IxRel::W(r)) => *v.recent.borrow_mut() = r,
+            _ => unreachable!("an index and its elements have one layout"),
+        }
+    }
+
+    fn recent_len(&self) -> usize {
+        match self {
+            IxVar::P(v, _) => v.recent.borrow().len(),
+            IxVar::W(v) => v.recent.borrow().len(),
+        }
+    }
+}
+
+impl IndexSpec {
+    /// The packed layout of the index's elements, if they fit in a `u64`.
+    fn lay(&self) -> Option<Lay> {
+        let (k, v) = (self.key.len(), self.val.len());
+        if v <= 2 && v >= k && self.val[..k] == self.key[..] {
+            Some(Lay {
+                ka: k as u8,
+                lo: 0,
+                n: v as u8,
+            })
+        } else if k + v <= 2 {
+            Some(Lay {
+                ka: k as u8,
+                lo: k as u8,
+                n: (k + v) as u8,
+            })
+        } else {
+            None
+        }
+    }
+
+    /// Whether the index holds every fact of an `arity`-ary predicate exactly once:
+    /// no selection, and key and value together a permutation of the positions.
+    fn bijective(&self, arity: usize) -> bool {
+        let mut seen = vec![false; arity];
+        self.select.is_empty()
+            && self.eq.is_empty()
+            && self.key.len() + self.val.len() == arity
+            && self
+                .key
+                .iter()
+                .chain(&self.val)
+                .all(|&p| p < arity && !std::mem::replace(&mut seen[p], true))
+    }
+
+    #[inline]
+    fn selects(&self, r: &[u32]) -> bool {
+        !(self.select.iter().any(|&(p, c)| r[p] != c) || self.eq.iter().any(|&(a, b)| r[a] != r[b]))
+    }
+
+    /// The packed element of the row `r` (which the index selects).
+    #[inline]
+    fn pack_row(&self, l: Lay, r: &[u32]) -> u64 {
+        let mut ids = [0u32; 2];
+        let mut n = 0;
+        if l.lo != 0 {
+            for &p in &self.key {
+                ids[n] = r[p];
+                n += 1;
+            }
+        }
+        for &p in &self.val {
+            ids[n] = r[p];
+            n += 1;
+        }
+        pack2(ids[0], ids[1])
+    }
+
+    #[inline]
+    fn project(&self, r: &[u32]) -> Option<(Row, Row)> {
+        if !self.selects(r) {
             return None;
         }
         Some((
@@ -289,14 +510,59 @@ impl IndexSpec {
             Row::build(self.val.len(), |i| r[self.val[i]]),
         ))
     }
-    fn project_all<'a>(&self, rows: impl Iterator<Item = &'a Row>) -> Relation<(Row, Row)> {
-        relation(rows.filter_map(|r| self.project(r)).collect())
+
+    /// Adds the element of row `r` to the buffer `out`, if the index selects `r`.
+    #[inline]
+    fn project_into(&self, r: &[u32], out: &mut IxRel) {
+        match out {
+            IxRel::P(v, l) => {
+                if self.selects(r) {
+                    v.elements.push(self.pack_row(*l, r));
+                }
+            }
+            IxRel::W(v) => v.elements.extend(self.project(r)),
+        }
+    }
+
+    fn project_all(&self, t: &Table) -> IxRel {
+        let mut out = IxRel::empty(self.lay());
+        t.for_each_row(|r| self.project_into(r, &mut out));
+        out.sorted()
+    }
+
+    /// The row of an element of a bijective index, from the element's ids (the key's
+    /// then the value's).
+    #[inline]
+    fn unproject(&self, ids: impl Fn(usize) -> u32, out: &mut [u32]) {
+        for (i, &p) in self.key.iter().chain(&self.val).enumerate() {
+            out[p] = ids(i);
+        }
+    }
+
+    /// Calls `f` with the row of each element of `r`, an index of this bijective spec.
+    fn for_each_row(&self, r: &IxRel, buf: &mut Vec<u32>, mut f: impl FnMut(&[u32])) {
+        buf.clear();
+        buf.resize(self.key.len() + self.val.len(), 0);
+        match r {
+            IxRel::P(r, _) => {
+                for &e in &r.elements {
+                    self.unproject(|i| id_at(e, i), buf);
+                    f(buf);
+                }
+            }
+            IxRel::W(r) => {
+                let k = self.key.len();
+                for (a, b) in &r.elements {
+                    let (a, b) = (a.as_slice(), b.as_slice());
+                    self.unproject(|i| if i < k { a[i] } else { b[i - k] }, buf);
+                    f(buf);
+                }
+            }
+        }
     }
 }
 
-/// A datafrog relation of `v`: sorted and deduplicated like `Relation::from_vec`, but
-/// with an unstable sort (the order of equal pairs is immaterial: they are merged), which
-/// is about twice as fast on the large index projections.
+/// A datafrog relation of `v`: sorted and deduplicated (see [`IxRel::sorted`]).
 fn relation(mut v: Vec<(Row, Row)>) -> Relation<(Row, Row)> {
     v.sort_unstable();
     v.dedup();
@@ -824,22 +1090,33 @@ fn gallop<T>(mut slice: &[T], mut cmp: impl FnMut(&T) -> bool) -> &[T] {
     slice
 }
 
-/// Merge join of two key-sorted batches; `f` returns false to stop.
-fn merge_join(
-    mut a: &[(Row, Row)],
-    mut b: &[(Row, Row)],
-    f: &mut impl FnMut(&Row, &Row, &Row) -> bool,
+/// Merge join of two key-sorted batches (`cmp` compares keys); `f` returns false to
+/// stop.
+#[inline]
+fn merge_join<A, B>(
+    mut a: &[A],
+    mut b: &[B],
+    cmp: impl Fn(&A, &B) -> std::cmp::Ordering + Copy,
+    f: &mut impl FnMut(&A, &B) -> bool,
 ) -> bool {
+    use std::cmp::Ordering::{Equal, Greater, Less};
     while !a.is_empty() && !b.is_empty() {
-        match a[0].0.cmp(&b[0].0) {
-            std::cmp::Ordering::Less => a = gallop(a, |x| x.0 < b[0].0),
-            std::cmp::Ordering::Greater => b = gallop(b, |x| x.0 < a[0].0),
-            std::cmp::Ordering::Equal => {
-                let ca = a.iter().take_while(|x| x.0 == a[0].0).count();
-                let cb = b.iter().take_while(|x| x.0 == b[0].0).count();
+        match cmp(&a[0], &b[0]) {
+            Less => {
+                let y = &b[0];
+                a = gallop(a, |x| cmp(x, y) == Less);
+            }
+            Greater => {
+                let x = &a[0];
+                b = gallop(b, |y| cmp(x, y) == Greater);
+            }
+            Equal => {
+                let (x0, y0) = (&a[0], &b[0]);
+                let ca = a.iter().take_while(|x| cmp(x, y0) == Equal).count();
+                let cb = b.iter().take_while(|y| cmp(x0, y) == Equal).count();
                 for x in &a[..ca] {
                     for y in &b[..cb] {
-                        if !f(&x.0, &x.1, &y.1) {
+                        if !f(x, y) {
                             return false;
                         }
                     }
@@ -853,112 +1130,230 @@ fn merge_join(
 }
 
 /// Semi-naive join of a variable with a variable or relation, over the same batches as
-/// datafrog's `Variable::from_join`, calling `f(key, left value, right value)`.
-fn join_flat<'me, R: JoinInput<'me, (Row, Row)>>(
-    left: &'me Variable<(Row, Row)>,
+/// datafrog's `Variable::from_join`, running `stage` on each match's binding (the left
+/// value, then the right value).
+#[allow(clippy::too_many_arguments)]
+fn join_flat<'me, A: Elem, B: Elem, R: JoinInput<'me, B>>(
+    left: &'me Variable<A>,
+    la: Lay,
     right: R,
-    f: &mut impl FnMut(&Row, &Row, &Row) -> bool,
+    lb: Lay,
+    cmp: impl Fn(&A, &B) -> std::cmp::Ordering + Copy,
+    ctx: &mut Ctx,
+    stage: &Stage,
+    pos_of: &[usize],
 ) -> bool {
+    let mut f = |x: &A, y: &B| {
+        ctx.scratch.clear();
+        x.push_val(la, &mut ctx.scratch);
+        y.push_val(lb, &mut ctx.scratch);
+        ctx.run(stage, pos_of)
+    };
     let recent1 = left.recent.borrow();
     let recent2 = right.recent();
     for batch2 in right.stable().iter() {
-        if !merge_join(&recent1, batch2, f) {
+        if !merge_join(&recent1, batch2, cmp, &mut f) {
             return false;
         }
     }
     for batch1 in left.stable.borrow().iter() {
-        if !merge_join(batch1, &recent2, f) {
+        if !merge_join(batch1, &recent2, cmp, &mut f) {
             return false;
         }
     }
-    merge_join(&recent1, &recent2, f)
+    merge_join(&recent1, &recent2, cmp, &mut f)
+}
+
+/// The right side of a join: an index of the stratum or a complete one.
+#[derive(Clone, Copy)]
+enum RightIx<'a> {
+    Var(&'a IxVar),
+    Rel(&'a IxRel),
+}
+
+/// [`join_flat`] of `left` and `right` on a key of `ka` ids, whatever their layouts:
+/// keys of up to two ids compare as `u64`s, wider ones (only of row pairs) as rows.
+fn join_any(
+    left: &IxVar,
+    right: RightIx,
+    ka: usize,
+    ctx: &mut Ctx,
+    stage: &Stage,
+    pos_of: &[usize],
+) -> bool {
+    macro_rules! go {
+        ($l:expr, $la:expr, $r:expr, $lb:expr) => {{
+            let (la, lb) = ($la, $lb);
+            join_flat(
+                $l,
+                la,
+                $r,
+                lb,
+                |x, y| x.key64(la).cmp(&y.key64(lb)),
+                ctx,
+                stage,
+                pos_of,
+            )
+        }};
+    }
+    let rows = |x: &(Row, Row), y: &(Row, Row)| x.0.cmp(&y.0);
+    match (left, right) {
+        (IxVar::W(l), RightIx::Var(IxVar::W(r))) if ka > 2 => {
+            join_flat(l, UNIT, r, UNIT, rows, ctx, stage, pos_of)
+        }
+        (IxVar::W(l), RightIx::Rel(IxRel::W(r))) if ka > 2 => {
+            join_flat(l, UNIT, r, UNIT, rows, ctx, stage, pos_of)
+        }
+        (IxVar::P(l, la), RightIx::Var(IxVar::P(r, lb))) => go!(l, *la, r, *lb),
+        (IxVar::P(l, la), RightIx::Var(IxVar::W(r))) => go!(l, *la, r, UNIT),
+        (IxVar::W(l), RightIx::Var(IxVar::P(r, lb))) => go!(l, UNIT, r, *lb),
+        (IxVar::W(l), RightIx::Var(IxVar::W(r))) => go!(l, UNIT, r, UNIT),
+        (IxVar::P(l, la), RightIx::Rel(IxRel::P(r, lb))) => go!(l, *la, r, *lb),
+        (IxVar::P(l, la), RightIx::Rel(IxRel::W(r))) => go!(l, *la, r, UNIT),
+        (IxVar::W(l), RightIx::Rel(IxRel::P(r, lb))) => go!(l, UNIT, r, *lb),
+        (IxVar::W(l), RightIx::Rel(IxRel::W(r))) => go!(l, UNIT, r, UNIT),
+    }
 }
 
 // ---------------------------------------------------------------------------------------
 // Evaluation
 
-/// The facts of a predicate being derived, with their heights. Rows of arity up to 2
-/// are keyed by one packed `u64` (half the memory of a `Row` key, faster hashing and
-/// sorting), wider ones by the row.
-enum Seen {
-    Narrow(usize, FxMap<u64, u32>),
-    Wide(FxMap<Row, u32>),
+/// Where the rules of a stratum put the facts they derive for one predicate: elements
+/// of the predicate's *primary* index (a bijective one, see [`IndexSpec::bijective`]),
+/// deduplicated by its variable.
+#[derive(Default)]
+struct Sink {
+    spec: IndexSpec,
+    lay: Option<Lay>,
+    p: Vec<u64>,
+    w: Vec<(Row, Row)>,
 }
 
-impl Seen {
-    fn new(arity: usize) -> Self {
-        if arity <= 2 {
-            Seen::Narrow(arity, FxMap::default())
-        } else {
-            Seen::Wide(FxMap::default())
-        }
-    }
-
+impl Sink {
     #[inline]
-    fn pack(r: &Row) -> u64 {
-        let s = r.as_slice();
-        (u64::from(s.first().copied().unwrap_or(0)) << 32)
-            | u64::from(s.get(1).copied().unwrap_or(0))
-    }
-
-    /// Records the row with its height; false if it was known.
-    #[inline]
-    fn insert(&mut self, r: &Row, height: u32) -> bool {
-        use std::collections::hash_map::Entry;
-        match self {
-            Seen::Narrow(_, m) => match m.entry(Self::pack(r)) {
-                Entry::Vacant(e) => {
-                    e.insert(height);
-                    true
-                }
-                Entry::Occupied(_) => false,
-            },
-            Seen::Wide(m) => match m.entry(r.clone()) {
-                Entry::Vacant(e) => {
-                    e.insert(height);
-                    true
-                }
-                Entry::Occupied(_) => false,
-            },
+    fn push(&mut self, row: &[u32]) {
+        match self.lay {
+            Some(l) => self.p.push(self.spec.pack_row(l, row)),
+            None => self.w.extend(self.spec.project(row)),
         }
     }
 
-    /// All rows with their heights, sorted by row.
-    fn into_sorted(self) -> Vec<(Row, u32)> {
-        match self {
-            Seen::Narrow(arity, m) => {
-                let mut v: Vec<(u64, u32)> = m.into_iter().collect();
-                v.sort_unstable_by_key(|e| e.0);
-                v.into_iter()
-                    .map(|(k, h)| {
-                        (
-                            Row::build(arity, |i| if i == 0 { (k >> 32) as u32 } else { k as u32 }),
-                            h,
-                        )
-                    })
-                    .collect()
-            }
-            Seen::Wide(m) => {
-                let mut v: Vec<(Row, u32)> = m.into_iter().collect();
-                v.sort_unstable_by(|a, b| a.0.cmp(&b.0));
-                v
-            }
+    /// The facts pushed since the last call, sorted.
+    fn take(&mut self) -> IxRel {
+        match self.lay {
+            Some(l) => IxRel::P(
+                Relation {
+                    elements: std::mem::take(&mut self.p),
+                },
+                l,
+            ),
+            None => IxRel::W(Relation {
+                elements: std::mem::take(&mut self.w),
+            }),
         }
+        .sorted()
     }
+}
+
+/// The sorted rows of a [`Table`]: of arity up to two packed in a `u64` each (see
+/// [`pack`]; a third of a [`Row`], and ordered as the rows), wider ones as rows.
+#[derive(Clone)]
+pub(crate) enum Rows {
+    Packed(Vec<u64>),
+    Wide(Vec<Row>),
 }
 
 /// A complete relation: sorted rows with their heights and origins.
 #[derive(Clone)]
 pub(crate) struct Table {
     pub arity: usize,
-    pub rows: Vec<Row>,
+    pub rows: Rows,
     pub heights: Vec<u32>,
     pub origins: Vec<u32>,
 }
 
 impl Table {
+    /// The table of sorted, distinct `rows` of `arity` ids.
+    pub fn new(arity: usize, rows: Vec<Row>, heights: Vec<u32>, origins: Vec<u32>) -> Table {
+        let rows = if arity <= 2 {
+            Rows::Packed(rows.iter().map(|r| pack(r.as_slice())).collect())
+        } else {
+            Rows::Wide(rows)
+        };
+        Table {
+            arity,
+            rows,
+            heights,
+            origins,
+        }
+    }
+
+    pub fn len(&self) -> usize {
+        match &self.rows {
+            Rows::Packed(v) => v.len(),
+            Rows::Wide(v) => v.len(),
+        }
+    }
+
+    /// Id `j` of row `i`.
+    #[inline]
+    pub fn get(&self, i: usize, j: usize) -> u32 {
+        match &self.rows {
+            Rows::Packed(v) => id_at(v[i], j),
+            Rows::Wide(v) => v[i].get(j),
+        }
+    }
+
+    /// Row `i`.
+    #[inline]
+    pub fn row(&self, i: usize) -> Row {
+        match &self.rows {
+            Rows::Packed(v) => Row::build(self.arity, |j| id_at(v[i], j)),
+            Rows::Wide(v) => v[i].clone(),
+        }
+    }
+
+    /// Calls `f` with the ids of each row, in order.
+    pub fn for_each_row(&self, mut f: impl FnMut(&[u32])) {
+        match &self.rows {
+            Rows::Packed(v) => {
+                for &e in v {
+                    f(&[id_at(e, 0), id_at(e, 1)][..self.arity]);
+                }
+            }
+            Rows::Wide(v) => {
+                for r in v {
+                    f(r.as_slice());
+                }
+            }
+        }
+    }
+
     pub fn find(&self, row: &Row) -> Option<usize> {
-        self.rows.binary_search(row).ok()
+        match &self.rows {
+            Rows::Packed(v) => v.binary_search(&pack(row.as_slice())).ok(),
+            Rows::Wide(v) => v.binary_search(row).ok(),
+        }
+    }
+
+    /// The rows whose first ids are `key`.
+    pub fn prefix(&self, key: &[u32]) -> std::ops::Range<usize> {
+        let k = key.len();
+        let (lo, hi) = match &self.rows {
+            Rows::Packed(v) => {
+                let ids = |e: u64| [id_at(e, 0), id_at(e, 1)];
+                let lo = v.partition_point(|&e| ids(e)[..k] < *key);
+                (lo, lo + v[lo..].partition_point(|&e| ids(e)[..k] == *key))
+            }
+            Rows::Wide(v) => {
+                let lo = v.partition_point(|r| &r.as_slice()[..k] < key);
+                (
+                    lo,
+                    lo + v[lo..].partition_point(|r| &r.as_slice()[..k] == key),
+                )
+            }
+        };
+        lo..hi
     }
 }
 
@@ -998,10 +1393,12 @@ struct Ctx<'a> {
     interner: &'a mut Interner,
     negs: &'a [Vec<Row>],
     /// The stratum's complete static relations, for [`Out::Probe`].
-    statics: &'a [&'a Relation<(Row, Row)>],
+    statics: &'a [&'a IxRel],
     bufs: &'a mut [Vec<(Row, Row)>],
-    sinks: &'a mut [Vec<Row>],
+    sinks: &'a mut [Sink],
     scratch: Vec<u32>,
+    /// The head row being emitted.
+    head: Vec<u32>,
     emitted: usize,
     calls: usize,
     start: Instant,
@@ -1072,20 +1469,44 @@ impl Ctx<'_> {
         let s = &self.scratch;
         match &stage.out {
             Out::Probe { rel, key, next } => {
-                let k = Row::build(key.len(), |i| s[key[i]]);
                 let statics = self.statics;
-                let rows = &statics[*rel].elements;
-                let from = rows.partition_point(|e| e.0 < k);
                 let len = self.scratch.len();
-                for (rk, v) in &rows[from..] {
-                    if *rk != k {
-                        break;
+                match statics[*rel] {
+                    IxRel::P(r, l) => {
+                        let k = match key.len() {
+                            0 => 0,
+                            1 => u64::from(s[key[0]]),
+                            _ => pack2(s[key[0]], s[key[1]]),
+                        };
+                        let rows = &r.elements;
+                        let from = rows.partition_point(|e| e.key64(*l) < k);
+                        for e in &rows[from..] {
+                            if e.key64(*l) != k {
+                                break;
+                            }
+                            e.push_val(*l, &mut self.scratch);
+                            let ok = self.run(next, pos_of);
+                            self.scratch.truncate(len);
+                            if !ok {
+                                return false;
+                            }
+                        }
                     }
-                    self.scratch.extend_from_slice(v.as_slice());
-                    let ok = self.run(next, pos_of);
-                    self.scratch.truncate(len);
-                    if !ok {
-                        return false;
+                    IxRel::W(r) => {
+                        let k = Row::build(key.len(), |i| s[key[i]]);
+                        let rows = &r.elements;
+                        let from = rows.partition_point(|e| e.0 < k);
+                        for (rk, v) in &rows[from..] {
+                            if *rk != k {
+                                break;
+                            }
+                            self.scratch.extend_from_slice(v.as_slice());
+                            let ok = self.run(next, pos_of);
+                            self.scratch.truncate(len);
+                            if !ok {
+                                return false;
+                            }
+                        }
                     }
                 }
                 return true;
@@ -1094,10 +1515,12 @@ impl Ctx<'_> {
                 self.bufs[*var].push((Row::build(key.len(), |i| s[key[i]]), Row::from_slice(s)));
             }
             Out::Head { pred, slots } => {
-                self.sinks[*pred].push(Row::build(slots.len(), |i| match slots[i] {
+                self.head.clear();
+                self.head.extend(slots.iter().map(|slot| match *slot {
                     Slot::Pos(p) => s[p],
                     Slot::Const(c) => c,
                 }));
+                self.sinks[*pred].push(&self.head);
             }
         }
         self.emitted += 1;
@@ -1160,17 +1583,80 @@ fn compile_rule(r: &Rule, pred_id: &FxMap<Pred, usize>, interner: &mut Interner)
     }
 }
 
+/// The table of a predicate of a stratum from its log (the elements of its primary
+/// index `spec` with their heights, by round) and its base facts.
+fn stratum_table(
+    arity: usize,
+    spec: &IndexSpec,
+    log: Vec<(u32, IxRel)>,
+    base: Option<FxMap<Row, u32>>,
+    buf: &mut Vec<u32>,
+) -> Table {
+    let n: usize = log.iter().map(|(_, r)| r.len()).sum();
+    let mut heights = Vec::with_capacity(n);
+    let rows = if arity <= 2 {
+        let mut entries: Vec<(u64, u32)> = Vec::with_capacity(n);
+        for (h, batch) in log {
+            spec.for_each_row(&batch, buf, |r| entries.push((pack(r), h)));
+        }
+        entries.sort_unstable_by_key(|e| e.0);
+        let mut rows = Vec::with_capacity(n);
+        for (k, h) in entries {
+            rows.push(k);
+            heights.push(h);
+        }
+        Rows::Packed(rows)
+    } else {
+        let mut entries: Vec<(Row, u32)> = Vec::with_capacity(n);
+        for (h, batch) in log {
+            spec.for_each_row(&batch, buf, |r| entries.push((Row::from_slice(r), h)));
+        }
+        entries.sort_unstable_by(|a, b| a.0.cmp(&b.0));
+        let mut rows = Vec::with_capacity(n);
+        for (r, h) in entries {
+            rows.push(r);
+            heights.push(h);
+        }
+        Rows::Wide(rows)
+    };
+    let mut t = Table {
+        arity,
+        rows,
+        heights,
+        origins: Vec::new(),
+    };
+    t.origins = match &base {
+        Some(b) => (0..n)
+            .map(|i| b.get(&t.row(i)).copied().unwrap_or(NO_ORIGIN))
+            .collect(),
+        None => vec![NO_ORIGIN; n],
+    };
+    t
+}
+
 /// The sorted table of base facts `base` (row -> origin).
 fn base_table(arity: usize, base: Option<&FxMap<Row, u32>>) -> Table {
-    let mut rows: Vec<(Row, u32)> = base
-        .map(|b| b.iter().map(|(r, o)| (r.clone(), *o)).collect())
-        .unwrap_or_default();
-    rows.sort_unstable_by(|a, b| a.0.cmp(&b.0));
-    Table {
-        arity,
-        heights: vec![0; rows.len()],
-        origins: rows.iter().map(|r| r.1).collect(),
-        rows: rows.into_iter().map(|r| r.0).collect(),
+    let empty = FxMap::default();
+    let base = base.unwrap_or(&empty);
+    if arity <= 2 {
+        let mut rows: Vec<(u64, u32)> =
+            base.iter().map(|(r, o)| (pack(r.as_slice()), *o)).collect();
+        rows.sort_unstable_by_key(|r| r.0);
+        Table {
+            arity,
+            heights: vec![0; rows.len()],
+            origins: rows.iter().map(|r| r.1).collect(),
+            rows: Rows::Packed(rows.into_iter().map(|r| r.0).collect()),
+        }
+    } else {
+        let mut rows: Vec<(Row, u32)> = base.iter().map(|(r, o)| (r.clone(), *o)).collect();
+        rows.sort_unstable_by(|a, b| a.0.cmp(&b.0));
+        Table {
+            arity,
+            heights: vec![0; rows.len()],
+            origins: rows.iter().map(|r| r.1).collect(),
+            rows: Rows::Wide(rows.into_iter().map(|r| r.0).collect()),
+        }
     }
 }
 
@@ -1213,7 +1699,7 @@ fn plan_stratum(c: &Compiled, s: usize, tables: &[Option<Table>]) -> StratumPlan
     // looked up per atom, not made per stratum: a program of 100,000 components
     // would make 100,000 vectors of every predicate
     let in_stratum = |p: usize| c.stratum_of[p] == Some(s);
-    let sizes = |p: usize| tables[p].as_ref().map_or(0, |t| t.rows.len());
+    let sizes = |p: usize| tables[p].as_ref().map_or(0, |t| t.len());
     let mut reg = Registry::default();
     let plans = c.rules_of[s]
         .iter()
@@ -1498,21 +1984,22 @@ impl Extra<'_> {
             }
             start.base_facts += new.len();
             // merge two sorted runs
-            let (rows, origins) = (std::mem::take(&mut t.rows), std::mem::take(&mut t.origins));
-            let n = rows.len() + new.len();
+            let origins = std::mem::take(&mut t.origins);
+            let n = origins.len() + new.len();
+            let (mut rows, mut merged) = (Vec::with_capacity(n), Vec::with_capacity(n));
             let (mut i, mut j) = (0, 0);
-            while i < rows.len() || j < new.len() {
-                if j == new.len() || (i < rows.len() && rows[i] < new[j].1) {
-                    t.rows.push(rows[i].clone());
-                    t.origins.push(origins[i]);
+            while i < origins.len() || j < new.len() {
+                if j == new.len() || (i < origins.len() && t.row(i) < new[j].1) {
+                    rows.push(t.row(i));
+                    merged.push(origins[i]);
                     i += 1;
                 } else {
-                    t.rows.push(new[j].1.clone());
-                    t.origins.push(new[j].2);
+                    rows.push(new[j].1.clone());
+                    merged.push(new[j].2);
                     j += 1;
                 }
             }
-            t.heights = vec![0; n];
+            *t = Table::new(t.arity, rows, vec![0; n], merged);
         }
         run(
             &prepared.compiled,
@@ -1545,7 +2032,7 @@ fn run(
     let arity = &c.arity;
     let rules = &c.rules;
     let prefixes = &c.prefixes;
-    let mut projections: FxMap<IndexSpec, Relation<(Row, Row)>> = FxMap::default();
+    let mut projections: FxMap<IndexSpec, IxRel> = FxMap::default();
     let mut total = base_facts;
     let mut round: u32 = 0;
     let name = |p: usize| preds[p].display(prefixes).to_string();
@@ -1560,8 +2047,8 @@ fn run(
             v.push(p);
         }
     }
-    let mut fresh: Vec<Vec<Row>> = vec![Vec::new(); preds.len()];
-    let mut sinks: Vec<Vec<Row>> = vec![Vec::new(); preds.len()];
+    let mut sinks: Vec<Sink> = (0..preds.len()).map(|_| Sink::default()).collect();
+    let mut row_buf: Vec<u32> = Vec::new();
 
     for (s, stratum_rules) in c.rules_of.iter().enumerate() {
         if stratum_rules.is_empty() {
@@ -1578,50 +2065,82 @@ fn run(
 
         let mut it = Iteration::new();
         let stratum_preds: Vec<usize> = std::mem::take(&mut preds_of[s]);
-        // The facts of each predicate of the stratum with their heights. A predicate's
-        // facts are never a join input (its indexes are), so they need no datafrog
-        // variable: new facts are found with this map instead of by merging batches.
-        let mut seen: FxMap<usize, Seen> = FxMap::default();
+        // The indexes of the stratum's predicates: those the rules join on, then one
+        // of all facts for each predicate none of those is bijective for. The first
+        // bijective index of a predicate is its *primary* one: the rules put their
+        // facts in its variable, whose deduplication finds the new facts.
+        let mut specs: Vec<IndexSpec> = reg.dyn_specs.clone();
+        let mut by_pred: FxMap<usize, (usize, Vec<usize>)> = FxMap::default();
         for &p in &stratum_preds {
-            fresh[p].clear();
-            sinks[p].clear();
+            let primary = match specs
+                .iter()
+                .position(|spec| spec.pred == p && spec.bijective(arity[p]))
+            {
+                Some(i) => i,
+                None => {
+                    specs.push(IndexSpec {
+                        pred: p,
+                        val: (0..arity[p]).collect(),
+                        ..IndexSpec::default()
+                    });
+                    specs.len() - 1
+                }
+            };
+            let others = (0..reg.dyn_specs.len())
+                .filter(|&i| i != primary && specs[i].pred == p)
+                .collect();
+            by_pred.insert(p, (primary, others));
+            let spec = &specs[primary];
+            sinks[p] = Sink {
+                spec: spec.clone(),
+                lay: spec.lay(),
+                ..Sink::default()
+            };
         }
+        let dyn_vars: Vec<IxVar> = specs
+            .iter()
+            .map(|spec| IxVar::new(&mut it, "index", spec.lay()))
+            .collect();
+        // the base facts are the primary indexes' first batch
         for &p in &stratum_preds {
-            let mut m = Seen::new(arity[p]);
             if let Some(b) = &seeds[p] {
                 for r in b.keys() {
-                    m.insert(r, 0);
-                    fresh[p].push(r.clone());
+                    sinks[p].push(r.as_slice());
                 }
+                dyn_vars[by_pred[&p].0].insert(sinks[p].take());
             }
-            seen.insert(p, m);
         }
-        let dyn_vars: Vec<Variable<(Row, Row)>> =
-            reg.dyn_specs.iter().map(|_| it.variable("index")).collect();
-        let mut dyn_by_pred: FxMap<usize, Vec<usize>> = FxMap::default();
-        for (i, spec) in reg.dyn_specs.iter().enumerate() {
-            dyn_by_pred.entry(spec.pred).or_default().push(i);
-        }
+        // The new facts of each predicate, by round, as elements of its primary index:
+        // their heights (the first batch, the base facts, has height 0).
+        let mut log: FxMap<usize, Vec<(u32, IxRel)>> = FxMap::default();
         let table = |p: usize| tables[p].as_ref().expect("lower strata are complete");
         // indexes of complete relations are made once and kept for later components
         for spec in reg.static_var_specs.iter().chain(&reg.static_rel_specs) {
             if !projections.contains_key(spec) {
-                let rel = spec.project_all(table(spec.pred).rows.iter());
+                let rel = spec.project_all(table(spec.pred));
                 projections.insert(spec.clone(), rel);
             }
         }
-        let static_vars: Vec<Variable<(Row, Row)>> = reg
+        let static_vars: Vec<IxVar> = reg
             .static_var_specs
             .iter()
             .map(|spec| {
-                let v = it.variable("static");
-                v.insert(Relation {
-                    elements: projections[spec].elements.clone(),
+                let v = IxVar::new(&mut it, "static", spec.lay());
+                v.insert(match &projections[spec] {
+                    IxRel::P(r, l) => IxRel::P(
+                        Relation {
+                            elements: r.elements.clone(),
+                        },
+                        *l,
+                    ),
+                    IxRel::W(r) => IxRel::W(Relation {
+                        elements: r.elements.clone(),
+                    }),
                 });
                 v
             })
             .collect();
-        let static_rels: Vec<&Relation<(Row, Row)>> = reg
+        let static_rels: Vec<&IxRel> = reg
             .static_rel_specs
             .iter()
             .map(|spec| &projections[spec])
@@ -1630,50 +2149,72 @@ fn run(
             .neg_specs
             .iter()
             .map(|(p, pos)| {
-                let mut v: Vec<Row> = table(*p)
-                    .rows
-                    .iter()
-                    .map(|r| Row::build(pos.len(), |i| r.get(pos[i])))
+                let t = table(*p);
+                let mut v: Vec<Row> = (0..t.len())
+                    .map(|r| Row::build(pos.len(), |i| t.get(r, pos[i])))
                     .collect();
                 v.sort_unstable();
                 v.dedup();
                 v
             })
             .collect();
-        let inter_vars: Vec<Variable<(Row, Row)>> =
-            (0..reg.inter).map(|_| it.variable("binding")).collect();
-        let unit = it.variable::<(Row, Row)>("unit");
-        unit.insert(Relation::from_vec(vec![(Row::EMPTY, Row::EMPTY)]));
+        let inter_vars: Vec<IxVar> = (0..reg.inter)
+            .map(|_| IxVar::new(&mut it, "binding", None))
+            .collect();
+        let unit = IxVar::new(&mut it, "unit", Some(UNIT));
+        unit.insert(IxRel::P(Relation { elements: vec![0] }, UNIT));
 
         let mut bufs: Vec<Vec<(Row, Row)>> = vec![Vec::new(); reg.inter];
+        let mut first = true;
         loop {
             let vars_changed = it.changed();
             round += 1;
-            // New facts: record their height and feed them to the indexes.
+            // New facts: log them with their height and feed them to the other indexes.
             let mut growing = (0usize, usize::MAX);
             let mut any_new = false;
             for &p in &stratum_preds {
-                let base_rows = std::mem::take(&mut fresh[p]);
-                let known = seen.get_mut(&p).expect("a map per predicate");
-                let mut new = Vec::new();
-                for r in sinks[p].drain(..) {
-                    if known.insert(&r, round) {
-                        new.push(r);
+                let (primary, others) = &by_pred[&p];
+                let n = dyn_vars[*primary].recent_len();
+                if !first {
+                    if n >= growing.0 && n > 0 {
+                        growing = (n, p);
                     }
+                    total += n;
                 }
-                if new.len() >= growing.0 && !new.is_empty() {
-                    growing = (new.len(), p);
-                }
-                total += new.len();
-                new.extend(base_rows);
-                if new.is_empty() {
+                if n == 0 {
                     continue;
                 }
                 any_new = true;
-                for &ix in dyn_by_pred.get(&p).into_iter().flatten() {
-                    *dyn_vars[ix].recent.borrow_mut() = reg.dyn_specs[ix].project_all(new.iter());
+                let new = match &dyn_vars[*primary] {
+                    IxVar::P(v, l) => IxRel::P(
+                        Relation {
+                            elements: v.recent.borrow().elements.clone(),
+                        },
+                        *l,
+                    ),
+                    IxVar::W(v) => IxRel::W(Relation {
+                        elements: v.recent.borrow().elements.clone(),
+                    }),
+                };
+                if !others.is_empty() {
+                    let mut outs: Vec<IxRel> = others
+                        .iter()
+                        .map(|&i| IxRel::empty(specs[i].lay()))
+                        .collect();
+                    specs[*primary].for_each_row(&new, &mut row_buf, |r| {
+                        for (&i, out) in others.iter().zip(outs.iter_mut()) {
+                            specs[i].project_into(r, out);
+                        }
+                    });
+                    for (&i, out) in others.iter().zip(outs) {
+                        dyn_vars[i].set_recent(out.sorted());
+                    }
                 }
+                log.entry(p)
+                    .or_default()
+                    .push((if first { 0 } else { round }, new));
             }
+            first = false;
             if !vars_changed && !any_new {
                 round -= 1;
                 break;
@@ -1709,6 +2250,7 @@ fn run(
                 bufs: &mut bufs,
                 sinks: &mut sinks,
                 scratch: Vec::new(),
+                head: Vec::new(),
                 emitted: 0,
                 calls: 0,
                 start,
@@ -1723,14 +2265,23 @@ fn run(
                 };
                 let mut ok = true;
                 if let Some(stage) = &plan.pre {
-                    for (_, b) in source.recent.borrow().iter() {
+                    let each = |ctx: &mut Ctx, push: &dyn Fn(&mut Vec<u32>)| {
                         ctx.scratch.clear();
-                        ctx.scratch.extend_from_slice(b.as_slice());
-                        if !ctx.run(stage, &plan.pos_of) {
-                            ok = false;
-                            break;
-                        }
-                    }
+                        push(&mut ctx.scratch);
+                        ctx.run(stage, &plan.pos_of)
+                    };
+                    ok = match source {
+                        IxVar::P(v, l) => v
+                            .recent
+                            .borrow()
+                            .iter()
+                            .all(|e| each(&mut ctx, &|s| e.push_val(*l, s))),
+                        IxVar::W(v) => v
+                            .recent
+                            .borrow()
+                            .iter()
+                            .all(|e| each(&mut ctx, &|s| s.extend_from_slice(e.1.as_slice()))),
+                    };
                 }
                 for j in &plan.joins {
                     if !ok {
@@ -1740,16 +2291,14 @@ fn run(
                         Left::Source => source,
                         Left::Inter(v) => &inter_vars[v],
                     };
-                    let mut f = |_: &Row, b: &Row, v: &Row| {
-                        ctx.scratch.clear();
-                        ctx.scratch.extend_from_slice(b.as_slice());
-                        ctx.scratch.extend_from_slice(v.as_slice());
-                        ctx.run(&j.stage, &plan.pos_of)
+                    let (right, ka) = match j.right {
+                        Right::Dyn(i) => (RightIx::Var(&dyn_vars[i]), specs[i].key.len()),
+                        Right::Static(i) => (
+                            RightIx::Rel(static_rels[i]),
+                            reg.static_rel_specs[i].key.len(),
+                        ),
                     };
-                    ok = match j.right {
-                        Right::Dyn(i) => join_flat(left, &dyn_vars[i], &mut f),
-                        Right::Static(i) => join_flat(left, static_rels[i], &mut f),
-                    };
+                    ok = join_any(left, right, ka, &mut ctx, &j.stage, &plan.pos_of);
                 }
                 if let Some(timeout) = ctx.abort {
                     let head = rules[ri].head.pred;
@@ -1771,28 +2320,21 @@ fn run(
             }
             for (i, buf) in bufs.iter_mut().enumerate() {
                 if !buf.is_empty() {
-                    inter_vars[i].insert(relation(std::mem::take(buf)));
+                    inter_vars[i].insert(IxRel::W(relation(std::mem::take(buf))));
                 }
             }
+            for &p in &stratum_preds {
+                dyn_vars[by_pred[&p].0].insert(sinks[p].take());
+            }
         }
-        // Complete tables of this stratum.
+        // Complete tables of this stratum (the indexes are no longer needed).
+        drop((it, dyn_vars, static_vars, inter_vars, unit));
         for &p in &stratum_preds {
             let base = seeds[p].take();
-            let entries = seen.remove(&p).expect("a map per predicate").into_sorted();
-            let origins = entries
-                .iter()
-                .map(|(r, _)| {
-                    base.as_ref()
-                        .and_then(|b| b.get(r).copied())
-                        .unwrap_or(NO_ORIGIN)
-                })
-                .collect();
-            tables[p] = Some(Table {
-                arity: arity[p],
-                heights: entries.iter().map(|e| e.1).collect(),
-                rows: entries.into_iter().map(|e| e.0).collect(),
-                origins,
-            });
+            let spec = &specs[by_pred[&p].0];
+            let batches = log.remove(&p).unwrap_or_default();
+            tables[p] = Some(stratum_table(arity[p], spec, batches, base, &mut row_buf));
+            sinks[p] = Sink::default();
         }
     }
     let tables: Vec<Table> = tables
@@ -1800,7 +2342,7 @@ fn run(
         .enumerate()
         .map(|(i, t)| t.unwrap_or_else(|| base_table(arity[i], seeds[i].as_ref())))
         .collect();
-    let all: usize = tables.iter().map(|t| t.rows.len()).sum();
+    let all: usize = tables.iter().map(|t| t.len()).sum();
     let stats = EvalStats {
         base_facts,
         derived_facts: all - base_facts,
@@ -1881,13 +2423,11 @@ impl Model {
     pub(crate) fn candidates(&self, pred: usize, mask: u64, key: &[u32]) -> Cands {
         let t = &self.tables[pred];
         if mask == 0 || t.arity >= 64 {
-            return Cands::Range(0..t.rows.len());
+            return Cands::Range(0..t.len());
         }
         let k = key.len();
         if mask == (1u64 << k) - 1 {
-            let lo = t.rows.partition_point(|r| &r.as_slice()[..k] < key);
-            let hi = lo + t.rows[lo..].partition_point(|r| &r.as_slice()[..k] == key);
-            return Cands::Range(lo..hi);
+            return Cands::Range(t.prefix(key));
         }
         let existing = self.indexes.read().unwrap().get(&(pred, mask)).cloned();
         let index = match existing {
@@ -1895,8 +2435,8 @@ impl Model {
             None => {
                 let positions: Vec<usize> = (0..t.arity).filter(|p| mask & (1 << p) != 0).collect();
                 let mut m: FxMap<Row, Vec<u32>> = FxMap::default();
-                for (i, r) in t.rows.iter().enumerate() {
-                    m.entry(Row::build(positions.len(), |j| r.get(positions[j])))
+                for i in 0..t.len() {
+                    m.entry(Row::build(positions.len(), |j| t.get(i, positions[j])))
                         .or_default()
                         .push(i as u32);
                 }
@@ -1914,13 +2454,16 @@ impl Model {
     /// All facts of `pred` (base and derived), in a stable order.
     pub fn facts(&self, pred: &Pred) -> Vec<Vec<Term>> {
         match self.pred_id(pred) {
-            Some(p) => self.tables[p].rows.iter().map(|r| self.terms(r)).collect(),
+            Some(p) => {
+                let t = &self.tables[p];
+                (0..t.len()).map(|i| self.terms(&t.row(i))).collect()
+            }
             None => Vec::new(),
         }
     }
 
     pub fn count(&self, pred: &Pred) -> usize {
-        self.pred_id(pred).map_or(0, |p| self.tables[p].rows.len())
+        self.pred_id(pred).map_or(0, |p| self.tables[p].len())
     }
 
     pub fn contains(&self, pred: &Pred, args: &[Term]) -> bool {
@@ -1968,15 +2511,13 @@ impl Model {
             };
             let t = &self.tables[p];
             iri.into_iter().flat_map(move |iri| {
-                t.rows
-                    .iter()
-                    .zip(&t.origins)
-                    .filter(|(_, o)| **o == NO_ORIGIN)
-                    .map(move |(r, _)| {
+                (0..t.len())
+                    .filter(|&i| t.origins[i] == NO_ORIGIN)
+                    .map(move |i| {
                         (
-                            self.interner.term(r.get(0)).clone(),
+                            self.interner.term(t.get(i, 0)).clone(),
                             iri.clone(),
-                            self.interner.term(r.get(1)).clone(),
+                            self.interner.term(t.get(i, 1)).clone(),
                         )
                     })
             })

@@ -257,7 +257,7 @@ impl Model {
             }
             let inst = self.rules_by_head[p]
                 .iter()
-                .find_map(|&ri| self.instance(ri, &t.rows[r], h));
+                .find_map(|&ri| self.instance(ri, &t.row(r), h));
             match inst {
                 Some(inst) => {
                     for &(pp, pr) in &inst.premises {
@@ -301,7 +301,7 @@ impl Model {
         for &i in &order {
             let n = &nodes[i];
             let t = &self.tables[n.pred];
-            let row = &t.rows[n.row];
+            let row = &t.row(n.row);
             let mut premises = Vec::new();
             for &c in &premise_ids[i] {
                 uses[c] -= 1;
@@ -547,7 +547,7 @@ impl Model {
                 return true;
             }
             let mut b = binding.clone();
-            if !unify(atom, &t.rows[r], &mut b) {
+            if !unify(atom, &t.row(r), &mut b) {
                 return true;
             }
             matched[i] = r;

@@ -508,11 +508,6 @@ pub(crate) enum Row {
 }
 
 impl Row {
-    pub(crate) const EMPTY: Row = Row::Inline {
-        len: 0,
-        ids: [0; INLINE],
-    };
-
     pub(crate) fn from_slice(s: &[u32]) -> Row {
         if s.len() <= INLINE {
             let mut ids = [0; INLINE];

@@ -6,8 +6,8 @@
 //! first appearance, not by value.
 
 use super::Origin;
-use super::eval::{Model, NO_ORIGIN};
-use super::term::{Pred, Row, Term};
+use super::eval::{Model, NO_ORIGIN, Rows};
+use super::term::{Pred, Term};
 
 /// A term of one [`Model`], by its interned id.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
@@ -17,7 +17,8 @@ pub struct TermId(u32);
 /// (subject id, object id).
 #[derive(Clone, Copy)]
 pub struct Pairs<'m> {
-    rows: &'m [Row],
+    /// Packed: the subject's id in the high half, the object's in the low one.
+    rows: &'m [u64],
     /// The origin of each row (an index into `all_origins`, or `NO_ORIGIN`).
     origins: &'m [u32],
     all_origins: &'m [Origin],
@@ -28,22 +29,22 @@ impl<'m> Pairs<'m> {
     pub fn iter(&self) -> impl Iterator<Item = (TermId, TermId)> + 'm {
         self.rows
             .iter()
-            .map(|r| (TermId(r.get(0)), TermId(r.get(1))))
+            .map(|&r| (TermId((r >> 32) as u32), TermId(r as u32)))
     }
 
     /// The objects of `s`, by id (a binary search).
     pub fn objects(&self, s: TermId) -> impl Iterator<Item = TermId> + 'm {
-        let lo = self.rows.partition_point(|r| r.get(0) < s.0);
-        let hi = lo + self.rows[lo..].partition_point(|r| r.get(0) == s.0);
-        self.rows[lo..hi].iter().map(|r| TermId(r.get(1)))
+        let lo = self.rows.partition_point(|&r| ((r >> 32) as u32) < s.0);
+        let hi = lo + self.rows[lo..].partition_point(|&r| (r >> 32) as u32 == s.0);
+        self.rows[lo..hi].iter().map(|&r| TermId(r as u32))
     }
 
     /// The subjects that have `o` as an object (a scan of every fact).
     pub fn subjects(&self, o: TermId) -> impl Iterator<Item = TermId> + 'm {
         self.rows
             .iter()
-            .filter(move |r| r.get(1) == o.0)
-            .map(|r| TermId(r.get(0)))
+            .filter(move |&&r| r as u32 == o.0)
+            .map(|&r| TermId((r >> 32) as u32))
     }
 
     /// Where the base fact `(s, o)` was written; `None` for a derived fact (or one the
@@ -51,7 +52,7 @@ impl<'m> Pairs<'m> {
     pub fn origin(&self, s: TermId, o: TermId) -> Option<&'m Origin> {
         let i = self
             .rows
-            .binary_search_by(|r| (r.get(0), r.get(1)).cmp(&(s.0, o.0)))
+            .binary_search(&((u64::from(s.0) << 32) | u64::from(o.0)))
             .ok()?;
         match self.origins[i] {
             NO_ORIGIN => None,
@@ -65,9 +66,10 @@ impl Model {
     /// `pred` is not binary).
     pub fn pairs(&self, pred: &Pred) -> Pairs<'_> {
         let (rows, origins) = match self.pred_id(pred) {
-            Some(p) if self.tables[p].arity == 2 => {
-                (&self.tables[p].rows[..], &self.tables[p].origins[..])
-            }
+            Some(p) if self.tables[p].arity == 2 => match &self.tables[p].rows {
+                Rows::Packed(rows) => (&rows[..], &self.tables[p].origins[..]),
+                Rows::Wide(_) => unreachable!("binary tables are packed"),
+            },
             _ => (&[][..], &[][..]),
         };
         Pairs {

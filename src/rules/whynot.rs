@@ -275,7 +275,7 @@ impl Ctx<'_> {
             .iter()
             .map(|&(p, r)| {
                 let t = &model.tables[p];
-                format_fact(&model.preds[p], &model.terms(&t.rows[r]), &model.prefixes)
+                format_fact(&model.preds[p], &model.terms(&t.row(r)), &model.prefixes)
             })
             .collect();
         if derivable {
@@ -406,7 +406,7 @@ impl Ctx<'_> {
                 let mut any = false;
                 for r in rows {
                     let mut b = binding.clone();
-                    if !unify_row(a, t.rows[r].as_slice(), &mut b) {
+                    if !unify_row(a, t.row(r).as_slice(), &mut b) {
                         continue;
                     }
                     any = true;
