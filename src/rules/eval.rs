@@ -2,11 +2,19 @@
 //!
 //! # Representation
 //!
-//! Terms are interned to `u32`; a tuple is a [`Row`] (inline up to four ids, so arity-2
-//! relations never allocate per tuple). Every join input is a datafrog relation of
-//! `(key, value)` row pairs, sorted by key: a *index* of a predicate (a selection by the
-//! atom's constants and repeated variables, projected onto the join key and the newly
-//! bound variables).
+//! Terms are interned to `u32`; a tuple is a [`Row`] (inline up to five ids, so
+//! relations of up to five places never allocate per tuple). Every join input is an
+//! *index* of a predicate (a selection by the atom's constants and repeated variables,
+//! projected onto the join key and the newly bound variables), a datafrog relation sorted
+//! by key. An index whose key and value together are at most two ids (every index of a
+//! binary predicate, and a first atom's index keyed by one of its two variables, whose
+//! key is then not stored twice) is *packed*: one `u64` per element, its ids in the
+//! high then the low half ([`Lay`]), a sixth of a `(Row, Row)` pair and ordered as it.
+//! Wider indexes are `(key, value)` row pairs. Keys of up to two ids compare as `u64`s
+//! whatever the layouts of the two sides.
+//!
+//! A complete relation is a [`Table`]: its sorted rows (packed `u64`s for arity up to
+//! two, else rows) with parallel vectors of heights and origins.
 //!
 //! # Plan of a rule
 //!
@@ -20,23 +28,29 @@
 //! # Evaluation
 //!
 //! Strata are evaluated bottom-up, each with its own datafrog [`Iteration`]. A predicate
-//! of the current stratum is a `Variable<Row>` (the facts) plus one `Variable<(Row, Row)>`
-//! per index the stratum's rules need; predicates of lower strata are complete, and
-//! their indexes are `Relation<(Row, Row)>`s (or, for the first atom of a rule, a
-//! variable loaded once). Each join step is a semi-naive merge join over datafrog's
-//! `recent`/`stable` batches (`recent ⋈ stable`, `stable ⋈ recent`, `recent ⋈ recent`,
-//! exactly the batches `Variable::from_join` uses), flat-mapping each match through the
-//! filters of that step, so that a rule costs no extra round per filter. Negation is a
-//! lookup in the sorted projection of the complete lower-stratum relation (the
-//! membership test of `from_antijoin`). Intermediate bindings of rules with three or
-//! more atoms are datafrog variables (deduplicated, so recursion terminates).
+//! of the current stratum is one variable per index the stratum's rules need;
+//! predicates of lower strata are complete, and their indexes are relations (or, for the
+//! first atom of a rule, a variable loaded once). Each join step is a semi-naive merge
+//! join over datafrog's `recent`/`stable` batches (`recent ⋈ stable`, `stable ⋈ recent`,
+//! `recent ⋈ recent`, exactly the batches `Variable::from_join` uses), flat-mapping each
+//! match through the filters of that step, so that a rule costs no extra round per
+//! filter. Negation is a lookup in the sorted projection of the complete lower-stratum
+//! relation (the membership test of `from_antijoin`). Intermediate bindings of rules
+//! with three or more atoms are datafrog variables (deduplicated, so recursion
+//! terminates).
 //!
-//! New facts of a predicate are exactly its variable's `recent` batch after
-//! `Iteration::changed()`; they are projected straight into the `recent` batch of the
-//! predicate's indexes (the projection is injective, so no second deduplication), and
-//! logged with the round number, which is global across strata. The round of a fact is
-//! its *height*: every fact has a derivation from facts of smaller height, which is what
-//! [`Model::explain`] looks for.
+//! The facts of a stratum's predicate are stored once, in its *primary* index: the first
+//! of its indexes that holds every fact exactly once (no selection; key and value a
+//! permutation of the positions), or else one made for that (no key, the whole row as
+//! value). The rules put the facts they derive straight into the primary index's
+//! variable, so datafrog's deduplication of its batches is what finds new facts: after
+//! `Iteration::changed()`, the new facts of a predicate are exactly its primary index's
+//! `recent` batch. They are projected into the `recent` batch of the predicate's other
+//! indexes (no second deduplication: a fact is new once), and the batch is logged with
+//! the round number, which is global across strata; the first batch of a stratum is its
+//! base facts. The round of a fact is its *height*: every fact has a derivation from
+//! facts of smaller height, which is what [`Model::explain`] looks for. When the stratum
+//! is done its variables are dropped and its tables are made from the logs, sorted.
 
 use super::check::{Arg, Expr, Lit, Rule};
 use super::error::EvalError;
@@ -1330,6 +1344,9 @@ impl Table {
     }
 
     pub fn find(&self, row: &Row) -> Option<usize> {
+        if row.len() != self.arity {
+            return None;
+        }
         match &self.rows {
             Rows::Packed(v) => v.binary_search(&pack(row.as_slice())).ok(),
             Rows::Wide(v) => v.binary_search(row).ok(),
