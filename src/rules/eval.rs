@@ -1239,16 +1239,33 @@ fn join_any(
 struct Sink {
     spec: IndexSpec,
     lay: Option<Lay>,
+    /// When packed: the positions of the row's ids in the element, in order (the
+    /// primary index is bijective: its key's then its value's).
+    order: [usize; 2],
     p: Vec<u64>,
     w: Vec<(Row, Row)>,
 }
 
 impl Sink {
+    fn new(spec: &IndexSpec) -> Sink {
+        let mut order = [0; 2];
+        for (o, &p) in order.iter_mut().zip(spec.key.iter().chain(&spec.val)) {
+            *o = p;
+        }
+        Sink {
+            spec: spec.clone(),
+            lay: spec.lay(),
+            order,
+            ..Sink::default()
+        }
+    }
+
     #[inline]
     fn push(&mut self, row: &[u32]) {
-        match self.lay {
-            Some(l) => self.p.push(self.spec.pack_row(l, row)),
-            None => self.w.extend(self.spec.project(row)),
+        match (self.lay, row.len()) {
+            (Some(_), 2) => self.p.push(pack2(row[self.order[0]], row[self.order[1]])),
+            (Some(l), _) => self.p.push(self.spec.pack_row(l, row)),
+            (None, _) => self.w.extend(self.spec.project(row)),
         }
     }
 
@@ -2108,11 +2125,7 @@ fn run(
                 .collect();
             by_pred.insert(p, (primary, others));
             let spec = &specs[primary];
-            sinks[p] = Sink {
-                spec: spec.clone(),
-                lay: spec.lay(),
-                ..Sink::default()
-            };
+            sinks[p] = Sink::new(spec);
         }
         let dyn_vars: Vec<IxVar> = specs
             .iter()
