@@ -389,13 +389,14 @@ fn end_to_end_sample(p: &Pipeline) {
 fn paced_sample(p: &Pipeline) {
     let rt = retyper(&workspace(), &wrs());
     let mut times = Vec::new();
-    let (mut replans, mut at_need) = (0, 0);
+    let (mut replans, mut at_need, mut stopped) = (0, 0, 0);
     let mut runs: Vec<RunOptions> = [
         "grasp-failed:9",
         "out-of-order@motor_screw3",
         "out-of-order@bearing_screw2",
-        "part-substituted@screw_m1:screw-m4",
-        "part-substituted@screw_bp1:screw-m3",
+        // look-alikes that still mate (an M4 screw in an M3 hole is refused, and the
+        // run stops safely: tests/contingency.rs)
+        "part-substituted@screw_m1:set-screw-m3",
         "part-substituted@set_screw:screw-m3",
     ]
     .iter()
@@ -422,13 +423,19 @@ fn paced_sample(p: &Pipeline) {
             },
             &mut r,
         );
-        assert!(report.success(), "{:?}", report.stop_reason);
+        // the named faults are repaired; a random run may end in a safe stop (a fault
+        // that persists past its ladder), which is counted, not hidden
+        if opts.faults.is_empty() {
+            stopped += usize::from(!report.success());
+        } else {
+            assert!(report.success(), "{:?}", report.stop_reason);
+        }
         replans += report.replans;
         at_need += report.replans_at_need;
         times.extend(report.repair_latencies);
     }
     println!(
-        "end to end at a robot's pace ({} runs in {:.1?}, {} decisions, {} replans, {} computed at need): {}",
+        "end to end at a robot's pace ({} runs, {stopped} of them safe stops, in {:.1?}, {} decisions, {} replans, {} computed at need): {}",
         runs.len(),
         t.elapsed(),
         times.len(),
