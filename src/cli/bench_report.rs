@@ -283,15 +283,7 @@ fn ms(seconds: f64) -> String {
 
 /// `1,000` for 1000.
 fn grouped(n: usize) -> String {
-    let s = n.to_string();
-    let mut out = String::new();
-    for (i, c) in s.chars().enumerate() {
-        if i > 0 && (s.len() - i).is_multiple_of(3) {
-            out.push(',');
-        }
-        out.push(c);
-    }
-    out
+    super::flags::thousands(n as u128)
 }
 
 /// A header of sizes, then one row per stage: its value at each size (`-` where none)

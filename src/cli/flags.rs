@@ -16,7 +16,8 @@ pub const MAX_PARTS: usize = 1_000_000;
 /// own screws and those of one tile on it.
 pub const MAX_FASTENERS: usize = crate::generate::MAX_FASTENERS;
 
-fn thousands(n: u128) -> String {
+/// `1,000` for 1000 (help texts, errors and the bench tables).
+pub(crate) fn thousands(n: u128) -> String {
     let s = n.to_string();
     let mut out = String::new();
     for (i, c) in s.chars().enumerate() {

@@ -9,7 +9,7 @@ use oxigraph::model::{GraphNameRef, NamedNode, Quad};
 use oxigraph::store::Store;
 
 use super::{KbError, KnowledgeBase, store_err};
-use crate::diag::{Diagnostic, Location};
+use crate::diag::Diagnostic;
 
 /// One file's triples as N-Triples, relative IRIs resolved against `base` (its graph's
 /// stable IRI, never a local path); (text, triples). Syntax errors are located.
@@ -36,17 +36,8 @@ pub fn file_to_ntriples(
                 n += 1;
             }
             Err(e) => {
-                let loc = match e.location() {
-                    Some(r) => Location::new(
-                        display,
-                        r.start.line as usize + 1,
-                        r.start.column as usize + 1,
-                    ),
-                    None => Location::file_only(display),
-                };
                 errors.push(
-                    Diagnostic::error("rdf-syntax", format!("RDF syntax: {e}"))
-                        .at(loc)
+                    super::load::syntax_error(&e, display)
                         .hint("fix the Turtle at this position before pushing it"),
                 );
                 if errors.len() >= 50 {
@@ -103,17 +94,8 @@ impl EpisodeFile {
             match q {
                 Ok(q) => quads.push(q),
                 Err(e) => {
-                    let loc = match e.location() {
-                        Some(r) => Location::new(
-                            &display,
-                            r.start.line as usize + 1,
-                            r.start.column as usize + 1,
-                        ),
-                        None => Location::file_only(&display),
-                    };
                     errors.push(
-                        Diagnostic::error("rdf-syntax", format!("RDF syntax: {e}"))
-                            .at(loc)
+                        super::load::syntax_error(&e, &display)
                             .hint("--episodes takes a file `--record-to FILE.ttl` wrote"),
                     );
                     break;
@@ -157,5 +139,41 @@ impl EpisodeFile {
                     .collect()
             })
             .collect())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    /// A syntax error of a file to push is located at its line and column, with
+    /// oxttl's message and no second position in it (as the loader reports it), and
+    /// nothing is returned to push.
+    #[test]
+    fn a_file_to_push_with_a_syntax_error_is_located() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("bad.ttl");
+        std::fs::write(
+            &path,
+            "@prefix ex: <http://example.org/> .\nex:a ex:b ex:c .\nex:d ex:e \"open .\n",
+        )
+        .unwrap();
+        let Err(errors) =
+            super::file_to_ntriples(&path, "bad.ttl", "http://example.org/g", 1 << 20)
+        else {
+            panic!("a broken file converted");
+        };
+        let text = errors[0].to_string();
+        assert!(text.starts_with("bad.ttl:3:"), "{text}");
+        assert!(text.contains("error[rdf-syntax]: RDF syntax: "), "{text}");
+        assert!(!text.contains("line 3"), "one position only: {text}");
+        assert!(text.contains("before pushing it"), "{text}");
+        let good = dir.path().join("good.ttl");
+        std::fs::write(&good, "<http://example.org/a> <http://example.org/b> 1 .\n").unwrap();
+        let (nt, n) =
+            super::file_to_ntriples(&good, "good.ttl", "http://example.org/g", 1 << 20).unwrap();
+        assert_eq!(n, 1);
+        assert!(
+            nt.starts_with("<http://example.org/a> <http://example.org/b> "),
+            "{nt}"
+        );
     }
 }

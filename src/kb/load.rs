@@ -266,22 +266,9 @@ fn parse_in_graph(
                 sink(q);
             }
             Err(e) => {
-                let loc = match e.location() {
-                    Some(r) => Location::new(
-                        display,
-                        r.start.line as usize + 1,
-                        r.start.column as usize + 1,
-                    ),
-                    None => Location::file_only(display),
-                };
-                let msg = e.to_string();
-                // oxttl prefixes messages with the position; keep only the message.
-                let msg = strip_position_prefix(&msg);
-                errors.push(
-                    Diagnostic::error("rdf-syntax", format!("RDF syntax: {msg}"))
-                        .at(loc)
-                        .hint("fix the Turtle at this position (a missing `.`, `;` or `>`, an undeclared prefix)"),
-                );
+                errors.push(syntax_error(&e, display).hint(
+                    "fix the Turtle at this position (a missing `.`, `;` or `>`, an undeclared prefix)",
+                ));
                 if errors.len() >= 50 {
                     break;
                 }
@@ -405,6 +392,21 @@ impl Preloaded {
         };
         Ok((kb, warnings))
     }
+}
+
+/// An RDF syntax error as a diagnostic at its position in `display` (oxttl's message
+/// without the position it starts with, which the location gives).
+pub(super) fn syntax_error(e: &oxigraph::io::RdfSyntaxError, display: &str) -> Diagnostic {
+    let loc = match e.location() {
+        Some(r) => Location::new(
+            display,
+            r.start.line as usize + 1,
+            r.start.column as usize + 1,
+        ),
+        None => Location::file_only(display),
+    };
+    let msg = strip_position_prefix(&e.to_string());
+    Diagnostic::error("rdf-syntax", format!("RDF syntax: {msg}")).at(loc)
 }
 
 fn strip_position_prefix(msg: &str) -> String {
