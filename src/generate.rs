@@ -42,7 +42,9 @@ pub enum Shape {
 /// What to generate.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct GenSpec {
-    /// Total number of parts (tiles + screws), at least 2.
+    /// Parts wanted (tiles + screws): the mission has the largest count of the form
+    /// `tiles + (tiles - 1) * fasteners` not above it, with at least 2 tiles
+    /// ([`GenSpec::counts`]).
     pub parts: usize,
     pub seed: u64,
     pub shape: Shape,

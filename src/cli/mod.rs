@@ -574,7 +574,10 @@ pub enum Command {
     /// Write a synthetic mission of a controlled size and structure (deterministic per
     /// seed), for benchmarks and scaling curves.
     Generate {
-        /// Total number of parts (tiles and screws).
+        /// Number of parts (tiles and screws): the largest count a stack of tiles with
+        /// `--fasteners` screws on each tile but the base can have without going over N
+        /// (N = 1000 with one screw a tile gives 500 tiles and 499 screws; `--json` says
+        /// what was written).
         #[arg(long, value_name = "N", value_parser = flags::parts)]
         parts: usize,
         /// The seed of the random choices (the same seed gives the same mission).
