@@ -105,16 +105,15 @@ fn the_check_after_an_action_sees_what_the_action_changed() {
     // the whole check, from the changed atoms alone
     use asmkb::bt::sim::invariant_violations_around;
     let mut w = paper_world_at_start();
-    let mut held = None;
     let mut before = Vec::new();
     w.state.snapshot_into(&mut before);
-    assert!(invariant_violations_around(&w.state, &[], &mut held).is_empty());
+    assert!(invariant_violations_around(&w.state, &[]).is_empty());
     let s: &mut SimState = &mut w.state;
     s.add(&atom("in-hand", &["pB", "left"]));
     s.add(&atom("in-hand", &["pC", "left"]));
     let changed = s.changed_since(&before);
     assert_eq!(changed.len(), 2, "{changed:?}");
-    let v = invariant_violations_around(s, &changed, &mut held);
+    let v = invariant_violations_around(s, &changed);
     assert!(v.iter().any(|m| m.contains("holds 2 parts")), "{v:?}");
     assert!(v.iter().any(|m| m.contains("gripper-empty(left)")), "{v:?}");
     assert!(v.iter().any(|m| m.contains("both in hand")), "{v:?}");
@@ -123,7 +122,7 @@ fn the_check_after_an_action_sees_what_the_action_changed() {
     s.remove(&atom("in-hand", &["pC", "left"]));
     s.remove(&atom("gripper-empty", &["left"]));
     let changed = s.changed_since(&before);
-    let v = invariant_violations_around(s, &changed, &mut held);
+    let v = invariant_violations_around(s, &changed);
     assert!(!v.iter().any(|m| m.contains("holds 2 parts")), "{v:?}");
     assert!(
         !v.iter().any(|m| m.contains("gripper-empty(left)")),

@@ -110,8 +110,6 @@ pub struct SimWorld {
     /// The invariant violations found, each with the action after which it appeared
     /// (an engine fault: a world that stays physical has none).
     pub violations: Vec<String>,
-    /// Each arm's parts in hand, for the invariants (filled on first use).
-    held: Option<BTreeMap<Name, BTreeSet<Name>>>,
     /// The current leaf's resolved ports (`ports[..len]`; the strings are reused).
     ports: Vec<(String, String)>,
     /// The key of the current action's primitive lookup (reused).
@@ -402,7 +400,6 @@ impl SimWorld {
             helper_runs: BTreeMap::new(),
             check_invariants: true,
             violations: Vec::new(),
-            held: None,
             ports: Vec::new(),
             key: String::new(),
         }
@@ -674,35 +671,19 @@ const INVARIANT_PREDICATES: [&str; 4] = ["in-hand", "gripper-empty", "at-station
 
 /// [`invariant_violations`] after an action that changed the atoms `changed` (either
 /// way): the arms and parts those atoms name are the only ones the action can have put
-/// in a new violation. `held` is each arm's parts in hand, kept up to date from the
-/// changes (filled from the whole state when empty), so an arm is checked without
-/// listing every atom that names it. The check costs the action's changes, not the
-/// world's size (the whole check after every action made a run quadratic in the parts).
+/// in a new violation. An arm's parts in hand are read from the state's `in-hand`
+/// atoms that hold, which a simulated world keeps in a set ([`SimState::watch`]), so
+/// the check costs the action's changes and what the hands hold, not the world's size
+/// (the whole check after every action made a run quadratic in the parts).
 pub fn invariant_violations_around(
     state: &SimState,
     changed: &[crate::logic::Atom],
-    held: &mut Option<BTreeMap<Name, BTreeSet<Name>>>,
 ) -> Vec<String> {
-    let held = held.get_or_insert_with(|| {
-        let mut m: BTreeMap<Name, BTreeSet<Name>> = BTreeMap::new();
-        for a in state.atoms_named("in-hand") {
-            if let [p, arm] = &a.args[..] {
-                m.entry(arm.clone()).or_default().insert(p.clone());
-            }
-        }
-        m
-    });
     let mut arms: BTreeSet<&str> = BTreeSet::new();
     let mut parts: BTreeSet<&str> = BTreeSet::new();
     for a in changed {
         match (a.name.as_str(), &a.args[..]) {
             ("in-hand", [p, arm]) => {
-                let set = held.entry(arm.clone()).or_default();
-                if state.holds(a) {
-                    set.insert(p.clone());
-                } else {
-                    set.remove(p);
-                }
                 arms.insert(arm);
                 parts.insert(p);
             }
@@ -716,30 +697,31 @@ pub fn invariant_violations_around(
         }
     }
     let mut out = Vec::new();
+    let in_hand = if arms.is_empty() {
+        Vec::new()
+    } else {
+        state.atoms_named("in-hand")
+    };
     for arm in arms {
-        let Some(ps) = held.get_mut(arm) else {
-            continue;
-        };
-        // what changed outside an action (a fault, a repair) is dropped here
-        ps.retain(|p| {
-            state.holds(&crate::logic::Atom {
-                name: "in-hand".into(),
-                args: vec![p.clone(), arm.into()],
+        let ps: Vec<&str> = in_hand
+            .iter()
+            .filter_map(|a| match &a.args[..] {
+                [p, a] if a == arm => Some(p.as_str()),
+                _ => None,
             })
-        });
+            .collect();
         if ps.len() > 1 {
-            let list: Vec<&str> = ps.iter().map(Name::as_str).collect();
             out.push(format!(
                 "gripper `{arm}` holds {} parts at once ({})",
                 ps.len(),
-                list.join(", ")
+                ps.join(", ")
             ));
         }
         let empty = crate::logic::Atom {
             name: "gripper-empty".into(),
             args: vec![arm.into()],
         };
-        if let Some(p) = ps.iter().next()
+        if let Some(p) = ps.first()
             && state.holds(&empty)
         {
             out.push(format!(
@@ -866,7 +848,7 @@ impl World for SimWorld {
         settle(&mut self.state);
         if self.check_invariants {
             let changed = self.state.changes_since_mark();
-            for v in invariant_violations_around(&self.state, &changed, &mut self.held) {
+            for v in invariant_violations_around(&self.state, &changed) {
                 let args: Vec<String> = buf[..n].iter().map(|(k, v)| format!("{k}={v}")).collect();
                 self.violations
                     .push(format!("after {id}({}): {v}", args.join(", ")));

@@ -154,6 +154,16 @@ fn safe_iri(s: &str) -> String {
     out
 }
 
+/// A term of the episode vocabulary.
+fn ep(local: &str) -> String {
+    format!("{EP}{local}")
+}
+
+/// A term of W3C PROV-O.
+fn prov(local: &str) -> String {
+    format!("{PROV}{local}")
+}
+
 /// N-Triples under construction.
 struct Nt(String);
 
@@ -166,6 +176,33 @@ impl Nt {
     }
     fn typed(&mut self, s: &str, p: &str, o: impl std::fmt::Display, dt: &str) {
         self.0 += &format!("<{}> <{p}> \"{o}\"^^<{dt}> .\n", safe_iri(s),);
+    }
+
+    /// The contingency `cont`, an entity episode `e` generated.
+    fn contingency(&mut self, e: &str, cont: &str) {
+        self.iri(cont, vocab::RDF_TYPE, &ep("Contingency"));
+        self.iri(cont, vocab::RDF_TYPE, &prov("Entity"));
+        self.iri(cont, &prov("wasGeneratedBy"), e);
+        self.iri(e, &ep("contingency"), cont);
+    }
+
+    /// The part a contingency is about, with its type where the mission gives one.
+    fn part(&mut self, cont: &str, part: &str, types: &BTreeMap<String, String>) {
+        self.str(cont, &ep("part"), part);
+        if let Some(t) = types.get(part) {
+            self.iri(cont, &ep("partType"), t);
+        }
+    }
+
+    /// The decision `dec` number `index` of episode `e`: an activity that used `cont`.
+    fn decision(&mut self, e: &str, cont: &str, dec: &str, index: usize) {
+        self.iri(dec, vocab::RDF_TYPE, &ep("Decision"));
+        self.iri(dec, vocab::RDF_TYPE, &prov("Activity"));
+        self.iri(dec, &prov("used"), cont);
+        self.iri(dec, &prov("wasInformedBy"), e);
+        self.iri(e, &ep("decision"), dec);
+        self.iri(dec, &ep("contingencyOf"), cont);
+        self.typed(dec, &ep("index"), index, XSD_INT);
     }
 }
 
@@ -204,8 +241,6 @@ pub fn episode(
     kinds: &BTreeMap<String, String>,
 ) -> Episode {
     let e = mint_episode_iri(&ctx.cell);
-    let ep = |l: &str| format!("{EP}{l}");
-    let prov = |l: &str| format!("{PROV}{l}");
     let mut nt = Nt(String::new());
     nt.iri(&e, vocab::RDF_TYPE, &ep("Episode"));
     nt.iri(&e, vocab::RDF_TYPE, &prov("Activity"));
@@ -242,10 +277,7 @@ pub fn episode(
         let cont = format!("{e}/contingency/{}", c.contingency);
         let dec = format!("{e}/decision/{i}");
         // the contingency (once, though it may have several decisions)
-        nt.iri(&cont, vocab::RDF_TYPE, &ep("Contingency"));
-        nt.iri(&cont, vocab::RDF_TYPE, &prov("Entity"));
-        nt.iri(&cont, &prov("wasGeneratedBy"), &e);
-        nt.iri(&e, &ep("contingency"), &cont);
+        nt.contingency(&e, &cont);
         let kind = kinds
             .get(&c.name)
             .cloned()
@@ -255,10 +287,7 @@ pub fn episode(
         nt.str(&cont, &ep("node"), &c.node);
         nt.iri(&cont, &ep("symptom"), &vocab::asm(c.symptom.local_name()));
         if let Some(p) = &c.part {
-            nt.str(&cont, &ep("part"), p);
-            if let Some(t) = ctx.part_types.get(p) {
-                nt.iri(&cont, &ep("partType"), t);
-            }
+            nt.part(&cont, p, &ctx.part_types);
         }
         for a in &c.attachments {
             nt.str(&cont, &ep("attachment"), a);
@@ -272,13 +301,7 @@ pub fn episode(
             nt.str(&cont, &ep("axis"), x);
         }
         // the decision: an activity that used the contingency
-        nt.iri(&dec, vocab::RDF_TYPE, &ep("Decision"));
-        nt.iri(&dec, vocab::RDF_TYPE, &prov("Activity"));
-        nt.iri(&dec, &prov("used"), &cont);
-        nt.iri(&dec, &prov("wasInformedBy"), &e);
-        nt.iri(&e, &ep("decision"), &dec);
-        nt.iri(&dec, &ep("contingencyOf"), &cont);
-        nt.typed(&dec, &ep("index"), i, XSD_INT);
+        nt.decision(&e, &cont, &dec, i);
         if let Some(r) = &d.repair {
             nt.iri(&dec, &ep("repair"), &format!("{}{r}", vocab::KB));
         }
@@ -318,8 +341,6 @@ pub struct Served {
 /// the statistics query (which reads episodes with `ep:actions`).
 pub fn served_episode(s: &Served, cell: &str, kinds: &BTreeMap<String, String>) -> Episode {
     let e = mint_episode_iri(cell);
-    let ep = |l: &str| format!("{EP}{l}");
-    let prov = |l: &str| format!("{PROV}{l}");
     let a = &s.answer;
     let text = |v: &serde_json::Value| v.as_str().map(str::to_string);
     let mut nt = Nt(String::new());
@@ -335,10 +356,7 @@ pub fn served_episode(s: &Served, cell: &str, kinds: &BTreeMap<String, String>) 
     nt.str(&e, &ep("status"), &action.to_uppercase());
     let cont = format!("{e}/contingency/0");
     let dec = format!("{e}/decision/0");
-    nt.iri(&cont, vocab::RDF_TYPE, &ep("Contingency"));
-    nt.iri(&cont, vocab::RDF_TYPE, &prov("Entity"));
-    nt.iri(&cont, &prov("wasGeneratedBy"), &e);
-    nt.iri(&e, &ep("contingency"), &cont);
+    nt.contingency(&e, &cont);
     let c = &a["contingency"];
     if let Some(k) = text(&c["kind"]) {
         let kind = kinds.get(&k).cloned().unwrap_or_else(|| kind_iri(&k));
@@ -354,18 +372,9 @@ pub fn served_episode(s: &Served, cell: &str, kinds: &BTreeMap<String, String>) 
         nt.str(&cont, &ep("node"), &p);
     }
     if let Some(p) = text(&a["node"]["ports"]["part"]) {
-        nt.str(&cont, &ep("part"), &p);
-        if let Some(t) = s.part_types.get(&p) {
-            nt.iri(&cont, &ep("partType"), t);
-        }
+        nt.part(&cont, &p, &s.part_types);
     }
-    nt.iri(&dec, vocab::RDF_TYPE, &ep("Decision"));
-    nt.iri(&dec, vocab::RDF_TYPE, &prov("Activity"));
-    nt.iri(&dec, &prov("used"), &cont);
-    nt.iri(&dec, &prov("wasInformedBy"), &e);
-    nt.iri(&e, &ep("decision"), &dec);
-    nt.iri(&dec, &ep("contingencyOf"), &cont);
-    nt.typed(&dec, &ep("index"), 0, XSD_INT);
+    nt.decision(&e, &cont, &dec, 0);
     if let Some(r) = text(&a["repair"]["name"]) {
         nt.iri(&dec, &ep("repair"), &format!("{}{r}", vocab::KB));
     }

@@ -27,15 +27,17 @@ fn hash_of(t: &Triple) -> u64 {
 /// The positions of generated triples.
 #[derive(Default)]
 pub(crate) struct Provenance {
-    /// The mission's file, shared by its triples.
-    file: Option<Arc<str>>,
     /// The mission's triples, and each one's (line, column).
     triples: Vec<Triple>,
     at: Vec<(u32, u32)>,
-    /// Numbers of `triples`, by the triple's hash.
+    /// The file of the triples from each number on (a run of triples shares one).
+    files: Vec<(usize, Arc<str>)>,
+    /// Numbers of `triples`, by the triple's hash (of the first writing of each).
     index: HashTable<u32>,
-    /// Triples whose position is given otherwise (the geometry graph's, or a mission
-    /// triple from another file); these come first.
+    /// A triple written again: its number -> the first writing's.
+    again: FxHashMap<u32, u32>,
+    /// Triples whose position is given otherwise (the geometry graph's); these come
+    /// first.
     other: FxHashMap<Triple, Location>,
 }
 
@@ -46,11 +48,8 @@ impl Provenance {
     pub fn add_mission(&mut self, triples: Vec<(Triple, Location)>) -> Range<usize> {
         let start = self.triples.len();
         for (t, loc) in triples {
-            let file = self.file.get_or_insert_with(|| loc.file.clone());
-            if *file != loc.file {
-                self.other.entry(t.clone()).or_insert(loc);
-                self.push(t, (0, 0));
-                continue;
+            if self.files.last().is_none_or(|(_, f)| *f != loc.file) {
+                self.files.push((self.triples.len(), loc.file.clone()));
             }
             let at = (
                 u32::try_from(loc.line).unwrap_or(u32::MAX),
@@ -61,13 +60,15 @@ impl Provenance {
         start..self.triples.len()
     }
 
-    /// Numbers `t`; a triple written again gets its first writing's position.
-    fn push(&mut self, t: Triple, mut at: (u32, u32)) {
+    /// Numbers `t`; a triple written again is found at its first writing.
+    fn push(&mut self, t: Triple, at: (u32, u32)) {
         let h = hash_of(&t);
         let n = self.triples.len() as u32;
         let triples = &self.triples;
         match self.index.find(h, |&i| triples[i as usize] == t) {
-            Some(&first) => at = self.at[first as usize],
+            Some(&first) => {
+                self.again.insert(n, first);
+            }
             None => {
                 self.index
                     .insert_unique(h, n, |&i| hash_of(&triples[i as usize]));
@@ -87,20 +88,28 @@ impl Provenance {
         if let Some(l) = self.other.get(t) {
             return Some((&l.file, l.line));
         }
-        let i = self.find(t)?;
-        Some((self.file.as_deref()?, self.at[i].0 as usize))
+        let (file, line, _) = self.position(self.find(t)?);
+        Some((file, line as usize))
     }
 
-    /// [`Provenance::file_line`] of the mission triple numbered `i` (no hash lookup
-    /// unless a position was given otherwise).
+    /// [`Provenance::file_line`] of the mission triple numbered `i`: no hash lookup
+    /// unless a position was given otherwise; a triple written twice answers with its
+    /// first writing, as a lookup by the triple does.
     pub fn file_line_at(&self, i: usize) -> Option<(&str, usize)> {
         let t = self.triples.get(i)?;
-        if !self.other.is_empty()
-            && let Some(l) = self.other.get(t)
-        {
+        if let Some(l) = self.other.get(t) {
             return Some((&l.file, l.line));
         }
-        Some((self.file.as_deref()?, self.at[i].0 as usize))
+        let i = self.again.get(&(i as u32)).map_or(i, |&f| f as usize);
+        let (file, line, _) = self.position(i);
+        Some((file, line as usize))
+    }
+
+    /// The file, line and column of the mission triple numbered `i` (in range).
+    fn position(&self, i: usize) -> (&Arc<str>, u32, u32) {
+        let run = self.files.partition_point(|(start, _)| *start <= i) - 1;
+        let (line, column) = self.at[i];
+        (&self.files[run].1, line, column)
     }
 
     fn find(&self, t: &Triple) -> Option<usize> {
@@ -115,13 +124,12 @@ impl Provenance {
         if let Some(l) = self.other.get(t) {
             return Some(l.clone());
         }
-        let i = self.find(t)?;
-        let (line, column) = self.at[i];
-        Some(Location {
-            file: self.file.clone()?,
-            line: line as usize,
-            column: column as usize,
-        })
+        let (file, line, column) = self.position(self.find(t)?);
+        Some(Location::shared(
+            file.clone(),
+            line as usize,
+            column as usize,
+        ))
     }
 
     /// Records where a triple we added was written (it takes precedence over a mission
@@ -178,18 +186,6 @@ mod tests {
             ]
         );
         assert_eq!(p.file_line_at(99), None);
-        // by number: the repeated triple has its first line, the other file's its own
-        let by_number: Vec<_> = (0..4).map(|i| p.file_line_at(i)).collect();
-        assert_eq!(
-            by_number,
-            [
-                Some(("m.yaml", 1)),
-                Some(("m.yaml", 2)),
-                Some(("m.yaml", 1)),
-                Some(("other.yaml", 4))
-            ]
-        );
-        assert_eq!(p.file_line_at(99), None);
         assert_eq!(
             p.get(&triple("c", 3)),
             Some(Location::new("other.yaml", 4, 1))
@@ -202,6 +198,12 @@ mod tests {
         assert_eq!(p.file_line(&triple("a", 1)), Some(("geometry", 0)));
         p.remove(&triple("a", 1));
         assert_eq!(p.get(&triple("a", 1)), Some(m(1)));
+        // a triple of another file keeps its file after a geometry position comes and
+        // goes, and a file written after it is its own run
+        p.insert(triple("c", 3), Location::file_only("geometry"));
+        p.remove(&triple("c", 3));
+        assert_eq!(p.file_line_at(3), Some(("other.yaml", 4)));
+        assert_eq!(p.file_line_at(4), Some(("m.yaml", 7)));
         for i in 0..2000 {
             p.add_mission(vec![(triple("many", i), m(i as usize + 10))]);
         }
