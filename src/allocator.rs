@@ -146,3 +146,25 @@ impl Meter {
         }
     }
 }
+
+/// With `ASMKB_HEAP_TRACE` set, prints to stderr the heap live at a stage boundary and
+/// the most that was live since the previous one (`asmkb bt` and the workspace's
+/// pipeline mark their stages; BENCHMARKS.md's heap by phase is read this way). The
+/// first mark starts counting (`main` marks at once); without the variable it does
+/// nothing.
+pub fn mark(stage: &str) {
+    static ON: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    if !*ON.get_or_init(|| std::env::var_os("ASMKB_HEAP_TRACE").is_some()) {
+        return;
+    }
+    if !COUNTING.swap(true, Relaxed) {
+        LIVE.store(0, Relaxed);
+    }
+    let live = LIVE.load(Relaxed);
+    let peak = PEAK.swap(live, Relaxed).max(live);
+    eprintln!(
+        "heap {stage:>14}: {:>9.1} MB live, {:>9.1} MB at most since the last mark",
+        live as f64 / 1e6,
+        peak as f64 / 1e6
+    );
+}

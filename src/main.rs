@@ -8,6 +8,7 @@ static GLOBAL: asmkb::allocator::Counting<mimalloc::MiMalloc> =
 fn main() -> std::process::ExitCode {
     quiet_broken_pipe();
     asmkb::allocator::keep_freed_memory();
+    asmkb::allocator::mark("main");
     asmkb::cli::run()
 }
 

@@ -618,6 +618,7 @@ impl Workspace {
         strict_shapes: bool,
     ) -> Result<(Reasoned, GeometryOutcome), Failure> {
         let (kbase, load_warnings, program) = self.load_with_program(mission)?;
+        crate::allocator::mark("loaded");
         self.reason_loaded(kbase, load_warnings, program, strict_shapes)
     }
 
@@ -667,6 +668,7 @@ impl Workspace {
         let model = kbase
             .materialize(&program, limits)
             .map_err(reason_failure)?;
+        crate::allocator::mark("materialized");
         // Blocked-by relations derived from placements join the declared ones (warned
         // where they disagree).
         let (mut model, casts, mut warnings) =
@@ -686,6 +688,7 @@ impl Workspace {
             model.prefixes_mut().insert("m", &m.namespace);
         }
         let (mates, mate_diagnostics) = mates::assign(&kbase, &model);
+        crate::allocator::mark("mates");
         Ok((
             Reasoned {
                 kb: kbase,
@@ -732,10 +735,10 @@ impl Workspace {
         done: &[String],
     ) -> Result<(Plans, Vec<Diagnostic>), Failure> {
         let r = self.reason(Some(mission))?;
-        let (inputs, mission_plan) = Self::task_inputs(&r, done)?;
-        let warnings = r.warnings;
-        drop((r.kb, r.model));
+        let (inputs, mission_plan, warnings) = Self::task_inputs_consuming(r, done)?;
+        crate::allocator::mark("task inputs");
         let (task_plan, policy) = self.plan_tasks(inputs)?;
+        crate::allocator::mark("task plan");
         Ok((
             Plans {
                 mission_plan,
@@ -749,6 +752,58 @@ impl Workspace {
     /// What the task planner needs, read from the KB and the model, and the mission
     /// plan it refines.
     fn task_inputs(r: &Reasoned, done: &[String]) -> Result<(TaskInputs, MissionPlan), Failure> {
+        let (mission_plan, domain, policy) = Self::mission_and_domain(r, done)?;
+        let problem = domain::task_problem_with(&r.kb, &r.model, &r.mates, &mission_plan)
+            .map_err(|e| invalid(&e))?;
+        Ok((
+            TaskInputs {
+                domain,
+                problem,
+                policy,
+            },
+            mission_plan,
+        ))
+    }
+
+    /// [`Workspace::task_inputs`], dropping the rules' model as soon as the task facts'
+    /// rows are read from it and the KB once the facts are assembled, so the store, the
+    /// facts and the task problem are never held at once; the KB's warnings come back.
+    fn task_inputs_consuming(
+        r: Reasoned,
+        done: &[String],
+    ) -> Result<(TaskInputs, MissionPlan, Vec<Diagnostic>), Failure> {
+        let (mission_plan, domain, policy) = Self::mission_and_domain(&r, done)?;
+        let Reasoned {
+            kb,
+            model,
+            mates,
+            warnings,
+            ..
+        } = r;
+        let rows = domain::task_fact_rows(&kb, &model, &mates).map_err(|e| invalid(&e))?;
+        drop((model, mates));
+        crate::allocator::mark("model dropped");
+        let facts = rows.assemble(&kb).map_err(|e| invalid(&e))?;
+        drop(kb);
+        crate::allocator::mark("kb dropped");
+        let problem = facts.problem(&mission_plan).map_err(|e| invalid(&e))?;
+        Ok((
+            TaskInputs {
+                domain,
+                problem,
+                policy,
+            },
+            mission_plan,
+            warnings,
+        ))
+    }
+
+    /// The mission plan (replanned from the attachments `done`), the task domain and the
+    /// repair policy: the task inputs that do not need the task facts.
+    fn mission_and_domain(
+        r: &Reasoned,
+        done: &[String],
+    ) -> Result<(MissionPlan, htn::Domain, RepairPolicy), Failure> {
         r.require_mates()?;
         let problem = r.kb.plan_problem(&r.model)?;
         let idx = resolve_done(&problem, done)?;
@@ -758,19 +813,11 @@ impl Workspace {
             mission_planner::replan(&problem, &idx)
         }
         .map_err(|e| invalid(&e))?;
+        drop(problem);
         let domain = domain::load_domain(&r.kb, &r.model)
             .map_err(|es| Failure::Invalid(es.iter().map(Diagnostic::from).collect()))?;
-        let problem = domain::task_problem_with(&r.kb, &r.model, &r.mates, &mission_plan)
-            .map_err(|e| invalid(&e))?;
         let policy = policy::repair_policy(&r.model)?;
-        Ok((
-            TaskInputs {
-                domain,
-                problem,
-                policy,
-            },
-            mission_plan,
-        ))
+        Ok((mission_plan, domain, policy))
     }
 
     /// The validated task plan, and the repair policy that goes with it.

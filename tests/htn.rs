@@ -106,7 +106,7 @@ fn names(plan: &TaskPlan, step: usize) -> Vec<String> {
     plan.primitives
         .iter()
         .filter(|p| p.step == step)
-        .map(|p| p.name.clone())
+        .map(|p| p.name.to_string())
         .collect()
 }
 
@@ -114,7 +114,7 @@ fn fasten_of(plan: &TaskPlan, step: usize) -> Vec<String> {
     plan.primitives
         .iter()
         .filter(|p| p.step == step && p.skill == "fasten")
-        .map(|p| p.name.clone())
+        .map(|p| p.name.to_string())
         .collect()
 }
 

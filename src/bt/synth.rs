@@ -22,7 +22,7 @@ use std::rc::Rc;
 
 use crate::fxhash::FxHashMap;
 use crate::htn::plan::{PlannedPrimitive, SkillUse, TaskPlan};
-use crate::logic::{Arg, Atom, Bindings, Clause, Cnf, Literal};
+use crate::logic::{Arg, Atom, Bindings, Clause, Cnf, Literal, Name};
 
 use super::arena::{Arena, AtomIndex, EMPTY, Interner, NodeRef, Sym};
 use super::error::BtError;
@@ -126,16 +126,22 @@ impl ActionTemplate {
         PlannedPrimitive {
             index: usize::MAX,
             step: usize::MAX,
-            skill: String::new(),
-            name: self.name.clone(),
-            arm: b.get("arm").cloned().unwrap_or_else(|| arm.to_string()),
+            skill: Name::default(),
+            name: Name::from(self.name.as_str()),
+            arm: b
+                .get("arm")
+                .cloned()
+                .unwrap_or_else(|| arm.to_string())
+                .into(),
             params: self
                 .params
                 .iter()
                 .map(|p| {
                     (
-                        p.clone(),
-                        b.get(p).cloned().unwrap_or_else(|| format!("?{p}")),
+                        Name::from(p.as_str()),
+                        b.get(p)
+                            .map(Name::from)
+                            .unwrap_or_else(|| smol_str::format_smolstr!("?{p}")),
                     )
                 })
                 .collect(),
@@ -189,7 +195,7 @@ pub fn primitive_params(p: &PlannedPrimitive) -> PortList {
     let mut params: Vec<(String, String)> = p
         .params
         .iter()
-        .map(|(k, v)| (port_name(k), v.clone()))
+        .map(|(k, v)| (port_name(k), v.to_string()))
         .collect();
     add_arm_port(p, &mut params);
     params
@@ -1260,10 +1266,10 @@ impl<'a> Synth<'a> {
                 }
                 for v in &t.params {
                     if !b.contains_key(v) {
-                        if let Some(x) = needer.params.get(v) {
-                            b.insert(v.clone(), x.clone());
+                        if let Some(x) = needer.params.get(v.as_str()) {
+                            b.insert(v.clone(), x.to_string());
                         } else if v == "arm" {
-                            b.insert(v.clone(), needer.arm.clone());
+                            b.insert(v.clone(), needer.arm.to_string());
                         }
                     }
                 }
@@ -1518,11 +1524,7 @@ struct Ctx<'p> {
 
 impl<'p> Ctx<'p> {
     fn of(prims: &[&'p PlannedPrimitive]) -> Ctx<'p> {
-        let find = |k: &str| {
-            prims
-                .iter()
-                .find_map(|p| p.params.get(k).map(String::as_str))
-        };
+        let find = |k: &str| prims.iter().find_map(|p| p.params.get(k).map(Name::as_str));
         Ctx {
             station: find("station"),
             part: find("part"),
@@ -1537,8 +1539,9 @@ impl<'p> Ctx<'p> {
 }
 
 fn params_match(when: &BTreeMap<String, String>, p: &PlannedPrimitive) -> bool {
-    when.iter()
-        .all(|(k, v)| p.params.get(k) == Some(v) || (k == "arm" && p.arm == *v))
+    when.iter().all(|(k, v)| {
+        p.params.get(k.as_str()).is_some_and(|x| x == v) || (k == "arm" && p.arm == *v)
+    })
 }
 
 #[cfg(test)]
@@ -1560,10 +1563,10 @@ mod tests {
             skill: "pickUp".into(),
             name: "grasp".into(),
             arm: "left".into(),
-            params: [("part".to_string(), format!("p{i}"))]
+            params: [("part".into(), smol_str::format_smolstr!("p{i}"))]
                 .into_iter()
                 .collect(),
-            poses: [("grasp".to_string(), nalgebra::Isometry3::identity())]
+            poses: [("grasp".into(), nalgebra::Isometry3::identity())]
                 .into_iter()
                 .collect(),
             pre: Cnf::default(),

@@ -34,10 +34,10 @@ pub fn parse_faults(inject: &[String], p: &super::Pipeline) -> Result<Vec<FaultS
         crate::kb::contingency::fault_catalog(&p.reasoned.model).map_err(Failure::Invalid)?;
     let mut names: Vec<String> = Vec::new();
     for prim in &p.task_plan.primitives {
-        names.push(prim.skill.clone());
+        names.push(prim.skill.to_string());
         for (k, v) in &prim.params {
             if k == "part" || k == "target" {
-                names.push(v.clone());
+                names.push(v.to_string());
             }
         }
     }

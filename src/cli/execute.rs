@@ -102,11 +102,20 @@ pub fn cmd_bt(
     let (p, warnings) =
         super::workspace(kb, rules)?.plans(crate::workspace::MissionSource::File(mission), &[])?;
     super::report(&warnings);
-    let doc = bt::synthesize(&p.task_plan, &p.policy).map_err(|e| invalid(&e))?;
+    let crate::workspace::Plans {
+        mission_plan,
+        task_plan,
+        policy,
+    } = p;
+    let mission_name = mission_plan.mission.clone();
+    drop(mission_plan);
+    let doc = bt::synthesize(&task_plan, &policy).map_err(|e| invalid(&e))?;
+    crate::allocator::mark("tree");
     rules.plan.check_tree(&doc, "the synthesized tree")?;
-    let mission_name = p.mission_plan.mission.clone();
-    drop(p);
+    drop((task_plan, policy));
+    crate::allocator::mark("plan dropped");
     let xml = bt::write_xml(&doc);
+    crate::allocator::mark("xml");
     match out.xml {
         Some(path) => {
             write_atomically(path, xml.as_bytes())?;

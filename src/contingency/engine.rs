@@ -2286,7 +2286,12 @@ fn describe(
             );
         }
     }
-    let skills: Vec<String> = p.plan.primitives.iter().map(|x| x.name.clone()).collect();
+    let skills: Vec<String> = p
+        .plan
+        .primitives
+        .iter()
+        .map(|x| x.name.to_string())
+        .collect();
     s += &format!(
         "; steps: {}; primitives: {}",
         steps.join(" -> "),

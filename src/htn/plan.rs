@@ -7,15 +7,15 @@
 use litemap::LiteMap;
 use nalgebra::Isometry3;
 
-use crate::logic::{Atom, Cnf, State};
+use crate::logic::{Atom, Cnf, Name, State};
 
 /// A primitive's named parameters, ordered by name: a sorted vector, since a
 /// primitive has a handful (a `BTreeMap` allocates a node of eleven slots for one, and
 /// the parameters and poses were 40 % of a large plan's heap).
-pub type Params = LiteMap<String, String>;
+pub type Params = LiteMap<Name, Name>;
 
 /// A primitive's named poses in the assembly frame, ordered by name (see [`Params`]).
-pub type Poses = LiteMap<String, Isometry3<f64>>;
+pub type Poses = LiteMap<Name, Isometry3<f64>>;
 
 /// A whole task plan for one mission.
 #[derive(Debug, Clone, PartialEq)]
@@ -63,11 +63,11 @@ pub struct PlannedPrimitive {
     /// The task (mission step index) it belongs to.
     pub step: usize,
     /// The skill it belongs to (`fasten`).
-    pub skill: String,
+    pub skill: Name,
     /// The primitive's local name (`screw`), the head of `pa`.
-    pub name: String,
+    pub name: Name,
     /// `left` or `right`.
-    pub arm: String,
+    pub arm: Name,
     /// Named parameters: `part`, `target`, `arm`, `station`, `attachment`, ...
     pub params: Params,
     /// Named poses (`grasp`, `target`, `station`) in the assembly frame.
@@ -80,5 +80,5 @@ pub struct PlannedPrimitive {
     pub del: Vec<Atom>,
     /// The named poses of `poses` it computes (its tree node writes them to the
     /// blackboard through output ports).
-    pub computes: Vec<String>,
+    pub computes: Vec<Name>,
 }

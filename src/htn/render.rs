@@ -83,7 +83,7 @@ impl TaskPlan {
                 "name": p.name,
                 "arm": p.arm,
                 "params": p.params,
-                "poses": p.poses.iter().map(|(k, v)| (k.clone(), pose_json(v))).collect::<serde_json::Map<_, _>>(),
+                "poses": p.poses.iter().map(|(k, v)| (k.to_string(), pose_json(v))).collect::<serde_json::Map<_, _>>(),
                 "pre": clauses(&p.pre),
                 "post": clauses(&p.post),
                 "add": atoms(&mut p.add.iter()),

@@ -22,6 +22,7 @@ use std::ops::Bound;
 use std::rc::Rc;
 use std::time::Instant;
 
+use litemap::LiteMap;
 use nalgebra::Isometry3;
 
 use super::domain::{Domain, Motion, TaskProblem};
@@ -1137,30 +1138,30 @@ fn primitive(c: &Compiled, p: &Pending, step: usize) -> PlannedPrimitive {
     let mut params = crate::htn::Params::new();
     for &(v, id) in &op.vars {
         if let Some(x) = c.bound(b, id) {
-            params.insert(v.to_string(), x.to_string());
+            params.insert(Name::from(v), Name::from(x));
         } else if v == ATTACHMENT_VAR && !atts.is_empty() {
-            params.insert(v.to_string(), m.att_text.clone());
+            params.insert(Name::from(v), Name::from(m.att_text.as_str()));
         }
     }
     if op.mentions_target
         && let Some(f) = c.bound(b, c.vars.feature)
     {
-        params.insert("feature".into(), f.to_string());
+        params.insert("feature".into(), Name::from(f));
     }
     if op.mentions_target
         && c.bound(b, c.vars.target).is_some()
         && let Some(a) = m.approach
     {
-        params.insert("approach".into(), a.to_string());
+        params.insert("approach".into(), Name::from(a));
     }
     if let Some(s) = c.bound(b, c.vars.step) {
-        params.insert("step".into(), s.to_string());
+        params.insert("step".into(), Name::from(s));
     }
     let poses = m
         .poses
         .iter()
         .filter(|(_, var, _)| op.vars.iter().any(|(_, id)| id == var) && c.bound(b, *var).is_some())
-        .map(|(k, _, pose)| (k.to_string(), *pose))
+        .map(|(k, _, pose)| (Name::from(*k), *pose))
         .collect::<crate::htn::Poses>();
     let atoms = |lits: &[CLit]| -> Vec<Atom> {
         c.effect_instances(lits, b, atts)
@@ -1172,22 +1173,31 @@ fn primitive(c: &Compiled, p: &Pending, step: usize) -> PlannedPrimitive {
         .computes
         .iter()
         .filter(|k| poses.contains_key(k.as_str()))
-        .cloned()
+        .map(|k| Name::from(k.as_str()))
         .collect();
     PlannedPrimitive {
         index: 0,
         step,
-        skill: p.skill.to_string(),
-        name: op.name.to_string(),
-        arm: c.bound(b, c.vars.arm).unwrap_or_default().to_string(),
-        params,
-        poses,
+        skill: Name::from(p.skill),
+        name: Name::from(op.name),
+        arm: Name::from(c.bound(b, c.vars.arm).unwrap_or_default()),
+        params: exact(params),
+        poses: exact(poses),
         pre: c.ground_cnf(&c.goals(&op.pre, b, atts), b),
         post: c.ground_cnf(&c.goals(&op.post, b, atts), b),
         add: atoms(&op.add),
         del: atoms(&op.del),
         computes,
     }
+}
+
+/// `m` without spare capacity: a plan holds a few maps per primitive, and a map built
+/// by inserts or collected through a filter has room for twice its entries (a tenth of
+/// a large plan's heap).
+fn exact<V>(m: LiteMap<Name, V>) -> LiteMap<Name, V> {
+    let mut v = m.into_tuple_vec();
+    v.shrink_to_fit();
+    LiteMap::from_sorted_store_unchecked(v)
 }
 
 fn rename<'a>(c: &Compiled<'a>, env: &Env<'a>, st: &CSub) -> Env<'a> {
@@ -1376,7 +1386,7 @@ fn search(
                     if u.id != last_use {
                         skills.push(SkillUse {
                             skill: if u.skill.is_empty() {
-                                p.skill.clone()
+                                p.skill.to_string()
                             } else {
                                 u.skill.to_string()
                             },
@@ -1426,6 +1436,8 @@ fn search(
             }),
         });
     }
+    // the vector doubled as it grew: up to half its bytes are spare
+    primitives.shrink_to_fit();
     Ok((tasks, primitives))
 }
 

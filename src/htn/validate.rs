@@ -138,13 +138,13 @@ pub fn validate(plan: &TaskPlan) -> Result<(), ValidationError> {
             return Err(if ground {
                 ValidationError::Precondition {
                     index: i,
-                    name: p.name.clone(),
+                    name: p.name.to_string(),
                     clause,
                 }
             } else {
                 ValidationError::NotGround {
                     index: i,
-                    name: p.name.clone(),
+                    name: p.name.to_string(),
                     clause,
                 }
             });
@@ -163,13 +163,13 @@ pub fn validate(plan: &TaskPlan) -> Result<(), ValidationError> {
             return Err(if ground {
                 ValidationError::Postcondition {
                     index: i,
-                    name: p.name.clone(),
+                    name: p.name.to_string(),
                     clause,
                 }
             } else {
                 ValidationError::NotGround {
                     index: i,
-                    name: p.name.clone(),
+                    name: p.name.to_string(),
                     clause,
                 }
             });

@@ -723,10 +723,40 @@ pub fn task_facts_with(
     model: &Model,
     mates: &super::mates::Mates,
 ) -> Result<TaskFacts, HtnError> {
+    task_fact_rows(kb, model, mates)?.assemble(kb)
+}
+
+/// What [`TaskFacts`] are made of, read from the rules' model: once they are read, the
+/// model may go before the facts are assembled ([`TaskFactRows::assemble`]), so a large
+/// mission never holds the model, the rows and the facts at once.
+pub struct TaskFactRows {
+    info: super::MissionInfo,
+    rows: FactRows,
+    targets: MateTargets,
+}
+
+/// Reads the [`TaskFactRows`] of the KB's mission from the rules' `model` of it.
+pub fn task_fact_rows(
+    kb: &KnowledgeBase,
+    model: &Model,
+    mates: &super::mates::Mates,
+) -> Result<TaskFactRows, HtnError> {
     let info = mission_info(kb)?;
-    let id_of = id_in(&info.namespace);
-    let read = model_rows(model, &id_of);
-    assemble(kb, &info, read, &MateTargets::new(kb, model, mates))
+    let rows = model_rows(model, &id_in(&info.namespace));
+    let targets = MateTargets::new(kb, model, mates);
+    Ok(TaskFactRows {
+        info,
+        rows,
+        targets,
+    })
+}
+
+impl TaskFactRows {
+    /// The [`TaskFacts`] (the KB gives the file positions that order an attachment's
+    /// passive parts).
+    pub fn assemble(self, kb: &KnowledgeBase) -> Result<TaskFacts, HtnError> {
+        assemble(kb, &self.info, self.rows, &self.targets)
+    }
 }
 
 fn mission_info(kb: &KnowledgeBase) -> Result<super::MissionInfo, HtnError> {

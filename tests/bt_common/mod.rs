@@ -44,7 +44,7 @@ impl Builder {
         let mut poses = asmkb::htn::Poses::new();
         if params.iter().any(|(k, _)| *k == "target") {
             poses.insert(
-                "target".to_string(),
+                "target".into(),
                 Isometry3::from_parts(
                     Translation3::new(0.1 * step as f64, 0.25, 0.05),
                     UnitQuaternion::from_euler_angles(0.0, 0.0, 0.5),
@@ -54,12 +54,12 @@ impl Builder {
         self.prims.push(PlannedPrimitive {
             index,
             step,
-            skill: skill.to_string(),
-            name: name.to_string(),
-            arm: arm.to_string(),
+            skill: skill.into(),
+            name: name.into(),
+            arm: arm.into(),
             params: params
                 .iter()
-                .map(|(k, v)| (k.to_string(), v.to_string()))
+                .map(|(k, v)| ((*k).into(), (*v).into()))
                 .collect(),
             poses,
             pre: cnf(pre),
