@@ -163,8 +163,25 @@ pub fn mark(stage: &str) {
     let live = LIVE.load(Relaxed);
     let peak = PEAK.swap(live, Relaxed).max(live);
     eprintln!(
-        "heap {stage:>14}: {:>9.1} MB live, {:>9.1} MB at most since the last mark",
+        "heap {stage:>14}: {:>9.1} MB live, {:>9.1} MB at most since the last mark; {}",
         live as f64 / 1e6,
-        peak as f64 / 1e6
+        peak as f64 / 1e6,
+        resident()
     );
+}
+
+/// The process's resident and peak resident memory, from `/proc/self/status` (Linux;
+/// elsewhere, say so).
+fn resident() -> String {
+    let Ok(status) = std::fs::read_to_string("/proc/self/status") else {
+        return "resident memory unknown".into();
+    };
+    let kb = |key: &str| {
+        status
+            .lines()
+            .find_map(|l| l.strip_prefix(key))
+            .and_then(|v| v.trim().trim_end_matches("kB").trim().parse::<f64>().ok())
+            .map_or_else(|| "?".to_string(), |v| format!("{:.1}", v / 1e3))
+    };
+    format!("resident {} MB, peak {} MB", kb("VmRSS:"), kb("VmHWM:"))
 }

@@ -55,6 +55,7 @@
 
 use std::cmp::Ordering;
 use std::collections::{BTreeMap, BTreeSet};
+use std::sync::Arc;
 
 use crate::fxhash::{FxHashMap, FxHashSet};
 
@@ -686,25 +687,29 @@ pub struct TaskFacts {
     stations: Vec<(String, Isometry3<f64>)>,
 }
 
-/// The rows [`task_facts`] reads, as its SPARQL form gives them (IRIs as strings,
-/// literals by value). Features and attachment facts come in the order of their
-/// ORDER BY within each part or attachment (the assembly of [`TaskFacts`] depends on
-/// it); the rest in any order.
+/// The rows [`task_facts`] reads, as its SPARQL form gives them, reduced to what
+/// [`assemble`] reads: IRIs it only takes the local name of are local names, pose rows
+/// are poses ([`pose_of`]), and the IRIs it keeps are shared (`Arc<str>`): at 10,000
+/// parts the rows as strings were a fifth of the task inputs' peak. Features and
+/// attachment facts come in the order of their ORDER BY within each part or attachment
+/// (the assembly of [`TaskFacts`] depends on it); the rest in any order.
 struct FactRows {
-    /// `?p asm:partId ?id ; a ?c . ?c rdfs:subClassOf* asm:Part`: (part id, class IRI).
-    categories: Vec<(String, String)>,
+    /// `?p asm:partId ?id ; a ?c . ?c rdfs:subClassOf* asm:Part`: (part id, class's
+    /// local name).
+    categories: Vec<(SmolStr, SmolStr)>,
     /// `?p asm:partId ?id ; asm:hasFeature ?f . ?f a ?fc . ?fc rdfs:subClassOf*
     /// asm:Feature . OPTIONAL { ?f asm:pose ?n . POSE(?n) }` ORDER BY ?p ?f ?fc: (part
-    /// id, feature IRI, feature class IRI, pose row).
-    features: Vec<(String, String, String, PoseRow)>,
+    /// id, feature's local name, feature class's local name, the row's pose).
+    features: Vec<(SmolStr, SmolStr, SmolStr, Option<Isometry3<f64>>)>,
     /// `?a asm:attachmentId ?id ; ?p ?o . VALUES ?p { applicableSkill assignedArm
     /// attachmentType movingPart involves }` ORDER BY ?a ?p ?o: (attachment IRI,
     /// predicate's local name, object).
-    attachments: Vec<(String, String, String)>,
-    /// `?p asm:partId ?id ; asm:placement ?n . POSE(?n)`: (part IRI, pose row).
-    placements: Vec<(String, PoseRow)>,
+    attachments: Vec<(Arc<str>, SmolStr, Arc<str>)>,
+    /// `?p asm:partId ?id ; asm:placement ?n . POSE(?n)`: (part IRI, pose), the rows
+    /// that are poses.
+    placements: Vec<(Arc<str>, Isometry3<f64>)>,
     /// `?p asm:fitsInto ?q . ?p asm:partId ?a . ?q asm:partId ?b`: (p, q) IRIs.
-    fits: Vec<(String, String)>,
+    fits: Vec<(Arc<str>, Arc<str>)>,
     /// `?a a asm:Arm` ORDER BY ?a.
     arms: Vec<String>,
     /// `?g a asm:StabilityGroup ; asm:groupMember ?a . ?a asm:attachmentId ?id`: ?a.
@@ -778,6 +783,16 @@ fn model_rows(model: &Model, id_of: &dyn Fn(&str) -> String) -> FactRows {
     let id = |iri: &str| model.term_id(&rules::Term::iri(iri));
     let term = |t: TermId| model.term_of(t);
     let text = |t: TermId| rule_text(model.term_of(t));
+    // IRIs many rows name (a part, a skill, an arm), each made once
+    let shared = std::cell::RefCell::new(FxHashMap::<TermId, Arc<str>>::default());
+    let iri = |t: TermId| -> Arc<str> {
+        shared
+            .borrow_mut()
+            .entry(t)
+            .or_insert_with(|| text(t).into())
+            .clone()
+    };
+    let local = |t: TermId| SmolStr::from(local_name(&text(t)));
     let (rdf_type, sub) = (pairs(vocab::RDF_TYPE), pairs(vocab::RDFS_SUBCLASS_OF));
     let (part_id, att_id) = (asm_pairs("partId"), asm_pairs("attachmentId"));
     // `?c rdfs:subClassOf* <root>`: the root and every class below it
@@ -823,9 +838,9 @@ fn model_rows(model: &Model, id_of: &dyn Fn(&str) -> String) -> FactRows {
     // parts share their types' features, so each is read once
     let mut feature_info: FxHashMap<TermId, Vec<(TermId, Vec<PoseRow>)>> = FxHashMap::default();
     for &(p, _) in &parts {
-        let pid = id_of(&text(p));
+        let pid = SmolStr::from(id_of(&text(p)));
         for c in rdf_type.objects(p).filter(|c| part_classes.contains(c)) {
-            categories.push((pid.clone(), text(c)));
+            categories.push((pid.clone(), local(c)));
         }
         for f in has_feature.objects(p) {
             feature_info.entry(f).or_insert_with(|| {
@@ -852,7 +867,7 @@ fn model_rows(model: &Model, id_of: &dyn Fn(&str) -> String) -> FactRows {
         features.extend(
             found
                 .into_iter()
-                .map(|(f, fc, r)| (pid.clone(), text(f), text(fc), r.clone())),
+                .map(|(f, fc, r)| (pid.clone(), local(f), local(fc), pose_of(r))),
         );
     }
     // a row per asm:attachmentId of each attachment, in SPARQL order of (?a, ?p, ?o)
@@ -869,22 +884,22 @@ fn model_rows(model: &Model, id_of: &dyn Fn(&str) -> String) -> FactRows {
     .map(|l| asm(l))
     .collect();
     preds.sort();
-    let preds: Vec<(String, Pairs)> = preds
+    let preds: Vec<(SmolStr, Pairs)> = preds
         .iter()
-        .map(|p| (local_name(p).to_string(), pairs(p)))
+        .map(|p| (SmolStr::from(local_name(p)), pairs(p)))
         .collect();
     let mut attachments = Vec::new();
     let mut objects: Vec<TermId> = Vec::new();
     for &(a, n) in &atts {
-        let a_text = text(a);
-        for (local, facts) in &preds {
+        let a_text: Arc<str> = text(a).into();
+        for (pred, facts) in &preds {
             objects.clear();
             objects.extend(facts.objects(a));
             objects.sort_by(|x, y| rule_order(term(*x), term(*y)));
             for &o in &objects {
-                let o = text(o);
+                let o = iri(o);
                 for _ in 0..n {
-                    attachments.push((a_text.clone(), local.clone(), o.clone()));
+                    attachments.push((a_text.clone(), pred.clone(), o.clone()));
                 }
             }
         }
@@ -893,9 +908,9 @@ fn model_rows(model: &Model, id_of: &dyn Fn(&str) -> String) -> FactRows {
     let mut placements = Vec::new();
     for &(p, n) in &parts {
         for node in placement.objects(p) {
-            for row in poses_of(node) {
+            for pose in poses_of(node).iter().filter_map(|r| pose_of(r)) {
                 for _ in 0..n {
-                    placements.push((text(p), row.clone()));
+                    placements.push((iri(p), pose));
                 }
             }
         }
@@ -904,7 +919,7 @@ fn model_rows(model: &Model, id_of: &dyn Fn(&str) -> String) -> FactRows {
     let fits = asm_pairs("fitsInto")
         .iter()
         .filter(|&(p, q)| has_part_id(p) && has_part_id(q))
-        .map(|(p, q)| (text(p), text(q)))
+        .map(|(p, q)| (iri(p), iri(q)))
         .collect();
     let of_type = |class: &str| -> Vec<TermId> {
         id(&asm(class)).map_or_else(Vec::new, |c| rdf_type.subjects(c).collect())
@@ -940,7 +955,7 @@ fn assemble(
     // the initial facts, collected and then built into the sorted set at once
     let mut state: Vec<Atom> = Vec::new();
     for (p, c) in &read.categories {
-        state.push(atom(&format!("is-{}", kebab(local_name(c))), &[p]));
+        state.push(atom(&format!("is-{}", kebab(c)), &[p]));
     }
     let mut parts: BTreeMap<String, PartFacts> = BTreeMap::new();
     for (id, _) in &info.parts {
@@ -954,19 +969,19 @@ fn assemble(
             },
         );
     }
-    for (p, f, fc, r) in &read.features {
-        state.push(atom(&format!("has-{}", kebab(local_name(fc))), &[p]));
-        if let Some(pf) = parts.get_mut(p) {
-            let pose = pose_of(r).unwrap_or_else(Isometry3::identity);
-            let e = (local_name(f).to_string(), local_name(fc).to_string(), pose);
+    for (p, f, fc, pose) in &read.features {
+        state.push(atom(&format!("has-{}", kebab(fc)), &[p]));
+        if let Some(pf) = parts.get_mut(p.as_str()) {
+            let pose = pose.unwrap_or_else(Isometry3::identity);
+            let e = (f.to_string(), fc.to_string(), pose);
             if !pf.feats.contains(&e) {
                 pf.feats.push(e);
             }
         }
     }
-    for (p, r) in &read.placements {
-        if let (Some(pf), Some(pose)) = (parts.get_mut(&id_of(p)), pose_of(r)) {
-            pf.placement.get_or_insert(pose);
+    for (p, pose) in &read.placements {
+        if let Some(pf) = parts.get_mut(&id_of(p)) {
+            pf.placement.get_or_insert(*pose);
         }
     }
     for (p, q) in &read.fits {
@@ -1021,9 +1036,9 @@ fn assemble(
             _ => {
                 f.passive.push(id_of(o));
                 let t = Triple::new(
-                    NamedNode::new_unchecked(a_iri.clone()),
+                    NamedNode::new_unchecked(a_iri.to_string()),
                     involves.clone(),
-                    NamedNode::new_unchecked(o.clone()),
+                    NamedNode::new_unchecked(o.to_string()),
                 );
                 passive_loc.insert((a.clone(), id_of(o)), prov.get(&t));
             }
@@ -1406,7 +1421,12 @@ mod tests {
             part = asm("Part")
         ))
         .into_iter()
-        .filter_map(|r| Some((id_of(r[0].as_ref()?), r[1].clone()?)))
+        .filter_map(|r| {
+            Some((
+                id_of(r[0].as_ref()?).into(),
+                local_name(r[1].as_ref()?).into(),
+            ))
+        })
         .collect();
         let features = all(format!(
             "SELECT ?x ?y ?z ?qx ?qy ?qz ?qw ?p ?f ?fc WHERE {{ ?p <{pid}> ?id ; <{hf}> ?f . ?f a ?fc . ?fc <{sub}>* <{feat}> . OPTIONAL {{ ?f <{pose}> ?n . {pat} }} }} ORDER BY ?p ?f ?fc",
@@ -1420,10 +1440,10 @@ mod tests {
         .into_iter()
         .filter_map(|r| {
             Some((
-                id_of(r[7].as_ref()?),
-                r[8].clone()?,
-                r[9].clone()?,
-                r[0..7].to_vec(),
+                id_of(r[7].as_ref()?).into(),
+                local_name(r[8].as_ref()?).into(),
+                local_name(r[9].as_ref()?).into(),
+                pose_of(&r[0..7]),
             ))
         })
         .collect();
@@ -1439,9 +1459,9 @@ mod tests {
         .into_iter()
         .filter_map(|r| {
             Some((
-                r[0].clone()?,
-                local_name(r[1].as_ref()?).to_string(),
-                r[2].clone()?,
+                r[0].as_deref()?.into(),
+                local_name(r[1].as_ref()?).into(),
+                r[2].as_deref()?.into(),
             ))
         })
         .collect();
@@ -1452,7 +1472,7 @@ mod tests {
             pat = pose_pattern("?n")
         ))
         .into_iter()
-        .filter_map(|r| Some((r[7].clone()?, r[0..7].to_vec())))
+        .filter_map(|r| Some((r[7].as_deref()?.into(), pose_of(&r[0..7])?)))
         .collect();
         let fits = all(format!(
             "SELECT ?p ?q WHERE {{ ?p <{fi}> ?q . ?p <{pid}> ?a . ?q <{pid}> ?b }}",
@@ -1460,7 +1480,7 @@ mod tests {
             pid = asm("partId")
         ))
         .into_iter()
-        .filter_map(|r| Some((r[0].clone()?, r[1].clone()?)))
+        .filter_map(|r| Some((r[0].as_deref()?.into(), r[1].as_deref()?.into())))
         .collect();
         let arms = all(format!(
             "SELECT ?a WHERE {{ ?a a <{}> }} ORDER BY ?a",
