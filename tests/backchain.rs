@@ -58,7 +58,7 @@ fn each_child<'a>(n: &'a Node, f: &mut impl FnMut(&'a Node, usize)) {
 
 fn contains_action(n: &Node, ids: &BTreeSet<String>) -> bool {
     let mut found = false;
-    n.walk(&mut |x| found |= x.children.is_empty() && ids.contains(&x.id));
+    n.walk(&mut |x| found |= x.children.is_empty() && ids.contains(x.id.as_str()));
     found
 }
 
@@ -88,7 +88,7 @@ fn fasten_preconditions_have_achievers_from_the_kbs_postconditions() {
     for t in &doc.trees {
         each_child(&t.root, &mut |parent, i| {
             let n = &parent.children[i];
-            let Some(conds) = pre.get(&n.id).filter(|_| n.children.is_empty()) else {
+            let Some(conds) = pre.get(n.id.as_str()).filter(|_| n.children.is_empty()) else {
                 return;
             };
             fastens += 1;

@@ -140,7 +140,7 @@ fn node(models: Vec<String>) -> impl Strategy<Value = Node> {
             let mut n = Node::new(&id);
             for (k, v) in attrs {
                 if n.attr(&k).is_none() {
-                    n.attrs.push((k, v));
+                    n.attrs.push((k.into(), v.into()));
                 }
             }
             n

@@ -135,7 +135,7 @@ fn approaches_of(n: &Node, part: &str, out: &mut Vec<String>) {
             && get("part").as_deref() == Some(part)
             && let Some(a) = get("approach")
         {
-            out.push(a);
+            out.push(a.to_string());
         }
     });
 }

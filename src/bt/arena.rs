@@ -195,11 +195,11 @@ impl Arena {
     ) -> Node {
         let id = self.id(root);
         Node {
-            id: strs.str(id).to_string(),
+            id: strs.str(id).into(),
             attrs: self
                 .attrs(root)
                 .iter()
-                .map(|&(k, v)| (strs.str(k).to_string(), strs.str(value(id, v)).to_string()))
+                .map(|&(k, v)| (strs.str(k).into(), strs.str(value(id, v)).into()))
                 .collect(),
             children: self
                 .kids(root)

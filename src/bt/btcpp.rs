@@ -93,10 +93,10 @@ impl Walker<'_, '_> {
                     continue;
                 }
                 let value = match blackboard_ref(v) {
-                    Some(key) => scope.get(key).cloned().unwrap_or_else(|| v.clone()),
-                    None => v.clone(),
+                    Some(key) => scope.get(key).cloned().unwrap_or_else(|| v.to_string()),
+                    None => v.to_string(),
                 };
-                inner.insert(k.clone(), value);
+                inner.insert(k.to_string(), value);
             }
             subtrees.push(target.to_string());
             let path = format!("{prefix}{component}/");
@@ -119,16 +119,16 @@ impl Walker<'_, '_> {
                     .filter(|(k, _)| !is_reserved_attr(k))
                     .map(|(k, v)| {
                         let value = match blackboard_ref(v) {
-                            Some(key) => scope.get(key).cloned().unwrap_or_else(|| v.clone()),
-                            None => v.clone(),
+                            Some(key) => scope.get(key).cloned().unwrap_or_else(|| v.to_string()),
+                            None => v.to_string(),
                         };
-                        (k.clone(), value)
+                        (k.to_string(), value)
                     })
                     .collect();
                 self.out.push(Leaf {
                     path: format!("{prefix}{component}"),
                     uid,
-                    id: n.id.clone(),
+                    id: n.id.to_string(),
                     kind,
                     ports,
                     subtrees: subtrees.clone(),

@@ -29,11 +29,11 @@ fn shape(doc: &BehaviorTreeDoc, n: &Node) -> (String, &'static str) {
         Some(Builtin::SubTree) => format!("SubTree {}", n.attr("ID").unwrap_or("?")),
         Some(b) => b.id().to_string(),
         None => {
-            let ports: Vec<String> = n
+            let ports: Vec<&str> = n
                 .attrs
                 .iter()
                 .filter(|(k, _)| k != "name" && !k.ends_with("_pose"))
-                .map(|(_, v)| v.clone())
+                .map(|(_, v)| v.as_str())
                 .collect();
             format!("{}({})", n.id, ports.join(", "))
         }

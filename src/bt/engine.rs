@@ -650,7 +650,7 @@ impl<'d> Builder<'d> {
             Some(Ok(x)) if x >= -1 => x,
             _ => {
                 self.errs.push(BtError::BadPortValue {
-                    node: n.id.clone(),
+                    node: n.id.to_string(),
                     port: port.into(),
                     message: format!("`{v}` is not an integer >= -1 known when the tree is built"),
                     at: n.at,
@@ -699,7 +699,7 @@ impl<'d> Builder<'d> {
                     let eff = |t: i32| if t < 0 { (c + t + 1).max(0) } else { t };
                     if eff(success) > c || eff(failure) > c {
                         self.errs.push(BtError::BadPortValue {
-                            node: n.id.clone(),
+                            node: n.id.to_string(),
                             port: "success_count".into(),
                             message: format!(
                                 "thresholds ({success}, {failure}) exceed the {c} children"
@@ -733,7 +733,7 @@ impl<'d> Builder<'d> {
                         let s = match blackboard_ref(v) {
                             Some(r) => self.slot(scope, if r == "=" { k } else { r }),
                             None => {
-                                self.values.push(Some(v.clone()));
+                                self.values.push(Some(v.to_string()));
                                 (self.values.len() - 1) as u32
                             }
                         };

@@ -3,6 +3,8 @@
 
 use std::collections::{BTreeMap, BTreeSet, HashMap};
 
+use smol_str::SmolStr;
+
 use super::error::{BtError, Pos};
 use super::manifest::{
     self, Builtin, ID_RULE, NodeKind, NodeManifest, PORT_RULE, is_valid_id, is_valid_port_name,
@@ -39,8 +41,8 @@ impl Eq for TreeDef {}
 /// remappings).
 #[derive(Debug, Clone, Default)]
 pub struct Node {
-    pub id: String,
-    pub attrs: Vec<(String, String)>,
+    pub id: SmolStr,
+    pub attrs: Vec<(SmolStr, SmolStr)>,
     pub children: Vec<Node>,
     /// Where the element starts, when read from a text (ignored by `==`).
     pub at: Option<Pos>,
@@ -64,24 +66,30 @@ impl std::hash::Hash for Node {
 impl Node {
     pub fn new(id: &str) -> Node {
         Node {
-            id: id.to_string(),
+            id: id.into(),
             ..Node::default()
         }
     }
 
     pub fn builtin(b: Builtin, children: Vec<Node>) -> Node {
         Node {
-            id: b.id().to_string(),
+            id: b.id().into(),
             children,
             ..Node::default()
         }
     }
 
     /// A custom leaf (Action or Condition) with its ports.
-    pub fn leaf(id: &str, ports: impl IntoIterator<Item = (String, String)>) -> Node {
+    pub fn leaf<K: Into<SmolStr>, V: Into<SmolStr>>(
+        id: &str,
+        ports: impl IntoIterator<Item = (K, V)>,
+    ) -> Node {
         Node {
-            id: id.to_string(),
-            attrs: ports.into_iter().collect(),
+            id: id.into(),
+            attrs: ports
+                .into_iter()
+                .map(|(k, v)| (k.into(), v.into()))
+                .collect(),
             ..Node::default()
         }
     }
@@ -114,21 +122,25 @@ impl Node {
             .with_attr("failure_count", &failure_count.to_string())
     }
     /// `<SubTree ID="tree" port="value" .../>`.
-    pub fn subtree(tree: &str, remap: impl IntoIterator<Item = (String, String)>) -> Node {
+    pub fn subtree<K: Into<SmolStr>, V: Into<SmolStr>>(
+        tree: &str,
+        remap: impl IntoIterator<Item = (K, V)>,
+    ) -> Node {
         let mut n = Node::new(Builtin::SubTree.id()).with_attr("ID", tree);
-        n.attrs.extend(remap);
+        n.attrs
+            .extend(remap.into_iter().map(|(k, v)| (k.into(), v.into())));
         n
     }
 
     pub fn with_attr(mut self, k: &str, v: &str) -> Node {
-        self.attrs.push((k.to_string(), v.to_string()));
+        self.attrs.push((k.into(), v.into()));
         self
     }
 
     /// Sets `name` (BehaviorTree.CPP's instance name), first among the attributes.
     pub fn named(mut self, name: &str) -> Node {
         self.attrs.retain(|(k, _)| k != "name");
-        self.attrs.insert(0, ("name".to_string(), name.to_string()));
+        self.attrs.insert(0, ("name".into(), name.into()));
         self
     }
 
@@ -292,7 +304,7 @@ impl BehaviorTreeDoc {
                 .max_by(|a, b| a.0.total_cmp(&b.0))
                 .map(|(_, k)| k.to_string());
             errs.push(BtError::UnknownNode {
-                id: n.id.clone(),
+                id: n.id.to_string(),
                 suggestion,
                 at: n.at,
             });
@@ -310,7 +322,7 @@ impl BehaviorTreeDoc {
                 _ => "at least one child",
             };
             errs.push(BtError::ChildCount {
-                node: n.id.clone(),
+                node: n.id.to_string(),
                 expected,
                 found: n.children.len(),
                 at: n.at,
@@ -335,15 +347,15 @@ impl BehaviorTreeDoc {
             }
             match m.port(k) {
                 None => errs.push(BtError::UnknownPort {
-                    node: n.id.clone(),
-                    port: k.clone(),
+                    node: n.id.to_string(),
+                    port: k.to_string(),
                     at: n.at,
                 }),
                 Some(p) => {
                     if let Some(msg) = check_value(&p.type_name, v) {
                         errs.push(BtError::BadPortValue {
-                            node: n.id.clone(),
-                            port: k.clone(),
+                            node: n.id.to_string(),
+                            port: k.to_string(),
                             message: msg,
                             at: n.at,
                         });
@@ -354,7 +366,7 @@ impl BehaviorTreeDoc {
         for p in &m.ports {
             if p.required() && n.attr(&p.name).is_none() {
                 errs.push(BtError::MissingPort {
-                    node: n.id.clone(),
+                    node: n.id.to_string(),
                     port: p.name.clone(),
                     at: n.at,
                 });
@@ -365,7 +377,7 @@ impl BehaviorTreeDoc {
     fn validate_subtree(&self, n: &Node, errs: &mut Vec<BtError>) {
         let Some(id) = n.attr("ID") else {
             errs.push(BtError::MissingPort {
-                node: n.id.clone(),
+                node: n.id.to_string(),
                 port: "ID".into(),
                 at: n.at,
             });
@@ -399,7 +411,7 @@ impl BehaviorTreeDoc {
             if !is_valid_port_name(k) {
                 errs.push(BtError::InvalidName {
                     what: "port name",
-                    id: k.clone(),
+                    id: k.to_string(),
                     rule: PORT_RULE,
                     at: n.at,
                 });
@@ -408,7 +420,7 @@ impl BehaviorTreeDoc {
             {
                 errs.push(BtError::UnknownPort {
                     node: format!("SubTree {id}"),
-                    port: k.clone(),
+                    port: k.to_string(),
                     at: n.at,
                 });
             }

@@ -531,8 +531,11 @@ fn open(
                 });
             }
             Ok(Frame::Node(Node {
-                id,
-                attrs,
+                id: id.into(),
+                attrs: attrs
+                    .into_iter()
+                    .map(|(k, v)| (k.into(), v.into()))
+                    .collect(),
                 children: Vec::new(),
                 at: Some(at),
             }))
