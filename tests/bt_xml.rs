@@ -107,6 +107,42 @@ fn explicit_action_form_reads_as_the_compact_form() {
     assert_eq!(a, b);
 }
 
+/// The writer reserves the text once: a large tree's XML neither outgrows the
+/// reservation (a doubled buffer) nor is reserved much larger than it is.
+#[test]
+fn a_large_tree_is_written_into_one_reservation() {
+    let leaves: Vec<Node> = (0..10_000)
+        .map(|i| {
+            Node::leaf(
+                "MoveArm",
+                [
+                    ("arm", if i % 2 == 0 { "left" } else { "right" }.to_string()),
+                    ("target", format!("station-{i}")),
+                    ("pose", "{grasp_pose}".to_string()),
+                ],
+            )
+        })
+        .collect();
+    let nested = Node::sequence(vec![Node::fallback(leaves), Node::new("AlwaysSuccess")]);
+    let doc = BehaviorTreeDoc {
+        main_tree: "Main".into(),
+        trees: vec![TreeDef {
+            id: "Main".into(),
+            root: Node::sequence(vec![nested]),
+            at: None,
+        }],
+        models: Vec::new(),
+    };
+    let xml = write_xml(&doc);
+    assert!(xml.len() > 500_000, "{} bytes", xml.len());
+    assert!(
+        xml.capacity() >= xml.len() && xml.capacity() <= xml.len() + xml.len() / 10,
+        "{} bytes in a reservation of {}",
+        xml.len(),
+        xml.capacity()
+    );
+}
+
 #[test]
 fn a_fixture_reads_and_writes_back_identically() {
     let path = concat!(

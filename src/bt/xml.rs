@@ -26,7 +26,7 @@ pub const MAX_DEPTH: usize = 256;
 
 /// The document as BehaviorTree.CPP v4 XML (stable: same document, same bytes).
 pub fn write_xml(doc: &BehaviorTreeDoc) -> String {
-    let mut out = String::with_capacity(64 * doc.node_count() + 256);
+    let mut out = String::with_capacity(size_hint(doc));
     out.push_str("<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n");
     out.push_str("<root BTCPP_format=\"4\" main_tree_to_execute=\"");
     escape_into(&mut out, &doc.main_tree, true);
@@ -47,6 +47,27 @@ pub fn write_xml(doc: &BehaviorTreeDoc) -> String {
     }
     out.push_str("</root>\n");
     out
+}
+
+/// About how many bytes [`write_xml`] writes for `doc` (escapes not counted, the
+/// models guessed, a thirty-second more): the text is reserved once instead of doubling
+/// as it grows, which at 100,000 parts held a 166 MB and a 332 MB buffer at once for a
+/// 180 MB tree.
+fn size_hint(doc: &BehaviorTreeDoc) -> usize {
+    let mut n = 256 + 512 * doc.models.len();
+    for t in &doc.trees {
+        n += 40 + t.id.len();
+        let mut stack = vec![(&t.root, 2usize)];
+        while let Some((node, level)) = stack.pop() {
+            let attrs: usize = node.attrs.iter().map(|(k, v)| k.len() + v.len() + 4).sum();
+            n += 2 * level + node.id.len() + 4 + attrs;
+            if !node.children.is_empty() {
+                n += 2 * level + node.id.len() + 4;
+                stack.extend(node.children.iter().map(|c| (c, level + 1)));
+            }
+        }
+    }
+    n + n / 32
 }
 
 fn indent(out: &mut String, level: usize) {
