@@ -505,6 +505,24 @@ struct TaskInputs {
     policy: RepairPolicy,
 }
 
+/// The task inputs but the task problem, which is built from the mission plan.
+struct TaskInputsHead {
+    mission_plan: MissionPlan,
+    domain: htn::Domain,
+    policy: RepairPolicy,
+}
+
+impl TaskInputsHead {
+    fn with(self, problem: htn::TaskProblem) -> (TaskInputs, MissionPlan) {
+        let inputs = TaskInputs {
+            domain: self.domain,
+            problem,
+            policy: self.policy,
+        };
+        (inputs, self.mission_plan)
+    }
+}
+
 /// The result of running a tree in the simulated world.
 pub struct RunReport {
     pub status: Status,
@@ -752,17 +770,10 @@ impl Workspace {
     /// What the task planner needs, read from the KB and the model, and the mission
     /// plan it refines.
     fn task_inputs(r: &Reasoned, done: &[String]) -> Result<(TaskInputs, MissionPlan), Failure> {
-        let (mission_plan, domain, policy) = Self::mission_and_domain(r, done)?;
-        let problem = domain::task_problem_with(&r.kb, &r.model, &r.mates, &mission_plan)
+        let head = Self::mission_and_domain(r, done)?;
+        let problem = domain::task_problem_with(&r.kb, &r.model, &r.mates, &head.mission_plan)
             .map_err(|e| invalid(&e))?;
-        Ok((
-            TaskInputs {
-                domain,
-                problem,
-                policy,
-            },
-            mission_plan,
-        ))
+        Ok(head.with(problem))
     }
 
     /// [`Workspace::task_inputs`], dropping the rules' model as soon as the task facts'
@@ -772,7 +783,7 @@ impl Workspace {
         r: Reasoned,
         done: &[String],
     ) -> Result<(TaskInputs, MissionPlan, Vec<Diagnostic>), Failure> {
-        let (mission_plan, domain, policy) = Self::mission_and_domain(&r, done)?;
+        let head = Self::mission_and_domain(&r, done)?;
         let Reasoned {
             kb,
             model,
@@ -786,24 +797,14 @@ impl Workspace {
         let facts = rows.assemble(&kb).map_err(|e| invalid(&e))?;
         drop(kb);
         crate::allocator::mark("kb dropped");
-        let problem = facts.problem(&mission_plan).map_err(|e| invalid(&e))?;
-        Ok((
-            TaskInputs {
-                domain,
-                problem,
-                policy,
-            },
-            mission_plan,
-            warnings,
-        ))
+        let problem = facts.problem(&head.mission_plan).map_err(|e| invalid(&e))?;
+        let (inputs, mission_plan) = head.with(problem);
+        Ok((inputs, mission_plan, warnings))
     }
 
     /// The mission plan (replanned from the attachments `done`), the task domain and the
     /// repair policy: the task inputs that do not need the task facts.
-    fn mission_and_domain(
-        r: &Reasoned,
-        done: &[String],
-    ) -> Result<(MissionPlan, htn::Domain, RepairPolicy), Failure> {
+    fn mission_and_domain(r: &Reasoned, done: &[String]) -> Result<TaskInputsHead, Failure> {
         r.require_mates()?;
         let problem = r.kb.plan_problem(&r.model)?;
         let idx = resolve_done(&problem, done)?;
@@ -817,7 +818,11 @@ impl Workspace {
         let domain = domain::load_domain(&r.kb, &r.model)
             .map_err(|es| Failure::Invalid(es.iter().map(Diagnostic::from).collect()))?;
         let policy = policy::repair_policy(&r.model)?;
-        Ok((mission_plan, domain, policy))
+        Ok(TaskInputsHead {
+            mission_plan,
+            domain,
+            policy,
+        })
     }
 
     /// The validated task plan, and the repair policy that goes with it.
