@@ -151,7 +151,8 @@ impl Meter {
 /// the most that was live since the previous one (`asmkb bt` and the workspace's
 /// pipeline mark their stages; BENCHMARKS.md's heap by phase is read this way). The
 /// first mark starts counting (`main` marks at once); without the variable it does
-/// nothing.
+/// nothing. A mark restarts the peak a [`Meter`] reads, so `asmkb bench`'s heap
+/// figures are not to be read with the variable set.
 pub fn mark(stage: &str) {
     static ON: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
     if !*ON.get_or_init(|| std::env::var_os("ASMKB_HEAP_TRACE").is_some()) {
