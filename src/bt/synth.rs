@@ -128,11 +128,7 @@ impl ActionTemplate {
             step: usize::MAX,
             skill: Name::default(),
             name: Name::from(self.name.as_str()),
-            arm: b
-                .get("arm")
-                .cloned()
-                .unwrap_or_else(|| arm.to_string())
-                .into(),
+            arm: Name::from(b.get("arm").map_or(arm, String::as_str)),
             params: self
                 .params
                 .iter()
@@ -540,10 +536,7 @@ impl<'a> Synth<'a> {
         // most of this constructor)
         me.state = vec![false; me.adders.len()];
         for a in &plan.initial.0 {
-            if let Some(i) = me
-                .atoms
-                .find(&a.name, a.args.iter().map(smol_str::SmolStr::as_str))
-            {
+            if let Some(i) = me.atoms.find(&a.name, a.args.iter().map(Name::as_str)) {
                 me.state[i as usize] = true;
             }
         }

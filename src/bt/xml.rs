@@ -12,6 +12,7 @@ use std::fmt::Write as _;
 use quick_xml::Reader;
 use quick_xml::escape::EscapeError;
 use quick_xml::events::{BytesStart, Event};
+use smol_str::SmolStr;
 
 use super::error::{BtError, Pos};
 use super::manifest::{NodeKind, NodeManifest, PortDirection, PortManifest, Semantics};
@@ -263,7 +264,7 @@ enum Frame {
     /// A model's `<MetadataFields>`.
     MetadataFields,
     /// One `<Metadata key="value"/>`: its attributes.
-    Metadata(Vec<(String, String)>, Pos),
+    Metadata(Vec<(SmolStr, SmolStr)>, Pos),
     /// Inside an element we skip.
     Skip,
 }
@@ -433,7 +434,7 @@ fn attributes(
     e: &BytesStart<'_>,
     lines: &Lines<'_>,
     at: Pos,
-) -> Result<Vec<(String, String)>, BtError> {
+) -> Result<Vec<(SmolStr, SmolStr)>, BtError> {
     let _ = lines;
     let mut out = Vec::new();
     // quick-xml's own duplicate check compares each attribute with all before it
@@ -465,22 +466,22 @@ fn attributes(
                 message: "attribute name is not UTF-8".into(),
                 at: Some(at),
             })?
-            .to_string();
+            .into();
         let v = a.unescape_value().map_err(|err| xml_error(&err, at))?;
-        out.push((k, v.into_owned()));
+        out.push((k, SmolStr::from(v)));
     }
     Ok(out)
 }
 
-fn take(attrs: &mut Vec<(String, String)>, k: &str) -> Option<String> {
+fn take(attrs: &mut Vec<(SmolStr, SmolStr)>, k: &str) -> Option<String> {
     let i = attrs.iter().position(|(a, _)| a == k)?;
-    Some(attrs.remove(i).1)
+    Some(attrs.remove(i).1.into())
 }
 
 #[allow(clippy::too_many_arguments)]
 fn open(
     tag: &str,
-    mut attrs: Vec<(String, String)>,
+    mut attrs: Vec<(SmolStr, SmolStr)>,
     at: Pos,
     stack: &[Frame],
     seen_root: &mut bool,
@@ -547,16 +548,13 @@ fn open(
             {
                 return Err(BtError::UnknownPort {
                     node: id,
-                    port: k.clone(),
+                    port: k.to_string(),
                     at: Some(at),
                 });
             }
             Ok(Frame::Node(Node {
                 id: id.into(),
-                attrs: attrs
-                    .into_iter()
-                    .map(|(k, v)| (k.into(), v.into()))
-                    .collect(),
+                attrs,
                 children: Vec::new(),
                 at: Some(at),
             }))
@@ -668,7 +666,7 @@ fn close(
                             }
                         })?);
                     } else {
-                        m.metadata.push((k, v));
+                        m.metadata.push((k.into(), v.into()));
                     }
                 }
             }

@@ -652,8 +652,8 @@ pub fn quantity_chart_svg(title_prefix: &str, s: &Series, from: usize, q: Quanti
 }
 
 /// A stage name as a file name: letters, digits, `-` and `_` kept, the rest `_`.
-pub fn chart_file(stage: &str) -> String {
-    let safe: String = stage
+fn file_stem(stage: &str) -> String {
+    stage
         .chars()
         .map(|c| {
             if c.is_ascii_alphanumeric() || c == '-' || c == '_' {
@@ -662,13 +662,17 @@ pub fn chart_file(stage: &str) -> String {
                 '_'
             }
         })
-        .collect();
-    format!("{safe}.svg")
+        .collect()
+}
+
+/// The file of a stage's time chart: `STAGE.svg`.
+pub fn chart_file(stage: &str) -> String {
+    format!("{}.svg", file_stem(stage))
 }
 
 /// The file of a stage's memory chart: `STAGE.memory.svg` beside `STAGE.svg`.
 pub fn memory_chart_file(stage: &str) -> String {
-    chart_file(stage).replace(".svg", ".memory.svg")
+    format!("{}.memory.svg", file_stem(stage))
 }
 
 pub fn cmd_bench_report(s: &Settings<'_>) -> Result<(), Failure> {

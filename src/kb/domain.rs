@@ -834,9 +834,11 @@ fn model_rows(model: &Model, id_of: &dyn Fn(&str) -> String) -> FactRows {
     let (has_feature, pose) = (asm_pairs("hasFeature"), asm_pairs("pose"));
     let mut categories = Vec::new();
     let mut features = Vec::new();
-    // the classes of a feature (below asm:Feature), each with the feature's pose rows;
-    // parts share their types' features, so each is read once
-    let mut feature_info: FxHashMap<TermId, Vec<(TermId, Vec<PoseRow>)>> = FxHashMap::default();
+    // the classes of a feature (below asm:Feature), each with the feature's and the
+    // class's local names and the feature's poses (one per pose row); parts share their
+    // types' features, so each is read once
+    type FeatureClass = (TermId, SmolStr, SmolStr, Vec<Option<Isometry3<f64>>>);
+    let mut feature_info: FxHashMap<TermId, Vec<FeatureClass>> = FxHashMap::default();
     for &(p, _) in &parts {
         let pid = SmolStr::from(id_of(&text(p)));
         for c in rdf_type.objects(p).filter(|c| part_classes.contains(c)) {
@@ -844,30 +846,34 @@ fn model_rows(model: &Model, id_of: &dyn Fn(&str) -> String) -> FactRows {
         }
         for f in has_feature.objects(p) {
             feature_info.entry(f).or_insert_with(|| {
-                let mut rows: Vec<PoseRow> = pose.objects(f).flat_map(poses_of).collect();
-                if rows.is_empty() {
-                    rows.push(vec![None; 7]);
+                let mut poses: Vec<Option<Isometry3<f64>>> = pose
+                    .objects(f)
+                    .flat_map(poses_of)
+                    .map(|r| pose_of(&r))
+                    .collect();
+                if poses.is_empty() {
+                    poses.push(None);
                 }
                 rdf_type
                     .objects(f)
                     .filter(|c| feature_classes.contains(c))
-                    .map(|c| (c, rows.clone()))
+                    .map(|c| (c, local(f), local(c), poses.clone()))
                     .collect()
             });
         }
-        let mut found: Vec<(TermId, TermId, &PoseRow)> = Vec::new();
+        let mut found: Vec<(TermId, &FeatureClass, Option<Isometry3<f64>>)> = Vec::new();
         for f in has_feature.objects(p) {
-            for (fc, rows) in &feature_info[&f] {
-                found.extend(rows.iter().map(|r| (f, *fc, r)));
+            for class in &feature_info[&f] {
+                found.extend(class.3.iter().map(|&pose| (f, class, pose)));
             }
         }
         found.sort_by(|a, b| {
-            rule_order(term(a.0), term(b.0)).then_with(|| rule_order(term(a.1), term(b.1)))
+            rule_order(term(a.0), term(b.0)).then_with(|| rule_order(term(a.1.0), term(b.1.0)))
         });
         features.extend(
             found
                 .into_iter()
-                .map(|(f, fc, r)| (pid.clone(), local(f), local(fc), pose_of(r))),
+                .map(|(_, (_, f, fc, _), pose)| (pid.clone(), f.clone(), fc.clone(), pose)),
         );
     }
     // a row per asm:attachmentId of each attachment, in SPARQL order of (?a, ?p, ?o)
