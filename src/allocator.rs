@@ -152,7 +152,9 @@ impl Meter {
 /// pipeline mark their stages; BENCHMARKS.md's heap by phase is read this way). The
 /// first mark starts counting (`main` marks at once); without the variable it does
 /// nothing. A mark restarts the peak a [`Meter`] reads, so `asmkb bench`'s heap
-/// figures are not to be read with the variable set.
+/// figures are not to be read with the variable set. With `ASMKB_HEAP_STOP=STAGE` as
+/// well, the process exits at that stage's mark, so a heap profiler's peak is the
+/// peak up to it (`ASMKB_HEAP_TRACE=1 ASMKB_HEAP_STOP=loaded heaptrack asmkb bt ...`).
 pub fn mark(stage: &str) {
     static ON: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
     if !*ON.get_or_init(|| std::env::var_os("ASMKB_HEAP_TRACE").is_some()) {
@@ -169,6 +171,12 @@ pub fn mark(stage: &str) {
         peak as f64 / 1e6,
         resident()
     );
+    // a heap profiler (heaptrack) reports the peak of the whole run; stopping at a
+    // stage makes that the peak up to the stage
+    if std::env::var_os("ASMKB_HEAP_STOP").is_some_and(|s| s == stage) {
+        eprintln!("heap: stopped at {stage} (ASMKB_HEAP_STOP)");
+        std::process::exit(0);
+    }
 }
 
 /// The process's resident and peak resident memory, from `/proc/self/status` (Linux;

@@ -18,7 +18,9 @@ use std::hash::{Hash, Hasher};
 use std::ops::Range;
 use std::sync::{Arc, Mutex, MutexGuard};
 
-use oxigraph::model::{GraphNameRef, NamedNode, NamedOrBlankNode, Triple};
+use oxigraph::model::{
+    GraphNameRef, NamedNode, NamedOrBlankNode, NamedOrBlankNodeRef, Triple, TripleRef,
+};
 use oxigraph::store::Store;
 
 use super::provenance::Provenance;
@@ -59,10 +61,10 @@ pub(super) struct Deferred {
 }
 
 /// The hash of a subject for [`Deferred::subjects`].
-fn subject_key(s: &NamedOrBlankNode) -> u64 {
+fn subject_key(s: NamedOrBlankNodeRef<'_>) -> u64 {
     match s {
-        NamedOrBlankNode::NamedNode(n) => key_of(0, n.as_str()),
-        NamedOrBlankNode::BlankNode(b) => key_of(1, b.as_str()),
+        NamedOrBlankNodeRef::NamedNode(n) => key_of(0, n.as_str()),
+        NamedOrBlankNodeRef::BlankNode(b) => key_of(1, b.as_str()),
     }
 }
 
@@ -110,11 +112,11 @@ impl Deferred {
             .get_or_insert_with(|| {
                 let held = graphs.iter().flat_map(|(_, r)| prov.mission(r.clone()));
                 let derived = inferred.iter().flatten();
-                held.map(|t| subject_key(&t.subject))
+                held.map(|t| subject_key(t.subject))
                     .chain(derived.filter_map(|t| derived_subject_key(&t.0)))
                     .collect()
             })
-            .contains(&subject_key(s))
+            .contains(&subject_key(s.as_ref()))
     }
 
     /// Inserts everything held; what fails to insert stays held.
@@ -140,7 +142,7 @@ impl Deferred {
         }
         while let Some((g, r)) = self.graphs.first() {
             let triples = prov.mission(r.clone());
-            bulk_insert(store, triples.iter().map(|t| t.clone().in_graph(g.clone())))?;
+            bulk_insert(store, triples.map(|t| t.into_owned().in_graph(g.clone())))?;
             self.graphs.remove(0);
         }
         self.predicates.clear();
@@ -203,7 +205,7 @@ impl KnowledgeBase {
     pub(super) fn defer_graph(&self, graph: NamedNode, range: Range<usize>) {
         let mut d = self.deferred();
         let triples = self.provenance.mission(range.clone());
-        d.note_predicates(triples.iter().map(|t| t.predicate.as_str()));
+        d.note_predicates(triples.map(|t| t.predicate.as_str()));
         d.graphs.push((graph, range));
     }
 
@@ -226,10 +228,10 @@ impl KnowledgeBase {
 
     /// Calls `f` with each held graph triple (not the inferred ones) and its number in
     /// the KB's provenance, in the order they were held.
-    pub(super) fn for_each_deferred(&self, mut f: impl FnMut(&NamedNode, &Triple, usize)) {
+    pub(super) fn for_each_deferred(&self, mut f: impl FnMut(&NamedNode, TripleRef<'_>, usize)) {
         let d = self.deferred();
         for (g, r) in &d.graphs {
-            for (t, i) in self.provenance.mission(r.clone()).iter().zip(r.clone()) {
+            for (t, i) in self.provenance.mission(r.clone()).zip(r.clone()) {
                 f(g, t, i);
             }
         }

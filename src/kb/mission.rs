@@ -3,7 +3,7 @@
 //! `m:pA asm:placement <.../mission/NAME/placement#pA>`, a pose node (`asm:x` .. `asm:qw`,
 //! each component at the place it was written) that [`super::geometry`] reads.
 
-use oxigraph::model::{Literal, NamedNode, Term, Triple};
+use oxigraph::model::{Literal, NamedNode, Term};
 
 use super::PartType;
 use crate::diag::{Diagnostic, Location};
@@ -42,7 +42,7 @@ fn normalize(s: &str) -> String {
 }
 
 /// Mission triples, each with the place it was written.
-pub(super) type LocatedTriples = Vec<(Triple, Location)>;
+pub(super) type LocatedTriples = super::provenance::MissionTriples;
 
 pub(super) fn to_triples(
     m: &Mission,
@@ -56,11 +56,11 @@ pub(super) fn to_triples(
     let asm = |l: &str| NamedNode::new_unchecked(vocab::asm(l));
     let rdf_type = NamedNode::new_unchecked(vocab::RDF_TYPE);
     let mission_node = NamedNode::new_unchecked(ns.clone());
-    let mut out: Vec<(Triple, Location)> = Vec::new();
+    let mut out = LocatedTriples::default();
     let mut errors = Vec::new();
     let top = Location::new(&m.file, 1, 1);
     let mut push = |s: &NamedNode, p: &NamedNode, o: Term, loc: &Location| {
-        out.push((Triple::new(s.clone(), p.clone(), o), loc.clone()));
+        out.push(s.as_ref().into(), p.as_ref(), o, loc);
     };
 
     push(&mission_node, &rdf_type, asm("Mission").into(), &top);

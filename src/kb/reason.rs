@@ -4,7 +4,10 @@
 
 use std::path::{Path, PathBuf};
 
-use oxigraph::model::{BlankNode, Literal, NamedNode, NamedOrBlankNode, Term, Triple};
+use oxigraph::model::{
+    BlankNode, Literal, NamedNode, NamedOrBlankNode, NamedOrBlankNodeRef, Term, TermRef, Triple,
+    TripleRef,
+};
 
 use super::{KbError, KnowledgeBase};
 use crate::diag::{Diagnostic, Location};
@@ -79,10 +82,15 @@ fn read_text(path: &Path, shown: &str, max: u64) -> Result<String, Diagnostic> {
 
 /// Store term -> engine term.
 pub fn to_rule_term(t: &Term) -> rules::Term {
+    to_rule_term_ref(t.as_ref())
+}
+
+/// [`to_rule_term`] of a borrowed term.
+pub fn to_rule_term_ref(t: TermRef<'_>) -> rules::Term {
     match t {
-        Term::NamedNode(n) => rules::Term::iri(n.as_str()),
-        Term::BlankNode(b) => rules::Term::Blank(b.as_str().into()),
-        Term::Literal(l) => match l.language() {
+        TermRef::NamedNode(n) => rules::Term::iri(n.as_str()),
+        TermRef::BlankNode(b) => rules::Term::Blank(b.as_str().into()),
+        TermRef::Literal(l) => match l.language() {
             Some(lang) => rules::Term::LangStr {
                 text: l.value().into(),
                 lang: lang.into(),
@@ -162,35 +170,36 @@ impl KnowledgeBase {
             })
         };
         // `at`: the triple's number among the mission's, when it is one of them
-        let mut add = |db: &mut Database, file: &'a str, triple: &Triple, at: Option<usize>| {
-            let written = match at {
-                Some(i) => provenance.file_line_at(i),
-                None => provenance.file_line(triple),
+        let mut add =
+            |db: &mut Database, file: &'a str, triple: TripleRef<'_>, at: Option<usize>| {
+                let written = match at {
+                    Some(i) => provenance.file_line_at(i),
+                    None => provenance.file_line(triple),
+                };
+                let origin = match written {
+                    Some((file, line)) => origin_of(file, line, db),
+                    // a loaded file's triple: its line is found in the file's text when a
+                    // proof shows it (the resolver below)
+                    None => origin_of(file, 0, db),
+                };
+                let s = match triple.subject {
+                    NamedOrBlankNodeRef::NamedNode(n) => iri_term(&mut iris, n.as_str()),
+                    NamedOrBlankNodeRef::BlankNode(b) => rules::Term::Blank(b.as_str().into()),
+                };
+                let o = match triple.object {
+                    TermRef::NamedNode(n) => iri_term(&mut iris, n.as_str()),
+                    other => to_rule_term_ref(other),
+                };
+                let p = match preds.get(triple.predicate.as_str()) {
+                    Some(p) => p.clone(),
+                    None => {
+                        let p = rules::Pred::iri(triple.predicate.as_str());
+                        preds.insert(triple.predicate.as_str().to_string(), p.clone());
+                        p
+                    }
+                };
+                db.add(&p, &[s, o], origin);
             };
-            let origin = match written {
-                Some((file, line)) => origin_of(file, line, db),
-                // a loaded file's triple: its line is found in the file's text when a
-                // proof shows it (the resolver below)
-                None => origin_of(file, 0, db),
-            };
-            let s = match &triple.subject {
-                NamedOrBlankNode::NamedNode(n) => iri_term(&mut iris, n.as_str()),
-                NamedOrBlankNode::BlankNode(b) => rules::Term::Blank(b.as_str().into()),
-            };
-            let o = match &triple.object {
-                Term::NamedNode(n) => iri_term(&mut iris, n.as_str()),
-                other => to_rule_term(other),
-            };
-            let p = match preds.get(triple.predicate.as_str()) {
-                Some(p) => p.clone(),
-                None => {
-                    let p = rules::Pred::iri(triple.predicate.as_str());
-                    preds.insert(triple.predicate.as_str().to_string(), p.clone());
-                    p
-                }
-            };
-            db.add(&p, &[s, o], origin);
-        };
         let turtle = self.turtle.clone();
         db.resolve_lines_with(std::sync::Arc::new(
             move |file: &str, pred: &rules::Pred, args: &[rules::Term]| {
@@ -215,12 +224,7 @@ impl KnowledgeBase {
                 oxigraph::model::GraphName::NamedNode(g) => file_of(g),
                 _ => "<store>",
             };
-            add(
-                &mut db,
-                file,
-                &Triple::new(q.subject, q.predicate, q.object),
-                None,
-            );
+            add(&mut db, file, q.as_ref().into(), None);
         }
         self.for_each_deferred(|g, t, i| add(&mut db, file_of(g), t, Some(i)));
         db
