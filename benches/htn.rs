@@ -10,15 +10,17 @@
 #[global_allocator]
 static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
-use std::collections::BTreeMap;
 use std::hint::black_box;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use asmkb::generate::{GenSpec, Shape, generate};
-use asmkb::htn::{Domain, HtnLimits, Motion, ProblemStep, TaskProblem, plan_tasks, validate};
+use asmkb::htn::{
+    Domain, HtnLimits, Motion, MotionBindings, MotionPoses, ProblemStep, TaskProblem, plan_tasks,
+    validate,
+};
 use asmkb::kb::domain::{default_station_pose, load_domain, task_facts, task_problem};
-use asmkb::logic::{Atom, Bindings, State};
+use asmkb::logic::{Atom, State};
 use asmkb::mission::parse_mission;
 use asmkb::mission_planner::{self, Attachment, Group, MissionPlan, PlanProblem, Precedence};
 use asmkb::workspace::{KbSettings, MissionSource, Workspace};
@@ -145,14 +147,14 @@ fn synthetic(n: usize) -> TaskProblem {
         let arm = if i % 3 == 0 { "right" } else { "left" };
         st.add(atom("assigned-arm", &[&motion, arm]));
         goal.push(atom("attached", &[&a]));
-        let mut b = Bindings::new();
+        let mut b = MotionBindings::new();
         b.insert("step".into(), format!("s{i}"));
         b.insert("motion".into(), motion);
         b.insert("part".into(), moving.clone());
         b.insert("target".into(), target);
         b.insert("station".into(), format!("station-{moving}"));
         let sp = default_station_pose(i);
-        let mut poses = BTreeMap::new();
+        let mut poses = MotionPoses::new();
         poses.insert("station".to_string(), ("station".to_string(), sp));
         poses.insert("grasp".to_string(), ("part".to_string(), sp));
         poses.insert(
@@ -162,7 +164,7 @@ fn synthetic(n: usize) -> TaskProblem {
                 Isometry3::translation(0.0, 0.0, 5.0 * k as f64),
             ),
         );
-        let mut fb = Bindings::new();
+        let mut fb = MotionBindings::new();
         fb.insert("step".into(), format!("s{i}"));
         steps.push(ProblemStep {
             index: i,
@@ -182,7 +184,7 @@ fn synthetic(n: usize) -> TaskProblem {
                 task: "finishStep".into(),
                 bindings: fb,
                 attachments: vec![a],
-                poses: BTreeMap::new(),
+                poses: MotionPoses::new(),
                 approach: None,
             }),
         });

@@ -493,7 +493,8 @@ pub struct Pipeline {
 /// The plans of a mission without the KB they were read from
 /// ([`Workspace::plans`]).
 pub struct Plans {
-    pub mission_plan: MissionPlan,
+    /// The mission's name (its plan is dropped before the task planner runs).
+    pub mission: String,
     pub task_plan: TaskPlan,
     pub policy: RepairPolicy,
 }
@@ -743,10 +744,11 @@ impl Workspace {
         })
     }
 
-    /// [`Workspace::pipeline`] for a caller that needs only the plans: the KB and the
-    /// model are dropped once the task planner's inputs are read from them, before the
-    /// planner runs, so a large mission never holds the store, the facts and the task
-    /// plan at once (`asmkb bt`). The warnings come back beside the plans.
+    /// [`Workspace::pipeline`] for a caller that needs only the task plan: the KB and
+    /// the model are dropped once the task planner's inputs are read from them, and the
+    /// mission plan before the planner runs, so a large mission never holds the store,
+    /// the facts and the task plan at once (`asmkb bt`). The warnings come back beside
+    /// the plans.
     pub fn plans(
         &self,
         mission: MissionSource<'_>,
@@ -754,12 +756,14 @@ impl Workspace {
     ) -> Result<(Plans, Vec<Diagnostic>), Failure> {
         let r = self.reason(Some(mission))?;
         let (inputs, mission_plan, warnings) = Self::task_inputs_consuming(r, done)?;
+        let mission = mission_plan.mission.clone();
+        drop(mission_plan);
         crate::allocator::mark("task inputs");
         let (task_plan, policy) = self.plan_tasks(inputs)?;
         crate::allocator::mark("task plan");
         Ok((
             Plans {
-                mission_plan,
+                mission,
                 task_plan,
                 policy,
             },

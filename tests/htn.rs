@@ -443,9 +443,11 @@ fn limits_end_the_search() {
 /// naming the clause as far as it is ground.
 #[test]
 fn free_variables_bind_in_string_order_and_failures_name_the_clause() {
-    use asmkb::htn::{CompoundTask, Domain, Method, Motion, Operator, ProblemStep, TaskProblem};
-    use asmkb::logic::{Atom, Bindings, Cnf, State, parse_clause};
-    use std::collections::BTreeMap;
+    use asmkb::htn::{
+        CompoundTask, Domain, Method, Motion, MotionBindings, MotionPoses, Operator, ProblemStep,
+        TaskProblem,
+    };
+    use asmkb::logic::{Atom, Cnf, State, parse_clause};
     let cnf = |cs: &[&str]| Cnf(cs.iter().map(|c| parse_clause(c).unwrap()).collect());
     let lits = |c: &str| parse_clause(c).unwrap().0;
     let atom = |n: &str, a: &[&str]| Atom {
@@ -496,7 +498,7 @@ fn free_variables_bind_in_string_order_and_failures_name_the_clause() {
     let mut steps = Vec::new();
     for (i, p) in parts.iter().enumerate() {
         initial.add(atom("part", &[p]));
-        let mut b = Bindings::new();
+        let mut b = MotionBindings::new();
         b.insert("part".into(), p.to_string());
         let atts = vec![format!("a{i}x"), format!("a{i}y")];
         steps.push(ProblemStep {
@@ -510,7 +512,7 @@ fn free_variables_bind_in_string_order_and_failures_name_the_clause() {
                 task: "attachMotion".into(),
                 bindings: b,
                 attachments: atts,
-                poses: BTreeMap::new(),
+                poses: MotionPoses::new(),
                 approach: None,
             }],
             finish: None,

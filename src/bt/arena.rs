@@ -187,6 +187,17 @@ impl Arena {
 
     /// The [`Node`] tree of `root`, each attribute value `v` of a node `id` written as
     /// `value(id, v)`.
+    /// Copies the tree under `root` into `dst` (sharing expanded, as
+    /// [`Arena::to_node`] does); returns its root there.
+    pub(crate) fn copy_into(&self, root: NodeRef, dst: &mut Arena) -> NodeRef {
+        let kids: Vec<NodeRef> = self
+            .kids(root)
+            .iter()
+            .map(|&c| self.copy_into(c, dst))
+            .collect();
+        dst.node(self.id(root), self.attrs(root).iter().copied(), &kids)
+    }
+
     pub(crate) fn to_node(
         &self,
         root: NodeRef,

@@ -67,5 +67,6 @@ pub use picture::{doc_to_svg, tree_to_svg};
 pub use sim::{Fault, FaultHook, SimEvent, SimState, SimWorld};
 pub use synth::{
     ActionTemplate, PrecompiledRepair, RepairKind, RepairPolicy, RepairScope, Verifier, synthesize,
+    synthesize_owned,
 };
 pub use xml::{parse_xml, read_xml, write_xml};

@@ -212,7 +212,68 @@ pub(crate) fn add_arm_port<'a, S: From<&'a str> + Ord>(
 
 /// Builds the behavior tree of a plan.
 pub fn synthesize(plan: &TaskPlan, repairs: &RepairPolicy) -> Result<BehaviorTreeDoc, BtError> {
-    Synth::new(plan, repairs)?.run()
+    Ok(Synth::new(plan, repairs)?.run()?.finish())
+}
+
+/// [`synthesize`], consuming the plan: the plan and the synthesizer's indexes are
+/// dropped before the main tree's task nodes become [`Node`]s, so a large mission never
+/// holds the task plan and the finished tree at once (`asmkb bt`; at 10,000 parts they
+/// are 116 and 42 MB).
+pub fn synthesize_owned(
+    plan: TaskPlan,
+    repairs: &RepairPolicy,
+) -> Result<BehaviorTreeDoc, BtError> {
+    let built = Synth::new(&plan, repairs)?.run()?;
+    drop(plan);
+    Ok(built.finish())
+}
+
+/// A synthesized document whose main tree's task nodes are still arena nodes (a tenth
+/// of their size as [`Node`]s); it borrows nothing from the plan.
+struct Built {
+    s: Interner,
+    /// The task nodes, copied out of the per-task scratch arena.
+    kept: Arena,
+    roots: Vec<NodeRef>,
+    mission: String,
+    trees: Vec<TreeDef>,
+    models: Vec<NodeManifest>,
+}
+
+impl Built {
+    fn finish(self) -> BehaviorTreeDoc {
+        let Built {
+            s,
+            kept,
+            roots,
+            mission,
+            mut trees,
+            models,
+        } = self;
+        let task_nodes: Vec<Node> = roots
+            .iter()
+            .map(|&r| kept.to_node(r, &s, &|_, v| v))
+            .collect();
+        drop((kept, s));
+        let main_root = if task_nodes.is_empty() {
+            Node::new("AlwaysSuccess")
+        } else {
+            Node::sequence(task_nodes).named(&mission)
+        };
+        trees.insert(
+            0,
+            TreeDef {
+                id: MAIN_TREE.to_string(),
+                root: main_root,
+                at: None,
+            },
+        );
+        BehaviorTreeDoc {
+            main_tree: MAIN_TREE.to_string(),
+            trees,
+            models,
+        }
+    }
 }
 
 /// Flags of a symbol used as a node ID: which kind of custom node it was registered as
@@ -698,10 +759,11 @@ impl<'a> Synth<'a> {
         }
     }
 
-    fn run(mut self) -> Result<BehaviorTreeDoc, BtError> {
+    fn run(mut self) -> Result<Built, BtError> {
         self.learn_port_names();
         let plan = self.plan;
-        let mut task_nodes = Vec::with_capacity(plan.tasks.len());
+        let mut kept = Arena::default();
+        let mut roots = Vec::with_capacity(plan.tasks.len());
         // goal atoms by the constants they mention (a task's goal is the goal atoms that
         // mention one of its attachments), so that no task scans the whole goal
         let mut goal_by_arg: FxHashMap<&str, Vec<usize>> = FxHashMap::default();
@@ -783,23 +845,16 @@ impl<'a> Synth<'a> {
                 };
                 self.a.node(self.k.fallback, [(k_name, label)], &[g, body])
             };
-            task_nodes.push(self.a.to_node(node, &self.s, &|_, v| v));
+            roots.push(self.a.copy_into(node, &mut kept));
         }
-        let main_root = if task_nodes.is_empty() {
-            Node::new("AlwaysSuccess")
-        } else {
-            Node::sequence(task_nodes).named(&plan.mission)
-        };
-        let mut trees = vec![TreeDef {
-            id: MAIN_TREE.to_string(),
-            root: main_root,
-            at: None,
-        }];
-        trees.append(&mut self.trees);
-        Ok(BehaviorTreeDoc {
-            main_tree: MAIN_TREE.to_string(),
-            trees,
-            models: self.models(),
+        let models = self.models();
+        Ok(Built {
+            s: self.s,
+            kept,
+            roots,
+            mission: plan.mission.clone(),
+            trees: self.trees,
+            models,
         })
     }
 

@@ -97,23 +97,21 @@ pub fn cmd_bt(
     mission: &Path,
     out: &BtOutputs,
 ) -> Result<(), Failure> {
-    // the plans without the KB, and the task plan dropped once the tree is made: a
-    // large mission never holds the store, the task plan and the XML at once
+    // the plans without the KB, and the task plan dropped before the tree is made of
+    // nodes: a large mission never holds the store, the task plan and the tree at once
     let (p, warnings) =
         super::workspace(kb, rules)?.plans(crate::workspace::MissionSource::File(mission), &[])?;
     super::report(&warnings);
     let crate::workspace::Plans {
-        mission_plan,
+        mission: mission_name,
         task_plan,
         policy,
     } = p;
-    let mission_name = mission_plan.mission.clone();
-    drop(mission_plan);
-    let doc = bt::synthesize(&task_plan, &policy).map_err(|e| invalid(&e))?;
+    // the plan is dropped inside, before the main tree becomes nodes
+    let doc = bt::synthesize_owned(task_plan, &policy).map_err(|e| invalid(&e))?;
+    drop(policy);
     crate::allocator::mark("tree");
     rules.plan.check_tree(&doc, "the synthesized tree")?;
-    drop((task_plan, policy));
-    crate::allocator::mark("plan dropped");
     let xml = bt::write_xml(&doc);
     crate::allocator::mark("xml");
     match out.xml {

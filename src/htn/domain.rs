@@ -7,10 +7,11 @@
 
 use std::collections::BTreeMap;
 
+use litemap::LiteMap;
 use nalgebra::Isometry3;
 
 use crate::diag::Location;
-use crate::logic::{Arg, Atom, Bindings, Cnf, Literal, State};
+use crate::logic::{Arg, Atom, Cnf, Literal, State};
 
 /// A primitive operator `pa = (head, pre, post)` with its add and delete effects.
 #[derive(Debug, Clone, PartialEq)]
@@ -99,19 +100,28 @@ pub struct ProblemStep {
     pub finish: Option<Motion>,
 }
 
+/// A motion's single-valued variables by name, in name order. A motion has a few, and
+/// a problem has one motion per part: a sorted vector, not a B-tree whose node has
+/// room for eleven (at 10,000 parts the motions' maps were a fifth of the planner's
+/// heap).
+pub type MotionBindings = LiteMap<String, String>;
+
+/// A motion's poses by name, each with the variable it goes with, in name order.
+pub type MotionPoses = LiteMap<String, (String, Isometry3<f64>)>;
+
 /// A task instance: a compound task (or operator) name with its variable bindings.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Motion {
     /// The task: `attachMotion`, `placeMotion`, `undoMotion`, `finishStep`.
     pub task: String,
     /// Single-valued variables: `step`, `motion`, `part`, `target`, `station`, `feature`.
-    pub bindings: Bindings,
+    pub bindings: MotionBindings,
     /// The attachments the motion makes: a clause that mentions `?attachment` holds for
     /// each of them (and vanishes when there are none).
     pub attachments: Vec<String>,
     /// Poses by name (`station`, `grasp`, `target`), each with the variable it goes with:
     /// a primitive gets the poses whose variable it mentions.
-    pub poses: BTreeMap<String, (String, Isometry3<f64>)>,
+    pub poses: MotionPoses,
     /// The direction the moving part travels (`+z`, ...), when the KB gives one: the
     /// attachment's approach, or its alternative one where the mission planner
     /// re-grounded it (pi-hat). Each primitive that mentions `?target` gets it as its

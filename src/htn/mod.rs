@@ -31,7 +31,8 @@ mod search;
 mod validate;
 
 pub use domain::{
-    CompoundTask, Domain, Method, Motion, Operator, ProblemStep, Subtask, TaskProblem,
+    CompoundTask, Domain, Method, Motion, MotionBindings, MotionPoses, Operator, ProblemStep,
+    Subtask, TaskProblem,
 };
 pub use error::{Failure, HtnError, HtnLimits, LimitKind, MethodFailure};
 pub use plan::{Params, PlannedPrimitive, Poses, SkillUse, Task, TaskPlan};

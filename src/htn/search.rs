@@ -1191,6 +1191,21 @@ fn primitive(c: &Compiled, p: &Pending, step: usize) -> PlannedPrimitive {
     }
 }
 
+/// Room in `v` for `more` primitives. When it must grow, it grows to the length the
+/// plan so far projects (its primitives per planned step times the steps to plan,
+/// and a sixteenth more) instead of doubling, and by at least an eighth: at 10,000
+/// parts a doubled vector had 13 MB to spare, and the copy made as it doubled was the
+/// planner's heap peak.
+fn reserve_projected<T>(v: &mut Vec<T>, more: usize, planned: usize, steps: usize) {
+    let need = v.len() + more;
+    if need <= v.capacity() {
+        return;
+    }
+    let projected = need.saturating_mul(steps.max(planned)) / planned.max(1);
+    let target = (projected + projected / 16).max(need + need / 8);
+    v.reserve_exact(target - v.len());
+}
+
 /// `m` without spare capacity: a plan holds a few maps per primitive, and a map built
 /// by inserts or collected through a filter has room for twice its entries (a tenth of
 /// a large plan's heap).
@@ -1298,6 +1313,7 @@ fn search(
         .map(|(i, st)| (st.index, i))
         .collect();
     let mut done: Vec<bool> = problem.steps.iter().map(|st| st.done).collect();
+    let to_plan = done.iter().filter(|&&d| !d).count();
     let mut failed: Vec<Option<Failure>> = vec![None; n];
     // the indices of `failed` that are set
     let mut failed_at: Vec<usize> = Vec::new();
@@ -1378,6 +1394,7 @@ fn search(
                 failed_at.push(i);
             }
             Ok(true) => {
+                reserve_projected(&mut primitives, s.out.len(), tasks.len() + 1, to_plan);
                 let mut skills: Vec<SkillUse> = Vec::new();
                 let mut last_use = usize::MAX;
                 for (pending, u) in s.out.drain(..) {
@@ -1447,4 +1464,29 @@ fn key_index<'a>(names: impl Iterator<Item = &'a String>) -> FxHashMap<&'a str, 
         .enumerate()
         .map(|(i, k)| (k.as_str(), i as u32))
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::reserve_projected;
+
+    /// The vector grows to the projected length (plus a sixteenth), not to double;
+    /// a projection below what is needed still grows it by an eighth; room enough
+    /// leaves it alone.
+    #[test]
+    fn the_primitive_vector_grows_to_its_projected_length() {
+        let mut v: Vec<u8> = Vec::new();
+        // 8 primitives for the first of 100 steps: room for about 800
+        reserve_projected(&mut v, 8, 1, 100);
+        assert!((800..=860).contains(&v.capacity()), "{}", v.capacity());
+        v.resize(8, 0);
+        let cap = v.capacity();
+        reserve_projected(&mut v, 8, 2, 100);
+        assert_eq!(v.capacity(), cap, "room enough: no growth");
+        // the projection was low (steps grew longer): at least an eighth more
+        v.resize(cap, 0);
+        reserve_projected(&mut v, 1, 100, 100);
+        assert!(v.capacity() >= cap + 1 + (cap + 1) / 8);
+        assert!(v.capacity() < 2 * cap, "not doubled: {}", v.capacity());
+    }
 }

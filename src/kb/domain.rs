@@ -65,9 +65,10 @@ use oxigraph::model::{NamedNode, Triple};
 use super::{KnowledgeBase, local_name};
 use crate::diag::Location;
 use crate::htn::{
-    CompoundTask, Domain, HtnError, Method, Motion, Operator, ProblemStep, Subtask, TaskProblem,
+    CompoundTask, Domain, HtnError, Method, Motion, MotionBindings, MotionPoses, Operator,
+    ProblemStep, Subtask, TaskProblem,
 };
-use crate::logic::{Arg, Atom, Bindings, Clause, Cnf, Literal, State, parse_clause};
+use crate::logic::{Arg, Atom, Clause, Cnf, Literal, State, parse_clause};
 use crate::mission::Direction;
 use crate::mission_planner::{EdgeReason, MissionPlan, StepKind, to_strings};
 use crate::rules::{self, Model, Pairs, TermId};
@@ -1167,12 +1168,12 @@ impl TaskFacts {
                            approach: Option<Direction>,
                            turn: Option<(Direction, Direction)>|
          -> Motion {
-            let mut b = Bindings::new();
+            let mut b = MotionBindings::new();
             b.insert("step".into(), format!("s{step}"));
             b.insert("motion".into(), format!("s{step}m{k}"));
             b.insert("part".into(), part.to_string());
             b.insert("station".into(), format!("station-{part}"));
-            let mut poses = BTreeMap::new();
+            let mut poses = MotionPoses::new();
             let sp = station_pose
                 .get(part)
                 .copied()
@@ -1263,8 +1264,8 @@ impl TaskFacts {
                             None,
                             None,
                         );
-                        if let Some(arm) = &arm {
-                            state.add(atom("assigned-arm", &[&m.bindings["motion"], arm]));
+                        if let (Some(arm), Some(motion)) = (&arm, m.bindings.get("motion")) {
+                            state.add(atom("assigned-arm", &[motion, arm]));
                         }
                         labels.push(format!("{p} on {t}"));
                         motions.push(m);
@@ -1317,8 +1318,8 @@ impl TaskFacts {
                             approach,
                             turn,
                         );
-                        if let Some(arm) = &f.arm {
-                            state.add(atom("assigned-arm", &[&m.bindings["motion"], arm]));
+                        if let (Some(arm), Some(motion)) = (&f.arm, m.bindings.get("motion")) {
+                            state.add(atom("assigned-arm", &[motion, arm]));
                         }
                         if stability
                             && groups[k + 1..]
@@ -1338,7 +1339,7 @@ impl TaskFacts {
                     )
                 }
             };
-            let mut fb = Bindings::new();
+            let mut fb = MotionBindings::new();
             fb.insert("step".into(), format!("s{}", st.index));
             let finish = Motion {
                 task: "finishStep".into(),
@@ -1348,7 +1349,7 @@ impl TaskFacts {
                 } else {
                     Vec::new()
                 },
-                poses: BTreeMap::new(),
+                poses: MotionPoses::new(),
                 approach: None,
             };
             steps.push(ProblemStep {
