@@ -6,29 +6,57 @@
 //! indexes, the fact tables, the task plan) and the next stage allocates as much
 //! again, so every stage paid the kernel to fault in and zero fresh pages: at 10,000
 //! parts a seventh of the run was `clear_page` (BENCHMARKS.md). `keep_freed_memory`
-//! keeps freed pages in the process for reuse; peak memory is unchanged, the process
-//! just does not shrink before it exits.
+//! keeps freed pages in the process for reuse.
+//!
+//! Kept pages are reused only by blocks that fit in them, and a vector that doubles
+//! leaves behind a run of freed blocks each too small for its next size: those stayed
+//! resident to the end (at 100,000 parts a resident peak of 2.16 GB for a heap peak of
+//! 1.77 GB). So every mimalloc page above [`HUGE_BLOCK_KIB`] (the medium, large and
+//! huge pages, each holding blocks above 8 KiB) is mapped from the OS and unmapped when
+//! freed, as glibc's allocator does above its mmap threshold; small pages stay in the
+//! arena and are kept. The resident peak fell to 1.95 GB at 100,000 parts and from
+//! 244-270 to 219-225 MB at 10,000, for a page fault per 4 KiB of those pages
+//! (BENCHMARKS.md, "Session 16").
 
 /// mimalloc's `mi_option_purge_delay` (index 15 of `mi_option_e` in `mimalloc.h`, v2
 /// and v3; libmimalloc-sys names no constant for it).
 const MI_OPTION_PURGE_DELAY: libmimalloc_sys::mi_option_t = 15;
 
-/// Never purge freed memory back to the OS (mimalloc's `purge_delay = -1`). Call it
-/// first thing in `main`; it is harmless when mimalloc is not the global allocator.
+/// mimalloc v3's `mi_option_arena_max_object_size` (index 45 of `mi_option_e`), in KiB
+/// when set by `mi_option_set` (its environment variable reads bytes unless given a
+/// unit): larger pages come from the OS directly.
+const MI_OPTION_ARENA_MAX_OBJECT_SIZE: libmimalloc_sys::mi_option_t = 45;
+
+/// mimalloc pages above this many KiB are mapped from the OS and unmapped when freed
+/// (64 and 256 KiB kept 225 MB resident at 10,000 parts, 1 MiB 219 MB, 4 MiB 248 MB).
+pub const HUGE_BLOCK_KIB: std::ffi::c_long = 1024;
+
+/// Never purge freed memory back to the OS (mimalloc's `purge_delay = -1`), except
+/// pages above [`HUGE_BLOCK_KIB`], which are unmapped when freed. Call it first thing
+/// in `main`; it is harmless when mimalloc is not the global allocator.
 pub fn keep_freed_memory() {
-    // SAFETY: `mi_option_set` writes one option word; any value is valid for this
-    // option, and it is called before the process starts other threads.
-    unsafe { libmimalloc_sys::mi_option_set(MI_OPTION_PURGE_DELAY, -1) }
+    // SAFETY: `mi_option_set` writes one option word; any value is valid for these
+    // options, and it is called before the process starts other threads.
+    unsafe {
+        libmimalloc_sys::mi_option_set(MI_OPTION_PURGE_DELAY, -1);
+        libmimalloc_sys::mi_option_set(MI_OPTION_ARENA_MAX_OBJECT_SIZE, HUGE_BLOCK_KIB);
+    }
 }
 
 #[cfg(test)]
 mod tests {
     #[test]
-    fn the_purge_delay_is_set_to_never() {
+    fn the_purge_delay_is_set_to_never_and_huge_blocks_go_to_the_os() {
         super::keep_freed_memory();
-        // SAFETY: reads one option word.
-        let v = unsafe { libmimalloc_sys::mi_option_get(super::MI_OPTION_PURGE_DELAY) };
-        assert_eq!(v, -1);
+        // SAFETY: reads one option word each.
+        let (delay, huge) = unsafe {
+            (
+                libmimalloc_sys::mi_option_get(super::MI_OPTION_PURGE_DELAY),
+                libmimalloc_sys::mi_option_get(super::MI_OPTION_ARENA_MAX_OBJECT_SIZE),
+            )
+        };
+        assert_eq!(delay, -1);
+        assert_eq!(huge, super::HUGE_BLOCK_KIB);
     }
 }
 
@@ -192,5 +220,10 @@ fn resident() -> String {
             .and_then(|v| v.trim().trim_end_matches("kB").trim().parse::<f64>().ok())
             .map_or_else(|| "?".to_string(), |v| format!("{:.1}", v / 1e3))
     };
-    format!("resident {} MB, peak {} MB", kb("VmRSS:"), kb("VmHWM:"))
+    format!(
+        "resident {} MB ({} MB of it the heap's pages), peak {} MB",
+        kb("VmRSS:"),
+        kb("RssAnon:"),
+        kb("VmHWM:")
+    )
 }
