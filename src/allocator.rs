@@ -9,14 +9,19 @@
 //! keeps freed pages in the process for reuse.
 //!
 //! Kept pages are reused only by blocks that fit in them, and a vector that doubles
-//! leaves behind a run of freed blocks each too small for its next size: those stayed
-//! resident to the end (at 100,000 parts a resident peak of 2.16 GB for a heap peak of
-//! 1.77 GB). So every mimalloc page above [`HUGE_BLOCK_KIB`] (the medium, large and
-//! huge pages, each holding blocks above 8 KiB) is mapped from the OS and unmapped when
-//! freed, as glibc's allocator does above its mmap threshold; small pages stay in the
-//! arena and are kept. The resident peak fell to 1.95 GB at 100,000 parts and from
-//! 244-270 to 219-225 MB at 10,000, for a page fault per 4 KiB of those pages
-//! (BENCHMARKS.md, "Session 16").
+//! leaves behind a run of freed blocks each too small for its next size: in `asmkb bt`
+//! those stayed resident to the end (at 100,000 parts a resident peak of 2.16 GB for a
+//! heap peak of 1.77 GB). [`LargePagesFromOs`] maps mimalloc's pages above
+//! [`HUGE_BLOCK_KIB`] (its medium, large and huge pages, which hold the blocks above
+//! 8 KiB) from the OS while it lives, and they go back to the OS when freed, as glibc's
+//! allocator does above its mmap threshold; small pages stay in the arena and are
+//! kept. `asmkb bt` takes it for the whole pipeline: the resident peak fell to
+//! 1.94 GB at 100,000 parts and from 244-270 to 218 MB at 10,000, for a page fault per
+//! 4 KiB of those pages. It is not the process's setting because a loop that frees and
+//! allocates a large buffer then faults its pages in every time: a 16,000-way SPARQL
+//! UNION took 58 s instead of 21 s with 11 million page faults (BENCHMARKS.md,
+//! "Session 16"). Returning freed memory at stage boundaries instead (a purge delay
+//! that waits for a forced collection) gave 2.10 GB and 40 s at 100,000 parts.
 
 /// mimalloc's `mi_option_purge_delay` (index 15 of `mi_option_e` in `mimalloc.h`, v2
 /// and v3; libmimalloc-sys names no constant for it).
@@ -27,36 +32,78 @@ const MI_OPTION_PURGE_DELAY: libmimalloc_sys::mi_option_t = 15;
 /// unit): larger pages come from the OS directly.
 const MI_OPTION_ARENA_MAX_OBJECT_SIZE: libmimalloc_sys::mi_option_t = 45;
 
-/// mimalloc pages above this many KiB are mapped from the OS and unmapped when freed
-/// (64 and 256 KiB kept 225 MB resident at 10,000 parts, 1 MiB 219 MB, 4 MiB 248 MB).
+/// mimalloc pages above this many KiB are mapped from the OS and unmapped when freed,
+/// while a [`LargePagesFromOs`] lives (64 and 256 KiB kept 225 MB resident at 10,000
+/// parts, 1 MiB 218 MB, 4 MiB 248 MB).
 pub const HUGE_BLOCK_KIB: std::ffi::c_long = 1024;
 
-/// Never purge freed memory back to the OS (mimalloc's `purge_delay = -1`), except
-/// pages above [`HUGE_BLOCK_KIB`], which are unmapped when freed. Call it first thing
-/// in `main`; it is harmless when mimalloc is not the global allocator.
+/// Never purge freed memory back to the OS (mimalloc's `purge_delay = -1`). Call it
+/// first thing in `main`; it is harmless when mimalloc is not the global allocator.
 pub fn keep_freed_memory() {
-    // SAFETY: `mi_option_set` writes one option word; any value is valid for these
-    // options, and it is called before the process starts other threads.
-    unsafe {
-        libmimalloc_sys::mi_option_set(MI_OPTION_PURGE_DELAY, -1);
-        libmimalloc_sys::mi_option_set(MI_OPTION_ARENA_MAX_OBJECT_SIZE, HUGE_BLOCK_KIB);
+    // SAFETY: `mi_option_set` writes one option word; any value is valid for this
+    // option, and it is called before the process starts other threads.
+    unsafe { libmimalloc_sys::mi_option_set(MI_OPTION_PURGE_DELAY, -1) }
+}
+
+/// While it lives, mimalloc maps its pages above [`HUGE_BLOCK_KIB`] from the OS and
+/// unmaps them when they are freed; dropping it restores the previous setting. For a
+/// batch pipeline whose buffers grow (`asmkb bt`), not for a server: the option is the
+/// process's, not the thread's.
+pub struct LargePagesFromOs {
+    previous: std::ffi::c_long,
+}
+
+impl LargePagesFromOs {
+    pub fn enable() -> LargePagesFromOs {
+        // SAFETY: reads and writes one option word; any value is valid for it.
+        let previous = unsafe {
+            let p = libmimalloc_sys::mi_option_get(MI_OPTION_ARENA_MAX_OBJECT_SIZE);
+            libmimalloc_sys::mi_option_set(MI_OPTION_ARENA_MAX_OBJECT_SIZE, HUGE_BLOCK_KIB);
+            p
+        };
+        LargePagesFromOs { previous }
+    }
+}
+
+impl Drop for LargePagesFromOs {
+    fn drop(&mut self) {
+        // SAFETY: writes one option word back.
+        unsafe { libmimalloc_sys::mi_option_set(MI_OPTION_ARENA_MAX_OBJECT_SIZE, self.previous) }
     }
 }
 
 #[cfg(test)]
 mod tests {
     #[test]
-    fn the_purge_delay_is_set_to_never_and_huge_blocks_go_to_the_os() {
+    fn the_purge_delay_is_set_to_never() {
         super::keep_freed_memory();
-        // SAFETY: reads one option word each.
-        let (delay, huge) = unsafe {
-            (
-                libmimalloc_sys::mi_option_get(super::MI_OPTION_PURGE_DELAY),
-                libmimalloc_sys::mi_option_get(super::MI_OPTION_ARENA_MAX_OBJECT_SIZE),
-            )
-        };
-        assert_eq!(delay, -1);
-        assert_eq!(huge, super::HUGE_BLOCK_KIB);
+        // SAFETY: reads one option word.
+        let v = unsafe { libmimalloc_sys::mi_option_get(super::MI_OPTION_PURGE_DELAY) };
+        assert_eq!(v, -1);
+    }
+
+    /// Large pages come from the OS while the guard lives; the setting is restored.
+    #[test]
+    fn large_pages_come_from_the_os_while_the_guard_lives() {
+        // SAFETY: reads one option word.
+        let get =
+            || unsafe { libmimalloc_sys::mi_option_get(super::MI_OPTION_ARENA_MAX_OBJECT_SIZE) };
+        let before = get();
+        {
+            let _g = super::LargePagesFromOs::enable();
+            assert_eq!(get(), super::HUGE_BLOCK_KIB);
+            // a block on a page from the OS is mimalloc's, writable, and freed
+            // SAFETY: an 8 MiB block is allocated, written within its size and freed once.
+            unsafe {
+                let p = libmimalloc_sys::mi_malloc(8 << 20).cast::<u8>();
+                assert!(!p.is_null());
+                p.write_bytes(7, 8 << 20);
+                assert_eq!(*p.add((8 << 20) - 1), 7);
+                assert!(libmimalloc_sys::mi_is_in_heap_region(p.cast()));
+                libmimalloc_sys::mi_free(p.cast());
+            }
+        }
+        assert_eq!(get(), before);
     }
 }
 

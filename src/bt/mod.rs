@@ -66,7 +66,7 @@ pub use model::{BehaviorTreeDoc, Node, TreeDef};
 pub use picture::{doc_to_svg, tree_to_svg};
 pub use sim::{Fault, FaultHook, SimEvent, SimState, SimWorld};
 pub use synth::{
-    ActionTemplate, PrecompiledRepair, RepairKind, RepairPolicy, RepairScope, Verifier, synthesize,
-    synthesize_owned,
+    ActionTemplate, PrecompiledRepair, RepairKind, RepairPolicy, RepairScope, Synthesized,
+    Verifier, synthesize, synthesize_staged,
 };
 pub use xml::{parse_xml, read_xml, write_xml};

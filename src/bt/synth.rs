@@ -215,22 +215,18 @@ pub fn synthesize(plan: &TaskPlan, repairs: &RepairPolicy) -> Result<BehaviorTre
     Ok(Synth::new(plan, repairs)?.run()?.finish())
 }
 
-/// [`synthesize`], consuming the plan: the plan and the synthesizer's indexes are
-/// dropped before the main tree's task nodes become [`Node`]s, so a large mission never
-/// holds the task plan and the finished tree at once (`asmkb bt`; at 10,000 parts they
-/// are 116 and 42 MB).
-pub fn synthesize_owned(
-    plan: TaskPlan,
-    repairs: &RepairPolicy,
-) -> Result<BehaviorTreeDoc, BtError> {
-    let built = Synth::new(&plan, repairs)?.run()?;
-    drop(plan);
-    Ok(built.finish())
+/// [`synthesize`] in two steps: the tree with its task nodes still in a compact arena
+/// (a tenth of their size as [`Node`]s), which borrows nothing from the plan, and then
+/// [`Synthesized::finish`]. A caller that drops the plan in between never holds the
+/// task plan and the finished tree at once (`asmkb bt`; at 10,000 parts they are 116
+/// and 42 MB).
+pub fn synthesize_staged(plan: &TaskPlan, repairs: &RepairPolicy) -> Result<Synthesized, BtError> {
+    Synth::new(plan, repairs)?.run()
 }
 
-/// A synthesized document whose main tree's task nodes are still arena nodes (a tenth
-/// of their size as [`Node`]s); it borrows nothing from the plan.
-struct Built {
+/// A synthesized document whose main tree's task nodes are still arena nodes
+/// ([`synthesize_staged`]).
+pub struct Synthesized {
     s: Interner,
     /// The task nodes, copied out of the per-task scratch arena.
     kept: Arena,
@@ -240,9 +236,10 @@ struct Built {
     models: Vec<NodeManifest>,
 }
 
-impl Built {
-    fn finish(self) -> BehaviorTreeDoc {
-        let Built {
+impl Synthesized {
+    /// The document, its task nodes made [`Node`]s.
+    pub fn finish(self) -> BehaviorTreeDoc {
+        let Synthesized {
             s,
             kept,
             roots,
@@ -759,7 +756,7 @@ impl<'a> Synth<'a> {
         }
     }
 
-    fn run(mut self) -> Result<Built, BtError> {
+    fn run(mut self) -> Result<Synthesized, BtError> {
         self.learn_port_names();
         let plan = self.plan;
         let mut kept = Arena::default();
@@ -848,7 +845,7 @@ impl<'a> Synth<'a> {
             roots.push(self.a.copy_into(node, &mut kept));
         }
         let models = self.models();
-        Ok(Built {
+        Ok(Synthesized {
             s: self.s,
             kept,
             roots,

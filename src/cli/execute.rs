@@ -97,6 +97,8 @@ pub fn cmd_bt(
     mission: &Path,
     out: &BtOutputs,
 ) -> Result<(), Failure> {
+    // a batch whose buffers grow: their freed pages go back to the OS (allocator docs)
+    let _large = crate::allocator::LargePagesFromOs::enable();
     // the plans without the KB, and the task plan dropped before the tree is made of
     // nodes: a large mission never holds the store, the task plan and the tree at once
     let (p, warnings) =
@@ -107,9 +109,10 @@ pub fn cmd_bt(
         task_plan,
         policy,
     } = p;
-    // the plan is dropped inside, before the main tree becomes nodes
-    let doc = bt::synthesize_owned(task_plan, &policy).map_err(|e| invalid(&e))?;
-    drop(policy);
+    // the plan is dropped before the tree becomes nodes
+    let staged = bt::synthesize_staged(&task_plan, &policy).map_err(|e| invalid(&e))?;
+    drop((task_plan, policy));
+    let doc = staged.finish();
     crate::allocator::mark("tree");
     rules.plan.check_tree(&doc, "the synthesized tree")?;
     let xml = bt::write_xml(&doc);
