@@ -25,6 +25,12 @@ fn hash_term(t: TermRef<'_>) -> u64 {
     h.finish()
 }
 
+fn hash_triple(t: TripleRef<'_>) -> u64 {
+    let mut h = FxHasher::default();
+    t.hash(&mut h);
+    h.finish()
+}
+
 fn hash_ids(t: &[u32; 3]) -> u64 {
     let mut h = FxHasher::default();
     t.hash(&mut h);
@@ -181,8 +187,8 @@ pub(crate) struct Provenance {
     /// A triple written again: its number -> the first writing's.
     again: FxHashMap<u32, u32>,
     /// Triples whose position is given otherwise (the geometry graph's); these come
-    /// first.
-    other: FxHashMap<Triple, Location>,
+    /// first. Found by a borrowed triple's hash, so that a lookup builds no triple.
+    other: HashTable<(Triple, Location)>,
 }
 
 impl Provenance {
@@ -240,7 +246,8 @@ impl Provenance {
         if self.other.is_empty() {
             return None;
         }
-        self.other.get(&t.into_owned())
+        let (_, l) = self.other.find(hash_triple(t), |(k, _)| k.as_ref() == t)?;
+        Some(l)
     }
 
     /// The file and line of `t` (line 0: the file only).
@@ -278,7 +285,7 @@ impl Provenance {
 
     /// Where `t` was written.
     pub fn get(&self, t: &Triple) -> Option<Location> {
-        if let Some(l) = self.other.get(t) {
+        if let Some(l) = self.given(t.as_ref()) {
             return Some(l.clone());
         }
         let (file, line, column) = self.mission.position(self.find(t.as_ref())?);
@@ -292,12 +299,24 @@ impl Provenance {
     /// Records where a triple we added was written (it takes precedence over a mission
     /// position of the same triple).
     pub fn insert(&mut self, t: Triple, loc: Location) {
-        self.other.insert(t, loc);
+        let h = hash_triple(t.as_ref());
+        match self.other.find_mut(h, |(k, _)| *k == t) {
+            Some((_, l)) => *l = loc,
+            None => {
+                self.other
+                    .insert_unique(h, (t, loc), |(k, _)| hash_triple(k.as_ref()));
+            }
+        }
     }
 
     /// Forgets a position given by [`Provenance::insert`].
     pub fn remove(&mut self, t: &Triple) {
-        self.other.remove(t);
+        if let Ok(entry) = self
+            .other
+            .find_entry(hash_triple(t.as_ref()), |(k, _)| k == t)
+        {
+            entry.remove();
+        }
     }
 }
 
