@@ -755,9 +755,7 @@ impl Workspace {
         done: &[String],
     ) -> Result<(Plans, Vec<Diagnostic>), Failure> {
         let r = self.reason(Some(mission))?;
-        let (inputs, mission_plan, warnings) = Self::task_inputs_consuming(r, done)?;
-        let mission = mission_plan.mission.clone();
-        drop(mission_plan);
+        let (inputs, mission, warnings) = Self::task_inputs_consuming(r, done)?;
         crate::allocator::mark("task inputs");
         let (task_plan, policy) = self.plan_tasks(inputs)?;
         crate::allocator::mark("task plan");
@@ -781,12 +779,14 @@ impl Workspace {
     }
 
     /// [`Workspace::task_inputs`], dropping the rules' model as soon as the task facts'
-    /// rows are read from it and the KB once the facts are assembled, so the store, the
-    /// facts and the task problem are never held at once; the KB's warnings come back.
+    /// rows are read from it, the KB once the facts are assembled and the mission plan
+    /// once the task problem is made from it, so the store, the facts and the task
+    /// problem are never held at once. The mission's name and the KB's warnings come
+    /// back beside the inputs.
     fn task_inputs_consuming(
         r: Reasoned,
         done: &[String],
-    ) -> Result<(TaskInputs, MissionPlan, Vec<Diagnostic>), Failure> {
+    ) -> Result<(TaskInputs, String, Vec<Diagnostic>), Failure> {
         let head = Self::mission_and_domain(&r, done)?;
         let Reasoned {
             kb,
@@ -803,7 +803,7 @@ impl Workspace {
         crate::allocator::mark("kb dropped");
         let problem = facts.problem(&head.mission_plan).map_err(|e| invalid(&e))?;
         let (inputs, mission_plan) = head.with(problem);
-        Ok((inputs, mission_plan, warnings))
+        Ok((inputs, mission_plan.mission, warnings))
     }
 
     /// The mission plan (replanned from the attachments `done`), the task domain and the

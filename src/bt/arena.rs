@@ -185,8 +185,6 @@ impl Arena {
         }
     }
 
-    /// The [`Node`] tree of `root`, each attribute value `v` of a node `id` written as
-    /// `value(id, v)`.
     /// Copies the tree under `root` into `dst` (sharing expanded, as
     /// [`Arena::to_node`] does); returns its root there.
     pub(crate) fn copy_into(&self, root: NodeRef, dst: &mut Arena) -> NodeRef {
@@ -198,6 +196,8 @@ impl Arena {
         dst.node(self.id(root), self.attrs(root).iter().copied(), &kids)
     }
 
+    /// The [`Node`] tree of `root`, each attribute value `v` of a node `id` written as
+    /// `value(id, v)`.
     pub(crate) fn to_node(
         &self,
         root: NodeRef,

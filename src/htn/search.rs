@@ -1453,7 +1453,7 @@ fn search(
             }),
         });
     }
-    // the vector doubled as it grew: up to half its bytes are spare
+    // up to a sixteenth of the projected length is spare (`reserve_projected`)
     primitives.shrink_to_fit();
     Ok((tasks, primitives))
 }

@@ -60,7 +60,7 @@ use std::sync::Arc;
 use crate::fxhash::{FxHashMap, FxHashSet};
 
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
-use oxigraph::model::{NamedNode, Triple};
+use oxigraph::model::{NamedNode, NamedNodeRef, TripleRef};
 
 use super::{KnowledgeBase, local_name};
 use crate::diag::Location;
@@ -1042,12 +1042,12 @@ fn assemble(
             "movingPart" => f.moving = Some(id_of(o)),
             _ => {
                 f.passive.push(id_of(o));
-                let t = Triple::new(
-                    NamedNode::new_unchecked(a_iri.to_string()),
-                    involves.clone(),
-                    NamedNode::new_unchecked(o.to_string()),
+                let t = TripleRef::new(
+                    NamedNodeRef::new_unchecked(a_iri),
+                    involves.as_ref(),
+                    NamedNodeRef::new_unchecked(o),
                 );
-                passive_loc.insert((a.clone(), id_of(o)), prov.get(&t));
+                passive_loc.insert((a.clone(), id_of(o)), prov.get(t));
             }
         }
     }

@@ -19,7 +19,8 @@ use std::path::{Path, PathBuf};
 
 use nalgebra::{Point3, Quaternion, Translation3, UnitQuaternion, Vector3};
 use oxigraph::model::{
-    GraphName, GraphNameRef, Literal, NamedNode, NamedOrBlankNode, Quad, Term, Triple,
+    GraphName, GraphNameRef, Literal, NamedNode, NamedNodeRef, NamedOrBlankNode, Quad, Term,
+    Triple, TripleRef,
 };
 
 use super::reason::ReasonError;
@@ -400,9 +401,9 @@ impl KnowledgeBase {
             let NamedOrBlankNode::NamedNode(p) = &q.subject else {
                 continue;
             };
-            let t = Triple::new(q.subject.clone(), pred.clone(), q.object.clone());
-            let loc = match self.provenance.get(&t) {
-                Some(l) => l.clone(),
+            let t = TripleRef::new(q.subject.as_ref(), pred.as_ref(), q.object.as_ref());
+            let loc = match self.provenance.get(t) {
+                Some(l) => l,
                 None => {
                     let file = self.graph_display(&q.graph_name);
                     texts
@@ -809,10 +810,10 @@ pub fn compare_blocked_by(kb: &KnowledgeBase, model: &Model, g: &Grounding) -> V
         };
         let loc = kb
             .mission_provenance()
-            .get(&Triple::new(
-                NamedNode::new_unchecked(a.to_string()),
-                blocked_by.clone(),
-                NamedNode::new_unchecked(p.to_string()),
+            .get(TripleRef::new(
+                NamedNodeRef::new_unchecked(a),
+                blocked_by.as_ref(),
+                NamedNodeRef::new_unchecked(p),
             ))
             .unwrap_or_else(|| Location::file_only(&info.file));
         declared.push((a_id, p_id, loc));

@@ -639,7 +639,7 @@ impl KnowledgeBase {
     /// Where a triple was written, when we know it (mission triples have a line and
     /// column; Turtle triples name their file through their graph).
     pub fn provenance_of(&self, t: &Triple) -> Option<Location> {
-        if let Some(l) = self.provenance.get(t) {
+        if let Some(l) = self.provenance.get(t.as_ref()) {
             return Some(l);
         }
         let store = self.store_for(t.predicate.as_str()).ok()?;

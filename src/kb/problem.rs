@@ -10,7 +10,7 @@
 
 use std::collections::HashMap;
 
-use oxigraph::model::{NamedNode, Triple};
+use oxigraph::model::{NamedNode, NamedNodeRef, TripleRef};
 use petgraph::unionfind::UnionFind;
 
 use super::{KnowledgeBase, local_name};
@@ -121,10 +121,10 @@ impl KnowledgeBase {
                 continue;
             };
             let written = |pred: &NamedNode| {
-                self.mission_provenance().get(&Triple::new(
-                    NamedNode::new_unchecked(a),
-                    pred.clone(),
-                    NamedNode::new_unchecked(p),
+                self.mission_provenance().get(TripleRef::new(
+                    NamedNodeRef::new_unchecked(a),
+                    pred.as_ref(),
+                    NamedNodeRef::new_unchecked(p),
                 ))
             };
             let loc = written(&blocked_by)
@@ -177,10 +177,10 @@ impl KnowledgeBase {
                 idx.sort();
                 let loc = self
                     .mission_provenance()
-                    .get(&Triple::new(
-                        NamedNode::new_unchecked(g.as_str()),
-                        rdf_type.clone(),
-                        group_type.clone(),
+                    .get(TripleRef::new(
+                        NamedNodeRef::new_unchecked(g),
+                        rdf_type.as_ref(),
+                        group_type.as_ref(),
                     ))
                     .unwrap_or_else(|| Location::file_only(&info.file));
                 Group { members: idx, loc }

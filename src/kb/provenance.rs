@@ -19,19 +19,9 @@ use oxigraph::model::{NamedNodeRef, NamedOrBlankNodeRef, Term, TermRef, Triple, 
 use crate::diag::Location;
 use crate::fxhash::{FxHashMap, FxHasher};
 
-fn hash_term(t: TermRef<'_>) -> u64 {
-    let mut h = FxHasher::default();
-    t.hash(&mut h);
-    h.finish()
-}
-
-fn hash_triple(t: TripleRef<'_>) -> u64 {
-    let mut h = FxHasher::default();
-    t.hash(&mut h);
-    h.finish()
-}
-
-fn hash_ids(t: &[u32; 3]) -> u64 {
+/// The hash the tables below file a term, a triple or a triple's numbers by (a
+/// borrowed term or triple hashes as its owned form's `as_ref()`).
+fn hash_of(t: impl Hash) -> u64 {
     let mut h = FxHasher::default();
     t.hash(&mut h);
     h.finish()
@@ -48,7 +38,7 @@ impl Terms {
     fn id(&self, t: TermRef<'_>) -> Option<u32> {
         let terms = &self.terms;
         self.index
-            .find(hash_term(t), |&i| terms[i as usize].as_ref() == t)
+            .find(hash_of(t), |&i| terms[i as usize].as_ref() == t)
             .copied()
     }
 
@@ -69,8 +59,8 @@ impl Terms {
     fn insert(&mut self, t: Term) -> u32 {
         let n = self.terms.len() as u32;
         let terms = &self.terms;
-        self.index.insert_unique(hash_term(t.as_ref()), n, |&i| {
-            hash_term(terms[i as usize].as_ref())
+        self.index.insert_unique(hash_of(t.as_ref()), n, |&i| {
+            hash_of(terms[i as usize].as_ref())
         });
         self.terms.push(t);
         n
@@ -224,14 +214,14 @@ impl Provenance {
     fn number(&mut self, n: u32) {
         let ids = &self.mission.triples;
         let t = ids[n as usize];
-        let h = hash_ids(&t);
+        let h = hash_of(t);
         match self.index.find(h, |&i| ids[i as usize] == t) {
             Some(&first) => {
                 self.again.insert(n, first);
             }
             None => {
                 self.index
-                    .insert_unique(h, n, |&i| hash_ids(&ids[i as usize]));
+                    .insert_unique(h, n, |&i| hash_of(ids[i as usize]));
             }
         }
     }
@@ -246,7 +236,7 @@ impl Provenance {
         if self.other.is_empty() {
             return None;
         }
-        let (_, l) = self.other.find(hash_triple(t), |(k, _)| k.as_ref() == t)?;
+        let (_, l) = self.other.find(hash_of(t), |(k, _)| k.as_ref() == t)?;
         Some(l)
     }
 
@@ -277,18 +267,16 @@ impl Provenance {
     fn find(&self, t: TripleRef<'_>) -> Option<usize> {
         let ids = self.mission.ids(t)?;
         let all = &self.mission.triples;
-        let i = *self
-            .index
-            .find(hash_ids(&ids), |&i| all[i as usize] == ids)?;
+        let i = *self.index.find(hash_of(ids), |&i| all[i as usize] == ids)?;
         Some(i as usize)
     }
 
     /// Where `t` was written.
-    pub fn get(&self, t: &Triple) -> Option<Location> {
-        if let Some(l) = self.given(t.as_ref()) {
+    pub fn get(&self, t: TripleRef<'_>) -> Option<Location> {
+        if let Some(l) = self.given(t) {
             return Some(l.clone());
         }
-        let (file, line, column) = self.mission.position(self.find(t.as_ref())?);
+        let (file, line, column) = self.mission.position(self.find(t)?);
         Some(Location::shared(
             file.clone(),
             line as usize,
@@ -299,22 +287,19 @@ impl Provenance {
     /// Records where a triple we added was written (it takes precedence over a mission
     /// position of the same triple).
     pub fn insert(&mut self, t: Triple, loc: Location) {
-        let h = hash_triple(t.as_ref());
+        let h = hash_of(t.as_ref());
         match self.other.find_mut(h, |(k, _)| *k == t) {
             Some((_, l)) => *l = loc,
             None => {
                 self.other
-                    .insert_unique(h, (t, loc), |(k, _)| hash_triple(k.as_ref()));
+                    .insert_unique(h, (t, loc), |(k, _)| hash_of(k.as_ref()));
             }
         }
     }
 
     /// Forgets a position given by [`Provenance::insert`].
     pub fn remove(&mut self, t: &Triple) {
-        if let Ok(entry) = self
-            .other
-            .find_entry(hash_triple(t.as_ref()), |(k, _)| k == t)
-        {
+        if let Ok(entry) = self.other.find_entry(hash_of(t.as_ref()), |(k, _)| k == t) {
             entry.remove();
         }
     }
@@ -356,7 +341,7 @@ mod tests {
         ]));
         assert_eq!(r, 0..4);
         assert_eq!(p.mission(r.clone()).count(), 4);
-        assert_eq!(p.get(&triple("a", 1)), Some(m(1)));
+        assert_eq!(p.get(triple("a", 1).as_ref()), Some(m(1)));
         assert_eq!(p.file_line(triple("b", 2).as_ref()), Some(("m.yaml", 2)));
         // by number: the repeated triple has its first line, the other file's its own
         let by_number: Vec<_> = (0..4).map(|i| p.file_line_at(i)).collect();
@@ -371,17 +356,17 @@ mod tests {
         );
         assert_eq!(p.file_line_at(99), None);
         assert_eq!(
-            p.get(&triple("c", 3)),
+            p.get(triple("c", 3).as_ref()),
             Some(Location::new("other.yaml", 4, 1))
         );
-        assert_eq!(p.get(&triple("d", 4)), None);
+        assert_eq!(p.get(triple("d", 4).as_ref()), None);
         let r2 = p.add_mission(table(vec![(triple("d", 4), m(7))]));
         assert_eq!(r2, 4..5);
-        assert_eq!(p.get(&triple("d", 4)), Some(m(7)));
+        assert_eq!(p.get(triple("d", 4).as_ref()), Some(m(7)));
         p.insert(triple("a", 1), Location::file_only("geometry"));
         assert_eq!(p.file_line(triple("a", 1).as_ref()), Some(("geometry", 0)));
         p.remove(&triple("a", 1));
-        assert_eq!(p.get(&triple("a", 1)), Some(m(1)));
+        assert_eq!(p.get(triple("a", 1).as_ref()), Some(m(1)));
         // a triple of another file keeps its file after a geometry position comes and
         // goes, and a file written after it is its own run
         p.insert(triple("c", 3), Location::file_only("geometry"));
@@ -391,6 +376,6 @@ mod tests {
         for i in 0..2000 {
             p.add_mission(table(vec![(triple("many", i), m(i as usize + 10))]));
         }
-        assert_eq!(p.get(&triple("many", 1234)), Some(m(1244)));
+        assert_eq!(p.get(triple("many", 1234).as_ref()), Some(m(1244)));
     }
 }
