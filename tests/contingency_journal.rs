@@ -182,7 +182,7 @@ fn attaching_actions(p: &Pipeline) -> BTreeSet<String> {
     p.task_plan
         .primitives
         .iter()
-        .filter(|x| x.add.iter().any(|a| a.name == "attached"))
+        .filter(|x| x.add().iter().any(|a| a.name == "attached"))
         .map(|x| asmkb::bt::synth::action_id(&x.name))
         .collect()
 }

@@ -545,15 +545,15 @@ fn free_variables_bind_in_string_order_and_failures_name_the_clause() {
     let p = &plan.primitives[1];
     assert_eq!(p.params.get("attachment").unwrap(), "a1x+a1y");
     assert_eq!(
-        p.add.iter().map(|a| a.to_string()).collect::<Vec<_>>(),
+        p.add().iter().map(|a| a.to_string()).collect::<Vec<_>>(),
         ["holding(arm9, p2)", "attached(a1x)", "attached(a1y)"]
     );
     assert_eq!(
-        p.post.to_string(),
+        p.post().to_string(),
         "holding(arm9, p2) & attached(a1x) & attached(a1y)"
     );
     assert_eq!(
-        p.pre.to_string(),
+        p.pre().to_string(),
         "gripper-empty(arm9) & (part(p2) | tool(p2))"
     );
     assert_eq!(plan.tasks[1].skills[0].skill, "pickUp");

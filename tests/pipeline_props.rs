@@ -462,7 +462,7 @@ proptest! {
             .task_plan
             .primitives
             .iter()
-            .filter(|p| p.add.iter().any(|a| a.name == "attached"))
+            .filter(|p| p.add().iter().any(|a| a.name == "attached"))
             .map(|p| bt::synth::action_id(&p.name))
             .collect();
         let (ws, _) = settings();

@@ -224,12 +224,12 @@ impl Arena {
 
 const NO_ATOM: u32 = u32::MAX;
 
-/// Dense ids for a set of atoms borrowed from the plan, found by name and arguments.
+/// Dense ids for a set of atoms, found by name and arguments.
 #[derive(Debug, Default)]
-pub(crate) struct AtomIndex<'a> {
+pub(crate) struct AtomIndex {
     /// hash -> the last atom of that hash (the others chained through `next`)
     heads: FxHashMap<u64, u32>,
-    atoms: Vec<&'a Atom>,
+    atoms: Vec<Atom>,
     next: Vec<u32>,
 }
 
@@ -243,7 +243,7 @@ fn atom_hash<'x>(name: &str, args: impl Iterator<Item = &'x str>) -> u64 {
     h.finish()
 }
 
-impl<'a> AtomIndex<'a> {
+impl AtomIndex {
     /// The id of the atom `name(args)`, if indexed.
     pub(crate) fn find<'x>(
         &self,
@@ -252,7 +252,7 @@ impl<'a> AtomIndex<'a> {
     ) -> Option<u32> {
         let mut i = *self.heads.get(&atom_hash(name, args.clone()))?;
         while i != NO_ATOM {
-            let a = self.atoms[i as usize];
+            let a = &self.atoms[i as usize];
             if a.name == name
                 && a.args
                     .iter()
@@ -267,7 +267,7 @@ impl<'a> AtomIndex<'a> {
     }
 
     /// The id of `a`, indexing it if new; `true` with a new id.
-    pub(crate) fn insert(&mut self, a: &'a Atom) -> (u32, bool) {
+    pub(crate) fn insert(&mut self, a: Atom) -> (u32, bool) {
         let args = a.args.iter().map(smol_str::SmolStr::as_str);
         if let Some(i) = self.find(&a.name, args.clone()) {
             return (i, false);
@@ -306,7 +306,7 @@ mod tests {
         })
         .collect();
         let mut ix = AtomIndex::default();
-        let ids: Vec<(u32, bool)> = atoms.iter().map(|a| ix.insert(a)).collect();
+        let ids: Vec<(u32, bool)> = atoms.iter().map(|a| ix.insert(a.clone())).collect();
         assert_eq!(
             ids,
             vec![

@@ -182,10 +182,10 @@ enum Pres {
 }
 
 impl Pres {
-    fn get(&self, i: usize) -> &Cnf {
+    fn get(&self, i: usize) -> std::borrow::Cow<'_, Cnf> {
         match self {
-            Pres::Shared(plan) => &plan.primitives[i].pre,
-            Pres::Copied(v) => &v[i],
+            Pres::Shared(plan) => std::borrow::Cow::Owned(plan.primitives[i].pre()),
+            Pres::Copied(v) => std::borrow::Cow::Borrowed(&v[i]),
         }
     }
 }
@@ -212,7 +212,7 @@ pub struct SimModel {
 impl SimModel {
     /// The model of `plan`, keeping a copy of its preconditions.
     pub fn new(plan: &TaskPlan, doc: &BehaviorTreeDoc, policy: &RepairPolicy) -> SimModel {
-        let pres = Pres::Copied(plan.primitives.iter().map(|p| p.pre.clone()).collect());
+        let pres = Pres::Copied(plan.primitives.iter().map(|p| p.pre()).collect());
         SimModel::build(plan, pres, doc, policy)
     }
 
@@ -280,10 +280,10 @@ impl SimModel {
             .primitives
             .iter()
             .map(|p| Compiled {
-                pre: interner.compile(&p.pre),
-                post: interner.compile(&p.post),
-                add: p.add.iter().map(|a| interner.atom(a)).collect(),
-                del: p.del.iter().map(|a| interner.atom(a)).collect(),
+                pre: interner.compile(&p.pre()),
+                post: interner.compile(&p.post()),
+                add: p.add().iter().map(|a| interner.atom(a)).collect(),
+                del: p.del().iter().map(|a| interner.atom(a)).collect(),
             })
             .collect();
         let conditions = doc
@@ -582,25 +582,26 @@ impl SimWorld {
                     None
                 } else {
                     let k = self.state.first_failing(&c.pre, &unbound);
-                    Some(precondition(model.pres.get(index), k))
+                    Some(precondition(&model.pres.get(index), k))
                 }
             }
             Some(Found::Template(p)) => {
-                let pre = self.state.compile(&p.pre);
+                let p_pre = p.pre();
+                let pre = self.state.compile(&p_pre);
                 if self.state.cnf_holds(&pre, &unbound) {
                     if !skip_effects {
-                        for a in &p.del {
+                        for a in &p.del() {
                             self.state.remove(a);
                         }
-                        for a in &p.add {
+                        for a in &p.add() {
                             self.state.add(a);
                         }
                     }
-                    self.last_post = Some(LastPost::Owned(self.state.compile(&p.post)));
+                    self.last_post = Some(LastPost::Owned(self.state.compile(&p.post())));
                     None
                 } else {
                     let k = self.state.first_failing(&pre, &unbound);
-                    Some(precondition(&p.pre, k))
+                    Some(precondition(&p_pre, k))
                 }
             }
         };

@@ -21,7 +21,7 @@ use std::collections::{BTreeMap, BTreeSet, HashMap};
 use std::rc::Rc;
 
 use crate::fxhash::FxHashMap;
-use crate::htn::plan::{PlannedPrimitive, SkillUse, TaskPlan};
+use crate::htn::plan::{Formulas, PlannedPrimitive, SkillUse, TaskPlan};
 use crate::logic::{Arg, Atom, Bindings, Clause, Cnf, Literal, Name};
 
 use super::arena::{Arena, AtomIndex, EMPTY, Interner, NodeRef, Sym};
@@ -142,10 +142,12 @@ impl ActionTemplate {
                 })
                 .collect(),
             poses: crate::htn::Poses::new(),
-            pre: cnf(&self.pre),
-            post: cnf(&self.post),
-            add: atoms(&self.add),
-            del: atoms(&self.del),
+            formulas: Formulas::ground(
+                cnf(&self.pre),
+                cnf(&self.post),
+                atoms(&self.add),
+                atoms(&self.del),
+            ),
             computes: Vec::new(),
         }
     }
@@ -387,7 +389,7 @@ struct Synth<'a> {
     /// Per symbol, the [`ACTION`] ... [`VERIFIER`] kinds it was registered as.
     flags: Vec<u8>,
     /// The atoms of the plan's effects (the only ones the plan prefix changes).
-    atoms: AtomIndex<'a>,
+    atoms: AtomIndex,
     /// By atom id: the primitives adding (deleting) it, ascending.
     adders: Vec<Vec<usize>>,
     deleters: Vec<Vec<usize>>,
@@ -580,8 +582,8 @@ impl<'a> Synth<'a> {
             counts: FxHashMap::default(),
         };
         for (i, p) in plan.primitives.iter().enumerate() {
-            let del: Vec<u32> = p.del.iter().map(|a| me.atom_id(a)).collect();
-            let add: Vec<u32> = p.add.iter().map(|a| me.atom_id(a)).collect();
+            let del: Vec<u32> = p.del().into_iter().map(|a| me.atom_id(a)).collect();
+            let add: Vec<u32> = p.add().into_iter().map(|a| me.atom_id(a)).collect();
             for &a in &add {
                 me.adders[a as usize].push(i);
             }
@@ -602,7 +604,7 @@ impl<'a> Synth<'a> {
     }
 
     /// The id of an effect atom (made on first sight; [`Synth::new`] then sets `state`).
-    fn atom_id(&mut self, a: &'a Atom) -> u32 {
+    fn atom_id(&mut self, a: Atom) -> u32 {
         let (id, new) = self.atoms.insert(a);
         if new {
             self.adders.push(Vec::new());
@@ -733,7 +735,7 @@ impl<'a> Synth<'a> {
         let plan = self.plan;
         for (i, p) in plan.primitives.iter().enumerate() {
             let info = self.info(p, Some(i));
-            for c in p.pre.0.iter().chain(&p.post.0) {
+            for c in p.pre().0.iter().chain(&p.post().0) {
                 for l in &c.0 {
                     let key = (self.s.intern(&l.name), l.args.len());
                     let names = self
@@ -814,7 +816,7 @@ impl<'a> Synth<'a> {
                     .and_then(|&i| plan.primitives.get(i));
                 if let Some(last) = last {
                     // its unit, positive, ground clauses
-                    guard.extend(last.post.0.iter().filter_map(|c| match &c.0[..] {
+                    guard.extend(last.post().0.iter().filter_map(|c| match &c.0[..] {
                         [l] if !l.negated => l.atom(),
                         _ => None,
                     }));
@@ -1351,8 +1353,9 @@ impl<'a> Synth<'a> {
         visiting: &mut Vec<Option<usize>>,
     ) -> Result<NodeRef, BtError> {
         let info = self.info(p, at);
-        let mut seq = Vec::with_capacity(p.pre.0.len() + 2);
-        for c in &p.pre.0 {
+        let (pre, post) = (p.pre(), p.post());
+        let mut seq = Vec::with_capacity(pre.0.len() + 2);
+        for c in &pre.0 {
             let base = self.clause_node(c, Some(&info));
             let perceived =
                 c.0.iter()
@@ -1409,7 +1412,7 @@ impl<'a> Synth<'a> {
             .verifiers
             .iter()
             .position(|v| v.primitive == p.name)
-            && !p.post.0.is_empty()
+            && !post.0.is_empty()
         {
             let id = match self.verifier_ids[vi] {
                 Some(x) => x,
@@ -1422,7 +1425,7 @@ impl<'a> Synth<'a> {
                 }
             };
             let mut ports: Vec<(Sym, Sym)> = Vec::new();
-            for c in &p.post.0 {
+            for c in &post.0 {
                 for l in &c.0 {
                     for a in &l.args {
                         if let Arg::Const(x) = a
@@ -1445,7 +1448,7 @@ impl<'a> Synth<'a> {
             seq.push(self.a.node(id, ports, &[]));
         }
         let named = [(self.k.name, info.name)];
-        let mut node = match self.cnf_node(&p.post, Some(&info)) {
+        let mut node = match self.cnf_node(&post, Some(&info)) {
             Some(post) => {
                 let body = self.a.node(self.k.sequence, [], &seq);
                 self.a.node(self.k.fallback, named, &[post, body])
@@ -1614,10 +1617,7 @@ mod tests {
             poses: [("grasp".into(), nalgebra::Isometry3::identity())]
                 .into_iter()
                 .collect(),
-            pre: Cnf::default(),
-            post: Cnf::default(),
-            add,
-            del,
+            formulas: Formulas::ground(Cnf::default(), Cnf::default(), add, del),
             computes: Vec::new(),
         }
     }
@@ -1685,11 +1685,11 @@ mod tests {
             for a in add {
                 s.state[a as usize] = true;
             }
-            for a in &p.del {
+            for a in &p.del() {
                 state.remove(a);
             }
-            for a in &p.add {
-                state.add(a.clone());
+            for a in p.add() {
+                state.add(a);
             }
         }
         // adders and deleters index the plan's effects

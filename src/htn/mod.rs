@@ -35,7 +35,7 @@ pub use domain::{
     Subtask, TaskProblem,
 };
 pub use error::{Failure, HtnError, HtnLimits, LimitKind, MethodFailure};
-pub use plan::{Params, PlannedPrimitive, Poses, SkillUse, Task, TaskPlan};
+pub use plan::{Formulas, Lifted, Params, PlannedPrimitive, Poses, SkillUse, Task, TaskPlan};
 pub use render::TaskPlanText;
 pub use search::{ATTACHMENT_VAR, plan_tasks, plan_tasks_owned};
 pub use validate::{ValidationError, validate};

@@ -84,10 +84,10 @@ impl TaskPlan {
                 "arm": p.arm,
                 "params": p.params,
                 "poses": p.poses.iter().map(|(k, v)| (k.to_string(), pose_json(v))).collect::<serde_json::Map<_, _>>(),
-                "pre": clauses(&p.pre),
-                "post": clauses(&p.post),
-                "add": atoms(&mut p.add.iter()),
-                "del": atoms(&mut p.del.iter()),
+                "pre": clauses(&p.pre()),
+                "post": clauses(&p.post()),
+                "add": atoms(&mut p.add().iter()),
+                "del": atoms(&mut p.del().iter()),
             })).collect::<Vec<_>>(),
             "initial": atoms(&mut self.initial.0.iter()),
             "goal": atoms(&mut self.goal.iter()),
@@ -129,8 +129,8 @@ impl fmt::Display for TaskPlanText<'_> {
                 params_text(p),
                 arm_text(p)
             )?;
-            writeln!(s, "    pre  {}", p.pre)?;
-            writeln!(s, "    post {}", p.post)?;
+            writeln!(s, "    pre  {}", p.pre())?;
+            writeln!(s, "    post {}", p.post())?;
             for (k, pose) in &p.poses {
                 writeln!(s, "    pose {k} {}", pose_text(pose))?;
             }

@@ -20,6 +20,7 @@
 use std::collections::{BTreeMap, BTreeSet, HashSet};
 use std::ops::Bound;
 use std::rc::Rc;
+use std::sync::Arc;
 use std::time::Instant;
 
 use litemap::LiteMap;
@@ -28,8 +29,8 @@ use nalgebra::Isometry3;
 use super::domain::{Domain, Motion, TaskProblem};
 use super::error::{Failure, HtnError, HtnLimits, LimitKind, MethodFailure};
 use super::intern::{FxBuild, FxHashMap, Key, KeyBuf, NONE, Symbols};
-use super::plan::{PlannedPrimitive, SkillUse, Task, TaskPlan};
-use crate::logic::{Arg, Atom, Clause, Cnf, Literal, Name};
+use super::plan::{Formulas, Lifted, PlannedPrimitive, SkillUse, Task, TaskPlan};
+use crate::logic::{Arg, Atom, Cnf, Literal, Name};
 
 /// The variable that a motion binds to a set of attachments.
 pub const ATTACHMENT_VAR: &str = "attachment";
@@ -89,6 +90,8 @@ struct COp<'a> {
     vars: Vec<(&'a str, u32)>,
     mentions_target: bool,
     computes: &'a [String],
+    /// Its formulas over `vars`, shared by the primitives it plans.
+    lifted: Arc<Lifted>,
 }
 
 struct CSub<'a> {
@@ -250,9 +253,18 @@ impl<'a> Compiled<'a> {
                     .collect();
                 names.sort_unstable();
                 names.dedup();
+                let lifted = Arc::new(Lifted::new(
+                    op.pre.clone(),
+                    op.post.clone(),
+                    op.add.clone(),
+                    op.del.clone(),
+                    names.iter().map(|v| Name::from(*v)).collect(),
+                    ATTACHMENT_VAR,
+                ));
                 COp {
                     name: &op.name,
                     skill: &op.skill,
+                    lifted,
                     pre: c.cnf(&op.pre),
                     post: c.cnf(&op.post),
                     add: op.add.iter().map(|l| c.lit(l)).collect(),
@@ -518,50 +530,6 @@ impl<'a> Compiled<'a> {
         lits.into_iter()
             .find(|(l, att)| l.args.iter().any(|a| self.val(*a, b, *att) == NONE))
             .map(|(l, att)| self.lit_text(l, b, att))
-    }
-
-    fn ground_cnf(&self, goals: &[Goal], b: &[u32]) -> Cnf {
-        Cnf(goals
-            .iter()
-            .map(|g| {
-                Clause(
-                    g.clause
-                        .lits
-                        .iter()
-                        .map(|l| self.ground_lit(l, b, g.att))
-                        .collect(),
-                )
-            })
-            .collect())
-    }
-
-    fn ground_lit(&self, l: &CLit, b: &[u32], att: u32) -> Literal {
-        Literal {
-            negated: l.negated,
-            name: l.text.into(),
-            args: l
-                .args
-                .iter()
-                .map(|a| match self.val(*a, b, att) {
-                    NONE => Arg::Var(match a {
-                        CArg::Var(v) => self.vars.t.name(*v).into(),
-                        CArg::Const(_) => Name::default(),
-                    }),
-                    c => Arg::Const(self.syms.name(c).into()),
-                })
-                .collect(),
-        }
-    }
-
-    fn ground_atom(&self, l: &CLit, b: &[u32], att: u32) -> Atom {
-        Atom {
-            name: l.text.into(),
-            args: l
-                .args
-                .iter()
-                .map(|a| self.syms.name(self.val(*a, b, att)).into())
-                .collect(),
-        }
     }
 
     fn binds_of(&self, m: &Motion) -> Binds {
@@ -1163,12 +1131,6 @@ fn primitive(c: &Compiled, p: &Pending, step: usize) -> PlannedPrimitive {
         .filter(|(_, var, _)| op.vars.iter().any(|(_, id)| id == var) && c.bound(b, *var).is_some())
         .map(|(k, _, pose)| (Name::from(*k), *pose))
         .collect::<crate::htn::Poses>();
-    let atoms = |lits: &[CLit]| -> Vec<Atom> {
-        c.effect_instances(lits, b, atts)
-            .into_iter()
-            .map(|(l, att)| c.ground_atom(l, b, att))
-            .collect()
-    };
     let computes = op
         .computes
         .iter()
@@ -1183,10 +1145,14 @@ fn primitive(c: &Compiled, p: &Pending, step: usize) -> PlannedPrimitive {
         arm: Name::from(c.bound(b, c.vars.arm).unwrap_or_default()),
         params: exact(params),
         poses: exact(poses),
-        pre: c.ground_cnf(&c.goals(&op.pre, b, atts), b),
-        post: c.ground_cnf(&c.goals(&op.post, b, atts), b),
-        add: atoms(&op.add),
-        del: atoms(&op.del),
+        formulas: Formulas::lifted(
+            op.lifted.clone(),
+            op.vars
+                .iter()
+                .map(|&(_, id)| c.bound(b, id).map(Name::from))
+                .collect(),
+            atts.iter().map(|&a| Name::from(c.syms.name(a))).collect(),
+        ),
         computes,
     }
 }

@@ -5,10 +5,10 @@ use thiserror::Error;
 
 use std::collections::HashSet;
 
-use super::intern::{FxBuild, Key, KeyBuf, Symbols};
+use super::intern::{FxBuild, FxHashMap, Key, KeyBuf};
 use super::plan::TaskPlan;
 use crate::diag::Diagnostic;
-use crate::logic::{Arg, Atom, Cnf, Literal};
+use crate::logic::{Arg, Atom, Cnf, Literal, Name};
 
 /// What the replay found false.
 #[derive(Debug, Clone, PartialEq, Eq, Error)]
@@ -42,14 +42,36 @@ impl From<&ValidationError> for Diagnostic {
     }
 }
 
-/// The replayed state: interned atoms (membership only, so symbols are numbered as met).
-struct Replay<'p> {
-    syms: Symbols<'p>,
+/// Symbols numbered as met (membership only), owned: the plan grounds its effects
+/// when they are read.
+#[derive(Default)]
+struct Syms {
+    ids: FxHashMap<Name, u32>,
+}
+
+impl Syms {
+    fn intern(&mut self, x: &Name) -> u32 {
+        if let Some(&i) = self.ids.get(x.as_str()) {
+            return i;
+        }
+        let i = self.ids.len() as u32;
+        self.ids.insert(x.clone(), i);
+        i
+    }
+
+    fn id(&self, x: &str) -> Option<u32> {
+        self.ids.get(x).copied()
+    }
+}
+
+/// The replayed state: interned atoms.
+struct Replay {
+    syms: Syms,
     state: HashSet<Key, FxBuild>,
 }
 
-impl<'p> Replay<'p> {
-    fn key(&mut self, a: &'p Atom) -> Key {
+impl Replay {
+    fn key(&mut self, a: &Atom) -> Key {
         let mut k = KeyBuf::new(a.args.len() + 1);
         let s = k.slice_mut();
         s[0] = self.syms.intern(&a.name);
@@ -126,7 +148,7 @@ impl<'p> Replay<'p> {
 /// and the goal at the end.
 pub fn validate(plan: &TaskPlan) -> Result<(), ValidationError> {
     let mut r = Replay {
-        syms: Symbols::growing(),
+        syms: Syms::default(),
         state: HashSet::with_capacity_and_hasher(plan.initial.0.len(), FxBuild::default()),
     };
     for a in &plan.initial.0 {
@@ -134,7 +156,7 @@ pub fn validate(plan: &TaskPlan) -> Result<(), ValidationError> {
         r.state.insert(k);
     }
     for (i, p) in plan.primitives.iter().enumerate() {
-        if let Some((clause, ground)) = r.check(&p.pre) {
+        if let Some((clause, ground)) = r.check(&p.pre()) {
             return Err(if ground {
                 ValidationError::Precondition {
                     index: i,
@@ -149,17 +171,17 @@ pub fn validate(plan: &TaskPlan) -> Result<(), ValidationError> {
                 }
             });
         }
-        for a in &p.del {
+        for a in &p.del() {
             if r.holds(a) {
                 let k = r.key(a);
                 r.state.remove(&k);
             }
         }
-        for a in &p.add {
+        for a in &p.add() {
             let k = r.key(a);
             r.state.insert(k);
         }
-        if let Some((clause, ground)) = r.check(&p.post) {
+        if let Some((clause, ground)) = r.check(&p.post()) {
             return Err(if ground {
                 ValidationError::Postcondition {
                     index: i,

@@ -8,7 +8,7 @@ use asmkb::bt::{
     ActionTemplate, Ports, PrecompiledRepair, RepairKind, RepairPolicy, RepairScope, Status,
     Verifier, World,
 };
-use asmkb::htn::plan::{PlannedPrimitive, SkillUse, Task, TaskPlan};
+use asmkb::htn::plan::{Formulas, PlannedPrimitive, SkillUse, Task, TaskPlan};
 use asmkb::logic::{Atom, Bindings, Cnf, State, parse_clause, parse_cnf};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion};
 
@@ -62,10 +62,12 @@ impl Builder {
                 .map(|(k, v)| ((*k).into(), (*v).into()))
                 .collect(),
             poses,
-            pre: cnf(pre),
-            post: cnf(post),
-            add: add.iter().map(|a| atom(a)).collect(),
-            del: del.iter().map(|a| atom(a)).collect(),
+            formulas: Formulas::ground(
+                cnf(pre),
+                cnf(post),
+                add.iter().map(|a| atom(a)).collect(),
+                del.iter().map(|a| atom(a)).collect(),
+            ),
             computes: Vec::new(),
         });
         index
@@ -400,14 +402,14 @@ pub fn plan_is_sound(plan: &TaskPlan) -> Result<State, String> {
         for su in &t.skills {
             for &i in &su.primitives {
                 let p = &plan.primitives[i];
-                if s.cnf(&p.pre, &Bindings::new()) != Some(true) {
-                    return Err(format!("{} (#{i}) pre {} fails", p.name, p.pre));
+                if s.cnf(&p.pre(), &Bindings::new()) != Some(true) {
+                    return Err(format!("{} (#{i}) pre {} fails", p.name, p.pre()));
                 }
-                for a in &p.del {
+                for a in &p.del() {
                     s.remove(a);
                 }
-                for a in &p.add {
-                    s.add(a.clone());
+                for a in p.add() {
+                    s.add(a);
                 }
             }
         }
