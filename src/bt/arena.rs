@@ -224,13 +224,17 @@ impl Arena {
 
 const NO_ATOM: u32 = u32::MAX;
 
-/// Dense ids for a set of atoms, found by name and arguments.
+/// Dense ids for a set of atoms, found by name and arguments; an atom is its interned
+/// name and arguments, consecutive in one vector.
 #[derive(Debug, Default)]
 pub(crate) struct AtomIndex {
     /// hash -> the last atom of that hash (the others chained through `next`)
     heads: FxHashMap<u64, u32>,
-    atoms: Vec<Atom>,
     next: Vec<u32>,
+    /// The atoms' symbols, each atom's name then its arguments.
+    syms: Vec<Sym>,
+    /// By atom, where its symbols end in `syms`.
+    ends: Vec<u32>,
 }
 
 fn atom_hash<'x>(name: &str, args: impl Iterator<Item = &'x str>) -> u64 {
@@ -244,21 +248,24 @@ fn atom_hash<'x>(name: &str, args: impl Iterator<Item = &'x str>) -> u64 {
 }
 
 impl AtomIndex {
-    /// The id of the atom `name(args)`, if indexed.
+    /// The symbols of atom `i`: its name, then its arguments.
+    pub(crate) fn atom(&self, i: u32) -> &[Sym] {
+        let i = i as usize;
+        let start = if i == 0 { 0 } else { self.ends[i - 1] as usize };
+        &self.syms[start..self.ends[i] as usize]
+    }
+
+    /// The id of the atom `name(args)`, if indexed (`s` interned its symbols).
     pub(crate) fn find<'x>(
         &self,
+        s: &Interner,
         name: &str,
         args: impl Iterator<Item = &'x str> + Clone,
     ) -> Option<u32> {
         let mut i = *self.heads.get(&atom_hash(name, args.clone()))?;
         while i != NO_ATOM {
-            let a = &self.atoms[i as usize];
-            if a.name == name
-                && a.args
-                    .iter()
-                    .map(smol_str::SmolStr::as_str)
-                    .eq(args.clone())
-            {
+            let a = self.atom(i);
+            if s.str(a[0]) == name && a[1..].iter().map(|&x| s.str(x)).eq(args.clone()) {
                 return Some(i);
             }
             i = self.next[i as usize];
@@ -266,21 +273,63 @@ impl AtomIndex {
         None
     }
 
-    /// The id of `a`, indexing it if new; `true` with a new id.
-    pub(crate) fn insert(&mut self, a: Atom) -> (u32, bool) {
+    /// The id of `a`, indexing it (its strings interned in `s`) if new; `true` with a
+    /// new id.
+    pub(crate) fn insert(&mut self, s: &mut Interner, a: &Atom) -> (u32, bool) {
         let args = a.args.iter().map(smol_str::SmolStr::as_str);
-        if let Some(i) = self.find(&a.name, args.clone()) {
+        if let Some(i) = self.find(s, &a.name, args.clone()) {
             return (i, false);
         }
-        let i = self.atoms.len() as u32;
+        let i = self.ends.len() as u32;
         let head = self
             .heads
             .entry(atom_hash(&a.name, args))
             .or_insert(NO_ATOM);
         self.next.push(*head);
         *head = i;
-        self.atoms.push(a);
+        self.syms.push(s.intern(&a.name));
+        self.syms.extend(a.args.iter().map(|x| s.intern(x)));
+        self.ends.push(self.syms.len() as u32);
         (i, true)
+    }
+
+    /// Number of atoms (ids are below it).
+    pub(crate) fn len(&self) -> usize {
+        self.ends.len()
+    }
+}
+
+/// Lists of `u32` by dense key, in one vector: key `k`'s list is
+/// `items[at[k]..at[k + 1]]`.
+#[derive(Debug, Default)]
+pub(crate) struct Lists {
+    at: Vec<u32>,
+    items: Vec<u32>,
+}
+
+impl Lists {
+    /// The lists of `keys` keys from `(key, item)` pairs, each list in the pairs' order.
+    pub(crate) fn new(keys: usize, pairs: impl Iterator<Item = (u32, u32)> + Clone) -> Lists {
+        let mut at = vec![0u32; keys + 1];
+        for (k, _) in pairs.clone() {
+            at[k as usize + 1] += 1;
+        }
+        for k in 0..keys {
+            at[k + 1] += at[k];
+        }
+        let mut fill = at.clone();
+        let mut items = vec![0u32; at[keys] as usize];
+        for (k, x) in pairs {
+            let f = &mut fill[k as usize];
+            items[*f as usize] = x;
+            *f += 1;
+        }
+        Lists { at, items }
+    }
+
+    pub(crate) fn get(&self, k: u32) -> &[u32] {
+        let k = k as usize;
+        &self.items[self.at[k] as usize..self.at[k + 1] as usize]
     }
 }
 
@@ -306,7 +355,9 @@ mod tests {
         })
         .collect();
         let mut ix = AtomIndex::default();
-        let ids: Vec<(u32, bool)> = atoms.iter().map(|a| ix.insert(a.clone())).collect();
+        let mut s = Interner::default();
+        let ids: Vec<(u32, bool)> = atoms.iter().map(|a| ix.insert(&mut s, a)).collect();
+        assert_eq!(ix.len(), 5);
         assert_eq!(
             ids,
             vec![
@@ -331,9 +382,15 @@ mod tests {
                 .iter()
                 .position(|a| a.name == name && a.args == args)
                 .map(|i| ids[i].0);
-            assert_eq!(ix.find(name, args.iter().copied()), scan, "{name}{args:?}");
+            assert_eq!(
+                ix.find(&s, name, args.iter().copied()),
+                scan,
+                "{name}{args:?}"
+            );
             if let Some(i) = scan {
-                assert_eq!(ix.atoms[i as usize].args, args);
+                let text: Vec<&str> = ix.atom(i).iter().map(|&x| s.str(x)).collect();
+                assert_eq!(text[0], name);
+                assert_eq!(text[1..], args[..]);
             }
         }
     }
@@ -437,5 +494,16 @@ mod tests {
         let z = leaf(&mut a, &mut s, "Grasp", &[]);
         assert_eq!(z, 0);
         assert!(a.attrs(z).is_empty() && a.kids(z).is_empty());
+    }
+
+    /// Each key's list holds its items in the order given; a key with none is empty.
+    #[test]
+    fn lists_keep_each_keys_items_in_order() {
+        let pairs = [(2u32, 7u32), (0, 1), (2, 3), (0, 9), (2, 5)];
+        let l = Lists::new(4, pairs.iter().copied());
+        assert_eq!(l.get(0), [1, 9]);
+        assert_eq!(l.get(1), [] as [u32; 0]);
+        assert_eq!(l.get(2), [7, 3, 5]);
+        assert_eq!(l.get(3), [] as [u32; 0]);
     }
 }

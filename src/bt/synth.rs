@@ -22,9 +22,9 @@ use std::rc::Rc;
 
 use crate::fxhash::FxHashMap;
 use crate::htn::plan::{Formulas, PlannedPrimitive, SkillUse, TaskPlan};
-use crate::logic::{Arg, Atom, Bindings, Clause, Cnf, Literal, Name};
+use crate::logic::{Arg, Bindings, Clause, Cnf, Literal, Name};
 
-use super::arena::{Arena, AtomIndex, EMPTY, Interner, NodeRef, Sym};
+use super::arena::{Arena, AtomIndex, EMPTY, Interner, Lists, NodeRef, Sym};
 use super::error::BtError;
 use super::manifest::{
     Builtin, NodeKind, NodeManifest, PortManifest, Semantics, camel_id, port_name, types,
@@ -391,10 +391,12 @@ struct Synth<'a> {
     /// The atoms of the plan's effects (the only ones the plan prefix changes).
     atoms: AtomIndex,
     /// By atom id: the primitives adding (deleting) it, ascending.
-    adders: Vec<Vec<usize>>,
-    deleters: Vec<Vec<usize>>,
-    /// By primitive: its delete and add effects as atom ids.
-    effects: Vec<(Vec<u32>, Vec<u32>)>,
+    adders: Lists,
+    deleters: Lists,
+    /// By primitive: its delete effects then its add effects, as atom ids.
+    effect_ids: Vec<u32>,
+    /// By primitive: where its effects start in `effect_ids`, and where its adds do.
+    effect_at: Vec<(u32, u32)>,
     /// The plan prefix's state, by atom id (an atom no effect names holds as initially).
     state: Vec<bool>,
     /// (predicate, arity) -> index into `cond_shapes`.
@@ -441,6 +443,16 @@ struct Synth<'a> {
 }
 
 /// Whether a repair's scope is the skill `skill` (without building a scope to compare).
+/// Primitive `i`'s delete effects and add effects in [`Synth`]'s `effect_ids`.
+fn effects_of<'e>(at: &[(u32, u32)], ids: &'e [u32], i: usize) -> (&'e [u32], &'e [u32]) {
+    let (start, adds) = at[i];
+    let end = at.get(i + 1).map_or(ids.len(), |e| e.0 as usize);
+    (
+        &ids[start as usize..adds as usize],
+        &ids[adds as usize..end],
+    )
+}
+
 fn scoped_to_skill(r: &PrecompiledRepair, skill: &str) -> bool {
     matches!(&r.scope, RepairScope::Skill(s) if s == skill)
 }
@@ -553,9 +565,10 @@ impl<'a> Synth<'a> {
             a: Arena::default(),
             flags: Vec::new(),
             atoms: AtomIndex::default(),
-            adders: Vec::new(),
-            deleters: Vec::new(),
-            effects: Vec::with_capacity(plan.primitives.len()),
+            adders: Lists::default(),
+            deleters: Lists::default(),
+            effect_ids: Vec::new(),
+            effect_at: Vec::with_capacity(plan.primitives.len()),
             state: Vec::new(),
             cond_ports: FxHashMap::default(),
             port_names: FxHashMap::default(),
@@ -581,36 +594,50 @@ impl<'a> Synth<'a> {
             code: Vec::new(),
             counts: FxHashMap::default(),
         };
-        for (i, p) in plan.primitives.iter().enumerate() {
-            let del: Vec<u32> = p.del().into_iter().map(|a| me.atom_id(a)).collect();
-            let add: Vec<u32> = p.add().into_iter().map(|a| me.atom_id(a)).collect();
-            for &a in &add {
-                me.adders[a as usize].push(i);
+        for p in &plan.primitives {
+            let start = me.effect_ids.len() as u32;
+            for a in &p.del() {
+                let id = me.atoms.insert(&mut me.s, a).0;
+                me.effect_ids.push(id);
             }
-            for &a in &del {
-                me.deleters[a as usize].push(i);
+            let adds = me.effect_ids.len() as u32;
+            for a in &p.add() {
+                let id = me.atoms.insert(&mut me.s, a).0;
+                me.effect_ids.push(id);
             }
-            me.effects.push((del, add));
+            me.effect_at.push((start, adds));
         }
+        me.effect_ids.shrink_to_fit();
+        let n = me.atoms.len();
+        me.adders = Lists::new(n, me.effect_pairs(true));
+        me.deleters = Lists::new(n, me.effect_pairs(false));
         // the initial state, read once (a lookup in its ordered set per effect atom was
         // most of this constructor)
-        me.state = vec![false; me.adders.len()];
+        me.state = vec![false; n];
         for a in &plan.initial.0 {
-            if let Some(i) = me.atoms.find(&a.name, a.args.iter().map(Name::as_str)) {
+            if let Some(i) = me
+                .atoms
+                .find(&me.s, &a.name, a.args.iter().map(Name::as_str))
+            {
                 me.state[i as usize] = true;
             }
         }
         Ok(me)
     }
 
-    /// The id of an effect atom (made on first sight; [`Synth::new`] then sets `state`).
-    fn atom_id(&mut self, a: Atom) -> u32 {
-        let (id, new) = self.atoms.insert(a);
-        if new {
-            self.adders.push(Vec::new());
-            self.deleters.push(Vec::new());
-        }
-        id
+    /// Primitive `i`'s delete effects and add effects, as atom ids.
+    fn effects(&self, i: usize) -> (&[u32], &[u32]) {
+        effects_of(&self.effect_at, &self.effect_ids, i)
+    }
+
+    /// `(atom, primitive)` of every add (or delete) effect, in plan order.
+    fn effect_pairs(&self, adds: bool) -> impl Iterator<Item = (u32, u32)> + Clone + '_ {
+        (0..self.effect_at.len()).flat_map(move |i| {
+            let (del, add) = self.effects(i);
+            (if adds { add } else { del })
+                .iter()
+                .map(move |&a| (a, i as u32))
+        })
     }
 
     /// The effect atom a literal names: `None` if it is not ground, `Some(None)` if no
@@ -622,7 +649,7 @@ impl<'a> Synth<'a> {
         let args = l.args.iter().map(|a| match a {
             Arg::Const(c) | Arg::Var(c) => c.as_str(),
         });
-        Some(self.atoms.find(&l.name, args))
+        Some(self.atoms.find(&self.s, &l.name, args))
     }
 
     /// Whether the state guarantees a ground clause (as `State::clause == Some(true)`:
@@ -882,7 +909,7 @@ impl<'a> Synth<'a> {
                     .any(|r| scoped_to_primitive(r, &p.name) && params_match(&r.when, p));
             let mut visiting = vec![Some(i)];
             body.push(self.ppa(p, Some(i), 0, in_scope, true, &mut visiting)?);
-            let (del, add) = &self.effects[i];
+            let (del, add) = effects_of(&self.effect_at, &self.effect_ids, i);
             for &a in del {
                 self.state[a as usize] = false;
             }
@@ -1267,17 +1294,18 @@ impl<'a> Synth<'a> {
         } else {
             &self.adders
         };
-        if let Some(cands) = atom.map(|a| &index[a as usize]) {
+        if let Some(cands) = atom.map(|a| index.get(a)) {
             // `cands` is ascending (indices pushed in plan order): search from where `at`
             // would go, so that an atom many primitives add costs no scan
-            let ok = |j: &&usize| !visiting.contains(&Some(**j));
-            let split = at.map_or(0, |i| cands.partition_point(|&j| j < i));
+            let ok = |j: &&u32| !visiting.contains(&Some(**j as usize));
+            let split = at.map_or(0, |i| cands.partition_point(|&j| (j as usize) < i));
             let before = at.and_then(|_| cands[..split].iter().rev().find(ok));
             let after = cands[split..]
                 .iter()
                 .filter(ok)
-                .find(|&&j| at.is_none_or(|i| j > i));
+                .find(|&&j| at.is_none_or(|i| j as usize > i));
             if let Some(&j) = before.or(after) {
+                let j = j as usize;
                 return Some((Cow::Borrowed(&self.plan.primitives[j]), Some(j)));
             }
         }
@@ -1595,7 +1623,7 @@ fn params_match(when: &BTreeMap<String, String>, p: &PlannedPrimitive) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::logic::{State, parse_clause};
+    use crate::logic::{Atom, State, parse_clause};
 
     fn atom(name: &str, args: &[&str]) -> Atom {
         Atom {
@@ -1678,7 +1706,8 @@ mod tests {
             let Some(p) = plan.primitives.get(i) else {
                 break;
             };
-            let (del, add) = s.effects[i].clone();
+            let (del, add) = s.effects(i);
+            let (del, add) = (del.to_vec(), add.to_vec());
             for a in del {
                 s.state[a as usize] = false;
             }
@@ -1694,9 +1723,9 @@ mod tests {
         }
         // adders and deleters index the plan's effects
         let added = s.literal_atom(&parse_clause("free(left)").unwrap().0[0]);
-        let free = added.flatten().unwrap() as usize;
-        assert_eq!(s.adders[free], vec![1]);
-        assert_eq!(s.deleters[free], vec![0]);
+        let free = added.flatten().unwrap();
+        assert_eq!(s.adders.get(free), [1]);
+        assert_eq!(s.deleters.get(free), [0]);
     }
 
     /// The cached primitive info is `primitive_ports`, interned.
