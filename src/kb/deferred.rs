@@ -36,6 +36,71 @@ use crate::vocab;
 /// string allocations each.
 pub type Derived = (rules::Term, Arc<str>, rules::Term);
 
+/// The inferred triples held: each term and predicate once, a triple three numbers
+/// (270,000 triples as [`Derived`] values were 26 MB at 10,000 parts; this is a
+/// fifth of that).
+#[derive(Default)]
+struct Inferred {
+    terms: Vec<rules::Term>,
+    preds: Vec<Arc<str>>,
+    /// (subject, predicate, object): indices into `terms`, `preds`, `terms`.
+    triples: Vec<[u32; 3]>,
+}
+
+impl Inferred {
+    fn new(derived: impl IntoIterator<Item = Derived>) -> Inferred {
+        let mut me = Inferred::default();
+        let mut ids: crate::fxhash::FxHashMap<rules::Term, u32> = Default::default();
+        let mut term = |t: rules::Term, terms: &mut Vec<rules::Term>| -> u32 {
+            if let Some(&i) = ids.get(&t) {
+                return i;
+            }
+            let i = terms.len() as u32;
+            terms.push(t.clone());
+            ids.insert(t, i);
+            i
+        };
+        for (s, p, o) in derived {
+            if !is_subject(&s) {
+                continue;
+            }
+            // the derived triples come predicate by predicate
+            if me
+                .preds
+                .last()
+                .is_none_or(|l| !Arc::ptr_eq(l, &p) && **l != *p)
+            {
+                me.preds.push(p);
+            }
+            let p = me.preds.len() as u32 - 1;
+            let s = term(s, &mut me.terms);
+            let o = term(o, &mut me.terms);
+            me.triples.push([s, p, o]);
+        }
+        me.terms.shrink_to_fit();
+        me.triples.shrink_to_fit();
+        me
+    }
+
+    fn len(&self) -> usize {
+        self.triples.len()
+    }
+
+    fn is_empty(&self) -> bool {
+        self.triples.is_empty()
+    }
+
+    fn iter(&self) -> impl Iterator<Item = (&rules::Term, &Arc<str>, &rules::Term)> {
+        self.triples.iter().map(|&[s, p, o]| {
+            (
+                &self.terms[s as usize],
+                &self.preds[p as usize],
+                &self.terms[o as usize],
+            )
+        })
+    }
+}
+
 /// Whether `t` can be the subject of a triple (an IRI or a blank node).
 fn is_subject(t: &rules::Term) -> bool {
     matches!(t, rules::Term::Iri(_) | rules::Term::Blank(_))
@@ -49,7 +114,7 @@ pub(super) struct Deferred {
     graphs: Vec<(NamedNode, Range<usize>)>,
     /// The inferred graph's new content, not yet inserted; it replaces what the store's
     /// inferred graph holds. Only triples with an IRI or blank subject.
-    inferred: Option<Vec<Derived>>,
+    inferred: Option<Inferred>,
     /// Whether the store's inferred graph may hold triples (stale while `inferred` is
     /// set).
     inferred_in_store: bool,
@@ -111,9 +176,9 @@ impl Deferred {
         subjects
             .get_or_insert_with(|| {
                 let held = graphs.iter().flat_map(|(_, r)| prov.mission(r.clone()));
-                let derived = inferred.iter().flatten();
+                let derived = inferred.iter().flat_map(Inferred::iter);
                 held.map(|t| subject_key(t.subject))
-                    .chain(derived.filter_map(|t| derived_subject_key(&t.0)))
+                    .chain(derived.filter_map(|t| derived_subject_key(t.0)))
                     .collect()
             })
             .contains(&subject_key(s.as_ref()))
@@ -211,16 +276,9 @@ impl KnowledgeBase {
 
     /// Holds `triples` as the inferred graph's new content.
     pub(super) fn defer_inferred(&self, triples: impl IntoIterator<Item = Derived>) -> usize {
-        let triples: Vec<Derived> = triples.into_iter().filter(|t| is_subject(&t.0)).collect();
+        let triples = Inferred::new(triples);
         let mut d = self.deferred();
-        let mut last: Option<&Arc<str>> = None;
-        // the derived triples come predicate by predicate: note each once
-        let preds = triples.iter().filter_map(|t| {
-            let new = last.is_none_or(|l| !Arc::ptr_eq(l, &t.1));
-            last = Some(&t.1);
-            new.then_some(&*t.1)
-        });
-        d.note_predicates(preds);
+        d.note_predicates(triples.preds.iter().map(|p| &**p));
         let n = triples.len();
         d.inferred = Some(triples);
         n
@@ -241,7 +299,7 @@ impl KnowledgeBase {
     pub fn deferred_triples(&self) -> usize {
         let d = self.deferred();
         d.graphs.iter().map(|(_, r)| r.len()).sum::<usize>()
-            + d.inferred.as_ref().map_or(0, Vec::len)
+            + d.inferred.as_ref().map_or(0, Inferred::len)
     }
 }
 
@@ -251,6 +309,7 @@ pub(super) type DeferredCell = Mutex<Deferred>;
 #[cfg(test)]
 mod tests {
     use super::super::query::QueryAnswer;
+    use super::{Derived, Inferred, is_subject};
     use crate::generate::{GenSpec, Shape, generate};
     use crate::kb::{domain, policy};
     use crate::mission_planner;
@@ -325,6 +384,32 @@ mod tests {
         assert!(r.kb.deferred_triples() == derived_again && derived_again > 0);
         assert_eq!(count(&r.kb, &graph), mission_triples + 4);
         assert_eq!(count(&r.kb, crate::vocab::INFERRED_GRAPH), derived_again);
+    }
+
+    /// The held inferred triples read back as given (literal subjects left out), with
+    /// each term and predicate held once.
+    #[test]
+    fn inferred_triples_are_held_once_per_term() {
+        use crate::rules::Term as R;
+        use std::sync::Arc;
+        let (p, q): (Arc<str>, Arc<str>) = (Arc::from("urn:t#p"), Arc::from("urn:t#q"));
+        let given = vec![
+            (R::iri("urn:t#a"), p.clone(), R::iri("urn:t#b")),
+            (R::iri("urn:t#b"), p.clone(), R::Int(3)),
+            (R::string("lit"), p.clone(), R::iri("urn:t#a")),
+            (R::iri("urn:t#a"), q.clone(), R::iri("urn:t#b")),
+            (R::iri("urn:t#b"), Arc::from("urn:t#q"), R::Int(3)),
+        ];
+        let held = Inferred::new(given.clone());
+        let back: Vec<Derived> = held
+            .iter()
+            .map(|(s, p, o)| (s.clone(), p.clone(), o.clone()))
+            .collect();
+        let expected: Vec<Derived> = given.into_iter().filter(|t| is_subject(&t.0)).collect();
+        assert_eq!(back, expected);
+        assert_eq!(held.len(), 4);
+        assert_eq!(held.terms.len(), 3);
+        assert_eq!(held.preds.len(), 2);
     }
 
     /// The inferred triples are held as the rules gave them and become oxigraph triples
