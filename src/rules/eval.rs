@@ -2083,6 +2083,19 @@ fn run(
     }
     let mut sinks: Vec<Sink> = (0..preds.len()).map(|_| Sink::default()).collect();
     let mut row_buf: Vec<u32> = Vec::new();
+    // by predicate, the last stratum whose rules read it: the indexes of its complete
+    // relation are dropped after that stratum (kept to the end, the indexes of every
+    // lower stratum were a third of a large mission's evaluation peak)
+    let mut last_read: Vec<Option<usize>> = vec![None; preds.len()];
+    for (s, stratum_rules) in c.rules_of.iter().enumerate() {
+        for &ri in stratum_rules {
+            for l in &rules[ri].body {
+                if let XLit::Pos(a) | XLit::Neg(a) = l {
+                    last_read[a.pred] = Some(s);
+                }
+            }
+        }
+    }
 
     for (s, stratum_rules) in c.rules_of.iter().enumerate() {
         if stratum_rules.is_empty() {
@@ -2366,6 +2379,7 @@ fn run(
             tables[p] = Some(stratum_table(arity[p], spec, batches, base, &mut row_buf));
             sinks[p] = Sink::default();
         }
+        projections.retain(|spec, _| last_read[spec.pred].is_some_and(|l| l > s));
     }
     let tables: Vec<Table> = tables
         .into_iter()
