@@ -343,14 +343,54 @@ impl ActionModel {
 }
 
 /// What synthesis reads of one primitive, interned once: its name, Action ID and
-/// [`primitive_ports`].
-struct PrimInfo {
-    name: Sym,
-    action: Sym,
-    params: Vec<(Sym, Sym)>,
-    poses: Vec<(Sym, Sym)>,
+/// [`primitive_ports`], in one shared allocation (one per primitive of the plan, and
+/// as vectors they were a tenth of synthesis's heap): `[name, action, number of
+/// params, number of poses, the params' (port, value) pairs, the poses' pairs, the
+/// ports it writes]`.
+#[derive(Clone)]
+struct PrimInfo(Rc<[Sym]>);
+
+impl PrimInfo {
+    fn new(
+        name: Sym,
+        action: Sym,
+        params: &[[Sym; 2]],
+        poses: &[[Sym; 2]],
+        writes: &[Sym],
+    ) -> Self {
+        let mut v = Vec::with_capacity(4 + 2 * (params.len() + poses.len()) + writes.len());
+        v.extend([name, action, params.len() as Sym, poses.len() as Sym]);
+        v.extend(params.iter().chain(poses).flatten());
+        v.extend_from_slice(writes);
+        PrimInfo(v.into())
+    }
+
+    fn name(&self) -> Sym {
+        self.0[0]
+    }
+
+    fn action(&self) -> Sym {
+        self.0[1]
+    }
+
+    fn pairs(&self, from: usize, n: usize) -> &[[Sym; 2]] {
+        self.0[from..from + 2 * n].as_chunks::<2>().0
+    }
+
+    /// The (port, value) pairs of its parameters.
+    fn params(&self) -> &[[Sym; 2]] {
+        self.pairs(4, self.0[2] as usize)
+    }
+
+    /// The (port, pose text) pairs of its poses.
+    fn poses(&self) -> &[[Sym; 2]] {
+        self.pairs(4 + 2 * self.0[2] as usize, self.0[3] as usize)
+    }
+
     /// The pose ports of the poses it computes (`asm:computesPose`).
-    writes: Vec<Sym>,
+    fn writes(&self) -> &[Sym] {
+        &self.0[4 + 2 * (self.0[2] + self.0[3]) as usize..]
+    }
 }
 
 /// The type of a lifted port, as written in the code of a lifting.
@@ -421,7 +461,7 @@ struct Synth<'a> {
     /// Port -> its `{port}` reference.
     refs: FxHashMap<Sym, Sym>,
     /// The plan's primitives' [`PrimInfo`], by index, made on first use.
-    prims: Vec<Option<Rc<PrimInfo>>>,
+    prims: Vec<Option<PrimInfo>>,
     /// A param key -> its port name (`port_name`), and `<port>_pose` of a pose key.
     param_ports: FxHashMap<Sym, Sym>,
     pose_ports: FxHashMap<Sym, Sym>,
@@ -683,12 +723,12 @@ impl<'a> Synth<'a> {
     }
 
     /// The [`PrimInfo`] of `p`, the plan's primitive `at` when given (then cached).
-    fn info(&mut self, p: &PlannedPrimitive, at: Option<usize>) -> Rc<PrimInfo> {
+    fn info(&mut self, p: &PlannedPrimitive, at: Option<usize>) -> PrimInfo {
         if let Some(Some(info)) = at.and_then(|i| self.prims.get(i)) {
             return info.clone();
         }
         // `primitive_ports`, with each port name and pose text made once per synthesis
-        let mut params: Vec<(Sym, Sym)> = Vec::with_capacity(p.params.len() + 1);
+        let mut params: Vec<[Sym; 2]> = Vec::with_capacity(p.params.len() + 1);
         for (k, v) in &p.params {
             let k = self.s.intern(k);
             let port = match self.param_ports.get(&k) {
@@ -699,15 +739,15 @@ impl<'a> Synth<'a> {
                     *self.param_ports.entry(k).or_insert(x)
                 }
             };
-            params.push((port, self.s.intern(v)));
+            params.push([port, self.s.intern(v)]);
         }
         if !p.params.contains_key("arm") && !p.arm.is_empty() {
             let arm = self.s.intern("arm");
-            params.push((arm, self.s.intern(&p.arm)));
+            params.push([arm, self.s.intern(&p.arm)]);
             let s = &self.s;
-            params.sort_by(|a, b| (s.str(a.0), s.str(a.1)).cmp(&(s.str(b.0), s.str(b.1))));
+            params.sort_by(|a, b| (s.str(a[0]), s.str(a[1])).cmp(&(s.str(b[0]), s.str(b[1]))));
         }
-        let mut poses: Vec<(Sym, Sym)> = Vec::with_capacity(p.poses.len());
+        let mut poses: Vec<[Sym; 2]> = Vec::with_capacity(p.poses.len());
         let mut writes: Vec<Sym> = Vec::new();
         for (name, v) in &p.poses {
             let k = self.s.intern(name);
@@ -729,7 +769,7 @@ impl<'a> Synth<'a> {
                     *self.pose_texts.entry(bits).or_insert(x)
                 }
             };
-            poses.push((port, text));
+            poses.push([port, text]);
             if p.computes.iter().any(|c| c == name) {
                 writes.push(port);
             }
@@ -743,13 +783,7 @@ impl<'a> Synth<'a> {
                 x
             }
         };
-        let info = Rc::new(PrimInfo {
-            name,
-            action,
-            params,
-            poses,
-            writes,
-        });
+        let info = PrimInfo::new(name, action, &params, &poses, &writes);
         if let Some(slot) = at.and_then(|i| self.prims.get_mut(i)) {
             *slot = Some(info.clone());
         }
@@ -775,10 +809,10 @@ impl<'a> Synth<'a> {
                         }
                         let v = self.s.get(ArgStr::of(a).text());
                         names[j] = info
-                            .params
+                            .params()
                             .iter()
-                            .find(|(_, pv)| Some(*pv) == v)
-                            .map(|&(k, _)| k);
+                            .find(|[_, pv]| Some(*pv) == v)
+                            .map(|&[k, _]| k);
                     }
                 }
             }
@@ -921,10 +955,10 @@ impl<'a> Synth<'a> {
         let mut binder = Binder::new(std::mem::take(&mut self.bound));
         for (&i, p) in su.primitives.iter().zip(&prims) {
             let info = self.info(p, Some(i));
-            for &(k, v) in &info.params {
+            for &[k, v] in info.params() {
                 binder.bind(&mut self.s, &mut self.suffixed, k, types::STRING, v);
             }
-            for &(k, v) in &info.poses {
+            for &[k, v] in info.poses() {
                 binder.bind(&mut self.s, &mut self.suffixed, k, types::POSE, v);
             }
         }
@@ -1147,8 +1181,8 @@ impl<'a> Synth<'a> {
                 .get(&(name_sym, arity))
                 .and_then(|n| n.get(j).copied().flatten());
             let mut port = p
-                .and_then(|p| p.params.iter().find(|(_, pv)| Some(*pv) == v))
-                .map(|&(k, _)| k)
+                .and_then(|p| p.params().iter().find(|[_, pv]| Some(*pv) == v))
+                .map(|&[k, _]| k)
                 .or(named)
                 .unwrap_or_else(|| self.s.intern(&format!("arg{}", j + 1)));
             let base = port;
@@ -1254,28 +1288,31 @@ impl<'a> Synth<'a> {
     fn action_node(&mut self, info: &PrimInfo) -> NodeRef {
         let m = self
             .action_models
-            .entry(info.action)
+            .entry(info.action())
             .or_insert(ActionModel {
                 ports: Vec::new(),
                 uses: 0,
                 writes: Vec::new(),
             });
         m.uses += 1;
-        for &w in &info.writes {
+        for &w in info.writes() {
             if !m.writes.contains(&w) {
                 m.writes.push(w);
             }
         }
-        for &(k, _) in &info.params {
+        for &[k, _] in info.params() {
             m.count(k, types::STRING);
         }
-        for &(k, _) in &info.poses {
+        for &[k, _] in info.poses() {
             m.count(k, types::POSE);
         }
-        self.flag(info.action, ACTION);
+        self.flag(info.action(), ACTION);
         self.a.node(
-            info.action,
-            info.params.iter().chain(&info.poses).copied(),
+            info.action(),
+            info.params()
+                .iter()
+                .chain(info.poses())
+                .map(|&[k, v]| (k, v)),
             &[],
         )
     }
@@ -1458,7 +1495,7 @@ impl<'a> Synth<'a> {
                     for a in &l.args {
                         if let Arg::Const(x) = a
                             && let Some(x) = self.s.get(x)
-                            && let Some(&(k, _)) = info.params.iter().find(|(_, pv)| *pv == x)
+                            && let Some(&[k, _]) = info.params().iter().find(|[_, pv]| *pv == x)
                             && !ports.iter().any(|(pk, _)| *pk == k)
                         {
                             ports.push((k, x));
@@ -1475,7 +1512,7 @@ impl<'a> Synth<'a> {
             self.flag(id, VERIFIER);
             seq.push(self.a.node(id, ports, &[]));
         }
-        let named = [(self.k.name, info.name)];
+        let named = [(self.k.name, info.name())];
         let mut node = match self.cnf_node(&post, Some(&info)) {
             Some(post) => {
                 let body = self.a.node(self.k.sequence, [], &seq);
@@ -1738,16 +1775,32 @@ mod tests {
             for _ in 0..2 {
                 let info = s.info(p, Some(i));
                 let (params, poses) = primitive_ports(p);
-                let text = |l: &[(Sym, Sym)]| -> PortList {
+                let text = |l: &[[Sym; 2]]| -> PortList {
                     l.iter()
-                        .map(|&(k, v)| (s.s.str(k).to_string(), s.s.str(v).to_string()))
+                        .map(|&[k, v]| (s.s.str(k).to_string(), s.s.str(v).to_string()))
                         .collect()
                 };
-                assert_eq!(text(&info.params), params);
-                assert_eq!(text(&info.poses), poses);
-                assert_eq!(s.s.str(info.action), action_id(&p.name));
-                assert_eq!(s.s.str(info.name), p.name);
+                assert_eq!(text(info.params()), params);
+                assert_eq!(text(info.poses()), poses);
+                assert_eq!(s.s.str(info.action()), action_id(&p.name));
+                assert_eq!(s.s.str(info.name()), p.name);
             }
+        }
+    }
+
+    /// A primitive's info reads back the name, action, pairs and writes it was made of,
+    /// whatever their numbers.
+    #[test]
+    fn primitive_info_reads_back_its_parts() {
+        for (np, nq, nw) in [(0, 0, 0), (1, 0, 2), (3, 2, 1), (0, 4, 0)] {
+            let params: Vec<[Sym; 2]> = (0..np).map(|i| [10 + i, 20 + i]).collect();
+            let poses: Vec<[Sym; 2]> = (0..nq).map(|i| [30 + i, 40 + i]).collect();
+            let writes: Vec<Sym> = (0..nw).map(|i| 50 + i).collect();
+            let info = PrimInfo::new(7, 8, &params, &poses, &writes);
+            assert_eq!((info.name(), info.action()), (7, 8));
+            assert_eq!(info.params(), &params[..]);
+            assert_eq!(info.poses(), &poses[..]);
+            assert_eq!(info.writes(), &writes[..]);
         }
     }
 }
