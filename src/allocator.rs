@@ -11,7 +11,7 @@
 //! Kept pages are reused only by blocks that fit in them, and a vector that doubles
 //! leaves behind a run of freed blocks each too small for its next size: in `asmkb bt`
 //! those stayed resident to the end (at 100,000 parts a resident peak of 2.16 GB for a
-//! heap peak of 1.77 GB). [`LargePagesFromOs`] maps mimalloc's pages above
+//! heap peak of 1.77 GB). [`BatchMemory`] maps mimalloc's pages above
 //! [`HUGE_BLOCK_KIB`] (its medium, large and huge pages, which hold the blocks above
 //! 8 KiB) from the OS while it lives, and they go back to the OS when freed, as glibc's
 //! allocator does above its mmap threshold; small pages stay in the arena and are
@@ -20,8 +20,16 @@
 //! 4 KiB of those pages. It is not the process's setting because a loop that frees and
 //! allocates a large buffer then faults its pages in every time: a 16,000-way SPARQL
 //! UNION took 58 s instead of 21 s with 11 million page faults (BENCHMARKS.md,
-//! "Session 16"). Returning freed memory at stage boundaries instead (a purge delay
-//! that waits for a forced collection) gave 2.10 GB and 40 s at 100,000 parts.
+//! "Session 16").
+//!
+//! The same guard returns the small pages freed during a stage at its end: while it
+//! lives, freed pages wait for a forced collection (a purge delay that never expires
+//! by itself), and each stage boundary ([`mark`]) forces one. A stage then starts
+//! from the pages its predecessors still use, not from every page they ever touched:
+//! at 10,000 parts the resident peak fell from 161 to 148 MB, at 100,000 from 1.42 to
+//! 1.33 GB, in the same time (BENCHMARKS.md, "Session 17"). Purging at stage
+//! boundaries was tried in session 16 too, and lost then: the peaks were inside
+//! stages whose own heap was larger.
 
 /// mimalloc's `mi_option_purge_delay` (index 15 of `mi_option_e` in `mimalloc.h`, v2
 /// and v3; libmimalloc-sys names no constant for it).
@@ -33,7 +41,7 @@ const MI_OPTION_PURGE_DELAY: libmimalloc_sys::mi_option_t = 15;
 const MI_OPTION_ARENA_MAX_OBJECT_SIZE: libmimalloc_sys::mi_option_t = 45;
 
 /// mimalloc pages above this many KiB are mapped from the OS and unmapped when freed,
-/// while a [`LargePagesFromOs`] lives (64 and 256 KiB kept 225 MB resident at 10,000
+/// while a [`BatchMemory`] lives (64 and 256 KiB kept 225 MB resident at 10,000
 /// parts, 1 MiB 218 MB, 4 MiB 248 MB).
 pub const HUGE_BLOCK_KIB: std::ffi::c_long = 1024;
 
@@ -45,54 +53,74 @@ pub fn keep_freed_memory() {
     unsafe { libmimalloc_sys::mi_option_set(MI_OPTION_PURGE_DELAY, -1) }
 }
 
+/// The purge delay while a [`BatchMemory`] lives, in milliseconds: longer than any
+/// run, so freed pages wait for the forced collection at the next stage boundary.
+const PURGE_AT_STAGES_MS: std::ffi::c_long = 1_000_000_000;
+
+/// Whether a [`BatchMemory`] lives (then [`mark`] returns the freed pages).
+static BATCH: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
 /// While it lives, mimalloc maps its pages above [`HUGE_BLOCK_KIB`] from the OS and
-/// unmaps them when they are freed; dropping it restores the previous setting. For a
-/// batch pipeline whose buffers grow (`asmkb bt`), not for a server: the option is the
-/// process's, not the thread's.
-pub struct LargePagesFromOs {
-    previous: std::ffi::c_long,
+/// unmaps them when they are freed, and each stage boundary ([`mark`]) returns the
+/// pages freed since the previous one; dropping it restores both settings. For a
+/// batch pipeline whose stages free what the next does not need (`asmkb bt`), not for
+/// a server: the options are the process's, not the thread's.
+pub struct BatchMemory {
+    previous_size: std::ffi::c_long,
+    previous_delay: std::ffi::c_long,
 }
 
-impl LargePagesFromOs {
-    pub fn enable() -> LargePagesFromOs {
-        // SAFETY: reads and writes one option word; any value is valid for it.
-        let previous = unsafe {
-            let p = libmimalloc_sys::mi_option_get(MI_OPTION_ARENA_MAX_OBJECT_SIZE);
+impl BatchMemory {
+    pub fn enable() -> BatchMemory {
+        // SAFETY: reads and writes option words; any value is valid for them.
+        let (previous_size, previous_delay) = unsafe {
+            let size = libmimalloc_sys::mi_option_get(MI_OPTION_ARENA_MAX_OBJECT_SIZE);
+            let delay = libmimalloc_sys::mi_option_get(MI_OPTION_PURGE_DELAY);
             libmimalloc_sys::mi_option_set(MI_OPTION_ARENA_MAX_OBJECT_SIZE, HUGE_BLOCK_KIB);
-            p
+            libmimalloc_sys::mi_option_set(MI_OPTION_PURGE_DELAY, PURGE_AT_STAGES_MS);
+            (size, delay)
         };
-        LargePagesFromOs { previous }
+        BATCH.store(true, std::sync::atomic::Ordering::Relaxed);
+        BatchMemory {
+            previous_size,
+            previous_delay,
+        }
     }
 }
 
-impl Drop for LargePagesFromOs {
+impl Drop for BatchMemory {
     fn drop(&mut self) {
-        // SAFETY: writes one option word back.
-        unsafe { libmimalloc_sys::mi_option_set(MI_OPTION_ARENA_MAX_OBJECT_SIZE, self.previous) }
+        BATCH.store(false, std::sync::atomic::Ordering::Relaxed);
+        // SAFETY: writes option words back.
+        unsafe {
+            libmimalloc_sys::mi_option_set(MI_OPTION_ARENA_MAX_OBJECT_SIZE, self.previous_size);
+            libmimalloc_sys::mi_option_set(MI_OPTION_PURGE_DELAY, self.previous_delay);
+        }
     }
 }
 
 #[cfg(test)]
 mod tests {
+    /// The purge delay is "never" after `keep_freed_memory`; while a batch guard lives,
+    /// large pages come from the OS and freed pages wait for a stage boundary; dropping
+    /// it restores both. (One test: the options are the process's, and tests run in
+    /// parallel threads.)
     #[test]
-    fn the_purge_delay_is_set_to_never() {
+    fn the_batch_guard_sets_and_restores_the_options() {
         super::keep_freed_memory();
         // SAFETY: reads one option word.
-        let v = unsafe { libmimalloc_sys::mi_option_get(super::MI_OPTION_PURGE_DELAY) };
-        assert_eq!(v, -1);
-    }
-
-    /// Large pages come from the OS while the guard lives; the setting is restored.
-    #[test]
-    fn large_pages_come_from_the_os_while_the_guard_lives() {
-        // SAFETY: reads one option word.
-        let get =
-            || unsafe { libmimalloc_sys::mi_option_get(super::MI_OPTION_ARENA_MAX_OBJECT_SIZE) };
-        let before = get();
+        let get = |o| unsafe { libmimalloc_sys::mi_option_get(o) };
+        assert_eq!(get(super::MI_OPTION_PURGE_DELAY), -1);
+        let before = get(super::MI_OPTION_ARENA_MAX_OBJECT_SIZE);
         {
-            let _g = super::LargePagesFromOs::enable();
-            assert_eq!(get(), super::HUGE_BLOCK_KIB);
-            // a block on a page from the OS is mimalloc's, writable, and freed
+            let _g = super::BatchMemory::enable();
+            assert_eq!(
+                get(super::MI_OPTION_ARENA_MAX_OBJECT_SIZE),
+                super::HUGE_BLOCK_KIB
+            );
+            assert_eq!(get(super::MI_OPTION_PURGE_DELAY), super::PURGE_AT_STAGES_MS);
+            // a block on a page from the OS is mimalloc's, writable, and freed; a stage
+            // boundary then collects
             // SAFETY: an 8 MiB block is allocated, written within its size and freed once.
             unsafe {
                 let p = libmimalloc_sys::mi_malloc(8 << 20).cast::<u8>();
@@ -102,8 +130,12 @@ mod tests {
                 assert!(libmimalloc_sys::mi_is_in_heap_region(p.cast()));
                 libmimalloc_sys::mi_free(p.cast());
             }
+            assert!(super::BATCH.load(std::sync::atomic::Ordering::Relaxed));
+            super::mark("test");
         }
-        assert_eq!(get(), before);
+        assert!(!super::BATCH.load(std::sync::atomic::Ordering::Relaxed));
+        assert_eq!(get(super::MI_OPTION_ARENA_MAX_OBJECT_SIZE), before);
+        assert_eq!(get(super::MI_OPTION_PURGE_DELAY), -1);
     }
 }
 
@@ -222,15 +254,22 @@ impl Meter {
     }
 }
 
+/// A stage boundary: while a [`BatchMemory`] lives, returns the pages freed since the
+/// previous boundary to the OS.
+///
 /// With `ASMKB_HEAP_TRACE` set, prints to stderr the heap live at a stage boundary and
 /// the most that was live since the previous one (`asmkb bt` and the workspace's
 /// pipeline mark their stages; BENCHMARKS.md's heap by phase is read this way). The
-/// first mark starts counting (`main` marks at once); without the variable it does
+/// first mark starts counting (`main` marks at once); without the variable it prints
 /// nothing. A mark restarts the peak a [`Meter`] reads, so `asmkb bench`'s heap
 /// figures are not to be read with the variable set. With `ASMKB_HEAP_STOP=STAGE` as
 /// well, the process exits at that stage's mark, so a heap profiler's peak is the
 /// peak up to it (`ASMKB_HEAP_TRACE=1 ASMKB_HEAP_STOP=loaded heaptrack asmkb bt ...`).
 pub fn mark(stage: &str) {
+    if BATCH.load(Relaxed) {
+        // SAFETY: a forced collection of mimalloc's heap, on the thread that uses it.
+        unsafe { libmimalloc_sys::mi_collect(true) }
+    }
     static ON: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
     if !*ON.get_or_init(|| std::env::var_os("ASMKB_HEAP_TRACE").is_some()) {
         return;

@@ -97,8 +97,9 @@ pub fn cmd_bt(
     mission: &Path,
     out: &BtOutputs,
 ) -> Result<(), Failure> {
-    // a batch whose buffers grow: their freed pages go back to the OS (allocator docs)
-    let _large = crate::allocator::LargePagesFromOs::enable();
+    // a batch whose stages free what the next does not need: freed pages go back to
+    // the OS (allocator docs)
+    let _memory = crate::allocator::BatchMemory::enable();
     // the plans without the KB, and the task plan dropped before the tree is made of
     // nodes: a large mission never holds the store, the task plan and the tree at once
     let (p, warnings) =
