@@ -4,7 +4,6 @@
 //! These types know nothing of RDF: every name is a plain string (part ids such as
 //! `pB`, arms `left`/`right`, skill and primitive local names such as `pickUp`, `screw`).
 
-use std::fmt;
 use std::sync::Arc;
 
 use litemap::LiteMap;
@@ -60,7 +59,7 @@ pub struct SkillUse {
 }
 
 /// A grounded skill primitive `pa = (head, pre, post)` with its parameters.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone)]
 pub struct PlannedPrimitive {
     pub index: usize,
     /// The task (mission step index) it belongs to.
@@ -71,7 +70,9 @@ pub struct PlannedPrimitive {
     pub name: Name,
     /// `left` or `right`.
     pub arm: Name,
-    /// Named parameters: `part`, `target`, `arm`, `station`, `attachment`, ...
+    /// Named parameters: `part`, `target`, `arm`, `station`, `attachment`, ... A
+    /// planned primitive's formulas read their variables' values here (see
+    /// [`Formulas`]).
     pub params: Params,
     /// Named poses (`grasp`, `target`, `station`) in the assembly frame.
     pub poses: Poses,
@@ -85,22 +86,41 @@ pub struct PlannedPrimitive {
 impl PlannedPrimitive {
     /// Ground precondition, checked before the action.
     pub fn pre(&self) -> Cnf {
-        self.formulas.pre()
+        self.formulas.pre(&self.params)
     }
 
     /// Ground postcondition, checked after the action (the paper's extension).
     pub fn post(&self) -> Cnf {
-        self.formulas.post()
+        self.formulas.post(&self.params)
     }
 
     /// The atoms the action adds.
     pub fn add(&self) -> Vec<Atom> {
-        self.formulas.add()
+        self.formulas.add(&self.params)
     }
 
     /// The atoms the action deletes.
     pub fn del(&self) -> Vec<Atom> {
-        self.formulas.del()
+        self.formulas.del(&self.params)
+    }
+}
+
+/// Equal when every field is, the formulas compared ground (however they are held).
+impl PartialEq for PlannedPrimitive {
+    fn eq(&self, o: &PlannedPrimitive) -> bool {
+        self.index == o.index
+            && self.step == o.step
+            && self.skill == o.skill
+            && self.name == o.name
+            && self.arm == o.arm
+            && self.params == o.params
+            && self.poses == o.poses
+            && self.computes == o.computes
+            && (self.formulas.same(&o.formulas)
+                || (self.pre() == o.pre()
+                    && self.post() == o.post()
+                    && self.add() == o.add()
+                    && self.del() == o.del()))
     }
 }
 
@@ -109,17 +129,21 @@ impl PlannedPrimitive {
 /// grounded when read.
 ///
 /// Held ground, they were 40 % of a large plan's heap (at 10,000 parts, 80,000
-/// primitives and 43 MB of literals and atoms); the values are a few names per
-/// primitive. Grounding follows the planner's: a variable takes its value, an unbound
-/// one stays a variable, and a clause or effect over `?attachment` when the motion
-/// leaves it unbound holds once per attachment of the motion.
-#[derive(Clone)]
+/// primitives and 43 MB of literals and atoms). The values are the primitive's
+/// parameters of the variables' names, except where the planner gave a parameter
+/// another value than the variable's (then they are held here). Grounding follows the
+/// planner's: a variable takes its value, an unbound one stays a variable, and a
+/// clause or effect over `?attachment` when the motion leaves it unbound holds once
+/// per attachment of the motion.
+#[derive(Debug, Clone)]
 pub struct Formulas {
     lifted: Arc<Lifted>,
-    /// By variable of `lifted.vars`, its value.
-    values: Box<[Option<Name>]>,
+    /// By variable of `lifted.vars`, its value; `None`: the parameters give them.
+    values: Option<Box<[Option<Name>]>>,
     /// The attachments `?attachment` ranges over (when it is unbound).
     atts: Box<[Name]>,
+    /// `?attachment` is one of the variables, and unbound.
+    multi: bool,
 }
 
 /// An operator's formulas over its variables.
@@ -185,31 +209,54 @@ impl Formulas {
                 vars: Vec::new(),
                 att: None,
             }),
-            values: Box::default(),
+            values: Some(Box::default()),
             atts: Box::default(),
+            multi: false,
         }
     }
 
     /// `lifted` with the value of each of its variables (`None`: unbound) and the
-    /// attachments `?attachment` ranges over when it is unbound.
-    pub fn lifted(lifted: Arc<Lifted>, values: Vec<Option<Name>>, atts: Vec<Name>) -> Formulas {
+    /// attachments `?attachment` ranges over when it is unbound, for a primitive of the
+    /// parameters `params` (the values are not held where the parameters give them).
+    pub fn lifted(
+        lifted: Arc<Lifted>,
+        values: Vec<Option<Name>>,
+        atts: Vec<Name>,
+        params: &Params,
+    ) -> Formulas {
         debug_assert_eq!(values.len(), lifted.vars.len());
         let multi = lifted.att.is_some_and(|i| values[i].is_none());
-        Formulas {
-            values: values.into_boxed_slice(),
+        let mut me = Formulas {
+            values: None,
             atts: if multi {
                 atts.into_boxed_slice()
             } else {
                 Box::default()
             },
+            multi,
             lifted,
+        };
+        if (0..values.len()).any(|i| me.param_value(i, params) != values[i].as_ref()) {
+            me.values = Some(values.into_boxed_slice());
         }
+        me
     }
 
-    /// Whether `?attachment` ranges over the attachments (a formula over it holds once
-    /// per attachment).
-    fn multi(&self) -> bool {
-        self.lifted.att.is_some_and(|i| self.values[i].is_none())
+    /// Whether `self` and `o` are held alike (then they ground alike).
+    pub fn same(&self, o: &Formulas) -> bool {
+        Arc::ptr_eq(&self.lifted, &o.lifted)
+            && self.values == o.values
+            && self.atts == o.atts
+            && self.multi == o.multi
+    }
+
+    /// The value the parameters give variable `i`: none for `?attachment` when it
+    /// ranges over the attachments.
+    fn param_value<'p>(&self, i: usize, params: &'p Params) -> Option<&'p Name> {
+        if self.multi && self.lifted.att == Some(i) {
+            return None;
+        }
+        params.get(self.lifted.vars[i].as_str())
     }
 
     fn att_var(&self) -> &str {
@@ -218,7 +265,12 @@ impl Formulas {
 
     /// The value of an argument: a constant, `att` for `?attachment` when given, else
     /// the variable's value; `None` for an unbound variable.
-    fn value<'s>(&'s self, a: &'s Arg, att: Option<&'s Name>) -> Option<&'s Name> {
+    fn value<'s>(
+        &'s self,
+        a: &'s Arg,
+        att: Option<&'s Name>,
+        params: &'s Params,
+    ) -> Option<&'s Name> {
         match a {
             Arg::Const(c) => Some(c),
             Arg::Var(v) => {
@@ -228,19 +280,22 @@ impl Formulas {
                     return Some(x);
                 }
                 let i = self.lifted.vars.iter().position(|x| x == v)?;
-                self.values[i].as_ref()
+                match &self.values {
+                    Some(values) => values[i].as_ref(),
+                    None => self.param_value(i, params),
+                }
             }
         }
     }
 
-    fn literal(&self, l: &Literal, att: Option<&Name>) -> Literal {
+    fn literal(&self, l: &Literal, att: Option<&Name>, params: &Params) -> Literal {
         Literal {
             negated: l.negated,
             name: l.name.clone(),
             args: l
                 .args
                 .iter()
-                .map(|a| match self.value(a, att) {
+                .map(|a| match self.value(a, att, params) {
                     Some(c) => Arg::Const(c.clone()),
                     None => a.clone(),
                 })
@@ -248,33 +303,35 @@ impl Formulas {
         }
     }
 
-    fn cnf(&self, cnf: &Cnf) -> Cnf {
-        let multi = self.multi();
+    fn cnf(&self, cnf: &Cnf, params: &Params) -> Cnf {
         let var = self.att_var();
         let mut out = Vec::with_capacity(cnf.0.len());
         for c in &cnf.0 {
-            if multi && c.0.iter().any(|l| mentions(l, var)) {
-                out.extend(
-                    self.atts
-                        .iter()
-                        .map(|a| Clause(c.0.iter().map(|l| self.literal(l, Some(a))).collect())),
-                );
+            if self.multi && c.0.iter().any(|l| mentions(l, var)) {
+                out.extend(self.atts.iter().map(|a| {
+                    Clause(
+                        c.0.iter()
+                            .map(|l| self.literal(l, Some(a), params))
+                            .collect(),
+                    )
+                }));
             } else {
-                out.push(Clause(c.0.iter().map(|l| self.literal(l, None)).collect()));
+                out.push(Clause(
+                    c.0.iter().map(|l| self.literal(l, None, params)).collect(),
+                ));
             }
         }
         Cnf(out)
     }
 
-    fn atoms(&self, lits: &[Literal]) -> Vec<Atom> {
-        let multi = self.multi();
+    fn atoms(&self, lits: &[Literal], params: &Params) -> Vec<Atom> {
         let var = self.att_var();
         let atom = |l: &Literal, att: Option<&Name>| Atom {
             name: l.name.clone(),
             args: l
                 .args
                 .iter()
-                .map(|a| match self.value(a, att) {
+                .map(|a| match self.value(a, att, params) {
                     Some(c) => c.clone(),
                     // an effect is ground (the planner applies no other); a variable
                     // left by a caller's template reads as itself
@@ -286,7 +343,7 @@ impl Formulas {
         };
         let mut out = Vec::with_capacity(lits.len());
         for l in lits {
-            if multi && mentions(l, var) {
+            if self.multi && mentions(l, var) {
                 out.extend(self.atts.iter().map(|a| atom(l, Some(a))));
             } else {
                 out.push(atom(l, None));
@@ -295,46 +352,24 @@ impl Formulas {
         out
     }
 
-    /// The ground precondition.
-    pub fn pre(&self) -> Cnf {
-        self.cnf(&self.lifted.pre)
+    /// The ground precondition, for a primitive of the parameters `params`.
+    pub fn pre(&self, params: &Params) -> Cnf {
+        self.cnf(&self.lifted.pre, params)
     }
 
     /// The ground postcondition.
-    pub fn post(&self) -> Cnf {
-        self.cnf(&self.lifted.post)
+    pub fn post(&self, params: &Params) -> Cnf {
+        self.cnf(&self.lifted.post, params)
     }
 
     /// The ground add effects.
-    pub fn add(&self) -> Vec<Atom> {
-        self.atoms(&self.lifted.add)
+    pub fn add(&self, params: &Params) -> Vec<Atom> {
+        self.atoms(&self.lifted.add, params)
     }
 
     /// The ground delete effects.
-    pub fn del(&self) -> Vec<Atom> {
-        self.atoms(&self.lifted.del)
-    }
-}
-
-/// Equal when they ground to the same formulas (however they are held).
-impl PartialEq for Formulas {
-    fn eq(&self, o: &Formulas) -> bool {
-        (Arc::ptr_eq(&self.lifted, &o.lifted) && self.values == o.values && self.atts == o.atts)
-            || (self.pre() == o.pre()
-                && self.post() == o.post()
-                && self.add() == o.add()
-                && self.del() == o.del())
-    }
-}
-
-impl fmt::Debug for Formulas {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.debug_struct("Formulas")
-            .field("pre", &self.pre())
-            .field("post", &self.post())
-            .field("add", &self.add())
-            .field("del", &self.del())
-            .finish()
+    pub fn del(&self, params: &Params) -> Vec<Atom> {
+        self.atoms(&self.lifted.del, params)
     }
 }
 
@@ -368,12 +403,55 @@ mod tests {
         c.0.iter().map(ToString::to_string).collect()
     }
 
+    fn strings(atoms: &[Atom]) -> Vec<String> {
+        atoms.iter().map(ToString::to_string).collect()
+    }
+
+    /// A planned primitive of `formulas` and `params`.
+    fn prim(formulas: Formulas, params: Params) -> PlannedPrimitive {
+        PlannedPrimitive {
+            index: 0,
+            step: 0,
+            skill: "s".into(),
+            name: "p".into(),
+            arm: "left".into(),
+            params,
+            poses: Poses::new(),
+            formulas,
+            computes: Vec::new(),
+        }
+    }
+
+    /// The parameters the planner gives: each bound variable's value, and the
+    /// attachments' text for `?attachment` left unbound.
+    fn params_of(values: &[Option<Name>], atts: &[&str]) -> Params {
+        let vars = ["arm", "attachment", "hole", "part"];
+        let mut p: Params = vars
+            .iter()
+            .zip(values)
+            .filter_map(|(k, v)| Some((Name::from(*k), v.clone()?)))
+            .collect();
+        if values[1].is_none() && !atts.is_empty() {
+            p.insert("attachment".into(), atts.join("+").into());
+        }
+        p
+    }
+
+    /// Formulas and the primitive holding them, for `values` and `atts`, with the
+    /// parameters the planner gives (so the values are read from them).
+    fn planned(values: Vec<Option<Name>>, atts: &[&str]) -> PlannedPrimitive {
+        let params = params_of(&values, atts);
+        let f = Formulas::lifted(lifted(), values, names(atts), &params);
+        assert!(f.values.is_none(), "the parameters give the values");
+        prim(f, params)
+    }
+
     /// An unbound `?attachment` ranges over the motion's attachments (one clause, one
     /// effect per attachment); another unbound variable stays a variable.
     #[test]
     fn unbound_attachment_ranges_over_the_attachments() {
         let values = vec![Some("left".into()), None, None, Some("pB".into())];
-        let f = Formulas::lifted(lifted(), values, names(&["a1", "a2"]));
+        let f = planned(values, &["a1", "a2"]);
         assert_eq!(
             text(&f.pre()),
             [
@@ -383,10 +461,11 @@ mod tests {
             ]
         );
         assert_eq!(text(&f.post()), ["seated(pB, ?hole)"]);
-        let add: Vec<String> = f.add().iter().map(ToString::to_string).collect();
-        assert_eq!(add, ["attached(a1)", "attached(a2)", "ready(pB)"]);
-        let del: Vec<String> = f.del().iter().map(ToString::to_string).collect();
-        assert_eq!(del, ["holding(pB, left)"]);
+        assert_eq!(
+            strings(&f.add()),
+            ["attached(a1)", "attached(a2)", "ready(pB)"]
+        );
+        assert_eq!(strings(&f.del()), ["holding(pB, left)"]);
     }
 
     /// A bound `?attachment` is one value; the attachments given are then not kept.
@@ -398,42 +477,74 @@ mod tests {
             None,
             Some("pB".into()),
         ];
-        let f = Formulas::lifted(lifted(), values, names(&["a1", "a2"]));
+        let f = planned(values, &["a1", "a2"]);
         assert_eq!(
             text(&f.pre()),
             ["attached(a7) | free(left)", "holding(pB, left)"]
         );
-        assert!(f.atts.is_empty());
-        let add: Vec<String> = f.add().iter().map(ToString::to_string).collect();
-        assert_eq!(add, ["attached(a7)", "ready(pB)"]);
+        assert!(f.formulas.atts.is_empty());
+        assert_eq!(strings(&f.add()), ["attached(a7)", "ready(pB)"]);
     }
 
     /// With no attachment to range over, what mentions `?attachment` holds for none.
     #[test]
     fn no_attachments_leave_no_attachment_clause() {
         let values = vec![Some("left".into()), None, None, Some("pB".into())];
-        let f = Formulas::lifted(lifted(), values, Vec::new());
+        let f = planned(values, &[]);
         assert_eq!(text(&f.pre()), ["holding(pB, left)"]);
-        let add: Vec<String> = f.add().iter().map(ToString::to_string).collect();
-        assert_eq!(add, ["ready(pB)"]);
+        assert_eq!(strings(&f.add()), ["ready(pB)"]);
     }
 
-    /// Formulas are equal when they ground alike, lifted or held ground; not otherwise.
+    /// A parameter the planner gave another value than its variable's makes the
+    /// formulas hold the values: they ground from the variables, not the parameter.
     #[test]
-    fn equality_is_by_the_ground_formulas() {
+    fn a_parameter_unlike_its_variable_keeps_the_values() {
         let values = vec![
             Some("left".into()),
             Some("a7".into()),
-            Some("h1".into()),
+            None,
             Some("pB".into()),
         ];
-        let l = Formulas::lifted(lifted(), values.clone(), Vec::new());
-        let g = Formulas::ground(l.pre(), l.post(), l.add(), l.del());
+        let mut params = params_of(&values, &[]);
+        params.insert("part".into(), "other".into());
+        let f = Formulas::lifted(lifted(), values, Vec::new(), &params);
+        assert!(f.values.is_some());
+        let p = prim(f, params);
+        assert_eq!(
+            text(&p.pre()),
+            ["attached(a7) | free(left)", "holding(pB, left)"]
+        );
+    }
+
+    /// Primitives are equal when their formulas ground alike, lifted or held ground;
+    /// not otherwise.
+    #[test]
+    fn equality_is_by_the_ground_formulas() {
+        let l = planned(
+            vec![
+                Some("left".into()),
+                Some("a7".into()),
+                Some("h1".into()),
+                Some("pB".into()),
+            ],
+            &[],
+        );
+        let ground = Formulas::ground(l.pre(), l.post(), l.add(), l.del());
+        let g = prim(ground, l.params.clone());
         assert_eq!(l, g);
         assert_eq!(g, l);
-        let mut other = values;
-        other[3] = Some("pC".into());
-        let m = Formulas::lifted(lifted(), other, Vec::new());
+        // the same parameters, another value held for `?part`
+        let other = vec![
+            Some("left".into()),
+            Some("a7".into()),
+            Some("h1".into()),
+            Some("pC".into()),
+        ];
+        let m = prim(
+            Formulas::lifted(lifted(), other, Vec::new(), &l.params),
+            l.params.clone(),
+        );
+        assert!(m.formulas.values.is_some());
         assert_ne!(l, m);
         assert_ne!(g, m);
     }

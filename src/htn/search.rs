@@ -1137,22 +1137,25 @@ fn primitive(c: &Compiled, p: &Pending, step: usize) -> PlannedPrimitive {
         .filter(|k| poses.contains_key(k.as_str()))
         .map(|k| Name::from(k.as_str()))
         .collect();
+    let params = exact(params);
+    let formulas = Formulas::lifted(
+        op.lifted.clone(),
+        op.vars
+            .iter()
+            .map(|&(_, id)| c.bound(b, id).map(Name::from))
+            .collect(),
+        atts.iter().map(|&a| Name::from(c.syms.name(a))).collect(),
+        &params,
+    );
     PlannedPrimitive {
         index: 0,
         step,
         skill: Name::from(p.skill),
         name: Name::from(op.name),
         arm: Name::from(c.bound(b, c.vars.arm).unwrap_or_default()),
-        params: exact(params),
+        params,
         poses: exact(poses),
-        formulas: Formulas::lifted(
-            op.lifted.clone(),
-            op.vars
-                .iter()
-                .map(|&(_, id)| c.bound(b, id).map(Name::from))
-                .collect(),
-            atts.iter().map(|&a| Name::from(c.syms.name(a))).collect(),
-        ),
+        formulas,
         computes,
     }
 }
