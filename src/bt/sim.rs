@@ -279,8 +279,10 @@ impl SimModel {
         let compiled = plan
             .primitives
             .iter()
-            .map(|p| Compiled {
-                pre: interner.compile(&p.pre()),
+            .enumerate()
+            .map(|(i, p)| Compiled {
+                // a copied precondition is compiled as copied, not grounded again
+                pre: interner.compile(&pres.get(i)),
                 post: interner.compile(&p.post()),
                 add: p.add().iter().map(|a| interner.atom(a)).collect(),
                 del: p.del().iter().map(|a| interner.atom(a)).collect(),

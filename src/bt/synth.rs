@@ -482,7 +482,6 @@ struct Synth<'a> {
     counts: FxHashMap<u32, Sym>,
 }
 
-/// Whether a repair's scope is the skill `skill` (without building a scope to compare).
 /// Primitive `i`'s delete effects and add effects in [`Synth`]'s `effect_ids`.
 fn effects_of<'e>(at: &[(u32, u32)], ids: &'e [u32], i: usize) -> (&'e [u32], &'e [u32]) {
     let (start, adds) = at[i];
@@ -493,6 +492,7 @@ fn effects_of<'e>(at: &[(u32, u32)], ids: &'e [u32], i: usize) -> (&'e [u32], &'
     )
 }
 
+/// Whether a repair's scope is the skill `skill` (without building a scope to compare).
 fn scoped_to_skill(r: &PrecompiledRepair, skill: &str) -> bool {
     matches!(&r.scope, RepairScope::Skill(s) if s == skill)
 }

@@ -221,15 +221,16 @@ impl Formulas {
     pub fn lifted(
         lifted: Arc<Lifted>,
         values: Vec<Option<Name>>,
-        atts: Vec<Name>,
+        atts: impl IntoIterator<Item = Name>,
         params: &Params,
     ) -> Formulas {
         debug_assert_eq!(values.len(), lifted.vars.len());
         let multi = lifted.att.is_some_and(|i| values[i].is_none());
         let mut me = Formulas {
             values: None,
+            // made only when `?attachment` ranges over them
             atts: if multi {
-                atts.into_boxed_slice()
+                atts.into_iter().collect()
             } else {
                 Box::default()
             },

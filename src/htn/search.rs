@@ -1144,7 +1144,7 @@ fn primitive(c: &Compiled, p: &Pending, step: usize) -> PlannedPrimitive {
             .iter()
             .map(|&(_, id)| c.bound(b, id).map(Name::from))
             .collect(),
-        atts.iter().map(|&a| Name::from(c.syms.name(a))).collect(),
+        atts.iter().map(|&a| Name::from(c.syms.name(a))),
         &params,
     );
     PlannedPrimitive {

@@ -1706,6 +1706,11 @@ struct Compiled {
     stratum_of: Vec<Option<usize>>,
     /// The rules of each component, by rule number.
     rules_of: Vec<Vec<usize>>,
+    /// By predicate, the last component whose rules read it: the indexes of its
+    /// complete relation are dropped after that component (kept to the end, the
+    /// indexes of every lower component were a third of a large mission's evaluation
+    /// peak).
+    last_read: Vec<Option<usize>>,
     /// How many strata of the checked program have rules (for [`EvalStats::strata`]).
     strata_run: usize,
     prefixes: Prefixes,
@@ -1840,6 +1845,16 @@ fn compile(
         rules_of[r.component].push(i);
         strata.insert(r.stratum);
     }
+    let mut last_read: Vec<Option<usize>> = vec![None; preds.len()];
+    for (s, of) in rules_of.iter().enumerate() {
+        for &ri in of {
+            for l in &rules[ri].body {
+                if let XLit::Pos(a) | XLit::Neg(a) = l {
+                    last_read[a.pred] = Some(s);
+                }
+            }
+        }
+    }
     // Tables of predicates without rules are complete from the start.
     let base_facts = db.len();
     let mut tables = Vec::with_capacity(preds.len());
@@ -1863,6 +1878,7 @@ fn compile(
             rules_by_head: Arc::new(rules_by_head),
             stratum_of,
             rules_of,
+            last_read,
             strata_run: strata.len(),
             prefixes,
         },
@@ -2083,19 +2099,6 @@ fn run(
     }
     let mut sinks: Vec<Sink> = (0..preds.len()).map(|_| Sink::default()).collect();
     let mut row_buf: Vec<u32> = Vec::new();
-    // by predicate, the last stratum whose rules read it: the indexes of its complete
-    // relation are dropped after that stratum (kept to the end, the indexes of every
-    // lower stratum were a third of a large mission's evaluation peak)
-    let mut last_read: Vec<Option<usize>> = vec![None; preds.len()];
-    for (s, stratum_rules) in c.rules_of.iter().enumerate() {
-        for &ri in stratum_rules {
-            for l in &rules[ri].body {
-                if let XLit::Pos(a) | XLit::Neg(a) = l {
-                    last_read[a.pred] = Some(s);
-                }
-            }
-        }
-    }
 
     for (s, stratum_rules) in c.rules_of.iter().enumerate() {
         if stratum_rules.is_empty() {
@@ -2379,7 +2382,7 @@ fn run(
             tables[p] = Some(stratum_table(arity[p], spec, batches, base, &mut row_buf));
             sinks[p] = Sink::default();
         }
-        projections.retain(|spec, _| last_read[spec.pred].is_some_and(|l| l > s));
+        projections.retain(|spec, _| c.last_read[spec.pred].is_some_and(|l| l > s));
     }
     let tables: Vec<Table> = tables
         .into_iter()
