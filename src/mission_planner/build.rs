@@ -9,6 +9,7 @@ use petgraph::algo::{tarjan_scc, toposort};
 use petgraph::graph::{DiGraph, EdgeIndex, NodeIndex};
 use petgraph::unionfind::UnionFind;
 use petgraph::visit::EdgeRef;
+use smol_str::SmolStr;
 
 use super::error::{CycleLink, CycleReason, PlanError};
 use super::{PlanProblem, StepKind};
@@ -36,7 +37,9 @@ impl Hasher for Fnv {
     }
 }
 
-type PartIndex<'a> = HashMap<&'a str, u32, BuildHasherDefault<Fnv>>;
+/// Part ids to indices. The keys are inline copies of the ids (`SmolStr`): at 100,000
+/// parts a key that pointed at the problem's `String` cost a cache miss per lookup.
+type PartIndex = HashMap<SmolStr, u32, BuildHasherDefault<Fnv>>;
 
 /// The problem with its parts indexed.
 pub(crate) struct Ctx<'a> {
@@ -45,14 +48,17 @@ pub(crate) struct Ctx<'a> {
     parts: Vec<u32>,
     /// Attachment `a`'s parts are `parts[start[a]..start[a + 1]]`.
     start: Vec<u32>,
+    /// The part ids, by part index.
+    pub part_names: Vec<SmolStr>,
 }
 
 impl<'a> Ctx<'a> {
     /// Indexes the problem and checks that every index and part name resolves.
     pub fn new(p: &'a PlanProblem) -> Result<Self, PlanError> {
+        let part_names: Vec<SmolStr> = p.parts.iter().map(SmolStr::new).collect();
         let mut index = PartIndex::with_capacity_and_hasher(p.parts.len(), Default::default());
-        for (i, part) in p.parts.iter().enumerate() {
-            if index.insert(part.as_str(), i as u32).is_some() {
+        for (i, part) in part_names.iter().enumerate() {
+            if index.insert(part.clone(), i as u32).is_some() {
                 return Err(invalid(format!("part `{part}` is listed twice"), None));
             }
         }
@@ -64,7 +70,12 @@ impl<'a> Ctx<'a> {
             start.push(parts.len() as u32);
         }
         check_indices(p)?;
-        Ok(Ctx { p, parts, start })
+        Ok(Ctx {
+            p,
+            parts,
+            start,
+            part_names,
+        })
     }
 
     pub fn att_count(&self) -> usize {
@@ -216,7 +227,8 @@ pub(crate) fn build(ctx: &Ctx, scope: &Scope) -> Result<StepGraph, PlanError> {
     let stab = stability_complexes(ctx, &act, &local);
     check_inner_cycle(ctx, &act, &local, &precs, &stab)?;
     let cond = condense(ctx, &local, &precs, &stab, stab.count);
-    let topo = topo_or_cycle(&cond.graph)
+    let topo = cond
+        .topo_or_cycle()
         .map_err(|cycle| stability_cycle(ctx, &cond, &cycle, &local, &stab))?;
     let motion = same_motion(ctx, scope, &local, &stab, &cond, topo);
     let merged = motion.graph.as_ref().unwrap_or(&cond);
@@ -454,6 +466,47 @@ impl Condensed {
     fn links(&self, k: usize) -> &[usize] {
         &self.precs[self.start[k] as usize..self.start[k + 1] as usize]
     }
+
+    /// A topological order (Kahn's algorithm over [`Condensed::ends`], which are sorted
+    /// by source, so the adjacency is already a compressed row list), or else a cycle as
+    /// [`topo_or_cycle`] finds it. petgraph's `toposort` walks the linked edge lists
+    /// of the graph in both directions; at 100,000 steps those lists no longer fit in
+    /// the cache and the walk was a tenth of the planner's time.
+    fn topo_or_cycle(&self) -> Result<Vec<NodeIndex>, Vec<EdgeIndex>> {
+        let n = self.graph.node_count();
+        debug_assert!(self.ends.is_sorted_by_key(|e| e.0));
+        let mut first = vec![0u32; n + 1];
+        let mut indegree = vec![0u32; n];
+        for &(u, v) in &self.ends {
+            first[u as usize + 1] += 1;
+            indegree[v as usize] += 1;
+        }
+        for i in 0..n {
+            first[i + 1] += first[i];
+        }
+        let mut order: Vec<NodeIndex> = (0..n)
+            .filter(|&v| indegree[v] == 0)
+            .map(NodeIndex::new)
+            .collect();
+        order.reserve(n - order.len());
+        let mut head = 0;
+        while let Some(&u) = order.get(head) {
+            head += 1;
+            let u = u.index();
+            for &(_, v) in &self.ends[first[u] as usize..first[u + 1] as usize] {
+                let v = v as usize;
+                indegree[v] -= 1;
+                if indegree[v] == 0 {
+                    order.push(NodeIndex::new(v));
+                }
+            }
+        }
+        if order.len() == n {
+            Ok(order)
+        } else {
+            Err(find_cycle(&self.graph).unwrap_or_default())
+        }
+    }
 }
 
 fn condense(ctx: &Ctx, local: &[u32], precs: &[usize], stab: &Complexes, n: usize) -> Condensed {
@@ -629,7 +682,7 @@ fn conflict(
     if let Some((u, _)) = inside {
         return Err(vec![merged.of[*u as usize]]);
     }
-    topo_or_cycle(&test.graph).map_err(|cycle| {
+    test.topo_or_cycle().map_err(|cycle| {
         cycle
             .iter()
             .filter_map(|&e| test.graph.edge_endpoints(e))

@@ -69,6 +69,14 @@
 //! Typed values only. A plan's names are `SmolStr`s (inline up to 23 bytes) and an
 //! edge's reasons an inline `SmallVec`, so a 10,000-part plan is not a hundred thousand
 //! small heap strings and lists.
+//!
+//! At 100,000 parts the problem no longer fits in the cache, so what reads it in plan
+//! order rather than file order pays a cache miss per read: the names are copied out
+//! once in file order, the parts are indexed by inline copies of their ids, the edges'
+//! reasons are built by reading the links in file order, the total order sorts packed
+//! keys, and the topological order runs over the condensed graph's sorted edge list
+//! instead of petgraph's linked lists. That halved the planner's time at 100,000 parts
+//! (BENCHMARKS.md, "Session 18").
 
 mod build;
 mod error;

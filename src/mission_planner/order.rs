@@ -1,7 +1,7 @@
 //! Least-commitment levels, the total order, and the steps with their subassemblies.
 
 use petgraph::graph::{DiGraph, NodeIndex};
-use smallvec::{SmallVec, smallvec};
+use smallvec::smallvec;
 use smol_str::SmolStr;
 
 use super::build::{Atts, Ctx, Edge, Node, StepGraph, Why};
@@ -86,9 +86,16 @@ fn sorted_by_ends(edges: Vec<Edge>, n: usize) -> Vec<Edge> {
 /// Nodes sorted by (level, earliest attachment in file order); a placement shares its
 /// attach step's key but always has a lower level.
 pub(crate) fn total_order(nodes: &[Node], level: &[usize]) -> Vec<usize> {
-    let mut order: Vec<usize> = (0..nodes.len()).collect();
-    order.sort_unstable_by_key(|&i| (level[i], nodes[i].key, nodes[i].kind != StepKind::Place));
-    order
+    // the keys packed side by side, so that the sort compares in place instead of
+    // fetching two nodes per comparison (at 100,000 steps, two cache misses)
+    let mut keyed: Vec<(usize, usize, bool, u32)> = nodes
+        .iter()
+        .zip(level)
+        .enumerate()
+        .map(|(i, (n, &l))| (l, n.key, n.kind != StepKind::Place, i as u32))
+        .collect();
+    keyed.sort_unstable();
+    keyed.into_iter().map(|k| k.3 as usize).collect()
 }
 
 /// A step before its subassembly is computed.
@@ -182,7 +189,8 @@ pub(crate) fn finish(ctx: &Ctx, graph: StepGraph) -> MissionPlan {
 
 /// Computes parts and subassemblies along the order and builds the plan.
 pub(crate) fn to_plan(ctx: &Ctx, laid: Laid, contingency: Option<Contingency>) -> MissionPlan {
-    let mut asm = Assembly::new(ctx);
+    let names = Names::new(ctx);
+    let mut asm = Assembly::new(ctx, &names);
     let mut steps = Vec::with_capacity(laid.specs.len());
     let mut rest = &laid.specs[..];
     while let Some(s) = rest.first() {
@@ -194,13 +202,19 @@ pub(crate) fn to_plan(ctx: &Ctx, laid: Laid, contingency: Option<Contingency>) -
         asm.steps(steps.len(), now, &mut steps);
         rest = later;
     }
+    let mut blocked = blocked_reasons(ctx, &names, &laid.edges, &laid.precs).into_iter();
     let edges = laid
         .edges
         .iter()
         .map(|e| StepEdge {
             from: e.from,
             to: e.to,
-            reasons: reasons(ctx, e.why, &laid.precs),
+            reasons: match e.why {
+                Why::Precs(s, t) => blocked.by_ref().take((t - s) as usize).collect(),
+                Why::Placement => smallvec![EdgeReason::Placement],
+                Why::Executed => smallvec![EdgeReason::Executed],
+                Why::Undo => smallvec![EdgeReason::Undo],
+            },
         })
         .collect();
     MissionPlan {
@@ -212,30 +226,79 @@ pub(crate) fn to_plan(ctx: &Ctx, laid: Laid, contingency: Option<Contingency>) -
     }
 }
 
-fn reasons(ctx: &Ctx, why: Why, precs: &[usize]) -> SmallVec<[EdgeReason; 1]> {
-    let blocked_by = |i: &usize| {
-        let e = &ctx.p.must_precede[*i];
-        EdgeReason::BlockedBy {
-            blocked: SmolStr::new(&ctx.p.attachments[e.blocked].id),
-            part: SmolStr::new(&e.part),
-            loc: e.loc.clone(),
+/// The plan's names, made once in file order: the steps and edges name attachments
+/// and parts in plan order, which at 100,000 parts jumps around memory, and reading
+/// each name from its problem `String` cost two cache misses per name.
+struct Names<'c> {
+    atts: Vec<SmolStr>,
+    parts: &'c [SmolStr],
+}
+
+impl<'c> Names<'c> {
+    fn new(ctx: &'c Ctx) -> Names<'c> {
+        Names {
+            atts: ctx
+                .p
+                .attachments
+                .iter()
+                .map(|a| SmolStr::new(&a.id))
+                .collect(),
+            parts: &ctx.part_names,
         }
-    };
-    match why {
-        Why::Precs(s, e) => precs[s as usize..e as usize]
-            .iter()
-            .map(blocked_by)
-            .collect(),
-        Why::Placement => smallvec![EdgeReason::Placement],
-        Why::Executed => smallvec![EdgeReason::Executed],
-        Why::Undo => smallvec![EdgeReason::Undo],
     }
+}
+
+/// The blocked-by reasons of every edge, one after the other in edge order.
+///
+/// Read in edge order, the must-precede links jump around the problem: at 100,000
+/// parts each reason was a cache miss on its link and another on the link's part name,
+/// a third of the planner's time. So the positions are sorted by link (a counting
+/// sort), the links are read in file order, and each reason is written to its place.
+fn blocked_reasons(ctx: &Ctx, names: &Names, edges: &[Edge], precs: &[usize]) -> Vec<EdgeReason> {
+    // the link behind each position
+    let mut link_at: Vec<u32> = Vec::new();
+    for e in edges {
+        if let Why::Precs(s, t) = e.why {
+            link_at.extend(precs[s as usize..t as usize].iter().map(|&i| i as u32));
+        }
+    }
+    let links = ctx.p.must_precede.len();
+    let mut first = vec![0u32; links + 1];
+    for &i in &link_at {
+        first[i as usize + 1] += 1;
+    }
+    for i in 0..links {
+        first[i + 1] += first[i];
+    }
+    let mut at = first.clone();
+    let mut positions = vec![0u32; link_at.len()];
+    for (pos, &i) in link_at.iter().enumerate() {
+        positions[at[i as usize] as usize] = pos as u32;
+        at[i as usize] += 1;
+    }
+    let mut out: Vec<EdgeReason> = vec![EdgeReason::Placement; link_at.len()];
+    for (i, e) in ctx.p.must_precede.iter().enumerate() {
+        let here = &positions[first[i] as usize..first[i + 1] as usize];
+        if let Some((&last, rest)) = here.split_last() {
+            let reason = EdgeReason::BlockedBy {
+                blocked: names.atts[e.blocked].clone(),
+                part: SmolStr::new(&e.part),
+                loc: e.loc.clone(),
+            };
+            for &pos in rest {
+                out[pos as usize] = reason.clone();
+            }
+            out[last as usize] = reason;
+        }
+    }
+    out
 }
 
 /// The parts joined so far along the order (see [`Components`]), the attachments made
 /// and the placements done.
 struct Assembly<'c> {
     ctx: &'c Ctx<'c>,
+    names: &'c Names<'c>,
     comps: Components,
     made: Vec<bool>,
     placed: Vec<Vec<u32>>,
@@ -244,9 +307,10 @@ struct Assembly<'c> {
 }
 
 impl<'c> Assembly<'c> {
-    fn new(ctx: &'c Ctx<'c>) -> Self {
+    fn new(ctx: &'c Ctx<'c>, names: &'c Names<'c>) -> Self {
         Assembly {
             ctx,
+            names,
             comps: Components::new(&ctx.p.parts),
             made: vec![false; ctx.att_count()],
             placed: Vec::new(),
@@ -296,9 +360,7 @@ impl<'c> Assembly<'c> {
 
     fn step(&self, index: usize, s: &Spec, parts: &[u32], subassembly: Subassembly) -> Step {
         let names = |v: &[usize]| -> Vec<SmolStr> {
-            v.iter()
-                .map(|&a| SmolStr::new(&self.ctx.p.attachments[a].id))
-                .collect()
+            v.iter().map(|&a| self.names.atts[a].clone()).collect()
         };
         Step {
             index,
@@ -306,7 +368,7 @@ impl<'c> Assembly<'c> {
             attachments: names(&s.atts),
             parts: parts
                 .iter()
-                .map(|&p| SmolStr::new(&self.ctx.p.parts[p as usize]))
+                .map(|&p| self.names.parts[p as usize].clone())
                 .collect(),
             subassembly,
             done: s.done,

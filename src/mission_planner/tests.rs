@@ -362,3 +362,69 @@ fn a_long_chain_of_pieces_drops_and_lists_without_recursion() {
     drop(c);
     drop(last);
 }
+
+/// Each edge's blocked-by reasons, recomputed naively: every must-precede link between
+/// two steps gives one reason to the edge from the step of its `before` to the step of
+/// its `after` (or to that step's placement), in link order.
+fn naive_reasons(p: &PlanProblem, plan: &MissionPlan) -> HashMap<(usize, usize), Vec<String>> {
+    let mut step_of: HashMap<&str, usize> = HashMap::new();
+    for s in &plan.steps {
+        for a in &s.attachments {
+            step_of.insert(a.as_str(), s.index);
+        }
+    }
+    let placement: HashMap<usize, usize> = plan
+        .edges
+        .iter()
+        .filter(|e| e.reasons.as_slice() == [super::EdgeReason::Placement])
+        .map(|e| (e.to, e.from))
+        .collect();
+    let mut want: HashMap<(usize, usize), Vec<String>> = HashMap::new();
+    for e in &p.must_precede {
+        let (from, to) = (
+            step_of[p.attachments[e.before].id.as_str()],
+            step_of[p.attachments[e.after].id.as_str()],
+        );
+        if from != to {
+            let to = placement.get(&to).copied().unwrap_or(to);
+            let why = format!("{} {} {}", p.attachments[e.blocked].id, e.part, e.loc);
+            want.entry((from, to)).or_default().push(why);
+        }
+    }
+    want
+}
+
+fn check_reasons(p: &PlanProblem, plan: &MissionPlan) {
+    let mut got: HashMap<(usize, usize), Vec<String>> = HashMap::new();
+    for e in &plan.edges {
+        for r in &e.reasons {
+            if let super::EdgeReason::BlockedBy { blocked, part, loc } = r {
+                let why = format!("{blocked} {part} {loc}");
+                got.entry((e.from, e.to)).or_default().push(why);
+            }
+        }
+    }
+    assert_eq!(got, naive_reasons(p, plan));
+}
+
+#[test]
+fn edge_reasons_are_the_naive_ones_whatever_the_order_of_the_links() {
+    for shape in [Shape::Layered, Shape::Random, Shape::Tree] {
+        let mut p = generated(shape, 300, 1, with_motions);
+        assert!(p.must_precede.len() > 100, "{shape:?}: enough links");
+        check_reasons(&p, &plan(&p).unwrap());
+        // the links in another order than the steps': reversed, then interleaved
+        p.must_precede.reverse();
+        check_reasons(&p, &plan(&p).unwrap());
+        let n = p.must_precede.len();
+        let mut shuffled = Vec::with_capacity(n);
+        for k in 0..n.div_ceil(2) {
+            shuffled.push(p.must_precede[k].clone());
+            if k + n.div_ceil(2) < n {
+                shuffled.push(p.must_precede[k + n.div_ceil(2)].clone());
+            }
+        }
+        p.must_precede = shuffled;
+        check_reasons(&p, &plan(&p).unwrap());
+    }
+}
