@@ -202,21 +202,22 @@ pub(crate) fn to_plan(ctx: &Ctx, laid: Laid, contingency: Option<Contingency>) -
         asm.steps(steps.len(), now, &mut steps);
         rest = later;
     }
-    let mut blocked = blocked_reasons(ctx, &names, &laid.edges, &laid.precs).into_iter();
-    let edges = laid
+    let mut edges: Vec<StepEdge> = laid
         .edges
         .iter()
         .map(|e| StepEdge {
             from: e.from,
             to: e.to,
             reasons: match e.why {
-                Why::Precs(s, t) => blocked.by_ref().take((t - s) as usize).collect(),
+                // filled in by `blocked_reasons`
+                Why::Precs(s, t) => smallvec![EdgeReason::Placement; (t - s) as usize],
                 Why::Placement => smallvec![EdgeReason::Placement],
                 Why::Executed => smallvec![EdgeReason::Executed],
                 Why::Undo => smallvec![EdgeReason::Undo],
             },
         })
         .collect();
+    blocked_reasons(ctx, &names, &laid.edges, &laid.precs, &mut edges);
     MissionPlan {
         mission: ctx.p.mission.clone(),
         steps,
@@ -248,50 +249,57 @@ impl<'c> Names<'c> {
     }
 }
 
-/// The blocked-by reasons of every edge, one after the other in edge order.
+/// Writes the blocked-by reasons of the edges `edges` (made from `laid`, reasons
+/// sized but not yet written).
 ///
 /// Read in edge order, the must-precede links jump around the problem: at 100,000
 /// parts each reason was a cache miss on its link and another on the link's part name,
-/// a third of the planner's time. So the positions are sorted by link (a counting
-/// sort), the links are read in file order, and each reason is written to its place.
-fn blocked_reasons(ctx: &Ctx, names: &Names, edges: &[Edge], precs: &[usize]) -> Vec<EdgeReason> {
-    // the link behind each position
-    let mut link_at: Vec<u32> = Vec::new();
-    for e in edges {
-        if let Why::Precs(s, t) = e.why {
-            link_at.extend(precs[s as usize..t as usize].iter().map(|&i| i as u32));
-        }
-    }
+/// a third of the planner's time. So the places to write are sorted by link (a
+/// counting sort), the links are read in file order, and each reason is written to its
+/// places.
+fn blocked_reasons(
+    ctx: &Ctx,
+    names: &Names,
+    laid: &[Edge],
+    precs: &[usize],
+    edges: &mut [StepEdge],
+) {
     let links = ctx.p.must_precede.len();
+    let behind = |e: &Edge| match e.why {
+        Why::Precs(s, t) => &precs[s as usize..t as usize],
+        _ => &[],
+    };
     let mut first = vec![0u32; links + 1];
-    for &i in &link_at {
-        first[i as usize + 1] += 1;
+    for &i in laid.iter().flat_map(behind) {
+        first[i + 1] += 1;
     }
     for i in 0..links {
         first[i + 1] += first[i];
     }
+    // (edge, offset in its reasons) of each link's reasons, by link
     let mut at = first.clone();
-    let mut positions = vec![0u32; link_at.len()];
-    for (pos, &i) in link_at.iter().enumerate() {
-        positions[at[i as usize] as usize] = pos as u32;
-        at[i as usize] += 1;
+    let mut places = vec![(0u32, 0u32); first[links] as usize];
+    for (k, e) in laid.iter().enumerate() {
+        for (off, &i) in behind(e).iter().enumerate() {
+            places[at[i] as usize] = (k as u32, off as u32);
+            at[i] += 1;
+        }
     }
-    let mut out: Vec<EdgeReason> = vec![EdgeReason::Placement; link_at.len()];
+    drop(at);
     for (i, e) in ctx.p.must_precede.iter().enumerate() {
-        let here = &positions[first[i] as usize..first[i + 1] as usize];
-        if let Some((&last, rest)) = here.split_last() {
+        let here = &places[first[i] as usize..first[i + 1] as usize];
+        if let Some((&(k, off), rest)) = here.split_last() {
             let reason = EdgeReason::BlockedBy {
                 blocked: names.atts[e.blocked].clone(),
                 part: SmolStr::new(&e.part),
                 loc: e.loc.clone(),
             };
-            for &pos in rest {
-                out[pos as usize] = reason.clone();
+            for &(k, off) in rest {
+                edges[k as usize].reasons[off as usize] = reason.clone();
             }
-            out[last as usize] = reason;
+            edges[k as usize].reasons[off as usize] = reason;
         }
     }
-    out
 }
 
 /// The parts joined so far along the order (see [`Components`]), the attachments made
