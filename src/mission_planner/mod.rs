@@ -75,8 +75,8 @@
 //! once in file order, the parts are indexed by inline copies of their ids, the edges'
 //! reasons are built by reading the links in file order, the total order sorts packed
 //! keys, and the topological order runs over the condensed graph's sorted edge list
-//! instead of petgraph's linked lists. That halved the planner's time at 100,000 parts
-//! (BENCHMARKS.md, "Session 18").
+//! instead of petgraph's linked lists. That took the planner at 100,000 parts from
+//! 251–280 to 141–153 ms of CPU (BENCHMARKS.md, "Session 18").
 
 mod build;
 mod error;
