@@ -189,8 +189,15 @@ pub(crate) fn finish(ctx: &Ctx, graph: StepGraph) -> MissionPlan {
 
 /// Computes parts and subassemblies along the order and builds the plan.
 pub(crate) fn to_plan(ctx: &Ctx, laid: Laid, contingency: Option<Contingency>) -> MissionPlan {
-    let names = Names::new(ctx);
-    let mut asm = Assembly::new(ctx, &names);
+    // copied out once in file order: read from the problem's `String`s in plan order,
+    // at 100,000 parts each name cost two cache misses
+    let att_names: Vec<SmolStr> = ctx
+        .p
+        .attachments
+        .iter()
+        .map(|a| SmolStr::new(&a.id))
+        .collect();
+    let mut asm = Assembly::new(ctx, &att_names);
     let mut steps = Vec::with_capacity(laid.specs.len());
     let mut rest = &laid.specs[..];
     while let Some(s) = rest.first() {
@@ -217,35 +224,13 @@ pub(crate) fn to_plan(ctx: &Ctx, laid: Laid, contingency: Option<Contingency>) -
             },
         })
         .collect();
-    blocked_reasons(ctx, &names, &laid.edges, &laid.precs, &mut edges);
+    blocked_reasons(ctx, &att_names, &laid.edges, &laid.precs, &mut edges);
     MissionPlan {
         mission: ctx.p.mission.clone(),
         steps,
         levels: laid.levels,
         edges,
         contingency,
-    }
-}
-
-/// The plan's names, made once in file order: the steps and edges name attachments
-/// and parts in plan order, which at 100,000 parts jumps around memory, and reading
-/// each name from its problem `String` cost two cache misses per name.
-struct Names<'c> {
-    atts: Vec<SmolStr>,
-    parts: &'c [SmolStr],
-}
-
-impl<'c> Names<'c> {
-    fn new(ctx: &'c Ctx) -> Names<'c> {
-        Names {
-            atts: ctx
-                .p
-                .attachments
-                .iter()
-                .map(|a| SmolStr::new(&a.id))
-                .collect(),
-            parts: &ctx.part_names,
-        }
     }
 }
 
@@ -259,7 +244,7 @@ impl<'c> Names<'c> {
 /// places.
 fn blocked_reasons(
     ctx: &Ctx,
-    names: &Names,
+    att_names: &[SmolStr],
     laid: &[Edge],
     precs: &[usize],
     edges: &mut [StepEdge],
@@ -290,7 +275,7 @@ fn blocked_reasons(
         let here = &places[first[i] as usize..first[i + 1] as usize];
         if let Some((&(k, off), rest)) = here.split_last() {
             let reason = EdgeReason::BlockedBy {
-                blocked: names.atts[e.blocked].clone(),
+                blocked: att_names[e.blocked].clone(),
                 part: SmolStr::new(&e.part),
                 loc: e.loc.clone(),
             };
@@ -306,7 +291,7 @@ fn blocked_reasons(
 /// and the placements done.
 struct Assembly<'c> {
     ctx: &'c Ctx<'c>,
-    names: &'c Names<'c>,
+    att_names: &'c [SmolStr],
     comps: Components,
     made: Vec<bool>,
     placed: Vec<Vec<u32>>,
@@ -315,10 +300,10 @@ struct Assembly<'c> {
 }
 
 impl<'c> Assembly<'c> {
-    fn new(ctx: &'c Ctx<'c>, names: &'c Names<'c>) -> Self {
+    fn new(ctx: &'c Ctx<'c>, att_names: &'c [SmolStr]) -> Self {
         Assembly {
             ctx,
-            names,
+            att_names,
             comps: Components::new(&ctx.p.parts),
             made: vec![false; ctx.att_count()],
             placed: Vec::new(),
@@ -368,7 +353,7 @@ impl<'c> Assembly<'c> {
 
     fn step(&self, index: usize, s: &Spec, parts: &[u32], subassembly: Subassembly) -> Step {
         let names = |v: &[usize]| -> Vec<SmolStr> {
-            v.iter().map(|&a| self.names.atts[a].clone()).collect()
+            v.iter().map(|&a| self.att_names[a].clone()).collect()
         };
         Step {
             index,
@@ -376,7 +361,7 @@ impl<'c> Assembly<'c> {
             attachments: names(&s.atts),
             parts: parts
                 .iter()
-                .map(|&p| self.names.parts[p as usize].clone())
+                .map(|&p| self.ctx.part_names[p as usize].clone())
                 .collect(),
             subassembly,
             done: s.done,
