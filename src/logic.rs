@@ -295,7 +295,62 @@ impl AtomKey for Resolved<'_> {
 #[derive(Debug, Clone, PartialEq, Eq, Default)]
 pub struct State(pub BTreeSet<Atom>);
 
+/// `atoms` sorted, repeats kept: by a key held inline (the rank of the atom's name among
+/// the names, and its first argument's [`prefix_key`]), ties broken by the atoms.
+fn sorted_atoms(atoms: Vec<Atom>) -> Vec<Atom> {
+    let mut ranks: std::collections::HashMap<&str, u32, crate::fxhash::FxBuild> =
+        Default::default();
+    for a in &atoms {
+        ranks.entry(a.name.as_str()).or_insert(0);
+    }
+    let mut names: Vec<&str> = ranks.keys().copied().collect();
+    names.sort_unstable();
+    for (i, n) in names.iter().enumerate() {
+        ranks.insert(n, i as u32);
+    }
+    let mut keys: Vec<(u32, u128, u32)> = atoms
+        .iter()
+        .enumerate()
+        .map(|(i, a)| {
+            let first = a.args.first().map_or(0, |x| prefix_key(x));
+            (ranks[a.name.as_str()], first, i as u32)
+        })
+        .collect();
+    drop(ranks);
+    keys.sort_unstable_by(|x, y| {
+        (x.0, x.1)
+            .cmp(&(y.0, y.1))
+            .then_with(|| atoms[x.2 as usize].cmp(&atoms[y.2 as usize]))
+    });
+    let mut slots: Vec<Option<Atom>> = atoms.into_iter().map(Some).collect();
+    keys.iter()
+        .filter_map(|&(_, _, i)| slots[i as usize].take())
+        .collect()
+}
+
+/// The first 16 bytes of `s`, zero-padded, as a big-endian number. It is monotone
+/// (`a <= b` gives `prefix_key(a) <= prefix_key(b)`), so a sort by it whose ties are
+/// broken by the strings themselves is the sort by the strings; but it compares
+/// without reading the strings, which at a million scattered strings is a cache miss
+/// per comparison.
+pub fn prefix_key(s: &str) -> u128 {
+    let mut b = [0u8; 16];
+    let n = s.len().min(16);
+    b[..n].copy_from_slice(&s.as_bytes()[..n]);
+    u128::from_be_bytes(b)
+}
+
 impl State {
+    /// The state of `atoms`, given in any order and with repeats: equal to collecting
+    /// them into the set, but sorted by a key held inline (the rank of the atom's name
+    /// among the names, and its first argument's [`prefix_key`]), with ties broken by
+    /// the atoms: comparing two keys reads no string, where comparing two atoms reads
+    /// their arguments from the heap (a cache miss each, at a million atoms).
+    pub fn from_atoms(atoms: Vec<Atom>) -> State {
+        // in order, so the set's own sort finds one run and only checks it
+        State(sorted_atoms(atoms).into_iter().collect())
+    }
+
     pub fn holds(&self, a: &Atom) -> bool {
         self.0.contains(a as &dyn AtomKey)
     }
@@ -477,6 +532,49 @@ pub fn parse_cnf<'a>(clauses: impl IntoIterator<Item = &'a str>) -> Result<Cnf, 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use proptest::prelude::*;
+
+    /// Strings that tie on their first 16 bytes, hold a NUL or a multibyte
+    /// character, are empty, or are prefixes of one another.
+    fn word() -> impl Strategy<Value = String> {
+        prop_oneof![
+            Just(String::new()),
+            Just("\0".to_string()),
+            "[ab]{0,3}",
+            "station-p00000[0-9]{0,3}",
+            "has-cylindrical-feature[ab\u{0}é]{0,2}",
+        ]
+    }
+
+    fn atom_of() -> impl Strategy<Value = Atom> {
+        (word(), prop::collection::vec(word(), 0..4)).prop_map(|(n, a)| Atom {
+            name: n.into(),
+            args: a.into_iter().map(Into::into).collect(),
+        })
+    }
+
+    proptest! {
+        #[test]
+        fn a_state_from_atoms_is_the_set_of_them(
+            atoms in prop::collection::vec(atom_of(), 0..60),
+        ) {
+            let want: BTreeSet<Atom> = atoms.iter().cloned().collect();
+            let mut sorted = atoms.clone();
+            sorted.sort();
+            prop_assert_eq!(sorted_atoms(atoms.clone()), sorted);
+            prop_assert_eq!(State::from_atoms(atoms).0, want);
+        }
+
+        #[test]
+        fn the_prefix_key_keeps_the_string_order(a in word(), b in word()) {
+            if a <= b {
+                prop_assert!(prefix_key(&a) <= prefix_key(&b), "{:?} {:?}", a, b);
+            }
+            if prefix_key(&a) < prefix_key(&b) {
+                prop_assert!(a < b);
+            }
+        }
+    }
 
     #[test]
     fn parses_disjunctions_negations_and_constants() {

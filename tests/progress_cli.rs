@@ -34,12 +34,18 @@ fn generate_writes_nothing_to_a_piped_stderr_with_or_without_quiet() {
 
 #[test]
 fn bench_on_a_piped_stderr_logs_lines_and_no_bar_and_quiet_silences_it() {
-    let o = asmkb(&["bench", "--sizes", "20,40", "--reps", "1"]);
+    let o = asmkb(&["bench", "--sizes", "20,40", "--reps", "2"]);
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
     let err = stderr(&o);
+    // in rounds: every size once, then every size again
     assert_eq!(
         err.lines().collect::<Vec<_>>(),
-        ["measuring 20 parts ...", "measuring 40 parts ..."],
+        [
+            "round 1/2: measuring 20 parts ...",
+            "round 1/2: measuring 40 parts ...",
+            "round 2/2: measuring 20 parts ...",
+            "round 2/2: measuring 40 parts ...",
+        ],
         "{err}"
     );
     let o = asmkb(&["bench", "--sizes", "20,40", "--reps", "1", "--quiet"]);

@@ -1,6 +1,7 @@
 //! `asmkb bench`: times every pipeline stage on generated missions of growing size
 //! and fits the growth exponent (the slope of log time against log size).
 
+use std::path::Path;
 use std::time::{Duration, Instant};
 
 use serde_json::json;
@@ -42,51 +43,47 @@ fn internal(e: impl std::fmt::Display) -> Failure {
     Failure::Internal(e.to_string())
 }
 
-/// Times the stages `reps` times on a generated mission of `parts` parts.
-/// The rules, the rule limits, the planner's and the tree's come from `rules`;
-/// `progress(k)` is told the stages timed so far (of `reps * STAGES.len()`).
-pub fn measure(
-    kb: &KbArgs,
-    rules: &RuleArgs,
-    parts: usize,
-    seed: u64,
-    reps: usize,
-    progress: &dyn Fn(u64),
-) -> Result<Row, Failure> {
-    let dir = std::env::temp_dir().join(format!("asmkb-bench-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).map_err(internal)?;
-    let path = dir.join(format!("gen-{parts}.yaml"));
-    let text = generate(&GenSpec {
-        parts,
-        seed,
-        shape: Shape::Layered,
-        fasteners: 1,
-    });
-    write_atomically(&path, text.as_bytes())?;
-    let program = super::reason::program(kb, rules)?;
-    let limits = rules.limits()?;
-    let plan_limits = rules.plan.limits()?;
-    let mut t: Vec<Vec<Duration>> = vec![Vec::new(); STAGES.len()];
-    let mut mem: Vec<(u64, u64)> = vec![(0, 0); STAGES.len()];
-    let mut attachments = 0;
-    for rep in 0..reps.max(1) {
-        let stage = |k: usize| progress((rep * STAGES.len() + k) as u64);
+/// What one repetition at one size measured: each stage's time and its heap figures.
+struct Once {
+    attachments: usize,
+    seconds: Vec<Duration>,
+    memory: Vec<(u64, u64)>,
+}
+
+/// What every repetition shares: the rules compiled once, and their limits.
+struct Setup<'a> {
+    kb: &'a KbArgs,
+    program: crate::rules::Program,
+    limits: crate::rules::Limits,
+    plan_limits: crate::workspace::PlanLimits,
+}
+
+impl Setup<'_> {
+    /// Times the stages once on the generated mission at `path` (`parts` parts);
+    /// `progress(k)` is told the stages timed so far (of `STAGES.len()`).
+    fn once(&self, path: &Path, parts: usize, progress: &dyn Fn(u64)) -> Result<Once, Failure> {
+        let (kb, plan_limits) = (self.kb, &self.plan_limits);
+        let mut t: Vec<Duration> = Vec::with_capacity(STAGES.len());
+        let mut mem: Vec<(u64, u64)> = vec![(0, 0); STAGES.len()];
+        let stage = |k: usize| progress(k as u64);
         let (m, s) = (Meter::start(), Instant::now());
-        let mut k = load_all(kb, Some(&path))?;
-        t[0].push(s.elapsed());
+        let mut k = load_all(kb, Some(path))?;
+        t.push(s.elapsed());
         peak(&mut mem[0], &m);
         stage(1);
         let (m, s) = (Meter::start(), Instant::now());
-        let model = k.materialize(&program, &limits).map_err(internal)?;
-        t[1].push(s.elapsed());
+        let model = k
+            .materialize(&self.program, &self.limits)
+            .map_err(internal)?;
+        t.push(s.elapsed());
         peak(&mut mem[1], &m);
         stage(2);
         let problem = k.plan_problem(&model)?;
-        attachments = problem.attachments.len();
+        let attachments = problem.attachments.len();
         let (m, s) = (Meter::start(), Instant::now());
         let mp =
             mission_planner::plan(&problem).map_err(|e| Failure::Invalid(vec![(&e).into()]))?;
-        t[2].push(s.elapsed());
+        t.push(s.elapsed());
         peak(&mut mem[2], &m);
         stage(3);
         let (m, s) = (Meter::start(), Instant::now());
@@ -96,13 +93,13 @@ pub fn measure(
             .map_err(|e| Failure::Invalid(vec![(&e).into()]))?;
         let plan = htn::plan_tasks_owned(tp, &dom, &plan_limits.htn)
             .map_err(|e| Failure::Invalid(vec![(&e).into()]))?;
-        t[3].push(s.elapsed());
+        t.push(s.elapsed());
         peak(&mut mem[3], &m);
         stage(4);
         let pol = policy::repair_policy(&model)?;
         let (m, s) = (Meter::start(), Instant::now());
         let doc = bt::synthesize(&plan, &pol).map_err(|e| Failure::Invalid(vec![(&e).into()]))?;
-        t[4].push(s.elapsed());
+        t.push(s.elapsed());
         peak(&mut mem[4], &m);
         stage(5);
         plan_limits.check_tree(&doc, "the synthesized tree")?;
@@ -110,12 +107,12 @@ pub fn measure(
         let xml = bt::write_xml(&doc);
         let back = bt::read_xml(&xml)
             .map_err(|es| Failure::Invalid(es.iter().map(Into::into).collect()))?;
-        t[5].push(s.elapsed());
+        t.push(s.elapsed());
         peak(&mut mem[5], &m);
         stage(6);
         let (m, s) = (Meter::start(), Instant::now());
         let (report, _) = super::run_tree(&plan, &back, &pol, 1_000_000)?;
-        t[6].push(s.elapsed());
+        t.push(s.elapsed());
         peak(&mut mem[6], &m);
         stage(7);
         if !report.goal_reached {
@@ -123,15 +120,95 @@ pub fn measure(
                 "the generated {parts}-part mission did not reach its goal"
             )));
         }
+        Ok(Once {
+            attachments,
+            seconds: t,
+            memory: mem,
+        })
     }
+}
+
+/// Times the stages `reps` times on generated missions of each of `sizes` parts, in
+/// rounds: each round measures every size once, so that a slow minute on a loaded
+/// machine falls on one repetition of every size rather than on all of one size (which
+/// would tilt the fitted exponent). The rules, the rule limits, the planner's and the
+/// tree's come from `rules`; `progress(k)` is told the stages timed so far (of
+/// `reps * sizes.len() * STAGES.len()`), `log(rep, parts)` when a measurement starts.
+pub fn measure(
+    kb: &KbArgs,
+    rules: &RuleArgs,
+    sizes: &[usize],
+    seed: u64,
+    reps: usize,
+    progress: &dyn Fn(u64),
+    log: &dyn Fn(usize, usize),
+) -> Result<Vec<Row>, Failure> {
+    let dir = std::env::temp_dir().join(format!("asmkb-bench-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).map_err(internal)?;
+    let result = measure_in(&dir, kb, rules, sizes, seed, reps, progress, log);
     let _ = std::fs::remove_dir_all(&dir);
-    Ok(Row {
-        parts,
-        attachments,
-        seconds: t.into_iter().map(median).collect(),
-        peak_bytes: mem.iter().map(|m| m.0).collect(),
-        retained_bytes: mem.iter().map(|m| m.1).collect(),
-    })
+    result
+}
+
+#[allow(clippy::too_many_arguments)]
+fn measure_in(
+    dir: &Path,
+    kb: &KbArgs,
+    rules: &RuleArgs,
+    sizes: &[usize],
+    seed: u64,
+    reps: usize,
+    progress: &dyn Fn(u64),
+    log: &dyn Fn(usize, usize),
+) -> Result<Vec<Row>, Failure> {
+    let mut paths = Vec::with_capacity(sizes.len());
+    for &parts in sizes {
+        let path = dir.join(format!("gen-{parts}.yaml"));
+        let text = generate(&GenSpec {
+            parts,
+            seed,
+            shape: Shape::Layered,
+            fasteners: 1,
+        });
+        write_atomically(&path, text.as_bytes())?;
+        paths.push(path);
+    }
+    let setup = Setup {
+        kb,
+        program: super::reason::program(kb, rules)?,
+        limits: rules.limits()?,
+        plan_limits: rules.plan.limits()?,
+    };
+    let n = STAGES.len();
+    let mut runs: Vec<Vec<Once>> = sizes.iter().map(|_| Vec::new()).collect();
+    for rep in 0..reps.max(1) {
+        for (i, (&parts, path)) in sizes.iter().zip(&paths).enumerate() {
+            log(rep, parts);
+            let base = ((rep * sizes.len() + i) * n) as u64;
+            runs[i].push(setup.once(path, parts, &|k| progress(base + k))?);
+        }
+    }
+    Ok(sizes
+        .iter()
+        .zip(runs)
+        .map(|(&parts, runs)| {
+            let mut mem: Vec<(u64, u64)> = vec![(0, 0); n];
+            for r in &runs {
+                for (slot, m) in mem.iter_mut().zip(&r.memory) {
+                    *slot = (slot.0.max(m.0), slot.1.max(m.1));
+                }
+            }
+            Row {
+                parts,
+                attachments: runs.first().map_or(0, |r| r.attachments),
+                seconds: (0..n)
+                    .map(|k| median(runs.iter().map(|r| r.seconds[k]).collect()))
+                    .collect(),
+                peak_bytes: mem.iter().map(|m| m.0).collect(),
+                retained_bytes: mem.iter().map(|m| m.1).collect(),
+            }
+        })
+        .collect())
 }
 
 /// Least-squares slope of log(time) on log(size) over the rows with size >= `from`.
@@ -187,20 +264,18 @@ pub struct Settings<'a> {
 
 pub fn cmd_bench(kb: &KbArgs, rules: &RuleArgs, set: &Settings) -> Result<(), Failure> {
     let (sizes, reps, seed, json) = (set.sizes, set.reps, set.seed, set.json);
-    let per_size = (reps.max(1) * STAGES.len()) as u64;
-    let bar = crate::progress::Progress::new("bench", sizes.len() as u64 * per_size, !set.quiet);
+    let steps = (reps.max(1) * sizes.len() * STAGES.len()) as u64;
+    let bar = crate::progress::Progress::new("bench", steps, !set.quiet);
     // where no bar can be drawn (stderr a file or a pipe), one line per size says how
     // far it is, unless quiet
     let log = !json && !set.quiet && !std::io::IsTerminal::is_terminal(&std::io::stderr());
-    let mut rows = Vec::new();
-    for (i, &n) in sizes.iter().enumerate() {
+    let rounds = reps.max(1);
+    let rows = measure(kb, rules, sizes, seed, reps, &|k| bar.set(k), &|rep, n| {
         if log {
-            eprintln!("measuring {n} parts ...");
+            eprintln!("round {}/{rounds}: measuring {n} parts ...", rep + 1);
         }
-        bar.label(&format!("bench: {n} parts"));
-        let base = i as u64 * per_size;
-        rows.push(measure(kb, rules, n, seed, reps, &|k| bar.set(base + k))?);
-    }
+        bar.label(&format!("bench: round {}/{rounds}, {n} parts", rep + 1));
+    })?;
     bar.finish();
     let from = sizes
         .iter()

@@ -622,7 +622,9 @@ pub enum Command {
             value_parser = flags::parts
         )]
         sizes: Vec<usize>,
-        /// Repetitions per size (the median is reported).
+        /// Repetitions per size (the median is reported), taken in rounds that measure
+        /// every size once, so that a slow minute of a loaded machine falls on every
+        /// size alike rather than on all the repetitions of one.
         #[arg(long, value_name = "N", default_value_t = 3, value_parser = flags::reps)]
         reps: usize,
         /// Seed of the generated missions (`asmkb generate --seed`).

@@ -29,17 +29,29 @@ impl<'a> Symbols<'a> {
     /// Symbols numbered as they are first met: for membership, or renumbered in string
     /// order by [`Symbols::into_sorted`].
     pub(super) fn growing() -> Symbols<'a> {
+        Symbols::with_capacity(0)
+    }
+
+    /// A [`Symbols::growing`] table with room for `n` symbols (a table rehashed as it
+    /// doubles to a million symbols moves each one about twice).
+    pub(super) fn with_capacity(n: usize) -> Symbols<'a> {
         Symbols {
-            names: Vec::new(),
-            ids: FxHashMap::default(),
+            names: Vec::with_capacity(n),
+            ids: FxHashMap::with_capacity_and_hasher(n, Default::default()),
         }
     }
 
     /// Renumbers a [`Symbols::growing`] table in string order: the sorted table, and
     /// each old id's new one.
     pub(super) fn into_sorted(self) -> (Symbols<'a>, Vec<u32>) {
-        let mut order: Vec<u32> = (0..self.names.len() as u32).collect();
-        order.sort_unstable_by_key(|&i| self.names[i as usize]);
+        // sorted by an inline key first: a million symbols' strings are scattered
+        let mut keyed: Vec<(u128, u32)> = (self.names.iter().enumerate())
+            .map(|(i, s)| (crate::logic::prefix_key(s), i as u32))
+            .collect();
+        keyed.sort_unstable_by(|x, y| {
+            (x.0.cmp(&y.0)).then_with(|| self.names[x.1 as usize].cmp(self.names[y.1 as usize]))
+        });
+        let order: Vec<u32> = keyed.into_iter().map(|(_, i)| i).collect();
         let mut rank = vec![0; order.len()];
         let mut names = Vec::with_capacity(order.len());
         let mut ids = self.ids;
@@ -215,6 +227,29 @@ mod tests {
             .collect();
         assert_eq!(back, sorted);
         assert!(keys.contains(&[s.id("a").unwrap(), s.id("ab").unwrap()][..]));
+    }
+
+    #[test]
+    fn symbols_that_tie_on_their_first_16_bytes_are_still_in_string_order() {
+        let words = [
+            "station-p0000001",
+            "station-p00000010",
+            "station-p0000001\0",
+            "station-p0000000z",
+            "station-p0000001é",
+            "station-p000000",
+            "",
+            "\0",
+        ];
+        let mut g = Symbols::growing();
+        for w in words {
+            g.intern(w);
+        }
+        let (s, _) = g.into_sorted();
+        let mut sorted = words.to_vec();
+        sorted.sort_unstable();
+        let names: Vec<&str> = (0..s.len() as u32).map(|i| s.name(i)).collect();
+        assert_eq!(names, sorted);
     }
 
     #[test]

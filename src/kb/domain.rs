@@ -681,9 +681,9 @@ pub struct TaskFacts {
     attachments: Vec<String>,
     /// The plan-independent initial facts.
     base: State,
-    parts: BTreeMap<String, PartFacts>,
-    atts: BTreeMap<String, AttFacts>,
-    stable: BTreeSet<String>,
+    parts: FxHashMap<String, PartFacts>,
+    atts: FxHashMap<String, AttFacts>,
+    stable: FxHashSet<String>,
     /// Part ids in mission order, with their station poses.
     stations: Vec<(String, Isometry3<f64>)>,
 }
@@ -964,7 +964,8 @@ fn assemble(
     for (p, c) in &read.categories {
         state.push(atom(&format!("is-{}", kebab(c)), &[p]));
     }
-    let mut parts: BTreeMap<String, PartFacts> = BTreeMap::new();
+    let mut parts: FxHashMap<String, PartFacts> =
+        FxHashMap::with_capacity_and_hasher(info.parts.len(), Default::default());
     for (id, _) in &info.parts {
         state.push(atom("part", &[id]));
         parts.insert(
@@ -1009,7 +1010,8 @@ fn assemble(
             .unwrap_or_else(|| local_name(iri).to_string())
     };
     // attachments
-    let mut atts: BTreeMap<String, AttFacts> = BTreeMap::new();
+    let mut atts: FxHashMap<String, AttFacts> =
+        FxHashMap::with_capacity_and_hasher(info.attachments.len(), Default::default());
     for a in &info.attachments {
         atts.insert(
             a.clone(),
@@ -1025,7 +1027,8 @@ fn assemble(
     }
     let involves = NamedNode::new_unchecked(asm("involves"));
     let prov = kb.mission_provenance();
-    let mut passive_loc: FxHashMap<(String, String), Option<Location>> = FxHashMap::default();
+    // each attachment's passive parts' positions in the file, in the order of its list
+    let mut passive_at: FxHashMap<String, Vec<(usize, usize)>> = FxHashMap::default();
     for (a_iri, p, o) in &read.attachments {
         let a = id_of(a_iri);
         let Some(f) = atts.get_mut(&a) else { continue };
@@ -1047,24 +1050,23 @@ fn assemble(
                     involves.as_ref(),
                     NamedNodeRef::new_unchecked(o),
                 );
-                passive_loc.insert((a.clone(), id_of(o)), prov.get(t));
+                let at = prov.get(t).map_or((usize::MAX, 0), |l| (l.line, l.column));
+                passive_at.entry(a).or_default().push(at);
             }
         }
     }
-    for (a, f) in atts.iter_mut() {
-        let m = f.moving.clone();
-        f.passive.retain(|p| Some(p) != m.as_ref());
-        // file order of the mission's part list of this attachment
-        f.passive.sort_by_key(|p| {
-            passive_loc
-                .get(&(a.clone(), p.clone()))
-                .cloned()
-                .flatten()
-                .map(|l| (l.line, l.column))
-                .unwrap_or((usize::MAX, 0))
-        });
+    for (a, at) in passive_at {
+        let Some(f) = atts.get_mut(&a) else { continue };
+        let mut listed: Vec<((usize, usize), String)> = at
+            .into_iter()
+            .zip(std::mem::take(&mut f.passive))
+            .filter(|(_, p)| Some(p) != f.moving.as_ref())
+            .collect();
+        // file order of the mission's part list of this attachment (a stable sort)
+        listed.sort_by_key(|(at, _)| *at);
+        f.passive = listed.into_iter().map(|(_, p)| p).collect();
     }
-    let mut stable = BTreeSet::new();
+    let mut stable = FxHashSet::default();
     for a in &read.stable {
         let a = id_of(a);
         state.push(atom("stability-dependent", &[&a]));
@@ -1081,7 +1083,7 @@ fn assemble(
     Ok(TaskFacts {
         mission: info.name.clone(),
         attachments: info.attachments.clone(),
-        base: State(state.into_iter().collect()),
+        base: State::from_atoms(state),
         parts,
         atts,
         stable,
@@ -1099,9 +1101,11 @@ impl TaskFacts {
             stable,
             ..
         } = self;
-        let mut state = self.base.clone();
+        // the atoms this plan adds to the base facts, merged in once at the end (a
+        // sorted set's clone and an insert per atom cost a search per atom)
+        let mut added: Vec<Atom> = Vec::new();
         // which parts the done steps used
-        let mut used = BTreeSet::new();
+        let mut used = FxHashSet::default();
         for st in plan.steps.iter() {
             let done_atts: Vec<&SmolStr> = if st.done {
                 st.attachments.iter().collect()
@@ -1110,7 +1114,7 @@ impl TaskFacts {
             };
             for a in done_atts {
                 if st.kind != StepKind::Undo {
-                    state.add(atom("attached", &[a]));
+                    added.push(atom("attached", &[a]));
                 }
                 if let Some(m) = atts.get(a.as_str()).and_then(|f| f.moving.clone()) {
                     used.insert(m);
@@ -1126,9 +1130,9 @@ impl TaskFacts {
             station_pose.insert(id.as_str(), *pose);
             if used.contains(id) {
                 // what a motion left partly done is grasped where it is
-                state.add(atom("in-assembly", &[id]));
+                added.push(atom("in-assembly", &[id]));
             } else {
-                state.add(atom("at-station", &[id, &format!("station-{id}")]));
+                added.push(atom("at-station", &[id, &format!("station-{id}")]));
             }
         }
         // the precedence links into each step, and each step's placement successor
@@ -1265,7 +1269,7 @@ impl TaskFacts {
                             None,
                         );
                         if let (Some(arm), Some(motion)) = (&arm, m.bindings.get("motion")) {
-                            state.add(atom("assigned-arm", &[motion, arm]));
+                            added.push(atom("assigned-arm", &[motion, arm]));
                         }
                         labels.push(format!("{p} on {t}"));
                         motions.push(m);
@@ -1319,14 +1323,14 @@ impl TaskFacts {
                             turn,
                         );
                         if let (Some(arm), Some(motion)) = (&f.arm, m.bindings.get("motion")) {
-                            state.add(atom("assigned-arm", &[motion, arm]));
+                            added.push(atom("assigned-arm", &[motion, arm]));
                         }
                         if stability
                             && groups[k + 1..]
                                 .iter()
                                 .any(|(_, g)| g.iter().any(|a| atts[a].passive.contains(part)))
                         {
-                            state.add(atom("must-hold", &[part]));
+                            added.push(atom("must-hold", &[part]));
                         }
                         motions.push(m);
                     }
@@ -1370,7 +1374,12 @@ impl TaskFacts {
             .collect();
         Ok(TaskProblem {
             mission: self.mission.clone(),
-            initial: state,
+            // two sorted runs, which the set's sort merges
+            initial: State(
+                (self.base.0.iter().cloned())
+                    .chain(State::from_atoms(added).0)
+                    .collect(),
+            ),
             goal,
             steps,
         })
