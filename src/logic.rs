@@ -297,7 +297,7 @@ pub struct State(pub BTreeSet<Atom>);
 
 /// `atoms` sorted, repeats kept: by a key held inline (the rank of the atom's name among
 /// the names, and its first argument's [`prefix_key`]), ties broken by the atoms.
-fn sorted_atoms(atoms: Vec<Atom>) -> Vec<Atom> {
+fn sorted_atoms(mut atoms: Vec<Atom>) -> Vec<Atom> {
     let mut ranks: std::collections::HashMap<&str, u32, crate::fxhash::FxBuild> =
         Default::default();
     for a in &atoms {
@@ -322,10 +322,20 @@ fn sorted_atoms(atoms: Vec<Atom>) -> Vec<Atom> {
             .cmp(&(y.0, y.1))
             .then_with(|| atoms[x.2 as usize].cmp(&atoms[y.2 as usize]))
     });
-    let mut slots: Vec<Option<Atom>> = atoms.into_iter().map(Some).collect();
-    keys.iter()
-        .filter_map(|&(_, _, i)| slots[i as usize].take())
-        .collect()
+    // the permutation applied in place, cycle by cycle: the atom at `cur` is to be
+    // the one now at `keys[cur].2` (`u32::MAX` once placed)
+    for start in 0..keys.len() {
+        let mut cur = start;
+        loop {
+            let src = std::mem::replace(&mut keys[cur].2, u32::MAX);
+            if src == u32::MAX || src as usize == start {
+                break;
+            }
+            atoms.swap(cur, src as usize);
+            cur = src as usize;
+        }
+    }
+    atoms
 }
 
 /// The first 16 bytes of `s`, zero-padded, as a big-endian number. It is monotone

@@ -1374,12 +1374,12 @@ impl TaskFacts {
             .collect();
         Ok(TaskProblem {
             mission: self.mission.clone(),
-            // two sorted runs, which the set's sort merges
-            initial: State(
-                (self.base.0.iter().cloned())
-                    .chain(State::from_atoms(added).0)
-                    .collect(),
-            ),
+            initial: {
+                // a merge of two sorted sets (`append` drains both into a new tree)
+                let mut initial = self.base.clone();
+                initial.0.append(&mut State::from_atoms(added).0);
+                initial
+            },
             goal,
             steps,
         })
