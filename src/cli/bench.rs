@@ -128,6 +128,15 @@ impl Setup<'_> {
     }
 }
 
+/// The bench's folder of generated missions, removed when dropped (on an error too).
+struct Scratch(std::path::PathBuf);
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
 /// Times the stages `reps` times on generated missions of each of `sizes` parts, in
 /// rounds: each round measures every size once, so that a slow minute on a loaded
 /// machine falls on one repetition of every size rather than on all of one size (which
@@ -143,24 +152,9 @@ pub fn measure(
     progress: &dyn Fn(u64),
     log: &dyn Fn(usize, usize),
 ) -> Result<Vec<Row>, Failure> {
-    let dir = std::env::temp_dir().join(format!("asmkb-bench-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).map_err(internal)?;
-    let result = measure_in(&dir, kb, rules, sizes, seed, reps, progress, log);
-    let _ = std::fs::remove_dir_all(&dir);
-    result
-}
-
-#[allow(clippy::too_many_arguments)]
-fn measure_in(
-    dir: &Path,
-    kb: &KbArgs,
-    rules: &RuleArgs,
-    sizes: &[usize],
-    seed: u64,
-    reps: usize,
-    progress: &dyn Fn(u64),
-    log: &dyn Fn(usize, usize),
-) -> Result<Vec<Row>, Failure> {
+    let scratch = Scratch(std::env::temp_dir().join(format!("asmkb-bench-{}", std::process::id())));
+    let dir = scratch.0.as_path();
+    std::fs::create_dir_all(dir).map_err(internal)?;
     let mut paths = Vec::with_capacity(sizes.len());
     for &parts in sizes {
         let path = dir.join(format!("gen-{parts}.yaml"));
