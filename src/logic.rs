@@ -298,8 +298,7 @@ pub struct State(pub BTreeSet<Atom>);
 /// `atoms` sorted, repeats kept: by a key held inline (the rank of the atom's name among
 /// the names, and its first argument's [`prefix_key`]), ties broken by the atoms.
 fn sorted_atoms(mut atoms: Vec<Atom>) -> Vec<Atom> {
-    let mut ranks: std::collections::HashMap<&str, u32, crate::fxhash::FxBuild> =
-        Default::default();
+    let mut ranks: crate::fxhash::FxHashMap<&str, u32> = Default::default();
     for a in &atoms {
         ranks.entry(a.name.as_str()).or_insert(0);
     }

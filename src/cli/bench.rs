@@ -33,10 +33,10 @@ fn median(mut v: Vec<Duration>) -> f64 {
     v[v.len() / 2].as_secs_f64()
 }
 
-/// Keeps the larger of the meter's figures and those in `slot` (peak, retained).
-fn peak(slot: &mut (u64, u64), m: &Meter) {
+/// The meter's figures: (peak, retained).
+fn figures(m: &Meter) -> (u64, u64) {
     let u = m.read();
-    *slot = (slot.0.max(u.peak), slot.1.max(u.retained));
+    (u.peak, u.retained)
 }
 
 fn internal(e: impl std::fmt::Display) -> Failure {
@@ -64,19 +64,19 @@ impl Setup<'_> {
     fn once(&self, path: &Path, parts: usize, progress: &dyn Fn(u64)) -> Result<Once, Failure> {
         let (kb, plan_limits) = (self.kb, &self.plan_limits);
         let mut t: Vec<Duration> = Vec::with_capacity(STAGES.len());
-        let mut mem: Vec<(u64, u64)> = vec![(0, 0); STAGES.len()];
+        let mut mem: Vec<(u64, u64)> = Vec::with_capacity(STAGES.len());
         let stage = |k: usize| progress(k as u64);
         let (m, s) = (Meter::start(), Instant::now());
         let mut k = load_all(kb, Some(path))?;
         t.push(s.elapsed());
-        peak(&mut mem[0], &m);
+        mem.push(figures(&m));
         stage(1);
         let (m, s) = (Meter::start(), Instant::now());
         let model = k
             .materialize(&self.program, &self.limits)
             .map_err(internal)?;
         t.push(s.elapsed());
-        peak(&mut mem[1], &m);
+        mem.push(figures(&m));
         stage(2);
         let problem = k.plan_problem(&model)?;
         let attachments = problem.attachments.len();
@@ -84,7 +84,7 @@ impl Setup<'_> {
         let mp =
             mission_planner::plan(&problem).map_err(|e| Failure::Invalid(vec![(&e).into()]))?;
         t.push(s.elapsed());
-        peak(&mut mem[2], &m);
+        mem.push(figures(&m));
         stage(3);
         let (m, s) = (Meter::start(), Instant::now());
         let dom = domain::load_domain(&k, &model)
@@ -94,13 +94,13 @@ impl Setup<'_> {
         let plan = htn::plan_tasks_owned(tp, &dom, &plan_limits.htn)
             .map_err(|e| Failure::Invalid(vec![(&e).into()]))?;
         t.push(s.elapsed());
-        peak(&mut mem[3], &m);
+        mem.push(figures(&m));
         stage(4);
         let pol = policy::repair_policy(&model)?;
         let (m, s) = (Meter::start(), Instant::now());
         let doc = bt::synthesize(&plan, &pol).map_err(|e| Failure::Invalid(vec![(&e).into()]))?;
         t.push(s.elapsed());
-        peak(&mut mem[4], &m);
+        mem.push(figures(&m));
         stage(5);
         plan_limits.check_tree(&doc, "the synthesized tree")?;
         let (m, s) = (Meter::start(), Instant::now());
@@ -108,12 +108,12 @@ impl Setup<'_> {
         let back = bt::read_xml(&xml)
             .map_err(|es| Failure::Invalid(es.iter().map(Into::into).collect()))?;
         t.push(s.elapsed());
-        peak(&mut mem[5], &m);
+        mem.push(figures(&m));
         stage(6);
         let (m, s) = (Meter::start(), Instant::now());
         let (report, _) = super::run_tree(&plan, &back, &pol, 1_000_000)?;
         t.push(s.elapsed());
-        peak(&mut mem[6], &m);
+        mem.push(figures(&m));
         stage(7);
         if !report.goal_reached {
             return Err(internal(format!(

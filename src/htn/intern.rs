@@ -29,15 +29,9 @@ impl<'a> Symbols<'a> {
     /// Symbols numbered as they are first met: for membership, or renumbered in string
     /// order by [`Symbols::into_sorted`].
     pub(super) fn growing() -> Symbols<'a> {
-        Symbols::with_capacity(0)
-    }
-
-    /// A [`Symbols::growing`] table with room for `n` symbols (a table rehashed as it
-    /// doubles to a million symbols moves each one about twice).
-    pub(super) fn with_capacity(n: usize) -> Symbols<'a> {
         Symbols {
-            names: Vec::with_capacity(n),
-            ids: FxHashMap::with_capacity_and_hasher(n, Default::default()),
+            names: Vec::new(),
+            ids: FxHashMap::default(),
         }
     }
 

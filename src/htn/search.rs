@@ -145,8 +145,7 @@ impl<'a> Compiled<'a> {
     fn new(domain: &'a Domain, problem: &'a TaskProblem) -> (Compiled<'a>, BTreeSet<Key>) {
         // every string the search can meet: the state's, the goal's, the motions' and the
         // domain's constants, numbered as met, then renumbered in string order
-        // about one new symbol per initial atom (a part's or a station's name)
-        let mut all = Symbols::with_capacity(problem.initial.0.len());
+        let mut all = Symbols::growing();
         let mut vars = Symbols::growing();
         for v in [ATTACHMENT_VAR, "part", "target", "arm", "step", "feature"] {
             vars.intern(v);
