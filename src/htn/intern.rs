@@ -14,15 +14,21 @@ use std::borrow::Borrow;
 use std::cmp::Ordering;
 use std::hash::{Hash, Hasher};
 
+use smol_str::SmolStr;
+
 /// No symbol: an unbound variable, no attachment override.
 pub(super) const NONE: u32 = u32::MAX;
 
 pub(super) use crate::fxhash::{FxBuild, FxHashMap};
 
 /// Strings numbered from 0, borrowed from the domain and the problem.
+///
+/// The table's keys are copies (inline up to 23 bytes): a lookup compares the string
+/// with the table's own slot, not with the first occurrence of the symbol somewhere in
+/// the problem, which at a million symbols was a cache miss per lookup.
 pub(super) struct Symbols<'a> {
     names: Vec<&'a str>,
-    ids: FxHashMap<&'a str, u32>,
+    ids: FxHashMap<SmolStr, u32>,
 }
 
 impl<'a> Symbols<'a> {
@@ -45,15 +51,15 @@ impl<'a> Symbols<'a> {
         keyed.sort_unstable_by(|x, y| {
             (x.0.cmp(&y.0)).then_with(|| self.names[x.1 as usize].cmp(self.names[y.1 as usize]))
         });
-        let order: Vec<u32> = keyed.into_iter().map(|(_, i)| i).collect();
-        let mut rank = vec![0; order.len()];
-        let mut names = Vec::with_capacity(order.len());
-        let mut ids = self.ids;
-        for (new, &old) in order.iter().enumerate() {
+        let mut rank = vec![0; keyed.len()];
+        let mut names = Vec::with_capacity(keyed.len());
+        for (new, &(_, old)) in keyed.iter().enumerate() {
             rank[old as usize] = new as u32;
-            let s = self.names[old as usize];
-            names.push(s);
-            ids.insert(s, new as u32);
+            names.push(self.names[old as usize]);
+        }
+        let mut ids = self.ids;
+        for id in ids.values_mut() {
+            *id = rank[*id as usize];
         }
         (Symbols { names, ids }, rank)
     }
@@ -64,11 +70,12 @@ impl<'a> Symbols<'a> {
 
     /// The id of `s`, numbering it if new (for [`Symbols::growing`] tables).
     pub(super) fn intern(&mut self, s: &'a str) -> u32 {
-        let next = self.names.len() as u32;
-        let id = *self.ids.entry(s).or_insert(next);
-        if id == next {
-            self.names.push(s);
+        if let Some(&id) = self.ids.get(s) {
+            return id;
         }
+        let id = self.names.len() as u32;
+        self.ids.insert(SmolStr::new(s), id);
+        self.names.push(s);
         id
     }
 

@@ -28,6 +28,7 @@ mod intern;
 pub mod plan;
 mod render;
 mod search;
+mod state;
 mod validate;
 
 pub use domain::{

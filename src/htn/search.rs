@@ -17,8 +17,7 @@
 //! The state is changed in place with an undo trail, so backtracking costs only what it
 //! undoes.
 
-use std::collections::{BTreeMap, BTreeSet, HashSet};
-use std::ops::Bound;
+use std::collections::BTreeMap;
 use std::rc::Rc;
 use std::sync::Arc;
 use std::time::Instant;
@@ -28,8 +27,9 @@ use nalgebra::Isometry3;
 
 use super::domain::{Domain, Motion, TaskProblem};
 use super::error::{Failure, HtnError, HtnLimits, LimitKind, MethodFailure};
-use super::intern::{FxBuild, FxHashMap, Key, KeyBuf, NONE, Symbols};
+use super::intern::{FxHashMap, Key, KeyBuf, NONE, Symbols};
 use super::plan::{Formulas, Lifted, PlannedPrimitive, SkillUse, Task, TaskPlan};
+use super::state::IState;
 use crate::logic::{Arg, Atom, Cnf, Literal, Name};
 
 /// The variable that a motion binds to a set of attachments.
@@ -142,7 +142,7 @@ fn lits_of(cnf: &Cnf) -> impl Iterator<Item = &Literal> {
 
 impl<'a> Compiled<'a> {
     /// The compiled domain, and the problem's initial state.
-    fn new(domain: &'a Domain, problem: &'a TaskProblem) -> (Compiled<'a>, BTreeSet<Key>) {
+    fn new(domain: &'a Domain, problem: &'a TaskProblem) -> (Compiled<'a>, Vec<Key>) {
         // every string the search can meet: the state's, the goal's, the motions' and the
         // domain's constants, numbered as met, then renumbered in string order
         let mut all = Symbols::growing();
@@ -150,6 +150,8 @@ impl<'a> Compiled<'a> {
         for v in [ATTACHMENT_VAR, "part", "target", "arm", "step", "feature"] {
             vars.intern(v);
         }
+        // the atoms come sorted: a predicate's atoms one after another
+        let mut last: Option<(&str, u32)> = None;
         let initial: Vec<Key> = problem
             .initial
             .0
@@ -157,7 +159,14 @@ impl<'a> Compiled<'a> {
             .map(|a| {
                 let mut k = KeyBuf::new(a.args.len() + 1);
                 let s = k.slice_mut();
-                s[0] = all.intern(&a.name);
+                s[0] = match last {
+                    Some((name, id)) if name == a.name => id,
+                    _ => {
+                        let id = all.intern(&a.name);
+                        last = Some((&a.name, id));
+                        id
+                    }
+                };
                 for (x, v) in s[1..].iter_mut().zip(&a.args) {
                     *x = all.intern(v);
                 }
@@ -216,8 +225,7 @@ impl<'a> Compiled<'a> {
             }
         }
         let (syms, rank) = all.into_sorted();
-        // the initial atoms come in string order, which the renumbered keys keep
-        let initial: BTreeSet<Key> = initial.iter().map(|k| k.renumbered(&rank)).collect();
+        let initial: Vec<Key> = initial.iter().map(|k| k.renumbered(&rank)).collect();
         let mut by_name: Vec<u32> = (0..vars.len() as u32).collect();
         by_name.sort_by_key(|&i| vars.name(i));
         let id = |v: &str| vars.id(v).unwrap_or(NONE);
@@ -584,50 +592,6 @@ impl<'a> Compiled<'a> {
     }
 }
 
-/// The state: a hash set for membership tests, and the same keys sorted (in the atoms'
-/// string order) for the scans that bind free variables.
-struct IState {
-    set: HashSet<Key, FxBuild>,
-    sorted: BTreeSet<Key>,
-}
-
-impl IState {
-    fn new(sorted: BTreeSet<Key>) -> IState {
-        let mut set = HashSet::with_capacity_and_hasher(sorted.len(), FxBuild::default());
-        set.extend(sorted.iter().cloned());
-        IState { set, sorted }
-    }
-
-    #[inline]
-    fn contains(&self, k: &[u32]) -> bool {
-        self.set.contains(k)
-    }
-
-    /// Adds `k`; `false` if it was there.
-    fn insert(&mut self, k: &Key) -> bool {
-        if !self.set.insert(k.clone()) {
-            return false;
-        }
-        self.sorted.insert(k.clone());
-        true
-    }
-
-    /// Removes `k`; `false` if it was not there.
-    fn remove(&mut self, k: &Key) -> bool {
-        if !self.set.remove(k) {
-            return false;
-        }
-        self.sorted.remove(k);
-        true
-    }
-
-    /// The keys from `k` on, in order.
-    fn from<'s>(&'s self, k: &[u32]) -> impl Iterator<Item = &'s Key> + 's {
-        self.sorted
-            .range::<[u32], _>((Bound::Included(k), Bound::Unbounded))
-    }
-}
-
 /// One clause to satisfy, `?attachment` standing for `att` (unless [`NONE`]).
 #[derive(Clone, Copy)]
 struct Goal<'c, 'a> {
@@ -682,16 +646,11 @@ fn satisfy(
             // scan only the atoms that share the literal's leading ground arguments
             let r = res.slice();
             let k = 1 + r[1..].iter().take_while(|&&x| x != NONE).count();
-            let prefix = &r[..k];
-            for key in state.from(prefix) {
-                let a = key.as_slice();
-                if a.len() < k || a[..k] != *prefix {
-                    break;
-                }
+            state.scan(&r[..k], r.len(), |a| {
                 if let Some(bb) = unify(l, r, a, b) {
                     satisfy(c, state, goals, i + 1, &bb, out, worst);
                 }
-            }
+            });
         }
     }
     if out.len() == before && worst.as_ref().is_none_or(|(w, _)| i >= *w) {
