@@ -467,42 +467,19 @@ impl Condensed {
         &self.precs[self.start[k] as usize..self.start[k + 1] as usize]
     }
 
-    /// A topological order (Kahn's algorithm over [`Condensed::ends`], which are sorted
-    /// by source, so the adjacency is already a compressed row list), or else a cycle as
-    /// [`topo_or_cycle`] finds it. petgraph's `toposort` walks the linked edge lists
-    /// of the graph in both directions; at 100,000 steps those lists no longer fit in
-    /// the cache and the walk was a tenth of the planner's time.
+    /// A topological order ([`super::order::kahn`] over [`Condensed::ends`]), or else
+    /// a cycle as [`topo_or_cycle`] finds it. petgraph's `toposort` walks the linked
+    /// edge lists of the graph in both directions; at 100,000 steps those lists no
+    /// longer fit in the cache and the walk was a tenth of the planner's time.
     fn topo_or_cycle(&self) -> Result<Vec<NodeIndex>, Vec<EdgeIndex>> {
         let n = self.graph.node_count();
-        debug_assert!(self.ends.is_sorted_by_key(|e| e.0));
-        let mut first = vec![0u32; n + 1];
-        let mut indegree = vec![0u32; n];
-        for &(u, v) in &self.ends {
-            first[u as usize + 1] += 1;
-            indegree[v as usize] += 1;
-        }
-        for i in 0..n {
-            first[i + 1] += first[i];
-        }
-        let mut order: Vec<NodeIndex> = (0..n)
-            .filter(|&v| indegree[v] == 0)
-            .map(NodeIndex::new)
-            .collect();
-        order.reserve(n - order.len());
-        let mut head = 0;
-        while let Some(&u) = order.get(head) {
-            head += 1;
-            let u = u.index();
-            for &(_, v) in &self.ends[first[u] as usize..first[u + 1] as usize] {
-                let v = v as usize;
-                indegree[v] -= 1;
-                if indegree[v] == 0 {
-                    order.push(NodeIndex::new(v));
-                }
-            }
-        }
+        let ends = self.ends.iter().map(|&(u, v)| (u as usize, v as usize));
+        let order = super::order::kahn(n, ends, |_, _| {});
         if order.len() == n {
-            Ok(order)
+            Ok(order
+                .into_iter()
+                .map(|v| NodeIndex::new(v as usize))
+                .collect())
         } else {
             Err(find_cycle(&self.graph).unwrap_or_default())
         }

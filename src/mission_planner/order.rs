@@ -21,42 +21,62 @@ pub(crate) fn levels_along<E>(g: &DiGraph<(), E>, topo: &[NodeIndex]) -> Vec<usi
     level
 }
 
-/// The level of each of the `n` nodes of a DAG given by its edges (Kahn's algorithm over
-/// the edges grouped by source); all 0 if the edges have a cycle.
-fn levels_of(n: usize, edges: &[Edge]) -> Vec<usize> {
+/// Kahn's algorithm over the `n` nodes joined by `edges` (source, target): the nodes
+/// in a topological order, first the sources in index order, then each node as its
+/// last predecessor is taken (first in, first out), a node's targets taken in the
+/// order of `edges`. `visit(u, v)` is called for each edge when its source is taken.
+/// Fewer than `n` nodes if the edges have a cycle. The adjacency is a compressed row
+/// list: at 100,000 steps petgraph's linked edge lists no longer fit in the cache.
+pub(crate) fn kahn<I>(n: usize, edges: I, mut visit: impl FnMut(usize, usize)) -> Vec<u32>
+where
+    I: IntoIterator<Item = (usize, usize)>,
+    I::IntoIter: Clone,
+{
+    let edges = edges.into_iter();
     let mut start = vec![0u32; n + 1];
     let mut indegree = vec![0u32; n];
-    for e in edges {
-        start[e.from + 1] += 1;
-        indegree[e.to] += 1;
+    for (u, v) in edges.clone() {
+        start[u + 1] += 1;
+        indegree[v] += 1;
     }
     for i in 0..n {
         start[i + 1] += start[i];
     }
-    let mut targets = vec![0u32; edges.len()];
+    let mut targets = vec![0u32; start[n] as usize];
     let mut at = start.clone();
-    for e in edges {
-        targets[at[e.from] as usize] = e.to as u32;
-        at[e.from] += 1;
+    for (u, v) in edges {
+        targets[at[u] as usize] = v as u32;
+        at[u] += 1;
     }
-    let mut level = vec![0usize; n];
-    let mut queue: Vec<u32> = (0..n as u32)
+    drop(at);
+    let mut order: Vec<u32> = (0..n as u32)
         .filter(|&v| indegree[v as usize] == 0)
         .collect();
+    order.reserve(n - order.len());
     let mut head = 0;
-    while let Some(&u) = queue.get(head) {
+    while let Some(&u) = order.get(head) {
         head += 1;
-        let (u, next) = (u as usize, level[u as usize] + 1);
+        let u = u as usize;
         for &t in &targets[start[u] as usize..start[u + 1] as usize] {
             let t = t as usize;
-            level[t] = level[t].max(next);
+            visit(u, t);
             indegree[t] -= 1;
             if indegree[t] == 0 {
-                queue.push(t as u32);
+                order.push(t as u32);
             }
         }
     }
-    if queue.len() < n {
+    order
+}
+
+/// The level of each of the `n` nodes of a DAG given by its edges; all 0 if the edges
+/// have a cycle.
+fn levels_of(n: usize, edges: &[Edge]) -> Vec<usize> {
+    let mut level = vec![0usize; n];
+    let order = kahn(n, edges.iter().map(|e| (e.from, e.to)), |u, t| {
+        level[t] = level[t].max(level[u] + 1);
+    });
+    if order.len() < n {
         level.iter_mut().for_each(|l| *l = 0);
     }
     level
@@ -425,5 +445,30 @@ impl<'c> Assembly<'c> {
         }
         self.comps = after;
         out.extend(steps.into_iter().rev());
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::kahn;
+
+    /// Sources first in index order, then first in, first out, each node's targets in
+    /// the order of the edges; every edge visited once, after its source is placed.
+    #[test]
+    fn kahn_orders_first_in_first_out_and_finds_cycles() {
+        let edges = [(3, 1), (0, 2), (3, 0), (2, 1), (0, 4)];
+        let mut seen = Vec::new();
+        let order = kahn(5, edges, |u, v| seen.push((u, v)));
+        assert_eq!(order, vec![3, 0, 2, 4, 1]);
+        let mut sorted = seen.clone();
+        sorted.sort_unstable();
+        let mut want = edges.to_vec();
+        want.sort_unstable();
+        assert_eq!(sorted, want);
+        assert_eq!(&seen[..2], &[(3, 1), (3, 0)], "3's targets in edge order");
+        // 1 -> 2 -> 1 never frees either node
+        let order = kahn(4, [(0, 1), (1, 2), (2, 1), (2, 3)], |_, _| {});
+        assert_eq!(order, vec![0]);
+        assert!(kahn(0, [], |_, _| {}).is_empty());
     }
 }
