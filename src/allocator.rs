@@ -17,7 +17,9 @@
 //! allocator does above its mmap threshold; small pages stay in the arena and are
 //! kept. `asmkb bt` takes it for the whole pipeline: the resident peak fell to
 //! 1.94 GB at 100,000 parts and from 244-270 to 218 MB at 10,000, for a page fault per
-//! 4 KiB of those pages. It is not the process's setting because a loop that frees and
+//! 4 KiB of those pages. The threshold grows with the input ([`huge_block_kib`]), so
+//! that a larger mission does not map ever more of its blocks page by page. It is not
+//! the process's setting because a loop that frees and
 //! allocates a large buffer then faults its pages in every time: a 16,000-way SPARQL
 //! UNION took 58 s instead of 21 s with 11 million page faults (BENCHMARKS.md,
 //! "Session 16").
@@ -41,9 +43,25 @@ const MI_OPTION_PURGE_DELAY: libmimalloc_sys::mi_option_t = 15;
 const MI_OPTION_ARENA_MAX_OBJECT_SIZE: libmimalloc_sys::mi_option_t = 45;
 
 /// mimalloc pages above this many KiB are mapped from the OS and unmapped when freed,
-/// while a [`BatchMemory`] lives (64 and 256 KiB kept 225 MB resident at 10,000
-/// parts, 1 MiB 218 MB, 4 MiB 248 MB).
+/// while a [`BatchMemory`] lives, for an input up to this size (64 and 256 KiB kept
+/// 225 MB resident at 10,000 parts, 1 MiB 218 MB, 4 MiB 248 MB). A larger input
+/// raises it ([`huge_block_kib`]).
 pub const HUGE_BLOCK_KIB: std::ffi::c_long = 1024;
+
+/// The most [`huge_block_kib`] raises the threshold to (256 MiB).
+const MAX_HUGE_BLOCK_KIB: std::ffi::c_long = 256 * 1024;
+
+/// The threshold of [`BatchMemory`] for an input of `bytes`: the input's size, and at
+/// least [`HUGE_BLOCK_KIB`] (at most 256 MiB). A pipeline's large blocks grow with its
+/// input, and a fixed threshold maps ever more of them from the OS, each faulted in
+/// page by page when written and unmapped when freed: a 100,000-part mission (11.8 MB)
+/// took 1.09 million page faults with 1 MiB for a peak of 1.22 GB resident, and 0.57
+/// million with 11.25 MiB for 1.25 GB; a 10,000-part one (1.1 MB) keeps 1 MiB and its
+/// 145 MB (BENCHMARKS.md, "Session 20").
+pub fn huge_block_kib(bytes: u64) -> std::ffi::c_long {
+    let kib = std::ffi::c_long::try_from(bytes / 1024).unwrap_or(MAX_HUGE_BLOCK_KIB);
+    kib.clamp(HUGE_BLOCK_KIB, MAX_HUGE_BLOCK_KIB)
+}
 
 /// Never purge freed memory back to the OS (mimalloc's `purge_delay = -1`). Call it
 /// first thing in `main`; it is harmless when mimalloc is not the global allocator.
@@ -60,23 +78,25 @@ const PURGE_AT_STAGES_MS: std::ffi::c_long = 1_000_000_000;
 /// Whether a [`BatchMemory`] lives (then [`mark`] returns the freed pages).
 static BATCH: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
 
-/// While it lives, mimalloc maps its pages above [`HUGE_BLOCK_KIB`] from the OS and
-/// unmaps them when they are freed, and each stage boundary ([`mark`]) returns the
-/// pages freed since the previous one; dropping it restores both settings. For a
-/// batch pipeline whose stages free what the next does not need (`asmkb bt`), not for
-/// a server: the options are the process's, not the thread's.
+/// While it lives, mimalloc maps its pages above a threshold ([`huge_block_kib`]) from
+/// the OS and unmaps them when they are freed, and each stage boundary ([`mark`])
+/// returns the pages freed since the previous one; dropping it restores both settings.
+/// For a batch pipeline whose stages free what the next does not need (`asmkb bt`),
+/// not for a server: the options are the process's, not the thread's.
 pub struct BatchMemory {
     previous_size: std::ffi::c_long,
     previous_delay: std::ffi::c_long,
 }
 
 impl BatchMemory {
-    pub fn enable() -> BatchMemory {
+    /// The guard for a batch over an input of `input_bytes` (the mission file's size).
+    pub fn enable(input_bytes: u64) -> BatchMemory {
+        let threshold = huge_block_kib(input_bytes);
         // SAFETY: reads and writes option words; any value is valid for them.
         let (previous_size, previous_delay) = unsafe {
             let size = libmimalloc_sys::mi_option_get(MI_OPTION_ARENA_MAX_OBJECT_SIZE);
             let delay = libmimalloc_sys::mi_option_get(MI_OPTION_PURGE_DELAY);
-            libmimalloc_sys::mi_option_set(MI_OPTION_ARENA_MAX_OBJECT_SIZE, HUGE_BLOCK_KIB);
+            libmimalloc_sys::mi_option_set(MI_OPTION_ARENA_MAX_OBJECT_SIZE, threshold);
             libmimalloc_sys::mi_option_set(MI_OPTION_PURGE_DELAY, PURGE_AT_STAGES_MS);
             (size, delay)
         };
@@ -113,11 +133,8 @@ mod tests {
         assert_eq!(get(super::MI_OPTION_PURGE_DELAY), -1);
         let before = get(super::MI_OPTION_ARENA_MAX_OBJECT_SIZE);
         {
-            let _g = super::BatchMemory::enable();
-            assert_eq!(
-                get(super::MI_OPTION_ARENA_MAX_OBJECT_SIZE),
-                super::HUGE_BLOCK_KIB
-            );
+            let _g = super::BatchMemory::enable(12 << 20);
+            assert_eq!(get(super::MI_OPTION_ARENA_MAX_OBJECT_SIZE), 12 << 10);
             assert_eq!(get(super::MI_OPTION_PURGE_DELAY), super::PURGE_AT_STAGES_MS);
             // a block on a page from the OS is mimalloc's, writable, and freed; a stage
             // boundary then collects
@@ -136,6 +153,17 @@ mod tests {
         assert!(!super::BATCH.load(std::sync::atomic::Ordering::Relaxed));
         assert_eq!(get(super::MI_OPTION_ARENA_MAX_OBJECT_SIZE), before);
         assert_eq!(get(super::MI_OPTION_PURGE_DELAY), -1);
+    }
+
+    /// The threshold is the input's size in KiB, between 1 MiB and 256 MiB.
+    #[test]
+    fn the_huge_block_threshold_scales_with_the_input() {
+        use super::{HUGE_BLOCK_KIB, huge_block_kib};
+        assert_eq!(huge_block_kib(0), HUGE_BLOCK_KIB);
+        assert_eq!(huge_block_kib(1_109_424), 1083);
+        assert_eq!(huge_block_kib(11_794_423), 11_517);
+        assert_eq!(huge_block_kib(1 << 40), 256 * 1024);
+        assert_eq!(huge_block_kib(u64::MAX), 256 * 1024);
     }
 }
 

@@ -98,8 +98,10 @@ pub fn cmd_bt(
     out: &BtOutputs,
 ) -> Result<(), Failure> {
     // a batch whose stages free what the next does not need: freed pages go back to
-    // the OS (allocator docs)
-    let _memory = crate::allocator::BatchMemory::enable();
+    // the OS, large blocks as the mission's size goes (allocator docs); a file that
+    // cannot be read fails when it is read
+    let input = std::fs::metadata(mission).map_or(0, |m| m.len());
+    let _memory = crate::allocator::BatchMemory::enable(input);
     // the plans without the KB, and the task plan dropped before the tree is made of
     // nodes: a large mission never holds the store, the task plan and the tree at once
     let (p, warnings) =
