@@ -19,10 +19,9 @@
 //! 1.94 GB at 100,000 parts and from 244-270 to 218 MB at 10,000, for a page fault per
 //! 4 KiB of those pages. The threshold grows with the input ([`huge_block_kib`]), so
 //! that a larger mission does not map ever more of its blocks page by page. It is not
-//! the process's setting because a loop that frees and
-//! allocates a large buffer then faults its pages in every time: a 16,000-way SPARQL
-//! UNION took 58 s instead of 21 s with 11 million page faults (BENCHMARKS.md,
-//! "Session 16").
+//! the process's setting because a loop that frees and allocates a large buffer then
+//! faults its pages in every time: a 16,000-way SPARQL UNION took 58 s instead of 21 s
+//! with 11 million page faults (BENCHMARKS.md, "Session 16").
 //!
 //! The same guard returns the small pages freed during a stage at its end: while it
 //! lives, freed pages wait for a forced collection (a purge delay that never expires

@@ -5,8 +5,10 @@
 //! atoms are held as a bitset over the symbol ids: a membership test or a change is a
 //! bit, and the sets of a 100,000-part mission take about a megabyte instead of two
 //! 24-byte keys per atom in a hash set and a B-tree, which the planner reached with a
-//! cache miss each. The other atoms (nullary, binary and wider) are kept in a hash set
-//! for membership and sorted for the scans that bind free variables.
+//! cache miss each. A bitset spans the symbols up to its predicate's largest argument,
+//! so the unary predicates take at most an eighth of a byte per symbol each. The other
+//! atoms (nullary, binary and wider) are kept in a hash set for membership and sorted
+//! for the scans that bind free variables.
 //!
 //! Scans visit the atoms of one length with a given prefix in key order, which is the
 //! atoms' string order ([`super::intern`]): a unary literal only matches unary atoms, so
