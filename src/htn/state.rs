@@ -59,13 +59,15 @@ impl IState {
     #[inline]
     pub(super) fn contains(&self, k: &[u32]) -> bool {
         match *k {
-            [name, x] => self.unary.get(&name).is_some_and(|&i| {
-                let w = &self.bits[i];
-                w.get(x as usize / 64)
-                    .is_some_and(|word| word & (1 << (x % 64)) != 0)
-            }),
+            [name, x] => self.unary_bits(name).is_some_and(|w| has_bit(w, x)),
             _ => self.set.contains(k),
         }
+    }
+
+    /// The bitset of `name`'s unary atoms, if it has had any.
+    #[inline]
+    fn unary_bits(&self, name: u32) -> Option<&[u64]> {
+        self.unary.get(&name).map(|&i| &self.bits[i][..])
     }
 
     /// Sets bit `x` of `name`'s bitset; `false` if it was set.
@@ -126,12 +128,11 @@ impl IState {
             return;
         }
         if len == 2 {
-            let Some(&i) = self.unary.get(&prefix[0]) else {
+            let Some(w) = self.unary_bits(prefix[0]) else {
                 return;
             };
-            let w = &self.bits[i];
             if let [name, x] = *prefix {
-                if self.contains(&[name, x]) {
+                if has_bit(w, x) {
                     visit(&[name, x]);
                 }
                 return;
@@ -157,6 +158,13 @@ impl IState {
             }
         }
     }
+}
+
+/// Whether bit `x` of the bitset `w` is set (bits past its end are not).
+#[inline]
+fn has_bit(w: &[u64], x: u32) -> bool {
+    w.get(x as usize / 64)
+        .is_some_and(|word| word & (1 << (x % 64)) != 0)
 }
 
 #[cfg(test)]
