@@ -8,7 +8,8 @@
 //! - [`Workspace::pipeline`]: mission plan (replanned from the attachments done) and the
 //!   validated HTN task plan → [`Pipeline`];
 //! - [`Workspace::synthesize`]: the behavior tree with the KB's precompiled repairs;
-//! - [`run_tree`]: tick it in the simulated world;
+//! - [`run_tree`] (or [`Run`], to drop the document and the plan first): tick it in the
+//!   simulated world;
 //! - the contingency engine (`crate::contingency`) decides on a failure and replans
 //!   from a [`Pipeline`].
 //!
@@ -900,35 +901,69 @@ pub fn resolve_done(
         .collect()
 }
 
-/// Ticks `doc` in the simulated world until it stops running (at most `max_ticks`).
+/// Ticks `doc` in the simulated world until it stops running (at most `max_ticks`):
+/// [`Run::new`], then [`Run::finish`].
 pub fn run_tree(
     plan: &TaskPlan,
     doc: &BehaviorTreeDoc,
     policy: &RepairPolicy,
     max_ticks: usize,
 ) -> Result<(RunReport, SimWorld), Failure> {
-    let mut tree = Tree::build_validated(doc)
-        .map_err(|es| Failure::Invalid(es.iter().map(Diagnostic::from).collect()))?;
-    let mut world = SimWorld::new(plan, doc, policy);
-    let mut ticks = 0;
-    let mut status = Status::Running;
-    while status == Status::Running && ticks < max_ticks {
-        status = tree.tick_once(&mut world);
-        ticks += 1;
+    Ok(Run::new(plan, doc, policy)?.finish(max_ticks))
+}
+
+/// A tree built to run in the simulated world, not yet ticked. It holds neither the
+/// document nor the plan (only the plan's goal), so a caller may drop them before the
+/// run: the built tree and the world's model are the run's memory.
+pub struct Run {
+    tree: Tree,
+    world: SimWorld,
+    goal: Vec<crate::logic::Atom>,
+}
+
+impl Run {
+    /// Builds `doc` into a tickable tree (an invalid document is refused with its
+    /// errors) and the world at `plan`'s initial state, acting as its primitives and
+    /// `policy`'s achievers. The world keeps no event log (`SimWorld::log`, a string
+    /// per port of every action): the report counts the events, and a caller that
+    /// wants them builds the world itself.
+    pub fn new(
+        plan: &TaskPlan,
+        doc: &BehaviorTreeDoc,
+        policy: &RepairPolicy,
+    ) -> Result<Run, Failure> {
+        let tree = Tree::build_validated(doc)
+            .map_err(|es| Failure::Invalid(es.iter().map(Diagnostic::from).collect()))?;
+        let mut world = SimWorld::new(plan, doc, policy);
+        world.keep_log = false;
+        Ok(Run {
+            tree,
+            world,
+            goal: plan.goal.clone(),
+        })
     }
-    let goal_reached = world.all_hold(&plan.goal);
-    let attachments_done = world.attachments_done();
-    let actions = world.log.len();
-    Ok((
-        RunReport {
-            status,
-            ticks,
-            actions,
-            attachments_done,
-            goal_reached,
-        },
-        world,
-    ))
+
+    /// Ticks the tree until it stops running (at most `max_ticks` ticks); the report,
+    /// and the world as the run left it.
+    pub fn finish(mut self, max_ticks: usize) -> (RunReport, SimWorld) {
+        let mut ticks = 0;
+        let mut status = Status::Running;
+        while status == Status::Running && ticks < max_ticks {
+            status = self.tree.tick_once(&mut self.world);
+            ticks += 1;
+        }
+        let world = self.world;
+        (
+            RunReport {
+                status,
+                ticks,
+                actions: world.recorded,
+                attachments_done: world.attachments_done(),
+                goal_reached: world.all_hold(&self.goal),
+            },
+            world,
+        )
+    }
 }
 
 /// A rule-limit setting in seconds as a duration; not a positive number is a usage

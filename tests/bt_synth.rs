@@ -426,3 +426,34 @@ fn pictures() {
     assert!(svg.contains(">tree PickUp: "), "{svg}");
     assert!(tree_to_svg(&doc, "NoSuchTree").is_none());
 }
+
+/// `run_tree` (the CLI's nominal run) reports what a world keeping its event log
+/// records, without keeping the log; a run stopped by the tick limit reports so.
+#[test]
+fn run_tree_counts_the_events_a_logging_world_records() {
+    for (plan, policy) in [
+        (paper_plan(), paper_policy()),
+        (chain_plan(12), paper_policy()),
+        (paper_plan(), RepairPolicy::default()),
+    ] {
+        let (s, logged, doc) = run(&plan, &policy, None);
+        let (report, world) =
+            asmkb::workspace::run_tree(&plan, &doc, &policy, 100).expect("the tree builds");
+        assert_eq!(report.status, s);
+        assert!(!logged.log.is_empty());
+        assert_eq!(report.actions, logged.log.len());
+        assert_eq!(report.attachments_done, logged.attachments_done());
+        assert!(!report.attachments_done.is_empty());
+        assert_eq!(report.goal_reached, logged.all_hold(&plan.goal));
+        assert!(report.goal_reached);
+        assert!(world.log.is_empty(), "the run keeps no log");
+        assert_eq!(world.recorded, report.actions);
+        // no tick at all: still running, nothing done
+        let (report, _) = asmkb::workspace::run_tree(&plan, &doc, &policy, 0).expect("builds");
+        assert_eq!(
+            (report.status, report.ticks, report.actions),
+            (Status::Running, 0, 0)
+        );
+        assert!(!report.goal_reached && report.attachments_done.is_empty());
+    }
+}

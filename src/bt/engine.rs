@@ -34,7 +34,7 @@
 use std::rc::Rc;
 use std::sync::Arc;
 
-use crate::fxhash::FxHashMap;
+use crate::fxhash::{FxHashMap, FxHashSet};
 
 use super::error::BtError;
 use super::manifest::{Builtin, NodeKind, NodeManifest};
@@ -320,7 +320,11 @@ struct Builder<'d> {
 struct Size {
     nodes: usize,
     leaves: usize,
-    attrs: usize,
+    /// Ports written on nodes other than SubTrees (the bindings, but for defaults).
+    ports: usize,
+    /// Blackboard slots: one per key a scope's nodes name and per literal SubTree
+    /// port (fewer when a key is remapped to the parent's).
+    slots: usize,
 }
 
 impl std::ops::AddAssign for Size {
@@ -329,7 +333,8 @@ impl std::ops::AddAssign for Size {
     fn add_assign(&mut self, o: Size) {
         self.nodes = self.nodes.saturating_add(o.nodes);
         self.leaves = self.leaves.saturating_add(o.leaves);
-        self.attrs = self.attrs.saturating_add(o.attrs);
+        self.ports = self.ports.saturating_add(o.ports);
+        self.slots = self.slots.saturating_add(o.slots);
     }
 }
 
@@ -351,37 +356,64 @@ const MAX_RESERVE: usize = 1 << 22;
 /// A SubTree reference to a tree being counted (a recursion, which the validator
 /// reports) counts nothing, so the walk visits each tree once.
 fn expanded_size<'d>(doc: &'d BehaviorTreeDoc, trees: &FxHashMap<&'d str, &'d TreeDef>) -> Size {
+    /// The size of `n` and below; the blackboard keys its nodes name are gathered in
+    /// `keys` (a key is one slot per scope, however many ports name it) and counted by
+    /// the caller, per tree: a SubTree's body is a scope of its own.
     fn of<'d>(
         n: &'d Node,
         trees: &FxHashMap<&'d str, &'d TreeDef>,
         memo: &mut FxHashMap<&'d str, Size>,
+        keys: &mut FxHashSet<&'d str>,
     ) -> Size {
+        let subtree = n.id == "SubTree";
         let mut size = Size {
             nodes: 1,
             leaves: usize::from(n.children.is_empty()),
-            attrs: n.attrs.len(),
+            ports: 0,
+            slots: 0,
         };
-        if n.id == "SubTree"
-            && let Some(t) = n.attr("ID").and_then(|id| trees.get(id).copied())
-        {
+        for (k, v) in &n.attrs {
+            if is_reserved_attr(k) || (subtree && (k == "ID" || k == "_autoremap")) {
+                continue;
+            }
+            match blackboard_ref(v) {
+                Some(r) => {
+                    keys.insert(if r == "=" { k } else { r });
+                }
+                // a SubTree's literal port is a slot of its body's scope
+                None if subtree => size.slots += 1,
+                None => {}
+            }
+            if !subtree {
+                size.ports += 1;
+            }
+        }
+        if subtree && let Some(t) = n.attr("ID").and_then(|id| trees.get(id).copied()) {
             size += match memo.get(t.id.as_str()) {
                 Some(&s) => s,
                 None => {
                     memo.insert(&t.id, Size::default());
-                    let s = of(&t.root, trees, memo);
+                    let mut inner = FxHashSet::default();
+                    let mut s = of(&t.root, trees, memo, &mut inner);
+                    s.slots = s.slots.saturating_add(inner.len());
                     memo.insert(&t.id, s);
                     s
                 }
             };
         }
         for k in &n.children {
-            size += of(k, trees, memo);
+            size += of(k, trees, memo, keys);
         }
         size
     }
     let mut memo = FxHashMap::default();
+    let mut keys = FxHashSet::default();
     doc.tree(&doc.main_tree)
-        .map(|m| of(&m.root, trees, &mut memo))
+        .map(|m| {
+            let mut s = of(&m.root, trees, &mut memo, &mut keys);
+            s.slots = s.slots.saturating_add(keys.len());
+            s
+        })
         .unwrap_or_default()
 }
 
@@ -407,8 +439,8 @@ impl<'d> Builder<'d> {
             defs: Vec::with_capacity(size.nodes.min(MAX_RESERVE)),
             kids: Vec::with_capacity(size.nodes.min(MAX_RESERVE)),
             leaves: Vec::with_capacity(size.leaves.min(MAX_RESERVE)),
-            bindings: Vec::with_capacity(size.attrs.min(MAX_RESERVE)),
-            values: Vec::with_capacity(size.attrs.min(MAX_RESERVE)),
+            bindings: Vec::with_capacity(size.ports.min(MAX_RESERVE)),
+            values: Vec::with_capacity(size.slots.min(MAX_RESERVE)),
             scopes: vec![Scope {
                 map: FxHashMap::default(),
                 parent: None,
@@ -1482,18 +1514,42 @@ mod tests {
 
     #[test]
     fn the_builder_is_sized_for_the_tree_with_its_subtrees_expanded() {
-        let leaf = |id: &str| Node::leaf(id, [("key".to_string(), "v".to_string())]);
-        let sub = |id: &str| Node::leaf("SubTree", [("ID".to_string(), id.to_string())]);
+        let port = |v: &str| [("key".to_string(), v.to_string())];
+        let leaf = |id: &str, v: &str| Node::leaf(id, port(v));
+        let sub = |id: &str, attrs: &[(&str, &str)]| {
+            let mut a = vec![("ID".to_string(), id.to_string())];
+            a.extend(attrs.iter().map(|(k, v)| (k.to_string(), v.to_string())));
+            Node::leaf("SubTree", a)
+        };
+        let model = |id: &str| {
+            NodeManifest::new(
+                id,
+                NodeKind::Action,
+                vec![PortManifest::input("key", "std::string", "")],
+            )
+        };
         let doc = BehaviorTreeDoc {
             main_tree: "Main".into(),
             trees: vec![
                 tree(
                     "Main",
-                    Node::sequence(vec![sub("Pick"), leaf("A"), sub("Pick")]),
+                    Node::sequence(vec![
+                        sub("Pick", &[("part", "{x}"), ("arm", "left")]),
+                        leaf("A", "{x}"),
+                        leaf("A", "lit"),
+                        sub("Pick", &[("part", "{=}")]),
+                    ]),
                 ),
-                tree("Pick", Node::sequence(vec![leaf("B"), leaf("C")])),
+                tree(
+                    "Pick",
+                    Node::sequence(vec![
+                        leaf("B", "{part}"),
+                        leaf("C", "{y}"),
+                        leaf("C", "{y}"),
+                    ]),
+                ),
             ],
-            models: Vec::new(),
+            models: vec![model("A"), model("B"), model("C")],
         };
         let mut trees = FxHashMap::default();
         for t in &doc.trees {
@@ -1503,14 +1559,24 @@ mod tests {
         let built = Tree::build_validated(&doc).expect("builds");
         assert_eq!(size.nodes, built.node_count());
         assert!(size.leaves >= built.leaf_count());
-        // Main's Sequence, A, two SubTree nodes and two copies of Pick (3 nodes each);
-        // childless nodes are counted as leaves, SubTree nodes included
-        assert_eq!((size.nodes, size.leaves, size.attrs), (10, 7, 7));
+        // Main's Sequence, two A, two SubTree nodes and two copies of Pick (4 nodes
+        // each); childless nodes are counted as leaves, SubTree nodes included
+        assert_eq!((size.nodes, size.leaves), (13, 10));
+        // a port on every A, B and C node
+        assert_eq!(size.ports, 2 + 2 * 3);
+        assert_eq!(size.ports, built.shape.bindings.len());
+        // Main's scope: `x` and `part` (named by `{=}`); each Pick: `part`, `y`, and
+        // the first's literal `arm`
+        assert_eq!(size.slots, 2 + 2 * 2 + 1);
+        assert!(size.slots >= built.values.len(), "{}", built.values.len());
         // a recursion (references to the tree being counted) expands it once: Main's 3
         // nodes, each SubTree node with one copy of Main inside (whose own references
         // count nothing)
         let doc = BehaviorTreeDoc {
-            trees: vec![tree("Main", Node::sequence(vec![sub("Main"), sub("Main")]))],
+            trees: vec![tree(
+                "Main",
+                Node::sequence(vec![sub("Main", &[]), sub("Main", &[])]),
+            )],
             ..doc
         };
         let mut trees = FxHashMap::default();

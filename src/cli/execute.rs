@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 use serde::ser::{Serialize, SerializeMap, Serializer};
 use serde_json::{Value, json};
 
-use super::{Failure, KbArgs, Pipeline, RuleArgs, pipeline, run_tree, write_atomically};
+use super::{Failure, KbArgs, Pipeline, RuleArgs, write_atomically};
 use crate::bt::{self, Status};
 use crate::diag::Diagnostic;
 use crate::mission_planner::PlanJson;
@@ -165,7 +165,13 @@ pub fn cmd_run(
     json: bool,
     max_ticks: usize,
 ) -> Result<(), Failure> {
-    let p = pipeline(kb, rules, mission, &[])?;
+    // a batch as `asmkb bt`: the KB and the model are dropped once the task planner's
+    // inputs are read, the document and the plan once the run is built
+    let input = std::fs::metadata(mission).map_or(0, |m| m.len());
+    let _memory = crate::allocator::BatchMemory::enable(input);
+    let (p, warnings) =
+        super::workspace(kb, rules)?.plans(crate::workspace::MissionSource::File(mission), &[])?;
+    super::report(&warnings);
     let doc = match tree {
         Some(path) => {
             let shown = path.display().to_string();
@@ -198,11 +204,19 @@ pub fn cmd_run(
             doc
         }
     };
-    let (report, _world) = run_tree(&p.task_plan, &doc, &p.policy, max_ticks)?;
+    let run = crate::workspace::Run::new(&p.task_plan, &doc, &p.policy)?;
+    let crate::workspace::Plans {
+        mission: mission_name,
+        task_plan,
+        policy,
+    } = p;
+    drop((doc, task_plan, policy));
+    crate::allocator::mark("run built");
+    let (report, _world) = run.finish(max_ticks);
     let status = format!("{:?}", report.status).to_uppercase();
     if json {
         let v = json!({
-            "mission": p.mission_plan.mission,
+            "mission": mission_name,
             "status": status,
             "ticks": report.ticks,
             "actions": report.actions,
