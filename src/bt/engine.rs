@@ -40,8 +40,10 @@ use super::error::BtError;
 use super::manifest::{Builtin, NodeKind, NodeManifest};
 use super::model::{BehaviorTreeDoc, Node, Resolved, TreeDef, blackboard_ref, is_reserved_attr};
 
-/// BehaviorTree.CPP's `NodeStatus`.
+/// BehaviorTree.CPP's `NodeStatus`. (`repr(u8)`: an idle state is a zero byte, which
+/// the tree's zeroed node states rely on.)
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[repr(u8)]
 pub enum Status {
     Idle,
     Running,
@@ -223,6 +225,39 @@ struct NodeState {
     /// Parallel failures
     b: u32,
 }
+
+/// `n` nodes' states, all idle, allocated zeroed: an idle state is all zero bytes, and
+/// the allocator hands a large zeroed block out untouched, so the pages of nodes never
+/// ticked (the repair branches of a nominal run) are never faulted in. (`vec![s; n]`
+/// writes every state: 235 MB of pages at 100,000 parts.)
+fn idle_states(n: usize) -> Vec<NodeState> {
+    const _: () = assert!(Status::Idle as u8 == 0);
+    let Ok(layout) = std::alloc::Layout::array::<NodeState>(n) else {
+        // more states than memory can hold: the refusal `vec!` would give
+        return vec![IDLE; n];
+    };
+    if layout.size() == 0 {
+        return Vec::new();
+    }
+    // SAFETY: the layout is non-zero-sized. All-zero bytes are a valid `NodeState`
+    // (`Status` is `repr(u8)` and `Idle` its 0, checked above; the rest are integers), which
+    // is `IDLE`; the pointer, the length and the capacity are those of one allocation
+    // of `n` states by the global allocator, which is what `Vec` frees.
+    unsafe {
+        let p = std::alloc::alloc_zeroed(layout);
+        if p.is_null() {
+            std::alloc::handle_alloc_error(layout);
+        }
+        Vec::from_raw_parts(p.cast::<NodeState>(), n, n)
+    }
+}
+
+const IDLE: NodeState = NodeState {
+    status: Status::Idle,
+    idx: 0,
+    a: 0,
+    b: 0,
+};
 
 #[derive(Debug, Clone, PartialEq, Eq)]
 struct Leaf {
@@ -883,15 +918,7 @@ impl Tree {
                     .map(|(k, &v)| (k.to_string(), v))
                     .collect(),
             }),
-            state: vec![
-                NodeState {
-                    status: Status::Idle,
-                    idx: 0,
-                    a: 0,
-                    b: 0
-                };
-                n
-            ],
+            state: idle_states(n),
             values: b.values,
             trace: None,
             ticks: 0,
@@ -1502,6 +1529,20 @@ impl<W: World + ?Sized> Exec<'_, W> {
 mod tests {
     use super::*;
     use crate::bt::manifest::PortManifest;
+
+    /// The zeroed states read as idle ones, at sizes below and above the allocator's
+    /// large-block threshold, and none at all.
+    #[test]
+    fn zeroed_node_states_are_idle() {
+        for n in [0, 1, 7, 300_000] {
+            let v = idle_states(n);
+            assert_eq!(v.len(), n);
+            assert!(
+                v.iter()
+                    .all(|s| (s.status, s.idx, s.a, s.b) == (Status::Idle, 0, 0, 0))
+            );
+        }
+    }
 
     /// A tree definition without a position.
     fn tree(id: &str, root: Node) -> TreeDef {
