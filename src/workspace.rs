@@ -932,15 +932,21 @@ impl Run {
         doc: &BehaviorTreeDoc,
         policy: &RepairPolicy,
     ) -> Result<Run, Failure> {
+        Run::in_world(doc, SimWorld::new(plan, doc, policy), plan.goal.clone())
+    }
+
+    /// A run of `doc` in `world`, made for the plan whose goal is `goal`: the world may
+    /// be made before the document ([`SimWorld::with_manifests`] from a staged
+    /// synthesis's manifests), so that the plan is dropped before the tree is built.
+    pub fn in_world(
+        doc: &BehaviorTreeDoc,
+        mut world: SimWorld,
+        goal: Vec<crate::logic::Atom>,
+    ) -> Result<Run, Failure> {
         let tree = Tree::build_validated(doc)
             .map_err(|es| Failure::Invalid(es.iter().map(Diagnostic::from).collect()))?;
-        let mut world = SimWorld::new(plan, doc, policy);
         world.keep_log = false;
-        Ok(Run {
-            tree,
-            world,
-            goal: plan.goal.clone(),
-        })
+        Ok(Run { tree, world, goal })
     }
 
     /// Ticks the tree until it stops running (at most `max_ticks` ticks); the report,

@@ -448,6 +448,30 @@ fn run_tree_counts_the_events_a_logging_world_records() {
         assert!(report.goal_reached);
         assert!(world.log.is_empty(), "the run keeps no log");
         assert_eq!(world.recorded, report.actions);
+        // the world made from a staged synthesis's manifests, before the document:
+        // the same run
+        let staged = asmkb::bt::synthesize_staged(&plan, &policy).expect("synthesizes");
+        let early = SimWorld::with_manifests(&plan, staged.models(), &policy);
+        let doc2 = staged.finish();
+        assert_eq!(doc2, doc);
+        let (again, _) = asmkb::workspace::Run::in_world(&doc2, early, plan.goal.clone())
+            .expect("the tree builds")
+            .finish(100);
+        assert_eq!(
+            (
+                again.status,
+                again.ticks,
+                again.actions,
+                &again.attachments_done
+            ),
+            (
+                report.status,
+                report.ticks,
+                report.actions,
+                &report.attachments_done
+            )
+        );
+        assert!(again.goal_reached);
         // no tick at all: still running, nothing done
         let (report, _) = asmkb::workspace::run_tree(&plan, &doc, &policy, 0).expect("builds");
         assert_eq!(

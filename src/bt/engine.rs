@@ -331,6 +331,7 @@ struct Builder<'d> {
     leaves: Vec<Leaf>,
     bindings: Vec<PortBinding>,
     values: Vec<Option<String>>,
+    /// The root's scope, then those of the SubTree instances being built (a stack).
     scopes: Vec<Scope<'d>>,
     /// Children's indices being collected (a stack shared by the recursion).
     scratch: Vec<u32>,
@@ -813,6 +814,11 @@ impl<'d> Builder<'d> {
                     });
                     let inner = self.scopes.len() - 1;
                     let c = self.body(tree, inner, me, depth + 1);
+                    // the body's slots are resolved: its scope is not asked again, so
+                    // the scopes are a stack of the SubTrees being built (its map's
+                    // memory goes to the next instance's)
+                    debug_assert_eq!(self.scopes.len(), inner + 1);
+                    self.scopes.truncate(inner);
                     let at = self.kids.len() as u32;
                     self.kids.push(c);
                     self.defs[me as usize].kids = (at, at + 1);

@@ -16,7 +16,7 @@ use crate::htn::plan::{PlannedPrimitive, TaskPlan};
 use crate::logic::{Atom, Bindings, Cnf, Name, State};
 
 use super::engine::{Ports, Status, World};
-use super::manifest::{NodeKind, PortDirection, Semantics, port_name};
+use super::manifest::{NodeKind, NodeManifest, PortDirection, Semantics, port_name};
 use super::model::BehaviorTreeDoc;
 pub use super::simstate::SimState;
 use super::simstate::{CCnf, Interner};
@@ -212,21 +212,31 @@ pub struct SimModel {
 impl SimModel {
     /// The model of `plan`, keeping a copy of its preconditions.
     pub fn new(plan: &TaskPlan, doc: &BehaviorTreeDoc, policy: &RepairPolicy) -> SimModel {
+        SimModel::with_manifests(plan, &doc.models, policy)
+    }
+
+    /// [`SimModel::new`] from the document's node manifests alone (what it reads of the
+    /// document), which a staged synthesis has before its tree is made of nodes.
+    pub fn with_manifests(
+        plan: &TaskPlan,
+        models: &[NodeManifest],
+        policy: &RepairPolicy,
+    ) -> SimModel {
         let pres = Pres::Copied(plan.primitives.iter().map(|p| p.pre()).collect());
-        SimModel::build(plan, pres, doc, policy)
+        SimModel::build(plan, pres, models, policy)
     }
 
     /// [`SimModel::new`] over a plan already shared: kept for its preconditions instead
     /// of copying them.
     pub fn shared(plan: Arc<TaskPlan>, doc: &BehaviorTreeDoc, policy: &RepairPolicy) -> SimModel {
         let pres = Pres::Shared(plan.clone());
-        SimModel::build(&plan, pres, doc, policy)
+        SimModel::build(&plan, pres, &doc.models, policy)
     }
 
     fn build(
         plan: &TaskPlan,
         pres: Pres,
-        doc: &BehaviorTreeDoc,
+        models: &[NodeManifest],
         policy: &RepairPolicy,
     ) -> SimModel {
         let mut actions: FxHashMap<String, ActionIndex> = FxHashMap::default();
@@ -288,8 +298,7 @@ impl SimModel {
                 del: p.del().iter().map(|a| interner.atom(a)).collect(),
             })
             .collect();
-        let conditions = doc
-            .models
+        let conditions = models
             .iter()
             .filter(|m| m.kind == NodeKind::Condition)
             .filter_map(|m| {
@@ -312,8 +321,7 @@ impl SimModel {
             interner: Arc::new(interner),
             initial,
             pres,
-            writes: doc
-                .models
+            writes: models
                 .iter()
                 .filter(|m| m.kind == NodeKind::Action)
                 .map(|m| {
@@ -370,6 +378,16 @@ impl SimWorld {
     /// policy's achiever templates), with the conditions of `doc`'s manifests.
     pub fn new(plan: &TaskPlan, doc: &BehaviorTreeDoc, policy: &RepairPolicy) -> SimWorld {
         SimWorld::at_start(Arc::new(SimModel::new(plan, doc, policy)))
+    }
+
+    /// [`SimWorld::new`] from the document's node manifests alone
+    /// ([`SimModel::with_manifests`]).
+    pub fn with_manifests(
+        plan: &TaskPlan,
+        models: &[NodeManifest],
+        policy: &RepairPolicy,
+    ) -> SimWorld {
+        SimWorld::at_start(Arc::new(SimModel::with_manifests(plan, models, policy)))
     }
 
     /// A world over a shared model, starting in `state`.

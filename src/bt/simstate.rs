@@ -32,9 +32,12 @@ struct Table {
     atom_base: u32,
     syms: FxHashMap<Box<str>, u32>,
     names: Vec<Box<str>>,
-    /// `[name, args...]` -> atom number.
-    atoms: FxHashMap<Box<[u32]>, u32>,
-    keys: Vec<Box<[u32]>>,
+    /// The atoms' keys `[name, args...]`, end to end (atom `i`'s is
+    /// `data[ends[i - 1]..ends[i]]`), and a hash table of their local numbers by key:
+    /// one allocation for all the keys instead of two per atom.
+    data: Vec<u32>,
+    ends: Vec<u32>,
+    atoms: hashbrown::HashTable<u32>,
     /// Symbol -> the atoms named by it, and the atoms with it among their arguments
     /// (what an observation and a report ask for, without a scan of the state).
     named: FxHashMap<u32, Vec<u32>>,
@@ -45,7 +48,7 @@ impl Table {
     fn after(base: &Table) -> Table {
         Table {
             sym_base: base.sym_base + base.names.len() as u32,
-            atom_base: base.atom_base + base.keys.len() as u32,
+            atom_base: base.atom_base + base.ends.len() as u32,
             ..Table::default()
         }
     }
@@ -61,14 +64,32 @@ impl Table {
         id
     }
 
-    fn atom(&self, key: &[u32]) -> Option<u32> {
-        self.atoms.get(key).copied()
+    /// The number of atoms numbered here.
+    fn atom_count(&self) -> usize {
+        self.ends.len()
     }
 
+    /// The key of the atom numbered `i` here (its number less `atom_base`).
+    fn key(&self, i: usize) -> &[u32] {
+        key_at(&self.data, &self.ends, i)
+    }
+
+    fn atom(&self, key: &[u32]) -> Option<u32> {
+        self.atoms
+            .find(hash_key(key), |&i| self.key(i as usize) == key)
+            .map(|&i| self.atom_base + i)
+    }
+
+    /// Numbers the atom of `key`, which is not numbered yet.
     fn add_atom(&mut self, key: &[u32]) -> u32 {
-        let id = self.atom_base + self.keys.len() as u32;
-        self.keys.push(key.into());
-        self.atoms.insert(key.into(), id);
+        let i = self.ends.len() as u32;
+        let id = self.atom_base + i;
+        self.data.extend_from_slice(key);
+        self.ends.push(self.data.len() as u32);
+        let (data, ends) = (&self.data, &self.ends);
+        self.atoms.insert_unique(hash_key(key), i, |&j| {
+            hash_key(key_at(data, ends, j as usize))
+        });
         self.named.entry(key[0]).or_default().push(id);
         for &a in &key[1..] {
             let m = self.mentioning.entry(a).or_default();
@@ -78,6 +99,18 @@ impl Table {
         }
         id
     }
+}
+
+fn key_at<'a>(data: &'a [u32], ends: &[u32], i: usize) -> &'a [u32] {
+    let start = if i == 0 { 0 } else { ends[i - 1] as usize };
+    &data[start..ends[i] as usize]
+}
+
+fn hash_key(key: &[u32]) -> u64 {
+    use std::hash::{Hash, Hasher};
+    let mut h = crate::fxhash::FxHasher::default();
+    key.hash(&mut h);
+    h.finish()
 }
 
 /// An atom's key `[name, args...]` built for a lookup: on the stack up to seven arguments.
@@ -391,10 +424,10 @@ impl SimState {
     }
 
     fn key(&self, id: u32) -> &[u32] {
-        let shared = &self.shared.table.keys;
-        match shared.get(id as usize) {
-            Some(k) => k,
-            None => &self.own.keys[id as usize - shared.len()],
+        let shared = &self.shared.table;
+        match (id as usize).checked_sub(shared.atom_count()) {
+            None => shared.key(id as usize),
+            Some(i) => self.own.key(i),
         }
     }
 

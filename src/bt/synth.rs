@@ -239,6 +239,11 @@ pub struct Synthesized {
 }
 
 impl Synthesized {
+    /// The document's node manifests (what a simulated world reads of it).
+    pub fn models(&self) -> &[NodeManifest] {
+        &self.models
+    }
+
     /// The document, its task nodes made [`Node`]s.
     pub fn finish(self) -> BehaviorTreeDoc {
         let Synthesized {

@@ -166,13 +166,21 @@ pub fn cmd_run(
     max_ticks: usize,
 ) -> Result<(), Failure> {
     // a batch as `asmkb bt`: the KB and the model are dropped once the task planner's
-    // inputs are read, the document and the plan once the run is built
+    // inputs are read, the plan once the world is made, the document once the tree is
     let input = std::fs::metadata(mission).map_or(0, |m| m.len());
     let _memory = crate::allocator::BatchMemory::enable(input);
     let (p, warnings) =
         super::workspace(kb, rules)?.plans(crate::workspace::MissionSource::File(mission), &[])?;
     super::report(&warnings);
-    let doc = match tree {
+    let crate::workspace::Plans {
+        mission: mission_name,
+        task_plan,
+        policy,
+    } = p;
+    let goal = task_plan.goal.clone();
+    // the world is made first, so the plan is dropped before the tree is built (and,
+    // synthesized, before the document is made of nodes)
+    let (doc, world) = match tree {
         Some(path) => {
             let shown = path.display().to_string();
             let bytes = crate::kb::load::read_bounded(path, &shown, kb.max_file_size)
@@ -196,21 +204,21 @@ pub fn cmd_run(
                 },
             )?;
             rules.plan.check_tree(&doc, &shown)?;
-            doc
+            let world = bt::SimWorld::new(&task_plan, &doc, &policy);
+            drop((task_plan, policy));
+            (doc, world)
         }
         None => {
-            let doc = bt::synthesize(&p.task_plan, &p.policy).map_err(|e| invalid(&e))?;
+            let staged = bt::synthesize_staged(&task_plan, &policy).map_err(|e| invalid(&e))?;
+            let world = bt::SimWorld::with_manifests(&task_plan, staged.models(), &policy);
+            drop((task_plan, policy));
+            let doc = staged.finish();
             rules.plan.check_tree(&doc, "the synthesized tree")?;
-            doc
+            (doc, world)
         }
     };
-    let run = crate::workspace::Run::new(&p.task_plan, &doc, &p.policy)?;
-    let crate::workspace::Plans {
-        mission: mission_name,
-        task_plan,
-        policy,
-    } = p;
-    drop((doc, task_plan, policy));
+    let run = crate::workspace::Run::in_world(&doc, world, goal)?;
+    drop(doc);
     crate::allocator::mark("run built");
     let (report, _world) = run.finish(max_ticks);
     let status = format!("{:?}", report.status).to_uppercase();
