@@ -10,9 +10,12 @@ use serde::ser::{Serialize, SerializeMap, Serializer};
 use serde_json::{Value, json};
 
 use super::{Failure, KbArgs, Pipeline, RuleArgs, write_atomically};
+use crate::bt::RepairPolicy;
 use crate::bt::{self, Status};
 use crate::diag::Diagnostic;
+use crate::htn::TaskPlan;
 use crate::mission_planner::PlanJson;
+use crate::workspace::Plans;
 
 fn invalid<E>(e: &E) -> Failure
 where
@@ -90,6 +93,34 @@ pub struct BtOutputs<'a> {
     pub json: bool,
 }
 
+/// What a batch command plans from: the batch's memory guard, the mission's name, the
+/// task plan and the repair policy.
+type Batch = (
+    crate::allocator::BatchMemory,
+    String,
+    TaskPlan,
+    RepairPolicy,
+);
+
+/// A batch command's plans (`asmkb bt`, a nominal `asmkb run`), the warnings printed:
+/// the KB and the model are dropped once the task planner's inputs are read, and while
+/// the guard lives the stages free what the next does not need (freed pages go back to
+/// the OS, large blocks as the mission's size goes; allocator docs). A file that cannot
+/// be read fails when it is read.
+fn batch_plans(kb: &KbArgs, rules: &RuleArgs, mission: &Path) -> Result<Batch, Failure> {
+    let input = std::fs::metadata(mission).map_or(0, |m| m.len());
+    let memory = crate::allocator::BatchMemory::enable(input);
+    let (p, warnings) =
+        super::workspace(kb, rules)?.plans(crate::workspace::MissionSource::File(mission), &[])?;
+    super::report(&warnings);
+    let Plans {
+        mission,
+        task_plan,
+        policy,
+    } = p;
+    Ok((memory, mission, task_plan, policy))
+}
+
 /// `asmkb bt MISSION -o tree.xml [--dot | --svg FILE | --json]`.
 pub fn cmd_bt(
     kb: &KbArgs,
@@ -97,22 +128,9 @@ pub fn cmd_bt(
     mission: &Path,
     out: &BtOutputs,
 ) -> Result<(), Failure> {
-    // a batch whose stages free what the next does not need: freed pages go back to
-    // the OS, large blocks as the mission's size goes (allocator docs); a file that
-    // cannot be read fails when it is read
-    let input = std::fs::metadata(mission).map_or(0, |m| m.len());
-    let _memory = crate::allocator::BatchMemory::enable(input);
-    // the plans without the KB, and the task plan dropped before the tree is made of
-    // nodes: a large mission never holds the store, the task plan and the tree at once
-    let (p, warnings) =
-        super::workspace(kb, rules)?.plans(crate::workspace::MissionSource::File(mission), &[])?;
-    super::report(&warnings);
-    let crate::workspace::Plans {
-        mission: mission_name,
-        task_plan,
-        policy,
-    } = p;
-    // the plan is dropped before the tree becomes nodes
+    // the task plan is dropped before the tree is made of nodes: a large mission never
+    // holds the store, the task plan and the tree at once
+    let (_memory, mission_name, task_plan, policy) = batch_plans(kb, rules, mission)?;
     let staged = bt::synthesize_staged(&task_plan, &policy).map_err(|e| invalid(&e))?;
     drop((task_plan, policy));
     let doc = staged.finish();
@@ -165,18 +183,9 @@ pub fn cmd_run(
     json: bool,
     max_ticks: usize,
 ) -> Result<(), Failure> {
-    // a batch as `asmkb bt`: the KB and the model are dropped once the task planner's
-    // inputs are read, the plan once the world is made, the document once the tree is
-    let input = std::fs::metadata(mission).map_or(0, |m| m.len());
-    let _memory = crate::allocator::BatchMemory::enable(input);
-    let (p, warnings) =
-        super::workspace(kb, rules)?.plans(crate::workspace::MissionSource::File(mission), &[])?;
-    super::report(&warnings);
-    let crate::workspace::Plans {
-        mission: mission_name,
-        task_plan,
-        policy,
-    } = p;
+    // a batch as `asmkb bt`: the plan is dropped once the world is made, the document
+    // once the tree is
+    let (_memory, mission_name, task_plan, policy) = batch_plans(kb, rules, mission)?;
     let goal = task_plan.goal.clone();
     // the world is made first, so the plan is dropped before the tree is built (and,
     // synthesized, before the document is made of nodes)
