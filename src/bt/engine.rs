@@ -233,15 +233,15 @@ struct NodeState {
 fn idle_states(n: usize) -> Vec<NodeState> {
     const _: () = assert!(Status::Idle as u8 == 0);
     let Ok(layout) = std::alloc::Layout::array::<NodeState>(n) else {
-        // more states than memory can hold: the refusal `vec!` would give
+        // not reached: `n` states take fewer bytes than the `n` nodes already made
         return vec![IDLE; n];
     };
     if layout.size() == 0 {
         return Vec::new();
     }
-    // SAFETY: the layout is non-zero-sized. All-zero bytes are a valid `NodeState`
-    // (`Status` is `repr(u8)` and `Idle` its 0, checked above; the rest are integers), which
-    // is `IDLE`; the pointer, the length and the capacity are those of one allocation
+    // SAFETY: the layout is non-zero-sized. All-zero bytes are a valid `NodeState`,
+    // `IDLE` (`Status` is `repr(u8)` with `Idle` its 0, checked above; the rest are
+    // integers); the pointer, the length and the capacity are those of one allocation
     // of `n` states by the global allocator, which is what `Vec` frees.
     unsafe {
         let p = std::alloc::alloc_zeroed(layout);

@@ -10,8 +10,7 @@ use serde::ser::{Serialize, SerializeMap, Serializer};
 use serde_json::{Value, json};
 
 use super::{Failure, KbArgs, Pipeline, RuleArgs, write_atomically};
-use crate::bt::RepairPolicy;
-use crate::bt::{self, Status};
+use crate::bt::{self, RepairPolicy, Status};
 use crate::diag::Diagnostic;
 use crate::htn::TaskPlan;
 use crate::mission_planner::PlanJson;
@@ -183,12 +182,11 @@ pub fn cmd_run(
     json: bool,
     max_ticks: usize,
 ) -> Result<(), Failure> {
-    // a batch as `asmkb bt`: the plan is dropped once the world is made, the document
-    // once the tree is
+    // a batch as `asmkb bt`; the world is made first, so the plan is dropped before the
+    // tree is built (and, synthesized, before the document is made of nodes), and the
+    // document before the run
     let (_memory, mission_name, task_plan, policy) = batch_plans(kb, rules, mission)?;
     let goal = task_plan.goal.clone();
-    // the world is made first, so the plan is dropped before the tree is built (and,
-    // synthesized, before the document is made of nodes)
     let (doc, world) = match tree {
         Some(path) => {
             let shown = path.display().to_string();
