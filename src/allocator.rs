@@ -80,8 +80,9 @@ static BATCH: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new
 /// While it lives, mimalloc maps its pages above a threshold ([`huge_block_kib`]) from
 /// the OS and unmaps them when they are freed, and each stage boundary ([`mark`])
 /// returns the pages freed since the previous one; dropping it restores both settings.
-/// For a batch pipeline whose stages free what the next does not need (`asmkb bt`),
-/// not for a server: the options are the process's, not the thread's.
+/// For a batch pipeline whose stages free what the next does not need (`asmkb bt`, a
+/// nominal `asmkb run`), not for a server: the options are the process's, not the
+/// thread's.
 pub struct BatchMemory {
     previous_size: std::ffi::c_long,
     previous_delay: std::ffi::c_long,

@@ -348,8 +348,8 @@ struct Builder<'d> {
     dynamic: u32,
 }
 
-/// How big the built tree will be: nodes, leaves and attributes of the main tree with
-/// every SubTree expanded (each tree counted once, then reused), so the builder's
+/// How big the built tree will be: nodes, leaves, ports and blackboard slots of the
+/// main tree with every SubTree expanded (each tree counted once, then reused), so the builder's
 /// vectors are allocated once instead of regrowing (on a 3,500-node repaired tree the
 /// regrowth copies were a seventh of the build).
 #[derive(Clone, Copy, Default)]
@@ -1537,10 +1537,12 @@ mod tests {
     use crate::bt::manifest::PortManifest;
 
     /// The zeroed states read as idle ones, at sizes below and above the allocator's
-    /// large-block threshold, and none at all.
+    /// large-block threshold, and none at all, even where the allocator hands back a
+    /// block just freed with every byte set (which states not zeroed would show).
     #[test]
     fn zeroed_node_states_are_idle() {
         for n in [0, 1, 7, 300_000] {
+            drop(std::hint::black_box(vec![0xffu8; n * size_of::<NodeState>()]));
             let v = idle_states(n);
             assert_eq!(v.len(), n);
             assert!(
