@@ -1542,7 +1542,10 @@ mod tests {
     #[test]
     fn zeroed_node_states_are_idle() {
         for n in [0, 1, 7, 300_000] {
-            drop(std::hint::black_box(vec![0xffu8; n * size_of::<NodeState>()]));
+            drop(std::hint::black_box(vec![
+                0xffu8;
+                n * size_of::<NodeState>()
+            ]));
             let v = idle_states(n);
             assert_eq!(v.len(), n);
             assert!(
